@@ -1,0 +1,48 @@
+"""dsr: the Deep State Representation, a replicated graph working memory for robots."""
+
+from dsr.errors import (
+    AttributeTypeError,
+    DSRError,
+    DuplicateName,
+    EdgeNotFound,
+    MalformedMessage,
+    MalformedWorld,
+    NodeNotFound,
+    RenameRefused,
+    UnknownType,
+)
+from dsr.graph import Graph, Subscription
+from dsr.model import Attribute, ChangeEvent, Edge, EdgeKey, EventKind, Node
+from dsr.registry import Registry, default_registry
+from dsr.rt import RTAPI, VIRTUAL_RT
+from dsr.transport import Faults, Hub, HubTransport, Transport
+from dsr.values import ValueType
+
+__all__ = [
+    "RTAPI",
+    "VIRTUAL_RT",
+    "Attribute",
+    "AttributeTypeError",
+    "ChangeEvent",
+    "DSRError",
+    "DuplicateName",
+    "Edge",
+    "EdgeKey",
+    "EdgeNotFound",
+    "EventKind",
+    "Faults",
+    "Graph",
+    "Hub",
+    "HubTransport",
+    "MalformedMessage",
+    "MalformedWorld",
+    "Node",
+    "NodeNotFound",
+    "Registry",
+    "RenameRefused",
+    "Subscription",
+    "Transport",
+    "UnknownType",
+    "ValueType",
+    "default_registry",
+]

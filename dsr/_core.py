@@ -1,0 +1,472 @@
+"""The replicated state of one graph replica and its merge rules (private).
+
+State is a set of entries, each a last-writer-wins register under a total order of stamps
+``(hlc, agent_id)``:
+
+* ``N`` node record ``id -> (name, type, creator)``, written once by the node's creator;
+* ``G`` graveyard ``id`` (a deleted node; it dominates every entry that names the node);
+* ``E`` edge record ``(from, to, type) -> alive``; its stamp is the edge's incarnation;
+* ``A`` node attribute ``(id, name) -> Attribute`` (value None: deleted);
+* ``B`` edge attribute ``(from, to, type, name) -> Attribute``; dominated by an ``E`` stamp
+  greater than its own, so an edge deleted and re-inserted starts with no attributes.
+
+The stored set is a pure function of the set of entries received (merge is commutative,
+associative and idempotent, and dominated entries are dropped whatever the order), so replicas
+that saw the same entries hold the same state. Entries naming a node or edge this replica has
+not seen yet wait in a bounded pending buffer (anti-entropy re-sends anything evicted).
+
+What is *visible* is derived: a node is visible unless another live node with the same name
+has a smaller stamp (concurrent inserts of one name: the earlier one owns it); an edge is
+visible when it is alive, both ends are visible and, for RT edges, it is the RT tree's edge
+into its child (see :mod:`dsr._rttree`).
+"""
+
+from __future__ import annotations
+
+import logging
+import zlib
+from collections import OrderedDict, deque
+from typing import Any, NamedTuple
+
+from dsr._rttree import RTTree
+from dsr.clock import Stamp
+from dsr.model import Attribute, ChangeEvent, EdgeKey, EventKind
+from dsr.registry import Registry
+
+log = logging.getLogger("dsr.replica")
+
+RT = "RT"
+RT_POSE_ATTRS = ("rt_translation", "rt_rotation_euler_xyz")
+N_BUCKETS = 256
+_M64 = (1 << 64) - 1
+
+KIND_N, KIND_G, KIND_E, KIND_A, KIND_B = range(5)
+
+
+class NodeRec(NamedTuple):
+    name: str
+    type: str
+    creator: int
+    hlc: int
+    agent: int
+
+
+class EdgeRec(NamedTuple):
+    alive: bool
+    hlc: int
+    agent: int
+
+
+def mix(a: int, b: int) -> int:
+    """A stable 64-bit mixer (digests must agree across processes and Python versions)."""
+    x = (a * 0x9E3779B97F4A7C15 + b) & _M64
+    x ^= x >> 29
+    x = (x * 0xBF58476D1CE4E5B9) & _M64
+    return x ^ (x >> 32)
+
+
+_crc_cache: dict[str, int] = {}
+
+
+def crc(s: str) -> int:
+    v = _crc_cache.get(s)
+    if v is None:
+        if len(_crc_cache) > 100_000:
+            _crc_cache.clear()
+        v = _crc_cache[s] = zlib.crc32(s.encode())
+    return v
+
+
+def bucket_of(element: int) -> int:
+    return mix(element, 0x5BD1E995) % N_BUCKETS
+
+
+# Parsed operations (the wire layer produces and consumes these):
+#   (KIND_N, id, name, type, creator, hlc, agent)
+#   (KIND_G, id, hlc, agent)
+#   (KIND_E, key, alive, hlc, agent)
+#   (KIND_A, id, name, Attribute)
+#   (KIND_B, key, name, Attribute)
+Op = tuple[Any, ...]
+
+
+class Core:
+    """Stored entries, derived indexes, digest buckets and change events of one replica."""
+
+    def __init__(self, agent_id: int, registry: Registry, history_len: int, max_pending: int):
+        self.agent_id = agent_id
+        self.registry = registry
+        self.nodes: dict[int, NodeRec] = {}
+        self.graves: dict[int, Stamp] = {}
+        self.nattrs: dict[int, dict[str, Attribute]] = {}
+        self.edges: dict[EdgeKey, EdgeRec] = {}
+        self.eattrs: dict[EdgeKey, dict[str, Attribute]] = {}
+        self.out_keys: dict[int, set[EdgeKey]] = {}
+        self.in_keys: dict[int, set[EdgeKey]] = {}
+        self.name_members: dict[str, list[int]] = {}
+        self.owner: dict[str, int] = {}
+        self.by_type: dict[str, set[int]] = {}
+        self.edges_by_type: dict[str, set[EdgeKey]] = {}
+        self.buckets = [0] * N_BUCKETS
+        self.pending: OrderedDict[tuple[Any, ...], list[Op]] = OrderedDict()
+        self.pending_count = 0
+        self.max_pending = max_pending
+        self.pending_evicted = 0
+        self.rejected = 0
+        self.history_len = history_len
+        self.history: dict[EdgeKey, deque[tuple[int, Any, Any]]] = {}
+        self.rt = RTTree(self)
+        self.events: list[ChangeEvent] = []
+        self.want_events = False
+        self.max_hlc = 0
+        self._origin_local = True
+        self._origin_agent = agent_id
+
+    # --- visibility ---------------------------------------------------------------------------
+
+    def visible(self, nid: int) -> bool:
+        rec = self.nodes.get(nid)
+        return rec is not None and self.owner.get(rec.name) == nid
+
+    def edge_visible(self, key: EdgeKey) -> bool:
+        rec = self.edges.get(key)
+        if rec is None or not rec.alive:
+            return False
+        fr, to, ty = key
+        if not (self.visible(fr) and self.visible(to)):
+            return False
+        return ty != RT or self.rt.parent_of(to) == fr
+
+    # --- events -------------------------------------------------------------------------------
+
+    def emit(
+        self,
+        kind: EventKind,
+        node: int | None = None,
+        edge: EdgeKey | None = None,
+        attrs: tuple[str, ...] = (),
+        node_type: str | None = None,
+    ) -> None:
+        if self.want_events:
+            evs = self.events
+            if attrs and evs:
+                last = evs[-1]
+                if (last.kind is kind and last.node == node and last.edge == edge
+                        and last.agent_id == self._origin_agent):
+                    merged = last.attrs + tuple(a for a in attrs if a not in last.attrs)
+                    evs[-1] = ChangeEvent(kind, last.agent_id, last.local, node, edge, merged)
+                    return
+            evs.append(
+                ChangeEvent(kind, self._origin_agent, self._origin_local, node, edge, attrs,
+                            node_type)
+            )
+
+    # --- digest -------------------------------------------------------------------------------
+
+    def _flip(self, element: int, h: int) -> None:
+        b = bucket_of(element)
+        self.buckets[b] ^= h
+
+    @staticmethod
+    def h_node(nid: int, hlc: int, agent: int) -> int:
+        return mix(mix(mix(KIND_N, nid), hlc), agent)
+
+    @staticmethod
+    def h_grave(nid: int, stamp: Stamp) -> int:
+        return mix(mix(mix(KIND_G, nid), stamp[0]), stamp[1])
+
+    @staticmethod
+    def h_edge(key: EdgeKey, hlc: int, agent: int) -> int:
+        return mix(mix(mix(mix(mix(KIND_E, key[0]), key[1]), crc(key[2])), hlc), agent)
+
+    @staticmethod
+    def h_nattr(nid: int, name: str, a: Attribute) -> int:
+        return mix(mix(mix(mix(KIND_A, nid), crc(name)), a.hlc), a.agent_id)
+
+    @staticmethod
+    def h_eattr(key: EdgeKey, name: str, a: Attribute) -> int:
+        x = mix(mix(mix(KIND_B, key[0]), key[1]), crc(key[2]))
+        return mix(mix(mix(x, crc(name)), a.hlc), a.agent_id)
+
+    # --- pending ------------------------------------------------------------------------------
+
+    def _park(self, waiting_for: tuple[Any, ...], op: Op) -> None:
+        self.pending.setdefault(waiting_for, []).append(op)
+        self.pending_count += 1
+        while self.pending_count > self.max_pending and self.pending:
+            _, dropped = self.pending.popitem(last=False)
+            self.pending_count -= len(dropped)
+            self.pending_evicted += len(dropped)
+
+    def _unpark(self, waiting_for: tuple[Any, ...]) -> None:
+        ops = self.pending.pop(waiting_for, None)
+        if ops:
+            self.pending_count -= len(ops)
+            for op in ops:
+                self.merge(op)
+
+    # --- merge --------------------------------------------------------------------------------
+
+    def merge(self, op: Op, local: bool = False) -> None:
+        """Merge one parsed operation. Local ops were validated by the caller."""
+        self._origin_local = local
+        kind = op[0]
+        if kind == KIND_A:
+            self._origin_agent = op[3].agent_id
+            self._merge_nattr(op[1], op[2], op[3], op)
+        elif kind == KIND_B:
+            self._origin_agent = op[3].agent_id
+            self._merge_eattr(op[1], op[2], op[3], op)
+        elif kind == KIND_E:
+            self._origin_agent = op[4]
+            self._merge_edge(op[1], op[2], op[3], op[4], op)
+        elif kind == KIND_N:
+            self._origin_agent = op[6]
+            self._merge_node(op[1], NodeRec(op[2], op[3], op[4], op[5], op[6]))
+        elif kind == KIND_G:
+            self._origin_agent = op[3]
+            self._merge_grave(op[1], (op[2], op[3]))
+        hlc = op[3].hlc if kind in (KIND_A, KIND_B) else op[-2]
+        if hlc > self.max_hlc:
+            self.max_hlc = hlc
+
+    def _merge_node(self, nid: int, rec: NodeRec) -> None:
+        if nid in self.graves:
+            return
+        old = self.nodes.get(nid)
+        if old is not None:
+            if (old.hlc, old.agent) >= (rec.hlc, rec.agent):
+                return
+            # A node record is written once; a different one under the same id means two
+            # writers claimed one id: the larger stamp wins and the loser's identity goes.
+            self._remove_node(nid, keep_data=True)
+        prev_owner = self.owner.get(rec.name)
+        self.nodes[nid] = rec
+        self._flip(nid, self.h_node(nid, rec.hlc, rec.agent))
+        self.by_type.setdefault(rec.type, set()).add(nid)
+        self.name_members.setdefault(rec.name, []).append(nid)
+        new_owner = self._pick_owner(rec.name)
+        if prev_owner is None:
+            self.owner[rec.name] = new_owner
+            self._show_node(nid)
+        elif new_owner != prev_owner:
+            # concurrent inserts of one name: the smaller stamp owns it, the other is shadowed
+            self._hide_node(prev_owner, lambda: self.owner.__setitem__(rec.name, new_owner))
+            self._show_node(new_owner)
+        self._unpark(("N", nid))
+
+    def _pick_owner(self, name: str) -> int:
+        members = self.name_members[name]
+        if len(members) == 1:
+            return members[0]
+        return min(members, key=lambda i: (self.nodes[i].hlc, self.nodes[i].agent, i))
+
+    def _show_node(self, nid: int) -> None:
+        rec = self.nodes[nid]
+        self.emit(EventKind.UPDATE_NODE, node=nid, node_type=rec.type)
+        attrs = self.nattrs.get(nid)
+        if attrs:
+            names = tuple(k for k, a in attrs.items() if a.value is not None)
+            if names:
+                self.emit(EventKind.UPDATE_NODE_ATTR, node=nid, attrs=names)
+        for k in self._incident(nid):
+            if k[2] != RT and self.edge_visible(k):
+                self.emit(EventKind.UPDATE_EDGE, edge=k)
+        self._refresh_rt_around(nid)
+
+    def _hide_node(self, nid: int, apply: Any) -> None:
+        """Emit the deletes for visible ``nid``, run ``apply`` (which hides it), fix the tree."""
+        rec = self.nodes[nid]
+        for k in self._incident(nid):
+            if k[2] != RT and self.edge_visible(k):
+                self.emit(EventKind.DELETE_EDGE, edge=k)
+        kids = [k[1] for k in self.out_keys.get(nid, ()) if k[2] == RT]
+        apply()
+        self.rt.refresh(nid)
+        for c in kids:
+            self.rt.refresh(c)
+        self.emit(EventKind.DELETE_NODE, node=nid, node_type=rec.type)
+
+    def _refresh_rt_around(self, nid: int) -> None:
+        self.rt.refresh(nid)
+        for k in list(self.out_keys.get(nid, ())):
+            if k[2] == RT:
+                self.rt.refresh(k[1])
+
+    def _incident(self, nid: int) -> list[EdgeKey]:
+        return [*self.out_keys.get(nid, ()), *self.in_keys.get(nid, ())]
+
+    def _merge_grave(self, nid: int, stamp: Stamp) -> None:
+        old = self.graves.get(nid)
+        if old is not None:
+            if old >= stamp:
+                return
+            self._flip(nid, self.h_grave(nid, old))
+        self.graves[nid] = stamp
+        self._flip(nid, self.h_grave(nid, stamp))
+        if nid in self.nodes:
+            self._remove_node(nid, keep_data=False)
+        for key in [k for k in self.pending if k[0] == "N" and k[1] == nid]:
+            self.pending_count -= len(self.pending.pop(key))
+
+    def _detach(self, nid: int) -> None:
+        rec = self.nodes.pop(nid)
+        self._flip(nid, self.h_node(nid, rec.hlc, rec.agent))
+        self.by_type[rec.type].discard(nid)
+        members = self.name_members[rec.name]
+        members.remove(nid)
+        if members:
+            self.owner[rec.name] = self._pick_owner(rec.name)
+        else:
+            del self.name_members[rec.name]
+            self.owner.pop(rec.name, None)
+
+    def _remove_node(self, nid: int, keep_data: bool) -> None:
+        rec = self.nodes[nid]
+        if self.visible(nid):
+            self._hide_node(nid, lambda: self._detach(nid))
+            successor = self.owner.get(rec.name)
+            if successor is not None:
+                self._show_node(successor)
+        else:
+            self._detach(nid)
+        if keep_data:
+            return
+        for k in self._incident(nid):
+            self._drop_edge(k)
+        self.out_keys.pop(nid, None)
+        self.in_keys.pop(nid, None)
+        attrs = self.nattrs.pop(nid, None)
+        if attrs:
+            for name, a in attrs.items():
+                self._flip(nid, self.h_nattr(nid, name, a))
+        self.rt.forget(nid)
+
+    def _drop_edge(self, key: EdgeKey) -> None:
+        rec = self.edges.pop(key, None)
+        if rec is None:
+            return
+        self._flip(key[0], self.h_edge(key, rec.hlc, rec.agent))
+        if rec.alive:
+            self.edges_by_type[key[2]].discard(key)
+        self.out_keys[key[0]].discard(key)
+        self.in_keys[key[1]].discard(key)
+        self._drop_eattrs(key, None)
+        self.history.pop(key, None)
+        if key[2] == RT:
+            self.rt.refresh(key[1])
+
+    def _drop_eattrs(self, key: EdgeKey, below: Stamp | None) -> None:
+        attrs = self.eattrs.get(key)
+        if not attrs:
+            return
+        for name in list(attrs):
+            a = attrs[name]
+            if below is None or (a.hlc, a.agent_id) < below:
+                self._flip(key[0], self.h_eattr(key, name, a))
+                del attrs[name]
+        if not attrs:
+            del self.eattrs[key]
+
+    def _merge_edge(self, key: EdgeKey, alive: bool, hlc: int, agent: int, op: Op) -> None:
+        fr, to, ty = key
+        if fr in self.graves or to in self.graves:
+            return
+        if fr not in self.nodes:
+            self._park(("N", fr), op)
+            return
+        if to not in self.nodes:
+            self._park(("N", to), op)
+            return
+        old = self.edges.get(key)
+        if old is not None:
+            if (old.hlc, old.agent) >= (hlc, agent):
+                return
+            self._flip(fr, self.h_edge(key, old.hlc, old.agent))
+        was_visible = self.edge_visible(key)
+        had_attrs = bool(self.eattrs.get(key))
+        self.edges[key] = EdgeRec(alive, hlc, agent)
+        self._flip(fr, self.h_edge(key, hlc, agent))
+        self.out_keys.setdefault(fr, set()).add(key)
+        self.in_keys.setdefault(to, set()).add(key)
+        if alive:
+            self.edges_by_type.setdefault(ty, set()).add(key)
+        elif old is not None and old.alive:
+            self.edges_by_type[ty].discard(key)
+        self._drop_eattrs(key, (hlc, agent))
+        if ty == RT:
+            if old is None or not alive:
+                self.history.pop(key, None)
+            self.rt.refresh(to)  # emits the RT edge's appearance or disappearance
+            if was_visible and had_attrs and self.edge_visible(key):
+                self.emit(EventKind.UPDATE_EDGE, edge=key)  # re-inserted: attributes reset
+        else:
+            now_visible = self.edge_visible(key)
+            if now_visible and (not was_visible or (old is not None and had_attrs)):
+                self.emit(EventKind.UPDATE_EDGE, edge=key)
+            elif was_visible and not now_visible:
+                self.emit(EventKind.DELETE_EDGE, edge=key)
+        self._unpark(("E", key))
+
+    def _merge_nattr(self, nid: int, name: str, a: Attribute, op: Op) -> None:
+        if nid in self.graves:
+            return
+        if nid not in self.nodes:
+            self._park(("N", nid), op)
+            return
+        if not self._type_ok(name, a):
+            return
+        attrs = self.nattrs.get(nid)
+        if attrs is None:
+            attrs = self.nattrs[nid] = {}
+        old = attrs.get(name)
+        if old is not None:
+            if (old.hlc, old.agent_id) >= (a.hlc, a.agent_id):
+                return
+            self._flip(nid, self.h_nattr(nid, name, old))
+        attrs[name] = a
+        self._flip(nid, self.h_nattr(nid, name, a))
+        if self.want_events and self.visible(nid) and (a.value is not None or old is not None):
+            self.emit(EventKind.UPDATE_NODE_ATTR, node=nid, attrs=(name,))
+        if name == "parent":
+            self.rt.refresh(nid)
+
+    def _merge_eattr(self, key: EdgeKey, name: str, a: Attribute, op: Op) -> None:
+        if key[0] in self.graves or key[1] in self.graves:
+            return
+        rec = self.edges.get(key)
+        if rec is None:
+            self._park(("E", key), op)
+            return
+        if (a.hlc, a.agent_id) < (rec.hlc, rec.agent):
+            return  # written to an older incarnation of the edge
+        if not self._type_ok(name, a):
+            return
+        attrs = self.eattrs.get(key)
+        if attrs is None:
+            attrs = self.eattrs[key] = {}
+        old = attrs.get(name)
+        if old is not None:
+            if (old.hlc, old.agent_id) >= (a.hlc, a.agent_id):
+                return
+            self._flip(key[0], self.h_eattr(key, name, old))
+        attrs[name] = a
+        self._flip(key[0], self.h_eattr(key, name, a))
+        if key[2] == RT and name in RT_POSE_ATTRS:
+            self.rt.pose_changed(key, attrs)
+        if self.want_events and self.edge_visible(key):
+            self.emit(EventKind.UPDATE_EDGE_ATTR, edge=key, attrs=(name,))
+
+    def _type_ok(self, name: str, a: Attribute) -> bool:
+        registered = self.registry.attribute_types.get(name)
+        if registered is None:
+            self.registry.attribute_types[name] = a.type
+            return True
+        if registered != a.type:
+            self.rejected += 1
+            log.warning(
+                "rejected a write of attribute %r as %s from agent %d: it is registered as %s",
+                name, a.type.name, a.agent_id, registered.name,
+            )
+            return False
+        return True

@@ -1,0 +1,624 @@
+"""One replica of a DSR graph: the native API.
+
+A :class:`Graph` holds a full replica. Writes apply locally at once and travel as deltas through
+its :class:`~dsr.transport.Transport`; remote deltas merge in and fire the same change events as
+local writes. Reads return immutable snapshots. All methods are thread-safe; callbacks run
+outside the replica's lock, so a callback may read or write the graph.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from types import MappingProxyType
+from typing import Any
+
+import msgpack
+
+from dsr import wire
+from dsr._core import (
+    KIND_A,
+    KIND_B,
+    KIND_E,
+    KIND_G,
+    KIND_N,
+    RT,
+    Core,
+    Op,
+    bucket_of,
+)
+from dsr.clock import MAX_AGENT_ID, HybridClock, WallClock, make_node_id, node_id_agent
+from dsr.errors import (
+    AttributeTypeError,
+    DSRError,
+    DuplicateName,
+    EdgeNotFound,
+    MalformedMessage,
+    NodeNotFound,
+    RenameRefused,
+)
+from dsr.model import Attribute, ChangeEvent, Edge, EdgeKey, EventKind, Node
+from dsr.registry import Registry, default_registry
+from dsr.rt import RTAPI
+from dsr.transport import Transport
+from dsr.values import ValueType, coerce, infer_type, to_wire
+
+__all__ = ["Graph", "NodeRef", "Subscription"]
+
+log = logging.getLogger("dsr.graph")
+
+NodeRef = int | str
+Callback = Callable[[ChangeEvent], None]
+
+
+class Subscription:
+    """Returned by :meth:`Graph.subscribe`; call :meth:`cancel` to stop receiving events."""
+
+    def __init__(self, graph: Graph, callback: Callback, kinds: frozenset[EventKind] | None):
+        self._graph = graph
+        self.callback = callback
+        self.kinds = kinds
+
+    def cancel(self) -> None:
+        self._graph._unsubscribe(self)
+
+
+class Graph:
+    """A replica of the graph named ``name``, written to by agent ``agent_id``.
+
+    ``transport`` connects it to the other replicas (None: a local graph). ``clock`` returns
+    wall time in ns (inject a fake one in tests). ``history`` bounds the pose history kept per
+    RT edge; ``max_pending`` bounds the buffer of remote writes that wait for their node.
+    """
+
+    def __init__(
+        self,
+        agent_id: int,
+        name: str = "world",
+        *,
+        transport: Transport | None = None,
+        registry: Registry | None = None,
+        clock: WallClock | None = None,
+        history: int = 128,
+        max_pending: int = 100_000,
+    ) -> None:
+        if type(agent_id) is not int or not 0 <= agent_id <= MAX_AGENT_ID:
+            raise DSRError(f"agent_id must be an int in [0, {MAX_AGENT_ID}], got {agent_id!r}")
+        if not isinstance(name, str) or not name:
+            raise DSRError(f"a graph name is a non-empty string, got {name!r}")
+        if history < 1:
+            raise DSRError("history must be >= 1")
+        self.agent_id = agent_id
+        self.name = name
+        self.registry = registry.copy() if registry is not None else default_registry()
+        self.clock = HybridClock(agent_id, clock) if clock is not None else HybridClock(agent_id)
+        self._core = Core(agent_id, self.registry, history, max_pending)
+        self._lock = threading.RLock()
+        self._depth = 0
+        self._outbox: list[Op] = []
+        self._replies: list[tuple[int | None, bytes]] = []
+        self._subs: list[Subscription] = []
+        self._next_counter = 1
+        self.malformed = 0
+        self.rt = RTAPI(self)
+        self.transport = transport
+        if transport is not None:
+            transport.open(agent_id, self.receive)
+
+    # --- write plumbing -----------------------------------------------------------------------
+
+    @contextmanager
+    def batch(self) -> Iterator[Graph]:
+        """Group writes: they apply at once locally and leave as one delta at the end."""
+        with self._lock:
+            self._depth += 1
+            try:
+                yield self
+            finally:
+                self._depth -= 1
+        if self._depth == 0:
+            self._flush()
+
+    def _commit(self, ops: list[Op]) -> None:
+        core = self._core
+        for op in ops:
+            core.merge(op, local=True)
+        if self.transport is not None:
+            self._outbox.extend(ops)
+
+    def _flush(self) -> None:
+        with self._lock:
+            if self._depth:
+                return
+            out, self._outbox = self._outbox, []
+            replies, self._replies = self._replies, []
+            events = self._core.events
+            self._core.events = []
+        t = self.transport
+        if t is not None:
+            if out:
+                body = wire.encode_ops(out, self.registry)
+                t.publish(wire.encode(wire.MsgKind.DELTA, self.agent_id, self.registry, body))
+            for peer, payload in replies:
+                if peer is None:
+                    t.publish(payload)
+                else:
+                    t.send(peer, payload)
+        if events:
+            self._dispatch(events)
+
+    # --- events -------------------------------------------------------------------------------
+
+    def subscribe(
+        self, callback: Callback, kinds: set[EventKind] | frozenset[EventKind] | None = None
+    ) -> Subscription:
+        """Call ``callback(event)`` for every visible change (``kinds``: a filter)."""
+        sub = Subscription(self, callback, frozenset(kinds) if kinds else None)
+        with self._lock:
+            self._subs = [*self._subs, sub]
+            self._core.want_events = True
+        return sub
+
+    def _unsubscribe(self, sub: Subscription) -> None:
+        with self._lock:
+            self._subs = [s for s in self._subs if s is not sub]
+            self._core.want_events = bool(self._subs)
+
+    def _dispatch(self, events: list[ChangeEvent]) -> None:
+        subs = self._subs
+        for ev in events:
+            for s in subs:
+                if s.kinds is None or ev.kind in s.kinds:
+                    try:
+                        s.callback(ev)
+                    except Exception:
+                        log.exception("change callback %r failed on %s", s.callback, ev.kind)
+
+    # --- helpers ------------------------------------------------------------------------------
+
+    def _resolve(self, ref: NodeRef) -> int:
+        core = self._core
+        if isinstance(ref, str):
+            nid = core.owner.get(ref)
+            if nid is None:
+                raise NodeNotFound(f"no node named {ref!r} in graph {self.name!r}")
+            return nid
+        if isinstance(ref, bool) or not isinstance(ref, int):
+            raise NodeNotFound(f"a node is named by id (int) or name (str), got {ref!r}")
+        if not core.visible(ref):
+            raise NodeNotFound(f"no node with id {ref} in graph {self.name!r}")
+        return ref
+
+    def _value(self, name: str, value: Any, vtype: ValueType | int | None, what: str) -> Any:
+        registered = self.registry.attribute_types.get(name)
+        if vtype is not None:
+            vt = ValueType(vtype)
+            if registered is not None and registered != vt:
+                raise AttributeTypeError(
+                    f"{what}: {name!r} is registered as {registered.name}, not {vt.name}"
+                )
+        elif registered is not None:
+            vt = registered
+        else:
+            vt = infer_type(value)
+        v = coerce(vt, value, f"{what} attribute {name!r}")
+        if registered is None:
+            self.registry.attribute_types[name] = vt
+        return vt, v
+
+    def _attr_ops(
+        self,
+        kind: int,
+        elem: Any,
+        attrs: Mapping[str, Any],
+        hlc: int,
+        what: str,
+        types: Mapping[str, ValueType | int] | None = None,
+        timestamp: int | None = None,
+    ) -> list[Op]:
+        ops: list[Op] = []
+        for name, value in attrs.items():
+            if not isinstance(name, str) or not name:
+                raise AttributeTypeError(f"{what}: attribute names are non-empty strings")
+            vt, v = self._value(name, value, (types or {}).get(name), what)
+            ts = hlc if timestamp is None else timestamp
+            ops.append((kind, elem, name, Attribute(v, vt, ts, self.agent_id, hlc)))
+        return ops
+
+    def _new_id(self) -> int:
+        core = self._core
+        while True:
+            nid = make_node_id(self.agent_id, self._next_counter)
+            self._next_counter += 1
+            if nid not in core.nodes and nid not in core.graves:
+                return nid
+
+    def _note_id(self, nid: int) -> None:
+        if node_id_agent(nid) == self.agent_id:
+            self._next_counter = max(self._next_counter, (nid & 0xFFFFFFFF) + 1)
+
+    # --- nodes --------------------------------------------------------------------------------
+
+    def insert_node(
+        self,
+        type: str,
+        name: str | None = None,
+        attrs: Mapping[str, Any] | None = None,
+        *,
+        id: int | None = None,
+        attr_types: Mapping[str, ValueType | int] | None = None,
+    ) -> int:
+        """Insert a node and return its id (generated unless ``id`` is given).
+
+        Raises UnknownType, DuplicateName, or DSRError for an id already used.
+        """
+        self.registry.check_node_type(type)
+        with self.batch():
+            core = self._core
+            if id is None:
+                nid = self._new_id()
+            else:
+                if type_ok := isinstance(id, int) and not isinstance(id, bool):
+                    type_ok = 0 <= id < 1 << 64
+                if not type_ok:
+                    raise DSRError(f"a node id is an unsigned 64-bit int, got {id!r}")
+                if id in core.nodes or id in core.graves:
+                    raise DSRError(f"node id {id} is already used in graph {self.name!r}")
+                nid = id
+                self._note_id(nid)
+            if name is None or name == "":
+                name = f"{type}_{nid}"
+            if not isinstance(name, str):
+                raise DSRError(f"a node name is a string, got {name!r}")
+            if name in core.owner:
+                raise DuplicateName(f"a node named {name!r} already exists (id {core.owner[name]})")
+            hlc, _ = self.clock.now()
+            ops: list[Op] = [(KIND_N, nid, name, type, self.agent_id, hlc, self.agent_id)]
+            ops += self._attr_ops(KIND_A, nid, attrs or {}, hlc, f"node {name!r}", attr_types)
+            self._commit(ops)
+            return nid
+
+    def update_node(
+        self,
+        ref: NodeRef,
+        attrs: Mapping[str, Any],
+        *,
+        attr_types: Mapping[str, ValueType | int] | None = None,
+        timestamp: int | None = None,
+    ) -> None:
+        """Write several attributes of a node under one stamp."""
+        with self.batch():
+            nid = self._resolve(ref)
+            hlc, _ = self.clock.now()
+            what = f"node {self._core.nodes[nid].name!r}"
+            self._commit(self._attr_ops(KIND_A, nid, attrs, hlc, what, attr_types, timestamp))
+
+    def set_attr(
+        self,
+        ref: NodeRef,
+        name: str,
+        value: Any,
+        *,
+        type: ValueType | int | None = None,
+        timestamp: int | None = None,
+    ) -> None:
+        """Write one node attribute (``type`` only matters for a name not yet registered)."""
+        self.update_node(ref, {name: value}, attr_types={name: type} if type else None,
+                         timestamp=timestamp)
+
+    def delete_attr(self, ref: NodeRef, name: str) -> bool:
+        """Delete a node attribute; False if it was not set."""
+        with self.batch():
+            nid = self._resolve(ref)
+            old = self._core.nattrs.get(nid, {}).get(name)
+            if old is None or old.value is None:
+                return False
+            hlc, _ = self.clock.now()
+            self._commit([(KIND_A, nid, name, Attribute(None, old.type, hlc, self.agent_id, hlc))])
+            return True
+
+    def delete_node(self, ref: NodeRef) -> None:
+        """Delete a node, its attributes and every edge into or out of it, on every replica."""
+        with self.batch():
+            nid = self._resolve(ref)
+            hlc, _ = self.clock.now()
+            self._commit([(KIND_G, nid, hlc, self.agent_id)])
+
+    def rename_node(self, ref: NodeRef, new_name: str) -> None:
+        """Always refused: names and types are identities in CORTEX."""
+        raise RenameRefused(
+            f"node {ref!r} cannot be renamed to {new_name!r}: delete it and insert a new node"
+        )
+
+    def _node(self, nid: int) -> Node:
+        rec = self._core.nodes[nid]
+        attrs = self._core.nattrs.get(nid)
+        live = {k: a for k, a in attrs.items() if a.value is not None} if attrs else {}
+        return Node(nid, rec.name, rec.type, rec.creator, MappingProxyType(live))
+
+    def get_node(self, ref: NodeRef) -> Node:
+        """A snapshot of the node; NodeNotFound if absent."""
+        with self._lock:
+            return self._node(self._resolve(ref))
+
+    def find_node(self, ref: NodeRef) -> Node | None:
+        """Like :meth:`get_node`, None if absent."""
+        try:
+            return self.get_node(ref)
+        except NodeNotFound:
+            return None
+
+    def has_node(self, ref: NodeRef) -> bool:
+        return self.find_node(ref) is not None
+
+    def get_attr(self, ref: NodeRef, name: str, default: Any = ...) -> Any:
+        """A node attribute's value; KeyError-like DSR error if absent and no default."""
+        with self._lock:
+            nid = self._resolve(ref)
+            a = self._core.nattrs.get(nid, {}).get(name)
+            if a is None or a.value is None:
+                if default is ...:
+                    raise DSRError(f"node {ref!r} has no attribute {name!r}")
+                return default
+            return a.value
+
+    def id_of(self, name: str) -> int | None:
+        return self._core.owner.get(name)
+
+    def name_of(self, nid: int) -> str | None:
+        with self._lock:
+            return self._core.nodes[nid].name if self._core.visible(nid) else None
+
+    def nodes(self, type: str | None = None) -> list[Node]:
+        """Snapshots of every node (of one type), in id order."""
+        with self._lock:
+            core = self._core
+            ids = core.by_type.get(type, set()) if type is not None else core.nodes.keys()
+            return [self._node(i) for i in sorted(ids) if core.visible(i)]
+
+    def __len__(self) -> int:
+        return len(self._core.owner)
+
+    def __contains__(self, ref: object) -> bool:
+        return isinstance(ref, int | str) and self.has_node(ref)
+
+    # --- edges --------------------------------------------------------------------------------
+
+    def insert_or_assign_edge(
+        self,
+        fr: NodeRef,
+        to: NodeRef,
+        type: str,
+        attrs: Mapping[str, Any] | None = None,
+        *,
+        attr_types: Mapping[str, ValueType | int] | None = None,
+        timestamp: int | None = None,
+    ) -> EdgeKey:
+        """Insert the edge, or write its attributes if it exists. Both ends must exist."""
+        self.registry.check_edge_type(type)
+        with self.batch():
+            key = (self._resolve(fr), self._resolve(to), type)
+            if key[0] == key[1] and type == RT:
+                raise DSRError(f"an RT edge cannot go from node {key[0]} to itself")
+            if type == RT:
+                self.rt._check_no_cycle(key[0], key[1])
+            hlc, _ = self.clock.now()
+            rec = self._core.edges.get(key)
+            ops: list[Op] = []
+            if rec is None or not rec.alive:
+                ops.append((KIND_E, key, True, hlc, self.agent_id))
+            what = f"edge {key}"
+            ops += self._attr_ops(KIND_B, key, attrs or {}, hlc, what, attr_types, timestamp)
+            self._commit(ops)
+            return key
+
+    def delete_edge(self, fr: NodeRef, to: NodeRef, type: str) -> bool:
+        """Delete an edge; False if it does not exist."""
+        with self.batch():
+            try:
+                key = (self._resolve(fr), self._resolve(to), type)
+            except NodeNotFound:
+                return False
+            rec = self._core.edges.get(key)
+            if rec is None or not rec.alive:
+                return False
+            hlc, _ = self.clock.now()
+            self._commit([(KIND_E, key, False, hlc, self.agent_id)])
+            return True
+
+    def delete_edge_attr(self, fr: NodeRef, to: NodeRef, type: str, name: str) -> bool:
+        with self.batch():
+            key = (self._resolve(fr), self._resolve(to), type)
+            old = self._core.eattrs.get(key, {}).get(name)
+            if old is None or old.value is None or not self._core.edge_visible(key):
+                return False
+            hlc, _ = self.clock.now()
+            self._commit([(KIND_B, key, name, Attribute(None, old.type, hlc, self.agent_id, hlc))])
+            return True
+
+    def _edge(self, key: EdgeKey) -> Edge:
+        attrs = self._core.eattrs.get(key)
+        live = {k: a for k, a in attrs.items() if a.value is not None} if attrs else {}
+        return Edge(key[0], key[1], key[2], MappingProxyType(live))
+
+    def get_edge(self, fr: NodeRef, to: NodeRef, type: str) -> Edge:
+        """A snapshot of the edge; EdgeNotFound if absent."""
+        with self._lock:
+            try:
+                key = (self._resolve(fr), self._resolve(to), type)
+            except NodeNotFound as exc:
+                raise EdgeNotFound(f"no edge {fr!r} -[{type}]-> {to!r}: {exc}") from None
+            if not self._core.edge_visible(key):
+                raise EdgeNotFound(f"no edge {fr!r} -[{type}]-> {to!r} in graph {self.name!r}")
+            return self._edge(key)
+
+    def find_edge(self, fr: NodeRef, to: NodeRef, type: str) -> Edge | None:
+        try:
+            return self.get_edge(fr, to, type)
+        except EdgeNotFound:
+            return None
+
+    def edges(self, type: str | None = None) -> list[Edge]:
+        """Every visible edge (of one type), sorted by key."""
+        with self._lock:
+            core = self._core
+            if type is not None:
+                keys: Any = core.edges_by_type.get(type, ())
+            else:
+                keys = [k for k, r in core.edges.items() if r.alive]
+            return [self._edge(k) for k in sorted(keys) if core.edge_visible(k)]
+
+    def out_edges(self, ref: NodeRef, type: str | None = None) -> list[Edge]:
+        with self._lock:
+            nid = self._resolve(ref)
+            keys = self._core.out_keys.get(nid, ())
+            return [
+                self._edge(k)
+                for k in sorted(keys)
+                if (type is None or k[2] == type) and self._core.edge_visible(k)
+            ]
+
+    def in_edges(self, ref: NodeRef, type: str | None = None) -> list[Edge]:
+        with self._lock:
+            nid = self._resolve(ref)
+            keys = self._core.in_keys.get(nid, ())
+            return [
+                self._edge(k)
+                for k in sorted(keys)
+                if (type is None or k[2] == type) and self._core.edge_visible(k)
+            ]
+
+    # --- replication --------------------------------------------------------------------------
+
+    def receive(self, payload: bytes) -> None:
+        """Merge a message from another replica; a malformed one is logged and dropped."""
+        try:
+            msg = wire.decode(payload, self.registry)
+        except MalformedMessage as exc:
+            self.malformed += 1
+            log.warning("graph %r rejected a message: %s", self.name, exc)
+            return
+        if msg.sender == self.agent_id and msg.kind != wire.MsgKind.SYNC:
+            return  # our own publication echoed back
+        with self._lock:
+            self._depth += 1
+            try:
+                self._apply_remote(msg)
+            finally:
+                self._depth -= 1
+        self._flush()
+
+    def _apply_remote(self, msg: wire.Message) -> None:
+        core = self._core
+        for op in msg.ops:
+            if op[0] == KIND_N:
+                self._note_id(op[1])
+            core.merge(op)
+        self.clock.observe(core.max_hlc)
+        if msg.kind == wire.MsgKind.DIGEST and msg.digest is not None:
+            mine = core.buckets
+            diff = [b for b in range(len(mine)) if mine[b] != msg.digest[b]]
+            if diff:
+                body = [wire.encode_ops(self._entries(set(diff)), self.registry), diff]
+                self._replies.append(
+                    (msg.sender, wire.encode(wire.MsgKind.SYNC, self.agent_id, self.registry,
+                                             body))
+                )
+        elif msg.kind == wire.MsgKind.SYNC and msg.request:
+            body = [wire.encode_ops(self._entries(set(msg.request)), self.registry), None]
+            self._replies.append(
+                (msg.sender, wire.encode(wire.MsgKind.SYNC, self.agent_id, self.registry, body))
+            )
+
+    def _entries(self, buckets: set[int]) -> list[Op]:
+        """Every stored entry in ``buckets``, node records before what hangs from them."""
+        core = self._core
+        ops: list[Op] = []
+        for nid, st in core.graves.items():
+            if bucket_of(nid) in buckets:
+                ops.append((KIND_G, nid, st[0], st[1]))
+        for nid, rec in core.nodes.items():
+            if bucket_of(nid) in buckets:
+                ops.append((KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent))
+                for name, a in core.nattrs.get(nid, {}).items():
+                    ops.append((KIND_A, nid, name, a))
+        for key, erec in core.edges.items():
+            if bucket_of(key[0]) in buckets:
+                ops.append((KIND_E, key, erec.alive, erec.hlc, erec.agent))
+                for name, a in core.eattrs.get(key, {}).items():
+                    ops.append((KIND_B, key, name, a))
+        return ops
+
+    def anti_entropy(self, peer: int | None = None) -> None:
+        """Offer this replica's digest to ``peer`` (or every peer); differences are exchanged."""
+        if self.transport is None:
+            return
+        with self._lock:
+            payload = wire.encode(
+                wire.MsgKind.DIGEST, self.agent_id, self.registry,
+                wire.encode_digest(self._core.buckets),
+            )
+        if peer is None:
+            self.transport.publish(payload)
+        else:
+            self.transport.send(peer, payload)
+
+    def snapshot(self) -> bytes:
+        """The whole replicated state as one message (what a joiner applies)."""
+        with self._lock:
+            body = [wire.encode_ops(self._entries(set(range(256))), self.registry), None]
+            return wire.encode(wire.MsgKind.SYNC, self.agent_id, self.registry, body)
+
+    def bucket_digest(self) -> list[int]:
+        with self._lock:
+            return list(self._core.buckets)
+
+    def state_digest(self) -> str:
+        """A canonical hash of the visible graph: equal on replicas that hold the same graph."""
+        with self._lock:
+            core = self._core
+            nodes = []
+            for nid in sorted(core.nodes):
+                if not core.visible(nid):
+                    continue
+                rec = core.nodes[nid]
+                nodes.append([nid, rec.name, rec.type, rec.creator, _attrs_canon(core.nattrs.get(nid))])
+            edges = []
+            for key in sorted(k for k, r in core.edges.items() if r.alive):
+                if core.edge_visible(key):
+                    edges.append([*key, _attrs_canon(core.eattrs.get(key))])
+            blob = msgpack.packb([nodes, edges], use_bin_type=True)
+            return hashlib.sha256(blob).hexdigest()
+
+    def stats(self) -> dict[str, int]:
+        core = self._core
+        return {
+            "nodes": len(core.owner),
+            "stored_nodes": len(core.nodes),
+            "graveyard": len(core.graves),
+            "edges": sum(1 for r in core.edges.values() if r.alive),
+            "pending": core.pending_count,
+            "pending_evicted": core.pending_evicted,
+            "rejected": core.rejected,
+            "malformed": self.malformed,
+        }
+
+    def close(self) -> None:
+        """Disconnect from the transport; idempotent."""
+        t, self.transport = self.transport, None
+        if t is not None:
+            t.close()
+
+
+def _attrs_canon(attrs: dict[str, Attribute] | None) -> list[Any]:
+    if not attrs:
+        return []
+    out = []
+    for name in sorted(attrs):
+        a = attrs[name]
+        if a.value is not None:
+            out.append([name, int(a.type), to_wire(a.type, a.value), a.timestamp, a.agent_id])
+    return out

@@ -1,0 +1,186 @@
+"""The RT (geometric) API of a graph: frames, poses and transforms between any two frames.
+
+Units are CORTEX's: millimetres and radians, rotation ``T * Rx * Ry * Rz``. RT edges go from
+parent to child and form a tree (see :mod:`dsr._rttree`); ``virtual_RT`` edges carry the same
+attributes but are symbolic and never enter the tree.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from dsr.errors import DSRError, EdgeNotFound
+from dsr.rtmath import invert, make_rt, pose_from_matrix
+from dsr.values import ValueType
+
+if TYPE_CHECKING:
+    from dsr.graph import Graph, NodeRef
+
+__all__ = ["RTAPI", "VIRTUAL_RT"]
+
+RT = "RT"
+VIRTUAL_RT = "virtual_RT"
+Array = np.ndarray[Any, Any]
+_POSE_TYPES = {"rt_translation": ValueType.FLOAT_VEC, "rt_rotation_euler_xyz": ValueType.FLOAT_VEC}
+
+
+def _vec3(v: Sequence[float] | Array, what: str) -> list[float]:
+    arr = np.asarray(v, dtype=float).reshape(-1)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise DSRError(f"{what} must be 3 finite numbers, got {v!r}")
+    return [float(x) for x in arr]
+
+
+class RTAPI:
+    """``graph.rt``: set and read RT edges, and transform between frames."""
+
+    def __init__(self, graph: Graph) -> None:
+        self._g = graph
+
+    # --- writing ------------------------------------------------------------------------------
+
+    def _check_no_cycle(self, parent: int, child: int) -> None:
+        tree = self._g._core.rt
+        if child in tree.chain(parent):
+            raise DSRError(
+                f"an RT edge {parent} -> {child} would close a cycle: {child} is an ancestor "
+                f"of {parent}"
+            )
+
+    def insert_or_assign(
+        self,
+        parent: NodeRef,
+        child: NodeRef,
+        translation: Sequence[float] | Array,
+        rotation: Sequence[float] | Array,
+        *,
+        timestamp: int | None = None,
+    ) -> None:
+        """Set ``child``'s pose in ``parent`` (re-parenting it if needed); keeps the child's
+        ``parent`` and ``level`` attributes right, as CORTEX does."""
+        g = self._g
+        t = _vec3(translation, "translation")
+        r = _vec3(rotation, "rotation")
+        with g.batch():
+            p = g._resolve(parent)
+            c = g._resolve(child)
+            if p == c:
+                raise DSRError(f"node {p} cannot be its own RT parent")
+            self._check_no_cycle(p, c)
+            old = g._core.rt.parent_of(c)
+            if old is not None and old != p:
+                g.delete_edge(old, c, RT)
+            level = g._core.nattrs.get(p, {}).get("level")
+            plevel = level.value if level is not None and level.value is not None else 0
+            cattrs = g._core.nattrs.get(c, {})
+            want = {"parent": p, "level": plevel + 1}
+            stale = {
+                k: v for k, v in want.items()
+                if (a := cattrs.get(k)) is None or a.value != v
+            }
+            if stale:
+                g.update_node(c, stale)
+            g.insert_or_assign_edge(
+                p, c, RT, {"rt_translation": t, "rt_rotation_euler_xyz": r},
+                attr_types=_POSE_TYPES, timestamp=timestamp,
+            )
+
+    def set_virtual(
+        self,
+        parent: NodeRef,
+        child: NodeRef,
+        translation: Sequence[float] | Array,
+        rotation: Sequence[float] | Array,
+        *,
+        timestamp: int | None = None,
+    ) -> None:
+        """Write a ``virtual_RT`` edge (a pose opinion outside the RT tree)."""
+        self._g.insert_or_assign_edge(
+            parent, child, VIRTUAL_RT,
+            {"rt_translation": _vec3(translation, "translation"),
+             "rt_rotation_euler_xyz": _vec3(rotation, "rotation")},
+            attr_types=_POSE_TYPES, timestamp=timestamp,
+        )
+
+    # --- reading ------------------------------------------------------------------------------
+
+    def parent_of(self, child: NodeRef) -> int | None:
+        g = self._g
+        with g._lock:
+            return g._core.rt.parent_of(g._resolve(child))
+
+    def children_of(self, parent: NodeRef) -> list[int]:
+        g = self._g
+        with g._lock:
+            return sorted(g._core.rt.children_of(g._resolve(parent)))
+
+    def get_pose(self, parent: NodeRef, child: NodeRef, timestamp: int = 0) -> tuple[Array, Array]:
+        """(translation mm, euler xyz rad) of ``child`` in ``parent``; EdgeNotFound if absent."""
+        m = self.edge_matrix(parent, child, timestamp)
+        pose = pose_from_matrix(m)
+        return pose[:3], pose[3:]
+
+    def edge_matrix(self, parent: NodeRef, child: NodeRef, timestamp: int = 0) -> Array:
+        g = self._g
+        with g._lock:
+            p, c = g._resolve(parent), g._resolve(child)
+            if g._core.rt.parent_of(c) != p:
+                raise EdgeNotFound(f"no RT edge {parent!r} -> {child!r}")
+            if not timestamp:
+                attrs = g._core.eattrs.get((p, c, RT), {})
+                t, r = attrs.get("rt_translation"), attrs.get("rt_rotation_euler_xyz")
+                if t is not None and r is not None and t.value is not None and r.value is not None:
+                    return make_rt(t.value, r.value)
+            return g._core.rt.edge_matrix((p, c, RT), timestamp)
+
+    def history(self, parent: NodeRef, child: NodeRef) -> list[tuple[int, Array, Array]]:
+        """The stored poses of an RT edge, oldest first: (timestamp ns, translation, euler)."""
+        g = self._g
+        with g._lock:
+            key = (g._resolve(parent), g._resolve(child), RT)
+            return list(g._core.history.get(key, ()))
+
+    def transform(self, dest: NodeRef, src: NodeRef, timestamp: int = 0) -> Array:
+        """The 4x4 matrix mapping points in frame ``src`` to frame ``dest``.
+
+        With ``timestamp`` (ns), each RT edge on the path uses its stored pose nearest to it.
+        Raises DSRError if the two frames are not in the same RT tree.
+        """
+        g = self._g
+        with g._lock:
+            d, s = g._resolve(dest), g._resolve(src)
+            m = g._core.rt.transform(d, s, timestamp)
+        if m is None:
+            raise DSRError(f"frames {dest!r} and {src!r} are not connected by RT edges")
+        return m.copy()
+
+    def transform_point(
+        self, dest: NodeRef, point: Sequence[float] | Array, src: NodeRef, timestamp: int = 0
+    ) -> Array:
+        """A point (mm) given in ``src`` expressed in ``dest``."""
+        p = np.ones(4)
+        p[:3] = _vec3(point, "point")
+        return (self.transform(dest, src, timestamp) @ p)[:3]
+
+    def transform_pose(
+        self, dest: NodeRef, pose: Sequence[float] | Array, src: NodeRef, timestamp: int = 0
+    ) -> Array:
+        """A 6-DoF pose ``[x, y, z, a, b, c]`` given in ``src`` expressed in ``dest``."""
+        arr = np.asarray(pose, dtype=float).reshape(-1)
+        if arr.shape != (6,):
+            raise DSRError(f"a pose is 6 numbers [x, y, z, a, b, c], got {pose!r}")
+        m = self.transform(dest, src, timestamp) @ make_rt(arr[:3], arr[3:])
+        return pose_from_matrix(m)
+
+    def world_pose(self, node: NodeRef, timestamp: int = 0) -> Array:
+        """The 4x4 pose of ``node`` in the root of its RT tree."""
+        g = self._g
+        with g._lock:
+            return g._core.rt.world(g._resolve(node), timestamp)[1].copy()
+
+    @staticmethod
+    def invert(m: Array) -> Array:
+        return invert(m)

@@ -1,0 +1,185 @@
+"""The transport a replica speaks through, and the in-memory hub that tests control.
+
+A transport moves opaque payloads between the replicas of one graph: ``publish`` to every peer,
+``send`` to one. It gives no ordering or delivery guarantee; the replica's anti-entropy heals
+whatever is lost. Handlers may be called from any thread; the replica serialises them.
+
+:class:`Hub` connects replicas in one process. Messages wait in the hub until the test calls
+:meth:`Hub.pump`; under a seed, the hub can drop, duplicate, reorder and delay them, and cut the
+replicas into partitions.
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+__all__ = ["Faults", "Handler", "Hub", "HubTransport", "Transport"]
+
+Handler = Callable[[bytes], None]
+
+
+@runtime_checkable
+class Transport(Protocol):
+    """What a replica needs from the network."""
+
+    def open(self, agent_id: int, handler: Handler) -> None:
+        """Start delivering incoming payloads to ``handler``."""
+
+    def publish(self, payload: bytes) -> None:
+        """Send to every other replica of the graph (best effort)."""
+
+    def send(self, peer: int, payload: bytes) -> None:
+        """Send to the replica of agent ``peer`` (best effort)."""
+
+    def peers(self) -> frozenset[int]:
+        """Agent ids of the replicas currently reachable."""
+
+    def close(self) -> None:
+        """Stop; idempotent."""
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Per-message fault probabilities of the hub; ``max_delay`` is in pump rounds."""
+
+    drop: float = 0.0
+    duplicate: float = 0.0
+    reorder: bool = False
+    max_delay: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("drop", "duplicate"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"Faults.{name} must be in [0, 1], got {v}")
+        if self.max_delay < 0:
+            raise ValueError("Faults.max_delay must be >= 0")
+
+
+class Hub:
+    """An in-process network for replicas, deterministic under ``seed``."""
+
+    def __init__(self, seed: int = 0, faults: Faults | None = None) -> None:
+        self.faults = faults or Faults()
+        self._rng = random.Random(seed)
+        self._lock = threading.Lock()
+        self._members: dict[int, HubTransport] = {}
+        self._queue: list[tuple[int, int, int, int, bytes]] = []  # (due, seq, src, dst, data)
+        self._round = 0
+        self._seq = 0
+        self._groups: list[frozenset[int]] | None = None
+        self.delivered = 0
+        self.dropped = 0
+
+    def transport(self) -> HubTransport:
+        return HubTransport(self)
+
+    # --- faults -------------------------------------------------------------------------------
+
+    def partition(self, *groups: Iterable[int]) -> None:
+        """Only agents in the same group reach each other until :meth:`heal`."""
+        self._groups = [frozenset(g) for g in groups]
+
+    def heal(self) -> None:
+        self._groups = None
+
+    def reachable(self, a: int, b: int) -> bool:
+        if self._groups is None:
+            return True
+        return any(a in g and b in g for g in self._groups)
+
+    # --- delivery -----------------------------------------------------------------------------
+
+    def _enqueue(self, src: int, dst: int, data: bytes) -> None:
+        f = self.faults
+        with self._lock:
+            copies = 2 if f.duplicate and self._rng.random() < f.duplicate else 1
+            for _ in range(copies):
+                if f.drop and self._rng.random() < f.drop:
+                    self.dropped += 1
+                    continue
+                delay = self._rng.randint(0, f.max_delay) if f.max_delay else 0
+                self._seq += 1
+                self._queue.append((self._round + 1 + delay, self._seq, src, dst, data))
+
+    @property
+    def in_flight(self) -> int:
+        return len(self._queue)
+
+    def pump(self, rounds: int = 1) -> int:
+        """Deliver the messages due in the next ``rounds`` rounds; returns how many."""
+        n = 0
+        for _ in range(rounds):
+            with self._lock:
+                self._round += 1
+                due = [m for m in self._queue if m[0] <= self._round]
+                self._queue = [m for m in self._queue if m[0] > self._round]
+                if self.faults.reorder:
+                    self._rng.shuffle(due)
+                else:
+                    due.sort(key=lambda m: m[1])
+            for _, _, src, dst, data in due:
+                member = self._members.get(dst)
+                if member is None or not self.reachable(src, dst):
+                    self.dropped += 1
+                    continue
+                member.deliver(data)
+                n += 1
+        self.delivered += n
+        return n
+
+    def run_until_quiet(self, max_rounds: int = 10_000) -> int:
+        """Pump until nothing is in flight; raises RuntimeError if that takes too long."""
+        total = 0
+        for _ in range(max_rounds):
+            if not self._queue:
+                return total
+            total += self.pump()
+        raise RuntimeError(f"hub still has {len(self._queue)} messages after {max_rounds} rounds")
+
+
+class HubTransport:
+    """One replica's connection to a :class:`Hub`."""
+
+    def __init__(self, hub: Hub) -> None:
+        self._hub = hub
+        self._agent: int | None = None
+        self._handler: Handler | None = None
+
+    def open(self, agent_id: int, handler: Handler) -> None:
+        if agent_id in self._hub._members and self._hub._members[agent_id] is not self:
+            raise ValueError(f"agent id {agent_id} is already connected to this hub")
+        self._agent = agent_id
+        self._handler = handler
+        self._hub._members[agent_id] = self
+
+    def deliver(self, data: bytes) -> None:
+        if self._handler is not None:
+            self._handler(data)
+
+    def _me(self) -> int:
+        if self._agent is None:
+            raise RuntimeError("transport is not open")
+        return self._agent
+
+    def publish(self, payload: bytes) -> None:
+        me = self._me()
+        for peer in list(self._hub._members):
+            if peer != me:
+                self._hub._enqueue(me, peer, payload)
+
+    def send(self, peer: int, payload: bytes) -> None:
+        self._hub._enqueue(self._me(), peer, payload)
+
+    def peers(self) -> frozenset[int]:
+        me = self._me()
+        return frozenset(p for p in self._hub._members if p != me and self._hub.reachable(me, p))
+
+    def close(self) -> None:
+        if self._agent is not None and self._hub._members.get(self._agent) is self:
+            del self._hub._members[self._agent]
+        self._handler = None

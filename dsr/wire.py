@@ -1,0 +1,245 @@
+"""The replication wire format: msgpack messages carrying operations (deltas) and digests.
+
+A message is ``[VERSION, kind, sender, codebook, body]``. Operations travel in a compact form:
+attribute names from the packaged codebook as small integers (others as strings), float32
+values as 4 raw bytes, vectors as raw little-endian bytes, and attribute writes that share a
+stamp grouped under one element. Decoding validates every field; anything malformed raises
+:class:`MalformedMessage` and nothing of the message is applied.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from enum import IntEnum
+from typing import Any
+
+import msgpack
+
+from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, N_BUCKETS, Op
+from dsr.errors import AttributeTypeError, MalformedMessage
+from dsr.model import Attribute
+from dsr.registry import Registry
+from dsr.values import ValueType, from_wire, to_wire
+
+__all__ = ["VERSION", "Message", "MsgKind", "decode", "encode", "encode_ops"]
+
+VERSION = 1
+MAX_MESSAGE_BYTES = 256 * 1024 * 1024
+_U64 = 1 << 64
+_U32 = 1 << 32
+
+
+class MsgKind(IntEnum):
+    DELTA = 0
+    DIGEST = 1
+    SYNC = 2
+
+
+class Message:
+    """A decoded message: ``ops`` for DELTA and SYNC, ``digest`` for DIGEST, ``request`` (the
+    buckets the sender wants back) for SYNC."""
+
+    __slots__ = ("digest", "kind", "ops", "request", "sender")
+
+    def __init__(
+        self,
+        kind: MsgKind,
+        sender: int,
+        ops: list[Op] | None = None,
+        digest: list[int] | None = None,
+        request: list[int] | None = None,
+    ) -> None:
+        self.kind = kind
+        self.sender = sender
+        self.ops = ops or []
+        self.digest = digest
+        self.request = request
+
+
+# --- encoding --------------------------------------------------------------------------------
+
+
+def _attr_field(name: str, reg: Registry) -> int | str:
+    code = reg.attribute_codes.get(name)
+    return name if code is None else code
+
+
+def _attr_quad(name: str, a: Attribute, reg: Registry) -> list[Any]:
+    val = None if a.value is None else to_wire(a.type, a.value)
+    return [_attr_field(name, reg), int(a.type), val, None if a.timestamp == a.hlc else a.timestamp]
+
+
+def encode_ops(ops: Iterable[Op], reg: Registry) -> list[Any]:
+    """Wire form of parsed ops, grouping consecutive attribute writes with one element+stamp."""
+    out: list[Any] = []
+    last_group: list[Any] | None = None
+    last_sig: tuple[Any, ...] | None = None
+    for op in ops:
+        kind = op[0]
+        if kind in (KIND_A, KIND_B):
+            a: Attribute = op[3]
+            sig = (kind, op[1], a.hlc, a.agent_id)
+            if sig == last_sig and last_group is not None:
+                last_group.extend(_attr_quad(op[2], a, reg))
+                continue
+            quads = _attr_quad(op[2], a, reg)
+            if kind == KIND_A:
+                entry = [KIND_A, op[1], a.hlc, a.agent_id, quads]
+            else:
+                fr, to, ty = op[1]
+                entry = [KIND_B, fr, to, ty, a.hlc, a.agent_id, quads]
+            out.append(entry)
+            last_group, last_sig = quads, sig
+            continue
+        last_group = last_sig = None
+        if kind == KIND_N:
+            out.append(list(op))
+        elif kind == KIND_G:
+            out.append(list(op))
+        elif kind == KIND_E:
+            fr, to, ty = op[1]
+            out.append([KIND_E, fr, to, ty, op[2], op[3], op[4]])
+    return out
+
+
+def encode(kind: MsgKind, sender: int, reg: Registry, body: Any) -> bytes:
+    return msgpack.packb([VERSION, int(kind), sender, reg.codebook_id, body], use_bin_type=True)
+
+
+# --- decoding --------------------------------------------------------------------------------
+
+
+def _u64(x: Any, what: str) -> int:
+    if type(x) is not int or not 0 <= x < _U64:
+        raise MalformedMessage(f"{what} must be an unsigned 64-bit int, got {x!r}")
+    return x
+
+
+def _agent(x: Any) -> int:
+    if type(x) is not int or not 0 <= x < _U32:
+        raise MalformedMessage(f"agent id must be an unsigned 32-bit int, got {x!r}")
+    return x
+
+
+def _name(x: Any, what: str) -> str:
+    if type(x) is not str or not x or len(x) > 1024:
+        raise MalformedMessage(f"{what} must be a non-empty string, got {x!r}")
+    return x
+
+
+def _attrs(
+    quads: Any, hlc: int, agent: int, reg: Registry, kind: int, elem: Any, out: list[Op]
+) -> None:
+    if type(quads) is not list or not quads or len(quads) % 4:
+        raise MalformedMessage("attribute group must be a non-empty list of 4-tuples")
+    codes = reg.code_names
+    for i in range(0, len(quads), 4):
+        attr, tag, raw, ts = quads[i : i + 4]
+        if type(attr) is int:
+            if not 0 <= attr < len(codes):
+                raise MalformedMessage(f"unknown attribute code {attr}")
+            name = codes[attr]
+        else:
+            name = _name(attr, "attribute name")
+        if type(tag) is not int or not 0 <= tag <= 13:
+            raise MalformedMessage(f"attribute {name!r}: bad type tag {tag!r}")
+        vt = ValueType(tag)
+        if raw is None:
+            value = None
+        else:
+            try:
+                value = from_wire(tag, raw)
+            except AttributeTypeError as exc:
+                raise MalformedMessage(f"attribute {name!r}: {exc}") from None
+        if ts is None:
+            ts = hlc
+        elif type(ts) is not int or not 0 <= ts < _U64:
+            raise MalformedMessage(f"attribute {name!r}: bad timestamp {ts!r}")
+        out.append((kind, elem, name, Attribute(value, vt, ts, agent, hlc)))
+
+
+def _ops(body: Any, reg: Registry) -> list[Op]:
+    if type(body) is not list:
+        raise MalformedMessage("operations must be a list")
+    out: list[Op] = []
+    for raw in body:
+        if type(raw) is not list or not raw:
+            raise MalformedMessage(f"operation must be a non-empty list, got {type(raw).__name__}")
+        kind = raw[0]
+        n = len(raw)
+        if kind == KIND_A and n == 5:
+            nid = _u64(raw[1], "node id")
+            hlc = _u64(raw[2], "hlc")
+            _attrs(raw[4], hlc, _agent(raw[3]), reg, KIND_A, nid, out)
+        elif kind == KIND_B and n == 7:
+            key = (_u64(raw[1], "edge from"), _u64(raw[2], "edge to"), _name(raw[3], "edge type"))
+            hlc = _u64(raw[4], "hlc")
+            _attrs(raw[6], hlc, _agent(raw[5]), reg, KIND_B, key, out)
+        elif kind == KIND_N and n == 7:
+            out.append(
+                (
+                    KIND_N,
+                    _u64(raw[1], "node id"),
+                    _name(raw[2], "node name"),
+                    _name(raw[3], "node type"),
+                    _agent(raw[4]),
+                    _u64(raw[5], "hlc"),
+                    _agent(raw[6]),
+                )
+            )
+        elif kind == KIND_G and n == 4:
+            out.append((KIND_G, _u64(raw[1], "node id"), _u64(raw[2], "hlc"), _agent(raw[3])))
+        elif kind == KIND_E and n == 7:
+            key = (_u64(raw[1], "edge from"), _u64(raw[2], "edge to"), _name(raw[3], "edge type"))
+            if type(raw[4]) is not bool:
+                raise MalformedMessage("edge liveness must be a bool")
+            out.append((KIND_E, key, raw[4], _u64(raw[5], "hlc"), _agent(raw[6])))
+        else:
+            raise MalformedMessage(f"unknown operation kind {kind!r} with {n} fields")
+    return out
+
+
+def decode(payload: bytes, reg: Registry) -> Message:
+    """Decode and validate a message; raises MalformedMessage."""
+    if not isinstance(payload, bytes | bytearray | memoryview):
+        raise MalformedMessage(f"a message is bytes, got {type(payload).__name__}")
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise MalformedMessage(f"message of {len(payload)} bytes exceeds {MAX_MESSAGE_BYTES}")
+    try:
+        top = msgpack.unpackb(payload, raw=False, use_list=True, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise MalformedMessage(f"not msgpack: {exc}") from None
+    if type(top) is not list or len(top) != 5:
+        raise MalformedMessage("a message is a 5-element list")
+    version, kind, sender, codebook, body = top
+    if version != VERSION:
+        raise MalformedMessage(f"wire version {version!r}, this replica speaks {VERSION}")
+    sender = _agent(sender)
+    if codebook != reg.codebook_id:
+        raise MalformedMessage(
+            f"agent {sender} uses another attribute codebook ({codebook!r}); "
+            "all agents of a graph must run the same dsr data files"
+        )
+    try:
+        mk = MsgKind(kind)
+    except ValueError:
+        raise MalformedMessage(f"unknown message kind {kind!r}") from None
+    if mk == MsgKind.DELTA:
+        return Message(mk, sender, ops=_ops(body, reg))
+    if mk == MsgKind.DIGEST:
+        if type(body) is not bytes or len(body) != 8 * N_BUCKETS:
+            raise MalformedMessage(f"a digest is {8 * N_BUCKETS} bytes")
+        digest = [int.from_bytes(body[i : i + 8], "little") for i in range(0, len(body), 8)]
+        return Message(mk, sender, digest=digest)
+    if type(body) is not list or len(body) != 2:
+        raise MalformedMessage("a sync body is [ops, request]")
+    ops, req = body
+    if req is not None and (
+        type(req) is not list or any(type(b) is not int or not 0 <= b < N_BUCKETS for b in req)
+    ):
+        raise MalformedMessage("a sync request is a list of bucket numbers")
+    return Message(mk, sender, ops=_ops(ops, reg), request=req)
+
+
+def encode_digest(buckets: list[int]) -> bytes:
+    return b"".join(b.to_bytes(8, "little") for b in buckets)
