@@ -1,0 +1,286 @@
+"""A drop-in for CORTEX's ``pydsr`` module, backed by :mod:`dsr`.
+
+It keeps pydsr's signatures and quirks (``Edge(to, from, ...)``, ``inner_api.transform``'s first
+positional argument being the destination frame, methods working on copies, None or False
+instead of exceptions). New code should use :mod:`dsr` directly.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+import dsr
+from dsr.errors import DSRError
+from dsr.rtmath import euler_from_matrix
+from dsr.world import load_world, save_world
+from pydsr import signals
+from pydsr._values import Attribute, Edge, Node
+
+__all__ = ["Attribute", "DSRGraph", "Edge", "Node", "inner_api", "rt_api", "signals"]
+
+log = logging.getLogger("pydsr")
+Ref = int | str
+Array = np.ndarray[Any, Any]
+
+
+def _to_native_attrs(attrs: Any, registry: dsr.Registry) -> tuple[dict[str, Any], dict[str, Any]]:
+    values: dict[str, Any] = {}
+    types: dict[str, Any] = {}
+    for k, a in attrs.items():
+        values[k] = a.value
+        if k not in registry.attribute_types:
+            types[k] = a._type
+    return values, types
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+    return type(a) is type(b) and bool(a == b)
+
+
+def _from_native_attrs(target: Any, attrs: Any) -> None:
+    for k, a in attrs.items():
+        target._d[k] = Attribute._typed(a.value, a.type, a.timestamp, a.agent_id)
+
+
+class DSRGraph:
+    """``DSRGraph(root, name, agent_id, dsr_input_file="", all_same_host=True)``.
+
+    With a file, the graph starts from that world (ids kept). ``root`` and ``all_same_host`` are
+    accepted and ignored, as in CORTEX. ``transport`` (an extension) connects the replica.
+    """
+
+    def __init__(
+        self,
+        root: int,
+        name: str,
+        agent_id: int,
+        dsr_input_file: str = "",
+        all_same_host: bool = True,
+        *,
+        transport: dsr.Transport | None = None,
+    ) -> None:
+        self.graph = dsr.Graph(agent_id, name or "world", transport=transport)
+        self.agent_id = agent_id
+        if dsr_input_file:
+            load_world(self.graph, dsr_input_file, register_types=True)
+
+    # --- conversion -----------------------------------------------------------------------
+
+    def _node(self, n: dsr.Node) -> Node:
+        out = Node.__new__(Node)
+        out.agent_id = n.creator
+        out._type, out._name, out._id = n.type, n.name, n.id
+        out._attrs = type(Node(0, "world").attrs)()
+        _from_native_attrs(out._attrs, n.attrs)
+        out._edges = {}
+        for e in self.graph.out_edges(n.id):
+            out._edges[(e.destination, e.type)] = self._edge(e)
+        return out
+
+    def _edge(self, e: dsr.Edge) -> Edge:
+        out = Edge(e.destination, e.origin, e.type, self.agent_id)
+        for a in e.attrs.values():
+            out.agent_id = a.agent_id
+            break
+        _from_native_attrs(out.attrs, e.attrs)
+        return out
+
+    # --- nodes ----------------------------------------------------------------------------
+
+    def get_node(self, ref: Ref) -> Node | None:
+        n = self.graph.find_node(ref)
+        return None if n is None else self._node(n)
+
+    def get_node_root(self) -> Node | None:
+        return self.get_node("root")
+
+    def insert_node(self, node: Node) -> int | None:
+        if node.name and self.graph.id_of(node.name) is not None:
+            return None
+        values, types = _to_native_attrs(node.attrs, self.graph.registry)
+        try:
+            nid = self.graph.insert_node(node.type, node.name or None, values, attr_types=types)
+        except DSRError as exc:
+            log.warning("insert_node(%r) failed: %s", node.name, exc)
+            return None
+        node._id = nid
+        if not node.name:
+            node._name = self.graph.name_of(nid) or ""
+        return nid
+
+    def update_node(self, node: Node) -> bool:
+        g = self.graph
+        current = g.find_node(node.id) if node.id else g.find_node(node.name)
+        if current is None or current.name != node.name or current.type != node.type:
+            return False
+        values, types = _to_native_attrs(node.attrs, g.registry)
+        values = {  # only what changed, so that readers see the attributes really written
+            k: v for k, v in values.items()
+            if k not in current.attrs or not _same(current.attrs[k].value, v)
+        }
+        try:
+            with g.batch():
+                if values:
+                    g.update_node(current.id, values, attr_types=types)
+                for k in set(current.attrs) - set(values):
+                    g.delete_attr(current.id, k)
+        except DSRError as exc:
+            log.warning("update_node(%r) failed: %s", node.name, exc)
+            return False
+        return True
+
+    def delete_node(self, ref: Ref) -> bool:
+        try:
+            self.graph.delete_node(ref)
+        except DSRError:
+            return False
+        return True
+
+    def get_nodes_by_type(self, type: str) -> list[Node]:
+        return [self._node(n) for n in self.graph.nodes(type)]
+
+    def get_name_from_id(self, nid: int) -> str | None:
+        return self.graph.name_of(nid)
+
+    def get_id_from_name(self, name: str) -> int | None:
+        return self.graph.id_of(name)
+
+    # --- edges ----------------------------------------------------------------------------
+
+    def get_edge(self, frm: Ref, to: Ref, type: str) -> Edge | None:
+        e = self.graph.find_edge(frm, to, type)
+        return None if e is None else self._edge(e)
+
+    def insert_or_assign_edge(self, edge: Edge) -> bool:
+        values, types = _to_native_attrs(edge.attrs, self.graph.registry)
+        try:
+            self.graph.insert_or_assign_edge(
+                edge.origin, edge.destination, edge.type, values, attr_types=types
+            )
+        except DSRError as exc:
+            log.warning("insert_or_assign_edge(%r) failed: %s", edge, exc)
+            return False
+        return True
+
+    def delete_edge(self, frm: Ref, to: Ref, type: str) -> bool:
+        return self.graph.delete_edge(frm, to, type)
+
+    def get_edges_by_type(self, type: str) -> list[Edge]:
+        return [self._edge(e) for e in self.graph.edges(type)]
+
+    def get_edges_to_id(self, nid: int) -> list[Edge]:
+        try:
+            return [self._edge(e) for e in self.graph.in_edges(nid)]
+        except DSRError:
+            return []
+
+    def write_to_json_file(self, path: str, skip_attrs: Sequence[str] = ()) -> None:
+        save_world(self.graph, path, skip_attrs)
+
+
+class rt_api:  # noqa: N801 - pydsr's name
+    """``rt_api(g)``: RT edges with CORTEX's ``parent``/``level`` bookkeeping."""
+
+    def __init__(self, g: DSRGraph) -> None:
+        self._g = g
+        self._rt = g.graph.rt
+
+    def insert_or_assign_edge_RT(  # noqa: N802
+        self, node: Node, to: int, translation: Sequence[float], rotation_euler: Sequence[float]
+    ) -> None:
+        try:
+            self._rt.insert_or_assign(node.id, to, translation, rotation_euler)
+        except DSRError as exc:
+            raise RuntimeError(str(exc)) from None
+
+    def get_edge_RT(self, node: Node, to: int) -> Edge | None:  # noqa: N802
+        return self._g.get_edge(node.id, to, "RT")
+
+    def get_RT_pose_from_parent(self, node: Node) -> Array | None:  # noqa: N802
+        p = self._rt.parent_of(node.id)
+        return None if p is None else self._rt.edge_matrix(p, node.id)
+
+    def get_edge_RT_as_rtmat(self, edge: Edge, timestamp: int = 0) -> Array | None:  # noqa: N802
+        try:
+            return self._rt.edge_matrix(edge.origin, edge.destination, timestamp)
+        except DSRError:
+            return None
+
+    def get_translation(self, node_id: int, to: int, timestamp: int = 0) -> Array | None:
+        try:
+            return self._rt.edge_matrix(node_id, to, timestamp)[:3, 3].copy()
+        except DSRError:
+            return None
+
+
+class inner_api:  # noqa: N801 - pydsr's name
+    """``inner_api(g)``. Quirk kept: the FIRST positional argument (named ``orig``) is the frame
+    the result is expressed in; a vector given is a point in the second frame."""
+
+    def __init__(self, g: DSRGraph) -> None:
+        self._rt = g.graph.rt
+
+    def get_transformation_matrix(self, orig: Ref, dest: Ref, timestamp: int = 0) -> Array | None:
+        try:
+            return self._rt.transform(orig, dest, timestamp)
+        except DSRError:
+            return None
+
+    def transform(self, orig: Ref, *args: Any, timestamp: int = 0, **kw: Any) -> Array | None:
+        vector, dest, ts = _split_args(args, kw, 3, timestamp)
+        m = self.get_transformation_matrix(orig, dest, ts)
+        if m is None:
+            return None
+        if vector is None:
+            return m[:3, 3].copy()
+        p = np.append(np.asarray(vector, dtype=float).reshape(3), 1.0)
+        return (m @ p)[:3]
+
+    def transform_axis(self, orig: Ref, *args: Any, timestamp: int = 0, **kw: Any) -> Array | None:
+        vector, dest, ts = _split_args(args, kw, 6, timestamp)
+        if vector is None:
+            vector = np.zeros(6)
+        try:
+            return self._rt.transform_pose(orig, vector, dest, ts)
+        except DSRError:
+            return None
+
+    def get_rotation_matrix(self, orig: Ref, dest: Ref, timestamp: int = 0) -> Array | None:
+        m = self.get_transformation_matrix(orig, dest, timestamp)
+        return None if m is None else m[:3, :3].copy()
+
+    def get_translation_vector(self, orig: Ref, dest: Ref, timestamp: int = 0) -> Array | None:
+        m = self.get_transformation_matrix(orig, dest, timestamp)
+        return None if m is None else m[:3, 3].copy()
+
+    def get_euler_xyz_angles(self, orig: Ref, dest: Ref, timestamp: int = 0) -> Array | None:
+        m = self.get_transformation_matrix(orig, dest, timestamp)
+        return None if m is None else euler_from_matrix(m[:3, :3])
+
+
+def _split_args(
+    args: tuple[Any, ...], kw: dict[str, Any], size: int, timestamp: int
+) -> tuple[Any, Ref, int]:
+    """Accept ``(dest[, ts])`` or ``(vector, dest[, ts])`` and the ``dest=`` keyword."""
+    vector = kw.pop("vector", None)
+    dest = kw.pop("dest", None)
+    if kw:
+        raise TypeError(f"unexpected keyword arguments {sorted(kw)}")
+    rest = list(args)
+    if rest and not isinstance(rest[0], int | str):
+        vector = rest.pop(0)
+    if dest is None:
+        if not rest:
+            raise TypeError("missing the second frame")
+        dest = rest.pop(0)
+    if rest:
+        timestamp = int(rest.pop(0))
+    if vector is not None and np.asarray(vector).size != size:
+        raise TypeError(f"the vector must have {size} values")
+    return vector, dest, timestamp
