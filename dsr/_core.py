@@ -306,7 +306,11 @@ class Core:
         self._flip(nid, self.h_grave(nid, stamp))
         if nid in self.nodes:
             self._remove_node(nid, keep_data=False)
-        for key in [k for k in self.pending if k[0] == "N" and k[1] == nid]:
+        doomed = [
+            k for k in self.pending
+            if (k[0] == "N" and k[1] == nid) or (k[0] == "E" and nid in (k[1][0], k[1][1]))
+        ]
+        for key in doomed:
             self.pending_count -= len(self.pending.pop(key))
 
     def _detach(self, nid: int) -> None:

@@ -38,6 +38,7 @@ class RTTree:
         self.tree: dict[int, int] = {}
         self.gen = 0
         self._world_cache: dict[int, tuple[int, int, Array]] = {}
+        self._last_hlc: dict[EdgeKey, int] = {}
 
     def parent_of(self, child: int) -> int | None:
         return self.tree.get(child)
@@ -138,7 +139,14 @@ class RTTree:
         hist = self.core.history.get(key)
         if hist is None:
             hist = self.core.history[key] = deque(maxlen=self.core.history_len)
-        hist.append((max(t.timestamp, r.timestamp), t.value, r.value))
+        entry = (max(t.timestamp, r.timestamp), t.value, r.value)
+        hlc = max(t.hlc, r.hlc)
+        # translation and rotation written in one transaction share a stamp: one pose, not two
+        if hist and self._last_hlc.get(key) == hlc:
+            hist[-1] = entry
+        else:
+            hist.append(entry)
+        self._last_hlc[key] = hlc
 
     def edge_matrix(self, key: EdgeKey, timestamp: int = 0) -> Array:
         """The 4x4 matrix of an RT edge; with a timestamp, the stored pose nearest to it."""

@@ -1,0 +1,80 @@
+"""Checks of a replica's structural invariants (used by tests, benchmarks and ``cortex``).
+
+``violations(graph)`` returns a list of sentences, empty when the replica is sound:
+no dangling edges (invariant 3), the RT tree is a tree with one parent per child and made of RT
+edges only (invariant 5), and the anti-entropy digest matches the stored entries.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dsr.graph import Graph
+
+__all__ = ["violations"]
+
+
+def violations(graph: Graph) -> list[str]:
+    core = graph._core
+    out: list[str] = []
+    with graph._lock:
+        for key, rec in core.edges.items():
+            fr, to, _ = key
+            if fr not in core.nodes or to not in core.nodes:
+                out.append(f"stored edge {key} names a node that is not stored")
+            if fr in core.graves or to in core.graves:
+                out.append(f"edge {key} survives a deleted endpoint")
+        for nid in core.nattrs:
+            if nid not in core.nodes:
+                out.append(f"attributes of node {nid} survive without the node")
+        for key in core.eattrs:
+            if key not in core.edges:
+                out.append(f"attributes of edge {key} survive without the edge")
+        rt_in: dict[int, int] = {}
+        for key in core.edges:
+            if key[2] == "RT" and core.edge_visible(key):
+                rt_in[key[1]] = rt_in.get(key[1], 0) + 1
+        for child, n in rt_in.items():
+            if n > 1:
+                out.append(f"node {child} has {n} visible RT parents")
+        tree = core.rt.tree
+        for child, parent in tree.items():
+            rec = core.edges.get((parent, child, "RT"))
+            if rec is None or not rec.alive:
+                out.append(f"tree edge {parent}->{child} is not a live RT edge")
+            if not (core.visible(parent) and core.visible(child)):
+                out.append(f"tree edge {parent}->{child} has an invisible end")
+        for start in tree:
+            seen = {start}
+            cur = tree.get(start)
+            while cur is not None:
+                if cur in seen:
+                    out.append(f"RT cycle through node {start}")
+                    break
+                seen.add(cur)
+                cur = tree.get(cur)
+        expected = _recomputed_buckets(graph)
+        if expected != core.buckets:
+            out.append("anti-entropy digest does not match the stored entries")
+    return out
+
+
+def _recomputed_buckets(graph: Graph) -> list[int]:
+    from dsr._core import N_BUCKETS, Core, bucket_of
+
+    core = graph._core
+    b = [0] * N_BUCKETS
+    for nid, rec in core.nodes.items():
+        b[bucket_of(nid)] ^= Core.h_node(nid, rec.hlc, rec.agent)
+    for nid, st in core.graves.items():
+        b[bucket_of(nid)] ^= Core.h_grave(nid, st)
+    for nid, attrs in core.nattrs.items():
+        for name, a in attrs.items():
+            b[bucket_of(nid)] ^= Core.h_nattr(nid, name, a)
+    for key, erec in core.edges.items():
+        b[bucket_of(key[0])] ^= Core.h_edge(key, erec.hlc, erec.agent)
+    for key, eattrs in core.eattrs.items():
+        for name, a in eattrs.items():
+            b[bucket_of(key[0])] ^= Core.h_eattr(key, name, a)
+    return b

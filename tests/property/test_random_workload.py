@@ -1,0 +1,83 @@
+"""Seeded long random workloads on 5 replicas over a lossy, reordering, partitioning hub.
+
+The Hypothesis machine explores short histories and shrinks failures; these runs cover long
+ones (thousands of operations, hundreds of nodes) on fixed seeds.
+"""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from dsr import DSRError, Faults, Graph, Hub
+from dsr.invariants import violations
+
+
+def run_workload(seed: int, n_ops: int, n_replicas: int = 5) -> list[Graph]:
+    rng = random.Random(seed)
+    hub = Hub(seed, Faults(drop=0.2, duplicate=0.1, reorder=True, max_delay=4))
+    graphs = [Graph(i + 1, transport=hub.transport()) for i in range(n_replicas)]
+    graphs[0].insert_node("root", "root", {"level": 0})
+    hub.run_until_quiet()
+    for step in range(n_ops):
+        g = rng.choice(graphs)
+        ids = [n.id for n in g.nodes()]
+        op = rng.random()
+        try:
+            if op < 0.15 or len(ids) < 3:
+                g.insert_node(rng.choice(["object", "cube"]), f"n{rng.randrange(60)}",
+                              {"pos_x": rng.uniform(-1, 1)})
+            elif op < 0.55:
+                g.set_attr(rng.choice(ids), rng.choice(["pos_x", "pos_y"]), rng.uniform(-9, 9))
+            elif op < 0.62:
+                victim = rng.choice(ids)
+                if g.name_of(victim) != "root":
+                    g.delete_node(victim)
+            elif op < 0.75:
+                a, b = rng.sample(ids, 2)
+                g.insert_or_assign_edge(a, b, rng.choice(["in", "virtual_RT"]), {"mass": 1})
+            elif op < 0.9:
+                a, b = rng.sample(ids, 2)
+                g.rt.insert_or_assign(a, b, [rng.uniform(-5, 5), 0, 0], [0, 0, rng.random()])
+            else:
+                edges = g.edges()
+                if edges:
+                    e = rng.choice(edges)
+                    g.delete_edge(e.origin, e.destination, e.type)
+        except DSRError:
+            pass
+        if rng.random() < 0.3:
+            hub.pump(rng.randint(1, 3))
+        if step % 200 == 0:
+            if rng.random() < 0.5:
+                ids_ = [x.agent_id for x in graphs]
+                rng.shuffle(ids_)
+                k = rng.randint(1, n_replicas - 1)
+                hub.partition(ids_[:k], ids_[k:])
+            else:
+                hub.heal()
+        if step % 97 == 0:
+            rng.choice(graphs).anti_entropy()
+    hub.heal()
+    hub.faults = Faults()
+    for _ in range(10):
+        hub.run_until_quiet()
+        if len({g.state_digest() for g in graphs}) == 1:
+            break
+        for g in graphs:
+            g.anti_entropy()
+    hub.run_until_quiet()
+    return graphs
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_long_random_workload_converges(seed: int) -> None:
+    graphs = run_workload(seed, 3000)
+    digests = {g.state_digest() for g in graphs}
+    assert len(digests) == 1
+    assert len({tuple(g.bucket_digest()) for g in graphs}) == 1
+    for g in graphs:
+        assert violations(g) == []
+        assert g.stats()["pending"] == 0
+    assert len(graphs[0]) > 5 and len(graphs[0].edges()) > 3

@@ -1,0 +1,262 @@
+"""Named replication cases: the scenarios the invariants of DESIGN.md are about."""
+
+from __future__ import annotations
+
+import logging
+
+import msgpack
+import pytest
+
+from dsr import EventKind, Faults, Graph, Hub
+from dsr.invariants import violations
+from dsr.wire import VERSION
+from tests.conftest import FakeClock, converge
+
+
+def _pair(hub: Hub) -> tuple[Graph, Graph]:
+    a = Graph(1, transport=hub.transport())
+    b = Graph(2, transport=hub.transport())
+    return a, b
+
+
+def test_writes_replicate_with_the_writer_agent_id(hub: Hub) -> None:
+    a, b = _pair(hub)
+    events = []
+    b.subscribe(events.append)
+    a.insert_node("object", "cup", {"color": "red"})
+    hub.run_until_quiet()
+    assert b.get_node("cup").attrs["color"].agent_id == 1
+    assert events and all(e.agent_id == 1 and not e.local for e in events)
+    assert a.state_digest() == b.state_digest()
+
+
+def test_delete_vs_concurrent_edge_insert_leaves_no_dangling_edge(hub: Hub) -> None:
+    a, b = _pair(hub)
+    a.insert_node("object", "table")
+    a.insert_node("object", "cup")
+    hub.run_until_quiet()
+    hub.partition([1], [2])
+    a.delete_node("cup")
+    b.insert_or_assign_edge("cup", "table", "on", {"mass": 2})
+    b.set_attr("cup", "color", "blue")
+    converge(hub, [a, b])
+    for g in (a, b):
+        assert g.find_node("cup") is None
+        assert g.edges() == []
+        assert violations(g) == []
+
+
+def test_concurrent_reparenting_of_one_frame_stays_a_tree(hub: Hub) -> None:
+    a, b = _pair(hub)
+    a.insert_node("root", "world")
+    for n in ("p1", "p2", "cam"):
+        a.insert_node("transform", n)
+        a.rt.insert_or_assign("world", n, [0, 0, 0], [0, 0, 0])
+    hub.run_until_quiet()
+    hub.partition([1], [2])
+    a.rt.insert_or_assign("p1", "cam", [1, 0, 0], [0, 0, 0])
+    b.rt.insert_or_assign("p2", "cam", [2, 0, 0], [0, 0, 0])
+    converge(hub, [a, b])
+    parents = {a.rt.parent_of("cam"), b.rt.parent_of("cam")}
+    assert len(parents) == 1 and parents <= {a.id_of("p1"), a.id_of("p2")}
+    assert len(a.in_edges("cam", "RT")) == 1
+    for g in (a, b):
+        assert violations(g) == []
+
+
+def test_concurrent_reparenting_into_a_cycle_is_cut_identically(hub: Hub) -> None:
+    a, b = _pair(hub)
+    a.insert_node("root", "world")
+    a.insert_node("transform", "x")
+    a.insert_node("transform", "y")
+    a.rt.insert_or_assign("world", "x", [0, 0, 0], [0, 0, 0])
+    a.rt.insert_or_assign("world", "y", [0, 0, 0], [0, 0, 0])
+    hub.run_until_quiet()
+    hub.partition([1], [2])
+    a.rt.insert_or_assign("y", "x", [0, 0, 0], [0, 0, 0])  # x under y
+    b.rt.insert_or_assign("x", "y", [0, 0, 0], [0, 0, 0])  # y under x
+    converge(hub, [a, b])
+    for g in (a, b):
+        assert violations(g) == []
+    tree = {n: a.rt.parent_of(n) for n in ("x", "y")}
+    assert tree == {n: b.rt.parent_of(n) for n in ("x", "y")}
+    assert None in tree.values()  # the later assignment was cut
+
+
+def test_concurrent_writes_same_winner_and_causally_later_write_wins() -> None:
+    hub = Hub(seed=3)
+    fast, slow = FakeClock(start=10**15), FakeClock(start=10**9)  # wall clocks far apart
+    a = Graph(1, transport=hub.transport(), clock=fast)
+    b = Graph(2, transport=hub.transport(), clock=slow)
+    a.insert_node("object", "o")
+    hub.run_until_quiet()
+    hub.partition([1], [2])
+    a.set_attr("o", "color", "red")
+    b.set_attr("o", "color", "blue")
+    converge(hub, [a, b])
+    assert a.get_attr("o", "color") == b.get_attr("o", "color") == "red"  # larger stamp
+    # b has now seen a's write: its next write is causally later and must win, although b's
+    # wall clock is ~11 days behind a's
+    b.set_attr("o", "color", "green")
+    hub.run_until_quiet()
+    assert a.get_attr("o", "color") == b.get_attr("o", "color") == "green"
+
+
+def test_a_replica_that_missed_10000_updates_catches_up_by_anti_entropy_alone() -> None:
+    hub = Hub(seed=1)
+    a, b = _pair(hub)
+    c = Graph(3, transport=hub.transport())
+    ids = [a.insert_node("object", f"o{i}") for i in range(100)]
+    hub.run_until_quiet()
+    hub.partition([1, 2], [3])
+    for i in range(10_000):
+        a.set_attr(ids[i % 100], "pos_x", float(i))
+    hub.run_until_quiet()  # c's copies of those deltas are lost in the partition
+    hub.heal()
+    assert c.state_digest() != a.state_digest()
+    c.anti_entropy(peer=2)  # c asks b, which never saw the partition
+    hub.run_until_quiet()
+    assert c.state_digest() == a.state_digest() == b.state_digest()
+    assert c.get_attr(ids[99], "pos_x") == 9999.0
+
+
+def test_late_joiner_bootstraps_from_a_non_initial_replica() -> None:
+    hub = Hub(seed=2)
+    a, b = _pair(hub)
+    a.insert_node("root", "world")
+    a.insert_node("transform", "cam")
+    a.rt.insert_or_assign("world", "cam", [1, 2, 3], [0, 0, 0])
+    hub.run_until_quiet()
+    a.close()  # the replica that created everything is gone
+    joiner = Graph(3, transport=hub.transport())
+    joiner.anti_entropy()
+    hub.run_until_quiet()
+    assert joiner.state_digest() == b.state_digest()
+    assert joiner.rt.transform_point("world", [0, 0, 0], "cam").tolist() == [1, 2, 3]
+
+
+def test_restarted_agent_writes_take_effect_at_once() -> None:
+    hub = Hub(seed=4)
+    a, b = _pair(hub)
+    a.insert_node("object", "o")
+    for i in range(100):
+        a.set_attr("o", "pos_x", float(i))
+    hub.run_until_quiet()
+    a.close()
+    a2 = Graph(1, transport=hub.transport())  # same agent id, empty state
+    a2.anti_entropy()
+    hub.run_until_quiet()
+    a2.set_attr("o", "pos_x", -1.0)
+    new_id = a2.insert_node("object", "p")
+    hub.run_until_quiet()
+    assert b.get_attr("o", "pos_x") == -1.0
+    assert b.get_node("p").id == new_id and new_id not in {b.id_of("o")}
+
+
+def test_remote_writes_waiting_for_their_node_are_applied_when_it_arrives() -> None:
+    hub = Hub(seed=5, faults=Faults(reorder=True, max_delay=5))
+    a, b = _pair(hub)
+    for i in range(20):
+        nid = a.insert_node("object", f"o{i}")
+        a.set_attr(nid, "pos_x", float(i))
+        a.insert_or_assign_edge(nid, nid, "in", {"mass": i})
+    hub.run_until_quiet()
+    assert b.state_digest() == a.state_digest()
+    assert b.stats()["pending"] == 0
+
+
+def test_concurrent_inserts_of_one_name_resolve_identically(hub: Hub) -> None:
+    a, b = _pair(hub)
+    hub.partition([1], [2])
+    ia = a.insert_node("object", "cup")
+    ib = b.insert_node("object", "cup")
+    converge(hub, [a, b])
+    assert a.id_of("cup") == b.id_of("cup") in {ia, ib}
+    assert len(a.nodes()) == len(b.nodes()) == 1
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        b"",
+        b"\xff\xfe garbage",
+        msgpack.packb([VERSION + 1, 0, 1, 0, []]),
+        msgpack.packb({"not": "a list"}),
+        msgpack.packb([VERSION, 0, 1, None, []]),  # wrong codebook
+        msgpack.packb([VERSION, 9, 1, None, []]),
+    ],
+)
+def test_malformed_messages_are_rejected_and_logged(
+    payload: bytes, caplog: pytest.LogCaptureFixture
+) -> None:
+    g = Graph(1)
+    g.insert_node("object", "o", {"pos_x": 1.0})
+    before = g.state_digest()
+    with caplog.at_level(logging.WARNING, logger="dsr.graph"):
+        g.receive(payload)
+    assert g.malformed == 1 and "rejected" in caplog.text
+    assert g.state_digest() == before
+
+
+def test_a_bad_operation_rejects_the_whole_message(caplog: pytest.LogCaptureFixture) -> None:
+    hub = Hub()
+    a, b = _pair(hub)
+    a.insert_node("object", "o")
+    hub.run_until_quiet()
+    before = b.state_digest()
+    reg = b.registry
+    oid = a.id_of("o")
+    assert oid is not None
+    good = [3, oid, 10**19 - 1, 1, [6, 2, b"\x00\x00\x80?", None]]
+    bad_ops = [
+        [3, oid, 5, 1, [6, 2, b"\x00", None]],  # float of 1 byte
+        [3, -1, 5, 1, [6, 2, b"\x00\x00\x80?", None]],  # negative id
+        [3, oid, 5, 1, [999, 2, b"\x00\x00\x80?", None]],  # unknown attribute code
+        [2, oid, oid, "in", "yes", 5, 1],  # liveness not a bool
+        [7, 1, 2],  # unknown op
+        [0, 1.5, "x", "object", 1, 5, 1],  # id not an int
+        [0, 5, "", "object", 1, 5, 1],  # empty name
+    ]
+    for bad in bad_ops:
+        b.receive(msgpack.packb([VERSION, 0, 1, reg.codebook_id, [good, bad]]))
+    assert b.malformed == len(bad_ops)
+    assert b.state_digest() == before
+    # an oversized message is refused before decoding
+    import dsr.wire as wire
+
+    big = wire.MAX_MESSAGE_BYTES
+    wire.MAX_MESSAGE_BYTES = 100
+    try:
+        b.receive(msgpack.packb([VERSION, 0, 1, reg.codebook_id, [good] * 20]))
+    finally:
+        wire.MAX_MESSAGE_BYTES = big
+    assert b.malformed == len(bad_ops) + 1
+    assert b.state_digest() == before
+
+
+def test_a_write_of_the_wrong_type_from_a_peer_is_rejected(caplog: pytest.LogCaptureFixture) -> None:
+    hub = Hub()
+    a, b = _pair(hub)
+    a.insert_node("object", "o")
+    hub.run_until_quiet()
+    a.registry.attribute_types.pop("pos_x")
+    a.set_attr("o", "pos_x", "text")  # a peer with a different idea of pos_x
+    with caplog.at_level(logging.WARNING):
+        hub.run_until_quiet()
+    assert "pos_x" not in b.get_node("o").attrs
+    assert b.stats()["rejected"] == 1 and "registered as FLOAT" in caplog.text
+
+
+def test_events_for_remote_changes(hub: Hub) -> None:
+    a, b = _pair(hub)
+    kinds: list[EventKind] = []
+    b.subscribe(lambda e: kinds.append(e.kind))
+    n = a.insert_node("object", "o")
+    m = a.insert_node("object", "p")
+    a.insert_or_assign_edge(n, m, "in")
+    a.delete_node(m)
+    hub.run_until_quiet()
+    assert kinds == [
+        EventKind.UPDATE_NODE, EventKind.UPDATE_NODE, EventKind.UPDATE_EDGE,
+        EventKind.DELETE_EDGE, EventKind.DELETE_NODE,
+    ]
