@@ -17,7 +17,7 @@ from dsr.errors import AttributeTypeError, DSRError, MalformedWorld
 from dsr.graph import Graph
 from dsr.values import ValueType, from_json, to_json
 
-__all__ = ["dump_world", "load_world", "parse_world", "save_world"]
+__all__ = ["dump_world", "load_world", "packaged_worlds", "parse_world", "save_world"]
 
 log = logging.getLogger("dsr.world")
 
@@ -195,3 +195,15 @@ def save_world(graph: Graph, path: str | Path, skip_attrs: Iterable[str] = ()) -
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(dump_world(graph, skip_attrs), indent=4) + "\n", encoding="utf-8")
     tmp.replace(path)
+
+
+def packaged_worlds() -> dict[str, Path]:
+    """The example worlds shipped with the package, by name (``kinova_table``, ...)."""
+    from importlib import resources
+
+    folder = resources.files("dsr").joinpath("data", "worlds")
+    out = {}
+    for entry in folder.iterdir():
+        if entry.name.endswith(".simscene.json"):
+            out[entry.name.removesuffix(".simscene.json")] = Path(str(entry))
+    return out
