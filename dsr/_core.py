@@ -164,29 +164,30 @@ class Core:
     # --- digest -------------------------------------------------------------------------------
 
     def _flip(self, element: int, h: int) -> None:
-        b = bucket_of(element)
-        self.buckets[b] ^= h
+        self.buckets[bucket_of(element)] ^= h
 
+    # One mixing round per entry: the XOR of these over a bucket is its digest.
     @staticmethod
     def h_node(nid: int, hlc: int, agent: int) -> int:
-        return mix(mix(mix(KIND_N, nid), hlc), agent)
+        return mix(nid ^ (KIND_N << 60), hlc ^ (agent << 40))
 
     @staticmethod
     def h_grave(nid: int, stamp: Stamp) -> int:
-        return mix(mix(mix(KIND_G, nid), stamp[0]), stamp[1])
+        return mix(nid ^ (KIND_G << 60), stamp[0] ^ (stamp[1] << 40))
 
     @staticmethod
     def h_edge(key: EdgeKey, hlc: int, agent: int) -> int:
-        return mix(mix(mix(mix(mix(KIND_E, key[0]), key[1]), crc(key[2])), hlc), agent)
+        x = key[0] ^ (key[1] << 7) ^ (crc(key[2]) << 29) ^ (KIND_E << 60)
+        return mix(x, hlc ^ (agent << 40))
 
     @staticmethod
     def h_nattr(nid: int, name: str, a: Attribute) -> int:
-        return mix(mix(mix(mix(KIND_A, nid), crc(name)), a.hlc), a.agent_id)
+        return mix(nid ^ (crc(name) << 29) ^ (KIND_A << 60), a.hlc ^ (a.agent_id << 40))
 
     @staticmethod
     def h_eattr(key: EdgeKey, name: str, a: Attribute) -> int:
-        x = mix(mix(mix(KIND_B, key[0]), key[1]), crc(key[2]))
-        return mix(mix(mix(x, crc(name)), a.hlc), a.agent_id)
+        x = key[0] ^ (key[1] << 7) ^ (crc(key[2]) << 29) ^ (crc(name) << 13) ^ (KIND_B << 60)
+        return mix(x, a.hlc ^ (a.agent_id << 40))
 
     # --- pending ------------------------------------------------------------------------------
 
@@ -424,12 +425,14 @@ class Core:
         if attrs is None:
             attrs = self.nattrs[nid] = {}
         old = attrs.get(name)
+        b = bucket_of(nid)
+        h = self.h_nattr(nid, name, a)
         if old is not None:
             if (old.hlc, old.agent_id) >= (a.hlc, a.agent_id):
                 return
-            self._flip(nid, self.h_nattr(nid, name, old))
+            h ^= self.h_nattr(nid, name, old)
         attrs[name] = a
-        self._flip(nid, self.h_nattr(nid, name, a))
+        self.buckets[b] ^= h
         if self.want_events and self.visible(nid) and (a.value is not None or old is not None):
             self.emit(EventKind.UPDATE_NODE_ATTR, node=nid, attrs=(name,))
         if name == "parent":

@@ -192,19 +192,19 @@ class Graph:
             raise NodeNotFound(f"no node with id {ref} in graph {self.name!r}")
         return ref
 
-    def _value(self, name: str, value: Any, vtype: ValueType | int | None, what: str) -> Any:
+    def _value(self, name: str, value: Any, vtype: ValueType | int | None) -> Any:
         registered = self.registry.attribute_types.get(name)
         if vtype is not None:
             vt = ValueType(vtype)
             if registered is not None and registered != vt:
                 raise AttributeTypeError(
-                    f"{what}: {name!r} is registered as {registered.name}, not {vt.name}"
+                    f"attribute {name!r} is registered as {registered.name}, not {vt.name}"
                 )
         elif registered is not None:
             vt = registered
         else:
             vt = infer_type(value)
-        v = coerce(vt, value, f"{what} attribute {name!r}")
+        v = coerce(vt, value, f"attribute {name!r}")
         if registered is None:
             self.registry.attribute_types[name] = vt
         return vt, v
@@ -215,18 +215,27 @@ class Graph:
         elem: Any,
         attrs: Mapping[str, Any],
         hlc: int,
-        what: str,
         types: Mapping[str, ValueType | int] | None = None,
         timestamp: int | None = None,
     ) -> list[Op]:
         ops: list[Op] = []
-        for name, value in attrs.items():
-            if not isinstance(name, str) or not name:
-                raise AttributeTypeError(f"{what}: attribute names are non-empty strings")
-            vt, v = self._value(name, value, (types or {}).get(name), what)
-            ts = hlc if timestamp is None else timestamp
-            ops.append((kind, elem, name, Attribute(v, vt, ts, self.agent_id, hlc)))
+        ts = hlc if timestamp is None else timestamp
+        agent = self.agent_id
+        try:
+            for name, value in attrs.items():
+                if not isinstance(name, str) or not name:
+                    raise AttributeTypeError(f"attribute names are non-empty strings, got {name!r}")
+                vt, v = self._value(name, value, types.get(name) if types else None)
+                ops.append((kind, elem, name, Attribute(v, vt, ts, agent, hlc)))
+        except AttributeTypeError as exc:
+            raise AttributeTypeError(f"{self._describe(kind, elem)}: {exc}") from None
         return ops
+
+    def _describe(self, kind: int, elem: Any) -> str:
+        if kind == KIND_A:
+            rec = self._core.nodes.get(elem)
+            return f"node {rec.name if rec else elem!r}"
+        return f"edge {elem[0]} -[{elem[2]}]-> {elem[1]}"
 
     def _new_id(self) -> int:
         core = self._core
@@ -277,7 +286,7 @@ class Graph:
                 raise DuplicateName(f"a node named {name!r} already exists (id {core.owner[name]})")
             hlc, _ = self.clock.now()
             ops: list[Op] = [(KIND_N, nid, name, type, self.agent_id, hlc, self.agent_id)]
-            ops += self._attr_ops(KIND_A, nid, attrs or {}, hlc, f"node {name!r}", attr_types)
+            ops += self._attr_ops(KIND_A, nid, attrs or {}, hlc, attr_types)
             self._commit(ops)
             return nid
 
@@ -290,11 +299,17 @@ class Graph:
         timestamp: int | None = None,
     ) -> None:
         """Write several attributes of a node under one stamp."""
-        with self.batch():
-            nid = self._resolve(ref)
-            hlc, _ = self.clock.now()
-            what = f"node {self._core.nodes[nid].name!r}"
-            self._commit(self._attr_ops(KIND_A, nid, attrs, hlc, what, attr_types, timestamp))
+        with self._lock:  # the hot path of every agent: batch() inlined
+            self._depth += 1
+            try:
+                nid = self._resolve(ref)
+                hlc, _ = self.clock.now()
+                ops = self._attr_ops(KIND_A, nid, attrs, hlc, attr_types, timestamp)
+                self._commit(ops)
+            finally:
+                self._depth -= 1
+        if not self._depth:
+            self._flush()
 
     def set_attr(
         self,
@@ -410,8 +425,7 @@ class Graph:
             ops: list[Op] = []
             if rec is None or not rec.alive:
                 ops.append((KIND_E, key, True, hlc, self.agent_id))
-            what = f"edge {key}"
-            ops += self._attr_ops(KIND_B, key, attrs or {}, hlc, what, attr_types, timestamp)
+            ops += self._attr_ops(KIND_B, key, attrs or {}, hlc, attr_types, timestamp)
             self._commit(ops)
             return key
 

@@ -19,6 +19,9 @@ from dsr.values import ValueType
 __all__ = ["Registry", "default_registry"]
 
 
+_CODEBOOK_IDS: dict[int, int] = {}  # codebooks are loaded once and never change
+
+
 def _lines(text: str) -> list[str]:
     out = []
     for raw in text.splitlines():
@@ -80,7 +83,12 @@ class Registry:
     @property
     def codebook_id(self) -> int:
         """A checksum of the wire codebook; peers with a different one cannot talk."""
-        return zlib.crc32("\n".join(self.code_names).encode())
+        cid = _CODEBOOK_IDS.get(id(self.code_names))
+        if cid is None:
+            cid = _CODEBOOK_IDS[id(self.code_names)] = zlib.crc32(
+                "\n".join(self.code_names).encode()
+            )
+        return cid
 
     # --- extension ---------------------------------------------------------------------------
 

@@ -1,0 +1,54 @@
+"""Shared helpers of the benchmark scripts: result tables and JSON output."""
+
+from __future__ import annotations
+
+import json
+import platform
+import resource
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def rss_mb() -> float:
+    """Current resident set size in MB (Linux /proc)."""
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * resource.getpagesize() / 1e6
+
+
+def environment() -> dict[str, Any]:
+    versions = {}
+    for pkg in ("msgpack", "numpy", "eclipse-zenoh"):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = None
+    return {
+        "python": sys.version.split()[0],
+        "machine": platform.machine(),
+        "packages": versions,
+        "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+
+
+def report(name: str, rows: list[dict[str, Any]], out: Path | None = None) -> Path:
+    """Print a table of ``rows`` (figure, value, unit, goal, ok) and write them as JSON."""
+    width = max(len(r["figure"]) for r in rows)
+    print(f"\n{name}")
+    print(f"{'figure'.ljust(width)}  {'value':>14}  {'goal':>14}  ok")
+    for r in rows:
+        v = r["value"]
+        vs = f"{v:,.2f}" if isinstance(v, float) else f"{v:,}"
+        ok = {True: "yes", False: "NO", None: "-"}[r.get("ok")]
+        print(f"{r['figure'].ljust(width)}  {vs:>14} {r['unit']:<5} {r.get('goal', ''):>9}  {ok}")
+    path = out or RESULTS / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"benchmark": name, "environment": environment(),
+                                "figures": rows}, indent=2) + "\n")
+    print(f"written {path}")
+    return path
