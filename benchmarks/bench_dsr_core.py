@@ -17,8 +17,8 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import report, rss_mb  # noqa: E402
-from dsr import Graph  # noqa: E402
+from benchmarks._common import report, rss_mb
+from dsr import Graph
 
 
 class NullTransport:

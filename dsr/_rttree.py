@@ -153,7 +153,7 @@ class RTTree:
         if timestamp:
             hist = self.core.history.get(key)
             if hist:
-                ts, tr, rot = min(hist, key=lambda h: abs(h[0] - timestamp))
+                _ts, tr, rot = min(hist, key=lambda h: abs(h[0] - timestamp))
                 return make_rt(tr, rot)
         attrs = self.core.eattrs.get(key, {})
         t = attrs.get("rt_translation")

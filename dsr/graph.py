@@ -536,7 +536,7 @@ class Graph:
             mine = core.buckets
             diff = [b for b in range(len(mine)) if mine[b] != msg.digest[b]]
             if diff:
-                body = [wire.encode_ops(self._entries(set(diff)), self.registry), diff]
+                body: list[Any] = [wire.encode_ops(self._entries(set(diff)), self.registry), diff]
                 self._replies.append(
                     (msg.sender, wire.encode(wire.MsgKind.SYNC, self.agent_id, self.registry,
                                              body))
@@ -599,7 +599,8 @@ class Graph:
                 if not core.visible(nid):
                     continue
                 rec = core.nodes[nid]
-                nodes.append([nid, rec.name, rec.type, rec.creator, _attrs_canon(core.nattrs.get(nid))])
+                attrs = _attrs_canon(core.nattrs.get(nid))
+                nodes.append([nid, rec.name, rec.type, rec.creator, attrs])
             edges = []
             for key in sorted(k for k, r in core.edges.items() if r.alive):
                 if core.edge_visible(key):

@@ -19,7 +19,7 @@ def violations(graph: Graph) -> list[str]:
     core = graph._core
     out: list[str] = []
     with graph._lock:
-        for key, rec in core.edges.items():
+        for key in core.edges:
             fr, to, _ = key
             if fr not in core.nodes or to not in core.nodes:
                 out.append(f"stored edge {key} names a node that is not stored")

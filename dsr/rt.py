@@ -118,7 +118,19 @@ class RTAPI:
             return sorted(g._core.rt.children_of(g._resolve(parent)))
 
     def get_pose(self, parent: NodeRef, child: NodeRef, timestamp: int = 0) -> tuple[Array, Array]:
-        """(translation mm, euler xyz rad) of ``child`` in ``parent``; EdgeNotFound if absent."""
+        """(translation mm, euler xyz rad) of ``child`` in ``parent``; EdgeNotFound if absent.
+
+        Without a timestamp the stored values are returned as written (Euler angles are not
+        unique: a decomposition of the matrix could give an equivalent triple)."""
+        g = self._g
+        if not timestamp:
+            with g._lock:
+                p, c = g._resolve(parent), g._resolve(child)
+                attrs = g._core.eattrs.get((p, c, RT), {})
+                t, r = attrs.get("rt_translation"), attrs.get("rt_rotation_euler_xyz")
+                if (g._core.rt.parent_of(c) == p and t is not None and r is not None
+                        and t.value is not None and r.value is not None):
+                    return t.value.astype(float), r.value.astype(float)
         m = self.edge_matrix(parent, child, timestamp)
         pose = pose_from_matrix(m)
         return pose[:3], pose[3:]

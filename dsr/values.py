@@ -149,10 +149,12 @@ def _c_int(tag: ValueType) -> Any:
 
 def _c_float(single: bool) -> Any:
     def conv(v: object) -> float:
-        if isinstance(v, bool | np.bool_) or not isinstance(v, int | float | np.integer | np.floating):
+        number = isinstance(v, int | float | np.integer | np.floating)
+        if isinstance(v, bool | np.bool_) or not number:
             kind = "FLOAT" if single else "DOUBLE"
             raise AttributeTypeError(f"expected a number for {kind}, got {type(v).__name__}")
-        return _f32(float(v)) if single else float(v)
+        f = float(v)  # type: ignore[arg-type]  # checked to be a number just above
+        return _f32(f) if single else f
 
     return conv
 

@@ -92,9 +92,7 @@ def encode_ops(ops: Iterable[Op], reg: Registry) -> list[Any]:
             last_group, last_sig = quads, sig
             continue
         last_group = last_sig = None
-        if kind == KIND_N:
-            out.append(list(op))
-        elif kind == KIND_G:
+        if kind in (KIND_N, KIND_G):
             out.append(list(op))
         elif kind == KIND_E:
             fr, to, ty = op[1]
@@ -103,7 +101,10 @@ def encode_ops(ops: Iterable[Op], reg: Registry) -> list[Any]:
 
 
 def encode(kind: MsgKind, sender: int, reg: Registry, body: Any) -> bytes:
-    return msgpack.packb([VERSION, int(kind), sender, reg.codebook_id, body], use_bin_type=True)
+    out: bytes = msgpack.packb(
+        [VERSION, int(kind), sender, reg.codebook_id, body], use_bin_type=True
+    )
+    return out
 
 
 # --- decoding --------------------------------------------------------------------------------

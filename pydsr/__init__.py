@@ -184,14 +184,14 @@ class DSRGraph:
         save_world(self.graph, path, skip_attrs)
 
 
-class rt_api:  # noqa: N801 - pydsr's name
+class rt_api:
     """``rt_api(g)``: RT edges with CORTEX's ``parent``/``level`` bookkeeping."""
 
     def __init__(self, g: DSRGraph) -> None:
         self._g = g
         self._rt = g.graph.rt
 
-    def insert_or_assign_edge_RT(  # noqa: N802
+    def insert_or_assign_edge_RT(
         self, node: Node, to: int, translation: Sequence[float], rotation_euler: Sequence[float]
     ) -> None:
         try:
@@ -199,14 +199,14 @@ class rt_api:  # noqa: N801 - pydsr's name
         except DSRError as exc:
             raise RuntimeError(str(exc)) from None
 
-    def get_edge_RT(self, node: Node, to: int) -> Edge | None:  # noqa: N802
+    def get_edge_RT(self, node: Node, to: int) -> Edge | None:
         return self._g.get_edge(node.id, to, "RT")
 
-    def get_RT_pose_from_parent(self, node: Node) -> Array | None:  # noqa: N802
+    def get_RT_pose_from_parent(self, node: Node) -> Array | None:
         p = self._rt.parent_of(node.id)
         return None if p is None else self._rt.edge_matrix(p, node.id)
 
-    def get_edge_RT_as_rtmat(self, edge: Edge, timestamp: int = 0) -> Array | None:  # noqa: N802
+    def get_edge_RT_as_rtmat(self, edge: Edge, timestamp: int = 0) -> Array | None:
         try:
             return self._rt.edge_matrix(edge.origin, edge.destination, timestamp)
         except DSRError:
@@ -219,7 +219,7 @@ class rt_api:  # noqa: N801 - pydsr's name
             return None
 
 
-class inner_api:  # noqa: N801 - pydsr's name
+class inner_api:
     """``inner_api(g)``. Quirk kept: the FIRST positional argument (named ``orig``) is the frame
     the result is expressed in; a vector given is a point in the second frame."""
 
@@ -240,7 +240,8 @@ class inner_api:  # noqa: N801 - pydsr's name
         if vector is None:
             return m[:3, 3].copy()
         p = np.append(np.asarray(vector, dtype=float).reshape(3), 1.0)
-        return (m @ p)[:3]
+        out: Array = (m @ p)[:3]
+        return out
 
     def transform_axis(self, orig: Ref, *args: Any, timestamp: int = 0, **kw: Any) -> Array | None:
         vector, dest, ts = _split_args(args, kw, 6, timestamp)

@@ -59,7 +59,8 @@ class Attribute:
     @value.setter
     def value(self, new: Any) -> None:
         if isinstance(new, bool) != (self._type == ValueType.BOOL):
-            raise TypeError(f"cannot assign a {type(new).__name__} to a {self._type.name} attribute")
+            kind = type(new).__name__
+            raise TypeError(f"cannot assign a {kind} to a {self._type.name} attribute")
         try:
             self._value = coerce(self._type, new)
         except AttributeTypeError as exc:
@@ -75,7 +76,8 @@ class Attribute:
         return self._agent_id
 
     def __repr__(self) -> str:
-        return f"<Attribute value={self._value!r} timestamp={self._timestamp} agent={self._agent_id}>"
+        return (f"<Attribute value={self._value!r} timestamp={self._timestamp} "
+                f"agent={self._agent_id}>")
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Attribute):

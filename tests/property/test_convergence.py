@@ -3,6 +3,8 @@ to one graph and every structural invariant holds throughout."""
 
 from __future__ import annotations
 
+import contextlib
+
 import hypothesis.strategies as st
 from hypothesis import HealthCheck, settings
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
@@ -51,10 +53,8 @@ class Replicas(RuleBasedStateMachine):
     @rule(r=st.integers(0, N_REPLICAS - 1), name=st.sampled_from(NAMES),
           typ=st.sampled_from(["object", "cube", "transform"]))
     def insert_node(self, r: int, name: str, typ: str) -> None:
-        try:
+        with contextlib.suppress(DSRError):
             self.graphs[r].insert_node(typ, name)
-        except DSRError:
-            pass
 
     @rule(r=st.integers(0, N_REPLICAS - 1), data=st.data(), attr=st.sampled_from(ATTRS))
     def write_attr(self, r: int, data: st.DataObject, attr: str) -> None:
@@ -84,10 +84,8 @@ class Replicas(RuleBasedStateMachine):
         ids = self._ids(g)
         if len(ids) >= 2:
             a, b = data.draw(st.permutations(ids))[:2]
-            try:
+            with contextlib.suppress(DSRError):
                 g.insert_or_assign_edge(a, b, typ, {"rt_translation": [1.0, 2.0, 3.0]})
-            except DSRError:
-                pass
 
     @rule(r=st.integers(0, N_REPLICAS - 1), data=st.data())
     def reparent(self, r: int, data: st.DataObject) -> None:
@@ -95,10 +93,8 @@ class Replicas(RuleBasedStateMachine):
         ids = self._ids(g)
         if len(ids) >= 2:
             a, b = data.draw(st.permutations(ids))[:2]
-            try:
+            with contextlib.suppress(DSRError):
                 g.rt.insert_or_assign(a, b, [data.draw(st.floats(-10, 10)), 0, 0], [0, 0, 0])
-            except DSRError:
-                pass
 
     @rule(r=st.integers(0, N_REPLICAS - 1), data=st.data())
     def delete_edge(self, r: int, data: st.DataObject) -> None:

@@ -234,7 +234,9 @@ def test_a_bad_operation_rejects_the_whole_message(caplog: pytest.LogCaptureFixt
     assert b.state_digest() == before
 
 
-def test_a_write_of_the_wrong_type_from_a_peer_is_rejected(caplog: pytest.LogCaptureFixture) -> None:
+def test_a_write_of_the_wrong_type_from_a_peer_is_rejected(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     hub = Hub()
     a, b = _pair(hub)
     a.insert_node("object", "o")

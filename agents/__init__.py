@@ -1,0 +1,1 @@
+"""Agents of the CORTEX reference system and the ``cortex`` command line."""

@@ -1,0 +1,1 @@
+"""The simulation handler (PyBullet mirror of the graph). Not implemented yet."""

@@ -1,0 +1,70 @@
+"""The command line as a user runs it: a separate process, real exit codes and output."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import SHARED_WORLD
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def cortex(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "agents.cli", *args],
+        cwd=ROOT, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+    )
+
+
+def test_demo_converges() -> None:
+    res = cortex("demo", "--json", "--steps", "300", "--seed", "3")
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert out["converged"] and out["violations"] == []
+    assert out["dropped"] > 0  # the network really lost messages
+    assert abs(out["camera_in_world_mm"][2] - 650) < 1
+
+
+def test_demo_prints_the_tree() -> None:
+    res = cortex("demo", "--steps", "100")
+    assert res.returncode == 0, res.stderr
+    assert "cube_0 (cube" in res.stdout and "converged: True" in res.stdout
+
+
+def test_bad_arguments_give_clear_errors(tmp_path: Path) -> None:
+    res = cortex("demo", "--drop", "1.5")
+    assert res.returncode != 0 and "--drop" in res.stderr
+    bad = tmp_path / "w.json"
+    bad.write_text("[]")
+    res = cortex("world", "show", str(bad))
+    assert res.returncode == 2 and "DSRModel" in res.stderr
+
+
+def test_world_commands() -> None:
+    res = cortex("world", "list")
+    assert "kinova_table" in res.stdout
+    res = cortex("world", "check", "kinova_table", "--json")
+    assert res.returncode == 0 and json.loads(res.stdout)["violations"] == []
+
+
+@pytest.mark.skipif(not SHARED_WORLD.exists(), reason="../shared/worlds is not beside the clone")
+def test_world_show_on_the_cortex_world() -> None:
+    res = cortex("world", "show", str(SHARED_WORLD))
+    assert res.returncode == 0
+    assert res.stdout.startswith("root (root, 1)") and "symbolic edges:" in res.stdout
+
+
+def test_benchmark_script_runs(tmp_path: Path) -> None:
+    out = tmp_path / "b.json"
+    res = subprocess.run(
+        [sys.executable, "benchmarks/bench_dsr_core.py", "--quick", "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    figures = {f["figure"]: f for f in json.loads(out.read_text())["figures"]}
+    assert figures["bytes per delta: one float attribute"]["value"] > 0
