@@ -12,6 +12,7 @@ import pytest
 
 from dsr import DSRError, Faults, Graph, Hub
 from dsr.invariants import violations
+from tests.conftest import converge
 
 
 def run_workload(seed: int, n_ops: int, n_replicas: int = 5) -> list[Graph]:
@@ -59,15 +60,7 @@ def run_workload(seed: int, n_ops: int, n_replicas: int = 5) -> list[Graph]:
                 hub.heal()
         if step % 97 == 0:
             rng.choice(graphs).anti_entropy()
-    hub.heal()
-    hub.faults = Faults()
-    for _ in range(10):
-        hub.run_until_quiet()
-        if len({g.state_digest() for g in graphs}) == 1:
-            break
-        for g in graphs:
-            g.anti_entropy()
-    hub.run_until_quiet()
+    converge(hub, graphs)
     return graphs
 
 
