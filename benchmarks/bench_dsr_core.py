@@ -76,7 +76,7 @@ def remote_applies(n: int) -> float:
     return rate
 
 
-def memory_growth(n: int, nodes: int = 1000, attrs: int = 5) -> tuple[float, float]:
+def memory_growth(n: int, nodes: int = 1000, attrs: int = 5) -> tuple[float, float, float]:
     g = Graph(1, transport=NullTransport())
     ids = [g.insert_node("object", f"o{i}") for i in range(nodes)]
     names = [f"bench_attr_{k}" for k in range(attrs)]
@@ -90,7 +90,7 @@ def memory_growth(n: int, nodes: int = 1000, attrs: int = 5) -> tuple[float, flo
         g.set_attr(ids[i % nodes], names[(i // nodes) % attrs], float(i))
     elapsed = time.perf_counter() - t0
     gc.collect()
-    return rss_mb() - before, n / elapsed
+    return rss_mb() - before, n / elapsed, before
 
 
 def big_graph(nodes: int, edges: int) -> Graph:
@@ -152,9 +152,10 @@ def main() -> None:
         lw >= 50_000)
     ra = remote_applies(20_000 if q else 300_000)
     row("remote attribute deltas applied/s", ra, "/s", ">= 50000", ra >= 50_000)
-    growth, rate = memory_growth(100_000 if q else 2_000_000)
+    growth, rate, base = memory_growth(100_000 if q else 2_000_000)
     row("RSS growth, overwrites over 1000 nodes x 5 attrs", growth, "MB", "<= 32",
         growth <= 32)
+    row("  (RSS of the process before the overwrites)", base, "MB", "", None)
     row("  (write rate during that run)", rate, "/s", "", None)
     enc, app, size = snapshot_join(1_000 if q else 10_000, 3_000 if q else 30_000)
     row("snapshot 10k nodes / 30k edges: encode", enc, "s", "", None)

@@ -477,3 +477,117 @@ class Core:
             )
             return False
         return True
+
+    # --- bulk load (a joiner's snapshot) --------------------------------------------------
+
+    def is_empty(self) -> bool:
+        return not (self.nodes or self.graves or self.edges or self.pending)
+
+    def bulk_load(self, c: dict[str, list[Any]]) -> None:
+        """Load validated snapshot columns into this empty replica; the same state as merging
+        every entry in turn, built table by table. Fires no events."""
+        if not self.is_empty():
+            raise RuntimeError("bulk_load needs an empty replica")
+        graves = self.graves
+        for nid, h, a in zip(c["g_id"], c["g_hlc"], c["g_agent"], strict=True):
+            st = (h, a)
+            if graves.get(nid, st) <= st:
+                graves[nid] = st
+        nodes = self.nodes
+        for nid, name, typ, cr, h, a in zip(c["n_id"], c["n_name"], c["n_type"],
+                                            c["n_creator"], c["n_hlc"], c["n_agent"],
+                                            strict=True):
+            if nid in graves:
+                continue
+            old = nodes.get(nid)
+            if old is None or (old.hlc, old.agent) < (h, a):
+                nodes[nid] = NodeRec(name, typ, cr, h, a)
+        for nid, rec in nodes.items():
+            self.by_type.setdefault(rec.type, set()).add(nid)
+            self.name_members.setdefault(rec.name, []).append(nid)
+        for name in self.name_members:
+            self.owner[name] = self._pick_owner(name)
+        parked: list[Op] = []
+        nattrs = self.nattrs
+        for nid, name, at in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True):
+            if nid in graves:
+                continue
+            if nid not in nodes:
+                parked.append((KIND_A, nid, name, at))
+                continue
+            if not self._type_ok(name, at):
+                continue
+            attrs = nattrs.get(nid)
+            if attrs is None:
+                attrs = nattrs[nid] = {}
+            old_a = attrs.get(name)
+            if old_a is None or (old_a.hlc, old_a.agent_id) < (at.hlc, at.agent_id):
+                attrs[name] = at
+        edges = self.edges
+        for fr, to, ty, alive, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
+                                           c["e_hlc"], c["e_agent"], strict=True):
+            if fr in graves or to in graves:
+                continue
+            key = (fr, to, ty)
+            if fr not in nodes or to not in nodes:
+                parked.append((KIND_E, key, alive, h, a))
+                continue
+            old_e = edges.get(key)
+            if old_e is None or (old_e.hlc, old_e.agent) < (h, a):
+                edges[key] = EdgeRec(alive, h, a)
+        for key, erec in edges.items():
+            self.out_keys.setdefault(key[0], set()).add(key)
+            self.in_keys.setdefault(key[1], set()).add(key)
+            if erec.alive:
+                self.edges_by_type.setdefault(key[2], set()).add(key)
+        eattrs = self.eattrs
+        for fr, to, ty, name, at in zip(c["b_from"], c["b_to"], c["b_type"], c["b_name"],
+                                        c["b_attr"], strict=True):
+            key = (fr, to, ty)
+            if fr in graves or to in graves:
+                continue
+            owner = edges.get(key)
+            if owner is None:
+                parked.append((KIND_B, key, name, at))
+                continue
+            if (at.hlc, at.agent_id) < (owner.hlc, owner.agent) or not self._type_ok(name, at):
+                continue
+            attrs = eattrs.get(key)
+            if attrs is None:
+                attrs = eattrs[key] = {}
+            old_a = attrs.get(name)
+            if old_a is None or (old_a.hlc, old_a.agent_id) < (at.hlc, at.agent_id):
+                attrs[name] = at
+        for key, attrs in eattrs.items():
+            if key[2] == RT and "rt_translation" in attrs:
+                self.rt.pose_changed(key, attrs)
+        want, self.want_events = self.want_events, False
+        try:
+            for child in {k[1] for k in self.edges_by_type.get(RT, ())}:
+                self.rt.refresh(child)
+        finally:
+            self.want_events = want
+        self.buckets = self.recompute_buckets()
+        self.max_hlc = max([self.max_hlc, *c["n_hlc"], *c["e_hlc"], *c["g_hlc"],
+                            *(a.hlc for a in c["a_attr"]), *(a.hlc for a in c["b_attr"])])
+        for op in parked:
+            self.merge(op)
+
+    def recompute_buckets(self) -> list[int]:
+        """The anti-entropy digest computed from scratch over the stored entries."""
+        b = [0] * N_BUCKETS
+        for nid, rec in self.nodes.items():
+            b[bucket_of(nid)] ^= self.h_node(nid, rec.hlc, rec.agent)
+        for nid, st in self.graves.items():
+            b[bucket_of(nid)] ^= self.h_grave(nid, st)
+        for nid, attrs in self.nattrs.items():
+            bk = bucket_of(nid)
+            for name, a in attrs.items():
+                b[bk] ^= self.h_nattr(nid, name, a)
+        for key, erec in self.edges.items():
+            b[bucket_of(key[0])] ^= self.h_edge(key, erec.hlc, erec.agent)
+        for key, eattrs in self.eattrs.items():
+            bk = bucket_of(key[0])
+            for name, a in eattrs.items():
+                b[bk] ^= self.h_eattr(key, name, a)
+        return b

@@ -8,6 +8,7 @@ outside the replica's lock, so a callback may read or write the graph.
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import logging
 import threading
@@ -30,6 +31,7 @@ from dsr._core import (
     Op,
     bucket_of,
 )
+from dsr._snapshot import encode_columns, ops_from_columns
 from dsr.clock import MAX_AGENT_ID, HybridClock, WallClock, make_node_id, node_id_agent
 from dsr.errors import (
     AttributeTypeError,
@@ -509,6 +511,17 @@ class Graph:
 
     def receive(self, payload: bytes) -> None:
         """Merge a message from another replica; a malformed one is logged and dropped."""
+        big = len(payload) > 1 << 20
+        if big:  # a snapshot allocates ~10^5 objects, none cyclic: spare the collector's passes
+            gc_was_enabled = gc.isenabled()
+            gc.disable()
+        try:
+            self._receive(payload)
+        finally:
+            if big and gc_was_enabled:
+                gc.enable()
+
+    def _receive(self, payload: bytes) -> None:
         try:
             msg = wire.decode(payload, self.registry)
         except MalformedMessage as exc:
@@ -527,13 +540,26 @@ class Graph:
 
     def _apply_remote(self, msg: wire.Message) -> None:
         core = self._core
-        for op in msg.ops:
+        ops = msg.ops
+        if msg.columns is not None:
+            for nid in msg.columns["n_id"]:
+                self._note_id(nid)
+            if core.is_empty():
+                core.bulk_load(msg.columns)
+                ops = []
+            else:
+                ops = ops_from_columns(msg.columns)
+        for op in ops:
             if op[0] == KIND_N:
                 self._note_id(op[1])
             core.merge(op)
         self.clock.observe(core.max_hlc)
         if msg.kind == wire.MsgKind.DIGEST and msg.digest is not None:
             mine = core.buckets
+            if not any(msg.digest) and any(mine):
+                # an empty replica is joining: one columnar snapshot instead of 256 buckets
+                self._replies.append((msg.sender, self._snapshot_locked()))
+                return
             diff = [b for b in range(len(mine)) if mine[b] != msg.digest[b]]
             if diff:
                 body: list[Any] = [wire.encode_ops(self._entries(set(diff)), self.registry), diff]
@@ -583,8 +609,11 @@ class Graph:
     def snapshot(self) -> bytes:
         """The whole replicated state as one message (what a joiner applies)."""
         with self._lock:
-            body = [wire.encode_ops(self._entries(set(range(256))), self.registry), None]
-            return wire.encode(wire.MsgKind.SYNC, self.agent_id, self.registry, body)
+            return self._snapshot_locked()
+
+    def _snapshot_locked(self) -> bytes:
+        body = encode_columns(self._core, self.registry)
+        return wire.encode(wire.MsgKind.SNAPSHOT, self.agent_id, self.registry, body)
 
     def bucket_digest(self) -> list[int]:
         with self._lock:

@@ -54,27 +54,7 @@ def violations(graph: Graph) -> list[str]:
                     break
                 seen.add(cur)
                 cur = tree.get(cur)
-        expected = _recomputed_buckets(graph)
+        expected = core.recompute_buckets()
         if expected != core.buckets:
             out.append("anti-entropy digest does not match the stored entries")
     return out
-
-
-def _recomputed_buckets(graph: Graph) -> list[int]:
-    from dsr._core import N_BUCKETS, Core, bucket_of
-
-    core = graph._core
-    b = [0] * N_BUCKETS
-    for nid, rec in core.nodes.items():
-        b[bucket_of(nid)] ^= Core.h_node(nid, rec.hlc, rec.agent)
-    for nid, st in core.graves.items():
-        b[bucket_of(nid)] ^= Core.h_grave(nid, st)
-    for nid, attrs in core.nattrs.items():
-        for name, a in attrs.items():
-            b[bucket_of(nid)] ^= Core.h_nattr(nid, name, a)
-    for key, erec in core.edges.items():
-        b[bucket_of(key[0])] ^= Core.h_edge(key, erec.hlc, erec.agent)
-    for key, eattrs in core.eattrs.items():
-        for name, a in eattrs.items():
-            b[bucket_of(key[0])] ^= Core.h_eattr(key, name, a)
-    return b

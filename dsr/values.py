@@ -64,6 +64,7 @@ class ValueType(IntEnum):
     VEC6 = 13
 
 
+_BY_TAG = list(ValueType)
 _FIXED_LEN = {ValueType.VEC2: 2, ValueType.VEC3: 3, ValueType.VEC4: 4, ValueType.VEC6: 6}
 _F32_ARRAYS = frozenset({ValueType.FLOAT_VEC, *_FIXED_LEN})
 _INT_RANGES = {
@@ -249,10 +250,9 @@ def to_wire(tag: ValueType, value: Any) -> Any:
 
 def from_wire(tag: int, raw: Any) -> Any:
     """Inverse of :func:`to_wire`, validating shape and range; raises AttributeTypeError."""
-    try:
-        t = ValueType(tag)
-    except ValueError:
-        raise AttributeTypeError(f"unknown value type tag {tag!r}") from None
+    if not isinstance(tag, int) or isinstance(tag, bool) or not 0 <= tag < len(_BY_TAG):
+        raise AttributeTypeError(f"unknown value type tag {tag!r}")
+    t = _BY_TAG[tag]
     if t == ValueType.FLOAT:
         if not isinstance(raw, bytes) or len(raw) != 4:
             raise AttributeTypeError("FLOAT on the wire must be 4 bytes")

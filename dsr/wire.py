@@ -33,13 +33,14 @@ class MsgKind(IntEnum):
     DELTA = 0
     DIGEST = 1
     SYNC = 2
+    SNAPSHOT = 3
 
 
 class Message:
     """A decoded message: ``ops`` for DELTA and SYNC, ``digest`` for DIGEST, ``request`` (the
     buckets the sender wants back) for SYNC."""
 
-    __slots__ = ("digest", "kind", "ops", "request", "sender")
+    __slots__ = ("columns", "digest", "kind", "ops", "request", "sender")
 
     def __init__(
         self,
@@ -54,6 +55,7 @@ class Message:
         self.ops = ops or []
         self.digest = digest
         self.request = request
+        self.columns: dict[str, list[Any]] | None = None
 
 
 # --- encoding --------------------------------------------------------------------------------
@@ -232,6 +234,12 @@ def decode(payload: bytes, reg: Registry) -> Message:
             raise MalformedMessage(f"a digest is {8 * N_BUCKETS} bytes")
         digest = [int.from_bytes(body[i : i + 8], "little") for i in range(0, len(body), 8)]
         return Message(mk, sender, digest=digest)
+    if mk == MsgKind.SNAPSHOT:
+        from dsr._snapshot import decode_columns
+
+        msg = Message(mk, sender)
+        msg.columns = decode_columns(body, reg)
+        return msg
     if type(body) is not list or len(body) != 2:
         raise MalformedMessage("a sync body is [ops, request]")
     ops, req = body

@@ -1,0 +1,207 @@
+"""Columnar snapshots of a whole replica, and their bulk load into an empty one (private).
+
+A joiner applies tens of thousands of entries at once; going through the per-operation path
+costs several microseconds an entry. A snapshot instead carries one column per field and
+kind of entry, validated column by column, and an empty replica builds its tables directly.
+A replica that is not empty merges the same entries one by one, with the usual rules.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, Core, Op
+from dsr.errors import AttributeTypeError, MalformedMessage
+from dsr.model import Attribute
+from dsr.registry import Registry
+from dsr.values import ValueType, from_wire, to_wire
+
+__all__ = ["decode_columns", "encode_columns", "ops_from_columns"]
+
+_U64 = 1 << 64
+_U32 = 1 << 32
+_INT_RANGES = {1: (-(2**31), 2**31), 6: (0, 2**32), 7: (0, 2**64)}
+_INT_SPAN = {t: hi - lo for t, (lo, hi) in _INT_RANGES.items()}
+# (name, number of columns) of each group, in body order
+_GROUPS = (("G", 3), ("N", 6), ("A", 7), ("E", 6), ("B", 9))
+
+
+def encode_columns(core: Core, reg: Registry) -> list[list[Any]]:
+    codes = reg.attribute_codes
+    g_id, g_h, g_a = [], [], []
+    for nid, (h, a) in core.graves.items():
+        g_id.append(nid)
+        g_h.append(h)
+        g_a.append(a)
+    n_id, n_name, n_type, n_cr, n_h, n_a = [], [], [], [], [], []
+    for nid, r in core.nodes.items():
+        n_id.append(nid)
+        n_name.append(r.name)
+        n_type.append(r.type)
+        n_cr.append(r.creator)
+        n_h.append(r.hlc)
+        n_a.append(r.agent)
+    a_cols: list[list[Any]] = [[] for _ in range(7)]
+    a_id, a_name, a_tag, a_val, a_ts, a_h, a_ag = a_cols
+    for nid, attrs in core.nattrs.items():
+        for name, at in attrs.items():
+            a_id.append(nid)
+            a_name.append(codes.get(name, name))
+            a_tag.append(int(at.type))
+            a_val.append(None if at.value is None else to_wire(at.type, at.value))
+            a_ts.append(None if at.timestamp == at.hlc else at.timestamp)
+            a_h.append(at.hlc)
+            a_ag.append(at.agent_id)
+    e_cols: list[list[Any]] = [[] for _ in range(6)]
+    e_fr, e_to, e_ty, e_al, e_h, e_a = e_cols
+    for (fr, to, ty), er in core.edges.items():
+        e_fr.append(fr)
+        e_to.append(to)
+        e_ty.append(ty)
+        e_al.append(er.alive)
+        e_h.append(er.hlc)
+        e_a.append(er.agent)
+    b_cols: list[list[Any]] = [[] for _ in range(9)]
+    b_fr, b_to, b_ty, b_name, b_tag, b_val, b_ts, b_h, b_ag = b_cols
+    for (fr, to, ty), attrs in core.eattrs.items():
+        for name, at in attrs.items():
+            b_fr.append(fr)
+            b_to.append(to)
+            b_ty.append(ty)
+            b_name.append(codes.get(name, name))
+            b_tag.append(int(at.type))
+            b_val.append(None if at.value is None else to_wire(at.type, at.value))
+            b_ts.append(None if at.timestamp == at.hlc else at.timestamp)
+            b_h.append(at.hlc)
+            b_ag.append(at.agent_id)
+    return [g_id, g_h, g_a, n_id, n_name, n_type, n_cr, n_h, n_a, *a_cols, *e_cols, *b_cols]
+
+
+# --- validation ------------------------------------------------------------------------------
+
+
+def _ints(col: Any, hi: int, what: str) -> list[int]:
+    if type(col) is not list:
+        raise MalformedMessage(f"snapshot column {what} must be a list")
+    if col and (set(map(type, col)) != {int} or min(col) < 0 or max(col) >= hi):
+        raise MalformedMessage(f"snapshot column {what} must hold ints in [0, {hi})")
+    return col
+
+
+def _strs(col: Any, what: str) -> list[str]:
+    if type(col) is not list:
+        raise MalformedMessage(f"snapshot column {what} must be a list")
+    if col and (set(map(type, col)) != {str} or not all(col) or max(map(len, col)) > 1024):
+        raise MalformedMessage(f"snapshot column {what} must hold non-empty strings")
+    return col
+
+
+def _names(col: Any, reg: Registry, what: str) -> list[str]:
+    if type(col) is not list:
+        raise MalformedMessage(f"snapshot column {what} must be a list")
+    codes = reg.code_names
+    out = []
+    for x in col:
+        if type(x) is int:
+            if not 0 <= x < len(codes):
+                raise MalformedMessage(f"snapshot: unknown attribute code {x}")
+            out.append(codes[x])
+        elif type(x) is str and x and len(x) <= 1024:
+            out.append(x)
+        else:
+            raise MalformedMessage(f"snapshot column {what}: bad attribute name {x!r}")
+    return out
+
+
+def _attrs(tags: Any, vals: Any, ts: Any, hlcs: list[int], agents: list[int],
+           what: str) -> list[Attribute]:
+    _ints(tags, 14, f"{what} tags")
+    if type(vals) is not list or type(ts) is not list:
+        raise MalformedMessage(f"snapshot {what}: values and timestamps must be lists")
+    out = []
+    types = list(ValueType)  # indexing a list is much cheaper than ValueType(tag)
+    for tag, raw, t, h, a in zip(tags, vals, ts, hlcs, agents, strict=True):
+        if t is None:
+            t = h
+        elif type(t) is not int or not 0 <= t < _U64:
+            raise MalformedMessage(f"snapshot {what}: bad timestamp {t!r}")
+        rt = type(raw)
+        if raw is None:
+            value = None
+        elif tag == 3 and rt is bytes and not len(raw) % 4:  # float vectors: the RT poses
+            value = np.frombuffer(raw, dtype=np.float32)
+        elif rt is int and tag in _INT_RANGES and 0 <= raw - _INT_RANGES[tag][0] < _INT_SPAN[tag]:
+            value = raw
+        else:
+            try:
+                value = from_wire(tag, raw)
+            except AttributeTypeError as exc:
+                raise MalformedMessage(f"snapshot {what}: {exc}") from None
+        out.append(Attribute(value, types[tag], t, a, h))
+    return out
+
+
+def decode_columns(body: Any, reg: Registry) -> dict[str, list[Any]]:
+    """Validate a snapshot body; returns its columns by name. Raises MalformedMessage."""
+    total = sum(n for _, n in _GROUPS)
+    if type(body) is not list or len(body) != total:
+        raise MalformedMessage(f"a snapshot has {total} columns")
+    i = 0
+    groups: dict[str, list[Any]] = {}
+    for name, n in _GROUPS:
+        cols = body[i : i + n]
+        i += n
+        if any(type(c) is not list for c in cols) or len({len(c) for c in cols}) > 1:
+            raise MalformedMessage(f"snapshot group {name}: columns of unequal length")
+        groups[name] = cols
+    g_id, g_h, g_a = groups["G"]
+    n_id, n_name, n_type, n_cr, n_h, n_a = groups["N"]
+    a_id, a_name, a_tag, a_val, a_ts, a_h, a_a = groups["A"]
+    e_fr, e_to, e_ty, e_al, e_h, e_a = groups["E"]
+    b_fr, b_to, b_ty, b_name, b_tag, b_val, b_ts, b_h, b_a = groups["B"]
+    if e_al and set(map(type, e_al)) != {bool}:
+        raise MalformedMessage("snapshot column E.alive must hold bools")
+    out = {
+        "g_id": _ints(g_id, _U64, "G.id"), "g_hlc": _ints(g_h, _U64, "G.hlc"),
+        "g_agent": _ints(g_a, _U32, "G.agent"),
+        "n_id": _ints(n_id, _U64, "N.id"), "n_name": _strs(n_name, "N.name"),
+        "n_type": _strs(n_type, "N.type"), "n_creator": _ints(n_cr, _U32, "N.creator"),
+        "n_hlc": _ints(n_h, _U64, "N.hlc"), "n_agent": _ints(n_a, _U32, "N.agent"),
+        "a_id": _ints(a_id, _U64, "A.id"), "a_name": _names(a_name, reg, "A.name"),
+        "e_from": _ints(e_fr, _U64, "E.from"), "e_to": _ints(e_to, _U64, "E.to"),
+        "e_type": _strs(e_ty, "E.type"), "e_alive": e_al,
+        "e_hlc": _ints(e_h, _U64, "E.hlc"), "e_agent": _ints(e_a, _U32, "E.agent"),
+        "b_from": _ints(b_fr, _U64, "B.from"), "b_to": _ints(b_to, _U64, "B.to"),
+        "b_type": _strs(b_ty, "B.type"), "b_name": _names(b_name, reg, "B.name"),
+    }
+    out["a_attr"] = _attrs(a_tag, a_val, a_ts, _ints(a_h, _U64, "A.hlc"),
+                           _ints(a_a, _U32, "A.agent"), "A")
+    out["b_attr"] = _attrs(b_tag, b_val, b_ts, _ints(b_h, _U64, "B.hlc"),
+                           _ints(b_a, _U32, "B.agent"), "B")
+    return out
+
+
+def ops_from_columns(c: dict[str, list[Any]]) -> list[Op]:
+    """The same entries as parsed operations, node records first (for a non-empty replica)."""
+    ops: list[Op] = [
+        (KIND_G, i, h, a) for i, h, a in zip(c["g_id"], c["g_hlc"], c["g_agent"], strict=True)
+    ]
+    ops += [
+        (KIND_N, *row)
+        for row in zip(c["n_id"], c["n_name"], c["n_type"], c["n_creator"], c["n_hlc"],
+                       c["n_agent"], strict=True)
+    ]
+    ops += [(KIND_A, i, n, a) for i, n, a in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True)]
+    ops += [
+        (KIND_E, (f, t, ty), al, h, a)
+        for f, t, ty, al, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
+                                      c["e_hlc"], c["e_agent"], strict=True)
+    ]
+    ops += [
+        (KIND_B, (f, t, ty), n, a)
+        for f, t, ty, n, a in zip(c["b_from"], c["b_to"], c["b_type"], c["b_name"], c["b_attr"],
+                                  strict=True)
+    ]
+    return ops
