@@ -12,6 +12,7 @@ __all__ = [
     "DSRError",
     "DuplicateName",
     "EdgeNotFound",
+    "JoinTimeout",
     "MalformedMessage",
     "MalformedWorld",
     "NodeNotFound",
@@ -56,6 +57,10 @@ class RenameRefused(DSRError, ValueError):
 
 class MalformedWorld(DSRError, ValueError):
     """A CORTEX JSON world file does not follow the format."""
+
+
+class JoinTimeout(DSRError, TimeoutError):
+    """No live replica of the graph answered in time: nothing to join."""
 
 
 class MalformedMessage(DSRError, ValueError):

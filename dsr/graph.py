@@ -11,7 +11,9 @@ from __future__ import annotations
 import gc
 import hashlib
 import logging
+import random
 import threading
+import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from types import MappingProxyType
@@ -38,6 +40,7 @@ from dsr.errors import (
     DSRError,
     DuplicateName,
     EdgeNotFound,
+    JoinTimeout,
     MalformedMessage,
     NodeNotFound,
     RenameRefused,
@@ -109,6 +112,9 @@ class Graph:
         self.transport = transport
         if transport is not None:
             transport.open(agent_id, self.receive)
+            serve = getattr(transport, "serve_snapshots", None)
+            if serve is not None:
+                serve(self.snapshot)
 
     # --- write plumbing -----------------------------------------------------------------------
 
@@ -605,6 +611,56 @@ class Graph:
             self.transport.publish(payload)
         else:
             self.transport.send(peer, payload)
+
+    def join(self, timeout: float = 5.0) -> int:
+        """Bootstrap from a live replica: wait up to ``timeout`` s for one, fetch its graph.
+
+        Returns the agent id of the replica it joined from; raises JoinTimeout if none
+        answered. On a transport without snapshot queries (the hub), sends it a digest instead
+        (the reply arrives with the next delivery).
+        """
+        t = self.transport
+        if t is None:
+            raise DSRError(f"graph {self.name!r} has no transport to join through")
+        deadline = time.monotonic() + timeout
+        wait = getattr(t, "wait_for_peers", None)
+        fetch = getattr(t, "fetch_snapshot", None)
+        tried: set[int] = set()
+        while True:
+            left = deadline - time.monotonic()
+            peers = wait(max(0.0, left)) if wait is not None else t.peers()
+            fresh = sorted(peers - tried)
+            if fresh:
+                peer = random.choice(fresh)
+                if fetch is None:
+                    self.anti_entropy(peer)
+                    return peer
+                blob = fetch(peer, max(0.1, min(left, 5.0)))
+                if blob is not None:
+                    self.receive(blob)
+                    return peer
+                tried.add(peer)
+            if time.monotonic() >= deadline:
+                raise JoinTimeout(
+                    f"no live replica of graph {self.name!r} answered within {timeout:g} s"
+                    + (f" (asked agents {sorted(tried)})" if tried else "")
+                )
+            if not fresh and wait is None:
+                time.sleep(0.01)  # the hub has no way to wait for a peer
+
+    def start_anti_entropy(self, every: float = 1.0) -> None:
+        """Offer the digest to one random live peer every ``every`` s (transports with a tick)."""
+        set_tick = getattr(self.transport, "set_tick", None)
+        if set_tick is None:
+            raise DSRError("this transport has no periodic tick; call anti_entropy() yourself")
+
+        def tick() -> None:
+            t = self.transport
+            peers = sorted(t.peers()) if t is not None else []
+            if peers:
+                self.anti_entropy(random.choice(peers))
+
+        set_tick(every, tick)
 
     def snapshot(self) -> bytes:
         """The whole replicated state as one message (what a joiner applies)."""

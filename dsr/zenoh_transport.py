@@ -1,0 +1,310 @@
+"""The Zenoh transport of a replica: deltas on pub/sub, directed anti-entropy, presence by
+liveliness tokens and a queryable that serves snapshots to joiners.
+
+Keys, for graph ``G`` and agent ``A``::
+
+    cortex/G/all/A          everything A publishes to every replica (deltas, digests)
+    cortex/G/to/B/A         what A sends to B alone (anti-entropy replies)
+    cortex/G/alive/A        A's liveliness token
+    cortex/G/snapshot/A     A's queryable: the whole graph, for a joiner
+
+Zenoh's callbacks only enqueue. One dispatcher thread per transport delivers incoming
+payloads, answers snapshot queries and runs the periodic tick (anti-entropy, presence), so the
+replica is only ever fed from that thread. One sender thread drains a bounded outbound queue and
+coalesces what is waiting into one Zenoh message (backpressure: a full queue blocks the writer
+for at most ``send_timeout`` and then drops, counted; anti-entropy repairs any loss).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import re
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import msgpack
+
+from dsr.errors import DSRError
+from dsr.transport import Handler
+
+__all__ = ["ZenohTransport", "check_graph_name"]
+
+log = logging.getLogger("dsr.zenoh")
+
+_NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
+_SINGLE, _BATCH = b"\x00", b"\x01"
+MAX_BATCH_BYTES = 1 << 20
+MAX_PAYLOAD_BYTES = 64 << 20
+
+
+def check_graph_name(name: str) -> str:
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise DSRError(
+            f"graph name {name!r}: use 1-64 letters, digits, '_', '.' or '-' (it is a Zenoh key)"
+        )
+    return name
+
+
+class ZenohTransport:
+    """A :class:`~dsr.transport.Transport` over an open Zenoh session (which it does not own)."""
+
+    def __init__(
+        self,
+        session: Any,
+        graph: str,
+        *,
+        prefix: str = "cortex",
+        inbox_size: int = 10_000,
+        outbox_size: int = 10_000,
+        send_timeout: float = 1.0,
+        presence: bool = True,
+    ) -> None:
+        self.session = session
+        self.graph = check_graph_name(graph)
+        self.base = f"{prefix}/{graph}"
+        self.presence = presence
+        self.send_timeout = send_timeout
+        self._inbox: queue.Queue[tuple[str, Any]] = queue.Queue(inbox_size)
+        self._outbox: queue.Queue[tuple[str, bytes] | None] = queue.Queue(outbox_size)
+        self._agent: int | None = None
+        self._handler: Handler | None = None
+        self._snapshot: Callable[[], bytes] | None = None
+        self._tick: Callable[[], None] | None = None
+        self._tick_every = 1.0
+        self._peer_watchers: list[Callable[[], None]] = []
+        self._live: set[int] = set()
+        self._live_cv = threading.Condition()
+        self._decl: list[Any] = []
+        self._threads: list[threading.Thread] = []
+        self._closed = threading.Event()
+        self.dropped_in = 0
+        self.dropped_out = 0
+        self.malformed = 0
+
+    # --- Transport ----------------------------------------------------------------------------
+
+    def open(self, agent_id: int, handler: Handler) -> None:
+        if self._agent is not None:
+            raise DSRError("this transport is already open")
+        self._agent = agent_id
+        self._handler = handler
+        s, b = self.session, self.base
+        self._decl.append(s.declare_subscriber(f"{b}/all/*", self._on_sample))
+        self._decl.append(s.declare_subscriber(f"{b}/to/{agent_id}/*", self._on_sample))
+        self._decl.append(
+            s.liveliness().declare_subscriber(f"{b}/alive/*", self._on_alive, history=True)
+        )
+        self._decl.append(s.declare_queryable(f"{b}/snapshot/{agent_id}", self._on_query))
+        self._pub_all = s.declare_publisher(f"{b}/all/{agent_id}")
+        self._decl.append(self._pub_all)
+        if self.presence:
+            self._decl.append(s.liveliness().declare_token(f"{b}/alive/{agent_id}"))
+        for target, name in ((self._dispatch_loop, "dispatch"), (self._send_loop, "send")):
+            t = threading.Thread(target=target, name=f"dsr-{name}-{self.graph}-{agent_id}",
+                                 daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def publish(self, payload: bytes) -> None:
+        self._enqueue_out(f"{self.base}/all/{self._me()}", payload)
+
+    def send(self, peer: int, payload: bytes) -> None:
+        self._enqueue_out(f"{self.base}/to/{peer}/{self._me()}", payload)
+
+    def peers(self) -> frozenset[int]:
+        with self._live_cv:
+            return frozenset(self._live - {self._agent})
+
+    def close(self) -> None:
+        if self._closed.is_set():
+            return
+        self._closed.set()
+        try:
+            self._outbox.put_nowait(None)
+        except queue.Full:
+            pass
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=2.0)
+        for d in reversed(self._decl):
+            try:
+                d.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._decl.clear()
+        self._handler = None
+
+    # --- extensions the graph uses when present ---------------------------------------------
+
+    def serve_snapshots(self, provider: Callable[[], bytes]) -> None:
+        """Answer joiners' queries with ``provider()`` (called on the dispatcher thread)."""
+        self._snapshot = provider
+
+    def set_tick(self, every: float, fn: Callable[[], None]) -> None:
+        """Run ``fn`` every ``every`` seconds on the dispatcher thread."""
+        self._tick_every, self._tick = every, fn
+
+    def watch_peers(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` on the dispatcher thread whenever a peer appears or disappears."""
+        self._peer_watchers.append(fn)
+
+    def call_soon(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` on the dispatcher thread (the one that feeds the replica)."""
+        self._inbox.put(("call", fn))
+
+    def wait_for_peers(self, timeout: float) -> frozenset[int]:
+        """Block until at least one peer is alive or ``timeout`` passes; returns the peers."""
+        deadline = time.monotonic() + timeout
+        with self._live_cv:
+            while not (self._live - {self._agent}):
+                left = deadline - time.monotonic()
+                if left <= 0 or self._closed.is_set():
+                    break
+                self._live_cv.wait(min(left, 0.1))
+            return frozenset(self._live - {self._agent})
+
+    def fetch_snapshot(self, peer: int, timeout: float) -> bytes | None:
+        """Ask ``peer`` for the whole graph; None if it did not answer in time."""
+        try:
+            replies = self.session.get(f"{self.base}/snapshot/{peer}", timeout=timeout)
+            for reply in replies:
+                if reply.ok is not None:
+                    return bytes(reply.ok.payload.to_bytes())
+        except Exception as exc:
+            log.warning("snapshot query to agent %s failed: %s", peer, exc)
+        return None
+
+    # --- zenoh callbacks: enqueue only ----------------------------------------------------------
+
+    def _on_sample(self, sample: Any) -> None:
+        try:
+            self._inbox.put_nowait(("msg", sample.payload.to_bytes()))
+        except queue.Full:
+            self.dropped_in += 1
+
+    def _on_alive(self, sample: Any) -> None:
+        try:
+            agent = int(str(sample.key_expr).rsplit("/", 1)[1])
+        except ValueError:
+            return
+        alive = str(sample.kind).endswith("PUT")
+        with self._live_cv:
+            (self._live.add if alive else self._live.discard)(agent)
+            self._live_cv.notify_all()
+        try:
+            self._inbox.put_nowait(("peers", None))
+        except queue.Full:
+            pass
+
+    def _on_query(self, query: Any) -> None:
+        try:
+            self._inbox.put_nowait(("query", query))
+        except queue.Full:
+            self.dropped_in += 1
+
+    # --- threads ----------------------------------------------------------------------------------
+
+    def _dispatch_loop(self) -> None:
+        next_tick = time.monotonic() + self._tick_every
+        while not self._closed.is_set():
+            try:
+                kind, item = self._inbox.get(timeout=max(0.0, min(0.05, next_tick - time.monotonic())))
+            except queue.Empty:
+                kind, item = "", None
+            try:
+                if kind == "msg":
+                    self._deliver(item)
+                elif kind == "query":
+                    self._answer(item)
+                elif kind == "peers":
+                    for fn in self._peer_watchers:
+                        fn()
+                elif kind == "call":
+                    item()
+                if self._tick is not None and time.monotonic() >= next_tick:
+                    next_tick = time.monotonic() + self._tick_every
+                    self._tick()
+            except Exception:
+                log.exception("graph %r: dispatcher step failed", self.graph)
+
+    def _deliver(self, raw: bytes) -> None:
+        handler = self._handler
+        if handler is None or not raw:
+            return
+        if raw[:1] == _SINGLE:
+            handler(raw[1:])
+            return
+        if raw[:1] == _BATCH:
+            try:
+                parts = msgpack.unpackb(raw[1:], raw=False)
+                if type(parts) is not list or not all(type(p) is bytes for p in parts):
+                    raise ValueError("not a list of payloads")
+            except Exception as exc:
+                self.malformed += 1
+                log.warning("graph %r: rejected a malformed batch: %s", self.graph, exc)
+                return
+            for p in parts:
+                handler(p)
+            return
+        self.malformed += 1
+        log.warning("graph %r: rejected a message with an unknown frame tag", self.graph)
+
+    def _answer(self, query: Any) -> None:
+        try:
+            if self._snapshot is not None:
+                query.reply(f"{self.base}/snapshot/{self._me()}", self._snapshot())
+        finally:
+            query.drop()
+
+    def _enqueue_out(self, key: str, payload: bytes) -> None:
+        if self._closed.is_set():
+            return
+        if len(payload) > MAX_PAYLOAD_BYTES:
+            raise DSRError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+        try:
+            self._outbox.put((key, payload), timeout=self.send_timeout)
+        except queue.Full:
+            self.dropped_out += 1
+            log.warning("graph %r: outbound queue full for %.1f s; dropped a message",
+                        self.graph, self.send_timeout)
+
+    def _send_loop(self) -> None:
+        own = f"{self.base}/all/{self._me()}"
+        while True:
+            item = self._outbox.get()
+            if item is None:
+                return
+            batches: dict[str, list[bytes]] = {item[0]: [item[1]]}
+            size = len(item[1])
+            stop = False
+            while size < MAX_BATCH_BYTES:  # coalesce whatever else is already waiting
+                try:
+                    nxt = self._outbox.get_nowait()
+                except queue.Empty:
+                    break
+                if nxt is None:
+                    stop = True
+                    break
+                batches.setdefault(nxt[0], []).append(nxt[1])
+                size += len(nxt[1])
+            for key, parts in batches.items():
+                frame = (_SINGLE + parts[0] if len(parts) == 1
+                         else _BATCH + msgpack.packb(parts, use_bin_type=True))
+                try:
+                    if key == own:
+                        self._pub_all.put(frame)
+                    else:
+                        self.session.put(key, frame)
+                except Exception as exc:
+                    if not self._closed.is_set():
+                        log.warning("graph %r: publish failed: %s", self.graph, exc)
+            if stop:
+                return
+
+    def _me(self) -> int:
+        if self._agent is None:
+            raise DSRError("transport is not open")
+        return self._agent

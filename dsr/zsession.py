@@ -1,0 +1,167 @@
+"""Opening Zenoh sessions for the graph: modes, endpoints and zero-config on one machine.
+
+Zero-config (no endpoints given): every process on the host meets at one *rendezvous* endpoint
+on loopback (``tcp/127.0.0.1:7447`` unless told otherwise). The first process binds it; the
+others listen on an ephemeral loopback port and connect to it, and Zenoh's gossip then meshes
+them all directly, so the rendezvous holder may die: a later process takes the port over and
+the others reconnect to it. Multicast scouting is off unless asked for, so nothing leaves the
+host. On several machines, name the peers or routers to connect to (``connect``) and what to
+listen on (``listen``), or give a Zenoh JSON5 config file.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from dsr.errors import DSRError
+
+__all__ = ["DEFAULT_RENDEZVOUS", "ZenohSettings", "open_session"]
+
+log = logging.getLogger("dsr.zenoh")
+
+DEFAULT_RENDEZVOUS = "tcp/127.0.0.1:7447"
+MODES = ("peer", "client", "router")
+
+
+class ZenohSetupError(DSRError):
+    """A Zenoh session could not be configured or opened."""
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    """How a process joins the Zenoh network. ``rendezvous=None`` disables zero-config."""
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    rendezvous: str | None = DEFAULT_RENDEZVOUS
+    multicast: bool = False
+    config_file: str | None = None
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ZenohSetupError(f"zenoh mode must be one of {MODES}, got {self.mode!r}")
+        for ep in (*self.listen, *self.connect, *([self.rendezvous] if self.rendezvous else [])):
+            if not isinstance(ep, str) or "/" not in ep:
+                raise ZenohSetupError(f"a Zenoh endpoint looks like tcp/HOST:PORT, got {ep!r}")
+
+    @classmethod
+    def from_mapping(cls, m: Mapping[str, Any]) -> ZenohSettings:
+        """From a config section: mode, listen, connect, rendezvous, multicast, config_file."""
+        known = {"mode", "listen", "connect", "rendezvous", "multicast", "config_file"}
+        unknown = set(m) - known - {"extra"}
+        if unknown:
+            raise ZenohSetupError(f"unknown zenoh settings {sorted(unknown)}; known: {sorted(known)}")
+        kw: dict[str, Any] = {}
+        for k in ("listen", "connect"):
+            if k in m:
+                kw[k] = tuple(_as_list(m[k]))
+        for k in ("mode", "config_file"):
+            if k in m:
+                kw[k] = m[k]
+        if "rendezvous" in m:
+            kw["rendezvous"] = m["rendezvous"] or None
+        if "multicast" in m:
+            kw["multicast"] = _as_bool(m["multicast"])
+        return cls(**kw)
+
+    def with_env(self, env: Mapping[str, str] | None = None) -> ZenohSettings:
+        """Override from ``CORTEX_ZENOH_MODE``, ``_LISTEN``, ``_CONNECT`` (comma-separated),
+        ``_RENDEZVOUS`` (empty: off), ``_MULTICAST`` and ``_CONFIG``."""
+        env = os.environ if env is None else env
+        kw: dict[str, Any] = {}
+        if "CORTEX_ZENOH_MODE" in env:
+            kw["mode"] = env["CORTEX_ZENOH_MODE"]
+        for k in ("listen", "connect"):
+            v = env.get(f"CORTEX_ZENOH_{k.upper()}")
+            if v is not None:
+                kw[k] = tuple(_as_list(v))
+        if "CORTEX_ZENOH_RENDEZVOUS" in env:
+            kw["rendezvous"] = env["CORTEX_ZENOH_RENDEZVOUS"] or None
+        if "CORTEX_ZENOH_MULTICAST" in env:
+            kw["multicast"] = _as_bool(env["CORTEX_ZENOH_MULTICAST"])
+        if "CORTEX_ZENOH_CONFIG" in env:
+            kw["config_file"] = env["CORTEX_ZENOH_CONFIG"]
+        return replace(self, **kw) if kw else self
+
+
+def _as_list(v: Any) -> list[str]:
+    if isinstance(v, str):
+        return [x.strip() for x in v.split(",") if x.strip()]
+    if isinstance(v, Sequence):
+        return [str(x) for x in v]
+    raise ZenohSetupError(f"expected a list of endpoints, got {v!r}")
+
+
+def _as_bool(v: Any) -> bool:
+    if isinstance(v, bool):
+        return v
+    s = str(v).strip().lower()
+    if s in ("1", "true", "yes", "on"):
+        return True
+    if s in ("0", "false", "no", "off", ""):
+        return False
+    raise ZenohSetupError(f"expected a boolean, got {v!r}")
+
+
+def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> Any:
+    import zenoh
+
+    if s.config_file:
+        path = Path(s.config_file)
+        if not path.exists():
+            raise ZenohSetupError(f"zenoh config file {path} does not exist")
+        try:
+            conf = zenoh.Config.from_file(str(path))
+        except Exception as exc:
+            raise ZenohSetupError(f"zenoh config file {path}: {exc}") from None
+    else:
+        conf = zenoh.Config()
+    try:
+        conf.insert_json5("mode", json.dumps(s.mode))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(s.multicast))
+        if listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        if connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        for key, value in s.extra.items():
+            conf.insert_json5(key, json.dumps(value))
+    except Exception as exc:
+        raise ZenohSetupError(f"bad zenoh setting: {exc}") from None
+    return conf
+
+
+def open_session(settings: ZenohSettings | None = None) -> Any:
+    """Open a Zenoh session as ``settings`` say (see the module doc for zero-config)."""
+    import zenoh
+
+    s = settings or ZenohSettings()
+    connect = list(s.connect)
+    attempts: list[tuple[list[str], list[str]]] = []
+    if s.listen or s.mode == "client" or not s.rendezvous:
+        attempts.append((list(s.listen), connect))
+    else:
+        # hold the rendezvous if it is free, else meet there
+        attempts.append(([s.rendezvous], connect))
+        ephemeral = s.rendezvous.rsplit(":", 1)[0] + ":0"
+        attempts.append(([ephemeral], [*connect, s.rendezvous]))
+    if s.mode == "client" and s.rendezvous and not s.connect:
+        attempts = [([], [s.rendezvous])]
+    last: Exception | None = None
+    for listen, conn in attempts:
+        try:
+            session = zenoh.open(_config(s, listen, conn))
+            log.debug("zenoh %s session: listen %s, connect %s", s.mode, listen, conn)
+            return session
+        except ZenohSetupError:
+            raise
+        except Exception as exc:  # zenoh.ZError: the rendezvous port is taken, and so on
+            last = exc
+    raise ZenohSetupError(f"cannot open a zenoh session: {last}")
