@@ -8,6 +8,7 @@ import logging
 import sys
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from dsr import DSRError, Graph
 from dsr.invariants import violations
@@ -63,6 +64,118 @@ def cmd_world(args: argparse.Namespace) -> int:
     return 0
 
 
+def _net_config(args: argparse.Namespace) -> dict[str, Any]:
+    from agents.config import load_config
+
+    sets = list(args.set or [])
+    if getattr(args, "graph", None):
+        sets.append(f"graph={json.dumps(args.graph)}")
+    return load_config(args.config, sets)
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from agents.builtin import AGENTS
+
+    if args.action == "list":
+        for name, cls in sorted(AGENTS.items()):
+            print(f"{name}\t{(cls.__doc__ or '').strip().splitlines()[0]}")
+        return 0
+    if args.name not in AGENTS:
+        raise SystemExit(f"cortex agent run: unknown agent {args.name!r}; "
+                         f"known: {', '.join(sorted(AGENTS))}")
+    cfg = _net_config(args)
+    if args.id is not None:
+        cfg["agent"]["id"] = args.id
+    agent = AGENTS[args.name](cfg)
+    return agent.run(ready_line=True)
+
+
+def cmd_agents(args: argparse.Namespace) -> int:
+    from agents.inspect import inspector, print_agents
+
+    with inspector(_net_config(args), args.timeout) as g:
+        print_agents(g, args.json)
+    return 0
+
+
+def cmd_graph(args: argparse.Namespace) -> int:
+    from agents import inspect as ins
+
+    cfg = _net_config(args)
+    if args.action == "load":
+        if not args.args:
+            raise SystemExit("cortex graph load FILE")
+        with ins.inspector(cfg, args.timeout, join=False) as g:
+            try:
+                g.join(timeout=args.timeout)
+            except DSRError:
+                pass  # nobody there yet: this replica seeds the graph
+            ins.load(g, args.args[0], args.register_types)
+            _linger(g)
+        return 0
+    with ins.inspector(cfg, args.timeout) as g:
+        if args.action == "show":
+            ins.print_graph(g, args.json, args.attrs)
+        elif args.action == "dump":
+            ins.print_graph(g, True, True)
+        elif args.action == "watch":
+            return ins.watch(g, args.json, args.count, args.seconds)
+        elif args.action == "set":
+            if len(args.args) != 3:
+                raise SystemExit("cortex graph set NODE ATTR VALUE")
+            ins.set_attr(g, *args.args)
+            _linger(g)
+    return 0
+
+
+def _linger(g: Graph, timeout: float = 2.0) -> None:
+    """Wait until a live peer holds what this short-lived replica wrote (bounded)."""
+    import time
+
+    t = g.transport
+    deadline = time.monotonic() + timeout
+    seen: set[int] = set()
+    while time.monotonic() < deadline and t is not None:
+        peers = t.peers()
+        if peers and seen >= peers:
+            return
+        for p in peers - seen:
+            fetch = getattr(t, "fetch_snapshot", None)
+            blob = fetch(p, 1.0) if fetch else None
+            if blob is not None:
+                other = Graph(0)
+                other.receive(blob)
+                if other.state_digest() == g.state_digest():
+                    seen.add(p)
+        time.sleep(0.02)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from dsr.zsession import ZenohSettings, open_session
+
+    settings = ZenohSettings(mode="router", listen=tuple(args.listen), rendezvous=None,
+                             multicast=args.multicast, config_file=args.zenoh_config)
+    session = open_session(settings)
+    print(json.dumps({"event": "ready", "router": str(session.info.zid()),
+                      "listen": list(args.listen)}), flush=True)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    done.wait()
+    session.close()
+    return 0
+
+
+def _add_net(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--graph", help="graph name (default: the config's, else 'world')")
+    p.add_argument("--config", help="a TOML config file")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting")
+    p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for a peer")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="cortex", description="CORTEX with an embedded simulator")
     ap.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
@@ -83,6 +196,36 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--register-types", action="store_true",
                        help="accept node/edge types that are not registered")
     world.set_defaults(func=cmd_world)
+
+    agent = sub.add_parser("agent", help="run an agent process")
+    agent.add_argument("action", choices=["run", "list"])
+    agent.add_argument("name", nargs="?", help="the agent kind (see 'cortex agent list')")
+    agent.add_argument("--id", type=int, help="agent id (same as --set agent.id=N)")
+    _add_net(agent)
+    agent.set_defaults(func=cmd_agent)
+
+    agents = sub.add_parser("agents", help="list the live agents of a graph")
+    agents.add_argument("--json", action="store_true")
+    _add_net(agents)
+    agents.set_defaults(func=cmd_agents)
+
+    graph = sub.add_parser("graph", help="inspect or change a live graph")
+    graph.add_argument("action", choices=["show", "watch", "dump", "load", "set"])
+    graph.add_argument("args", nargs="*", help="load: FILE; set: NODE ATTR VALUE")
+    graph.add_argument("--json", action="store_true")
+    graph.add_argument("--attrs", action="store_true", help="show: attributes too")
+    graph.add_argument("--count", type=int, help="watch: stop after N events")
+    graph.add_argument("--seconds", type=float, help="watch: stop after S seconds")
+    graph.add_argument("--register-types", action="store_true")
+    _add_net(graph)
+    graph.set_defaults(func=cmd_graph)
+
+    router = sub.add_parser("router", help="run a Zenoh router (from the Python wheel)")
+    router.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                        help="e.g. tcp/0.0.0.0:7447 (repeatable)")
+    router.add_argument("--multicast", action="store_true", help="enable multicast scouting")
+    router.add_argument("--zenoh-config", help="a Zenoh JSON5 config file")
+    router.set_defaults(func=cmd_router)
     return ap
 
 

@@ -634,11 +634,11 @@ class Graph:
                 peer = random.choice(fresh)
                 if fetch is None:
                     self.anti_entropy(peer)
-                    return peer
+                    return int(peer)
                 blob = fetch(peer, max(0.1, min(left, 5.0)))
                 if blob is not None:
                     self.receive(blob)
-                    return peer
+                    return int(peer)
                 tried.add(peer)
             if time.monotonic() >= deadline:
                 raise JoinTimeout(
@@ -650,8 +650,8 @@ class Graph:
 
     def start_anti_entropy(self, every: float = 1.0) -> None:
         """Offer the digest to one random live peer every ``every`` s (transports with a tick)."""
-        set_tick = getattr(self.transport, "set_tick", None)
-        if set_tick is None:
+        add_tick = getattr(self.transport, "add_tick", None)
+        if add_tick is None:
             raise DSRError("this transport has no periodic tick; call anti_entropy() yourself")
 
         def tick() -> None:
@@ -660,7 +660,7 @@ class Graph:
             if peers:
                 self.anti_entropy(random.choice(peers))
 
-        set_tick(every, tick)
+        add_tick(every, tick)
 
     def snapshot(self) -> bytes:
         """The whole replicated state as one message (what a joiner applies)."""

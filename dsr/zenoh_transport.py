@@ -17,6 +17,7 @@ for at most ``send_timeout`` and then drops, counted; anti-entropy repairs any l
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import re
@@ -72,8 +73,7 @@ class ZenohTransport:
         self._agent: int | None = None
         self._handler: Handler | None = None
         self._snapshot: Callable[[], bytes] | None = None
-        self._tick: Callable[[], None] | None = None
-        self._tick_every = 1.0
+        self._ticks: list[list[Any]] = []  # [every, next due, fn]
         self._peer_watchers: list[Callable[[], None]] = []
         self._live: set[int] = set()
         self._live_cv = threading.Condition()
@@ -122,10 +122,8 @@ class ZenohTransport:
         if self._closed.is_set():
             return
         self._closed.set()
-        try:
+        with contextlib.suppress(queue.Full):
             self._outbox.put_nowait(None)
-        except queue.Full:
-            pass
         for t in self._threads:
             if t is not threading.current_thread():
                 t.join(timeout=2.0)
@@ -143,9 +141,11 @@ class ZenohTransport:
         """Answer joiners' queries with ``provider()`` (called on the dispatcher thread)."""
         self._snapshot = provider
 
-    def set_tick(self, every: float, fn: Callable[[], None]) -> None:
+    def add_tick(self, every: float, fn: Callable[[], None]) -> None:
         """Run ``fn`` every ``every`` seconds on the dispatcher thread."""
-        self._tick_every, self._tick = every, fn
+        if every <= 0:
+            raise DSRError("a tick interval must be > 0")
+        self._ticks.append([every, time.monotonic() + every, fn])
 
     def watch_peers(self, fn: Callable[[], None]) -> None:
         """Run ``fn`` on the dispatcher thread whenever a peer appears or disappears."""
@@ -194,10 +194,8 @@ class ZenohTransport:
         with self._live_cv:
             (self._live.add if alive else self._live.discard)(agent)
             self._live_cv.notify_all()
-        try:
+        with contextlib.suppress(queue.Full):
             self._inbox.put_nowait(("peers", None))
-        except queue.Full:
-            pass
 
     def _on_query(self, query: Any) -> None:
         try:
@@ -208,10 +206,10 @@ class ZenohTransport:
     # --- threads ----------------------------------------------------------------------------------
 
     def _dispatch_loop(self) -> None:
-        next_tick = time.monotonic() + self._tick_every
         while not self._closed.is_set():
+            due = min((t[1] for t in self._ticks), default=time.monotonic() + 0.05)
             try:
-                kind, item = self._inbox.get(timeout=max(0.0, min(0.05, next_tick - time.monotonic())))
+                kind, item = self._inbox.get(timeout=max(0.0, min(0.05, due - time.monotonic())))
             except queue.Empty:
                 kind, item = "", None
             try:
@@ -224,9 +222,11 @@ class ZenohTransport:
                         fn()
                 elif kind == "call":
                     item()
-                if self._tick is not None and time.monotonic() >= next_tick:
-                    next_tick = time.monotonic() + self._tick_every
-                    self._tick()
+                now = time.monotonic()
+                for t in self._ticks:
+                    if now >= t[1]:
+                        t[1] = now + t[0]
+                        t[2]()
             except Exception:
                 log.exception("graph %r: dispatcher step failed", self.graph)
 

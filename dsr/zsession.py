@@ -58,7 +58,9 @@ class ZenohSettings:
         known = {"mode", "listen", "connect", "rendezvous", "multicast", "config_file"}
         unknown = set(m) - known - {"extra"}
         if unknown:
-            raise ZenohSetupError(f"unknown zenoh settings {sorted(unknown)}; known: {sorted(known)}")
+            raise ZenohSetupError(
+                f"unknown zenoh settings {sorted(unknown)}; known: {sorted(known)}"
+            )
         kw: dict[str, Any] = {}
         for k in ("listen", "connect"):
             if k in m:

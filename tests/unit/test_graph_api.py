@@ -21,7 +21,8 @@ from dsr import (
 EXPECTED_API = {
     "RTAPI", "VIRTUAL_RT", "Attribute", "AttributeTypeError", "ChangeEvent", "DSRError",
     "DuplicateName", "Edge", "EdgeKey", "EdgeNotFound", "EventKind", "Faults", "Graph", "Hub",
-    "HubTransport", "JoinTimeout", "MalformedMessage", "MalformedWorld", "Node", "NodeNotFound", "Registry",
+    "HubTransport", "JoinTimeout", "MalformedMessage", "MalformedWorld", "Node", "NodeNotFound",
+    "Registry",
     "RenameRefused", "Subscription", "Transport", "UnknownType", "ValueType", "default_registry",
 }
 

@@ -1,0 +1,33 @@
+"""Small agents that come with the runtime (the reference system's agents live beside them)."""
+
+from __future__ import annotations
+
+from agents.runtime import Agent
+
+__all__ = ["AGENTS", "HeartbeatAgent", "IdleAgent"]
+
+
+class IdleAgent(Agent):
+    """Holds a replica and its presence; writes nothing. Useful as a keeper of the graph."""
+
+    kind = "idle"
+
+
+class HeartbeatAgent(Agent):
+    """Writes an increasing ``heartbeat`` counter on node ``params.node`` (default
+    ``heartbeat_<id>``, created if missing) every step."""
+
+    kind = "heartbeat"
+
+    def on_start(self) -> None:
+        self.node = str(self.params.get("node") or f"heartbeat_{self.agent_id}")
+        if not self.g.has_node(self.node):
+            self.g.insert_node("object", self.node)
+        self.count = int(self.g.get_attr(self.node, "heartbeat", 0))
+
+    def step(self) -> None:
+        self.count += 1
+        self.g.set_attr(self.node, "heartbeat", self.count)
+
+
+AGENTS: dict[str, type[Agent]] = {a.kind: a for a in (IdleAgent, HeartbeatAgent)}

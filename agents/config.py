@@ -1,0 +1,138 @@
+"""Layered agent configuration: defaults < TOML file < environment < ``--set`` flags.
+
+Keys (dotted in ``--set``)::
+
+    graph = "world"              the graph to join (a Zenoh key chunk)
+    agent.id = 17                this agent's id (unique in the graph; keep it across restarts)
+    agent.name = "heartbeat"     a human name (defaults to the agent kind)
+    rate_hz = 10.0               how often step() runs
+    join_timeout = 2.0           how long to wait for a live replica at start
+    alone = "create"             nobody there: "create" a new graph, or "fail"
+    seed_world = ""              a world file (or packaged world name) to seed a new graph with
+    anti_entropy_s = 1.0         digest exchange period
+    presence_grace_s = 0.25      how long an agent's token may be gone before its node goes
+    zenoh.mode / .listen / .connect / .rendezvous / .multicast / .config_file
+    params.*                     the agent kind's own settings
+
+Environment: ``CORTEX_GRAPH``, ``CORTEX_AGENT_ID``, ``CORTEX_AGENT_NAME`` and the
+``CORTEX_ZENOH_*`` variables of :mod:`dsr.zsession`.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import tomllib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from dsr.errors import DSRError
+
+__all__ = ["ConfigError", "load_config", "parse_set"]
+
+
+class ConfigError(DSRError):
+    """A configuration file, variable or flag is wrong; the message says which."""
+
+
+DEFAULTS: dict[str, Any] = {
+    "graph": "world",
+    "agent": {"id": None, "name": None},
+    "rate_hz": 10.0,
+    "join_timeout": 2.0,
+    "alone": "create",
+    "seed_world": "",
+    "anti_entropy_s": 1.0,
+    "presence_grace_s": 0.25,
+    "zenoh": {},
+    "params": {},
+}
+
+
+def _merge(base: dict[str, Any], over: Mapping[str, Any], where: str) -> None:
+    for k, v in over.items():
+        if isinstance(v, Mapping):
+            cur = base.setdefault(k, {})
+            if not isinstance(cur, dict):
+                raise ConfigError(f"{where}: {k!r} is a value, not a section")
+            _merge(cur, v, where)
+        else:
+            base[k] = v
+
+
+def parse_set(item: str) -> tuple[list[str], Any]:
+    """``a.b=value`` -> (["a", "b"], value); the value is JSON if it parses, else a string."""
+    if "=" not in item:
+        raise ConfigError(f"--set expects key=value, got {item!r}")
+    key, raw = item.split("=", 1)
+    path = [p for p in key.strip().split(".") if p]
+    if not path:
+        raise ConfigError(f"--set {item!r}: empty key")
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return path, value
+
+
+def _env_layer(env: Mapping[str, str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if "CORTEX_GRAPH" in env:
+        out["graph"] = env["CORTEX_GRAPH"]
+    agent: dict[str, Any] = {}
+    if "CORTEX_AGENT_ID" in env:
+        try:
+            agent["id"] = int(env["CORTEX_AGENT_ID"])
+        except ValueError:
+            raise ConfigError(f"CORTEX_AGENT_ID={env['CORTEX_AGENT_ID']!r} is not an int") from None
+    if "CORTEX_AGENT_NAME" in env:
+        agent["name"] = env["CORTEX_AGENT_NAME"]
+    if agent:
+        out["agent"] = agent
+    return out
+
+
+def load_config(
+    file: str | Path | None = None,
+    sets: Sequence[str] = (),
+    env: Mapping[str, str] | None = None,
+) -> dict[str, Any]:
+    """The merged configuration; raises ConfigError naming the bad layer and key."""
+    cfg = copy.deepcopy(DEFAULTS)
+    if file:
+        path = Path(file)
+        try:
+            layer = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError(f"config file {path} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"config file {path}: {exc}") from None
+        _merge(cfg, layer, str(path))
+    _merge(cfg, _env_layer(os.environ if env is None else env), "environment")
+    for item in sets:
+        path_, value = parse_set(item)
+        node = cfg
+        for p in path_[:-1]:
+            nxt = node.setdefault(p, {})
+            if not isinstance(nxt, dict):
+                raise ConfigError(f"--set {item!r}: {p!r} is a value, not a section")
+            node = nxt
+        node[path_[-1]] = value
+    unknown = set(cfg) - set(DEFAULTS)
+    if unknown:
+        raise ConfigError(
+            f"unknown configuration keys {sorted(unknown)}; known: {sorted(DEFAULTS)}"
+        )
+    if cfg["alone"] not in ("create", "fail"):
+        raise ConfigError(f"alone must be 'create' or 'fail', got {cfg['alone']!r}")
+    for k in ("rate_hz", "join_timeout", "anti_entropy_s", "presence_grace_s"):
+        v = cfg[k]
+        if isinstance(v, bool) or not isinstance(v, int | float) or v <= 0:
+            raise ConfigError(f"{k} must be a positive number, got {v!r}")
+    aid = cfg["agent"].get("id")
+    if aid is not None and (isinstance(aid, bool) or not isinstance(aid, int)
+                            or not 0 <= aid < 2**32):
+        raise ConfigError(f"agent.id must be an int in [0, 2**32), got {aid!r}")
+    return cfg

@@ -1,0 +1,125 @@
+"""Terminal inspection of a live graph (``cortex graph ...``, ``cortex agents``).
+
+Each command opens a short-lived replica that joins the live graph from any peer. It declares
+no liveliness token and no agent node, so inspecting never changes who is alive.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from agents.treeview import render_tree
+from dsr import ChangeEvent, Graph
+from dsr.world import dump_world, load_world
+from dsr.zenoh_transport import ZenohTransport
+from dsr.zsession import ZenohSettings, open_session
+
+__all__ = ["agents_table", "inspector"]
+
+
+@contextmanager
+def inspector(cfg: dict[str, Any], timeout: float, join: bool = True) -> Iterator[Graph]:
+    settings = ZenohSettings.from_mapping(cfg.get("zenoh", {})).with_env()
+    session = open_session(settings)
+    aid = cfg["agent"].get("id") or random.randrange(2**31, 2**32)
+    g = Graph(aid, cfg["graph"], transport=ZenohTransport(session, cfg["graph"], presence=False))
+    try:
+        if join:
+            g.join(timeout=timeout)
+        yield g
+    finally:
+        g.close()
+        session.close()
+
+
+def agents_table(g: Graph) -> list[dict[str, Any]]:
+    live = set(g.transport.peers()) if g.transport is not None else set()
+    rows = []
+    for n in g.nodes("agent"):
+        rows.append({
+            "agent_id": n.get("agent_id"),
+            "name": n.get("agent_name"),
+            "host": n.get("agent_host"),
+            "pid": n.get("agent_pid"),
+            "start_time_ns": n.get("agent_start_time"),
+            "node": n.name,
+            "alive": n.get("agent_id") in live,
+        })
+    return sorted(rows, key=lambda r: (r["agent_id"] is None, r["agent_id"]))
+
+
+def print_agents(g: Graph, as_json: bool) -> None:
+    rows = agents_table(g)
+    if as_json:
+        print(json.dumps(rows, indent=2))
+        return
+    if not rows:
+        print("no agents")
+    for r in rows:
+        print(f"{r['agent_id']:>10}  {r['name'] or '?':<20} {r['host'] or '?':<16} "
+              f"pid {r['pid']}  {'alive' if r['alive'] else 'gone'}")
+
+
+def print_graph(g: Graph, as_json: bool, attrs: bool) -> None:
+    if as_json:
+        print(json.dumps(dump_world(g), indent=2))
+    else:
+        print(render_tree(g, attrs=attrs))
+
+
+def event_record(g: Graph, ev: ChangeEvent) -> dict[str, Any]:
+    rec: dict[str, Any] = {"kind": ev.kind.value, "agent_id": ev.agent_id}
+    if ev.node is not None:
+        rec["node"] = ev.node
+        rec["name"] = g.name_of(ev.node)
+    if ev.edge is not None:
+        rec["edge"] = list(ev.edge)
+    if ev.attrs:
+        rec["attrs"] = list(ev.attrs)
+    return rec
+
+
+def watch(g: Graph, as_json: bool, max_events: int | None, seconds: float | None) -> int:
+    done = threading.Event()
+    count = [0]
+
+    def on_event(ev: ChangeEvent) -> None:
+        rec = event_record(g, ev)
+        if as_json:
+            print(json.dumps(rec), flush=True)
+        else:
+            what = rec.get("name") or rec.get("node") or rec.get("edge")
+            extra = f" {rec['attrs']}" if "attrs" in rec else ""
+            print(f"{rec['kind']:<18} {what}{extra}  (agent {ev.agent_id})", flush=True)
+        count[0] += 1
+        if max_events is not None and count[0] >= max_events:
+            done.set()
+
+    g.subscribe(on_event)
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: done.set())
+    done.wait(seconds)
+    return 0
+
+
+def set_attr(g: Graph, node: str, attr: str, raw: str) -> None:
+    try:
+        value: Any = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    ref: int | str = int(node) if node.isdigit() else node
+    g.set_attr(ref, attr, value)
+
+
+def load(g: Graph, path: str, register: bool) -> int:
+    n = load_world(g, path, register_types=register)
+    print(f"loaded {n} nodes into graph {g.name!r}", file=sys.stderr)
+    return n

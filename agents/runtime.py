@@ -1,0 +1,152 @@
+"""The agent runtime: lifecycle, the step loop, graceful stop, rejoin after a restart.
+
+Construction touches no network. ``start()`` opens Zenoh, joins the graph (bootstrapping from
+any live replica; waiting ``join_timeout`` for one), starts anti-entropy and presence, then
+calls ``on_start()``. ``run()`` calls ``step()`` at ``rate_hz`` until ``stop()`` (SIGINT and
+SIGTERM stop it when run from the main thread). ``stop()`` is idempotent: it removes this
+agent's node, flushes and closes. A restart with the same ``agent.id`` rejoins and its new
+writes win at once (the hybrid clock moves past everything the snapshot holds).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import random
+import signal
+import sys
+import threading
+import time
+from typing import Any, ClassVar
+
+from dsr import Graph, JoinTimeout
+from dsr.presence import Presence
+from dsr.world import load_world, packaged_worlds
+from dsr.zenoh_transport import ZenohTransport
+from dsr.zsession import ZenohSettings, open_session
+
+__all__ = ["Agent"]
+
+log = logging.getLogger("agents.runtime")
+
+
+class Agent:
+    """Base class of every agent; subclasses override ``on_start``, ``step``, ``on_stop``."""
+
+    kind: ClassVar[str] = "agent"
+
+    def __init__(self, config: dict[str, Any], *, session: Any = None) -> None:
+        self.config = config
+        self.params: dict[str, Any] = dict(config.get("params", {}))
+        aid = config["agent"].get("id")
+        self.agent_id: int = aid if aid is not None else random.randrange(1000, 2**31)
+        self.name: str = config["agent"].get("name") or self.kind
+        self.graph_name: str = config["graph"]
+        self.zenoh = ZenohSettings.from_mapping(config.get("zenoh", {})).with_env()
+        self._session = session
+        self._owns_session = session is None
+        self.graph: Graph | None = None
+        self.presence: Presence | None = None
+        self._stop = threading.Event()
+        self._stopped = False
+        self._lock = threading.Lock()
+        self.steps = 0
+
+    # --- hooks ----------------------------------------------------------------------------
+
+    def on_start(self) -> None:
+        """Called once the graph is joined."""
+
+    def step(self) -> None:
+        """Called at ``rate_hz``; must not block on I/O it does not own."""
+
+    def on_stop(self) -> None:
+        """Called once, before this agent leaves the graph."""
+
+    # --- lifecycle --------------------------------------------------------------------------
+
+    @property
+    def g(self) -> Graph:
+        if self.graph is None:
+            raise RuntimeError(f"agent {self.name!r} is not started")
+        return self.graph
+
+    def start(self) -> None:
+        cfg = self.config
+        if self._session is None:
+            self._session = open_session(self.zenoh)
+        transport = ZenohTransport(self._session, self.graph_name)
+        self.graph = Graph(self.agent_id, self.graph_name, transport=transport)
+        try:
+            peer = self.graph.join(timeout=float(cfg["join_timeout"]))
+            log.info("%s joined graph %r from agent %d (%d nodes)", self.name, self.graph_name,
+                     peer, len(self.graph))
+        except JoinTimeout:
+            if cfg["alone"] == "fail":
+                self.stop()
+                raise
+            seed = cfg.get("seed_world") or ""
+            if seed:
+                path = packaged_worlds().get(seed) or seed
+                load_world(self.graph, path, register_types=True)
+                log.info("%s seeded graph %r from %s", self.name, self.graph_name, path)
+            else:
+                log.info("%s starts graph %r: nobody else is there", self.name, self.graph_name)
+        self.graph.start_anti_entropy(float(cfg["anti_entropy_s"]))
+        self.presence = Presence(self.graph, self.name, grace=float(cfg["presence_grace_s"]))
+        self.presence.start()
+        self.on_start()
+
+    def run(self, ready_line: bool = False) -> int:
+        """Start, step until stopped, stop. Returns a process exit code."""
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: self._stop.set())
+        try:
+            self.start()
+        except JoinTimeout as exc:
+            print(f"cortex: {exc}", file=sys.stderr)
+            return 3
+        if ready_line:
+            print(json.dumps({"event": "ready", "agent": self.name, "agent_id": self.agent_id,
+                              "graph": self.graph_name}), flush=True)
+        period = 1.0 / float(self.config["rate_hz"])
+        next_t = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                try:
+                    self.step()
+                except Exception:
+                    log.exception("%s: step failed", self.name)
+                self.steps += 1
+                next_t += period
+                delay = next_t - time.monotonic()
+                if delay < -period:  # running late: do not try to catch up in a burst
+                    next_t = time.monotonic()
+                    delay = 0.0
+                self._stop.wait(max(0.0, delay))
+        finally:
+            self.stop()
+        return 0
+
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    def stop(self) -> None:
+        with self._lock:
+            if self._stopped:
+                return
+            self._stopped = True
+        self._stop.set()
+        try:
+            if self.graph is not None:
+                try:
+                    self.on_stop()
+                finally:
+                    if self.presence is not None:
+                        self.presence.leave()
+                    self.graph.close()
+        finally:
+            if self._owns_session and self._session is not None:
+                self._session.close()
+                self._session = None
