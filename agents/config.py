@@ -11,6 +11,7 @@ Keys (dotted in ``--set``)::
     seed_world = ""              a world file (or packaged world name) to seed a new graph with
     anti_entropy_s = 1.0         digest exchange period
     presence_grace_s = 0.25      how long an agent's token may be gone before its node goes
+    max_message_mb = 64          larger incoming messages are rejected
     zenoh.mode / .listen / .connect / .rendezvous / .multicast / .config_file
     params.*                     the agent kind's own settings
 
@@ -46,6 +47,7 @@ DEFAULTS: dict[str, Any] = {
     "seed_world": "",
     "anti_entropy_s": 1.0,
     "presence_grace_s": 0.25,
+    "max_message_mb": 64,
     "zenoh": {},
     "params": {},
 }
@@ -127,7 +129,7 @@ def load_config(
         )
     if cfg["alone"] not in ("create", "fail"):
         raise ConfigError(f"alone must be 'create' or 'fail', got {cfg['alone']!r}")
-    for k in ("rate_hz", "join_timeout", "anti_entropy_s", "presence_grace_s"):
+    for k in ("rate_hz", "join_timeout", "anti_entropy_s", "presence_grace_s", "max_message_mb"):
         v = cfg[k]
         if isinstance(v, bool) or not isinstance(v, int | float) or v <= 0:
             raise ConfigError(f"{k} must be a positive number, got {v!r}")

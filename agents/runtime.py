@@ -75,7 +75,10 @@ class Agent:
         cfg = self.config
         if self._session is None:
             self._session = open_session(self.zenoh)
-        transport = ZenohTransport(self._session, self.graph_name)
+        transport = ZenohTransport(
+            self._session, self.graph_name,
+            max_message_bytes=int(float(cfg["max_message_mb"]) * (1 << 20)),
+        )
         self.graph = Graph(self.agent_id, self.graph_name, transport=transport)
         try:
             peer = self.graph.join(timeout=float(cfg["join_timeout"]))

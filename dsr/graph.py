@@ -109,12 +109,13 @@ class Graph:
         self._next_counter = 1
         self.malformed = 0
         self.rt = RTAPI(self)
+        self.ready = True  # False while join() runs: a joining replica serves no snapshot
         self.transport = transport
         if transport is not None:
             transport.open(agent_id, self.receive)
             serve = getattr(transport, "serve_snapshots", None)
             if serve is not None:
-                serve(self.snapshot)
+                serve(self._serve_snapshot)
 
     # --- write plumbing -----------------------------------------------------------------------
 
@@ -616,8 +617,10 @@ class Graph:
         """Bootstrap from a live replica: wait up to ``timeout`` s for one, fetch its graph.
 
         Returns the agent id of the replica it joined from; raises JoinTimeout if none
-        answered. On a transport without snapshot queries (the hub), sends it a digest instead
-        (the reply arrives with the next delivery).
+        answered (the replica then stands on its own and serves joiners itself). A replica
+        that is itself still joining does not answer, so agents started together never
+        bootstrap from each other's empty graphs. On a transport without snapshot queries
+        (the hub), sends a digest instead (the reply arrives with the next delivery).
         """
         t = self.transport
         if t is None:
@@ -625,28 +628,37 @@ class Graph:
         deadline = time.monotonic() + timeout
         wait = getattr(t, "wait_for_peers", None)
         fetch = getattr(t, "fetch_snapshot", None)
-        tried: set[int] = set()
-        while True:
-            left = deadline - time.monotonic()
-            peers = wait(max(0.0, left)) if wait is not None else t.peers()
-            fresh = sorted(peers - tried)
-            if fresh:
-                peer = random.choice(fresh)
-                if fetch is None:
-                    self.anti_entropy(peer)
-                    return int(peer)
-                blob = fetch(peer, max(0.1, min(left, 5.0)))
-                if blob is not None:
-                    self.receive(blob)
-                    return int(peer)
-                tried.add(peer)
-            if time.monotonic() >= deadline:
-                raise JoinTimeout(
-                    f"no live replica of graph {self.name!r} answered within {timeout:g} s"
-                    + (f" (asked agents {sorted(tried)})" if tried else "")
-                )
-            if not fresh and wait is None:
-                time.sleep(0.01)  # the hub has no way to wait for a peer
+        if fetch is None:
+            peers = sorted(t.peers())
+            if not peers:
+                raise JoinTimeout(f"no live replica of graph {self.name!r} to join")
+            peer = random.choice(peers)
+            self.anti_entropy(peer)
+            return int(peer)
+        self.ready = False
+        try:
+            while True:
+                left = deadline - time.monotonic()
+                peers = list(wait(max(0.0, left)) if wait is not None else t.peers())
+                random.shuffle(peers)
+                for peer in peers:
+                    left = deadline - time.monotonic()
+                    blob = fetch(peer, max(0.05, min(left, 5.0)))
+                    if blob is not None:
+                        self.receive(blob)
+                        return int(peer)
+                if time.monotonic() >= deadline:
+                    raise JoinTimeout(
+                        f"no live replica of graph {self.name!r} answered within {timeout:g} s"
+                        + (f" (agents {sorted(peers)} are still joining)" if peers else "")
+                    )
+                if peers:  # only joiners around: ask again shortly
+                    time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
+        finally:
+            self.ready = True
+
+    def _serve_snapshot(self) -> bytes | None:
+        return self.snapshot() if self.ready else None
 
     def start_anti_entropy(self, every: float = 1.0) -> None:
         """Offer the digest to one random live peer every ``every`` s (transports with a tick)."""

@@ -62,17 +62,19 @@ class ZenohTransport:
         outbox_size: int = 10_000,
         send_timeout: float = 1.0,
         presence: bool = True,
+        max_message_bytes: int = MAX_PAYLOAD_BYTES,
     ) -> None:
         self.session = session
         self.graph = check_graph_name(graph)
         self.base = f"{prefix}/{graph}"
         self.presence = presence
         self.send_timeout = send_timeout
+        self.max_message_bytes = max_message_bytes
         self._inbox: queue.Queue[tuple[str, Any]] = queue.Queue(inbox_size)
         self._outbox: queue.Queue[tuple[str, bytes] | None] = queue.Queue(outbox_size)
         self._agent: int | None = None
         self._handler: Handler | None = None
-        self._snapshot: Callable[[], bytes] | None = None
+        self._snapshot: Callable[[], bytes | None] | None = None
         self._ticks: list[list[Any]] = []  # [every, next due, fn]
         self._peer_watchers: list[Callable[[], None]] = []
         self._live: set[int] = set()
@@ -137,8 +139,9 @@ class ZenohTransport:
 
     # --- extensions the graph uses when present ---------------------------------------------
 
-    def serve_snapshots(self, provider: Callable[[], bytes]) -> None:
-        """Answer joiners' queries with ``provider()`` (called on the dispatcher thread)."""
+    def serve_snapshots(self, provider: Callable[[], bytes | None]) -> None:
+        """Answer joiners' queries with ``provider()`` (called on the dispatcher thread);
+        None means "not ready" and is answered with an error reply."""
         self._snapshot = provider
 
     def add_tick(self, every: float, fn: Callable[[], None]) -> None:
@@ -234,6 +237,11 @@ class ZenohTransport:
         handler = self._handler
         if handler is None or not raw:
             return
+        if len(raw) > self.max_message_bytes:
+            self.malformed += 1
+            log.warning("graph %r: rejected a message of %d bytes (limit %d)", self.graph,
+                        len(raw), self.max_message_bytes)
+            return
         if raw[:1] == _SINGLE:
             handler(raw[1:])
             return
@@ -254,16 +262,22 @@ class ZenohTransport:
 
     def _answer(self, query: Any) -> None:
         try:
-            if self._snapshot is not None:
-                query.reply(f"{self.base}/snapshot/{self._me()}", self._snapshot())
+            blob = self._snapshot() if self._snapshot is not None else None
+            if blob is None:
+                query.reply_err(b"not ready")
+            else:
+                query.reply(f"{self.base}/snapshot/{self._me()}", blob)
         finally:
             query.drop()
 
     def _enqueue_out(self, key: str, payload: bytes) -> None:
         if self._closed.is_set():
             return
-        if len(payload) > MAX_PAYLOAD_BYTES:
-            raise DSRError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+        if len(payload) > self.max_message_bytes:
+            raise DSRError(
+                f"a message of {len(payload)} bytes exceeds the limit of "
+                f"{self.max_message_bytes}; send large data as a stream (dsr.streams)"
+            )
         try:
             self._outbox.put((key, payload), timeout=self.send_timeout)
         except queue.Full:

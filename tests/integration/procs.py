@@ -1,0 +1,103 @@
+"""Agent processes for integration tests: started through the CLI, read through Zenoh."""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+from dsr import Graph
+from dsr.zenoh_transport import ZenohTransport
+from dsr.zsession import open_session
+from tests.netutil import loopback_settings
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+class AgentProc:
+    """``cortex agent run`` in a child process; its stdout lines are read on a thread."""
+
+    def __init__(self, kind: str, agent_id: int, graph: str, port: int, *sets: str) -> None:
+        env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
+               "PYTHONUNBUFFERED": "1"}
+        cmd = [sys.executable, "-m", "agents.cli", "agent", "run", kind, "--id", str(agent_id),
+               "--graph", graph]
+        for s in sets:
+            cmd += ["--set", s]
+        self.agent_id = agent_id
+        self.proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.stderr: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+        threading.Thread(target=self._read_err, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line)
+
+    def _read_err(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.stderr.append(line)
+
+    def wait_ready(self, timeout: float = 30.0) -> dict[str, Any]:
+        while True:
+            try:
+                line = self.lines.get(timeout=timeout)
+            except queue.Empty:
+                raise AssertionError(
+                    f"agent {self.agent_id} not ready after {timeout} s; stderr: "
+                    + "".join(self.stderr[-20:])
+                ) from None
+            try:
+                msg = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if msg.get("event") == "ready":
+                return dict(msg)
+
+    def kill9(self) -> None:
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(timeout=10)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=10)
+        return int(self.proc.returncode)
+
+
+class Observer:
+    """An in-process replica (no presence token) plus direct reads of agents' replicas."""
+
+    def __init__(self, graph: str, port: int, max_message_bytes: int = 64 << 20) -> None:
+        self.session = open_session(loopback_settings(port))
+        self.transport = ZenohTransport(self.session, graph, presence=False,
+                                        max_message_bytes=max_message_bytes)
+        self.graph = Graph(2**31 + 7, graph, transport=self.transport)
+        self.graph.start_anti_entropy(0.2)
+
+    def replica_of(self, agent_id: int, timeout: float = 2.0) -> Graph | None:
+        """What agent ``agent_id``'s own process holds right now (its snapshot)."""
+        blob = self.transport.fetch_snapshot(agent_id, timeout)
+        if blob is None:
+            return None
+        g = Graph(0)
+        g.receive(blob)
+        return g
+
+    def close(self) -> None:
+        self.graph.close()
+        self.session.close()

@@ -1,0 +1,178 @@
+"""Agents as separate processes on real Zenoh sessions over loopback (bounded waits only)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from dsr import Graph
+from tests.integration.procs import AgentProc, Observer
+from tests.netutil import free_port, wait_until
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def port() -> int:
+    return free_port()
+
+
+@pytest.fixture
+def procs() -> Iterator[list[AgentProc]]:
+    started: list[AgentProc] = []
+    yield started
+    for p in started:
+        p.stop()
+
+
+def start(procs: list[AgentProc], kind: str, aid: int, graph: str, port: int,
+          *sets: str) -> AgentProc:
+    p = AgentProc(kind, aid, graph, port, "join_timeout=0.5", *sets)
+    procs.append(p)
+    p.wait_ready()
+    return p
+
+
+def test_three_processes_share_writes_and_a_late_joiner_gets_the_graph_from_a_peer(
+    port: int, procs: list[AgentProc]
+) -> None:
+    a = start(procs, "heartbeat", 1, "lab", port, "seed_world=kinova_table", "rate_hz=20")
+    start(procs, "heartbeat", 2, "lab", port, "rate_hz=20")
+    start(procs, "heartbeat", 3, "lab", port, "rate_hz=20")
+    obs = Observer("lab", port)
+    try:
+        def seen_everywhere() -> bool:
+            for other in (2, 3):
+                g = obs.replica_of(other)
+                if g is None or not g.has_node("heartbeat_1") or not g.has_node("camera"):
+                    return False
+                attr = g.get_node("heartbeat_1").attrs.get("heartbeat")
+                if attr is None or attr.agent_id != 1:
+                    return False
+            return True
+
+        wait_until(seen_everywhere, 20, "agent 1's writes in agents 2 and 3")
+        assert a.stop() == 0  # the agent that loaded the world leaves
+        late = start(procs, "idle", 4, "lab", port)
+        wait_until(lambda: (g := obs.replica_of(4)) is not None and g.has_node("camera"),
+                   20, "the late joiner's graph")
+        g4 = obs.replica_of(4)
+        assert g4 is not None and g4.has_node("heartbeat_2") and g4.has_node("gripper")
+        assert not g4.has_node("agent_1")  # a graceful stop removes the agent's node
+        assert late.proc.poll() is None
+    finally:
+        obs.close()
+
+
+def test_kill9_is_noticed_and_a_restart_catches_up_and_writes_at_once(
+    port: int, procs: list[AgentProc]
+) -> None:
+    start(procs, "heartbeat", 1, "lab", port, "seed_world=kinova_table", "rate_hz=50")
+    start(procs, "heartbeat", 2, "lab", port, "rate_hz=50")
+    victim = start(procs, "heartbeat", 3, "lab", port, "rate_hz=50")
+    obs = Observer("lab", port)
+    try:
+        g = obs.graph
+        obs.graph.join(timeout=10)
+        wait_until(lambda: g.has_node("agent_3") and g.has_node("heartbeat_3"), 20, "agent 3")
+        victim.kill9()
+        wait_until(lambda: not g.has_node("agent_3"), 10, "agent 3's node removed by the others")
+        assert g.has_node("heartbeat_3")  # nodes the agent created stay
+        last = g.get_attr("heartbeat_3", "heartbeat")
+        t_restart = time.time_ns()
+        restarted = AgentProc("heartbeat", 3, "lab", port, "join_timeout=5", "rate_hz=50")
+        procs.append(restarted)
+        restarted.wait_ready()
+
+        def new_writes() -> bool:
+            a = g.find_node("heartbeat_3")
+            att = a.attrs.get("heartbeat") if a else None
+            return bool(att and att.timestamp > t_restart and att.value > last)
+
+        wait_until(new_writes, 10, "the restarted agent's writes")
+        wait_until(lambda: g.has_node("agent_3"), 10, "agent 3 back")
+
+        def same_digest() -> bool:
+            r1, r3 = obs.replica_of(1), obs.replica_of(3)
+            return r1 is not None and r3 is not None and r1.state_digest() == r3.state_digest()
+
+        wait_until(same_digest, 20, "the restarted replica at agent 1's digest")
+    finally:
+        obs.close()
+
+
+def test_a_joiner_waits_for_its_first_peer_and_fails_clearly_when_alone(
+    port: int, procs: list[AgentProc]
+) -> None:
+    early = AgentProc("idle", 5, "lab", port, "join_timeout=30", "alone=fail")
+    procs.append(early)
+    seed = start(procs, "heartbeat", 1, "lab", port, "seed_world=kinova_table")
+    early.wait_ready()
+    assert seed.proc.poll() is None
+    obs = Observer("lab", port)
+    try:
+        wait_until(lambda: (g := obs.replica_of(5)) is not None and g.has_node("camera"),
+                   20, "the early joiner synced")
+    finally:
+        obs.close()
+    lonely = AgentProc("idle", 6, "nobody_here", port, "join_timeout=0.3", "alone=fail")
+    procs.append(lonely)
+    assert lonely.proc.wait(timeout=30) == 3
+    assert any("no live replica of graph 'nobody_here'" in line for line in lonely.stderr)
+    assert not any("Traceback" in line for line in lonely.stderr)
+
+
+def test_malformed_and_oversized_messages_harm_no_process(
+    port: int, procs: list[AgentProc]
+) -> None:
+    a = start(procs, "heartbeat", 1, "lab", port, "seed_world=kinova_table", "rate_hz=20",
+              "max_message_mb=1")
+    b = start(procs, "heartbeat", 2, "lab", port, "rate_hz=20", "max_message_mb=1")
+    obs = Observer("lab", port, max_message_bytes=1 << 20)
+    try:
+        s = obs.session
+        forger = Graph(999)  # a well-formed delta, but over the agents' 1 MB limit
+        forger.insert_node("object", "huge", {"cam_rgb": b"\x01" * (2 << 20)})
+        oversized = b"\x00" + forger.snapshot()
+        for junk in (b"\x00\xc1junk", b"\x01\x93\x01\x02\x03", b"\x09", oversized):
+            s.put("cortex/lab/all/999", junk)
+            s.put("cortex/lab/to/1/999", junk)
+        wait_until(lambda: sum("rejected" in line for p in (a, b) for line in p.stderr) >= 6,
+                   20, "rejections logged")
+        assert any("limit 1048576" in line for line in a.stderr)
+        assert a.proc.poll() is None and b.proc.poll() is None
+        obs.graph.join(timeout=10)
+        obs.graph.set_attr("heartbeat_1", "color", "after-junk")
+
+        def converged() -> bool:
+            r1, r2 = obs.replica_of(1), obs.replica_of(2)
+            return (r1 is not None and r2 is not None
+                    and r2.get_node("heartbeat_1").get("color") == "after-junk"
+                    and r1.get_node("heartbeat_1").get("color") == "after-junk")
+
+        wait_until(converged, 20, "a later write everywhere")
+        for aid in (1, 2):
+            r = obs.replica_of(aid)
+            assert r is not None and not r.has_node("huge")
+        assert not obs.graph.has_node("huge")
+    finally:
+        obs.close()
+
+
+def test_graphs_with_different_names_do_not_see_each_other(
+    port: int, procs: list[AgentProc]
+) -> None:
+    start(procs, "heartbeat", 1, "kitchen", port)
+    start(procs, "heartbeat", 2, "garage", port)
+    obs = Observer("kitchen", port)
+    try:
+        obs.graph.join(timeout=10)
+        wait_until(lambda: obs.graph.has_node("heartbeat_1"), 20, "kitchen's heartbeat")
+        assert not obs.graph.has_node("heartbeat_2")
+        assert obs.transport.peers() == frozenset({1})
+        g1 = obs.replica_of(1)
+        assert g1 is not None and not g1.has_node("heartbeat_2")
+    finally:
+        obs.close()
