@@ -8,6 +8,7 @@ instead of exceptions). New code should use :mod:`dsr` directly.
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -15,6 +16,7 @@ import numpy as np
 
 import dsr
 from dsr.errors import DSRError
+from dsr.presence import Presence
 from dsr.rtmath import euler_from_matrix
 from dsr.world import load_world, save_world
 from pydsr import signals
@@ -51,8 +53,12 @@ def _from_native_attrs(target: Any, attrs: Any) -> None:
 class DSRGraph:
     """``DSRGraph(root, name, agent_id, dsr_input_file="", all_same_host=True)``.
 
-    With a file, the graph starts from that world (ids kept). ``root`` and ``all_same_host`` are
-    accepted and ignored, as in CORTEX. ``transport`` (an extension) connects the replica.
+    Without a file, the replica joins the live graph ``name`` over Zenoh, bootstrapping from any
+    live agent (waiting up to ``join_timeout`` s, default ``$CORTEX_JOIN_TIMEOUT`` or 5;
+    ``dsr.JoinTimeout`` if nobody answers). With a file, it seeds graph ``name`` with that world
+    (ids kept as in the file). ``root`` and ``all_same_host`` are accepted and ignored, as in
+    CORTEX. Extensions: ``transport`` (None: the process's shared Zenoh session; pass
+    ``local=True`` for a graph that talks to nobody) and ``close()``.
     """
 
     def __init__(
@@ -64,11 +70,39 @@ class DSRGraph:
         all_same_host: bool = True,
         *,
         transport: dsr.Transport | None = None,
+        local: bool = False,
+        join_timeout: float | None = None,
     ) -> None:
-        self.graph = dsr.Graph(agent_id, name or "world", transport=transport)
         self.agent_id = agent_id
-        if dsr_input_file:
-            load_world(self.graph, dsr_input_file, register_types=True)
+        self.presence: Presence | None = None
+        name = name or "world"
+        if transport is None and not local:
+            from dsr.zenoh_transport import ZenohTransport
+            from pydsr import _net
+
+            transport = ZenohTransport(_net.session(), name)
+        self.graph = dsr.Graph(agent_id, name, transport=transport)
+        try:
+            if dsr_input_file:
+                load_world(self.graph, dsr_input_file, register_types=True)
+            elif transport is not None:
+                timeout = (float(os.environ.get("CORTEX_JOIN_TIMEOUT", "5"))
+                           if join_timeout is None else join_timeout)
+                self.graph.join(timeout=timeout)
+        except Exception:
+            self.graph.close()
+            raise
+        if transport is not None and hasattr(transport, "add_tick"):
+            self.graph.start_anti_entropy(1.0)
+            self.presence = Presence(self.graph, f"pydsr_{agent_id}")
+            self.presence.start()
+
+    def close(self) -> None:
+        """Leave the graph (an extension: CORTEX's DSRGraph lives as long as the process)."""
+        if self.presence is not None:
+            self.presence.leave()
+            self.presence = None
+        self.graph.close()
 
     # --- conversion -----------------------------------------------------------------------
 

@@ -16,7 +16,7 @@ WORLD = str(packaged_worlds()["kinova_table"])
 
 @pytest.fixture
 def g() -> DSRGraph:
-    return DSRGraph(0, "world", 42, WORLD)
+    return DSRGraph(0, "world", 42, WORLD, local=True)
 
 
 def test_attribute_semantics() -> None:
@@ -144,8 +144,8 @@ def test_signals(g: DSRGraph) -> None:
 
 
 def test_several_graphs_in_one_process() -> None:
-    a = DSRGraph(0, "a", 1, WORLD)
-    b = DSRGraph(0, "b", 2, WORLD)
+    a = DSRGraph(0, "a", 1, WORLD, local=True)
+    b = DSRGraph(0, "b", 2, WORLD, local=True)
     a.delete_node("table")
     assert b.get_node("table") is not None
-    assert pydsr.DSRGraph(0, "c", 3).get_node_root() is None
+    assert pydsr.DSRGraph(0, "c", 3, local=True).get_node_root() is None

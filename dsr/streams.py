@@ -1,0 +1,193 @@
+"""Streams: large or high-rate binary data (RGB-D frames) beside the graph, not in it.
+
+Every replica would receive every frame if frames were attributes, and frames would hold up
+small updates. A stream travels on its own Zenoh key, ``cortex/<graph>/stream/<node>/<name>``,
+published with congestion control DROP (a slow reader loses frames, never slows the writer),
+and readers keep only the latest frame. The graph node gets the stream's metadata
+(``stream_key``, sizes, intrinsics) and, at a low rate, ``stream_last_timestamp`` and
+``stream_frame_count``.
+
+A frame is a set of named numpy arrays with one timestamp; on the wire a small msgpack header
+followed by the raw array buffers, which the reader wraps with ``numpy.frombuffer`` (no copy).
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from dsr.errors import DSRError
+from dsr.graph import Graph, NodeRef
+
+__all__ = ["Frame", "StreamReader", "StreamWriter", "stream_key"]
+
+Array = np.ndarray[Any, Any]
+_HDR = struct.Struct("<I")  # header length
+MAX_HEADER = 64 * 1024
+
+
+def stream_key(graph: str, node: str, name: str) -> str:
+    for part, what in ((node, "node name"), (name, "stream name")):
+        if not part or any(c in part for c in "/*$?# "):
+            raise DSRError(f"{what} {part!r} cannot be part of a Zenoh key")
+    return f"cortex/{graph}/stream/{node}/{name}"
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One frame: ``arrays`` are read-only views over the received buffer."""
+
+    seq: int
+    timestamp_ns: int
+    arrays: Mapping[str, Array]
+
+    def __getitem__(self, name: str) -> Array:
+        return self.arrays[name]
+
+
+def encode_frame(seq: int, ts: int, arrays: Mapping[str, Array]) -> bytes:
+    meta = []
+    bufs = []
+    for name, a in arrays.items():
+        arr = np.ascontiguousarray(a)
+        meta.append([name, arr.dtype.str, list(arr.shape)])
+        bufs.append(arr.data)
+    header = msgpack.packb([seq, ts, meta], use_bin_type=True)
+    return b"".join([_HDR.pack(len(header)), header, *bufs])
+
+
+def decode_frame(raw: bytes | memoryview) -> Frame:
+    mv = memoryview(raw)
+    if len(mv) < 4:
+        raise DSRError("stream frame too short")
+    (n,) = _HDR.unpack(mv[:4])
+    if n > MAX_HEADER or 4 + n > len(mv):
+        raise DSRError("stream frame header is malformed")
+    try:
+        seq, ts, meta = msgpack.unpackb(mv[4 : 4 + n], raw=False)
+    except Exception as exc:
+        raise DSRError(f"stream frame header is malformed: {exc}") from None
+    off = 4 + n
+    arrays: dict[str, Array] = {}
+    for name, dtype, shape in meta:
+        dt = np.dtype(dtype)
+        count = int(np.prod(shape)) if shape else 1
+        size = count * dt.itemsize
+        if off + size > len(mv):
+            raise DSRError(f"stream frame truncated in array {name!r}")
+        arrays[name] = np.frombuffer(mv, dtype=dt, count=count, offset=off).reshape(shape)
+        off += size
+    return Frame(int(seq), int(ts), arrays)
+
+
+class StreamWriter:
+    """Publishes frames of node ``node``'s stream ``name`` and keeps its metadata in the graph.
+
+    ``meta`` holds extra metadata attributes (``stream_width``, ``stream_fx``, ...), written
+    once; the frame count and last timestamp are written every ``meta_every`` seconds.
+    """
+
+    def __init__(
+        self,
+        session: Any,
+        graph: Graph,
+        node: NodeRef,
+        name: str,
+        *,
+        meta: Mapping[str, Any] | None = None,
+        meta_every: float = 1.0,
+        encoding: str = "raw",
+    ) -> None:
+        import zenoh
+
+        self.graph = graph
+        n = graph.get_node(node)
+        self.node = n.name
+        self.key = stream_key(graph.name, n.name, name)
+        self._pub = session.declare_publisher(
+            self.key, congestion_control=zenoh.CongestionControl.DROP, express=True
+        )
+        self.seq = 0
+        self.meta_every = meta_every
+        self._last_meta = 0.0
+        graph.update_node(self.node, {"stream_key": self.key, "stream_encoding": encoding,
+                                      **(meta or {})})
+
+    def publish(self, arrays: Mapping[str, Array], timestamp_ns: int | None = None) -> int:
+        """Send one frame; returns its sequence number."""
+        self.seq += 1
+        ts = time.time_ns() if timestamp_ns is None else timestamp_ns
+        self._pub.put(encode_frame(self.seq, ts, arrays))
+        now = time.monotonic()
+        if now - self._last_meta >= self.meta_every:
+            self._last_meta = now
+            self.graph.update_node(self.node, {"stream_last_timestamp": ts,
+                                               "stream_frame_count": self.seq})
+        return self.seq
+
+    def close(self) -> None:
+        self._pub.undeclare()
+
+
+class StreamReader:
+    """Keeps the latest frame of a stream (older ones are dropped, never queued)."""
+
+    def __init__(self, session: Any, key: str) -> None:
+        self.key = key
+        self._latest: bytes | None = None
+        self._seq_seen = 0
+        self._cv = threading.Condition()
+        self.received = 0
+        self.malformed = 0
+        self._sub = session.declare_subscriber(key, self._on_sample)
+
+    @classmethod
+    def of_node(cls, session: Any, graph: Graph, node: NodeRef) -> StreamReader:
+        """The reader of the stream whose key the node's ``stream_key`` attribute names."""
+        key = graph.get_attr(node, "stream_key", None)
+        if not isinstance(key, str):
+            raise DSRError(f"node {node!r} has no stream_key attribute: it publishes no stream")
+        return cls(session, key)
+
+    def _on_sample(self, sample: Any) -> None:
+        data = sample.payload.to_bytes()
+        with self._cv:
+            self._latest = data
+            self.received += 1
+            self._cv.notify_all()
+
+    def latest(self) -> Frame | None:
+        """The newest frame received, or None."""
+        with self._cv:
+            raw = self._latest
+        if raw is None:
+            return None
+        try:
+            return decode_frame(raw)
+        except DSRError:
+            self.malformed += 1
+            return None
+
+    def wait(self, timeout: float) -> Frame | None:
+        """The next frame newer than the last one returned by wait(); None on timeout."""
+        deadline = time.monotonic() + timeout
+        while True:
+            with self._cv:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cv.wait(left)
+            f = self.latest()
+            if f is not None and f.seq != self._seq_seen:
+                self._seq_seen = f.seq
+                return f
+
+    def close(self) -> None:
+        self._sub.undeclare()

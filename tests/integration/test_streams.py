@@ -1,0 +1,63 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dsr import DSRError, Graph
+from dsr.streams import StreamReader, StreamWriter, decode_frame, encode_frame
+from dsr.zenoh_transport import ZenohTransport
+from dsr.zsession import open_session
+from tests.netutil import free_port, loopback_settings, wait_until
+
+
+def test_frame_round_trip_is_exact_and_zero_copy() -> None:
+    rgb = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    depth = np.arange(48 * 64, dtype=np.uint16).reshape(48, 64)
+    raw = encode_frame(7, 123, {"rgb": rgb, "depth": depth})
+    f = decode_frame(raw)
+    assert f.seq == 7 and f.timestamp_ns == 123
+    assert np.array_equal(f["rgb"], rgb) and np.array_equal(f["depth"], depth)
+    assert f["depth"].base is not None and not f["depth"].flags.writeable
+    with pytest.raises(DSRError):
+        decode_frame(raw[:-10])
+    with pytest.raises(DSRError):
+        decode_frame(b"\xff\xff\xff\xff")
+
+
+def test_rgbd_stream_between_two_sessions_with_metadata_in_the_graph() -> None:
+    port = free_port()
+    sa, sb = open_session(loopback_settings(port)), open_session(loopback_settings(port))
+    try:
+        ga = Graph(1, "cam", transport=ZenohTransport(sa, "cam"))
+        gb = Graph(2, "cam", transport=ZenohTransport(sb, "cam"))
+        cam = ga.insert_node("rgbd", "camera")
+        w = StreamWriter(sa, ga, cam, "rgbd", meta={"stream_width": 640, "stream_height": 480,
+                                                   "stream_fx": 615.0}, meta_every=0.0)
+        wait_until(lambda: (n := gb.find_node("camera")) is not None
+                   and n.get("stream_key") == w.key, 10, "metadata")
+        r = StreamReader.of_node(sb, gb, "camera")
+        rgb = np.full((480, 640, 3), 7, dtype=np.uint8)
+        depth = np.full((480, 640), 650, dtype=np.uint16)
+
+        def got() -> bool:
+            w.publish({"rgb": rgb, "depth": depth})
+            f = r.latest()
+            return f is not None and bool(f["depth"][0, 0] == 650)
+
+        wait_until(got, 10, "a frame at the reader")
+        f = r.latest()
+        assert f is not None and f["rgb"].shape == (480, 640, 3) and int(f["rgb"][1, 2, 0]) == 7
+        wait_until(lambda: gb.get_attr("camera", "stream_frame_count", 0) >= 1, 10, "count")
+        for _ in range(20):  # latest-only: a reader that does not read loses old frames
+            last = w.publish({"rgb": rgb, "depth": depth})
+        wait_until(lambda: (x := r.latest()) is not None and x.seq == last, 10, "the last frame")
+        assert "stream_frame" not in str(gb.get_node("camera").attrs.get("cam_rgb"))
+        with pytest.raises(DSRError, match="no stream_key"):
+            StreamReader.of_node(sb, gb, gb.insert_node("rgbd", "other_cam"))
+        r.close()
+        w.close()
+        ga.close()
+        gb.close()
+    finally:
+        sa.close()
+        sb.close()
