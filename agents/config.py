@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from dsr.errors import DSRError
+from dsr.zsession import env_layer
 
 __all__ = ["ConfigError", "load_config", "parse_set"]
 
@@ -93,6 +94,9 @@ def _env_layer(env: Mapping[str, str]) -> dict[str, Any]:
         agent["name"] = env["CORTEX_AGENT_NAME"]
     if agent:
         out["agent"] = agent
+    zenoh = env_layer(env)
+    if zenoh:
+        out["zenoh"] = zenoh
     return out
 
 

@@ -26,7 +26,7 @@ __all__ = ["agents_table", "inspector"]
 
 @contextmanager
 def inspector(cfg: dict[str, Any], timeout: float, join: bool = True) -> Iterator[Graph]:
-    settings = ZenohSettings.from_mapping(cfg.get("zenoh", {})).with_env()
+    settings = ZenohSettings.from_mapping(cfg.get("zenoh", {}))
     session = open_session(settings)
     aid = cfg["agent"].get("id") or random.randrange(2**31, 2**32)
     g = Graph(aid, cfg["graph"], transport=ZenohTransport(session, cfg["graph"], presence=False))

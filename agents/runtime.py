@@ -42,7 +42,7 @@ class Agent:
         self.agent_id: int = aid if aid is not None else random.randrange(1000, 2**31)
         self.name: str = config["agent"].get("name") or self.kind
         self.graph_name: str = config["graph"]
-        self.zenoh = ZenohSettings.from_mapping(config.get("zenoh", {})).with_env()
+        self.zenoh = ZenohSettings.from_mapping(config.get("zenoh", {}))  # env already layered
         self._session = session
         self._owns_session = session is None
         self.graph: Graph | None = None

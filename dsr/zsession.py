@@ -21,7 +21,7 @@ from typing import Any
 
 from dsr.errors import DSRError
 
-__all__ = ["DEFAULT_RENDEZVOUS", "ZenohSettings", "open_session"]
+__all__ = ["DEFAULT_RENDEZVOUS", "ZenohSettings", "env_layer", "open_session"]
 
 log = logging.getLogger("dsr.zenoh")
 
@@ -75,23 +75,25 @@ class ZenohSettings:
         return cls(**kw)
 
     def with_env(self, env: Mapping[str, str] | None = None) -> ZenohSettings:
-        """Override from ``CORTEX_ZENOH_MODE``, ``_LISTEN``, ``_CONNECT`` (comma-separated),
-        ``_RENDEZVOUS`` (empty: off), ``_MULTICAST`` and ``_CONFIG``."""
-        env = os.environ if env is None else env
-        kw: dict[str, Any] = {}
-        if "CORTEX_ZENOH_MODE" in env:
-            kw["mode"] = env["CORTEX_ZENOH_MODE"]
-        for k in ("listen", "connect"):
-            v = env.get(f"CORTEX_ZENOH_{k.upper()}")
-            if v is not None:
-                kw[k] = tuple(_as_list(v))
-        if "CORTEX_ZENOH_RENDEZVOUS" in env:
-            kw["rendezvous"] = env["CORTEX_ZENOH_RENDEZVOUS"] or None
-        if "CORTEX_ZENOH_MULTICAST" in env:
-            kw["multicast"] = _as_bool(env["CORTEX_ZENOH_MULTICAST"])
-        if "CORTEX_ZENOH_CONFIG" in env:
-            kw["config_file"] = env["CORTEX_ZENOH_CONFIG"]
-        return replace(self, **kw) if kw else self
+        """These settings overridden by the ``CORTEX_ZENOH_*`` variables (see env_layer)."""
+        layer = env_layer(os.environ if env is None else env)
+        if not layer:
+            return self
+        merged = ZenohSettings.from_mapping(layer)
+        return replace(self, **{k: getattr(merged, k) for k in layer})
+
+
+def env_layer(env: Mapping[str, str]) -> dict[str, Any]:
+    """Settings from ``CORTEX_ZENOH_MODE``, ``_LISTEN``, ``_CONNECT`` (comma-separated),
+    ``_RENDEZVOUS`` (empty: off), ``_MULTICAST`` and ``_CONFIG``, as a config section."""
+    out: dict[str, Any] = {}
+    for var, key in (("MODE", "mode"), ("LISTEN", "listen"), ("CONNECT", "connect"),
+                     ("RENDEZVOUS", "rendezvous"), ("MULTICAST", "multicast"),
+                     ("CONFIG", "config_file")):
+        v = env.get(f"CORTEX_ZENOH_{var}")
+        if v is not None:
+            out[key] = v
+    return out
 
 
 def _as_list(v: Any) -> list[str]:

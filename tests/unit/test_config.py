@@ -1,0 +1,72 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from agents.config import ConfigError, load_config, parse_set
+from dsr.zsession import ZenohSettings, ZenohSetupError
+
+
+def test_layers_defaults_file_env_flags(tmp_path: Path) -> None:
+    f = tmp_path / "agent.toml"
+    f.write_text('graph = "from_file"\nrate_hz = 5\n[agent]\nid = 3\n[zenoh]\nmode = "peer"\n'
+                 'connect = ["tcp/10.0.0.1:7447"]\n')
+    assert load_config(env={})["graph"] == "world"
+    cfg = load_config(f, env={})
+    assert (cfg["graph"], cfg["rate_hz"], cfg["agent"]["id"]) == ("from_file", 5, 3)
+    env = {"CORTEX_GRAPH": "from_env", "CORTEX_AGENT_ID": "4",
+           "CORTEX_ZENOH_CONNECT": "tcp/10.0.0.2:7447,tcp/10.0.0.3:7447"}
+    cfg = load_config(f, env=env)
+    assert cfg["graph"] == "from_env" and cfg["agent"]["id"] == 4
+    assert ZenohSettings.from_mapping(cfg["zenoh"]).connect == (
+        "tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447")
+    cfg = load_config(f, ["graph=flag", "agent.id=5", 'zenoh.connect=["tcp/10.0.0.9:1"]',
+                          "params.node=cube"], env=env)
+    assert cfg["graph"] == "flag" and cfg["agent"]["id"] == 5 and cfg["params"]["node"] == "cube"
+    assert ZenohSettings.from_mapping(cfg["zenoh"]).connect == ("tcp/10.0.0.9:1",)
+
+
+def test_parse_set() -> None:
+    assert parse_set("a.b=3") == (["a", "b"], 3)
+    assert parse_set("name=hello world") == (["name"], "hello world")
+    assert parse_set('x=["a", 1]') == (["x"], ["a", 1])
+
+
+@pytest.mark.parametrize(
+    ("sets", "match"),
+    [
+        (["nonsense=1"], "unknown configuration keys"),
+        (["rate_hz=0"], "rate_hz"),
+        (["alone=maybe"], "alone"),
+        (["agent.id=-1"], "agent.id"),
+        (["graph.x=1"], "not a section"),
+        (["novalue"], "key=value"),
+    ],
+)
+def test_bad_settings_are_named(sets: list[str], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        load_config(None, sets, env={})
+
+
+def test_bad_files_and_env(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "missing.toml", env={})
+    bad = tmp_path / "bad.toml"
+    bad.write_text("graph = [unclosed")
+    with pytest.raises(ConfigError, match=r"bad\.toml"):
+        load_config(bad, env={})
+    with pytest.raises(ConfigError, match="CORTEX_AGENT_ID"):
+        load_config(None, env={"CORTEX_AGENT_ID": "x"})
+
+
+def test_zenoh_settings_are_validated() -> None:
+    with pytest.raises(ZenohSetupError, match="mode"):
+        ZenohSettings(mode="mesh")
+    with pytest.raises(ZenohSetupError, match="endpoint"):
+        ZenohSettings(connect=("localhost",))
+    with pytest.raises(ZenohSetupError, match="unknown zenoh settings"):
+        ZenohSettings.from_mapping({"mod": "peer"})
+    s = ZenohSettings().with_env({"CORTEX_ZENOH_RENDEZVOUS": "", "CORTEX_ZENOH_MODE": "client",
+                                  "CORTEX_ZENOH_MULTICAST": "off"})
+    assert s.rendezvous is None and s.mode == "client" and s.multicast is False
