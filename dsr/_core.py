@@ -118,6 +118,7 @@ class Core:
         self.rt = RTTree(self)
         self.events: list[ChangeEvent] = []
         self.want_events = False
+        self.event_mark = 0  # events before this index belong to an earlier message
         self.max_hlc = 0
         self._origin_local = True
         self._origin_agent = agent_id
@@ -149,7 +150,7 @@ class Core:
     ) -> None:
         if self.want_events:
             evs = self.events
-            if attrs and evs:
+            if attrs and evs and len(evs) > self.event_mark:
                 last = evs[-1]
                 if (last.kind is kind and last.node == node and last.edge == edge
                         and last.agent_id == self._origin_agent):

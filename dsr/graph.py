@@ -14,7 +14,7 @@ import logging
 import random
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from types import MappingProxyType
 from typing import Any
@@ -52,6 +52,8 @@ from dsr.transport import Transport
 from dsr.values import ValueType, coerce, infer_type, to_wire
 
 __all__ = ["Graph", "NodeRef", "Subscription"]
+
+_ECHOED = (wire.MsgKind.DELTA, wire.MsgKind.DIGEST)
 
 log = logging.getLogger("dsr.graph")
 
@@ -113,6 +115,9 @@ class Graph:
         self.transport = transport
         if transport is not None:
             transport.open(agent_id, self.receive)
+            batch = getattr(transport, "set_batch_handler", None)
+            if batch is not None:
+                batch(self.receive_many)
             serve = getattr(transport, "serve_snapshots", None)
             if serve is not None:
                 serve(self._serve_snapshot)
@@ -146,6 +151,7 @@ class Graph:
             replies, self._replies = self._replies, []
             events = self._core.events
             self._core.events = []
+            self._core.event_mark = 0
         t = self.transport
         if t is not None:
             if out:
@@ -518,32 +524,40 @@ class Graph:
 
     def receive(self, payload: bytes) -> None:
         """Merge a message from another replica; a malformed one is logged and dropped."""
-        big = len(payload) > 1 << 20
+        self.receive_many((payload,))
+
+    def receive_many(self, payloads: Sequence[bytes]) -> None:
+        """Merge several messages under one lock, then fire their events (a transport's batch)."""
+        big = sum(len(p) for p in payloads) > 1 << 20
         if big:  # a snapshot allocates ~10^5 objects, none cyclic: spare the collector's passes
             gc_was_enabled = gc.isenabled()
             gc.disable()
         try:
-            self._receive(payload)
+            msgs = []
+            for payload in payloads:
+                try:
+                    msg = wire.decode(payload, self.registry)
+                except MalformedMessage as exc:
+                    self.malformed += 1
+                    log.warning("graph %r rejected a message: %s", self.name, exc)
+                    continue
+                if msg.sender == self.agent_id and msg.kind in _ECHOED:
+                    continue  # our own publication echoed back
+                msgs.append(msg)
+            if not msgs:
+                return
+            with self._lock:
+                self._depth += 1
+                try:
+                    for msg in msgs:
+                        self._core.event_mark = len(self._core.events)  # one event per update
+                        self._apply_remote(msg)
+                finally:
+                    self._depth -= 1
+            self._flush()
         finally:
             if big and gc_was_enabled:
                 gc.enable()
-
-    def _receive(self, payload: bytes) -> None:
-        try:
-            msg = wire.decode(payload, self.registry)
-        except MalformedMessage as exc:
-            self.malformed += 1
-            log.warning("graph %r rejected a message: %s", self.name, exc)
-            return
-        if msg.sender == self.agent_id and msg.kind != wire.MsgKind.SYNC:
-            return  # our own publication echoed back
-        with self._lock:
-            self._depth += 1
-            try:
-                self._apply_remote(msg)
-            finally:
-                self._depth -= 1
-        self._flush()
 
     def _apply_remote(self, msg: wire.Message) -> None:
         core = self._core

@@ -39,6 +39,7 @@ _NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 _SINGLE, _BATCH = b"\x00", b"\x01"
 MAX_BATCH_BYTES = 1 << 20
 MAX_PAYLOAD_BYTES = 64 << 20
+INLINE_GAP_S = 0.0003
 
 
 def check_graph_name(name: str) -> str:
@@ -74,6 +75,9 @@ class ZenohTransport:
         self._outbox: queue.Queue[tuple[str, bytes] | None] = queue.Queue(outbox_size)
         self._agent: int | None = None
         self._handler: Handler | None = None
+        self._batch_handler: Callable[[list[bytes]], None] | None = None
+        self._send_lock = threading.Lock()
+        self._last_inline = 0.0
         self._snapshot: Callable[[], bytes | None] | None = None
         self._ticks: list[list[Any]] = []  # [every, next due, fn]
         self._peer_watchers: list[Callable[[], None]] = []
@@ -100,7 +104,8 @@ class ZenohTransport:
             s.liveliness().declare_subscriber(f"{b}/alive/*", self._on_alive, history=True)
         )
         self._decl.append(s.declare_queryable(f"{b}/snapshot/{agent_id}", self._on_query))
-        self._pub_all = s.declare_publisher(f"{b}/all/{agent_id}")
+        self._own_key = f"{b}/all/{agent_id}"
+        self._pub_all = s.declare_publisher(self._own_key)
         self._decl.append(self._pub_all)
         if self.presence:
             self._decl.append(s.liveliness().declare_token(f"{b}/alive/{agent_id}"))
@@ -138,6 +143,10 @@ class ZenohTransport:
         self._handler = None
 
     # --- extensions the graph uses when present ---------------------------------------------
+
+    def set_batch_handler(self, fn: Callable[[list[bytes]], None]) -> None:
+        """Deliver a coalesced batch in one call (the replica merges it under one lock)."""
+        self._batch_handler = fn
 
     def serve_snapshots(self, provider: Callable[[], bytes | None]) -> None:
         """Answer joiners' queries with ``provider()`` (called on the dispatcher thread);
@@ -254,8 +263,11 @@ class ZenohTransport:
                 self.malformed += 1
                 log.warning("graph %r: rejected a malformed batch: %s", self.graph, exc)
                 return
-            for p in parts:
-                handler(p)
+            if self._batch_handler is not None:
+                self._batch_handler(parts)  # one lock and one flush for the whole batch
+            else:
+                for p in parts:
+                    handler(p)
             return
         self.malformed += 1
         log.warning("graph %r: rejected a message with an unknown frame tag", self.graph)
@@ -278,6 +290,19 @@ class ZenohTransport:
                 f"a message of {len(payload)} bytes exceeds the limit of "
                 f"{self.max_message_bytes}; send large data as a stream (dsr.streams)"
             )
+        # At a low rate (nothing queued, the sender idle, the last message a while ago) put
+        # now: it saves a thread hand-off. At a high rate, queue: the sender coalesces.
+        now = time.monotonic()
+        if (now - self._last_inline > INLINE_GAP_S and self._outbox.empty()
+                and self._send_lock.acquire(blocking=False)):
+            try:
+                if self._outbox.empty():
+                    self._last_inline = now
+                    self._put(key, _SINGLE + payload)
+                    return
+            finally:
+                self._send_lock.release()
+        self._last_inline = now
         try:
             self._outbox.put((key, payload), timeout=self.send_timeout)
         except queue.Full:
@@ -286,7 +311,6 @@ class ZenohTransport:
                         self.graph, self.send_timeout)
 
     def _send_loop(self) -> None:
-        own = f"{self.base}/all/{self._me()}"
         while True:
             item = self._outbox.get()
             if item is None:
@@ -304,19 +328,23 @@ class ZenohTransport:
                     break
                 batches.setdefault(nxt[0], []).append(nxt[1])
                 size += len(nxt[1])
-            for key, parts in batches.items():
-                frame = (_SINGLE + parts[0] if len(parts) == 1
-                         else _BATCH + msgpack.packb(parts, use_bin_type=True))
-                try:
-                    if key == own:
-                        self._pub_all.put(frame)
-                    else:
-                        self.session.put(key, frame)
-                except Exception as exc:
-                    if not self._closed.is_set():
-                        log.warning("graph %r: publish failed: %s", self.graph, exc)
+            with self._send_lock:
+                for key, parts in batches.items():
+                    frame = (_SINGLE + parts[0] if len(parts) == 1
+                             else _BATCH + msgpack.packb(parts, use_bin_type=True))
+                    self._put(key, frame)
             if stop:
                 return
+
+    def _put(self, key: str, frame: bytes) -> None:
+        try:
+            if key == self._own_key:
+                self._pub_all.put(frame)
+            else:
+                self.session.put(key, frame)
+        except Exception as exc:
+            if not self._closed.is_set():
+                log.warning("graph %r: publish failed: %s", self.graph, exc)
 
     def _me(self) -> int:
         if self._agent is None:

@@ -1,0 +1,394 @@
+"""Figures of the replicated graph over Zenoh on this machine (loopback, separate processes).
+
+    python benchmarks/bench_zenoh.py            # full run (about a minute)
+    python benchmarks/bench_zenoh.py --quick    # small counts, to check the script runs
+
+Writes benchmarks/results/zenoh.json. Every process meets at its own rendezvous port. One-way
+latencies use CLOCK_MONOTONIC, which all processes of one Linux host share.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from benchmarks._common import report  # noqa: E402
+from dsr import EventKind, Graph  # noqa: E402
+from dsr.zenoh_transport import ZenohTransport  # noqa: E402
+from dsr.zsession import ZenohSettings, open_session  # noqa: E402
+
+HERE = Path(__file__).resolve()
+
+
+def settings(port: int) -> ZenohSettings:
+    return ZenohSettings(rendezvous=f"tcp/127.0.0.1:{port}")
+
+
+def pct(xs: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
+
+
+def emit(obj: dict[str, Any]) -> None:
+    print(json.dumps(obj), flush=True)
+
+
+# --- child roles --------------------------------------------------------------------------
+
+
+def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: float) -> None:
+    """Join, then record (receive time - write time) for every heartbeat-style write."""
+    s = open_session(settings(port))
+    g = Graph(agent, graph, transport=ZenohTransport(s, graph))
+    g.join(timeout=10)
+    lat: list[float] = []
+    done = threading.Event()
+    count = [0]
+
+    def on(ev: Any) -> None:
+        # One attribute per update, its value the writer's monotonic clock at the write. Events
+        # of one batch fire after the whole batch is merged, so the value read here is the
+        # batch's newest: a latency bound for the others. Every update has its own event.
+        now = time.monotonic_ns()
+        t = g._core.nattrs[ev.node]["stream_last_timestamp"].value
+        lat.append((now - t) / 1e6)
+        count[0] += 1
+        if count[0] >= expect:
+            done.set()
+
+    g.subscribe(on, {EventKind.UPDATE_NODE_ATTR})
+    emit({"event": "ready"})
+    done.wait(seconds)
+    emit({"event": "result", "latencies_ms": lat, "received": count[0]})
+    g.close()
+    s.close()
+
+
+def role_raw_reader(port: int, key: str, expect: int, seconds: float) -> None:
+    s = open_session(settings(port))
+    lat: list[float] = []
+    done = threading.Event()
+
+    def on(sample: Any) -> None:
+        t = int.from_bytes(sample.payload.to_bytes()[:8], "little")
+        lat.append((time.monotonic_ns() - t) / 1e6)
+        if len(lat) >= expect:
+            done.set()
+
+    sub = s.declare_subscriber(key, on)
+    emit({"event": "ready"})
+    done.wait(seconds)
+    emit({"event": "result", "latencies_ms": lat, "received": len(lat)})
+    sub.undeclare()
+    s.close()
+
+
+def role_seeder(port: int, graph: str, nodes: int, edges: int, world: str) -> None:
+    s = open_session(settings(port))
+    g = Graph(1, graph, transport=ZenohTransport(s, graph))
+    if world:
+        from dsr.world import load_world
+
+        load_world(g, world, register_types=True)
+    else:
+        from benchmarks.bench_dsr_core import big_graph
+
+        src = big_graph(nodes, edges)
+        g.receive(src.snapshot())
+    emit({"event": "ready", "nodes": len(g)})
+    while True:  # until the parent terminates this process
+        time.sleep(1)
+
+
+def role_stream_reader(port: int, key: str, seconds: float) -> None:
+    from dsr.streams import StreamReader
+
+    s = open_session(settings(port))
+    r = StreamReader(s, key)
+    lat: list[float] = []
+    seqs: set[int] = set()
+    emit({"event": "ready"})
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        f = r.wait(timeout=max(0.01, end - time.monotonic()))
+        if f is not None:
+            lat.append((time.monotonic_ns() - f.timestamp_ns) / 1e6)
+            seqs.add(f.seq)
+    emit({"event": "result", "latencies_ms": lat, "received": len(seqs)})
+    s.close()
+
+
+# --- parent helpers ------------------------------------------------------------------------
+
+
+class Child:
+    def __init__(self, *args: str) -> None:
+        self.p = subprocess.Popen([sys.executable, str(HERE), "--role", *args],
+                                  stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+
+    def read(self, timeout: float = 60) -> dict[str, Any]:
+        assert self.p.stdout is not None
+        out: list[str] = []
+        t = threading.Thread(target=lambda: out.append(self.p.stdout.readline()))  # type: ignore[union-attr]
+        t.start()
+        t.join(timeout)
+        if not out or not out[0]:
+            raise RuntimeError(f"child {self.p.args} said nothing in {timeout} s")
+        return dict(json.loads(out[0]))
+
+    def stop(self) -> None:
+        if self.p.poll() is None:
+            self.p.terminate()
+            try:
+                self.p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(timeout=5)
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def bench_latency(n: int) -> dict[str, Any]:
+    port = free_port()
+    s = open_session(settings(port))
+    g = Graph(1, "lat", transport=ZenohTransport(s, "lat"))
+    node = g.insert_node("rgbd", "probe")
+    reader = Child("graph_reader", str(port), "lat", "2", str(n), "60")
+    reader.read()
+    time.sleep(0.5)  # let the reader's subscriptions settle before the clock starts
+    period = 1e-3
+    t0 = time.monotonic()
+    for i in range(n):
+        g.set_attr(node, "stream_last_timestamp", time.monotonic_ns())
+        delay = t0 + (i + 1) * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    dsr_res = reader.read(120)
+    reader.stop()
+    raw_key = "bench/raw/lat"
+    raw = Child("raw_reader", str(port), raw_key, str(n), "60")
+    raw.read()
+    time.sleep(0.5)
+    pub = s.declare_publisher(raw_key)
+    t0 = time.monotonic()
+    for i in range(n):
+        pub.put(time.monotonic_ns().to_bytes(8, "little") + b"\x00" * 56)
+        delay = t0 + (i + 1) * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    raw_res = raw.read(120)
+    raw.stop()
+    g.close()
+    s.close()
+    d, r = dsr_res["latencies_ms"], raw_res["latencies_ms"]
+    return {"dsr": (pct(d, 50), pct(d, 99), pct(d, 99.9)), "raw": (pct(r, 50), pct(r, 99),
+            pct(r, 99.9)), "dsr_received": dsr_res["received"], "sent": n}
+
+
+def bench_throughput(n: int, readers: int = 3) -> dict[str, Any]:
+    port = free_port()
+    s = open_session(settings(port))
+    g = Graph(1, "thr", transport=ZenohTransport(s, "thr", outbox_size=100_000))
+    node = g.insert_node("rgbd", "probe")
+    kids = [Child("graph_reader", str(port), "thr", str(10 + i), str(n), "120")
+            for i in range(readers)]
+    for k in kids:
+        k.read()
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    for i in range(n):
+        g.set_attr(node, "stream_last_timestamp", time.monotonic_ns())
+    t_write = time.monotonic() - t0
+    results = [k.read(180) for k in kids]
+    t_all = max(max(r["latencies_ms"]) for r in results) / 1e3 + t_write  # bound on the last
+    for k in kids:
+        k.stop()
+    g.close()
+    s.close()
+    received = [r["received"] for r in results]
+    return {"writes_per_s": n / t_write, "delivered_per_s": n / t_all, "received": received,
+            "lost": [n - x for x in received]}
+
+
+def bench_bootstrap(world: str, nodes: int, edges: int, repeats: int) -> list[float]:
+    port = free_port()
+    seeder = Child("seeder", str(port), "boot", str(nodes), str(edges), world)
+    seeder.read(120)
+    times = []
+    s = open_session(settings(port))
+    for i in range(repeats):
+        g = Graph(100 + i, "boot", transport=ZenohTransport(s, "boot", presence=False))
+        g.transport.wait_for_peers(10)  # type: ignore[union-attr]
+        t0 = time.perf_counter()
+        g.join(timeout=10)
+        times.append(time.perf_counter() - t0)
+        assert len(g) > 0
+        g.close()
+    s.close()
+    seeder.stop()
+    return times
+
+
+def bench_kill(repeats: int) -> list[float]:
+    port = free_port()
+    env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
+    root = str(HERE.parents[1])
+
+    def agent(aid: int) -> subprocess.Popen[str]:
+        p = subprocess.Popen([sys.executable, "-m", "agents.cli", "agent", "run", "heartbeat",
+                              "--id", str(aid), "--graph", "kill", "--set", "join_timeout=0.5"],
+                             cwd=root, env=env, stdout=subprocess.PIPE, text=True,
+                             stdin=subprocess.DEVNULL)
+        assert p.stdout is not None
+        p.stdout.readline()
+        return p
+
+    keepers = [agent(1), agent(2)]
+    s = open_session(settings(port))
+    obs = Graph(2**31 + 1, "kill", transport=ZenohTransport(s, "kill", presence=False))
+    obs.join(timeout=10)
+    gone: dict[int, float] = {}
+    obs.subscribe(lambda ev: gone.setdefault(ev.node or 0, time.monotonic()),
+                  {EventKind.DELETE_NODE})
+    out = []
+    for i in range(repeats):
+        aid = 10 + i
+        victim = agent(aid)
+        deadline = time.monotonic() + 10
+        while obs.id_of(f"agent_{aid}") is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        nid = obs.id_of(f"agent_{aid}")
+        t_kill = time.monotonic()
+        victim.send_signal(signal.SIGKILL)
+        victim.wait()
+        while nid not in gone and time.monotonic() < t_kill + 10:
+            time.sleep(0.001)
+        out.append(gone.get(nid or -1, float("nan")) - t_kill)
+    obs.close()
+    s.close()
+    for k in keepers:
+        k.terminate()
+        k.wait(timeout=10)
+    return out
+
+
+def bench_stream(seconds: float) -> dict[str, Any]:
+    from dsr.streams import StreamWriter
+
+    port = free_port()
+    s = open_session(settings(port))
+    g = Graph(1, "cam", transport=ZenohTransport(s, "cam"))
+    cam = g.insert_node("rgbd", "camera")
+    w = StreamWriter(s, g, cam, "rgbd", meta={"stream_width": 640, "stream_height": 480})
+    kids = [Child("stream_reader", str(port), w.key, str(seconds)) for _ in range(2)]
+    for k in kids:
+        k.read()
+    time.sleep(0.5)
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    depth = rng.integers(300, 900, (480, 640), dtype=np.uint16)
+    period = 1 / 30
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+    t0 = time.monotonic()
+    sent = 0
+    while time.monotonic() - t0 < seconds - 0.5:
+        w.publish({"rgb": rgb, "depth": depth}, timestamp_ns=time.monotonic_ns())
+        sent += 1
+        delay = t0 + sent * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    wall = time.monotonic() - t0
+    cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = (cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime) / wall
+    results = [k.read(seconds + 30) for k in kids]
+    for k in kids:
+        k.stop()
+    w.close()
+    g.close()
+    s.close()
+    return {"sent_hz": sent / wall, "rates_hz": [r["received"] / wall for r in results],
+            "p50_ms": [pct(r["latencies_ms"], 50) for r in results], "writer_cpu": cpu}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", type=Path)
+    ap.add_argument("--role", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.role:
+        role, *rest = args.role
+        fn = {"graph_reader": lambda a: role_graph_reader(int(a[0]), a[1], int(a[2]),
+                                                          int(a[3]), float(a[4])),
+              "raw_reader": lambda a: role_raw_reader(int(a[0]), a[1], int(a[2]), float(a[3])),
+              "seeder": lambda a: role_seeder(int(a[0]), a[1], int(a[2]), int(a[3]),
+                                              a[4] if len(a) > 4 else ""),
+              "stream_reader": lambda a: role_stream_reader(int(a[0]), a[1], float(a[2]))}
+        fn[role](rest)
+        return
+    q = args.quick
+    rows: list[dict[str, Any]] = []
+
+    def row(figure: str, value: Any, unit: str, goal: str = "", ok: bool | None = None) -> None:
+        rows.append({"figure": figure, "value": value, "unit": unit, "goal": goal, "ok": ok})
+
+    lat = bench_latency(300 if q else 5000)
+    d50, d99, d999 = lat["dsr"]
+    r50, r99, r999 = lat["raw"]
+    row("write -> remote event at 1 kHz, p50", d50, "ms", "<= 0.3", d50 <= 0.3)
+    row("write -> remote event at 1 kHz, p99", d99, "ms", "<= 1", d99 <= 1)
+    row("write -> remote event at 1 kHz, p99.9", d999, "ms", "<= 5", d999 <= 5)
+    row("raw Zenoh put -> callback at 1 kHz, p50", r50, "ms")
+    row("raw Zenoh put -> callback at 1 kHz, p99", r99, "ms")
+    row("raw Zenoh put -> callback at 1 kHz, p99.9", r999, "ms")
+    row("ratio DSR / raw, p50", d50 / r50, "x", "<= 3", d50 / r50 <= 3)
+    row("1 kHz writes received (of sent)", lat["dsr_received"], f"/{lat['sent']}")
+    thr = bench_throughput(20_000 if q else 200_000)
+    lost = sum(thr["lost"])
+    row("sustained updates/s, 1 writer -> 3 reader processes", thr["delivered_per_s"], "/s",
+        ">= 50000", thr["delivered_per_s"] >= 50_000 and lost == 0)
+    row("  writer side rate", thr["writes_per_s"], "/s")
+    row("  updates lost (sum over readers)", lost, "", "0", lost == 0)
+    from dsr.world import packaged_worlds
+
+    shared = HERE.parents[2] / "shared" / "worlds" / "autonomyLab_objects.simscene.json"
+    world = str(shared if shared.exists() else packaged_worlds()["kinova_table"])
+    b41 = bench_bootstrap(world, 0, 0, 3 if q else 10)
+    row(f"joiner bootstrap, {Path(world).name} (median)", pct(b41, 50), "s", "<= 0.1",
+        pct(b41, 50) <= 0.1)
+    n, e = (1_000, 3_000) if q else (10_000, 30_000)
+    b10k = bench_bootstrap("", n, e, 3 if q else 5)
+    row(f"joiner bootstrap, {n}-node graph (median)", pct(b10k, 50), "s", "<= 1",
+        pct(b10k, 50) <= 1)
+    kill = bench_kill(2 if q else 5)
+    row("killed agent noticed by the others (max)", max(kill), "s", "<= 1", max(kill) <= 1)
+    row("  (median)", pct(kill, 50), "s")
+    st = bench_stream(3 if q else 10)
+    row("640x480 RGB-D at 30 Hz: writer rate", st["sent_hz"], "Hz")
+    row("  delivered rate, slowest of 2 readers", min(st["rates_hz"]), "Hz", ">= 29",
+        min(st["rates_hz"]) >= 29)
+    row("  latency p50, worst reader", max(st["p50_ms"]), "ms", "<= 5", max(st["p50_ms"]) <= 5)
+    row("  writer CPU (fraction of one core)", st["writer_cpu"], "")
+    report("zenoh", rows, args.out)
+
+
+if __name__ == "__main__":
+    main()
