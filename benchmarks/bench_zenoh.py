@@ -23,12 +23,12 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from benchmarks._common import report  # noqa: E402
-from dsr import EventKind, Graph  # noqa: E402
-from dsr.zenoh_transport import ZenohTransport  # noqa: E402
-from dsr.zsession import ZenohSettings, open_session  # noqa: E402
+from benchmarks._common import report
+from dsr import EventKind, Graph
+from dsr.zenoh_transport import ZenohTransport
+from dsr.zsession import ZenohSettings, open_session
 
 HERE = Path(__file__).resolve()
 
@@ -126,7 +126,9 @@ def role_stream_reader(port: int, key: str, seconds: float) -> None:
         if f is not None:
             lat.append((time.monotonic_ns() - f.timestamp_ns) / 1e6)
             seqs.add(f.seq)
-    emit({"event": "result", "latencies_ms": lat, "received": len(seqs)})
+    # frames the subscriber got (a reader that is busy keeps only the newest: latest-only)
+    emit({"event": "result", "latencies_ms": lat, "received": r.received,
+          "consumed": len(seqs)})
     s.close()
 
 
@@ -214,7 +216,7 @@ def bench_throughput(n: int, readers: int = 3) -> dict[str, Any]:
         k.read()
     time.sleep(0.5)
     t0 = time.monotonic()
-    for i in range(n):
+    for _ in range(n):
         g.set_attr(node, "stream_last_timestamp", time.monotonic_ns())
     t_write = time.monotonic() - t0
     results = [k.read(180) for k in kids]
@@ -324,7 +326,8 @@ def bench_stream(seconds: float) -> dict[str, Any]:
     w.close()
     g.close()
     s.close()
-    return {"sent_hz": sent / wall, "rates_hz": [r["received"] / wall for r in results],
+    return {"sent_hz": sent / wall, "rates_hz": [sent / wall * min(1.0, r["received"] / sent)
+                                                 for r in results],
             "p50_ms": [pct(r["latencies_ms"], 50) for r in results], "writer_cpu": cpu}
 
 

@@ -70,3 +70,14 @@ def test_zenoh_settings_are_validated() -> None:
     s = ZenohSettings().with_env({"CORTEX_ZENOH_RENDEZVOUS": "", "CORTEX_ZENOH_MODE": "client",
                                   "CORTEX_ZENOH_MULTICAST": "off"})
     assert s.rendezvous is None and s.mode == "client" and s.multicast is False
+
+
+def test_the_shipped_deployment_configs_parse() -> None:
+    deploy = Path(__file__).resolve().parents[2] / "deploy"
+    for name in ("agent.toml", "client.toml"):
+        cfg = load_config(deploy / name, env={})
+        s = ZenohSettings.from_mapping(cfg["zenoh"])
+        assert s.rendezvous is None and s.connect
+    import zenoh
+
+    zenoh.Config.from_file(str(deploy / "zenoh-tls.json5"))  # valid Zenoh JSON5
