@@ -300,7 +300,8 @@ def bench_stream(seconds: float) -> dict[str, Any]:
     g = Graph(1, "cam", transport=ZenohTransport(s, "cam"))
     cam = g.insert_node("rgbd", "camera")
     w = StreamWriter(s, g, cam, "rgbd", meta={"stream_width": 640, "stream_height": 480})
-    kids = [Child("stream_reader", str(port), w.key, str(seconds)) for _ in range(2)]
+    # readers listen 3 s longer than the writer sends, so that none misses the last frames
+    kids = [Child("stream_reader", str(port), w.key, str(seconds + 3)) for _ in range(2)]
     for k in kids:
         k.read()
     time.sleep(0.5)
@@ -320,7 +321,7 @@ def bench_stream(seconds: float) -> dict[str, Any]:
     wall = time.monotonic() - t0
     cpu1 = resource.getrusage(resource.RUSAGE_SELF)
     cpu = (cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime) / wall
-    results = [k.read(seconds + 30) for k in kids]
+    results = [k.read(seconds + 40) for k in kids]
     for k in kids:
         k.stop()
     w.close()
