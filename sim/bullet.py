@@ -1,0 +1,141 @@
+"""A PyBullet (DIRECT) world: the one place that speaks metres and quaternions.
+
+Poses cross this boundary as 4x4 matrices in the graph's units (millimetres); conversion to
+PyBullet's metres and (x, y, z, w) quaternions happens here and nowhere else. Physics runs at
+240 Hz; :meth:`BulletWorld.advance` steps a tick's worth of sub-steps, so simulated time is the
+clock of everything that uses it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sim.models import Model, ModelError
+
+__all__ = ["BulletWorld", "matrix_from_bullet", "matrix_to_bullet"]
+
+Array = np.ndarray[Any, Any]
+PHYSICS_HZ = 240
+
+
+def _pybullet() -> Any:
+    try:
+        import pybullet
+    except ImportError:
+        raise ModelError("the simulation needs PyBullet: pip install -e '.[sim]'") from None
+    return pybullet
+
+
+def matrix_to_bullet(m_mm: Array) -> tuple[list[float], list[float]]:
+    """4x4 (mm) -> (position m, quaternion xyzw)."""
+    pos = (np.asarray(m_mm[:3, 3], dtype=float) / 1000.0).tolist()
+    quat = Rotation.from_matrix(np.asarray(m_mm[:3, :3], dtype=float)).as_quat().tolist()
+    return pos, quat
+
+
+def matrix_from_bullet(pos: Any, quat: Any) -> Array:
+    """(position m, quaternion xyzw) -> 4x4 (mm)."""
+    m = np.eye(4)
+    m[:3, :3] = Rotation.from_quat(quat).as_matrix()
+    m[:3, 3] = np.asarray(pos, dtype=float) * 1000.0
+    return m
+
+
+class BulletWorld:
+    """One PyBullet client with bodies made from :class:`Model` s."""
+
+    def __init__(self, gravity: float = -9.81, solver_iterations: int = 50) -> None:
+        self.p = _pybullet()
+        self.cid = self.p.connect(self.p.DIRECT)
+        self.p.setGravity(0, 0, gravity, physicsClientId=self.cid)
+        self.p.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=self.cid)
+        self.p.setPhysicsEngineParameter(numSolverIterations=solver_iterations,
+                                         physicsClientId=self.cid)
+        self.time = 0.0
+        self.steps = 0
+        self._mass: dict[int, float] = {}
+
+    def close(self) -> None:
+        if self.cid >= 0:
+            self.p.disconnect(physicsClientId=self.cid)
+            self.cid = -1
+
+    # --- bodies -----------------------------------------------------------------------------
+
+    def _shape(self, model: Model) -> int:
+        p, c = self.p, self.cid
+        if model.shape == "sphere":
+            return int(p.createCollisionShape(p.GEOM_SPHERE, radius=model.radius,
+                                              physicsClientId=c))
+        sx, sy, sz = (s / 2 for s in model.size)
+        if model.shape == "box":
+            return int(p.createCollisionShape(p.GEOM_BOX, halfExtents=[sx, sy, sz],
+                                              collisionFramePosition=list(model.origin),
+                                              physicsClientId=c))
+        w = model.wall / 2  # an inverted open box: top plate and four walls, open below
+        halves = [[sx, sy, w], [w, sy, sz], [w, sy, sz], [sx, w, sz], [sx, w, sz]]
+        offsets = [[0, 0, sz - w], [sx - w, 0, 0], [-(sx - w), 0, 0], [0, sy - w, 0],
+                   [0, -(sy - w), 0]]
+        return int(p.createCollisionShapeArray(
+            [p.GEOM_BOX] * 5, halfExtents=halves, collisionFramePositions=offsets,
+            physicsClientId=c))
+
+    def add(self, model: Model, pose_mm: Array) -> int:
+        p, c = self.p, self.cid
+        pos, quat = matrix_to_bullet(pose_mm)
+        body = int(p.createMultiBody(baseMass=model.mass,
+                                     baseCollisionShapeIndex=self._shape(model),
+                                     basePosition=pos, baseOrientation=quat, physicsClientId=c))
+        p.changeDynamics(body, -1, lateralFriction=model.friction,
+                         restitution=model.restitution, physicsClientId=c)
+        if model.ghost:
+            p.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=c)
+        self._mass[body] = model.mass
+        return body
+
+    def remove(self, body: int) -> None:
+        self.p.removeBody(body, physicsClientId=self.cid)
+        self._mass.pop(body, None)
+
+    def teleport(self, body: int, pose_mm: Array) -> None:
+        """Put a body at a pose with zero velocity (bodies entering the scene, never pushing)."""
+        pos, quat = matrix_to_bullet(pose_mm)
+        self.p.resetBasePositionAndOrientation(body, pos, quat, physicsClientId=self.cid)
+        self.p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.cid)
+
+    def pose(self, body: int) -> Array:
+        pos, quat = self.p.getBasePositionAndOrientation(body, physicsClientId=self.cid)
+        return matrix_from_bullet(pos, quat)
+
+    def velocity(self, body: int) -> tuple[float, float]:
+        """(linear m/s, angular rad/s) speeds."""
+        lin, ang = self.p.getBaseVelocity(body, physicsClientId=self.cid)
+        return float(np.linalg.norm(lin)), float(np.linalg.norm(ang))
+
+    def set_gravity_free(self, body: int, free: bool) -> None:
+        """A grasped body feels no gravity: it becomes kinematic (mass 0) until released."""
+        mass = 0.0 if free else self._mass.get(body, 0.0)
+        self.p.changeDynamics(body, -1, mass=mass, physicsClientId=self.cid)
+        if not free:
+            self.p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.cid)
+
+    def overlapping(self, a: int, b: int) -> bool:
+        return bool(self.p.getClosestPoints(a, b, 0.0, physicsClientId=self.cid))
+
+    def min_distance_mm(self, a: int, b: int, within_mm: float = 5.0) -> float | None:
+        """The signed closest distance (negative: penetration), if within ``within_mm``."""
+        pts = self.p.getClosestPoints(a, b, within_mm / 1000.0, physicsClientId=self.cid)
+        return min(pt[8] for pt in pts) * 1000.0 if pts else None
+
+    # --- time ---------------------------------------------------------------------------------
+
+    def advance(self, seconds: float) -> None:
+        """Step physics for ``seconds`` of simulated time (240 Hz sub-steps)."""
+        n = max(1, round(seconds * PHYSICS_HZ))
+        for _ in range(n):
+            self.p.stepSimulation(physicsClientId=self.cid)
+        self.steps += n
+        self.time += n / PHYSICS_HZ

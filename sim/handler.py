@@ -1,0 +1,163 @@
+"""The simulation handler: a PyBullet mirror of the graph, kept in sync both ways.
+
+Graph -> simulation: every node whose type (or ``sim_object_model`` attribute) names a model,
+and that hangs in the RT tree under the world root, becomes a body at its pose. A body follows
+its node when the node's RT pose changes (new perception: the body is put there at rest);
+a node deleted takes its body along.
+
+Simulation -> graph: after each tick, the simulator's pose of every dynamic body is written as
+a ``virtual_RT`` edge from the root, a symbolic edge that never enters the RT tree.
+
+Physics runs at 240 Hz in sub-steps of the tick (20 Hz default). Simulated time is the clock:
+nothing here waits for wall time.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from dsr import DSRError, Graph
+from dsr.rtmath import euler_from_matrix
+from sim.bullet import BulletWorld
+from sim.models import Model, load_models
+
+__all__ = ["Body", "SimulationHandler"]
+
+log = logging.getLogger("sim.handler")
+
+Array = np.ndarray[Any, Any]
+_MOVED_MM = 0.5
+_MOVED_RAD = 0.002
+
+
+@dataclass
+class Body:
+    node: int
+    model: Model
+    body: int
+    consumed: Array  # the graph pose the body was last put at (root <- node, mm)
+    written: Array | None = None  # the last virtual_RT pose written
+
+
+def _changed(a: Array, b: Array, mm: float, rad: float) -> bool:
+    if float(np.linalg.norm(a[:3, 3] - b[:3, 3])) > mm:
+        return True
+    c = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2
+    return float(np.arccos(np.clip(c, -1.0, 1.0))) > rad
+
+
+class SimulationHandler:
+    """Keeps a :class:`BulletWorld` and ``graph`` in step; call :meth:`tick` at the tick rate."""
+
+    def __init__(
+        self,
+        graph: Graph,
+        *,
+        world: BulletWorld | None = None,
+        models: dict[str, Model] | None = None,
+        root: str = "root",
+        tick_s: float = 0.05,
+    ) -> None:
+        if not 0 < tick_s <= 1.0:
+            raise DSRError(f"tick_s must be in (0, 1] s, got {tick_s}")
+        self.graph = graph
+        self.world = world or BulletWorld()
+        self.models = models if models is not None else load_models()
+        self.root = root
+        self.tick_s = tick_s
+        self.bodies: dict[int, Body] = {}
+        self.warnings: dict[tuple[int, str], str] = {}
+        self.ticks = 0
+
+    @property
+    def time(self) -> float:
+        return self.world.time
+
+    def _warn(self, node: int, kind: str, msg: str) -> None:
+        if (node, kind) not in self.warnings:
+            self.warnings[(node, kind)] = msg
+            log.warning("%s", msg)
+
+    def _model_of(self, node: Any) -> Model | None:
+        name = node.get("sim_object_model")
+        if isinstance(name, str):
+            m = self.models.get(name)
+            if m is None:
+                self._warn(node.id, "model", f"node {node.name!r}: unknown object model {name!r}"
+                           f"; known: {sorted(self.models)}")
+            return m
+        return self.models.get(node.type)
+
+    # --- graph -> simulation ------------------------------------------------------------------
+
+    def sync_from_graph(self) -> None:
+        g = self.graph
+        seen: set[int] = set()
+        root = g.id_of(self.root)
+        if root is None:
+            self._warn(0, "root", f"the graph has no {self.root!r} node: nothing to simulate")
+            return
+        for node in g.nodes():
+            model = self._model_of(node)
+            if model is None or node.id == root:
+                continue
+            try:
+                pose = g.rt.transform(root, node.id)
+            except DSRError:
+                self._warn(node.id, "pose", f"node {node.name!r} ({node.type}) has no RT path "
+                           f"to {self.root!r}: it has no pose to simulate")
+                continue
+            self.warnings.pop((node.id, "pose"), None)
+            seen.add(node.id)
+            b = self.bodies.get(node.id)
+            if b is None:
+                self.bodies[node.id] = Body(node.id, model, self.world.add(model, pose), pose)
+            elif _changed(pose, b.consumed, _MOVED_MM, _MOVED_RAD):
+                self.world.teleport(b.body, pose)
+                b.consumed = pose
+        for nid in [n for n in self.bodies if n not in seen]:
+            self.world.remove(self.bodies.pop(nid).body)
+
+    # --- simulation -> graph ------------------------------------------------------------------
+
+    def write_back(self) -> None:
+        g = self.graph
+        root = g.id_of(self.root)
+        if root is None:
+            return
+        with g.batch():
+            for b in self.bodies.values():
+                if b.model.mass <= 0 or not g.has_node(b.node):
+                    continue
+                pose = self.world.pose(b.body)
+                if b.written is not None and not _changed(pose, b.written, 0.05, 0.0005):
+                    continue
+                g.rt.set_virtual(root, b.node, pose[:3, 3], euler_from_matrix(pose[:3, :3]))
+                b.written = pose
+
+    def tick(self) -> None:
+        """One tick: graph -> simulation, physics for ``tick_s``, simulation -> graph."""
+        self.sync_from_graph()
+        self.world.advance(self.tick_s)
+        self.write_back()
+        self.ticks += 1
+
+    def calm(self, lin: float = 0.002, ang: float = 0.05) -> bool:
+        """Every dynamic body slower than ``lin`` m/s and ``ang`` rad/s."""
+        for b in self.bodies.values():
+            if b.model.mass > 0:
+                v, w = self.world.velocity(b.body)
+                if v > lin or w > ang:
+                    return False
+        return True
+
+    def body_pose(self, node: int | str) -> Array:
+        nid = self.graph.get_node(node).id
+        return self.world.pose(self.bodies[nid].body)
+
+    def close(self) -> None:
+        self.world.close()

@@ -1,0 +1,105 @@
+"""The simulation handler keeps PyBullet and the graph in step both ways."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from dsr import VIRTUAL_RT, DSRError, Graph
+from dsr.world import load_world, packaged_worlds
+from sim.handler import SimulationHandler
+from sim.models import ModelError, load_models
+
+
+@pytest.fixture
+def scene() -> tuple[Graph, SimulationHandler]:
+    g = Graph(1)
+    load_world(g, packaged_worlds()["kinova_table"])  # its table's top is at z = 0
+    return g, SimulationHandler(g)
+
+
+def _virtual_z(g: Graph, node: str) -> float:
+    e = g.get_edge("root", node, VIRTUAL_RT)
+    return float(e["rt_translation"][2])
+
+
+def test_a_cube_under_the_camera_falls_onto_the_table(
+    scene: tuple[Graph, SimulationHandler],
+) -> None:
+    g, h = scene
+    cam_h = g.rt.transform_point("root", [0, 0, 0], "camera")[2]
+    cube = g.insert_node("cube", "cube_0")
+    # perceived 80 mm too high: the camera looks down from 650 mm; the cube rests at 20 mm
+    g.rt.insert_or_assign("camera", cube, [0, 0, cam_h - 100], [0, 0, 0])
+    h.tick()
+    assert cube in h.bodies
+    assert 80 < _virtual_z(g, "cube_0") < 100  # falling: 12 mm in the first 50 ms
+    for _ in range(20):
+        h.tick()
+    assert abs(_virtual_z(g, "cube_0") - 20) < 1.0
+    assert h.time == pytest.approx(21 * 0.05)
+    # the virtual_RT edge is symbolic: the RT tree still says camera -> cube
+    assert g.rt.parent_of(cube) == g.id_of("camera")
+    assert g.find_edge("root", cube, "RT") is None
+
+
+def test_moved_and_deleted_nodes_move_and_leave_the_simulation(
+    scene: tuple[Graph, SimulationHandler],
+) -> None:
+    g, h = scene
+    cube = g.insert_node("cube", "cube_0")
+    g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
+    for _ in range(5):
+        h.tick()
+    g.rt.insert_or_assign("root", cube, [300, 50, 20], [0, 0, 0.5])  # new perception
+    h.tick()
+    pose = h.body_pose(cube)
+    assert np.allclose(pose[:2, 3], [300, 50], atol=1.0)
+    g.delete_node(cube)
+    h.tick()
+    assert cube not in h.bodies and h.world.p.getNumBodies(physicsClientId=h.world.cid) == 1
+
+
+def test_bad_models_and_poseless_cubes_are_reported_and_the_handler_keeps_going(
+    scene: tuple[Graph, SimulationHandler], caplog: pytest.LogCaptureFixture,
+) -> None:
+    g, h = scene
+    with caplog.at_level(logging.WARNING):
+        g.insert_node("cube", "floating_free")  # no RT path to the root
+        odd = g.insert_node("object", "odd", {"sim_object_model": "dodecahedron"})
+        g.rt.insert_or_assign("root", odd, [0, 0, 100], [0, 0, 0])
+        good = g.insert_node("cube", "good")
+        g.rt.insert_or_assign("root", good, [0, 200, 20], [0, 0, 0])
+        for _ in range(3):
+            h.tick()
+    assert "floating_free" in caplog.text and "has no RT path" in caplog.text
+    assert "dodecahedron" in caplog.text
+    assert good in h.bodies and len(h.bodies) == 2  # the table and the good cube
+    with pytest.raises(DSRError):
+        SimulationHandler(g, tick_s=0)
+
+
+def test_models_come_from_data_and_are_validated(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    models = load_models()
+    assert models["cube"].size == (0.04, 0.04, 0.04) and models["cube"].mass == 0.1
+    assert models["box"].shape == "open_box"
+    bad = tmp_path / "m.json"
+    bad.write_text('{"blob": {"shape": "torus"}}')
+    with pytest.raises(ModelError, match="torus"):
+        load_models(bad)
+    bad.write_text('{"c": {"shape": "box", "size": [0.1, 0, 0.1], "mass": 1}}')
+    with pytest.raises(ModelError, match="positive"):
+        load_models(bad)
+
+
+def test_inertia_comes_from_the_shape(scene: tuple[Graph, SimulationHandler]) -> None:
+    g, h = scene
+    cube = g.insert_node("cube", "c")
+    g.rt.insert_or_assign("root", cube, [0, 0, 20], [0, 0, 0])
+    h.tick()
+    info = h.world.p.getDynamicsInfo(h.bodies[cube].body, -1, physicsClientId=h.world.cid)
+    mass, inertia = info[0], info[2]
+    assert mass == pytest.approx(0.1)
+    assert inertia[0] == pytest.approx(0.1 * (0.04**2 + 0.04**2) / 12, rel=1e-3)
