@@ -30,4 +30,10 @@ class HeartbeatAgent(Agent):
         self.g.set_attr(self.node, "heartbeat", self.count)
 
 
-AGENTS: dict[str, type[Agent]] = {a.kind: a for a in (IdleAgent, HeartbeatAgent)}
+def _all() -> dict[str, type[Agent]]:
+    from agents.simulation import SimulationAgent
+
+    return {a.kind: a for a in (IdleAgent, HeartbeatAgent, SimulationAgent)}
+
+
+AGENTS: dict[str, type[Agent]] = _all()

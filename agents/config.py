@@ -5,7 +5,7 @@ Keys (dotted in ``--set``)::
     graph = "world"              the graph to join (a Zenoh key chunk)
     agent.id = 17                this agent's id (unique in the graph; keep it across restarts)
     agent.name = "heartbeat"     a human name (defaults to the agent kind)
-    rate_hz = 10.0               how often step() runs
+    rate_hz = 10.0               how often step() runs (default: the agent kind's own)
     join_timeout = 2.0           how long to wait for a live replica at start
     alone = "create"             nobody there: "create" a new graph, or "fail"
     seed_world = ""              a world file (or packaged world name) to seed a new graph with
@@ -42,7 +42,7 @@ class ConfigError(DSRError):
 DEFAULTS: dict[str, Any] = {
     "graph": "world",
     "agent": {"id": None, "name": None},
-    "rate_hz": 10.0,
+    "rate_hz": None,
     "join_timeout": 2.0,
     "alone": "create",
     "seed_world": "",
@@ -135,6 +135,8 @@ def load_config(
         raise ConfigError(f"alone must be 'create' or 'fail', got {cfg['alone']!r}")
     for k in ("rate_hz", "join_timeout", "anti_entropy_s", "presence_grace_s", "max_message_mb"):
         v = cfg[k]
+        if v is None and k == "rate_hz":
+            continue
         if isinstance(v, bool) or not isinstance(v, int | float) or v <= 0:
             raise ConfigError(f"{k} must be a positive number, got {v!r}")
     aid = cfg["agent"].get("id")

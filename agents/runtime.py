@@ -34,6 +34,7 @@ class Agent:
     """Base class of every agent; subclasses override ``on_start``, ``step``, ``on_stop``."""
 
     kind: ClassVar[str] = "agent"
+    default_rate_hz: ClassVar[float] = 10.0
 
     def __init__(self, config: dict[str, Any], *, session: Any = None) -> None:
         self.config = config
@@ -41,6 +42,7 @@ class Agent:
         aid = config["agent"].get("id")
         self.agent_id: int = aid if aid is not None else random.randrange(1000, 2**31)
         self.name: str = config["agent"].get("name") or self.kind
+        self.rate_hz = float(config.get("rate_hz") or self.default_rate_hz)
         self.graph_name: str = config["graph"]
         self.zenoh = ZenohSettings.from_mapping(config.get("zenoh", {}))  # env already layered
         self._session = session
@@ -113,7 +115,7 @@ class Agent:
         if ready_line:
             print(json.dumps({"event": "ready", "agent": self.name, "agent_id": self.agent_id,
                               "graph": self.graph_name}), flush=True)
-        period = 1.0 / float(self.config["rate_hz"])
+        period = 1.0 / self.rate_hz
         next_t = time.monotonic()
         try:
             while not self._stop.is_set():

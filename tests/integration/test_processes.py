@@ -176,3 +176,26 @@ def test_graphs_with_different_names_do_not_see_each_other(
         assert g1 is not None and not g1.has_node("heartbeat_2")
     finally:
         obs.close()
+
+
+def test_the_simulation_agent_settles_a_perceived_cube_over_zenoh(
+    port: int, procs: list[AgentProc]
+) -> None:
+    start(procs, "heartbeat", 1, "lab", port, "seed_world=kinova_table", "rate_hz=5")
+    start(procs, "simulation-handler", 2, "lab", port)
+    obs = Observer("lab", port)
+    try:
+        g = obs.graph
+        g.join(timeout=10)
+        cube = g.insert_node("cube", "cube_0")
+        cam_z = g.rt.transform_point("root", [0, 0, 0], "camera")[2]
+        g.rt.insert_or_assign("camera", cube, [0, 0, cam_z - 45], [0, 0, 0])  # 25 mm too high
+
+        def settled() -> bool:
+            e = g.find_edge("root", cube, "virtual_RT")
+            return e is not None and abs(float(e["rt_translation"][2]) - 20) < 1.0
+
+        wait_until(settled, 20, "the simulator's opinion: the cube on the table")
+        assert g.rt.parent_of(cube) == g.id_of("camera")  # perception's RT edge untouched
+    finally:
+        obs.close()
