@@ -226,6 +226,13 @@ def build_parser() -> argparse.ArgumentParser:
     router.add_argument("--multicast", action="store_true", help="enable multicast scouting")
     router.add_argument("--zenoh-config", help="a Zenoh JSON5 config file")
     router.set_defaults(func=cmd_router)
+
+    try:
+        from sim.experiments.cli import add_parser as add_experiments
+    except ImportError:  # the sim extra is not installed
+        pass
+    else:
+        add_experiments(sub)
     return ap
 
 

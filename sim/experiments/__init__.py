@@ -1,0 +1,1 @@
+"""The paper's experiments as library code (``cortex experiment NAME`` runs them)."""

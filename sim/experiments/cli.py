@@ -1,0 +1,77 @@
+"""``cortex experiment NAME``: run an experiment, write JSONL, a summary and PNG plots."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parser"]
+
+
+def add_parser(sub: Any) -> None:
+    ex = sub.add_parser("experiment", help="run one of the paper's experiments headless")
+    exsub = ex.add_subparsers(dest="experiment", required=True)
+    from sim.experiments.perception import SCENES, PerceptionParams
+
+    per = exsub.add_parser("perception", help="E1: settle perceived cubes into a feasible scene")
+    per.add_argument("--scene", choices=[*SCENES, "all"], default="all")
+    per.add_argument("--seeds", type=int, default=10, help="trials per scene type")
+    per.add_argument("--first-seed", type=int, default=0)
+    per.add_argument("--out", type=Path, default=Path("out/perception"))
+    per.add_argument("--no-plots", action="store_true")
+    for f in fields(PerceptionParams):
+        if isinstance(f.default, float):
+            per.add_argument(f"--{f.name.replace('_', '-')}", type=float, default=f.default,
+                             help=f"(default {f.default})")
+    per.set_defaults(func=run_perception)
+
+
+def run_perception(args: argparse.Namespace) -> int:
+    from sim.experiments.perception import SCENES, PerceptionParams, run_trial, summarize
+    from sim.experiments.report import print_table, versions, write_jsonl, write_summary
+
+    if args.seeds < 1:
+        raise SystemExit("cortex experiment perception: --seeds must be >= 1")
+    kw = {f.name: getattr(args, f.name) for f in fields(PerceptionParams)
+          if hasattr(args, f.name)}
+    try:
+        params = PerceptionParams(**kw)
+    except ValueError as exc:
+        raise SystemExit(f"cortex experiment perception: {exc}") from None
+    scenes = list(SCENES) if args.scene == "all" else [args.scene]
+    args.out.mkdir(parents=True, exist_ok=True)
+    env = versions()
+    cells: dict[str, dict[str, Any]] = {}
+    trials_by_scene = {}
+    t0 = time.perf_counter()
+    total = len(scenes) * args.seeds
+    done = 0
+    for scene in scenes:
+        trials = []
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
+            trials.append(run_trial(scene, seed, params))
+            done += 1
+            print(f"\r[{done}/{total}] {scene} seed {seed}", end="", file=sys.stderr,
+                  flush=True)
+        trials_by_scene[scene] = trials
+        write_jsonl(args.out / f"{scene}.jsonl",
+                    [{**t.to_json(), "params": kw, "versions": env} for t in trials])
+        cells[scene] = summarize(trials)
+    print(f"\r{total} trials in {time.perf_counter() - t0:.1f} s" + " " * 20, file=sys.stderr)
+    write_summary(args.out / "summary.json", {"params": kw, "versions": env, "cells": cells})
+    print_table("E1 perception (settling)", cells,
+                ["settled_fraction", "dz_after_median_mm", "tilt_after_median_deg",
+                 "lateral_after_p95_mm", "max_penetration_mm", "settle_max_s", "explosions"])
+    if not args.no_plots:
+        from sim.experiments.plots import perception_plots
+
+        for path in perception_plots(trials_by_scene, args.out):
+            print(f"plot: {path}")
+    print(f"results: {args.out}")
+    print(json.dumps({s: all(c["pass"].values()) for s, c in cells.items()}))
+    return 0 if all(all(c["pass"].values()) for c in cells.values()) else 1

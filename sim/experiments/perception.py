@@ -1,0 +1,262 @@
+"""Experiment E1: model-based perception - perceived cubes settled into a feasible scene.
+
+Protocol 5.1 of EXPERIMENTS.md. A ground-truth PyBullet world (friction drawn from
+U(0.45, 0.65): a model mismatch) settles 4 cubes into one of three scene types: ``spread``,
+``touching`` (two cubes face to face) and ``tower`` (two stacked, two apart). Perception sees
+them with the parametric pose noise (b) plus the paper's systematic failures: a hover of
+U(5, 30) mm, a 5-15 mm lateral interpenetration of the touching pair, the tower's upper cube
+-10..+20 mm off its rest height. The perceived cubes go into the graph under the camera, as the
+scene estimator puts them; the simulation handler (the belief, which never reads the truth)
+settles them, and its virtual_RT edges are scored against the truth.
+
+Only the parametric noise model is implemented here; the image pipeline (rendered RGB-D and the
+AprilTag estimator) is not built yet.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from dsr import Graph
+from dsr.rtmath import euler_from_matrix, invert, make_rt
+from dsr.world import load_world, packaged_worlds
+from sim.bullet import BulletWorld
+from sim.handler import SimulationHandler
+from sim.models import load_models
+
+__all__ = ["SCENES", "PerceptionParams", "run_trial", "summarize"]
+
+SCENES = ("spread", "touching", "tower")
+Array = np.ndarray[Any, Any]
+CUBE = 40.0  # mm
+
+
+@dataclass(frozen=True)
+class PerceptionParams:
+    """Every scene parameter of E1 (mm, degrees, seconds)."""
+
+    hover_min: float = 5.0
+    hover_max: float = 30.0
+    pos_sigma: float = 1.5
+    yaw_sigma_deg: float = 1.0
+    tilt_sigma_deg: float = 5.0
+    outlier_rate: float = 0.05
+    outlier_tilt_deg: tuple[float, float] = (10.0, 25.0)
+    penetration: tuple[float, float] = (5.0, 15.0)
+    tower_offset: tuple[float, float] = (-10.0, 20.0)
+    friction: tuple[float, float] = (0.45, 0.65)
+    tick_s: float = 0.05
+    calm_s: float = 0.25
+    max_s: float = 3.0
+    area: tuple[float, float] = (200.0, 140.0)
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.hover_min <= self.hover_max:
+            raise ValueError("need 0 <= hover_min <= hover_max")
+        for name in ("pos_sigma", "yaw_sigma_deg", "tilt_sigma_deg"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0")
+        if not 0 <= self.outlier_rate <= 1:
+            raise ValueError("outlier_rate must be in [0, 1]")
+        if not 0 < self.tick_s <= 0.2 or self.max_s <= 0 or self.calm_s < 0:
+            raise ValueError("need 0 < tick_s <= 0.2, max_s > 0, calm_s >= 0")
+        lo, hi = self.friction
+        if not 0 < lo <= hi:
+            raise ValueError("friction range must be positive and ordered")
+
+
+@dataclass
+class CubeResult:
+    name: str
+    before: dict[str, float]
+    after: dict[str, float]
+
+
+@dataclass
+class TrialResult:
+    scene: str
+    seed: int
+    settle_s: float
+    calm: bool
+    exploded: bool
+    tower_collapsed: bool
+    max_penetration_mm: float
+    cubes: list[CubeResult] = field(default_factory=list)
+    poses: dict[str, list[list[list[float]]]] = field(default_factory=dict)  # 4x4 mm, per cube
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _pose(x: float, y: float, z: float, yaw: float) -> Array:
+    return make_rt([x, y, z], [0.0, 0.0, yaw])
+
+
+def _layout(scene: str, rng: np.random.Generator, p: PerceptionParams) -> list[Array]:
+    """Resting poses (mm) of the scene's cubes, before the truth world settles them."""
+    ax, ay = p.area
+    z = CUBE / 2
+    if scene == "spread":
+        pts: list[tuple[float, float]] = []
+        while len(pts) < 4:
+            c = (rng.uniform(-ax / 2, ax / 2), rng.uniform(-ay / 2, ay / 2))
+            if all(math.dist(c, q) >= 60 for q in pts):
+                pts.append(c)
+        return [_pose(x, y, z, rng.uniform(-math.pi, math.pi)) for x, y in pts]
+    if scene == "touching":
+        x, y, yaw = rng.uniform(-40, 40), rng.uniform(-30, 30), rng.uniform(-math.pi, math.pi)
+        d = np.array([math.cos(yaw), math.sin(yaw)]) * (CUBE / 2 + 0.05)
+        others = [_pose(-80, 50, z, rng.uniform(-1, 1)), _pose(80, -50, z, rng.uniform(-1, 1))]
+        return [_pose(x + d[0], y + d[1], z, yaw), _pose(x - d[0], y - d[1], z, yaw), *others]
+    if scene == "tower":
+        x, y, yaw = rng.uniform(-40, 40), rng.uniform(-30, 30), rng.uniform(-math.pi, math.pi)
+        return [_pose(x, y, z, yaw), _pose(x, y, 3 * z + 0.05, yaw),
+                _pose(-80, 50, z, rng.uniform(-1, 1)), _pose(80, -50, z, rng.uniform(-1, 1))]
+    raise ValueError(f"unknown scene {scene!r}; scenes: {', '.join(SCENES)}")
+
+
+def _truth(poses: list[Array], friction: float) -> list[Array]:
+    """Settle the layout in a ground-truth world of its own."""
+    models = load_models()
+    w = BulletWorld()
+    try:
+        table = w.add(models["table"], np.eye(4))
+        w.p.changeDynamics(table, -1, lateralFriction=friction, physicsClientId=w.cid)
+        bodies = []
+        for pose in poses:
+            b = w.add(models["cube"], pose)
+            w.p.changeDynamics(b, -1, lateralFriction=friction, physicsClientId=w.cid)
+            bodies.append(b)
+        w.advance(1.0)
+        return [w.pose(b) for b in bodies]
+    finally:
+        w.close()
+
+
+def _perceive(truth: list[Array], scene: str, rng: np.random.Generator,
+              p: PerceptionParams) -> list[Array]:
+    out = []
+    for i, t in enumerate(truth):
+        m = t.copy()
+        m[:3, 3] += rng.normal(0, p.pos_sigma, 3)
+        tilt_deg = (rng.uniform(*p.outlier_tilt_deg) if rng.random() < p.outlier_rate
+                    else abs(rng.normal(0, p.tilt_sigma_deg)))
+        axis_angle = rng.uniform(0, 2 * math.pi)
+        tilt = Rotation.from_rotvec(np.radians(tilt_deg) * np.array(
+            [math.cos(axis_angle), math.sin(axis_angle), 0.0]))
+        yaw = Rotation.from_euler("z", rng.normal(0, p.yaw_sigma_deg), degrees=True)
+        m[:3, :3] = (tilt * yaw).as_matrix() @ m[:3, :3]
+        m[2, 3] += rng.uniform(p.hover_min, p.hover_max)
+        if scene == "tower" and i == 1:
+            m[2, 3] = truth[1][2, 3] + rng.uniform(*p.tower_offset)
+        out.append(m)
+    if scene == "touching":  # push the pair into each other along the line between them
+        d = truth[0][:3, 3] - truth[1][:3, 3]
+        d[2] = 0
+        d /= max(np.linalg.norm(d), 1e-9)
+        pen = rng.uniform(*p.penetration) / 2
+        out[0][:3, 3] -= d * pen
+        out[1][:3, 3] += d * pen
+    return out
+
+
+def _errors(est: Array, truth: Array) -> dict[str, float]:
+    d = est[:3, 3] - truth[:3, 3]
+    tilt = math.degrees(math.acos(min(1.0, float(np.max(np.abs(est[2, :3]))))))
+    return {"dz_mm": abs(float(d[2])), "tilt_deg": tilt,
+            "lateral_mm": float(np.linalg.norm(d[:2])), "err3d_mm": float(np.linalg.norm(d))}
+
+
+def run_trial(scene: str, seed: int, p: PerceptionParams | None = None) -> TrialResult:
+    """One scene: truth, perception, belief settling in the graph's simulator, metrics."""
+    p = p or PerceptionParams()
+    rng = np.random.default_rng([seed, SCENES.index(scene) if scene in SCENES else 99])
+    truth = _truth(_layout(scene, rng, p), float(rng.uniform(*p.friction)))
+    perceived = _perceive(truth, scene, rng, p)
+    g = Graph(1, "e1")
+    load_world(g, packaged_worlds()["kinova_table"])
+    cam = g.id_of("camera")
+    assert cam is not None  # the packaged world has one
+    root_cam = g.rt.transform("root", cam)
+    names = [f"cube_{i}" for i in range(len(perceived))]
+    for name, m in zip(names, perceived, strict=True):
+        local = invert(root_cam) @ m  # the scene estimator hangs cubes from the camera
+        g.insert_node("cube", name)
+        g.rt.insert_or_assign(cam, name, local[:3, 3], euler_from_matrix(local[:3, :3]))
+    h = SimulationHandler(g, tick_s=p.tick_s)
+    try:
+        calm_ticks = needed = max(1, round(p.calm_s / p.tick_s))
+        settle = p.max_s
+        calm = False
+        for _ in range(round(p.max_s / p.tick_s)):
+            h.tick()
+            calm_ticks = calm_ticks - 1 if h.calm() else needed
+            if calm_ticks == 0:
+                settle = h.time - p.calm_s
+                calm = True
+                break
+        after = []
+        for name in names:
+            e = g.get_edge("root", name, "virtual_RT")
+            after.append(make_rt(e["rt_translation"], e["rt_rotation_euler_xyz"]))
+        bodies = [h.bodies[g.id_of(n) or -1].body for n in names]
+        table = next(b.body for b in h.bodies.values() if b.model.name == "table")
+        pen = 0.0
+        for i, body_a in enumerate(bodies):
+            for body_b in [*bodies[i + 1:], table]:
+                d = h.world.min_distance_mm(body_a, body_b)
+                if d is not None:
+                    pen = max(pen, -d)
+    finally:
+        h.close()
+    res = TrialResult(scene, seed, round(settle, 4), calm,
+                      exploded=any(float(np.linalg.norm(a[:3, 3] - q[:3, 3])) > 40
+                                   for a, q in zip(after, perceived, strict=True)),
+                      tower_collapsed=scene == "tower" and float(after[1][2, 3]) < 50.0,
+                      max_penetration_mm=round(pen, 4))
+    for name, t, q, a in zip(names, truth, perceived, after, strict=True):
+        res.cubes.append(CubeResult(name, _errors(q, t), _errors(a, t)))
+    res.poses = {"truth": [m.round(3).tolist() for m in truth],
+                 "perceived": [m.round(3).tolist() for m in perceived],
+                 "settled": [m.round(3).tolist() for m in after]}
+    return res
+
+
+def summarize(trials: list[TrialResult]) -> dict[str, Any]:
+    """The pass/fail figures of protocol 5.1 over a set of trials."""
+    cubes = [c for t in trials for c in t.cubes]
+    ok = [c.after["dz_mm"] <= 1.0 and c.after["tilt_deg"] <= 1.0 for c in cubes]
+    lat_b = np.array([c.before["lateral_mm"] for c in cubes])
+    lat_a = np.array([c.after["lateral_mm"] for c in cubes])
+    s: dict[str, Any] = {
+        "trials": len(trials),
+        "cubes": len(cubes),
+        "settled_fraction": float(np.mean(ok)) if ok else 0.0,
+        "dz_before_median_mm": float(np.median([c.before["dz_mm"] for c in cubes])),
+        "dz_after_median_mm": float(np.median([c.after["dz_mm"] for c in cubes])),
+        "tilt_before_median_deg": float(np.median([c.before["tilt_deg"] for c in cubes])),
+        "tilt_after_median_deg": float(np.median([c.after["tilt_deg"] for c in cubes])),
+        "lateral_before_median_mm": float(np.median(lat_b)),
+        "lateral_after_median_mm": float(np.median(lat_a)),
+        "lateral_after_p95_mm": float(np.percentile(lat_a, 95)),
+        "max_penetration_mm": max(t.max_penetration_mm for t in trials),
+        "settle_max_s": max(t.settle_s for t in trials),
+        "explosions": sum(t.exploded for t in trials),
+        "towers_collapsed": sum(t.tower_collapsed for t in trials),
+    }
+    s["pass"] = {
+        "settled >= 99 %": s["settled_fraction"] >= 0.99,
+        "penetration <= 1 mm": s["max_penetration_mm"] <= 1.0,
+        "lateral median after <= before + 3 mm":
+            s["lateral_after_median_mm"] <= s["lateral_before_median_mm"] + 3.0,
+        "lateral p95 after <= 12 mm": s["lateral_after_p95_mm"] <= 12.0,
+        "settle <= 1 s": s["settle_max_s"] <= 1.0,
+        "0 explosions": s["explosions"] == 0,
+        "0 collapsed towers": s["towers_collapsed"] == 0,
+    }
+    return s

@@ -1,0 +1,80 @@
+"""PNG plots of the experiments (matplotlib, headless)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+__all__ = ["perception_plots"]
+
+
+def perception_plots(trials_by_scene: dict[str, list[Any]], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    scenes = list(trials_by_scene)
+    fig, axes = plt.subplots(2, len(scenes), figsize=(4.5 * len(scenes), 7), squeeze=False)
+    for j, scene in enumerate(scenes):
+        trials = trials_by_scene[scene]
+        cubes = [c for t in trials for c in t.cubes]
+        ax = axes[0][j]
+        ax.boxplot([[c.before["dz_mm"] for c in cubes], [c.after["dz_mm"] for c in cubes]],
+                   tick_labels=["perceived", "settled"])
+        ax.set_title(f"{scene}: |dz| (mm)")
+        ax.set_yscale("symlog", linthresh=0.1)
+        ax = axes[1][j]
+        ax.boxplot([[c.before["tilt_deg"] for c in cubes], [c.after["tilt_deg"] for c in cubes]],
+                   tick_labels=["perceived", "settled"])
+        ax.set_title(f"{scene}: tilt (deg)")
+    fig.suptitle("E1: perceived cubes before and after settling in the simulator")
+    fig.tight_layout()
+    p = out / "perception_errors.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    paths.append(p)
+    paths.append(_side_views(plt, trials_by_scene, out))
+    return paths
+
+
+def _silhouette(m: Any) -> Any:
+    import numpy as np
+    from scipy.spatial import ConvexHull
+
+    h = 20.0
+    corners = np.array([[x, y, z, 1] for x in (-h, h) for y in (-h, h) for z in (-h, h)])
+    pts = (np.asarray(m) @ corners.T).T[:, [0, 2]]
+    return pts[ConvexHull(pts).vertices]
+
+
+def _side_views(plt: Any, trials_by_scene: dict[str, list[Any]], out: Path) -> Path:
+    """Fig. 3 of the paper, qualitatively: the first trial of each scene type seen from the
+    side (x-z), truth, perception and the simulator's settled poses."""
+    from matplotlib.patches import Polygon
+
+    scenes = list(trials_by_scene)
+    fig, axes = plt.subplots(1, len(scenes), figsize=(5 * len(scenes), 3.6), squeeze=False)
+    styles = {"truth": dict(fc="0.85", ec="0.4", lw=1),
+              "perceived": dict(fc="none", ec="tab:red", lw=1.5, ls="--"),
+              "settled": dict(fc="none", ec="tab:blue", lw=1.5)}
+    for ax, scene in zip(axes[0], scenes, strict=True):
+        t = trials_by_scene[scene][0]
+        for kind, style in styles.items():
+            for i, m in enumerate(t.poses[kind]):
+                ax.add_patch(Polygon(_silhouette(m), closed=True,
+                                     label=kind if i == 0 else None, **style))
+        ax.axhline(0, color="k", lw=1)
+        ax.set_xlim(-160, 160)
+        ax.set_ylim(-10, 130)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("z (mm)")
+        ax.set_title(f"{scene}, seed {t.seed}")
+    axes[0][0].legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    p = out / "perception_scenes.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    return p
