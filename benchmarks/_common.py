@@ -43,7 +43,7 @@ def report(name: str, rows: list[dict[str, Any]], out: Path | None = None) -> Pa
     print(f"{'figure'.ljust(width)}  {'value':>14}  {'goal':>14}  ok")
     for r in rows:
         v = r["value"]
-        vs = f"{v:,.2f}" if isinstance(v, float) else f"{v:,}"
+        vs = f"{v:,.2f}" if isinstance(v, float) else (f"{v:,}" if isinstance(v, int) else str(v))
         ok = {True: "yes", False: "NO", None: "-"}[r.get("ok")]
         print(f"{r['figure'].ljust(width)}  {vs:>14} {r['unit']:<5} {r.get('goal', ''):>9}  {ok}")
     path = out or RESULTS / f"{name}.json"

@@ -91,6 +91,9 @@ class BulletWorld:
                                      basePosition=pos, baseOrientation=quat, physicsClientId=c))
         p.changeDynamics(body, -1, lateralFriction=model.friction,
                          restitution=model.restitution, physicsClientId=c)
+        if model.mass > 0:  # bodies at rest sleep (cost nothing) until something touches them
+            p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING,
+                             physicsClientId=c)
         if model.ghost:
             p.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=c)
         self._mass[body] = model.mass

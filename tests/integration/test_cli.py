@@ -59,6 +59,17 @@ def test_world_show_on_the_cortex_world() -> None:
     assert res.stdout.startswith("root (root, 1)") and "symbolic edges:" in res.stdout
 
 
+def test_sim_benchmark_script_runs(tmp_path: Path) -> None:
+    out = tmp_path / "s.json"
+    res = subprocess.run(
+        [sys.executable, "benchmarks/bench_sim.py", "--quick", "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    figures = {f["figure"]: f for f in json.loads(out.read_text())["figures"]}
+    assert figures["sync cycle with 10 objects at rest"]["value"] > 0
+
+
 def test_benchmark_script_runs(tmp_path: Path) -> None:
     out = tmp_path / "b.json"
     res = subprocess.run(

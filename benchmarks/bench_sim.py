@@ -1,0 +1,100 @@
+"""Figures of the simulation handler and of experiment E1 at full size.
+
+    python benchmarks/bench_sim.py            # full: 50 trials per E1 scene type
+    python benchmarks/bench_sim.py --quick    # small, to check the script runs
+
+Writes benchmarks/results/sim.json (and E1 outputs under benchmarks/results/perception/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._common import RESULTS, report
+from dsr import Graph
+from dsr.world import load_world, packaged_worlds
+from sim.experiments.perception import SCENES, run_trial, summarize
+from sim.experiments.report import write_jsonl, write_summary
+from sim.handler import SimulationHandler
+
+
+def sync_rate(n: int, seconds: float, settle_s: float = 0.0) -> float:
+    """Ticks/s of graph -> simulation -> virtual_RT with ``n`` cubes on the table, after
+    ``settle_s`` of simulated time (resting bodies sleep in Bullet after about 2 s)."""
+    g = Graph(1)
+    load_world(g, packaged_worlds()["kinova_table"])
+    side = math.ceil(math.sqrt(n))
+    for i in range(n):
+        c = g.insert_node("cube", f"cube_{i}")
+        x, y = (i % side) * 50 - side * 25, (i // side) * 50 - side * 25
+        g.rt.insert_or_assign("root", c, [x, y, 25], [0, 0, 0.1 * i])
+    h = SimulationHandler(g)
+    h.tick()
+    h.world.advance(settle_s)
+    ticks = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        h.tick()
+        ticks += 1
+    rate = ticks / (time.perf_counter() - t0)
+    assert len(g.edges("virtual_RT")) == n
+    h.close()
+    return rate
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    rows: list[dict[str, Any]] = []
+
+    def row(figure: str, value: Any, unit: str, goal: str = "", ok: bool | None = None) -> None:
+        rows.append({"figure": figure, "value": value, "unit": unit, "goal": goal, "ok": ok})
+
+    for n, goal in ((10, 200), (100, 60), (500, 20)):
+        r = sync_rate(n, 0.5 if args.quick else 3.0, settle_s=3.0)
+        row(f"sync cycle with {n} objects at rest", r, "Hz", f">= {goal}", r >= goal)
+        r = sync_rate(n, 0.5 if args.quick else 3.0)
+        row(f"  ... all {n} just dropped (every body awake)", r, "Hz")
+    seeds = 3 if args.quick else 50
+    out = RESULTS / "perception"
+    out.mkdir(parents=True, exist_ok=True)
+    all_cubes_ok = []
+    for scene in SCENES:
+        t0 = time.perf_counter()
+        trials = [run_trial(scene, s) for s in range(seeds)]
+        dt = time.perf_counter() - t0
+        write_jsonl(out / f"{scene}.jsonl", [t.to_json() for t in trials])
+        s = summarize(trials)
+        write_summary(out / f"{scene}_summary.json", s)
+        all_cubes_ok.append(s["settled_fraction"])
+        row(f"E1 {scene}: cubes settled (|dz| <= 1 mm, tilt <= 1 deg)", s["settled_fraction"],
+            "", ">= 0.99", s["settled_fraction"] >= 0.99)
+        row(f"E1 {scene}: |dz| median before -> after", f"{s['dz_before_median_mm']:.2f} -> "
+            f"{s['dz_after_median_mm']:.3f}", "mm")
+        row(f"E1 {scene}: lateral median before -> after, p95 after",
+            f"{s['lateral_before_median_mm']:.2f} -> {s['lateral_after_median_mm']:.2f}, "
+            f"{s['lateral_after_p95_mm']:.2f}", "mm", "p95 <= 12",
+            s["pass"]["lateral p95 after <= 12 mm"]
+            and s["pass"]["lateral median after <= before + 3 mm"])
+        row(f"E1 {scene}: max penetration", s["max_penetration_mm"], "mm", "<= 1",
+            s["max_penetration_mm"] <= 1)
+        row(f"E1 {scene}: max settle time", s["settle_max_s"], "s", "<= 1",
+            s["settle_max_s"] <= 1)
+        row(f"E1 {scene}: explosions / collapsed towers",
+            f"{s['explosions']} / {s['towers_collapsed']}", "", "0 / 0",
+            s["explosions"] == 0 and s["towers_collapsed"] == 0)
+        row(f"E1 {scene}: trials, wall time", f"{seeds}, {dt:.1f} s", "")
+    report("sim", rows, args.out)
+
+
+if __name__ == "__main__":
+    main()
