@@ -43,6 +43,16 @@ class Body:
     written: Array | None = None  # the last virtual_RT pose written
 
 
+@dataclass
+class Grasp:
+    """An object held by a hand: it follows the fingertips' midpoint and feels no gravity."""
+
+    hand: int
+    obj: int
+    offset: Array  # object pose relative to the fingertip midpoint at onset (translation)
+    missed: int = 0  # ticks in a row without a pinch
+
+
 def _changed(a: Array, b: Array, mm: float, rad: float) -> bool:
     if float(np.linalg.norm(a[:3, 3] - b[:3, 3])) > mm:
         return True
@@ -61,6 +71,7 @@ class SimulationHandler:
         models: dict[str, Model] | None = None,
         root: str = "root",
         tick_s: float = 0.05,
+        release_ticks: int = 5,
     ) -> None:
         if not 0 < tick_s <= 1.0:
             raise DSRError(f"tick_s must be in (0, 1] s, got {tick_s}")
@@ -70,6 +81,8 @@ class SimulationHandler:
         self.root = root
         self.tick_s = tick_s
         self.bodies: dict[int, Body] = {}
+        self.grasps: dict[int, Grasp] = {}  # by object node
+        self.release_ticks = release_ticks
         self.warnings: dict[tuple[int, str], str] = {}
         self.ticks = 0
 
@@ -120,6 +133,8 @@ class SimulationHandler:
                 self.world.teleport(b.body, pose)
                 b.consumed = pose
         for nid in [n for n in self.bodies if n not in seen]:
+            if nid in self.grasps:
+                self._release(nid)
             self.world.remove(self.bodies.pop(nid).body)
 
     # --- simulation -> graph ------------------------------------------------------------------
@@ -131,7 +146,7 @@ class SimulationHandler:
             return
         with g.batch():
             for b in self.bodies.values():
-                if b.model.mass <= 0 or not g.has_node(b.node):
+                if b.model.mass <= 0 or not g.has_node(b.node):  # static, kinematic, gone
                     continue
                 pose = self.world.pose(b.body)
                 if b.written is not None and not _changed(pose, b.written, 0.05, 0.0005):
@@ -139,9 +154,68 @@ class SimulationHandler:
                 g.rt.set_virtual(root, b.node, pose[:3, 3], euler_from_matrix(pose[:3, :3]))
                 b.written = pose
 
+    # --- grasping ------------------------------------------------------------------------------
+
+    def _hands(self) -> dict[int, list[Body]]:
+        """Fingertip bodies grouped by their RT parent (the hand node)."""
+        hands: dict[int, list[Body]] = {}
+        for b in self.bodies.values():
+            if b.model.ghost:
+                parent = self.graph.rt.parent_of(b.node)
+                if parent is not None:
+                    hands.setdefault(parent, []).append(b)
+        return hands
+
+    def update_grasps(self) -> None:
+        """A hand whose fingertips (two or more) all touch an object grasps it: a ``grasping``
+        edge from the hand, no gravity, the object follows the fingertips; it is released
+        after ``release_ticks`` ticks without that pinch."""
+        g, w = self.graph, self.world
+        hands = self._hands()
+        pinched: dict[int, int] = {}  # object -> hand
+        for hand, tips in hands.items():
+            if len(tips) < 2:
+                continue
+            for b in self.bodies.values():
+                if b.model.mass > 0 and all(w.overlapping(t.body, b.body) for t in tips):
+                    pinched[b.node] = hand
+        for obj, hand in pinched.items():
+            mid = np.mean([w.pose(t.body)[:3, 3] for t in hands[hand]], axis=0)
+            gr = self.grasps.get(obj)
+            if gr is None:
+                offset = w.pose(self.bodies[obj].body)
+                offset[:3, 3] -= mid
+                self.grasps[obj] = Grasp(hand, obj, offset)
+                w.set_gravity_free(self.bodies[obj].body, True)
+                g.insert_or_assign_edge(hand, obj, "grasping")
+            else:
+                gr.missed = 0
+        for obj, gr in list(self.grasps.items()):
+            if obj not in self.bodies or gr.hand not in hands:
+                self._release(obj)
+                continue
+            if obj not in pinched:
+                gr.missed += 1
+                if gr.missed >= self.release_ticks:
+                    self._release(obj)
+                    continue
+            mid = np.mean([w.pose(t.body)[:3, 3] for t in hands[gr.hand]], axis=0)
+            pose = gr.offset.copy()
+            pose[:3, 3] += mid
+            w.teleport(self.bodies[obj].body, pose)
+
+    def _release(self, obj: int) -> None:
+        gr = self.grasps.pop(obj)
+        b = self.bodies.get(obj)
+        if b is not None:
+            self.world.set_gravity_free(b.body, False)
+        if self.graph.has_node(gr.hand) and self.graph.has_node(obj):
+            self.graph.delete_edge(gr.hand, obj, "grasping")
+
     def tick(self) -> None:
-        """One tick: graph -> simulation, physics for ``tick_s``, simulation -> graph."""
+        """One tick: graph -> simulation, grasps, physics for ``tick_s``, simulation -> graph."""
         self.sync_from_graph()
+        self.update_grasps()
         self.world.advance(self.tick_s)
         self.write_back()
         self.ticks += 1
@@ -149,7 +223,7 @@ class SimulationHandler:
     def calm(self, lin: float = 0.002, ang: float = 0.05) -> bool:
         """Every dynamic body slower than ``lin`` m/s and ``ang`` rad/s."""
         for b in self.bodies.values():
-            if b.model.mass > 0:
+            if b.model.mass > 0 and b.node not in self.grasps:
                 v, w = self.world.velocity(b.body)
                 if v > lin or w > ang:
                     return False

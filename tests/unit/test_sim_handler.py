@@ -103,3 +103,53 @@ def test_inertia_comes_from_the_shape(scene: tuple[Graph, SimulationHandler]) ->
     mass, inertia = info[0], info[2]
     assert mass == pytest.approx(0.1)
     assert inertia[0] == pytest.approx(0.1 * (0.04**2 + 0.04**2) / 12, rel=1e-3)
+
+
+def test_fingertips_pinching_a_cube_grasp_it_carry_it_and_release_it(
+    scene: tuple[Graph, SimulationHandler],
+) -> None:
+    g, h = scene
+    cube = g.insert_node("cube", "cube_0")
+    g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
+    hand = g.insert_node("hand", "right_hand")
+    g.rt.insert_or_assign("root", hand, [100, 0, 20], [0, 0, 0])
+    thumb, index = g.insert_node("fingertip", "thumb_tip"), g.insert_node("fingertip", "index_tip")
+
+    def fingers(gap: float, lift: float) -> None:
+        g.rt.insert_or_assign(hand, thumb, [-gap, 0, lift], [0, 0, 0])
+        g.rt.insert_or_assign(hand, index, [gap, 0, lift], [0, 0, 0])
+
+    fingers(60, 0)  # open: no contact
+    for _ in range(5):
+        h.tick()
+    assert g.find_edge(hand, cube, "grasping") is None
+    fingers(30, 0)  # pads 10 mm outside the faces, 15 mm spheres: a pinch
+    h.tick()
+    assert g.find_edge(hand, cube, "grasping") is not None
+    for k in range(1, 11):  # lift 100 mm
+        fingers(30, 10 * k)
+        h.tick()
+    assert _virtual_z(g, "cube_0") == pytest.approx(120, abs=2)  # carried, no gravity
+    fingers(80, 100)  # open the hand in the air
+    for _ in range(4):
+        h.tick()
+    assert g.find_edge(hand, cube, "grasping") is not None  # not yet: 5 ticks of no contact
+    h.tick()
+    assert g.find_edge(hand, cube, "grasping") is None
+    for _ in range(20):
+        h.tick()
+    assert _virtual_z(g, "cube_0") == pytest.approx(20, abs=1)  # dynamic again: on the table
+
+
+def test_a_single_touch_is_no_grasp(scene: tuple[Graph, SimulationHandler]) -> None:
+    g, h = scene
+    cube = g.insert_node("cube", "cube_0")
+    g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
+    hand = g.insert_node("hand", "right_hand")
+    g.rt.insert_or_assign("root", hand, [100, 0, 20], [0, 0, 0])
+    for name, x in (("thumb_tip", -30), ("index_tip", 80)):
+        tip = g.insert_node("fingertip", name)
+        g.rt.insert_or_assign(hand, tip, [x, 0, 0], [0, 0, 0])
+    for _ in range(5):
+        h.tick()
+    assert g.find_edge(hand, cube, "grasping") is None
