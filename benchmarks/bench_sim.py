@@ -93,6 +93,35 @@ def main() -> None:
             f"{s['explosions']} / {s['towers_collapsed']}", "", "0 / 0",
             s["explosions"] == 0 and s["towers_collapsed"] == 0)
         row(f"E1 {scene}: trials, wall time", f"{seeds}, {dt:.1f} s", "")
+    from sim.experiments.grasp import GraspParams
+    from sim.experiments.grasp import run_trial as grasp_trial
+    from sim.experiments.grasp import summarize as grasp_summary
+
+    n = 5 if args.quick else 200
+    for radius in (10.0, 15.0, 20.0):
+        p = GraspParams(radius=radius, sigma=8.0, miss=25.0)
+        t0 = time.perf_counter()
+        trials = ([grasp_trial("grasp", s, p) for s in range(n)]
+                  + [grasp_trial("near_miss", s, p) for s in range(n)])
+        near15 = GraspParams(radius=radius, sigma=8.0, miss=15.0)
+        n15 = [grasp_trial("near_miss", s, near15) for s in range(n)]
+        s = grasp_summary(trials, p)
+        tag = f"G r={radius:.0f} mm, sigma 8 mm"
+        row(f"{tag}: onset within 0.2 s", s["onset_within_0.2s"], "", "1.0",
+            s["onset_within_0.2s"] == 1.0)
+        row(f"{tag}: release latency max", s["release_latency_max_s"], "s", "<= 0.55",
+            s["pass"]["release <= 0.55 s"])
+        row(f"{tag}: losses during the hold", s["losses"], "", "0", s["losses"] == 0)
+        row(f"{tag}: false grasps, 25 mm near miss", s["false_grasps"], "", "<= 0.02",
+            s["false_grasps"] <= 0.02)
+        row(f"{tag}: false grasps, 15 mm near miss", grasp_summary(n15, near15)["false_grasps"],
+            "")
+        row(f"{tag}: carried cube error, median", s["carried_error_median_mm"], "mm", "<= 15",
+            (s["carried_error_median_mm"] or 99) <= 15)
+        row(f"{tag}: placed cube error median / max",
+            f"{s['placed_error_median_mm']:.2f} / {s['placed_error_max_mm']:.2f}", "mm", "<= 5",
+            s["placed_error_median_mm"] <= 5)
+        row(f"{tag}: trials, wall time", f"{3 * n}, {time.perf_counter() - t0:.1f} s", "")
     report("sim", rows, args.out)
 
 

@@ -72,6 +72,8 @@ class SimulationHandler:
         root: str = "root",
         tick_s: float = 0.05,
         release_ticks: int = 5,
+        carry_smoothing: float = 0.6,
+        recentre: float = 0.1,
     ) -> None:
         if not 0 < tick_s <= 1.0:
             raise DSRError(f"tick_s must be in (0, 1] s, got {tick_s}")
@@ -83,6 +85,10 @@ class SimulationHandler:
         self.bodies: dict[int, Body] = {}
         self.grasps: dict[int, Grasp] = {}  # by object node
         self.release_ticks = release_ticks
+        if not 0 < carry_smoothing <= 1 or not 0 <= recentre <= 1:
+            raise DSRError("need 0 < carry_smoothing <= 1 and 0 <= recentre <= 1")
+        self.carry_smoothing = carry_smoothing
+        self.recentre = recentre
         self.warnings: dict[tuple[int, str], str] = {}
         self.ticks = 0
 
@@ -168,40 +174,51 @@ class SimulationHandler:
 
     def update_grasps(self) -> None:
         """A hand whose fingertips (two or more) all touch an object grasps it: a ``grasping``
-        edge from the hand, no gravity, the object follows the fingertips; it is released
-        after ``release_ticks`` ticks without that pinch."""
+        edge from the hand, no gravity, the object follows the fingertips. It is released after
+        ``release_ticks`` ticks in which no fingertip of that hand touches it."""
         g, w = self.graph, self.world
         hands = self._hands()
-        pinched: dict[int, int] = {}  # object -> hand
+        pinched: dict[int, int] = {}  # object -> hand: onset needs every fingertip
+        touched: set[int] = set()  # held objects that a fingertip of their hand still touches
         for hand, tips in hands.items():
             if len(tips) < 2:
                 continue
             for b in self.bodies.values():
-                if b.model.mass > 0 and all(w.overlapping(t.body, b.body) for t in tips):
+                if b.model.mass <= 0:
+                    continue
+                contacts = [w.overlapping(t.body, b.body) for t in tips]
+                held = self.grasps.get(b.node)
+                if held is not None and held.hand == hand and any(contacts):
+                    touched.add(b.node)
+                elif held is None and all(contacts):
                     pinched[b.node] = hand
         for obj, hand in pinched.items():
             mid = np.mean([w.pose(t.body)[:3, 3] for t in hands[hand]], axis=0)
-            gr = self.grasps.get(obj)
-            if gr is None:
-                offset = w.pose(self.bodies[obj].body)
-                offset[:3, 3] -= mid
-                self.grasps[obj] = Grasp(hand, obj, offset)
-                w.set_gravity_free(self.bodies[obj].body, True)
-                g.insert_or_assign_edge(hand, obj, "grasping")
-            else:
-                gr.missed = 0
+            offset = w.pose(self.bodies[obj].body)
+            offset[:3, 3] -= mid
+            self.grasps[obj] = Grasp(hand, obj, offset)
+            w.set_gravity_free(self.bodies[obj].body, True)
+            g.insert_or_assign_edge(hand, obj, "grasping")
+            touched.add(obj)
         for obj, gr in list(self.grasps.items()):
             if obj not in self.bodies or gr.hand not in hands:
                 self._release(obj)
                 continue
-            if obj not in pinched:
+            if obj in touched:
+                gr.missed = 0
+            else:  # no contact for a moment (noise): still held, still following the hand
                 gr.missed += 1
                 if gr.missed >= self.release_ticks:
                     self._release(obj)
                     continue
+            # A held object sits between the fingertips: its offset from their midpoint (noise
+            # at the onset, mostly) fades, and its position is smoothed against fingertip noise.
+            gr.offset[:3, 3] *= 1.0 - self.recentre
             mid = np.mean([w.pose(t.body)[:3, 3] for t in hands[gr.hand]], axis=0)
             pose = gr.offset.copy()
             pose[:3, 3] += mid
+            prev = w.pose(self.bodies[obj].body)[:3, 3]
+            pose[:3, 3] = prev + self.carry_smoothing * (pose[:3, 3] - prev)
             w.teleport(self.bodies[obj].body, pose)
 
     def _release(self, obj: int) -> None:

@@ -30,6 +30,21 @@ def add_parser(sub: Any) -> None:
                              help=f"(default {f.default})")
     per.set_defaults(func=run_perception)
 
+    from sim.experiments.grasp import KINDS, GraspParams
+
+    gr = exsub.add_parser("grasp", help="G: grasp detection by fingertip spheres")
+    gr.add_argument("--kind", choices=[*KINDS, "all"], default="all")
+    gr.add_argument("--trials", type=int, default=20, help="trials per trajectory kind")
+    gr.add_argument("--first-seed", type=int, default=0)
+    gr.add_argument("--out", type=Path, default=Path("out/grasp"))
+    gr.add_argument("--no-plots", action="store_true")
+    for f in fields(GraspParams):
+        kind = type(f.default)
+        if kind in (int, float):
+            gr.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default,
+                            help=f"(default {f.default})")
+    gr.set_defaults(func=run_grasp)
+
 
 def run_perception(args: argparse.Namespace) -> int:
     from sim.experiments.perception import SCENES, PerceptionParams, run_trial, summarize
@@ -75,3 +90,44 @@ def run_perception(args: argparse.Namespace) -> int:
     print(f"results: {args.out}")
     print(json.dumps({s: all(c["pass"].values()) for s, c in cells.items()}))
     return 0 if all(all(c["pass"].values()) for c in cells.values()) else 1
+
+
+def run_grasp(args: argparse.Namespace) -> int:
+    from sim.experiments.grasp import KINDS, GraspParams, run_trial, summarize
+    from sim.experiments.report import print_table, versions, write_jsonl, write_summary
+
+    if args.trials < 1:
+        raise SystemExit("cortex experiment grasp: --trials must be >= 1")
+    kw = {f.name: getattr(args, f.name) for f in fields(GraspParams) if hasattr(args, f.name)}
+    try:
+        params = GraspParams(**kw)
+    except ValueError as exc:
+        raise SystemExit(f"cortex experiment grasp: {exc}") from None
+    kinds = list(KINDS) if args.kind == "all" else [args.kind]
+    args.out.mkdir(parents=True, exist_ok=True)
+    env = versions()
+    trials: list[Any] = []
+    total = len(kinds) * args.trials
+    t0 = time.perf_counter()
+    for kind in kinds:
+        batch = []
+        for seed in range(args.first_seed, args.first_seed + args.trials):
+            batch.append(run_trial(kind, seed, params))
+            print(f"\r[{len(trials) + len(batch)}/{total}] {kind} seed {seed}", end="",
+                  file=sys.stderr, flush=True)
+        write_jsonl(args.out / f"{kind}.jsonl",
+                    [{**t.to_json(), "params": kw, "versions": env} for t in batch])
+        trials += batch
+    print(f"\r{total} trials in {time.perf_counter() - t0:.1f} s" + " " * 20, file=sys.stderr)
+    summary = summarize(trials, params)
+    write_summary(args.out / "summary.json", {"params": kw, "versions": env, "summary": summary})
+    keys = [k for k in ("onset_within_0.2s", "release_latency_max_s", "losses",
+                        "carried_error_median_mm", "placed_error_median_mm",
+                        "placed_error_max_mm", "false_grasps") if summary.get(k) is not None]
+    print_table("G grasp detection", {"all": summary}, keys)
+    if not args.no_plots:
+        from sim.experiments.plots import grasp_plots
+
+        print(f"plot: {grasp_plots(trials, args.out)}")
+    print(f"results: {args.out}")
+    return 0 if all(summary["pass"].values()) else 1

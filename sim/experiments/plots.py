@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["perception_plots"]
+__all__ = ["grasp_plots", "perception_plots"]
 
 
 def perception_plots(trials_by_scene: dict[str, list[Any]], out: Path) -> list[Path]:
@@ -75,6 +75,31 @@ def _side_views(plt: Any, trials_by_scene: dict[str, list[Any]], out: Path) -> P
     axes[0][0].legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     p = out / "perception_scenes.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    return p
+
+
+def grasp_plots(trials: list[Any], out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grasps = [t for t in trials if t.kind == "grasp"]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    on = [t.onset_s - t.truth_onset_s for t in grasps if t.onset_s is not None]
+    rel = [t.release_s - t.truth_release_s for t in grasps if t.release_s is not None]
+    axes[0].hist(on, bins=15, color="tab:blue")
+    axes[0].set_title("grasp onset latency (s)")
+    axes[1].hist(rel, bins=15, color="tab:orange")
+    axes[1].set_title("release latency (s)")
+    axes[2].boxplot([[t.carried_error_median_mm for t in grasps if t.carried_error_median_mm],
+                     [t.placed_error_mm for t in grasps]],
+                    tick_labels=["carried (median)", "placed"])
+    axes[2].set_title("belief error of the cube (mm)")
+    fig.tight_layout()
+    p = out / "grasp.png"
     fig.savefig(p, dpi=100)
     plt.close(fig)
     return p

@@ -35,10 +35,13 @@ def write_summary(path: Path, summary: dict[str, Any]) -> None:
 
 def print_table(title: str, cells: dict[str, dict[str, Any]], keys: list[str]) -> None:
     print(f"\n{title}")
-    print(f"{'cell':<12}" + "".join(f"{k:>22}" for k in keys) + "   pass")
+    widths = [max(len(k) + 2, 10) for k in keys]
+    print(f"{'cell':<12}" + "".join(f"{k:>{w}}" for k, w in zip(keys, widths, strict=True))
+          + "   pass")
     for cell, s in cells.items():
         vals = "".join(
-            f"{s[k]:>22.3f}" if isinstance(s[k], float) else f"{s[k]!s:>22}" for k in keys
+            f"{s[k]:>{w}.3f}" if isinstance(s[k], float) else f"{s[k]!s:>{w}}"
+            for k, w in zip(keys, widths, strict=True)
         )
         ok = all(s["pass"].values())
         failed = [k for k, v in s["pass"].items() if not v]

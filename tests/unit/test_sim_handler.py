@@ -129,6 +129,8 @@ def test_fingertips_pinching_a_cube_grasp_it_carry_it_and_release_it(
     for k in range(1, 11):  # lift 100 mm
         fingers(30, 10 * k)
         h.tick()
+    for _ in range(5):  # hold still: the carried pose is smoothed, so it catches up
+        h.tick()
     assert _virtual_z(g, "cube_0") == pytest.approx(120, abs=2)  # carried, no gravity
     fingers(80, 100)  # open the hand in the air
     for _ in range(4):
