@@ -31,10 +31,31 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise SystemExit("cortex demo: --drop must be in [0, 1)")
     if args.steps < 10:
         raise SystemExit("cortex demo: --steps must be >= 10")
-    result = run_demo(seed=args.seed, steps=args.steps, drop=args.drop, quiet=args.json)
+    out: dict[str, Any] = {}
+    ok = True
+    if args.part in ("memory", "all"):
+        if not args.json:
+            print("== replicas on a faulty network (in memory) ==")
+        result = run_demo(seed=args.seed, steps=args.steps, drop=args.drop, quiet=args.json)
+        out["memory"] = asdict(result)
+        ok = result.converged and not result.violations
+    if args.part in ("live", "all"):
+        import importlib.util
+
+        if importlib.util.find_spec("pybullet") is None:
+            print("cortex demo: the live part needs the sim extra: pip install -e '.[sim]'",
+                  file=sys.stderr)
+            return 1
+        from agents.live_demo import run_live_demo
+
+        if not args.json:
+            print("\n== agents over Zenoh with the simulator in the loop (live) ==")
+        live = run_live_demo(quiet=args.json)
+        out["live"] = asdict(live)
+        ok = ok and live.ok
     if args.json:
-        print(json.dumps(asdict(result), indent=2))
-    return 0 if result.converged and not result.violations else 1
+        print(json.dumps(out, indent=2))
+    return 0 if ok else 1
 
 
 def cmd_world(args: argparse.Namespace) -> int:
@@ -186,6 +207,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--steps", type=int, default=600, help="arm pose updates to stream")
     demo.add_argument("--drop", type=float, default=0.2, help="message drop probability")
     demo.add_argument("--json", action="store_true", help="print the result as JSON only")
+    demo.add_argument("--part", choices=["memory", "live", "all"], default="all",
+                      help="memory: replication on a faulty in-process network; live: agent "
+                      "processes over Zenoh with the simulator (default: both)")
     demo.set_defaults(func=cmd_demo)
 
     world = sub.add_parser("world", help="inspect CORTEX JSON world files")

@@ -22,18 +22,27 @@ def cortex(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_demo_converges() -> None:
-    res = cortex("demo", "--json", "--steps", "300", "--seed", "3")
+    res = cortex("demo", "--json", "--steps", "300", "--seed", "3", "--part", "memory")
     assert res.returncode == 0, res.stderr
-    out = json.loads(res.stdout)
+    out = json.loads(res.stdout)["memory"]
     assert out["converged"] and out["violations"] == []
     assert out["dropped"] > 0  # the network really lost messages
     assert abs(out["camera_in_world_mm"][2] - 650) < 1
 
 
 def test_demo_prints_the_tree() -> None:
-    res = cortex("demo", "--steps", "100")
+    res = cortex("demo", "--steps", "100", "--part", "memory")
     assert res.returncode == 0, res.stderr
     assert "cube_0 (cube" in res.stdout and "converged: True" in res.stdout
+
+
+def test_live_demo_settles_cubes_and_survives_a_kill() -> None:
+    res = cortex("demo", "--json", "--part", "live")
+    assert res.returncode == 0, res.stderr
+    live = json.loads(res.stdout)["live"]
+    assert live["ok"] and live["problems"] == [] and live["restarted_rejoined"]
+    assert all(abs(c["sim_z"] - 20) <= 1 for c in live["cubes"].values())
+    assert live["kill_noticed_s"] is not None
 
 
 def test_bad_arguments_give_clear_errors(tmp_path: Path) -> None:
