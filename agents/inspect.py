@@ -91,6 +91,8 @@ def watch(g: Graph, as_json: bool, max_events: int | None, seconds: float | None
     count = [0]
 
     def on_event(ev: ChangeEvent) -> None:
+        if done.is_set():
+            return
         rec = event_record(g, ev)
         if as_json:
             print(json.dumps(rec), flush=True)

@@ -111,7 +111,10 @@ class Graph:
         self._next_counter = 1
         self.malformed = 0
         self.rt = RTAPI(self)
-        self.ready = True  # False while join() runs: a joining replica serves no snapshot
+        # Joiners bootstrap only from replicas that know the graph: not while this one is
+        # joining, nor while it is empty and has never joined (it may be a joiner about to).
+        self._joining = False
+        self._settled = False
         self.transport = transport
         if transport is not None:
             transport.open(agent_id, self.receive)
@@ -649,7 +652,7 @@ class Graph:
             peer = random.choice(peers)
             self.anti_entropy(peer)
             return int(peer)
-        self.ready = False
+        self._joining = True
         try:
             while True:
                 left = deadline - time.monotonic()
@@ -669,7 +672,13 @@ class Graph:
                 if peers:  # only joiners around: ask again shortly
                     time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
         finally:
-            self.ready = True
+            self._joining = False
+            self._settled = True
+
+    @property
+    def ready(self) -> bool:
+        """Whether this replica answers joiners (it knows the graph, or stands alone)."""
+        return not self._joining and (self._settled or not self._core.is_empty())
 
     def _serve_snapshot(self) -> bytes | None:
         return self.snapshot() if self.ready else None

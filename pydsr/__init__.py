@@ -97,6 +97,12 @@ class DSRGraph:
             self.presence = Presence(self.graph, f"pydsr_{agent_id}")
             self.presence.start()
 
+    def __enter__(self) -> DSRGraph:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
         """Leave the graph (an extension: CORTEX's DSRGraph lives as long as the process)."""
         if self.presence is not None:

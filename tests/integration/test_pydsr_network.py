@@ -34,6 +34,12 @@ def test_a_file_seeds_the_graph_and_a_graph_without_file_joins_it() -> None:
         seeder.close()
 
 
+def test_graphs_one_after_another_in_one_process() -> None:
+    for i in range(3):
+        with DSRGraph(0, "serial", 20 + i, str(packaged_worlds()["kinova_table"])) as g:
+            assert g.get_node("camera") is not None
+
+
 def test_joining_with_nobody_there_raises_a_clear_error() -> None:
     with pytest.raises(JoinTimeout, match="nobody_home"):
         DSRGraph(0, "nobody_home", 13, join_timeout=0.3)
