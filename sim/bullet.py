@@ -109,6 +109,21 @@ class BulletWorld:
         self.p.resetBasePositionAndOrientation(body, pos, quat, physicsClientId=self.cid)
         self.p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.cid)
 
+    def hold(self, body: int, pose_mm: Array, max_force: float = 60.0) -> int:
+        """A fixed constraint that holds ``body`` at ``pose_mm`` (a hand); returns its id."""
+        p, c = self.p, self.cid
+        pos, quat = matrix_to_bullet(pose_mm)
+        cid = int(p.createConstraint(body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
+                                     childFrameOrientation=quat, physicsClientId=c))
+        p.changeConstraint(cid, pos, quat, maxForce=max_force, physicsClientId=c)
+        return cid
+
+    def move_held(self, constraint: int, pose_mm: Array, max_force: float = 60.0) -> None:
+        """Move the hand that holds a body: the constraint pulls it there over the sub-steps."""
+        pos, quat = matrix_to_bullet(pose_mm)
+        self.p.changeConstraint(constraint, pos, quat, maxForce=max_force,
+                                physicsClientId=self.cid)
+
     def pose(self, body: int) -> Array:
         pos, quat = self.p.getBasePositionAndOrientation(body, physicsClientId=self.cid)
         return matrix_from_bullet(pos, quat)

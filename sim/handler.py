@@ -41,6 +41,7 @@ class Body:
     body: int
     consumed: Array  # the graph pose the body was last put at (root <- node, mm)
     written: Array | None = None  # the last virtual_RT pose written
+    constraint: int | None = None  # a driven body's hold (boxes moved by a hand)
 
 
 @dataclass
@@ -124,19 +125,31 @@ class SimulationHandler:
             model = self._model_of(node)
             if model is None or node.id == root:
                 continue
+            b = self.bodies.get(node.id)
             try:
                 pose = g.rt.transform(root, node.id)
             except DSRError:
+                if b is not None:
+                    # Object permanence: perception lost it (its RT edge went after the
+                    # estimator's hysteresis) but the node stands, so the body goes on
+                    # under physics alone, hidden under a box or falling off the table.
+                    seen.add(node.id)
+                    continue
                 self._warn(node.id, "pose", f"node {node.name!r} ({node.type}) has no RT path "
                            f"to {self.root!r}: it has no pose to simulate")
                 continue
             self.warnings.pop((node.id, "pose"), None)
             seen.add(node.id)
-            b = self.bodies.get(node.id)
             if b is None:
-                self.bodies[node.id] = Body(node.id, model, self.world.add(model, pose), pose)
+                body = self.world.add(model, pose)
+                b = self.bodies[node.id] = Body(node.id, model, body, pose)
+                if model.driven:
+                    b.constraint = self.world.hold(body, pose)
             elif _changed(pose, b.consumed, _MOVED_MM, _MOVED_RAD):
-                self.world.teleport(b.body, pose)
+                if b.constraint is not None:  # a hand moves it: pull, never teleport
+                    self.world.move_held(b.constraint, pose)
+                else:
+                    self.world.teleport(b.body, pose)
                 b.consumed = pose
         for nid in [n for n in self.bodies if n not in seen]:
             if nid in self.grasps:

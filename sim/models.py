@@ -35,6 +35,7 @@ class Model:
     friction: float = 0.5
     restitution: float = 0.0
     ghost: bool = False
+    driven: bool = False  # moved by a hand through a constraint, following its perceived pose
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -59,6 +60,7 @@ def _model(name: str, spec: Any) -> Model:
             "friction": float(spec.get("friction", 0.5)),
             "restitution": float(spec.get("restitution", 0.0)),
             "ghost": bool(spec.get("ghost", False)),
+            "driven": bool(spec.get("driven", False)),
             "origin": tuple(float(x) for x in spec.get("origin", (0, 0, 0))),
         }
     except (TypeError, ValueError) as exc:

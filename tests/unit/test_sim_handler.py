@@ -155,3 +155,51 @@ def test_a_single_touch_is_no_grasp(scene: tuple[Graph, SimulationHandler]) -> N
     for _ in range(5):
         h.tick()
     assert g.find_edge(hand, cube, "grasping") is None
+
+
+def _slide(g: Graph, h: SimulationHandler, node: str, x0: float, x1: float, z: float,
+           speed: float) -> None:
+    """A hand slides a box along x at ``speed`` mm/s (its perceived pose, tick by tick)."""
+    steps = max(1, round(abs(x1 - x0) / (speed * h.tick_s)))
+    for k in range(1, steps + 1):
+        g.rt.insert_or_assign("root", node, [x0 + (x1 - x0) * k / steps, 0, z], [0, 0, 0])
+        h.tick()
+
+
+def test_a_hidden_cube_stays_in_the_simulation_and_moves_with_its_box(
+    scene: tuple[Graph, SimulationHandler],
+) -> None:
+    g, h = scene
+    cube = g.insert_node("cube", "cube_0")
+    g.rt.insert_or_assign("root", cube, [300, 0, 20], [0, 0, 0])
+    box = g.insert_node("box", "box_a")
+    g.rt.insert_or_assign("root", box, [300, 0, 72], [0, 0, 0])  # 145 mm box over the cube
+    for _ in range(10):
+        h.tick()
+    g.delete_edge(g.rt.parent_of(cube) or 0, cube, "RT")  # perception lost the cube
+    h.tick()
+    assert cube in h.bodies  # object permanence: the node stands, so does its body
+    _slide(g, h, "box_a", 300, 500, 72, 150.0)  # slide 20 cm at 0.15 m/s
+    for _ in range(10):
+        h.tick()
+    pose = h.body_pose(cube)
+    assert abs(pose[0, 3] - 500) < 70 and abs(pose[2, 3] - 20) < 2  # still inside the box
+    assert g.get_edge("root", cube, "virtual_RT")["rt_translation"][0] > 400
+
+
+def test_a_box_pushed_over_the_edge_drops_the_hidden_cube(
+    scene: tuple[Graph, SimulationHandler],
+) -> None:
+    g, h = scene
+    cube = g.insert_node("cube", "cube_0")
+    g.rt.insert_or_assign("root", cube, [550, 0, 20], [0, 0, 0])
+    box = g.insert_node("box", "box_a")
+    g.rt.insert_or_assign("root", box, [550, 0, 72], [0, 0, 0])
+    for _ in range(10):
+        h.tick()
+    g.delete_edge(g.rt.parent_of(cube) or 0, cube, "RT")
+    _slide(g, h, "box_a", 550, 850, 72, 150.0)  # the table edge is at x = 700 mm
+    for _ in range(10):  # the box stays held in the air; the cube has nothing below it
+        h.tick()
+    assert g.get_edge("root", cube, "virtual_RT")["rt_translation"][2] < -50
+    assert h.body_pose(box)[2, 3] > 60  # held by the hand: no gravity on the box
