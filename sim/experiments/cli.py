@@ -45,6 +45,19 @@ def add_parser(sub: Any) -> None:
                             help=f"(default {f.default})")
     gr.set_defaults(func=run_grasp)
 
+    oc = exsub.add_parser("occlusion", help="E3: cups and balls, and the push over the edge")
+    oc.add_argument("--trials", type=int, default=10)
+    oc.add_argument("--first-seed", type=int, default=0)
+    oc.add_argument("--speed", type=float, default=150.0, help="box speed, mm/s")
+    oc.add_argument("--sigma", type=float, default=2.0, help="perception noise, mm")
+    oc.add_argument("--box", choices=["box", "cup"], default="box")
+    oc.add_argument("--swaps", type=int, default=1)
+    oc.add_argument("--push-past", type=float, default=120.0)
+    oc.add_argument("--control", action="store_true",
+                    help="also run the control: the cube secretly removed")
+    oc.add_argument("--out", type=Path, default=Path("out/occlusion"))
+    oc.set_defaults(func=run_occlusion)
+
 
 def run_perception(args: argparse.Namespace) -> int:
     from sim.experiments.perception import SCENES, PerceptionParams, run_trial, summarize
@@ -129,5 +142,38 @@ def run_grasp(args: argparse.Namespace) -> int:
         from sim.experiments.plots import grasp_plots
 
         print(f"plot: {grasp_plots(trials, args.out)}")
+    print(f"results: {args.out}")
+    return 0 if all(summary["pass"].values()) else 1
+
+
+def run_occlusion(args: argparse.Namespace) -> int:
+    from sim.experiments.occlusion import OcclusionParams, run_trial, summarize
+    from sim.experiments.report import print_table, versions, write_jsonl, write_summary
+
+    if args.trials < 1:
+        raise SystemExit("cortex experiment occlusion: --trials must be >= 1")
+    try:
+        base = OcclusionParams(speed=args.speed, sigma=args.sigma, box=args.box,
+                               swaps=args.swaps, push_past=args.push_past)
+        control = OcclusionParams(**{**base.__dict__, "remove_cube": True})
+    except ValueError as exc:
+        raise SystemExit(f"cortex experiment occlusion: {exc}") from None
+    args.out.mkdir(parents=True, exist_ok=True)
+    env = versions()
+    seeds = range(args.first_seed, args.first_seed + args.trials)
+    trials = []
+    for i, seed in enumerate(seeds):
+        trials.append(run_trial(seed, base))
+        print(f"\r[{i + 1}/{args.trials}] seed {seed}", end="", file=sys.stderr, flush=True)
+    if args.control:
+        trials += [run_trial(seed, control) for seed in seeds]
+    print(file=sys.stderr)
+    write_jsonl(args.out / "trials.jsonl", [{**t.to_json(), "versions": env} for t in trials])
+    summary = summarize(trials)
+    write_summary(args.out / "summary.json", {"versions": env, "summary": summary})
+    keys = [k for k in ("identity", "falls_detected", "fall_latency_ticks_max", "false_falls",
+                        "hidden_error_median_mm", "surprise_rate_control")
+            if summary.get(k) is not None]
+    print_table("E3 occlusion", {f"{args.box} {args.speed:g}mm/s": summary}, keys)
     print(f"results: {args.out}")
     return 0 if all(summary["pass"].values()) else 1

@@ -1,0 +1,236 @@
+"""Experiment E3: object permanence under occlusion (cups and balls), and the fall off the edge.
+
+Protocol 5.3 of EXPERIMENTS.md. A ground-truth world holds a cube and two inverted open boxes on
+the table (edge at x = 700 mm). A hand, a fixed constraint with a smooth speed profile, lifts
+box A over the cube, swaps A and B by sliding (A around one side, B around the other), then
+pushes A 10-15 cm past the table edge, still held. Perception (parametric noise) sees the boxes
+every tick and the cube only while no box covers it; after ``hysteresis`` ticks unseen the cube
+loses its RT edge. The belief is the graph's simulation handler, which never reads the truth:
+the hidden cube lives on in it, moves with its box and falls when the box leaves the table.
+Control: the cube is secretly removed from the truth; lifting A at the end then shows nothing
+where the belief expects the cube - a surprise.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dsr import Graph
+from dsr.rtmath import euler_from_matrix, invert, make_rt
+from dsr.world import load_world, packaged_worlds
+from sim.bullet import BulletWorld
+from sim.handler import SimulationHandler
+from sim.models import load_models
+
+__all__ = ["OcclusionParams", "run_trial", "summarize"]
+
+Array = np.ndarray[Any, Any]
+EDGE = 700.0
+
+
+@dataclass(frozen=True)
+class OcclusionParams:
+    speed: float = 150.0  # mm/s
+    sigma: float = 2.0  # perception noise per axis, mm
+    box: str = "box"  # "box" (145 mm) or "cup" (70 mm)
+    swaps: int = 1
+    push_past: float = 120.0  # mm past the edge
+    hysteresis: int = 3
+    remove_cube: bool = False  # the surprise control
+    tick_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.speed <= 0 or self.sigma < 0 or self.swaps < 0 or self.hysteresis < 1:
+            raise ValueError("need speed > 0, sigma >= 0, swaps >= 0, hysteresis >= 1")
+        if self.box not in ("box", "cup"):
+            raise ValueError("box must be 'box' or 'cup'")
+
+
+@dataclass
+class OcclusionTrial:
+    seed: int
+    params: dict[str, Any]
+    identity: list[bool] = field(default_factory=list)  # per swap end: same box as the truth
+    truth_fall_tick: int | None = None
+    belief_fall_tick: int | None = None
+    false_fall: bool = False
+    surprise: bool = False
+    hidden_error_mm: list[float] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _path(points: list[tuple[float, float, float]], speed: float, dt: float,
+          smooth: bool = True) -> list[Array]:
+    """Waypoints (mm) walked at ``speed``, with a smooth speed profile on each leg, or at a
+    constant speed (a push: the box's trailing wall keeps the hidden cube against it)."""
+    out = []
+    for a, b in itertools.pairwise(points):
+        d = math.dist(a, b)
+        n = max(1, round(d / (speed * dt)))
+        for k in range(1, n + 1):
+            f = 0.5 - 0.5 * math.cos(math.pi * k / n) if smooth else k / n
+            out.append(np.array([a[i] + (b[i] - a[i]) * f for i in range(3)]))
+    return out
+
+
+def _inside(cube: Array, box_xy: Array, half: float) -> bool:
+    return bool(abs(cube[0] - box_xy[0]) < half and abs(cube[1] - box_xy[1]) < half)
+
+
+def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
+    p = p or OcclusionParams()
+    rng = np.random.default_rng([seed, 3])
+    models = load_models()
+    bm = models[p.box]
+    half, height = bm.size[0] * 500.0, bm.size[2] * 1000.0
+    zb = height / 2 + 1.0  # box centre when it stands on the table
+    # the cube and box A's place at y = 0, box B's at y = yb; the push goes along +x
+    xc, ya, yb = 300.0 + rng.uniform(-10, 10), 0.0, 3 * half
+    script_a: list[Array] = [np.array([xc, ya - 2.5 * half, zb])] * round(1.0 / p.tick_s)
+    script_a += _path([(xc, ya - 2.5 * half, zb), (xc, ya - 2.5 * half, zb + 80),
+                       (xc, ya, zb + 80), (xc, ya, zb)], p.speed, p.tick_s)
+    script_b: list[Array] = [np.array([xc, yb, zb])] * len(script_a)
+    swap_ends: list[int] = []
+    pos_a, pos_b = np.array([xc, ya, zb]), np.array([xc, yb, zb])
+    detour = 2 * half + 40.0  # A passes on one side, B on the other
+    for _ in range(p.swaps):
+        pa = _path([tuple(pos_a), (xc - detour, pos_a[1], zb), (xc - detour, pos_b[1], zb),
+                    tuple(pos_b)], p.speed, p.tick_s)
+        pb = _path([tuple(pos_b), (xc + detour, pos_b[1], zb), (xc + detour, pos_a[1], zb),
+                    tuple(pos_a)], p.speed, p.tick_s)
+        legs = max(len(pa), len(pb))
+        script_a += pa + [pa[-1]] * (legs - len(pa))
+        script_b += pb + [pb[-1]] * (legs - len(pb))
+        swap_ends.append(len(script_a) - 1)
+        pos_a, pos_b = pos_b, pos_a
+    if p.remove_cube:  # the control lifts A where the belief expects the cube
+        push = _path([tuple(pos_a), (pos_a[0], pos_a[1], zb + 100)], p.speed, p.tick_s)
+    else:
+        push = _path([tuple(pos_a), (EDGE + p.push_past, pos_a[1], zb)], p.speed, p.tick_s,
+                     smooth=False)
+    script_a += push + [push[-1]] * round(1.0 / p.tick_s)
+    script_b += [script_b[-1]] * (len(script_a) - len(script_b))
+    # --- truth world ---
+    truth = BulletWorld()
+    friction = float(rng.uniform(0.45, 0.65))
+    table = truth.add(models["table"], np.eye(4))
+    truth.p.changeDynamics(table, -1, lateralFriction=friction, physicsClientId=truth.cid)
+    t_cube = truth.add(models["cube"], make_rt([xc, ya, 20.0], [0, 0, rng.uniform(-1, 1)]))
+    t_boxes = []
+    for start in (script_a[0], script_b[0]):
+        m = make_rt(start, [0, 0, 0])
+        b = truth.add(bm, m)
+        t_boxes.append((b, truth.hold(b, m)))
+    # --- belief: the graph and its simulation handler ---
+    g = Graph(1, "e3")
+    load_world(g, packaged_worlds()["kinova_table"])
+    cam = g.id_of("camera")
+    assert cam is not None
+    cam_inv = invert(g.rt.transform("root", cam))
+    h = SimulationHandler(g, tick_s=p.tick_s)
+    names = ("box_a", "box_b")
+    for box_node in names:
+        g.insert_node(p.box, box_node)
+    cube = g.insert_node("cube", "cube_0")
+    unseen = 0
+    res = OcclusionTrial(seed, asdict(p))
+    removed = False
+
+    def perceive(node: int | str, m: Array) -> None:
+        noisy = m.copy()
+        noisy[:3, 3] += rng.normal(0, p.sigma, 3)
+        local = cam_inv @ noisy
+        g.rt.insert_or_assign(cam, node, local[:3, 3], euler_from_matrix(local[:3, :3]))
+
+    try:
+        for tick in range(len(script_a)):
+            for (_, con), target in zip(t_boxes, (script_a[tick], script_b[tick]),
+                                        strict=True):
+                truth.move_held(con, make_rt(target, [0, 0, 0]))
+            if p.remove_cube and not removed and tick == swap_ends[-1] if swap_ends else False:
+                truth.remove(t_cube)
+                removed = True
+            truth.advance(p.tick_s)
+            boxes_truth = [truth.pose(b) for b, _ in t_boxes]
+            for box_name, m in zip(names, boxes_truth, strict=True):
+                perceive(box_name, m)
+            cube_truth = None if removed else truth.pose(t_cube)
+            visible = cube_truth is not None and not any(
+                _inside(cube_truth[:3, 3], m[:3, 3], half) and m[2, 3] - height / 2 < 40
+                for m in boxes_truth)
+            if visible and cube_truth is not None:
+                unseen = 0
+                perceive(cube, cube_truth)
+            else:
+                unseen += 1
+                if unseen == p.hysteresis and g.rt.parent_of(cube) is not None:
+                    g.delete_edge(g.rt.parent_of(cube) or 0, cube, "RT")
+            h.tick()
+            e = g.find_edge("root", cube, "virtual_RT")
+            belief = np.asarray(e["rt_translation"], float) if e else None
+            if cube_truth is not None and res.truth_fall_tick is None and cube_truth[2, 3] < -50:
+                res.truth_fall_tick = tick
+            if belief is not None and res.belief_fall_tick is None and belief[2] < -50:
+                res.belief_fall_tick = tick
+            if tick in swap_ends and belief is not None and cube_truth is not None:
+                def which(c: Array, boxes: list[Array]) -> int:
+                    return next((i for i, m in enumerate(boxes)
+                                 if _inside(c, m[:3, 3], half)), -1)
+
+                bel_boxes = [h.body_pose(b) for b in names]
+                res.identity.append(which(belief, bel_boxes) == which(cube_truth[:3, 3],
+                                                                      boxes_truth))
+                res.hidden_error_mm.append(float(np.linalg.norm(belief[:2]
+                                                                - cube_truth[:2, 3])))
+            if removed and belief is not None:  # the expectation: visible, but nothing seen
+                bel_boxes = [h.body_pose(b) for b in names]
+                expect_visible = not any(_inside(belief, m[:3, 3], half)
+                                         and m[2, 3] - height / 2 < 40 for m in bel_boxes)
+                if expect_visible and unseen >= p.hysteresis:
+                    res.surprise = True
+    finally:
+        h.close()
+        truth.close()
+    res.false_fall = res.belief_fall_tick is not None and res.truth_fall_tick is None
+    return res
+
+
+def summarize(trials: list[OcclusionTrial]) -> dict[str, Any]:
+    normal = [t for t in trials if not t.params["remove_cube"]]
+    control = [t for t in trials if t.params["remove_cube"]]
+    ident = [x for t in normal for x in t.identity]
+    lat = [t.belief_fall_tick - t.truth_fall_tick for t in normal
+           if t.belief_fall_tick is not None and t.truth_fall_tick is not None]
+    s: dict[str, Any] = {
+        "trials": len(trials),
+        "identity": float(np.mean(ident)) if ident else None,
+        "falls_detected": (sum(t.belief_fall_tick is not None and t.truth_fall_tick is not None
+                               for t in normal) / len(normal)) if normal else None,
+        "fall_latency_ticks_max": max(map(abs, lat)) if lat else None,
+        "false_falls": sum(t.false_fall for t in normal),
+        "hidden_error_median_mm": float(np.median([e for t in normal
+                                                   for e in t.hidden_error_mm]))
+        if normal and any(t.hidden_error_mm for t in normal) else None,
+        "surprise_rate_control": (sum(t.surprise for t in control) / len(control))
+        if control else None,
+    }
+    checks: dict[str, bool] = {}
+    if ident:
+        speed = max(t.params["speed"] for t in normal)
+        need = 1.0 if speed <= 150 else 0.97
+        checks[f"identity >= {need:.0%}"] = s["identity"] >= need
+    if normal:
+        checks["falls detected 100 % within 3 ticks"] = (
+            s["falls_detected"] == 1.0 and (s["fall_latency_ticks_max"] or 0) <= 3)
+        checks["0 false falls"] = s["false_falls"] == 0
+    if control:
+        checks["the control raises a surprise"] = s["surprise_rate_control"] == 1.0
+    s["pass"] = checks
+    return s
