@@ -1,0 +1,68 @@
+"""Experiment E3 (occlusion) at full size: 30 trials per cell.
+
+    python benchmarks/bench_occlusion.py            # speeds x swaps with the 145 mm box, the
+                                                    # 70 mm cup, the surprise control
+    python benchmarks/bench_occlusion.py --quick    # 2 trials per cell
+
+Writes benchmarks/results/occlusion.json and occlusion/*.jsonl.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._common import RESULTS, report
+from sim.experiments.occlusion import OcclusionParams, run_trial, summarize
+from sim.experiments.report import write_jsonl
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    n = 2 if args.quick else 30
+    out = RESULTS / "occlusion"
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, Any]] = []
+    cells = [OcclusionParams(speed=v, swaps=k) for v in (150.0, 300.0) for k in (1, 2, 3)]
+    cells += [OcclusionParams(box="cup", speed=150.0, swaps=1),
+              OcclusionParams(speed=150.0, sigma=5.0, swaps=2),
+              OcclusionParams(speed=150.0, swaps=1, remove_cube=True)]
+    for p in cells:
+        t0 = time.perf_counter()
+        trials = [run_trial(s, p) for s in range(n)]
+        s = summarize(trials)
+        tag = (f"E3 {p.box} {p.speed / 1000:.2f} m/s, {p.swaps} swap(s), sigma {p.sigma:g}"
+               + (", control" if p.remove_cube else ""))
+        fname = "".join(c if c.isalnum() or c in "._" else "_" for c in tag)
+        write_jsonl(out / f"{fname}.jsonl",
+                    [t.to_json() for t in trials])
+        if p.remove_cube:
+            rows.append({"figure": f"{tag}: surprise raised", "value": s["surprise_rate_control"],
+                         "unit": "", "goal": "1.0", "ok": s["surprise_rate_control"] == 1.0})
+        else:
+            need = 1.0 if p.speed <= 150 else 0.97
+            rows.append({"figure": f"{tag}: containment identity", "value": s["identity"],
+                         "unit": "", "goal": f">= {need}", "ok": s["identity"] >= need})
+            rows.append({"figure": f"{tag}: falls detected / max latency",
+                         "value": f"{s['falls_detected']:.2f} / {s['fall_latency_ticks_max']}",
+                         "unit": "ticks", "goal": "1.0 / <= 3",
+                         "ok": s["pass"]["falls detected 100 % within 3 ticks"]})
+            rows.append({"figure": f"{tag}: false falls", "value": s["false_falls"], "unit": "",
+                         "goal": "0", "ok": s["false_falls"] == 0})
+            rows.append({"figure": f"{tag}: hidden-cube error median", "unit": "mm",
+                         "value": s["hidden_error_median_mm"], "goal": "", "ok": None})
+        rows.append({"figure": f"{tag}: trials, wall time", "unit": "", "goal": "", "ok": None,
+                     "value": f"{n}, {time.perf_counter() - t0:.1f} s"})
+    report("occlusion", rows, args.out)
+
+
+if __name__ == "__main__":
+    main()
