@@ -136,11 +136,21 @@ def test_malformed_and_oversized_messages_harm_no_process(
         forger = Graph(999)  # a well-formed delta, but over the agents' 1 MB limit
         forger.insert_node("object", "huge", {"cam_rgb": b"\x01" * (2 << 20)})
         oversized = b"\x00" + forger.snapshot()
-        for junk in (b"\x00\xc1junk", b"\x01\x93\x01\x02\x03", b"\x09", oversized):
-            s.put("cortex/lab/all/999", junk)
-            s.put("cortex/lab/to/1/999", junk)
-        wait_until(lambda: sum("rejected" in line for p in (a, b) for line in p.stderr) >= 6,
-                   20, "rejections logged")
+        def logged() -> int:
+            return sum("rejected" in line for p in (a, b) for line in p.stderr)
+
+        # a put from a brand-new session can precede its view of the others' subscriptions
+        # and reach nobody: send again until the rejections are logged (bounded)
+        for _ in range(20):
+            for junk in (b"\x00\xc1junk", b"\x01\x93\x01\x02\x03", b"\x09", oversized):
+                s.put("cortex/lab/all/999", junk)
+                s.put("cortex/lab/to/1/999", junk)
+            try:
+                wait_until(lambda: logged() >= 6, 1.0, "rejections logged")
+                break
+            except AssertionError:
+                continue
+        assert logged() >= 6
         assert any("limit 1048576" in line for line in a.stderr)
         assert a.proc.poll() is None and b.proc.poll() is None
         obs.graph.join(timeout=10)
