@@ -139,6 +139,9 @@ def test_malformed_and_oversized_messages_harm_no_process(
         def logged() -> int:
             return sum("rejected" in line for p in (a, b) for line in p.stderr)
 
+        def oversize_refused() -> bool:
+            return any("limit 1048576" in line for line in a.stderr)
+
         # a put from a brand-new session can precede its view of the others' subscriptions
         # and reach nobody: send again until the rejections are logged (bounded)
         for _ in range(20):
@@ -146,12 +149,11 @@ def test_malformed_and_oversized_messages_harm_no_process(
                 s.put("cortex/lab/all/999", junk)
                 s.put("cortex/lab/to/1/999", junk)
             try:
-                wait_until(lambda: logged() >= 6, 1.0, "rejections logged")
+                wait_until(lambda: logged() >= 6 and oversize_refused(), 2.0, "rejections")
                 break
             except AssertionError:
                 continue
-        assert logged() >= 6
-        assert any("limit 1048576" in line for line in a.stderr)
+        assert logged() >= 6 and oversize_refused()
         assert a.proc.poll() is None and b.proc.poll() is None
         obs.graph.join(timeout=10)
         obs.graph.set_attr("heartbeat_1", "color", "after-junk")
