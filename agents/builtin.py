@@ -15,7 +15,7 @@ class IdleAgent(Agent):
 
 class HeartbeatAgent(Agent):
     """Writes an increasing ``heartbeat`` counter on node ``params.node`` (default
-    ``heartbeat_<id>``, created if missing) every step."""
+    ``heartbeat_<id>``, created if missing) every step, up to ``params.max_beats`` if given."""
 
     kind = "heartbeat"
 
@@ -24,8 +24,12 @@ class HeartbeatAgent(Agent):
         if not self.g.has_node(self.node):
             self.g.insert_node("object", self.node)
         self.count = int(self.g.get_attr(self.node, "heartbeat", 0))
+        limit = self.params.get("max_beats")
+        self.max_beats = int(limit) if limit is not None else None
 
     def step(self) -> None:
+        if self.max_beats is not None and self.count >= self.max_beats:
+            return
         self.count += 1
         self.g.set_attr(self.node, "heartbeat", self.count)
 

@@ -69,9 +69,10 @@ def test_three_processes_share_writes_and_a_late_joiner_gets_the_graph_from_a_pe
 def test_kill9_is_noticed_and_a_restart_catches_up_and_writes_at_once(
     port: int, procs: list[AgentProc]
 ) -> None:
-    start(procs, "heartbeat", 1, "lab", port, "seed_world=kinova_table", "rate_hz=50")
-    start(procs, "heartbeat", 2, "lab", port, "rate_hz=50")
-    victim = start(procs, "heartbeat", 3, "lab", port, "rate_hz=50")
+    beats = "params.max_beats=250"  # 5 s of writes at 50 Hz, then quiet: digests comparable
+    start(procs, "heartbeat", 1, "lab", port, "seed_world=kinova_table", "rate_hz=50", beats)
+    start(procs, "heartbeat", 2, "lab", port, "rate_hz=50", beats)
+    victim = start(procs, "heartbeat", 3, "lab", port, "rate_hz=50", beats)
     obs = Observer("lab", port)
     try:
         g = obs.graph
@@ -82,7 +83,8 @@ def test_kill9_is_noticed_and_a_restart_catches_up_and_writes_at_once(
         assert g.has_node("heartbeat_3")  # nodes the agent created stay
         last = g.get_attr("heartbeat_3", "heartbeat")
         t_restart = time.time_ns()
-        restarted = AgentProc("heartbeat", 3, "lab", port, "join_timeout=5", "rate_hz=50")
+        restarted = AgentProc("heartbeat", 3, "lab", port, "join_timeout=5", "rate_hz=50",
+                              beats)
         procs.append(restarted)
         restarted.wait_ready()
 
