@@ -81,6 +81,17 @@ def bucket_of(element: int) -> int:
     return mix(element, 0x5BD1E995) % N_BUCKETS
 
 
+def _keep_newer(table: dict[Any, dict[str, Attribute]], elem: Any, name: str,
+                at: Attribute) -> None:
+    """Store ``at`` under (elem, name) unless a register with a larger stamp is there."""
+    attrs = table.get(elem)
+    if attrs is None:
+        attrs = table[elem] = {}
+    old = attrs.get(name)
+    if old is None or (old.hlc, old.agent_id) < (at.hlc, at.agent_id):
+        attrs[name] = at
+
+
 # Parsed operations (the wire layer produces and consumes these):
 #   (KIND_N, id, name, type, creator, hlc, agent)
 #   (KIND_G, id, hlc, agent)
@@ -516,14 +527,8 @@ class Core:
             if nid not in nodes:
                 parked.append((KIND_A, nid, name, at))
                 continue
-            if not self._type_ok(name, at):
-                continue
-            attrs = nattrs.get(nid)
-            if attrs is None:
-                attrs = nattrs[nid] = {}
-            old_a = attrs.get(name)
-            if old_a is None or (old_a.hlc, old_a.agent_id) < (at.hlc, at.agent_id):
-                attrs[name] = at
+            if self._type_ok(name, at):
+                _keep_newer(nattrs, nid, name, at)
         edges = self.edges
         for fr, to, ty, alive, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
                                            c["e_hlc"], c["e_agent"], strict=True):
@@ -551,14 +556,8 @@ class Core:
             if owner is None:
                 parked.append((KIND_B, key, name, at))
                 continue
-            if (at.hlc, at.agent_id) < (owner.hlc, owner.agent) or not self._type_ok(name, at):
-                continue
-            attrs = eattrs.get(key)
-            if attrs is None:
-                attrs = eattrs[key] = {}
-            old_a = attrs.get(name)
-            if old_a is None or (old_a.hlc, old_a.agent_id) < (at.hlc, at.agent_id):
-                attrs[name] = at
+            if (at.hlc, at.agent_id) >= (owner.hlc, owner.agent) and self._type_ok(name, at):
+                _keep_newer(eattrs, key, name, at)
         for key, attrs in eattrs.items():
             if key[2] == RT and "rt_translation" in attrs:
                 self.rt.pose_changed(key, attrs)

@@ -10,20 +10,17 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, Core, Op
-from dsr.errors import AttributeTypeError, MalformedMessage
+from dsr.errors import MalformedMessage
 from dsr.model import Attribute
 from dsr.registry import Registry
-from dsr.values import ValueType, from_wire, to_wire
+from dsr.values import to_wire
+from dsr.wire import wire_attribute
 
 __all__ = ["decode_columns", "encode_columns", "ops_from_columns"]
 
 _U64 = 1 << 64
 _U32 = 1 << 32
-_INT_RANGES = {1: (-(2**31), 2**31), 6: (0, 2**32), 7: (0, 2**64)}
-_INT_SPAN = {t: hi - lo for t, (lo, hi) in _INT_RANGES.items()}
 # (name, number of columns) of each group, in body order
 _GROUPS = (("G", 3), ("N", 6), ("A", 7), ("E", 6), ("B", 9))
 
@@ -117,30 +114,10 @@ def _names(col: Any, reg: Registry, what: str) -> list[str]:
 
 def _attrs(tags: Any, vals: Any, ts: Any, hlcs: list[int], agents: list[int],
            what: str) -> list[Attribute]:
-    _ints(tags, 14, f"{what} tags")
-    if type(vals) is not list or type(ts) is not list:
-        raise MalformedMessage(f"snapshot {what}: values and timestamps must be lists")
-    out = []
-    types = list(ValueType)  # indexing a list is much cheaper than ValueType(tag)
-    for tag, raw, t, h, a in zip(tags, vals, ts, hlcs, agents, strict=True):
-        if t is None:
-            t = h
-        elif type(t) is not int or not 0 <= t < _U64:
-            raise MalformedMessage(f"snapshot {what}: bad timestamp {t!r}")
-        rt = type(raw)
-        if raw is None:
-            value = None
-        elif tag == 3 and rt is bytes and not len(raw) % 4:  # float vectors: the RT poses
-            value = np.frombuffer(raw, dtype=np.float32)
-        elif rt is int and tag in _INT_RANGES and 0 <= raw - _INT_RANGES[tag][0] < _INT_SPAN[tag]:
-            value = raw
-        else:
-            try:
-                value = from_wire(tag, raw)
-            except AttributeTypeError as exc:
-                raise MalformedMessage(f"snapshot {what}: {exc}") from None
-        out.append(Attribute(value, types[tag], t, a, h))
-    return out
+    if not all(type(c) is list for c in (tags, vals, ts)):
+        raise MalformedMessage(f"snapshot {what}: tags, values and timestamps must be lists")
+    return [wire_attribute(tag, raw, t, h, a, f"snapshot {what}")
+            for tag, raw, t, h, a in zip(tags, vals, ts, hlcs, agents, strict=True)]
 
 
 def decode_columns(body: Any, reg: Registry) -> dict[str, list[Any]]:

@@ -14,6 +14,7 @@ from enum import IntEnum
 from typing import Any
 
 import msgpack
+import numpy as np
 
 from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, N_BUCKETS, Op
 from dsr.errors import AttributeTypeError, MalformedMessage
@@ -21,7 +22,7 @@ from dsr.model import Attribute
 from dsr.registry import Registry
 from dsr.values import ValueType, from_wire, to_wire
 
-__all__ = ["VERSION", "Message", "MsgKind", "decode", "encode", "encode_ops"]
+__all__ = ["VERSION", "Message", "MsgKind", "decode", "encode", "encode_ops", "wire_attribute"]
 
 VERSION = 1
 MAX_MESSAGE_BYTES = 256 * 1024 * 1024
@@ -130,6 +131,35 @@ def _name(x: Any, what: str) -> str:
     return x
 
 
+_TAGS = list(ValueType)
+_INT_RANGES = {1: (-(2**31), 2**31), 6: (0, 2**32), 7: (0, 2**64)}
+
+
+def wire_attribute(tag: Any, raw: Any, ts: Any, hlc: int, agent: int, what: str) -> Attribute:
+    """One attribute from its wire fields (deltas and snapshots alike); MalformedMessage if
+    the tag, value or timestamp is bad. RT poses and ints, the bulk of traffic, skip the
+    general coercion."""
+    if type(tag) is not int or not 0 <= tag <= 13:
+        raise MalformedMessage(f"{what}: bad type tag {tag!r}")
+    if ts is None:
+        ts = hlc
+    elif type(ts) is not int or not 0 <= ts < _U64:
+        raise MalformedMessage(f"{what}: bad timestamp {ts!r}")
+    rt = type(raw)
+    if raw is None:
+        value = None
+    elif tag == 3 and rt is bytes and not len(raw) % 4:
+        value = np.frombuffer(raw, dtype=np.float32)
+    elif rt is int and tag in _INT_RANGES and _INT_RANGES[tag][0] <= raw < _INT_RANGES[tag][1]:
+        value = raw
+    else:
+        try:
+            value = from_wire(tag, raw)
+        except AttributeTypeError as exc:
+            raise MalformedMessage(f"{what}: {exc}") from None
+    return Attribute(value, _TAGS[tag], ts, agent, hlc)
+
+
 def _attrs(
     quads: Any, hlc: int, agent: int, reg: Registry, kind: int, elem: Any, out: list[Op]
 ) -> None:
@@ -144,21 +174,8 @@ def _attrs(
             name = codes[attr]
         else:
             name = _name(attr, "attribute name")
-        if type(tag) is not int or not 0 <= tag <= 13:
-            raise MalformedMessage(f"attribute {name!r}: bad type tag {tag!r}")
-        vt = ValueType(tag)
-        if raw is None:
-            value = None
-        else:
-            try:
-                value = from_wire(tag, raw)
-            except AttributeTypeError as exc:
-                raise MalformedMessage(f"attribute {name!r}: {exc}") from None
-        if ts is None:
-            ts = hlc
-        elif type(ts) is not int or not 0 <= ts < _U64:
-            raise MalformedMessage(f"attribute {name!r}: bad timestamp {ts!r}")
-        out.append((kind, elem, name, Attribute(value, vt, ts, agent, hlc)))
+        out.append((kind, elem, name,
+                    wire_attribute(tag, raw, ts, hlc, agent, f"attribute {name!r}")))
 
 
 def _ops(body: Any, reg: Registry) -> list[Op]:
