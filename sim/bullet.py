@@ -83,11 +83,14 @@ class BulletWorld:
             [p.GEOM_BOX] * 5, halfExtents=halves, collisionFramePositions=offsets,
             physicsClientId=c))
 
-    def add(self, model: Model, pose_mm: Array) -> int:
+    def add(self, model: Model, pose_mm: Array, visual: int = -1) -> int:
+        """A body of ``model`` at ``pose_mm``; ``visual`` is a visual shape for the renderer
+        (without one, the renderer draws the collision shape)."""
         p, c = self.p, self.cid
         pos, quat = matrix_to_bullet(pose_mm)
         body = int(p.createMultiBody(baseMass=model.mass,
                                      baseCollisionShapeIndex=self._shape(model),
+                                     baseVisualShapeIndex=visual,
                                      basePosition=pos, baseOrientation=quat, physicsClientId=c))
         p.changeDynamics(body, -1, lateralFriction=model.friction,
                          restitution=model.restitution, physicsClientId=c)

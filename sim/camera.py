@@ -1,0 +1,108 @@
+"""The synthetic RGB-D camera: OpenCV intrinsics rendered by PyBullet, metric depth.
+
+The camera frame is OpenCV's (x right, y down, z forward), which is also the frame of the
+graph's ``camera`` node, so a pose from the graph (mm) renders directly. PyBullet wants OpenGL
+matrices, column-major: the projection is built from the intrinsics (EXPERIMENTS.md 6.2) and
+the view is ``diag(1, -1, -1, 1) @ inv(T_world_cam)``. Depth comes back from the z-buffer and is
+linearised to metres. TinyRenderer (software, in DIRECT mode) is the default renderer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["D415_640", "D415_1280", "Intrinsics", "RGBD", "deproject", "render"]
+
+Array = np.ndarray[Any, Any]
+_GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """A pinhole camera: pixels, focal lengths and principal point (px), clip planes (m)."""
+
+    width: int = 640
+    height: int = 480
+    fx: float = 615.0
+    fy: float = 615.0
+    cx: float = 319.5
+    cy: float = 239.5
+    near: float = 0.01
+    far: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0 or self.fx <= 0 or self.fy <= 0:
+            raise ValueError("camera size and focal lengths must be positive")
+        if not 0 < self.near < self.far:
+            raise ValueError("need 0 < near < far")
+
+    @property
+    def K(self) -> Array:  # noqa: N802 - the usual name of the camera matrix
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def projection(self) -> list[float]:
+        """The OpenGL projection matrix, flattened column-major for PyBullet."""
+        w, h, n, f = self.width, self.height, self.near, self.far
+        # TinyRenderer samples pixels half a pixel off the OpenCV convention (x one way, the
+        # flipped rows the other); with this shift a point renders at K @ X (tests/unit/test_camera)
+        cx, cy = self.cx - 0.5, self.cy + 0.5
+        m = np.array([
+            [2 * self.fx / w, 0.0, (w - 2 * cx) / w, 0.0],
+            [0.0, 2 * self.fy / h, (2 * cy - h) / h, 0.0],
+            [0.0, 0.0, (n + f) / (n - f), 2 * n * f / (n - f)],
+            [0.0, 0.0, -1.0, 0.0],
+        ])
+        return [float(v) for v in m.T.flatten()]
+
+    def linear_depth(self, zbuf: Array) -> Array:
+        """Metric depth (m) along the optical axis from a [0, 1] z-buffer."""
+        n, f = self.near, self.far
+        return (f * n / (f - (f - n) * zbuf)).astype(np.float32)
+
+
+D415_640 = Intrinsics()
+D415_1280 = Intrinsics(1280, 720, 920.0, 920.0, 639.5, 359.5)
+
+
+def view_matrix(world_cam_mm: Array) -> list[float]:
+    """The OpenGL view matrix of an OpenCV-convention camera pose (4x4, mm)."""
+    t = np.asarray(world_cam_mm, dtype=float).copy()
+    t[:3, 3] /= 1000.0
+    rot = t[:3, :3]
+    if np.linalg.det(rot) < 0.99:
+        raise ValueError("the camera rotation is not a proper (right-handed) rotation")
+    inv = np.eye(4)
+    inv[:3, :3] = rot.T
+    inv[:3, 3] = -rot.T @ t[:3, 3]
+    return [float(v) for v in (_GL_FROM_CV @ inv).T.flatten()]
+
+
+@dataclass(frozen=True)
+class RGBD:
+    """One frame: ``rgb`` (h, w, 3) uint8, ``depth`` (h, w) float32 metres, 0 = no reading."""
+
+    rgb: Array
+    depth: Array
+    intrinsics: Intrinsics
+
+
+def render(p: Any, cid: int, world_cam_mm: Array, intr: Intrinsics = D415_640) -> RGBD:
+    """Render client ``cid`` of the PyBullet module ``p`` from a camera pose (mm)."""
+    _, _, rgba, zbuf, _ = p.getCameraImage(
+        intr.width, intr.height, viewMatrix=view_matrix(world_cam_mm),
+        projectionMatrix=intr.projection(), renderer=p.ER_TINY_RENDERER,
+        shadow=0, flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=cid)
+    rgb = np.reshape(np.asarray(rgba, dtype=np.uint8), (intr.height, intr.width, 4))[..., :3]
+    z = np.reshape(np.asarray(zbuf, dtype=np.float64), (intr.height, intr.width))
+    depth = intr.linear_depth(z)
+    depth[z >= 1.0] = 0.0  # nothing there (beyond the far plane)
+    return RGBD(np.ascontiguousarray(rgb), depth, intr)
+
+
+def deproject(intr: Intrinsics, u: Array, v: Array, z: Array) -> Array:
+    """Pixels (u, v) at depth z (any unit) -> points (..., 3) in the camera frame, same unit."""
+    u, v, z = (np.asarray(a, dtype=float) for a in (u, v, z))
+    return np.stack([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z, z], axis=-1)

@@ -1,0 +1,53 @@
+"""The image pipeline of the experiments: truth world -> rendered RGB-D -> tag estimator.
+
+Shared by E1 and E2: the wrist camera's pose comes from the graph's world (the arm's tool pose
+composed with the hand-eye transform), frames are rendered in the truth world with the D415-like
+noise, and the scene estimator's detector turns them into cube poses in the camera frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from dsr.rtmath import make_rt
+from sim.camera import D415_640, D415_1280, Intrinsics
+from sim.sensor_noise import D415Noise
+from sim.truth import TruthWorld
+
+__all__ = ["HAND_EYE", "RESOLUTIONS", "TOP_TOOL", "look_at", "observe", "scene_centre"]
+
+Array = np.ndarray[Any, Any]
+RESOLUTIONS: dict[str, Intrinsics] = {"640x480": D415_640, "1280x720": D415_1280}
+HAND_EYE = make_rt([17.0, 107.0, -150.0], [0.0, 0.0, 0.0])  # gripper -> camera, the repo's X
+TOP_TOOL = make_rt([330.0, -20.0, 500.0], [0.0, math.pi, math.pi / 2])  # the top-view tool pose
+
+
+def scene_centre() -> Array:
+    """The table point under the top-view camera (mm): where the experiments put cubes."""
+    cam = TOP_TOOL @ HAND_EYE
+    return np.array([cam[0, 3], cam[1, 3], 0.0])
+
+
+def look_at(eye: Array, target: Array, up_hint: Array | None = None) -> Array:
+    """An OpenCV-convention camera pose at ``eye`` looking at ``target`` (mm)."""
+    z = np.asarray(target, float) - np.asarray(eye, float)
+    z /= np.linalg.norm(z)
+    hint = np.array([1.0, 0.0, 0.0]) if up_hint is None else np.asarray(up_hint, float)
+    y = hint - (hint @ z) * z  # image "down" towards the hint
+    if np.linalg.norm(y) < 1e-6:
+        y = np.array([0.0, 1.0, 0.0]) - z[1] * z
+    y /= np.linalg.norm(y)
+    m = np.eye(4)
+    m[:3, :3] = np.column_stack([np.cross(y, z), y, z])
+    m[:3, 3] = eye
+    return m
+
+
+def observe(truth: TruthWorld, world_cam: Array, intr: Intrinsics, estimator: Any,
+            noise: D415Noise | None, rng: np.random.Generator) -> dict[int, Array]:
+    """Render one frame and estimate every visible cube: tag id -> pose in the camera frame."""
+    frame = truth.render(world_cam, intr, noise, rng)
+    return {o.tag_id: o.pose for o in estimator.estimate(frame.rgb, frame.depth)}

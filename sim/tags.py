@@ -1,0 +1,122 @@
+"""AprilTag textures and tagged-cube meshes for the truth world's renderer.
+
+PyBullet's ``GEOM_BOX`` visual does not map a whole texture onto each face, so a tagged cube is
+a 24-vertex OBJ with per-face UVs over a 2x1 atlas: the tag (black square ``black`` inside a
+white face ``size``) on the left half, plain white on the right half for the other faces. The
+tag sits on the cube's top face (+z), its x axis along the cube's x axis. One OBJ + MTL + PNG per
+(family, id, sizes), written once into a cache directory (textures on a shared OBJ get mixed
+between bodies under some renderers).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FAMILIES", "cache_dir", "tag_dictionary", "tag_face_image", "tagged_cube_obj"]
+
+Array = np.ndarray[Any, Any]
+FAMILIES = {"36h11": "DICT_APRILTAG_36h11", "16h5": "DICT_APRILTAG_16h5"}
+_FACE_PX = 320
+
+
+def _cv2() -> Any:
+    try:
+        import cv2
+    except ImportError:
+        raise ImportError("AprilTags need OpenCV contrib: pip install -e '.[vision]'") from None
+    return cv2
+
+
+def tag_dictionary(family: str = "36h11") -> Any:
+    if family not in FAMILIES:
+        raise ValueError(f"unknown tag family {family!r}; known: {', '.join(FAMILIES)}")
+    cv2 = _cv2()
+    return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, FAMILIES[family]))
+
+
+def tag_face_image(tag_id: int, family: str = "36h11", size_mm: float = 40.0,
+                   black_mm: float = 30.0) -> Array:
+    """A square grey image of one cube face: the tag's black square centred on white."""
+    if not 0 < black_mm < size_mm:
+        raise ValueError("the tag's black square must be smaller than the face")
+    d = tag_dictionary(family)
+    n_markers = int(d.bytesList.shape[0])
+    if not 0 <= tag_id < n_markers:
+        raise ValueError(f"tag id {tag_id} is not in family {family} (0..{n_markers - 1})")
+    black_px = round(_FACE_PX * black_mm / size_mm)
+    tag = _cv2().aruco.generateImageMarker(d, tag_id, black_px, borderBits=1)
+    face = np.full((_FACE_PX, _FACE_PX), 255, np.uint8)
+    o = (_FACE_PX - black_px) // 2
+    face[o:o + black_px, o:o + black_px] = tag
+    return face
+
+
+def _obj_text(half: float, mtl: str) -> str:
+    # (normal axis, sign) -> the face's 4 corners, counter-clockwise seen from outside
+    faces = {
+        "+z": [(-1, 1, 1), (-1, -1, 1), (1, -1, 1), (1, 1, 1)],
+        "-z": [(-1, 1, -1), (1, 1, -1), (1, -1, -1), (-1, -1, -1)],
+        "+x": [(1, 1, 1), (1, -1, 1), (1, -1, -1), (1, 1, -1)],
+        "-x": [(-1, -1, 1), (-1, 1, 1), (-1, 1, -1), (-1, -1, -1)],
+        "+y": [(-1, 1, 1), (1, 1, 1), (1, 1, -1), (-1, 1, -1)],
+        "-y": [(1, -1, 1), (-1, -1, 1), (-1, -1, -1), (1, -1, -1)],
+    }
+    normals = {"+z": (0, 0, 1), "-z": (0, 0, -1), "+x": (1, 0, 0), "-x": (-1, 0, 0),
+               "+y": (0, 1, 0), "-y": (0, -1, 0)}
+    # the top face: image top-left (row 0, col 0) at (-x, +y), so the tag's x axis is the cube's
+    top_uv = [(0.0, 1.0), (0.0, 0.0), (0.5, 0.0), (0.5, 1.0)]
+    white_uv = [(0.6, 0.9), (0.6, 0.1), (0.9, 0.1), (0.9, 0.9)]
+    lines = [f"mtllib {mtl}", "o tagged_cube"]
+    vts: list[str] = []
+    fs: list[str] = []
+    for k, (name, corners) in enumerate(faces.items()):
+        for c in corners:
+            lines.append("v {:.6f} {:.6f} {:.6f}".format(*(half * s for s in c)))
+        for uv in top_uv if name == "+z" else white_uv:
+            vts.append("vt {:.4f} {:.4f}".format(*uv))
+        lines.append("vn {} {} {}".format(*normals[name]))
+        i = 4 * k + 1
+        n = k + 1
+        fs.append(f"f {i}/{i}/{n} {i + 1}/{i + 1}/{n} {i + 2}/{i + 2}/{n}")
+        fs.append(f"f {i}/{i}/{n} {i + 2}/{i + 2}/{n} {i + 3}/{i + 3}/{n}")
+    return "\n".join([*lines, *vts, "usemtl tag", *fs, ""])
+
+
+def cache_dir(what: str) -> Path:
+    """A directory for generated assets (``$CORTEX_CACHE`` or a per-user temp directory)."""
+    root = os.environ.get("CORTEX_CACHE") or os.path.join(tempfile.gettempdir(),
+                                                          f"cortex-{os.getuid()}")
+    path = Path(root) / what
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _write_once(path: Path, data: bytes) -> None:
+    if path.exists():
+        return
+    tmp = path.with_suffix(path.suffix + f".{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)  # atomic: concurrent writers of the same file agree
+
+
+def tagged_cube_obj(tag_id: int, family: str = "36h11", size_mm: float = 40.0,
+                    black_mm: float = 30.0) -> Path:
+    """The path of an OBJ (with its MTL and PNG) of a cube with this tag on its top face."""
+    cv2 = _cv2()
+    stem = f"{family}_{tag_id}_{size_mm:g}_{black_mm:g}"
+    d = cache_dir("tags")
+    atlas = np.full((_FACE_PX, 2 * _FACE_PX), 255, np.uint8)
+    atlas[:, :_FACE_PX] = tag_face_image(tag_id, family, size_mm, black_mm)
+    ok, png = cv2.imencode(".png", atlas)
+    if not ok:
+        raise RuntimeError("could not encode the tag texture")
+    _write_once(d / f"{stem}.png", png.tobytes())
+    mtl = f"newmtl tag\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {stem}.png\n"
+    _write_once(d / f"{stem}.mtl", mtl.encode())
+    _write_once(d / f"{stem}.obj", _obj_text(size_mm / 2000.0, f"{stem}.mtl").encode())
+    return d / f"{stem}.obj"
