@@ -105,7 +105,9 @@ class CubeTagEstimator:
         if ids is not None:
             for i, c in zip(ids.ravel(), fine, strict=True):
                 if int(i) == tag_id:
-                    return np.asarray(c, np.float64).reshape(4, 2) + [x0, y0]
+                    # its corners come half a pixel off OpenCV's pixel-centre convention
+                    # (measured on rendered tags: +0.5 px in u and v, tests/unit/test_vision)
+                    return np.asarray(c, np.float64).reshape(4, 2) + [x0 - 0.5, y0 - 0.5]
         return corners  # the crop lost it: keep the sub-pixel corners
 
     def estimate(self, rgb: Array, depth_m: Array | None) -> list[TagObservation]:

@@ -46,9 +46,9 @@ class Intrinsics:
     def projection(self) -> list[float]:
         """The OpenGL projection matrix, flattened column-major for PyBullet."""
         w, h, n, f = self.width, self.height, self.near, self.far
-        # TinyRenderer samples pixels half a pixel off the OpenCV convention (x one way, the
-        # flipped rows the other); with this shift a point renders at K @ X (tests/unit/test_camera)
-        cx, cy = self.cx - 0.5, self.cy + 0.5
+        # measured: TinyRenderer's flipped rows land one pixel low against OpenCV's convention
+        # (columns are exact); with this shift a point renders at K @ X (tests/unit/test_camera)
+        cx, cy = self.cx, self.cy + 1.0
         m = np.array([
             [2 * self.fx / w, 0.0, (w - 2 * cx) / w, 0.0],
             [0.0, 2 * self.fy / h, (2 * cy - h) / h, 0.0],

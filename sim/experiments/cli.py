@@ -45,6 +45,23 @@ def add_parser(sub: Any) -> None:
                             help=f"(default {f.default})")
     gr.set_defaults(func=run_grasp)
 
+    ca = exsub.add_parser("calibration", help="E2: recover a corrupted hand-eye transform")
+    ca.add_argument("--trials", type=int, default=10, help="trials per cell (seeds from 0)")
+    ca.add_argument("--first-seed", type=int, default=0)
+    ca.add_argument("--views", choices=["top", "four", "both"], default="both")
+    ca.add_argument("--cost", choices=["paper", "translation", "both"], default="paper")
+    ca.add_argument("--resolution", choices=["640x480", "1280x720"], default="640x480")
+    ca.add_argument("--maxfev", type=int, default=1000)
+    ca.add_argument("--corruption", choices=["C0", "C1", "C2"], default="C1")
+    ca.add_argument("--noise", choices=["image", "parametric"], default="image")
+    ca.add_argument("--n-cubes", type=int, default=4)
+    ca.add_argument("--heldout-layouts", type=int, default=1)
+    ca.add_argument("--control", choices=["none", "unsystematic", "coordinated"],
+                    default="none", help="scene-change controls of the paper's Fig. 4")
+    ca.add_argument("--out", type=Path, default=Path("out/calibration"))
+    ca.add_argument("--no-plots", action="store_true")
+    ca.set_defaults(func=run_calibration)
+
     oc = exsub.add_parser("occlusion", help="E3: cups and balls, and the push over the edge")
     oc.add_argument("--trials", type=int, default=10)
     oc.add_argument("--first-seed", type=int, default=0)
@@ -144,6 +161,57 @@ def run_grasp(args: argparse.Namespace) -> int:
         print(f"plot: {grasp_plots(trials, args.out)}")
     print(f"results: {args.out}")
     return 0 if all(summary["pass"].values()) else 1
+
+
+def run_calibration(args: argparse.Namespace) -> int:
+    from sim.experiments.calibration import CalibrationParams, run_trial, summarize
+    from sim.experiments.report import print_table, versions, write_jsonl, write_summary
+
+    if args.trials < 1:
+        raise SystemExit("cortex experiment calibration: --trials must be >= 1")
+    views = ["top", "four"] if args.views == "both" else [args.views]
+    costs = ["paper", "translation"] if args.cost == "both" else [args.cost]
+    try:
+        cells = {f"{v}/{c}": CalibrationParams(
+            n_cubes=args.n_cubes, views=v, cost=c, resolution=args.resolution,
+            maxfev=args.maxfev, corruption=args.corruption, noise=args.noise,
+            heldout_layouts=args.heldout_layouts, control=args.control)
+            for v in views for c in costs}
+    except ValueError as exc:
+        raise SystemExit(f"cortex experiment calibration: {exc}") from None
+    args.out.mkdir(parents=True, exist_ok=True)
+    env = versions()
+    results: dict[str, list[Any]] = {}
+    summaries = {}
+    total = len(cells) * args.trials
+    t0 = time.perf_counter()
+    for name, params in cells.items():
+        batch = []
+        for seed in range(args.first_seed, args.first_seed + args.trials):
+            batch.append(run_trial(seed, params))
+            print(f"\r[{sum(map(len, results.values())) + len(batch)}/{total}] {name} seed "
+                  f"{seed}", end="", file=sys.stderr, flush=True)
+        results[name] = batch
+        write_jsonl(args.out / f"{name.replace('/', '_')}.jsonl",
+                    [{**t.to_json(), "versions": env} for t in batch])
+        summaries[name] = summarize(batch)
+    print(f"\r{total} trials in {time.perf_counter() - t0:.1f} s" + " " * 20, file=sys.stderr)
+    write_summary(args.out / "summary.json", {"versions": env, "cells": summaries})
+    print_table(f"E2 self-calibration ({args.corruption}, {args.noise}, {args.resolution}, "
+                f"maxfev {args.maxfev}, control {args.control})", summaries,
+                ["error_median_mm", "error_median_deg", "under_10mm_1deg",
+                 "heldout_median_mm", "cost_end_median", "cost_true_median", "seconds_max"])
+    if "top/paper" in summaries:
+        print("top view only: the paper's setting, reported and not gated - one view leaves a "
+              "sideways camera shift traded against tilt, so the cost falls below its value "
+              "at the true X while the camera is still off")
+    if not args.no_plots:
+        from sim.experiments.plots import calibration_plots
+
+        for path in calibration_plots(results, args.out):
+            print(f"plot: {path}")
+    print(f"results: {args.out}")
+    return 0 if all(all(s["pass"].values()) for s in summaries.values()) else 1
 
 
 def run_occlusion(args: argparse.Namespace) -> int:

@@ -9,8 +9,11 @@ U(5, 30) mm, a 5-15 mm lateral interpenetration of the touching pair, the tower'
 scene estimator puts them; the simulation handler (the belief, which never reads the truth)
 settles them, and its virtual_RT edges are scored against the truth.
 
-Only the parametric noise model is implemented here; the image pipeline (rendered RGB-D and the
-AprilTag estimator) is not built yet.
+Perception is the image pipeline by default (``noise="image"``): the truth world renders the
+top-view RGB-D frame with the D415-like noise and the scene estimator's AprilTag detector gives
+the cube poses; ``noise="parametric"`` draws them from noise model (b) instead, for sweeps. In a
+tower the lower cube's tag is covered: it is seen in a frame taken before the upper cube is
+put on it (and kept, as the estimator's hysteresis keeps an unseen cube).
 """
 
 from __future__ import annotations
@@ -25,9 +28,10 @@ from scipy.spatial.transform import Rotation
 from dsr import Graph
 from dsr.rtmath import euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
-from sim.bullet import BulletWorld
+from sim.experiments.imaging import HAND_EYE, RESOLUTIONS, TOP_TOOL, observe, scene_centre
 from sim.handler import SimulationHandler
-from sim.models import load_models
+from sim.sensor_noise import D415Noise
+from sim.truth import TruthWorld
 
 __all__ = ["SCENES", "PerceptionParams", "run_trial", "summarize"]
 
@@ -54,8 +58,11 @@ class PerceptionParams:
     calm_s: float = 0.25
     max_s: float = 3.0
     area: tuple[float, float] = (200.0, 140.0)
+    noise: str = "image"  # "image" (rendered frames + tag estimator) or "parametric" (b)
 
     def __post_init__(self) -> None:
+        if self.noise not in ("image", "parametric"):
+            raise ValueError("noise must be 'image' or 'parametric'")
         if not 0 <= self.hover_min <= self.hover_max:
             raise ValueError("need 0 <= hover_min <= hover_max")
         for name in ("pos_sigma", "yaw_sigma_deg", "tilt_sigma_deg"):
@@ -86,6 +93,7 @@ class TrialResult:
     exploded: bool
     tower_collapsed: bool
     max_penetration_mm: float
+    missed: int = 0  # cubes the estimator did not see (image pipeline)
     cubes: list[CubeResult] = field(default_factory=list)
     poses: dict[str, list[list[list[float]]]] = field(default_factory=dict)  # 4x4 mm, per cube
 
@@ -98,7 +106,16 @@ def _pose(x: float, y: float, z: float, yaw: float) -> Array:
 
 
 def _layout(scene: str, rng: np.random.Generator, p: PerceptionParams) -> list[Array]:
-    """Resting poses (mm) of the scene's cubes, before the truth world settles them."""
+    """Resting poses (mm) of the scene's cubes under the top-view camera, before the truth
+    world settles them."""
+    centre = scene_centre()
+    out = _layout_at_origin(scene, rng, p)
+    for m in out:
+        m[:2, 3] += centre[:2]
+    return out
+
+
+def _layout_at_origin(scene: str, rng: np.random.Generator, p: PerceptionParams) -> list[Array]:
     ax, ay = p.area
     z = CUBE / 2
     if scene == "spread":
@@ -120,37 +137,62 @@ def _layout(scene: str, rng: np.random.Generator, p: PerceptionParams) -> list[A
     raise ValueError(f"unknown scene {scene!r}; scenes: {', '.join(SCENES)}")
 
 
-def _truth(poses: list[Array], friction: float) -> list[Array]:
-    """Settle the layout in a ground-truth world of its own."""
-    models = load_models()
-    w = BulletWorld()
+def _truth_and_seen(poses: list[Array], scene: str, friction: float,
+                    rng: np.random.Generator, p: PerceptionParams
+                    ) -> tuple[list[Array], list[Array | None]]:
+    """Settle the layout in a ground-truth world of its own; with the image pipeline, also
+    look at it (cube poses in the world, through the true camera; None: not seen)."""
+    truth = TruthWorld(friction=friction)
     try:
-        table = w.add(models["table"], np.eye(4))
-        w.p.changeDynamics(table, -1, lateralFriction=friction, physicsClientId=w.cid)
-        bodies = []
-        for pose in poses:
-            b = w.add(models["cube"], pose)
-            w.p.changeDynamics(b, -1, lateralFriction=friction, physicsClientId=w.cid)
-            bodies.append(b)
-        w.advance(1.0)
-        return [w.pose(b) for b in bodies]
+        later = {1} if scene == "tower" else set()  # the upper cube goes on afterwards
+        bodies: dict[int, int] = {}
+        for i, pose in enumerate(poses):
+            if i not in later:
+                bodies[i] = truth.add_cube(i, pose)
+        truth.settle(1.0)
+        seen: dict[int, Array] = {}
+        cam = TOP_TOOL @ HAND_EYE
+        est = None
+        if p.noise == "image":
+            from agents.tag_detection import CubeTagEstimator
+
+            est = CubeTagEstimator(RESOLUTIONS["640x480"])
+            noise = D415Noise().trial(rng)
+            seen = observe(truth, cam, RESOLUTIONS["640x480"], est, noise, rng)
+        for i in later:
+            bodies[i] = truth.add_cube(i, poses[i])
+        if later:
+            truth.settle(1.0)
+            if est is not None:
+                seen.update(observe(truth, cam, RESOLUTIONS["640x480"], est, noise, rng))
+        truth_poses = [truth.pose(bodies[i]) for i in range(len(poses))]
     finally:
-        w.close()
+        truth.close()
+    if p.noise == "parametric":
+        return truth_poses, [_pose_noise(t, rng, p) for t in truth_poses]
+    return truth_poses, [cam @ seen[i] if i in seen else None for i in range(len(poses))]
 
 
-def _perceive(truth: list[Array], scene: str, rng: np.random.Generator,
-              p: PerceptionParams) -> list[Array]:
+def _pose_noise(t: Array, rng: np.random.Generator, p: PerceptionParams) -> Array:
+    """Noise model (b), at the pose level."""
+    m = t.copy()
+    m[:3, 3] += rng.normal(0, p.pos_sigma, 3)
+    tilt_deg = (rng.uniform(*p.outlier_tilt_deg) if rng.random() < p.outlier_rate
+                else abs(rng.normal(0, p.tilt_sigma_deg)))
+    axis_angle = rng.uniform(0, 2 * math.pi)
+    tilt = Rotation.from_rotvec(np.radians(tilt_deg) * np.array(
+        [math.cos(axis_angle), math.sin(axis_angle), 0.0]))
+    yaw = Rotation.from_euler("z", rng.normal(0, p.yaw_sigma_deg), degrees=True)
+    m[:3, :3] = (tilt * yaw).as_matrix() @ m[:3, :3]
+    return m
+
+
+def _systematic(seen: list[Array], truth: list[Array], scene: str, rng: np.random.Generator,
+                p: PerceptionParams) -> list[Array]:
+    """The paper's systematic failures on top of the perception noise."""
     out = []
-    for i, t in enumerate(truth):
-        m = t.copy()
-        m[:3, 3] += rng.normal(0, p.pos_sigma, 3)
-        tilt_deg = (rng.uniform(*p.outlier_tilt_deg) if rng.random() < p.outlier_rate
-                    else abs(rng.normal(0, p.tilt_sigma_deg)))
-        axis_angle = rng.uniform(0, 2 * math.pi)
-        tilt = Rotation.from_rotvec(np.radians(tilt_deg) * np.array(
-            [math.cos(axis_angle), math.sin(axis_angle), 0.0]))
-        yaw = Rotation.from_euler("z", rng.normal(0, p.yaw_sigma_deg), degrees=True)
-        m[:3, :3] = (tilt * yaw).as_matrix() @ m[:3, :3]
+    for i, m in enumerate(seen):
+        m = m.copy()
         m[2, 3] += rng.uniform(p.hover_min, p.hover_max)
         if scene == "tower" and i == 1:
             m[2, 3] = truth[1][2, 3] + rng.uniform(*p.tower_offset)
@@ -176,8 +218,17 @@ def run_trial(scene: str, seed: int, p: PerceptionParams | None = None) -> Trial
     """One scene: truth, perception, belief settling in the graph's simulator, metrics."""
     p = p or PerceptionParams()
     rng = np.random.default_rng([seed, SCENES.index(scene) if scene in SCENES else 99])
-    truth = _truth(_layout(scene, rng, p), float(rng.uniform(*p.friction)))
-    perceived = _perceive(truth, scene, rng, p)
+    layout = _layout(scene, rng, p)
+    truth_all, seen_all = _truth_and_seen(layout, scene, float(rng.uniform(*p.friction)), rng, p)
+    kept = [i for i, s in enumerate(seen_all) if s is not None]
+    missed = len(layout) - len(kept)
+    if not kept:
+        raise RuntimeError(f"{scene} seed {seed}: the estimator saw no cube")
+    if scene in ("touching", "tower") and not {0, 1} <= set(kept):  # (so they stay 0 and 1)
+        raise RuntimeError(f"{scene} seed {seed}: the estimator missed a cube of the pair")
+    truth = [truth_all[i] for i in kept]
+    seen = [seen_all[i] for i in kept]
+    perceived = _systematic([m for m in seen if m is not None], truth, scene, rng, p)
     g = Graph(1, "e1")
     load_world(g, packaged_worlds()["kinova_table"])
     cam = g.id_of("camera")
@@ -214,7 +265,7 @@ def run_trial(scene: str, seed: int, p: PerceptionParams | None = None) -> Trial
                     pen = max(pen, -d)
     finally:
         h.close()
-    res = TrialResult(scene, seed, round(settle, 4), calm,
+    res = TrialResult(scene, seed, round(settle, 4), calm, missed=missed,
                       exploded=any(float(np.linalg.norm(a[:3, 3] - q[:3, 3])) > 40
                                    for a, q in zip(after, perceived, strict=True)),
                       tower_collapsed=scene == "tower" and float(after[1][2, 3]) < 50.0,
@@ -236,6 +287,7 @@ def summarize(trials: list[TrialResult]) -> dict[str, Any]:
     s: dict[str, Any] = {
         "trials": len(trials),
         "cubes": len(cubes),
+        "missed": sum(t.missed for t in trials),
         "settled_fraction": float(np.mean(ok)) if ok else 0.0,
         "dz_before_median_mm": float(np.median([c.before["dz_mm"] for c in cubes])),
         "dz_after_median_mm": float(np.median([c.after["dz_mm"] for c in cubes])),

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["grasp_plots", "perception_plots"]
+__all__ = ["calibration_plots", "grasp_plots", "perception_plots"]
 
 
 def perception_plots(trials_by_scene: dict[str, list[Any]], out: Path) -> list[Path]:
@@ -52,6 +52,7 @@ def _silhouette(m: Any) -> Any:
 def _side_views(plt: Any, trials_by_scene: dict[str, list[Any]], out: Path) -> Path:
     """Fig. 3 of the paper, qualitatively: the first trial of each scene type seen from the
     side (x-z), truth, perception and the simulator's settled poses."""
+    import numpy as np
     from matplotlib.patches import Polygon
 
     scenes = list(trials_by_scene)
@@ -66,7 +67,8 @@ def _side_views(plt: Any, trials_by_scene: dict[str, list[Any]], out: Path) -> P
                 ax.add_patch(Polygon(_silhouette(m), closed=True,
                                      label=kind if i == 0 else None, **style))
         ax.axhline(0, color="k", lw=1)
-        ax.set_xlim(-160, 160)
+        cx = float(np.mean([m[0][3] for m in t.poses["truth"]]))
+        ax.set_xlim(cx - 160, cx + 160)
         ax.set_ylim(-10, 130)
         ax.set_aspect("equal")
         ax.set_xlabel("x (mm)")
@@ -103,3 +105,61 @@ def grasp_plots(trials: list[Any], out: Path) -> Path:
     fig.savefig(p, dpi=100)
     plt.close(fig)
     return p
+
+
+def calibration_plots(cells: dict[str, list[Any]], out: Path) -> list[Path]:
+    """Fig. 5 (the cost against function evaluations: median and IQR over trials, best so far)
+    with the true hand-eye error beside it, and Fig. 6 (the recovered x, y, z, roll, pitch,
+    yaw), one row per cell."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    paths = []
+    names = list(cells)
+    fig, axes = plt.subplots(len(names), 2, figsize=(11, 3.2 * len(names)), squeeze=False)
+    for row, name in zip(axes, names, strict=True):
+        trials = cells[name]
+        n = max(len(t.curve) for t in trials)
+        curves = np.array([t.curve + [t.curve[-1]] * (n - len(t.curve)) for t in trials])
+        q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
+        x = np.arange(1, n + 1)
+        row[0].fill_between(x, q1, q3, alpha=0.3, color="tab:blue", label="IQR")
+        row[0].plot(x, med, color="tab:blue", label="median")
+        row[0].axhline(float(np.median([t.cost_true for t in trials])), color="k", ls="--",
+                       lw=1, label="cost at the true X (median)")
+        row[0].set_yscale("log")
+        row[0].set_xlabel("function evaluations")
+        row[0].set_ylabel("cost (best so far)")
+        row[0].set_title(f"{name}: cost")
+        row[0].legend(fontsize=7)
+        row[1].scatter([t.error_mm for t in trials], [t.error_deg for t in trials], s=12)
+        row[1].axvline(10, color="tab:red", lw=0.8)
+        row[1].axhline(1, color="tab:red", lw=0.8)
+        row[1].set_xscale("symlog", linthresh=1)
+        row[1].set_xlabel("true camera error (mm)")
+        row[1].set_ylabel("true camera error (deg)")
+        row[1].set_title(f"{name}: recovered X against the truth")
+    fig.tight_layout()
+    p = out / "calibration_cost.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    paths.append(p)
+    labels = ["x (mm)", "y (mm)", "z (mm)", "roll (deg)", "pitch (deg)", "yaw (deg)"]
+    truth = [17.0, 107.0, -150.0, 0.0, 0.0, 0.0]
+    fig, axes = plt.subplots(len(names), 6, figsize=(16, 2.6 * len(names)), squeeze=False)
+    for row, name in zip(axes, names, strict=True):
+        rec = np.array([t.recovered for t in cells[name]])
+        rec[:, 3:] = np.degrees(rec[:, 3:])
+        for k, ax in enumerate(row):
+            ax.hist(rec[:, k], bins=15, color="tab:green")
+            ax.axvline(truth[k], color="k", ls="--", lw=1)
+            ax.set_title(f"{name}: {labels[k]}", fontsize=8)
+    fig.tight_layout()
+    p = out / "calibration_recovered.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    paths.append(p)
+    return paths
