@@ -35,9 +35,12 @@ class HeartbeatAgent(Agent):
 
 
 def _all() -> dict[str, type[Agent]]:
+    from agents.arm_controller import ArmControllerAgent
+    from agents.scene_estimator import SceneEstimatorAgent
     from agents.simulation import SimulationAgent
 
-    return {a.kind: a for a in (IdleAgent, HeartbeatAgent, SimulationAgent)}
+    kinds = (IdleAgent, HeartbeatAgent, SimulationAgent, SceneEstimatorAgent, ArmControllerAgent)
+    return {a.kind: a for a in kinds}
 
 
 AGENTS: dict[str, type[Agent]] = _all()

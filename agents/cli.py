@@ -99,7 +99,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
 
     if args.action == "list":
         for name, cls in sorted(AGENTS.items()):
-            print(f"{name}\t{(cls.__doc__ or '').strip().splitlines()[0]}")
+            print(f"{name}\t{((cls.__doc__ or '').strip().splitlines() or [''])[0]}")
         return 0
     if args.name not in AGENTS:
         raise SystemExit(f"cortex agent run: unknown agent {args.name!r}; "

@@ -74,7 +74,7 @@ class CubeTagEstimator:
         # sub-pixel corners first, then refine each one inside a crop around it
         params.cornerRefinementMethod = methods["subpix" if refine == "apriltag" else refine]
         self._detector = cv2.aruco.ArucoDetector(dictionary, params)
-        self._refiner = None
+        self._refiner: Any = None
         if refine == "apriltag":
             fine = cv2.aruco.DetectorParameters()
             fine.cornerRefinementMethod = methods["apriltag"]
@@ -92,16 +92,17 @@ class CubeTagEstimator:
                  for i, c in zip(ids.ravel(), corners, strict=True)]
         if self._refiner is None:
             return found
-        return [(i, self._refine(gray, i, c)) for i, c in found]
+        return [(i, self._refine(self._refiner, gray, i, c)) for i, c in found]
 
-    def _refine(self, gray: Array, tag_id: int, corners: Array) -> Array:
+    @staticmethod
+    def _refine(refiner: Any, gray: Array, tag_id: int, corners: Array) -> Array:
         h, w = gray.shape
         span = float(np.ptp(corners, axis=0).max())
         margin = 0.6 * span + 8
         x0, y0 = (max(int(v), 0) for v in corners.min(axis=0) - margin)
-        x1, y1 = int(min(corners[:, 0].max() + margin, w)), int(min(corners[:, 1].max() + margin, h))
-        assert self._refiner is not None
-        fine, ids, _ = self._refiner.detectMarkers(np.ascontiguousarray(gray[y0:y1, x0:x1]))
+        x1 = int(min(corners[:, 0].max() + margin, w))
+        y1 = int(min(corners[:, 1].max() + margin, h))
+        fine, ids, _ = refiner.detectMarkers(np.ascontiguousarray(gray[y0:y1, x0:x1]))
         if ids is not None:
             for i, c in zip(ids.ravel(), fine, strict=True):
                 if int(i) == tag_id:
@@ -151,7 +152,7 @@ class CubeTagEstimator:
         def on_plane(px: Array) -> Array:
             ray = np.array([(px[0] - self.intr.cx) / self.intr.fx,
                             (px[1] - self.intr.cy) / self.intr.fy, 1.0])
-            return ray * float(normal @ c) / float(normal @ ray)  # type: ignore[no-any-return]
+            return ray * (float(normal @ c) / float(normal @ ray))
 
         centre3 = on_plane(_diagonal_centre(corners))
         right = on_plane((corners[1] + corners[2]) / 2) - on_plane((corners[0] + corners[3]) / 2)

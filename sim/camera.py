@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["D415_640", "D415_1280", "Intrinsics", "RGBD", "deproject", "render"]
+__all__ = ["D415_640", "D415_1280", "RGBD", "Intrinsics", "deproject", "render"]
 
 Array = np.ndarray[Any, Any]
 _GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -40,7 +40,7 @@ class Intrinsics:
             raise ValueError("need 0 < near < far")
 
     @property
-    def K(self) -> Array:  # noqa: N802 - the usual name of the camera matrix
+    def K(self) -> Array:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     def projection(self) -> list[float]:

@@ -141,9 +141,28 @@ class KinovaGen3:
         return matrix_from_bullet(st[4], st[5])
 
     def ik(self, target_mm: Array, tol_mm: float = 0.1, tol_rad: float = 1e-3,
-           rounds: int = 20) -> Array:
-        """Joint angles that put the tool at ``target_mm``; ValueError if unreachable."""
+           rounds: int = 20, restarts: int = 8) -> Array:
+        """Joint angles that put the tool at ``target_mm``; ValueError if unreachable.
+
+        Damped least squares can stall in a poor configuration: after ``rounds`` refinements
+        it restarts from other (seeded, so reproducible) joint configurations."""
+        rng = np.random.default_rng(0)
+        best = (math.inf, math.inf)
+        for attempt in range(restarts + 1):
+            if attempt:
+                self.set_joints(rng.uniform(-1.5, 1.5, len(self.joints)))
+            q, dt, dr = self._ik_from_here(target_mm, rounds, tol_mm, tol_rad)
+            if dt <= tol_mm and dr <= tol_rad:
+                return q
+            best = min(best, (dt, dr))
+        raise ValueError(f"tool pose out of reach: {best[0]:.1f} mm / "
+                         f"{math.degrees(best[1]):.2f} deg off")
+
+    def _ik_from_here(self, target_mm: Array, rounds: int, tol_mm: float,
+                      tol_rad: float) -> tuple[Array, float, float]:
         pos, quat = matrix_to_bullet(target_mm)
+        dt = dr = math.inf
+        q: Any = self.joints_now()
         for _ in range(rounds):
             q = self.p.calculateInverseKinematics(
                 self.body, self.tool_link, pos, quat, lowerLimits=self.lower,
@@ -157,8 +176,8 @@ class KinovaGen3:
             dr = float(np.linalg.norm(Rotation.from_matrix(
                 got[:3, :3].T @ target_mm[:3, :3]).as_rotvec()))
             if dt <= tol_mm and dr <= tol_rad:
-                return np.asarray(q, float)
-        raise ValueError(f"tool pose out of reach: {dt:.1f} mm / {math.degrees(dr):.2f} deg off")
+                break
+        return np.asarray(q, float), dt, dr
 
     def close(self) -> None:
         if self.cid >= 0:

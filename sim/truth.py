@@ -50,7 +50,7 @@ class TruthWorld:
 
     @property
     def cid(self) -> int:
-        return self.world.cid
+        return int(self.world.cid)
 
     def add(self, model: Model, pose_mm: Array, visual: int = -1) -> int:
         body = self.world.add(model, pose_mm, visual)

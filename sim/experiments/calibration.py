@@ -2,7 +2,9 @@
 
 Protocol 5.2 of EXPERIMENTS.md. Cubes are settled at random in a 20 x 14 cm area of the truth
 world under the top-view camera. The belief (the graph's simulation handler) holds their settled
-poses, perceived earlier through the correct hand-eye transform X. Then X is corrupted (C0: the
+poses, perceived earlier through the correct hand-eye transform X. The simulated Kinova Gen3 carries
+the wrist camera: each view's tool pose is reached by IK and read back by FK, with the robot's
+noise (c). Then X is corrupted (C0: the
 repo's corrupted RT; C1: a bump of N(0, 20 mm) and N(0, 0.05 rad); C2: the wide prior, 0.5 rad),
 the arm looks at the scene from the top view or from 4 views, and scipy's Powell minimises the
 paper's cost over the 6 parameters of X:
@@ -31,9 +33,9 @@ from scipy.spatial.transform import Rotation
 from dsr import Graph
 from dsr.rtmath import euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
-from sim.experiments.imaging import HAND_EYE, RESOLUTIONS, TOP_TOOL, look_at, observe, \
-    scene_centre
+from sim.experiments.imaging import HAND_EYE, RESOLUTIONS, TOP_TOOL, look_at, observe, scene_centre
 from sim.handler import SimulationHandler
+from sim.kinova import KinovaGen3
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
@@ -109,7 +111,7 @@ def calibration_views(which: str) -> list[Array]:
         return [TOP_TOOL]
     target = scene_centre() + [0.0, 0.0, 20.0]
     views = [TOP_TOOL]
-    for az in (0.0, 2 * math.pi / 3, 4 * math.pi / 3):
+    for az in (math.pi / 2, math.pi, 3 * math.pi / 2):  # (none reaching over the scene)
         tilt, r = math.radians(28.0), 620.0
         eye = target + r * np.array([math.sin(tilt) * math.cos(az),
                                      math.sin(tilt) * math.sin(az), math.cos(tilt)])
@@ -164,6 +166,7 @@ class _Scene:
 
             self.estimator = CubeTagEstimator(self.intr)
         self.bodies: list[int] = []
+        self.arm = KinovaGen3()
 
     def place(self, poses: list[Array]) -> None:
         for b in self.bodies:
@@ -192,6 +195,7 @@ class _Scene:
 
     def close(self) -> None:
         self.truth.close()
+        self.arm.close()
 
 
 def _tool_reading(tool: Array, rng: np.random.Generator, noisy: bool) -> Array:
@@ -236,7 +240,8 @@ def _corruption(p: CalibrationParams, seed: int, rng: np.random.Generator) -> Ar
     if p.corruption == "C0" or (p.c0_first and seed == 0):
         return C0.copy()
     rot_sigma = 0.05 if p.corruption == "C1" else 0.5
-    return X_TRUE + np.concatenate([rng.normal(0, 20.0, 3), rng.normal(0, rot_sigma, 3)])
+    bump = np.concatenate([rng.normal(0, 20.0, 3), rng.normal(0, rot_sigma, 3)])
+    return np.asarray(X_TRUE + bump, dtype=float)
 
 
 def run_trial(seed: int, p: CalibrationParams | None = None) -> CalibrationTrial:
@@ -254,8 +259,9 @@ def run_trial(seed: int, p: CalibrationParams | None = None) -> CalibrationTrial
                 moved[i][:3, 3] += shift
             scene.place(list(moved.values()))
         tools, obs, bel, tags = [], [], [], []
-        for tool in calibration_views(p.views):
-            seen = scene.look(tool @ x_mat)  # the camera really sits at the true X
+        for view in calibration_views(p.views):
+            tool = scene.arm.tool_pose(scene.arm.ik(view))  # the arm carries the camera there
+            seen = scene.look(tool @ x_mat)  # and the camera really sits at the true X
             reading = _tool_reading(tool, rng, p.tool_noise)
             for tag, m in seen.items():
                 if tag in belief:
@@ -310,7 +316,8 @@ def _heldout(scene: _Scene, rng: np.random.Generator, p: CalibrationParams,
     for _ in range(p.heldout_layouts):
         scene.place(_layout(rng, p.n_cubes, p.area))
         truth = scene.truth_poses()
-        for tool in calibration_views("four"):
+        for view in calibration_views("four"):
+            tool = scene.arm.tool_pose(scene.arm.ik(view))
             for tag, m in scene.look(tool @ x_true).items():
                 est = _tool_reading(tool, rng, p.tool_noise) @ x_rec @ m
                 errs.append(float(np.linalg.norm(est[:3, 3] - truth[tag][:3, 3])))

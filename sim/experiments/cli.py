@@ -24,6 +24,8 @@ def add_parser(sub: Any) -> None:
     per.add_argument("--first-seed", type=int, default=0)
     per.add_argument("--out", type=Path, default=Path("out/perception"))
     per.add_argument("--no-plots", action="store_true")
+    per.add_argument("--noise", choices=["image", "parametric"], default="image",
+                     help="rendered frames + tag estimator, or the pose-level noise model (b)")
     for f in fields(PerceptionParams):
         if isinstance(f.default, float):
             per.add_argument(f"--{f.name.replace('_', '-')}", type=float, default=f.default,

@@ -15,11 +15,20 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("scene", SCENES)
-def test_ci_subset_passes_the_thresholds(scene: str) -> None:
+def test_ci_subset_on_rendered_images_passes_the_thresholds(scene: str) -> None:
     trials = [run_trial(scene, seed) for seed in range(10)]
     s = summarize(trials)
     assert all(s["pass"].values()), {k: v for k, v in s.items() if k != "pass"}
-    # the systematic failure was really there before settling
+    assert s["missed"] == 0 and s["cubes"] == 40  # the estimator saw every cube
+    # the systematic failure (the hover) was really there before settling
+    assert s["dz_before_median_mm"] > 5
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_ci_subset_with_parametric_noise_passes_the_thresholds(scene: str) -> None:
+    p = PerceptionParams(noise="parametric")
+    s = summarize([run_trial(scene, seed, p) for seed in range(10)])
+    assert all(s["pass"].values()), {k: v for k, v in s.items() if k != "pass"}
     assert s["dz_before_median_mm"] > 5 and s["tilt_before_median_deg"] > 1
 
 
@@ -31,6 +40,8 @@ def test_trials_are_reproducible_from_their_seed() -> None:
 def test_bad_parameters_are_refused() -> None:
     with pytest.raises(ValueError, match="hover"):
         PerceptionParams(hover_min=10, hover_max=5)
+    with pytest.raises(ValueError, match="noise"):
+        PerceptionParams(noise="psychic")
     with pytest.raises(ValueError, match="unknown scene"):
         run_trial("pyramid", 0)
 

@@ -1,0 +1,69 @@
+"""The paper's pipeline as separate processes over Zenoh: the simulated arm renders its wrist
+camera, the scene estimator puts the tagged cubes under the camera, the simulation handler
+writes its virtual_RT opinion back - everything headless, on loopback, bounded waits."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.integration.procs import AgentProc, Observer
+from tests.netutil import free_port, wait_until
+
+pytest.importorskip("cv2")
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def procs() -> Iterator[list[AgentProc]]:
+    started: list[AgentProc] = []
+    yield started
+    for p in started:
+        p.stop()
+
+
+def test_rendered_tags_become_cubes_in_the_graph_and_in_the_simulation(
+        procs: list[AgentProc], tmp_path: Path) -> None:
+    port = free_port()
+    truth_file = tmp_path / "truth.json"
+    specs = [("arm-controller", 1, "seed_world=kinova_table", "rate_hz=5", "params.cubes=3",
+              "params.seed=4", f"params.truth_out={truth_file}"),
+             ("scene-estimator", 2, "rate_hz=10"),
+             ("simulation-handler", 3)]
+    for kind, aid, *sets in specs:
+        p = AgentProc(kind, aid, "lab", port, "join_timeout=1", *sets)
+        procs.append(p)
+        p.wait_ready(60)
+    obs = Observer("lab", port)
+    try:
+        g = obs.graph
+        g.join(timeout=10)
+        names = ["cube_0", "cube_1", "cube_2"]
+
+        def believed() -> bool:
+            return all(g.find_edge("root", n, "virtual_RT") is not None for n in names)
+
+        wait_until(believed, 60, "three cubes in the simulator's opinion")
+        cam = g.id_of("camera")
+        assert all(g.rt.parent_of(n) == cam for n in names)  # perception hangs them there
+        assert g.find_edge("arm_base", "gripper", "RT") is not None
+        truth = {k: np.asarray(v) for k, v in json.loads(truth_file.read_text()).items()}
+
+        def close_to_truth() -> bool:
+            for n in names:
+                e = g.find_edge("root", n, "virtual_RT")
+                if e is None:
+                    return False
+                if np.linalg.norm(np.asarray(e["rt_translation"]) - truth[n][:3, 3]) > 5.0:
+                    return False
+            return True
+
+        wait_until(close_to_truth, 20, "the belief within 5 mm of the truth")
+        stream = g.get_attr("camera", "stream_key")
+        assert isinstance(stream, str) and stream.endswith("/camera/rgbd")
+    finally:
+        obs.close()
