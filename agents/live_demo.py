@@ -1,11 +1,16 @@
 """The live part of ``cortex demo``: agent processes over Zenoh with the simulator in the loop.
 
-1. A keeper agent seeds the graph with the Kinova table world; the simulation handler joins.
-2. This process plays the scene estimator: it hangs three perceived cubes from the camera,
-   floating 5-30 mm above the table and two of them interpenetrating, as perception does.
-3. The simulator settles them and writes its opinion back as virtual_RT edges.
-4. The simulation handler is killed with SIGKILL: its agent node vanishes from the graph. It
-   is restarted with the same id, rejoins, rebuilds its bodies and goes on.
+1. A keeper agent seeds the graph with the Kinova table world.
+2. The arm controller (a simulated Kinova Gen3) writes the gripper pose and renders its wrist
+   RealSense: three AprilTag cubes on the table of a truth world of its own.
+3. The scene estimator detects the tags and hangs the cubes from the camera node - with the
+   paper's perception failure switched on (every estimate 20 mm towards the camera along its
+   ray, so the cubes float).
+4. The simulation handler settles them on the table and writes its opinion back as
+   virtual_RT edges, next to the truth the arm's world knows.
+5. The simulation handler is killed with SIGKILL: its agent node vanishes from the graph. It
+   is restarted with the same id, rejoins, rebuilds its bodies from perception and settles
+   them again.
 
 Everything runs on loopback at a rendezvous port of its own; every wait is bounded.
 """
@@ -13,11 +18,13 @@ Everything runs on loopback at a rendezvous port of its own; every wait is bound
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,11 +38,8 @@ from dsr.zsession import ZenohSettings, open_session
 __all__ = ["LiveResult", "run_live_demo"]
 
 ROOT = Path(__file__).resolve().parents[1]
-CUBES = [  # perceived centres in the world (mm): floating, and cube_1 / cube_2 interpenetrating
-    ("cube_0", [380.0, -60.0, 45.0]),
-    ("cube_1", [440.0, 40.0, 32.0]),
-    ("cube_2", [472.0, 40.0, 28.0]),
-]
+CUBES = ["cube_0", "cube_1", "cube_2"]
+HOVER_MM = 20.0
 
 
 @dataclass
@@ -102,79 +106,86 @@ def run_live_demo(quiet: bool = False) -> LiveResult:
     procs: list[_Proc] = []
     session = None
     g: Graph | None = None
+    tmp = tempfile.TemporaryDirectory(prefix="cortex-demo-")
+    truth_file = Path(tmp.name) / "truth.json"
+
+    def start(what: str, *args: str) -> _Proc | None:
+        p = _Proc(port, *args)
+        procs.append(p)
+        if p.ready():
+            return p
+        res.problems.append(f"{what} did not start")
+        return None
+
     try:
-        keeper = _Proc(port, "idle", "--id", "1", "--graph", "demo", "--set", "join_timeout=0.5",
-                       "--set", "seed_world=kinova_table")
-        procs.append(keeper)
-        if not keeper.ready():
-            res.problems.append("the keeper agent did not start")
+        if start("the keeper agent", "idle", "--id", "1", "--graph", "demo", "--set",
+                 "join_timeout=0.5", "--set", "seed_world=kinova_table") is None:
             return res
         say("[keeper]             seeded graph 'demo' with the kinova_table world")
-        sim = _Proc(port, "simulation-handler", "--id", "2", "--graph", "demo")
-        procs.append(sim)
-        if not sim.ready():
-            res.problems.append("the simulation handler did not start")
+        if start("the arm controller", "arm-controller", "--id", "4", "--graph", "demo",
+                 "--set", "rate_hz=5", "--set", "params.cubes=3", "--set", "params.seed=11",
+                 "--set", f"params.truth_out={truth_file}") is None:
+            return res
+        say("[arm-controller]     simulated Gen3 at the top view; wrist RGB-D rendered at 5 Hz")
+        if start("the scene estimator", "scene-estimator", "--id", "5", "--graph", "demo",
+                 "--set", f"params.optical_offset_mm={-HOVER_MM}") is None:
+            return res
+        say(f"[scene-estimator]    AprilTag 36h11 cubes under the camera (perception failure on:"
+            f" {HOVER_MM:.0f} mm towards the camera)")
+        sim = start("the simulation handler", "simulation-handler", "--id", "2", "--graph",
+                    "demo")
+        if sim is None:
             return res
         say("[simulation-handler] joined: PyBullet mirrors the graph at 20 Hz")
         session = open_session(ZenohSettings(rendezvous=f"tcp/127.0.0.1:{port}"))
         g = Graph(3, "demo", transport=ZenohTransport(session, "demo"))
         g.join(timeout=10)
         g.start_anti_entropy(0.5)
-        cam = g.id_of("camera")
-        assert cam is not None
-        world_cam = g.rt.transform("root", cam)
-        for name, pos in CUBES:
-            local = (g.rt.invert(world_cam) @ [*pos, 1.0])[:3]
-            g.insert_node("cube", name, {"tag_id": int(name[-1]), "cube_size": 40.0})
-            g.rt.insert_or_assign(cam, name, local, [0.05, -0.04, 0.3])
-        say("[scene-estimator]    3 cubes under the camera: floating 8-25 mm, two overlapping"
-            " by 8 mm")
 
-        def settled() -> bool:
+        def settled(after_ns: int = 0) -> bool:
             assert g is not None
-            for name, _ in CUBES:
+            for name in CUBES:
                 e = g.find_edge("root", name, "virtual_RT")
                 if e is None or abs(float(e["rt_translation"][2]) - 20.0) > 1.0:
                     return False
+                if e.attrs["rt_translation"].timestamp < after_ns:
+                    return False
             return True
 
-        if not _wait(settled, 20):
-            res.problems.append("the simulator did not settle the cubes in 20 s")
-        say("\n cube     perceived z   simulated z   simulated x, y (mm)")
-        for name, pos in CUBES:
+        if not _wait(settled, 30):
+            res.problems.append("the simulator did not settle the perceived cubes in 30 s")
+        truth = json.loads(truth_file.read_text()) if truth_file.exists() else {}
+        say("\n cube     truth z   perceived z   simulated z   |simulated - truth| (mm)")
+        for name in CUBES:
             e = g.find_edge("root", name, "virtual_RT")
-            t = [float(x) for x in e["rt_translation"]] if e else [float("nan")] * 3
-            res.cubes[name] = {"perceived_z": pos[2], "sim_x": t[0], "sim_y": t[1],
-                               "sim_z": t[2]}
-            say(f" {name}  {pos[2]:>11.1f}   {t[2]:>11.2f}   {t[0]:8.1f}, {t[1]:8.1f}")
-        gap = abs(res.cubes["cube_2"]["sim_x"] - res.cubes["cube_1"]["sim_x"])
-        say(f" cube_1 and cube_2 centres now {gap:.1f} mm apart (40 mm cubes: no overlap)\n")
-        if gap < 39.0:
-            res.problems.append(f"cube_1 and cube_2 still overlap ({gap:.1f} mm apart)")
+            sim_t = [float(x) for x in e["rt_translation"]] if e else [float("nan")] * 3
+            seen = (g.rt.transform("root", name)[:3, 3] if g.has_node(name)
+                    and g.rt.parent_of(name) is not None else [float("nan")] * 3)
+            true_t = truth.get(name, [[0, 0, 0, float("nan")]] * 3)
+            true_xyz = [float(true_t[i][3]) for i in range(3)]
+            err = math.dist(sim_t, true_xyz)
+            res.cubes[name] = {"truth_z": true_xyz[2], "perceived_z": float(seen[2]),
+                               "sim_z": sim_t[2], "sim_error_mm": err}
+            say(f" {name}  {true_xyz[2]:>7.1f}   {float(seen[2]):>11.1f}   {sim_t[2]:>11.2f}"
+                f"   {err:>8.2f}")
+            if not err <= 5.0:
+                res.problems.append(f"{name}: the simulator's opinion is {err:.1f} mm off")
         t_kill = time.monotonic()
         sim.stop(signal.SIGKILL)
-        say("[demo]               kill -9 the simulation handler")
+        say("\n[demo]               kill -9 the simulation handler")
         if _wait(lambda: g is not None and not g.has_node("agent_2"), 10):
             res.kill_noticed_s = round(time.monotonic() - t_kill, 3)
             say(f"[presence]           agent_2 removed from the graph after "
-                f"{res.kill_noticed_s:.2f} s; its cubes stay")
+                f"{res.kill_noticed_s:.2f} s; its cubes and their virtual_RT stay")
         else:
             res.problems.append("the killed agent's node was not removed")
-        sim2 = _Proc(port, "simulation-handler", "--id", "2", "--graph", "demo")
-        procs.append(sim2)
-        if sim2.ready() and _wait(lambda: g is not None and g.has_node("agent_2"), 10):
-            g.rt.insert_or_assign(cam, "cube_0", (g.rt.invert(world_cam) @ [380, -60, 60, 1])[:3],
-                                  [0, 0, 0.3])  # perceived again, 40 mm too high
-
-            def resettled() -> bool:
-                assert g is not None
-                e = g.find_edge("root", "cube_0", "virtual_RT")
-                return e is not None and abs(float(e["rt_translation"][2]) - 20) < 1 and (
-                    e.attrs["rt_translation"].agent_id == 2)
-
-            res.restarted_rejoined = _wait(resettled, 20)
-            say("[simulation-handler] restarted with the same id: rejoined and settled cube_0 "
-                f"again: {res.restarted_rejoined}")
+        restart_ns = time.time_ns()
+        sim2 = start("the restarted simulation handler", "simulation-handler", "--id", "2",
+                     "--graph", "demo")
+        if sim2 is not None:
+            res.restarted_rejoined = _wait(lambda: settled(restart_ns), 30)
+            say("[simulation-handler] restarted with the same id: rejoined, rebuilt the cubes "
+                f"from perception and settled them again: {res.restarted_rejoined}")
         if not res.restarted_rejoined:
             res.problems.append("the restarted simulation handler did not take over")
         res.ok = not res.problems
@@ -186,6 +197,7 @@ def run_live_demo(quiet: bool = False) -> LiveResult:
             session.close()
         for p in procs:
             p.stop()
+        tmp.cleanup()
         res.seconds = round(time.monotonic() - t0, 2)
         say(f"\nlive demo: {'OK' if res.ok else 'FAILED: ' + '; '.join(res.problems)} "
             f"({res.seconds:.1f} s)")

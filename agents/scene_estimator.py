@@ -9,7 +9,10 @@ The agent reads the camera node's RGB-D stream (``stream_key``; arrays ``rgb`` (
 and ``depth`` (h, w) uint16 millimetres or float32 metres) and the intrinsics from the camera
 node's CORTEX attributes (``cam_rgb_width``, ``cam_rgb_focalx``, ... and optional
 ``cam_rgb_cx`` / ``cam_rgb_cy``). Params: ``camera`` (node name, default ``camera``),
-``hysteresis`` (frames, default 3), ``family`` (36h11), ``cube_mm`` (40), ``black_mm`` (30).
+``hysteresis`` (frames, default 3), ``family`` (36h11), ``cube_mm`` (40), ``black_mm`` (30),
+``optical_offset_mm`` (0: a systematic shift of every estimate along its viewing ray, as the
+reference's "+20 mm along the optical axis"; negative values bring cubes towards the camera,
+so they float - the perception failure the simulator corrects).
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ class SceneEstimator:
     """Writes cube observations into the graph under the camera, with hysteresis."""
 
     def __init__(self, g: Graph, camera: str = "camera", hysteresis: int = 3,
-                 node_type: str = "cube") -> None:
+                 node_type: str = "cube", optical_offset_mm: float = 0.0) -> None:
         if hysteresis < 1:
             raise ValueError("hysteresis must be >= 1 frame")
         if not g.has_node(camera):
@@ -53,6 +56,7 @@ class SceneEstimator:
         self.camera = camera
         self.hysteresis = hysteresis
         self.node_type = node_type
+        self.optical_offset_mm = optical_offset_mm
         self.unseen: dict[str, int] = {}
 
     @staticmethod
@@ -69,8 +73,10 @@ class SceneEstimator:
                 seen.add(name)
                 if not g.has_node(name):
                     g.insert_node(self.node_type, name)
-                g.rt.insert_or_assign(self.camera, name, o.pose[:3, 3],
-                                      euler_from_matrix(o.pose[:3, :3]))
+                t = o.pose[:3, 3]
+                if self.optical_offset_mm:
+                    t = t + t / np.linalg.norm(t) * self.optical_offset_mm
+                g.rt.insert_or_assign(self.camera, name, t, euler_from_matrix(o.pose[:3, :3]))
                 self.unseen[name] = 0
             for name in self.unseen.keys() - seen:
                 self.unseen[name] += 1
@@ -100,7 +106,9 @@ class SceneEstimatorAgent(Agent):
             camera_intrinsics(self.g, camera), family=str(self.params.get("family", "36h11")),
             cube_mm=float(self.params.get("cube_mm", 40.0)),
             black_mm=float(self.params.get("black_mm", 30.0)))
-        self.scene = SceneEstimator(self.g, camera, int(self.params.get("hysteresis", 3)))
+        self.scene = SceneEstimator(
+            self.g, camera, int(self.params.get("hysteresis", 3)),
+            optical_offset_mm=float(self.params.get("optical_offset_mm", 0.0)))
         self.reader: Any = None
         self._camera = camera
         self._reader_cls = StreamReader
