@@ -33,20 +33,33 @@ def main() -> None:
     rows: list[dict[str, Any]] = []
     cells = [OcclusionParams(speed=v, swaps=k) for v in (150.0, 300.0) for k in (1, 2, 3)]
     cells += [OcclusionParams(box="cup", speed=150.0, swaps=1),
+              OcclusionParams(box="cup", speed=300.0, swaps=2),
               OcclusionParams(speed=150.0, sigma=5.0, swaps=2),
+              OcclusionParams(speed=300.0, sigma=5.0, swaps=2),
+              OcclusionParams(box="cup", speed=150.0, swaps=2, ending="lift"),
+              OcclusionParams(box="box", speed=150.0, swaps=2, ending="lift"),
               OcclusionParams(speed=150.0, swaps=1, remove_cube=True)]
     for p in cells:
         t0 = time.perf_counter()
         trials = [run_trial(s, p) for s in range(n)]
         s = summarize(trials)
         tag = (f"E3 {p.box} {p.speed / 1000:.2f} m/s, {p.swaps} swap(s), sigma {p.sigma:g}"
-               + (", control" if p.remove_cube else ""))
+               + (", control" if p.remove_cube else "")
+               + (", lifted at the end" if p.ending == "lift" and not p.remove_cube else ""))
         fname = "".join(c if c.isalnum() or c in "._" else "_" for c in tag)
         write_jsonl(out / f"{fname}.jsonl",
                     [t.to_json() for t in trials])
         if p.remove_cube:
             rows.append({"figure": f"{tag}: surprise raised", "value": s["surprise_rate_control"],
                          "unit": "", "goal": "1.0", "ok": s["surprise_rate_control"] == 1.0})
+        elif p.ending == "lift":
+            rows.append({"figure": f"{tag}: reappearance error median (reappeared)",
+                         "unit": "mm", "value": f"{s['reappear_error_median_mm']:.1f} "
+                         f"({s['reappeared']})", "goal": "<= 15" if p.box == "cup" else "",
+                         "ok": all(s["pass"].values()) if p.box == "cup" else None})
+            rows.append({"figure": f"{tag}: containment identity, false falls",
+                         "value": f"{s['identity']:.2f}, {s['false_falls']}", "unit": "",
+                         "goal": "1.0, 0", "ok": s["identity"] == 1.0 and s["false_falls"] == 0})
         else:
             need = 1.0 if p.speed <= 150 else 0.97
             rows.append({"figure": f"{tag}: containment identity", "value": s["identity"],

@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from sim.models import Model, ModelError
 
@@ -57,6 +57,11 @@ class BulletWorld:
         self.time = 0.0
         self.steps = 0
         self._mass: dict[int, float] = {}
+        # a hand moves continuously: each held body's target goes from its last goal to the
+        # new one over the sub-steps of the next advance (a target jumping once per tick would
+        # jerk the body and kick whatever it pushes)
+        self._held: dict[int, tuple[Array, Array, float]] = {}  # constraint -> from, to, force
+        self._held_body: dict[int, int] = {}  # constraint -> body
 
     def close(self) -> None:
         if self.cid >= 0:
@@ -103,6 +108,8 @@ class BulletWorld:
         return body
 
     def remove(self, body: int) -> None:
+        for cid in [c for c, b in self._held_body.items() if b == body]:
+            self.release(cid)
         self.p.removeBody(body, physicsClientId=self.cid)
         self._mass.pop(body, None)
 
@@ -119,13 +126,37 @@ class BulletWorld:
         cid = int(p.createConstraint(body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
                                      childFrameOrientation=quat, physicsClientId=c))
         p.changeConstraint(cid, pos, quat, maxForce=max_force, physicsClientId=c)
+        # a sleeping body ignores its constraint's new targets: a held body never sleeps
+        p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
+                         physicsClientId=c)
+        goal = np.asarray(pose_mm, dtype=float)
+        self._held[cid] = (goal, goal, max_force)
+        self._held_body[cid] = body
         return cid
 
     def move_held(self, constraint: int, pose_mm: Array, max_force: float = 60.0) -> None:
-        """Move the hand that holds a body: the constraint pulls it there over the sub-steps."""
-        pos, quat = matrix_to_bullet(pose_mm)
-        self.p.changeConstraint(constraint, pos, quat, maxForce=max_force,
-                                physicsClientId=self.cid)
+        """Move the hand that holds a body: its target sweeps from the last goal to this one
+        over the sub-steps of the next :meth:`advance`, and the constraint pulls the body."""
+        last = self._held.get(constraint)
+        start = last[1] if last is not None else np.asarray(pose_mm, dtype=float)
+        self._held[constraint] = (start, np.asarray(pose_mm, dtype=float), max_force)
+
+    def release(self, constraint: int) -> None:
+        self.p.removeConstraint(constraint, physicsClientId=self.cid)
+        self._held.pop(constraint, None)
+        self._held_body.pop(constraint, None)
+
+    def _drive_held(self, f: float) -> None:
+        for cid, (a, b, force) in self._held.items():
+            if f < 1.0 and np.array_equal(a, b):
+                continue
+            m = b.copy()
+            if f < 1.0:
+                m[:3, 3] = a[:3, 3] + (b[:3, 3] - a[:3, 3]) * f
+                rots = Rotation.from_matrix(np.stack([a[:3, :3], b[:3, :3]]))
+                m[:3, :3] = Slerp([0.0, 1.0], rots)(f).as_matrix()
+            pos, quat = matrix_to_bullet(m)
+            self.p.changeConstraint(cid, pos, quat, maxForce=force, physicsClientId=self.cid)
 
     def pose(self, body: int) -> Array:
         pos, quat = self.p.getBasePositionAndOrientation(body, physicsClientId=self.cid)
@@ -156,7 +187,12 @@ class BulletWorld:
     def advance(self, seconds: float) -> None:
         """Step physics for ``seconds`` of simulated time (240 Hz sub-steps)."""
         n = max(1, round(seconds * PHYSICS_HZ))
-        for _ in range(n):
+        moving = any(not np.array_equal(a, b) for a, b, _ in self._held.values())
+        for k in range(n):
+            if moving:
+                self._drive_held((k + 1) / n)
             self.p.stepSimulation(physicsClientId=self.cid)
+        for cid, (_, b, force) in self._held.items():
+            self._held[cid] = (b, b, force)
         self.steps += n
         self.time += n / PHYSICS_HZ

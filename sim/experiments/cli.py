@@ -72,6 +72,8 @@ def add_parser(sub: Any) -> None:
     oc.add_argument("--box", choices=["box", "cup"], default="box")
     oc.add_argument("--swaps", type=int, default=1)
     oc.add_argument("--push-past", type=float, default=120.0)
+    oc.add_argument("--ending", choices=["push", "lift"], default="push",
+                    help="push box A over the table edge, or lift it: the cube reappears")
     oc.add_argument("--control", action="store_true",
                     help="also run the control: the cube secretly removed")
     oc.add_argument("--out", type=Path, default=Path("out/occlusion"))
@@ -224,7 +226,7 @@ def run_occlusion(args: argparse.Namespace) -> int:
         raise SystemExit("cortex experiment occlusion: --trials must be >= 1")
     try:
         base = OcclusionParams(speed=args.speed, sigma=args.sigma, box=args.box,
-                               swaps=args.swaps, push_past=args.push_past)
+                               swaps=args.swaps, push_past=args.push_past, ending=args.ending)
         control = OcclusionParams(**{**base.__dict__, "remove_cube": True})
     except ValueError as exc:
         raise SystemExit(f"cortex experiment occlusion: {exc}") from None
@@ -242,7 +244,8 @@ def run_occlusion(args: argparse.Namespace) -> int:
     summary = summarize(trials)
     write_summary(args.out / "summary.json", {"versions": env, "summary": summary})
     keys = [k for k in ("identity", "falls_detected", "fall_latency_ticks_max", "false_falls",
-                        "hidden_error_median_mm", "surprise_rate_control")
+                        "hidden_error_median_mm", "reappear_error_median_mm",
+                        "surprise_rate_control")
             if summary.get(k) is not None]
     print_table("E3 occlusion", {f"{args.box} {args.speed:g}mm/s": summary}, keys)
     print(f"results: {args.out}")

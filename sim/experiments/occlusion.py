@@ -42,6 +42,7 @@ class OcclusionParams:
     push_past: float = 120.0  # mm past the edge
     hysteresis: int = 3
     remove_cube: bool = False  # the surprise control
+    ending: str = "push"  # "push" A over the edge, or "lift" it: the cube should reappear
     tick_s: float = 0.05
 
     def __post_init__(self) -> None:
@@ -49,6 +50,8 @@ class OcclusionParams:
             raise ValueError("need speed > 0, sigma >= 0, swaps >= 0, hysteresis >= 1")
         if self.box not in ("box", "cup"):
             raise ValueError("box must be 'box' or 'cup'")
+        if self.ending not in ("push", "lift"):
+            raise ValueError("ending must be 'push' or 'lift'")
 
 
 @dataclass
@@ -61,6 +64,7 @@ class OcclusionTrial:
     false_fall: bool = False
     surprise: bool = False
     hidden_error_mm: list[float] = field(default_factory=list)
+    reappear_error_mm: float | None = None  # the belief's prediction when the cube is seen again
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -110,7 +114,7 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
         script_b += pb + [pb[-1]] * (legs - len(pb))
         swap_ends.append(len(script_a) - 1)
         pos_a, pos_b = pos_b, pos_a
-    if p.remove_cube:  # the control lifts A where the belief expects the cube
+    if p.remove_cube or p.ending == "lift":  # lift A where the belief expects the cube
         push = _path([tuple(pos_a), (pos_a[0], pos_a[1], zb + 100)], p.speed, p.tick_s)
     else:
         push = _path([tuple(pos_a), (EDGE + p.push_past, pos_a[1], zb)], p.speed, p.tick_s,
@@ -140,6 +144,7 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
         g.insert_node(p.box, box_node)
     cube = g.insert_node("cube", "cube_0")
     unseen = 0
+    prediction: Array | None = None
     res = OcclusionTrial(seed, asdict(p))
     removed = False
 
@@ -166,6 +171,10 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
                 _inside(cube_truth[:3, 3], m[:3, 3], half) and m[2, 3] - height / 2 < 40
                 for m in boxes_truth)
             if visible and cube_truth is not None:
+                if unseen >= p.hysteresis and prediction is not None and swap_ends \
+                        and tick > swap_ends[-1] and res.reappear_error_mm is None:
+                    res.reappear_error_mm = float(np.linalg.norm(prediction[:2]
+                                                                 - cube_truth[:2, 3]))
                 unseen = 0
                 perceive(cube, cube_truth)
             else:
@@ -175,6 +184,7 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
             h.tick()
             e = g.find_edge("root", cube, "virtual_RT")
             belief = np.asarray(e["rt_translation"], float) if e else None
+            prediction = belief  # what the belief expects, before the next perception
             if cube_truth is not None and res.truth_fall_tick is None and cube_truth[2, 3] < -50:
                 res.truth_fall_tick = tick
             if belief is not None and res.belief_fall_tick is None and belief[2] < -50:
@@ -205,14 +215,17 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
 def summarize(trials: list[OcclusionTrial]) -> dict[str, Any]:
     normal = [t for t in trials if not t.params["remove_cube"]]
     control = [t for t in trials if t.params["remove_cube"]]
+    pushed = [t for t in normal if t.params.get("ending", "push") == "push"]
+    lifted = [t for t in normal if t.params.get("ending") == "lift"]
+    reappear = [t.reappear_error_mm for t in lifted if t.reappear_error_mm is not None]
     ident = [x for t in normal for x in t.identity]
-    lat = [t.belief_fall_tick - t.truth_fall_tick for t in normal
+    lat = [t.belief_fall_tick - t.truth_fall_tick for t in pushed
            if t.belief_fall_tick is not None and t.truth_fall_tick is not None]
     s: dict[str, Any] = {
         "trials": len(trials),
         "identity": float(np.mean(ident)) if ident else None,
         "falls_detected": (sum(t.belief_fall_tick is not None and t.truth_fall_tick is not None
-                               for t in normal) / len(normal)) if normal else None,
+                               for t in pushed) / len(pushed)) if pushed else None,
         "fall_latency_ticks_max": max(map(abs, lat)) if lat else None,
         "false_falls": sum(t.false_fall for t in normal),
         "hidden_error_median_mm": float(np.median([e for t in normal
@@ -220,16 +233,22 @@ def summarize(trials: list[OcclusionTrial]) -> dict[str, Any]:
         if normal and any(t.hidden_error_mm for t in normal) else None,
         "surprise_rate_control": (sum(t.surprise for t in control) / len(control))
         if control else None,
+        "reappear_error_median_mm": float(np.median(reappear)) if reappear else None,
+        "reappeared": f"{len(reappear)}/{len(lifted)}" if lifted else None,
     }
     checks: dict[str, bool] = {}
     if ident:
         speed = max(t.params["speed"] for t in normal)
         need = 1.0 if speed <= 150 else 0.97
         checks[f"identity >= {need:.0%}"] = s["identity"] >= need
-    if normal:
+    if pushed:
         checks["falls detected 100 % within 3 ticks"] = (
             s["falls_detected"] == 1.0 and (s["fall_latency_ticks_max"] or 0) <= 3)
+    if normal:
         checks["0 false falls"] = s["false_falls"] == 0
+    if lifted and all(t.params["box"] == "cup" for t in lifted):
+        checks["tight cup: reappears within 15 mm (median)"] = (
+            len(reappear) == len(lifted) and float(np.median(reappear)) <= 15.0)
     if control:
         checks["the control raises a surprise"] = s["surprise_rate_control"] == 1.0
     s["pass"] = checks

@@ -14,11 +14,26 @@ from sim.experiments.occlusion import OcclusionParams, run_trial, summarize
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.parametrize("swaps", [1, 2])
-def test_ci_subset_containment_fall_and_no_false_fall(swaps: int) -> None:
-    trials = [run_trial(s, OcclusionParams(swaps=swaps, speed=150.0)) for s in range(3)]
+@pytest.mark.parametrize(("swaps", "speed", "box"), [(1, 150.0, "box"), (2, 150.0, "box"),
+                                                     (2, 300.0, "box"), (1, 300.0, "cup")])
+def test_ci_subset_containment_fall_and_no_false_fall(swaps: int, speed: float,
+                                                      box: str) -> None:
+    trials = [run_trial(s, OcclusionParams(swaps=swaps, speed=speed, box=box))
+              for s in range(5)]
     s = summarize(trials)
     assert all(s["pass"].values()), s
+    assert s["falls_detected"] == 1.0 and s["fall_latency_ticks_max"] <= 3
+
+
+def test_the_tight_cup_lifted_shows_the_cube_where_the_belief_predicted_it() -> None:
+    p = OcclusionParams(box="cup", swaps=2, ending="lift")
+    trials = [run_trial(s, p) for s in range(5)]
+    s = summarize(trials)
+    assert all(s["pass"].values()), s
+    assert s["reappeared"] == "5/5" and s["reappear_error_median_mm"] <= 15.0
+    assert s["falls_detected"] is None and s["false_falls"] == 0  # lifted: nothing falls
+    with pytest.raises(ValueError, match="ending"):
+        OcclusionParams(ending="drop")
 
 
 def test_the_secret_removal_raises_a_surprise() -> None:

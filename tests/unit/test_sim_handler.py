@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from dsr import VIRTUAL_RT, DSRError, Graph
+from dsr.rtmath import make_rt
 from dsr.world import load_world, packaged_worlds
 from sim.handler import SimulationHandler
 from sim.models import ModelError, load_models
@@ -203,3 +204,39 @@ def test_a_box_pushed_over_the_edge_drops_the_hidden_cube(
         h.tick()
     assert g.get_edge("root", cube, "virtual_RT")["rt_translation"][2] < -50
     assert h.body_pose(box)[2, 3] > 60  # held by the hand: no gravity on the box
+
+
+def test_a_held_body_moves_smoothly_towards_each_new_target_and_never_sleeps(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A hand moves continuously: the held target sweeps over the tick's sub-steps instead of
+    jumping once per tick, and a held body at rest still follows a new target."""
+    from sim.bullet import BulletWorld
+    from sim.models import load_models
+
+    w = BulletWorld()
+    try:
+        box = load_models()["cup"]
+        start = make_rt([0.0, 0.0, 200.0], [0, 0, 0])
+        body = w.add(box, start)
+        con = w.hold(body, start)
+        w.advance(3.0)  # long enough for a free body to fall asleep
+        target = make_rt([15.0, 0.0, 200.0], [0, 0, 0])  # 15 mm in one 50 ms tick
+        w.move_held(con, target)
+        xs: list[float] = []
+        step = w.p.stepSimulation
+
+        def recording_step(**kw: int) -> None:
+            step(**kw)
+            xs.append(float(w.pose(body)[0, 3]))
+
+        monkeypatch.setattr(w.p, "stepSimulation", recording_step)
+        w.advance(0.05)  # one tick: 12 sub-steps
+        monkeypatch.undo()
+        assert len(xs) == 12
+        steps = np.diff([0.0, *xs])
+        assert float(steps.max()) < 2.0  # no jump: about 1.25 mm per sub-step
+        assert xs[-1] > 8.0  # it woke up and follows (a constraint lags a little)
+        w.advance(0.05)
+        assert float(w.pose(body)[0, 3]) == pytest.approx(15.0, abs=1.0)
+    finally:
+        w.close()
