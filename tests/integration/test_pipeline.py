@@ -5,6 +5,7 @@ writes its virtual_RT opinion back - everything headless, on loopback, bounded w
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -65,5 +66,13 @@ def test_rendered_tags_become_cubes_in_the_graph_and_in_the_simulation(
         wait_until(close_to_truth, 20, "the belief within 5 mm of the truth")
         stream = g.get_attr("camera", "stream_key")
         assert isinstance(stream, str) and stream.endswith("/camera/rgbd")
+        # a target tool pose on the gripper node: the simulated arm goes there by IK
+        g.set_attr("gripper", "arm_target", [330.0, -20.0, 470.0, 0.0, math.pi, math.pi / 2])
+
+        def arrived() -> bool:
+            e = g.find_edge("arm_base", "gripper", "RT")
+            return e is not None and abs(float(e["rt_translation"][2]) - 470.0) < 1.0
+
+        wait_until(arrived, 30, "the gripper 30 mm lower")
     finally:
         obs.close()
