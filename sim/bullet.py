@@ -146,17 +146,22 @@ class BulletWorld:
         self._held.pop(constraint, None)
         self._held_body.pop(constraint, None)
 
-    def _drive_held(self, f: float) -> None:
+    def _held_plan(self, n: int) -> list[tuple[int, Array, Array, float]]:
+        """For each held body whose target moves: its (position, quaternion) at each of the
+        ``n`` sub-steps (one interpolation per advance, not per sub-step)."""
+        plan = []
+        f = np.arange(1, n + 1) / n
         for cid, (a, b, force) in self._held.items():
-            if f < 1.0 and np.array_equal(a, b):
+            if np.array_equal(a, b):
                 continue
-            m = b.copy()
-            if f < 1.0:
-                m[:3, 3] = a[:3, 3] + (b[:3, 3] - a[:3, 3]) * f
+            pos = (a[:3, 3] + np.outer(f, b[:3, 3] - a[:3, 3])) / 1000.0
+            if np.array_equal(a[:3, :3], b[:3, :3]):
+                quats = np.tile(Rotation.from_matrix(b[:3, :3]).as_quat(), (n, 1))
+            else:
                 rots = Rotation.from_matrix(np.stack([a[:3, :3], b[:3, :3]]))
-                m[:3, :3] = Slerp([0.0, 1.0], rots)(f).as_matrix()
-            pos, quat = matrix_to_bullet(m)
-            self.p.changeConstraint(cid, pos, quat, maxForce=force, physicsClientId=self.cid)
+                quats = Slerp([0.0, 1.0], rots)(f).as_quat()
+            plan.append((cid, pos, quats, force))
+        return plan
 
     def pose(self, body: int) -> Array:
         pos, quat = self.p.getBasePositionAndOrientation(body, physicsClientId=self.cid)
@@ -187,11 +192,13 @@ class BulletWorld:
     def advance(self, seconds: float) -> None:
         """Step physics for ``seconds`` of simulated time (240 Hz sub-steps)."""
         n = max(1, round(seconds * PHYSICS_HZ))
-        moving = any(not np.array_equal(a, b) for a, b, _ in self._held.values())
+        plan = self._held_plan(n) if self._held else []
+        p, c = self.p, self.cid
         for k in range(n):
-            if moving:
-                self._drive_held((k + 1) / n)
-            self.p.stepSimulation(physicsClientId=self.cid)
+            for cid, pos, quats, force in plan:
+                p.changeConstraint(cid, pos[k].tolist(), quats[k].tolist(), maxForce=force,
+                                   physicsClientId=c)
+            p.stepSimulation(physicsClientId=c)
         for cid, (_, b, force) in self._held.items():
             self._held[cid] = (b, b, force)
         self.steps += n

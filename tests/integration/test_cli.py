@@ -88,3 +88,19 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     figures = {f["figure"]: f for f in json.loads(out.read_text())["figures"]}
     assert figures["bytes per delta: one float attribute"]["value"] > 0
+
+
+@pytest.mark.parametrize(("script", "figure"), [
+    ("bench_vision.py", "640x480/top: detection rate (20 cubes)"),
+    ("bench_calibration.py", "E2 four/paper: trials under 10 mm and 1 deg"),
+])
+def test_vision_and_calibration_benchmark_scripts_run(tmp_path: Path, script: str,
+                                                      figure: str) -> None:
+    out = tmp_path / "r.json"
+    res = subprocess.run(
+        [sys.executable, f"benchmarks/{script}", "--quick", "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL,
+    )
+    assert res.returncode == 0, res.stderr
+    figures = {f["figure"]: f for f in json.loads(out.read_text())["figures"]}
+    assert figures[figure]["value"]
