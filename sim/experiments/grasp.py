@@ -43,6 +43,7 @@ class GraspParams:
     miss: float = 25.0  # near miss: pads stop this far from the faces, mm
     release_ticks: int = 5
     tick_s: float = 0.05
+    onset_window: int = 3  # ticks within which every fingertip must have touched
 
     def __post_init__(self) -> None:
         if self.radius <= 0 or self.sigma < 0 or not 0 <= self.dropout < 1:
@@ -116,7 +117,8 @@ def run_trial(kind: str, seed: int, p: GraspParams | None = None) -> GraspTrial:
     tips = [g.insert_node("fingertip", n) for n in ("thumb_tip", "index_tip")]
     models = load_models()
     models["fingertip"] = replace(models["fingertip"], radius=p.radius / 1000.0)
-    h = SimulationHandler(g, models=models, tick_s=p.tick_s, release_ticks=p.release_ticks)
+    h = SimulationHandler(g, models=models, tick_s=p.tick_s, release_ticks=p.release_ticks,
+                          onset_window=p.onset_window)
     est: list[np.ndarray | None] = [None, None]
     timeline = _timeline(kind, p)
     holding: list[bool] = []

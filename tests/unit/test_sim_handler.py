@@ -158,6 +158,34 @@ def test_a_single_touch_is_no_grasp(scene: tuple[Graph, SimulationHandler]) -> N
     assert g.find_edge(hand, cube, "grasping") is None
 
 
+@pytest.mark.parametrize(("window", "grasped"), [(1, False), (3, True)])
+def test_a_pinch_is_every_fingertip_touching_within_the_onset_window(
+        window: int, grasped: bool) -> None:
+    """Noisy fingertips flicker: thumb and index touching on alternate ticks is a pinch when
+    the window spans them, never with a window of one tick; one finger alone never is."""
+    g = Graph(1, "w")
+    load_world(g, packaged_worlds()["kinova_table"])
+    h = SimulationHandler(g, onset_window=window)
+    try:
+        cube = g.insert_node("cube", "cube_0")
+        g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
+        hand = g.insert_node("hand", "right_hand")
+        g.rt.insert_or_assign("root", hand, [100, 0, 20], [0, 0, 0])
+        thumb = g.insert_node("fingertip", "thumb_tip")
+        index = g.insert_node("fingertip", "index_tip")
+        for k in range(6):
+            near, far = (thumb, index) if k % 2 else (index, thumb)
+            sign = -1 if near == thumb else 1
+            g.rt.insert_or_assign(hand, near, [sign * 30, 0, 0], [0, 0, 0])
+            g.rt.insert_or_assign(hand, far, [-sign * 60, 0, 0], [0, 0, 0])
+            h.tick()
+        assert (g.find_edge(hand, cube, "grasping") is not None) == grasped
+    finally:
+        h.close()
+    with pytest.raises(DSRError, match="onset_window"):
+        SimulationHandler(g, onset_window=0)
+
+
 def _slide(g: Graph, h: SimulationHandler, node: str, x0: float, x1: float, z: float,
            speed: float) -> None:
     """A hand slides a box along x at ``speed`` mm/s (its perceived pose, tick by tick)."""
