@@ -2,7 +2,9 @@
 
 Graph -> simulation: every node whose type (or ``sim_object_model`` attribute) names a model,
 and that hangs in the RT tree under the world root, becomes a body at its pose. A body follows
-its node when the node's RT pose changes (new perception: the body is put there at rest);
+its node when the node's RT pose changes (new perception: the body is put there at rest; a
+perception within a few mm of the simulator's pose is the same object seen again with noise,
+and moves it only part of the way);
 a node deleted takes its body along.
 
 Simulation -> graph: after each tick, the simulator's pose of every dynamic body is written as
@@ -19,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
 
 from dsr import DSRError, Graph
 from dsr.rtmath import euler_from_matrix
@@ -32,6 +35,7 @@ log = logging.getLogger("sim.handler")
 Array = np.ndarray[Any, Any]
 _MOVED_MM = 0.5
 _MOVED_RAD = 0.002
+_GATE_RAD = np.radians(5.0)
 
 
 @dataclass
@@ -76,6 +80,8 @@ class SimulationHandler:
         carry_smoothing: float = 0.6,
         recentre: float = 0.1,
         onset_window: int = 3,
+        perception_gate_mm: float = 8.0,
+        perception_gain: float = 0.3,
     ) -> None:
         if not 0 < tick_s <= 1.0:
             raise DSRError(f"tick_s must be in (0, 1] s, got {tick_s}")
@@ -83,6 +89,8 @@ class SimulationHandler:
             raise DSRError(f"onset_window must be >= 1 tick, got {onset_window}")
         if not 0 < carry_smoothing <= 1 or not 0 <= recentre <= 1:
             raise DSRError("need 0 < carry_smoothing <= 1 and 0 <= recentre <= 1")
+        if perception_gate_mm < 0 or not 0 < perception_gain <= 1:
+            raise DSRError("need perception_gate_mm >= 0 and 0 < perception_gain <= 1")
         self.graph = graph
         self.world = world or BulletWorld()
         self.models = models if models is not None else load_models()
@@ -94,6 +102,8 @@ class SimulationHandler:
         self.carry_smoothing = carry_smoothing
         self.recentre = recentre
         self.onset_window = onset_window
+        self.perception_gate_mm = perception_gate_mm
+        self.perception_gain = perception_gain
         self._last_touch: dict[tuple[int, int], int] = {}  # (tip, object) -> tick
         self.warnings: dict[tuple[int, str], str] = {}
         self.ticks = 0
@@ -153,8 +163,10 @@ class SimulationHandler:
             elif _changed(pose, b.consumed, _MOVED_MM, _MOVED_RAD):
                 if b.constraint is not None:  # a hand moves it: pull, never teleport
                     self.world.move_held(b.constraint, pose)
-                else:
+                elif b.node in self.grasps or model.ghost:
                     self.world.teleport(b.body, pose)
+                else:
+                    self.world.teleport(b.body, self._fuse(b, pose))
                 b.consumed = pose
         for nid in [n for n in self.bodies if n not in seen]:
             if nid in self.grasps:
@@ -162,6 +174,21 @@ class SimulationHandler:
             self.world.remove(self.bodies.pop(nid).body)
             for key in [k for k in self._last_touch if nid in k]:
                 del self._last_touch[key]
+
+    def _fuse(self, b: Body, perceived: Array) -> Array:
+        """Where a free body goes on a new perception. Far from the simulator's pose (a real
+        move, a floating estimate): there. Within ``perception_gate_mm``: it is the same
+        object seen again with noise, so the simulator's pose moves only ``perception_gain``
+        of the way - the belief averages successive views instead of jittering with each."""
+        now = self.world.pose(b.body)
+        if self.perception_gain >= 1.0 or _changed(perceived, now, self.perception_gate_mm,
+                                                   _GATE_RAD):
+            return perceived
+        out = perceived.copy()
+        out[:3, 3] = now[:3, 3] + self.perception_gain * (perceived[:3, 3] - now[:3, 3])
+        rots = Rotation.from_matrix(np.stack([now[:3, :3], perceived[:3, :3]]))
+        out[:3, :3] = Slerp([0.0, 1.0], rots)(self.perception_gain).as_matrix()
+        return out
 
     # --- simulation -> graph ------------------------------------------------------------------
 

@@ -268,3 +268,28 @@ def test_a_held_body_moves_smoothly_towards_each_new_target_and_never_sleeps(
         assert float(w.pose(body)[0, 3]) == pytest.approx(15.0, abs=1.0)
     finally:
         w.close()
+
+
+def test_a_cube_seen_again_with_noise_is_averaged_and_a_real_move_is_followed() -> None:
+    g = Graph(1, "w")
+    load_world(g, packaged_worlds()["kinova_table"])
+    h = SimulationHandler(g, perception_gate_mm=8.0, perception_gain=0.3)
+    try:
+        cube = g.insert_node("cube", "cube_0")
+        g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
+        for _ in range(10):
+            h.tick()
+        g.rt.insert_or_assign("root", cube, [104, 0, 20], [0, 0, 0])  # 4 mm: noise
+        h.tick()
+        assert _virtual_x(g, "cube_0") == pytest.approx(101.2, abs=0.3)
+        g.rt.insert_or_assign("root", cube, [160, 0, 20], [0, 0, 0])  # 60 mm: it moved
+        h.tick()
+        assert _virtual_x(g, "cube_0") == pytest.approx(160, abs=0.3)
+    finally:
+        h.close()
+    with pytest.raises(DSRError, match="perception_gain"):
+        SimulationHandler(g, perception_gain=0.0)
+
+
+def _virtual_x(g: Graph, name: str) -> float:
+    return float(g.get_edge("root", name, VIRTUAL_RT)["rt_translation"][0])
