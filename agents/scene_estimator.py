@@ -17,7 +17,7 @@ so they float - the perception failure the simulator corrects).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -47,7 +47,10 @@ class SceneEstimator:
     """Writes cube observations into the graph under the camera, with hysteresis."""
 
     def __init__(self, g: Graph, camera: str = "camera", hysteresis: int = 3,
-                 node_type: str = "cube", optical_offset_mm: float = 0.0) -> None:
+                 node_type: str = "cube", optical_offset_mm: float = 0.0,
+                 objects: Mapping[int, tuple[str, str]] | None = None) -> None:
+        """``objects``: per tag id, the (node name, node type) of a tagged thing that is not a
+        cube (default: ``cube_<id>`` of type ``node_type``)."""
         if hysteresis < 1:
             raise ValueError("hysteresis must be >= 1 frame")
         if not g.has_node(camera):
@@ -57,11 +60,14 @@ class SceneEstimator:
         self.hysteresis = hysteresis
         self.node_type = node_type
         self.optical_offset_mm = optical_offset_mm
+        self.objects = dict(objects or {})
         self.unseen: dict[str, int] = {}
 
-    @staticmethod
-    def node_name(tag_id: int) -> str:
-        return f"cube_{tag_id}"
+    def node_name(self, tag_id: int) -> str:
+        return self.objects.get(tag_id, (f"cube_{tag_id}", self.node_type))[0]
+
+    def node_type_of(self, tag_id: int) -> str:
+        return self.objects.get(tag_id, ("", self.node_type))[1]
 
     def update(self, observations: Iterable[TagObservation]) -> None:
         """One frame's observations: seen cubes get their pose, unseen ones age."""
@@ -72,7 +78,7 @@ class SceneEstimator:
                 name = self.node_name(o.tag_id)
                 seen.add(name)
                 if not g.has_node(name):
-                    g.insert_node(self.node_type, name)
+                    g.insert_node(self.node_type_of(o.tag_id), name)
                 t = o.pose[:3, 3]
                 if self.optical_offset_mm:
                     t = t + t / np.linalg.norm(t) * self.optical_offset_mm

@@ -11,6 +11,7 @@ camera frame (OpenCV convention, millimetres), as the graph's camera node holds 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,7 +54,10 @@ class CubeTagEstimator:
 
     def __init__(self, intrinsics: Intrinsics, *, family: str = "36h11", cube_mm: float = 40.0,
                  black_mm: float = 30.0, min_depth_pixels: int = 30,
-                 refine: str = "apriltag") -> None:
+                 refine: str = "apriltag",
+                 objects: Mapping[int, tuple[float, float]] | None = None) -> None:
+        """``objects``: per tag id, (black square mm, depth of the object's centre behind the
+        tag mm) for tags on other things than cubes (the top of a box); others are cubes."""
         import cv2
 
         if not 0 < black_mm < cube_mm:
@@ -79,8 +83,13 @@ class CubeTagEstimator:
             fine = cv2.aruco.DetectorParameters()
             fine.cornerRefinementMethod = methods["apriltag"]
             self._refiner = cv2.aruco.ArucoDetector(dictionary, fine)
-        h = black_mm / 2
-        self._obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
+        self._objects = {int(k): (float(b), float(d)) for k, (b, d) in (objects or {}).items()}
+        for b, d in self._objects.values():
+            if b <= 0 or d < 0:
+                raise ValueError("a tagged object needs a black square > 0 and a depth >= 0")
+
+    def _spec(self, tag_id: int) -> tuple[float, float]:
+        return self._objects.get(tag_id, (self.black_mm, self.cube_mm / 2))
 
     def detect(self, rgb: Array) -> list[tuple[int, Array]]:
         cv2 = self._cv2
@@ -116,17 +125,19 @@ class CubeTagEstimator:
         out = []
         for tag_id, corners in self.detect(rgb):
             pose, method, n = None, "pnp", 0
+            black, behind = self._spec(tag_id)
             if depth_m is not None:
-                pose, n = self._from_depth(corners, depth_m)
+                pose, n = self._from_depth(corners, depth_m, behind)
                 method = "depth"
             if pose is None:
-                pose, method = self._from_pnp(corners), "pnp"
+                pose, method = self._from_pnp(corners, black, behind), "pnp"
             out.append(TagObservation(tag_id, corners, pose, method, n))
         return out
 
     # --- pose -------------------------------------------------------------------------------
 
-    def _from_depth(self, corners: Array, depth_m: Array) -> tuple[Array | None, int]:
+    def _from_depth(self, corners: Array, depth_m: Array,
+                    behind: float) -> tuple[Array | None, int]:
         cv2 = self._cv2
         h, w = depth_m.shape
         lo = np.floor(corners.min(axis=0)).astype(int)
@@ -159,17 +170,19 @@ class CubeTagEstimator:
         x = _unit(right - (right @ normal) * normal)
         m = np.eye(4)
         m[:3, :3] = np.column_stack([x, np.cross(normal, x), normal])
-        m[:3, 3] = centre3 - normal * self.cube_mm / 2
+        m[:3, 3] = centre3 - normal * behind
         return m, len(us)
 
-    def _from_pnp(self, corners: Array) -> Array:
+    def _from_pnp(self, corners: Array, black: float, behind: float) -> Array:
         cv2 = self._cv2
-        ok, rvec, tvec = cv2.solvePnP(self._obj, corners, self.intr.K, None,
+        h = black / 2
+        obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
+        ok, rvec, tvec = cv2.solvePnP(obj, corners, self.intr.K, None,
                                       flags=cv2.SOLVEPNP_IPPE_SQUARE)
         if not ok:
             raise ValueError("solvePnP failed on a detected tag")
         rot = cv2.Rodrigues(rvec)[0]
         m = np.eye(4)
         m[:3, :3] = rot
-        m[:3, 3] = tvec.ravel() - rot[:, 2] * self.cube_mm / 2
+        m[:3, 3] = tvec.ravel() - rot[:, 2] * behind
         return m

@@ -1,8 +1,10 @@
-"""Experiment E3 (occlusion) at full size: 30 trials per cell.
+"""Experiment E3 (occlusion) at full size: 30 trials per parametric cell, 10 on images.
 
-    python benchmarks/bench_occlusion.py            # speeds x swaps with the 145 mm box, the
-                                                    # 70 mm cup, the surprise control
-    python benchmarks/bench_occlusion.py --quick    # 2 trials per cell
+    python benchmarks/bench_occlusion.py            # rendered images on the main cells (10
+                                                    # trials), then the parametric sweep: speeds
+                                                    # x swaps, the 145 mm box and the 70 mm cup,
+                                                    # noise 5 mm, lifting, the surprise control
+    python benchmarks/bench_occlusion.py --quick    # 1 / 2 trials per cell
 
 Writes benchmarks/results/occlusion.json and occlusion/*.jsonl.
 """
@@ -28,22 +30,31 @@ def main() -> None:
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     n = 2 if args.quick else 30
+    n_img = 1 if args.quick else 10
     out = RESULTS / "occlusion"
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
-    cells = [OcclusionParams(speed=v, swaps=k) for v in (150.0, 300.0) for k in (1, 2, 3)]
-    cells += [OcclusionParams(box="cup", speed=150.0, swaps=1),
-              OcclusionParams(box="cup", speed=300.0, swaps=2),
-              OcclusionParams(speed=150.0, sigma=5.0, swaps=2),
-              OcclusionParams(speed=300.0, sigma=5.0, swaps=2),
-              OcclusionParams(box="cup", speed=150.0, swaps=2, ending="lift"),
-              OcclusionParams(box="box", speed=150.0, swaps=2, ending="lift"),
+    # the image pipeline (rendered frames, tag estimator) on the main cells: each trial renders
+    # ~250 frames, so 10 trials per cell; the parametric noise for the whole sweep
+    cells = [OcclusionParams(speed=v, swaps=1) for v in (150.0, 300.0)]
+    cells += [OcclusionParams(box="cup", speed=150.0, swaps=2, ending="lift"),
               OcclusionParams(speed=150.0, swaps=1, remove_cube=True)]
+    par = dict(noise="parametric")
+    cells += [OcclusionParams(speed=v, swaps=k, **par) for v in (150.0, 300.0)
+              for k in (1, 2, 3)]
+    cells += [OcclusionParams(box="cup", speed=150.0, swaps=1, **par),
+              OcclusionParams(box="cup", speed=300.0, swaps=2, **par),
+              OcclusionParams(speed=150.0, sigma=5.0, swaps=2, **par),
+              OcclusionParams(speed=300.0, sigma=5.0, swaps=2, **par),
+              OcclusionParams(box="cup", speed=150.0, swaps=2, ending="lift", **par),
+              OcclusionParams(box="box", speed=150.0, swaps=2, ending="lift", **par),
+              OcclusionParams(speed=150.0, swaps=1, remove_cube=True, **par)]
     for p in cells:
         t0 = time.perf_counter()
-        trials = [run_trial(s, p) for s in range(n)]
+        trials = [run_trial(s, p) for s in range(n_img if p.noise == "image" else n)]
         s = summarize(trials)
-        tag = (f"E3 {p.box} {p.speed / 1000:.2f} m/s, {p.swaps} swap(s), sigma {p.sigma:g}"
+        noise = "images" if p.noise == "image" else f"sigma {p.sigma:g}"
+        tag = (f"E3 {p.box} {p.speed / 1000:.2f} m/s, {p.swaps} swap(s), {noise}"
                + (", control" if p.remove_cube else "")
                + (", lifted at the end" if p.ending == "lift" and not p.remove_cube else ""))
         fname = "".join(c if c.isalnum() or c in "._" else "_" for c in tag)
@@ -73,7 +84,7 @@ def main() -> None:
             rows.append({"figure": f"{tag}: hidden-cube error median", "unit": "mm",
                          "value": s["hidden_error_median_mm"], "goal": "", "ok": None})
         rows.append({"figure": f"{tag}: trials, wall time", "unit": "", "goal": "", "ok": None,
-                     "value": f"{n}, {time.perf_counter() - t0:.1f} s"})
+                     "value": f"{len(trials)}, {time.perf_counter() - t0:.1f} s"})
     report("occlusion", rows, args.out)
 
 

@@ -1,6 +1,6 @@
 """Figures of the simulation handler and of experiment E1 at full size.
 
-    python benchmarks/bench_sim.py            # full: 50 trials per E1 scene type
+    python benchmarks/bench_sim.py            # full: 50 trials per E1 scene type and noise
     python benchmarks/bench_sim.py --quick    # small, to check the script runs
 
 Writes benchmarks/results/sim.json (and E1 outputs under benchmarks/results/perception/).
@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks._common import RESULTS, report
 from dsr import Graph
 from dsr.world import load_world, packaged_worlds
-from sim.experiments.perception import SCENES, run_trial, summarize
+from sim.experiments.perception import SCENES, PerceptionParams, run_trial, summarize
 from sim.experiments.report import write_jsonl, write_summary
 from sim.handler import SimulationHandler
 
@@ -67,15 +67,18 @@ def main() -> None:
     seeds = 3 if args.quick else 50
     out = RESULTS / "perception"
     out.mkdir(parents=True, exist_ok=True)
-    all_cubes_ok = []
-    for scene in SCENES:
+    for noise, scene in [(n, sc) for n in ("image", "parametric") for sc in SCENES]:
         t0 = time.perf_counter()
-        trials = [run_trial(scene, s) for s in range(seeds)]
+        params = PerceptionParams(noise=noise)
+        trials = [run_trial(scene, s, params) for s in range(seeds)]
         dt = time.perf_counter() - t0
-        write_jsonl(out / f"{scene}.jsonl", [t.to_json() for t in trials])
+        write_jsonl(out / f"{scene}_{noise}.jsonl", [t.to_json() for t in trials])
         s = summarize(trials)
-        write_summary(out / f"{scene}_summary.json", s)
-        all_cubes_ok.append(s["settled_fraction"])
+        write_summary(out / f"{scene}_{noise}_summary.json", s)
+        scene = f"{scene} ({noise})"
+        if noise == "image":
+            row(f"E1 {scene}: cubes the estimator missed", s["missed"], "", "0",
+                s["missed"] == 0)
         row(f"E1 {scene}: cubes settled (|dz| <= 1 mm, tilt <= 1 deg)", s["settled_fraction"],
             "", ">= 0.99", s["settled_fraction"] >= 0.99)
         row(f"E1 {scene}: |dz| median before -> after", f"{s['dz_before_median_mm']:.2f} -> "
@@ -98,15 +101,15 @@ def main() -> None:
     from sim.experiments.grasp import summarize as grasp_summary
 
     n = 5 if args.quick else 200
-    for radius in (10.0, 15.0, 20.0):
-        p = GraspParams(radius=radius, sigma=8.0, miss=25.0)
+    for radius, pad in ((10.0, 10.0), (15.0, 10.0), (15.0, 5.0), (20.0, 10.0)):
+        p = GraspParams(radius=radius, sigma=8.0, miss=25.0, pad=pad)
         t0 = time.perf_counter()
         trials = ([grasp_trial("grasp", s, p) for s in range(n)]
                   + [grasp_trial("near_miss", s, p) for s in range(n)])
         near15 = GraspParams(radius=radius, sigma=8.0, miss=15.0)
         n15 = [grasp_trial("near_miss", s, near15) for s in range(n)]
         s = grasp_summary(trials, p)
-        tag = f"G r={radius:.0f} mm, sigma 8 mm"
+        tag = f"G r={radius:.0f} mm, pads {pad:.0f} mm off, sigma 8 mm"
         row(f"{tag}: onset within 0.2 s", s["onset_within_0.2s"], "", "1.0",
             s["onset_within_0.2s"] == 1.0)
         row(f"{tag}: release latency max", s["release_latency_max_s"], "s", "<= 0.55",

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FAMILIES", "cache_dir", "tag_dictionary", "tag_face_image", "tagged_cube_obj"]
+__all__ = ["FAMILIES", "cache_dir", "tag_dictionary", "tag_face_image", "tagged_box_obj",
+           "tagged_cube_obj"]
 
 Array = np.ndarray[Any, Any]
 FAMILIES = {"36h11": "DICT_APRILTAG_36h11", "16h5": "DICT_APRILTAG_16h5"}
@@ -56,7 +57,7 @@ def tag_face_image(tag_id: int, family: str = "36h11", size_mm: float = 40.0,
     return face
 
 
-def _obj_text(half: float, mtl: str) -> str:
+def _obj_text(half: tuple[float, float, float], mtl: str) -> str:
     # (normal axis, sign) -> the face's 4 corners, counter-clockwise seen from outside
     faces = {
         "+z": [(-1, 1, 1), (-1, -1, 1), (1, -1, 1), (1, 1, 1)],
@@ -76,7 +77,8 @@ def _obj_text(half: float, mtl: str) -> str:
     fs: list[str] = []
     for k, (name, corners) in enumerate(faces.items()):
         for c in corners:
-            lines.append("v {:.6f} {:.6f} {:.6f}".format(*(half * s for s in c)))
+            lines.append("v {:.6f} {:.6f} {:.6f}".format(*(h * s for h, s in zip(half, c,
+                                                                               strict=True))))
         for uv in top_uv if name == "+z" else white_uv:
             vts.append("vt {:.4f} {:.4f}".format(*uv))
         lines.append("vn {} {} {}".format(*normals[name]))
@@ -107,16 +109,27 @@ def _write_once(path: Path, data: bytes) -> None:
 def tagged_cube_obj(tag_id: int, family: str = "36h11", size_mm: float = 40.0,
                     black_mm: float = 30.0) -> Path:
     """The path of an OBJ (with its MTL and PNG) of a cube with this tag on its top face."""
+    return tagged_box_obj(tag_id, (size_mm, size_mm, size_mm), family, black_mm)
+
+
+def tagged_box_obj(tag_id: int, size_mm: tuple[float, float, float], family: str = "36h11",
+                   black_mm: float = 30.0) -> Path:
+    """The same for a closed box of ``size_mm`` (x, y, z), centred on its origin, whose square
+    top face carries the tag (the visual of an inverted open box seen from above)."""
     cv2 = _cv2()
-    stem = f"{family}_{tag_id}_{size_mm:g}_{black_mm:g}"
+    sx, sy, sz = size_mm
+    if abs(sx - sy) > 1e-9 or min(size_mm) <= 0:
+        raise ValueError("a tagged box needs a square top face and a positive size")
+    stem = f"{family}_{tag_id}_{sx:g}x{sz:g}_{black_mm:g}"
     d = cache_dir("tags")
     atlas = np.full((_FACE_PX, 2 * _FACE_PX), 255, np.uint8)
-    atlas[:, :_FACE_PX] = tag_face_image(tag_id, family, size_mm, black_mm)
+    atlas[:, :_FACE_PX] = tag_face_image(tag_id, family, sx, black_mm)
     ok, png = cv2.imencode(".png", atlas)
     if not ok:
         raise RuntimeError("could not encode the tag texture")
     _write_once(d / f"{stem}.png", png.tobytes())
     mtl = f"newmtl tag\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {stem}.png\n"
     _write_once(d / f"{stem}.mtl", mtl.encode())
-    _write_once(d / f"{stem}.obj", _obj_text(size_mm / 2000.0, f"{stem}.mtl").encode())
+    half = (sx / 2000.0, sy / 2000.0, sz / 2000.0)
+    _write_once(d / f"{stem}.obj", _obj_text(half, f"{stem}.mtl").encode())
     return d / f"{stem}.obj"

@@ -16,7 +16,7 @@ from sim.bullet import BulletWorld
 from sim.camera import D415_640, RGBD, Intrinsics, render
 from sim.models import Model, load_models
 from sim.sensor_noise import D415Noise
-from sim.tags import tagged_cube_obj
+from sim.tags import tagged_box_obj
 
 __all__ = ["TruthWorld"]
 
@@ -59,12 +59,17 @@ class TruthWorld:
 
     def add_cube(self, tag_id: int, pose_mm: Array) -> int:
         """A cube with AprilTag ``tag_id`` on its top face."""
+        return self.add_tagged("cube", tag_id, pose_mm, self.black_mm)
+
+    def add_tagged(self, model_name: str, tag_id: int, pose_mm: Array,
+                   black_mm: float) -> int:
+        """A body of a box-like model whose top face carries AprilTag ``tag_id``."""
         p, c = self.p, self.cid
-        cube = self.models["cube"]
-        size_mm = cube.size[0] * 1000.0
-        obj = tagged_cube_obj(tag_id, self.tag_family, size_mm, self.black_mm)
+        model = self.models[model_name]
+        size = (model.size[0] * 1000.0, model.size[1] * 1000.0, model.size[2] * 1000.0)
+        obj = tagged_box_obj(tag_id, size, self.tag_family, black_mm)
         vis = p.createVisualShape(p.GEOM_MESH, fileName=str(obj), physicsClientId=c)
-        body = self.add(cube, pose_mm, visual=vis)
+        body = self.add(model, pose_mm, visual=vis)
         tex = self._textures.get(tag_id)
         if tex is None:
             tex = self._textures[tag_id] = int(p.loadTexture(str(obj.with_suffix(".png")),

@@ -72,11 +72,14 @@ def add_parser(sub: Any) -> None:
     oc.add_argument("--box", choices=["box", "cup"], default="box")
     oc.add_argument("--swaps", type=int, default=1)
     oc.add_argument("--push-past", type=float, default=120.0)
+    oc.add_argument("--noise", choices=["image", "parametric"], default="image",
+                    help="rendered frames + tag estimator, or the truth with --sigma noise")
     oc.add_argument("--ending", choices=["push", "lift"], default="push",
                     help="push box A over the table edge, or lift it: the cube reappears")
     oc.add_argument("--control", action="store_true",
                     help="also run the control: the cube secretly removed")
     oc.add_argument("--out", type=Path, default=Path("out/occlusion"))
+    oc.add_argument("--no-plots", action="store_true")
     oc.set_defaults(func=run_occlusion)
 
 
@@ -226,7 +229,8 @@ def run_occlusion(args: argparse.Namespace) -> int:
         raise SystemExit("cortex experiment occlusion: --trials must be >= 1")
     try:
         base = OcclusionParams(speed=args.speed, sigma=args.sigma, box=args.box,
-                               swaps=args.swaps, push_past=args.push_past, ending=args.ending)
+                               swaps=args.swaps, push_past=args.push_past, ending=args.ending,
+                               noise=args.noise)
         control = OcclusionParams(**{**base.__dict__, "remove_cube": True})
     except ValueError as exc:
         raise SystemExit(f"cortex experiment occlusion: {exc}") from None
@@ -248,5 +252,9 @@ def run_occlusion(args: argparse.Namespace) -> int:
                         "surprise_rate_control")
             if summary.get(k) is not None]
     print_table("E3 occlusion", {f"{args.box} {args.speed:g}mm/s": summary}, keys)
+    if not args.no_plots:
+        from sim.experiments.plots import occlusion_plots
+
+        print(f"plot: {occlusion_plots(trials, args.out)}")
     print(f"results: {args.out}")
     return 0 if all(summary["pass"].values()) else 1

@@ -23,14 +23,22 @@ import numpy as np
 from dsr import Graph
 from dsr.rtmath import euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
-from sim.bullet import BulletWorld
+from sim.camera import D415_640
+from sim.experiments.imaging import HAND_EYE, look_at
 from sim.handler import SimulationHandler
 from sim.models import load_models
+from sim.sensor_noise import D415Noise
+from sim.truth import TruthWorld
 
 __all__ = ["OcclusionParams", "run_trial", "summarize"]
 
 Array = np.ndarray[Any, Any]
 EDGE = 700.0
+BOX_TAGS = (10, 11)  # the tags on the tops of box A and box B (the cube carries tag 0)
+BOX_TAG_FRACTION = 0.7  # the black square's share of a box's top
+# the wrist camera during E3: 780 mm above the table, the image's long side along the push
+E3_CAMERA = look_at(np.array([520.0, 10.0, 780.0]), np.array([520.0, 10.0, 0.0]),
+                    np.array([0.0, -1.0, 0.0]))
 
 
 @dataclass(frozen=True)
@@ -43,6 +51,7 @@ class OcclusionParams:
     hysteresis: int = 3
     remove_cube: bool = False  # the surprise control
     ending: str = "push"  # "push" A over the edge, or "lift" it: the cube should reappear
+    noise: str = "image"  # "image" (rendered frames + tag estimator) or "parametric" (sigma)
     tick_s: float = 0.05
 
     def __post_init__(self) -> None:
@@ -52,6 +61,8 @@ class OcclusionParams:
             raise ValueError("box must be 'box' or 'cup'")
         if self.ending not in ("push", "lift"):
             raise ValueError("ending must be 'push' or 'lift'")
+        if self.noise not in ("image", "parametric"):
+            raise ValueError("noise must be 'image' or 'parametric'")
 
 
 @dataclass
@@ -65,6 +76,8 @@ class OcclusionTrial:
     surprise: bool = False
     hidden_error_mm: list[float] = field(default_factory=list)
     reappear_error_mm: float | None = None  # the belief's prediction when the cube is seen again
+    swap_ends: list[int] = field(default_factory=list)
+    track: dict[str, list[list[float]]] = field(default_factory=dict)  # per tick, mm
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -95,10 +108,12 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
     bm = models[p.box]
     half, height = bm.size[0] * 500.0, bm.size[2] * 1000.0
     zb = height / 2 + 1.0  # box centre when it stands on the table
-    # the cube and box A's place at y = 0, box B's at y = yb; the push goes along +x
-    xc, ya, yb = 300.0 + rng.uniform(-10, 10), 0.0, 3 * half
-    script_a: list[Array] = [np.array([xc, ya - 2.5 * half, zb])] * round(1.0 / p.tick_s)
-    script_a += _path([(xc, ya - 2.5 * half, zb), (xc, ya - 2.5 * half, zb + 80),
+    # the cube and box A's place at y = 0, box B's at y = yb; the push goes along +x; all of
+    # it inside the view of the E3 camera
+    xc, ya, yb = 450.0 + rng.uniform(-10, 10), 0.0, 2.6 * half
+    y0 = ya - 2.3 * half  # where box A waits before it is put over the cube
+    script_a: list[Array] = [np.array([xc, y0, zb])] * round(1.0 / p.tick_s)
+    script_a += _path([(xc, y0, zb), (xc, y0, zb + 80),
                        (xc, ya, zb + 80), (xc, ya, zb)], p.speed, p.tick_s)
     script_b: list[Array] = [np.array([xc, yb, zb])] * len(script_a)
     swap_ends: list[int] = []
@@ -114,35 +129,51 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
         script_b += pb + [pb[-1]] * (legs - len(pb))
         swap_ends.append(len(script_a) - 1)
         pos_a, pos_b = pos_b, pos_a
-    if p.remove_cube or p.ending == "lift":  # lift A where the belief expects the cube
-        push = _path([tuple(pos_a), (pos_a[0], pos_a[1], zb + 100)], p.speed, p.tick_s)
+    if p.remove_cube or p.ending == "lift":  # lift A off the cube and put it aside
+        up = (pos_a[0], pos_a[1], zb + 100)
+        push = _path([tuple(pos_a), up, (up[0], up[1] - 2.3 * half, up[2])], p.speed, p.tick_s)
     else:
         push = _path([tuple(pos_a), (EDGE + p.push_past, pos_a[1], zb)], p.speed, p.tick_s,
                      smooth=False)
     script_a += push + [push[-1]] * round(1.0 / p.tick_s)
     script_b += [script_b[-1]] * (len(script_a) - len(script_b))
     # --- truth world ---
-    truth = BulletWorld()
-    friction = float(rng.uniform(0.45, 0.65))
-    table = truth.add(models["table"], np.eye(4))
-    truth.p.changeDynamics(table, -1, lateralFriction=friction, physicsClientId=truth.cid)
-    t_cube = truth.add(models["cube"], make_rt([xc, ya, 20.0], [0, 0, rng.uniform(-1, 1)]))
+    tw = TruthWorld(friction=float(rng.uniform(0.45, 0.65)), models=models)
+    truth = tw.world
+    t_cube = tw.add_cube(0, make_rt([xc, ya, 20.0], [0, 0, rng.uniform(-1, 1)]))
     t_boxes = []
-    for start in (script_a[0], script_b[0]):
+    box_black = BOX_TAG_FRACTION * bm.size[0] * 1000.0
+    for tag, start in zip(BOX_TAGS, (script_a[0], script_b[0]), strict=True):
         m = make_rt(start, [0, 0, 0])
-        b = truth.add(bm, m)
+        b = tw.add_tagged(p.box, tag, m, box_black)
         t_boxes.append((b, truth.hold(b, m)))
     # --- belief: the graph and its simulation handler ---
     g = Graph(1, "e3")
     load_world(g, packaged_worlds()["kinova_table"])
     cam = g.id_of("camera")
-    assert cam is not None
+    if cam is None:
+        raise RuntimeError("the packaged world has no camera node")
+    # the arm holds the wrist camera where it sees the whole scene
+    world_cam = E3_CAMERA
+    tool = invert(g.rt.transform("root", "arm_base")) @ world_cam @ invert(HAND_EYE)
+    g.rt.insert_or_assign("arm_base", "gripper", tool[:3, 3], euler_from_matrix(tool[:3, :3]))
     cam_inv = invert(g.rt.transform("root", cam))
     h = SimulationHandler(g, tick_s=p.tick_s)
     names = ("box_a", "box_b")
     for box_node in names:
         g.insert_node(p.box, box_node)
     cube = g.insert_node("cube", "cube_0")
+    estimator: Any = None
+    scene: Any = None
+    noise = D415Noise().trial(rng)
+    if p.noise == "image":
+        from agents.scene_estimator import SceneEstimator
+        from agents.tag_detection import CubeTagEstimator
+
+        estimator = CubeTagEstimator(
+            D415_640, objects={t: (box_black, height / 2) for t in BOX_TAGS})
+        scene = SceneEstimator(g, "camera", p.hysteresis, objects={
+            BOX_TAGS[0]: ("box_a", p.box), BOX_TAGS[1]: ("box_b", p.box)})
     unseen = 0
     prediction: Array | None = None
     res = OcclusionTrial(seed, asdict(p))
@@ -164,27 +195,34 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
                 removed = True
             truth.advance(p.tick_s)
             boxes_truth = [truth.pose(b) for b, _ in t_boxes]
-            for box_name, m in zip(names, boxes_truth, strict=True):
-                perceive(box_name, m)
             cube_truth = None if removed else truth.pose(t_cube)
-            visible = cube_truth is not None and not any(
-                _inside(cube_truth[:3, 3], m[:3, 3], half) and m[2, 3] - height / 2 < 40
-                for m in boxes_truth)
-            if visible and cube_truth is not None:
-                if unseen >= p.hysteresis and prediction is not None and swap_ends \
-                        and tick > swap_ends[-1] and res.reappear_error_mm is None:
-                    res.reappear_error_mm = float(np.linalg.norm(prediction[:2]
-                                                                 - cube_truth[:2, 3]))
-                unseen = 0
-                perceive(cube, cube_truth)
-            else:
-                unseen += 1
-                if unseen == p.hysteresis and g.rt.parent_of(cube) is not None:
+            if scene is not None:  # the image pipeline: render, detect, hysteresis
+                frame = tw.render(world_cam, D415_640, noise, rng)
+                scene.update(estimator.estimate(frame.rgb, frame.depth))
+                seen_now = scene.unseen.get("cube_0", 1) == 0
+            else:  # parametric: the truth with noise, the cube when no box covers it
+                for box_name, m in zip(names, boxes_truth, strict=True):
+                    perceive(box_name, m)
+                seen_now = cube_truth is not None and not any(
+                    _inside(cube_truth[:3, 3], m[:3, 3], half) and m[2, 3] - height / 2 < 40
+                    for m in boxes_truth)
+                if seen_now and cube_truth is not None:
+                    perceive(cube, cube_truth)
+                elif unseen + 1 == p.hysteresis and g.rt.parent_of(cube) is not None:
                     g.delete_edge(g.rt.parent_of(cube) or 0, cube, "RT")
+            if seen_now and unseen >= p.hysteresis and prediction is not None and swap_ends \
+                    and tick > swap_ends[-1] and res.reappear_error_mm is None \
+                    and cube_truth is not None and p.ending == "lift":  # where it was expected?
+                res.reappear_error_mm = float(np.linalg.norm(prediction[:2] - cube_truth[:2, 3]))
+            unseen = 0 if seen_now else unseen + 1
             h.tick()
             e = g.find_edge("root", cube, "virtual_RT")
             belief = np.asarray(e["rt_translation"], float) if e else None
             prediction = belief  # what the belief expects, before the next perception
+            res.track.setdefault("truth", []).append(
+                [] if cube_truth is None else cube_truth[:3, 3].round(1).tolist())
+            res.track.setdefault("belief", []).append(
+                [] if belief is None else belief.round(1).tolist())
             if cube_truth is not None and res.truth_fall_tick is None and cube_truth[2, 3] < -50:
                 res.truth_fall_tick = tick
             if belief is not None and res.belief_fall_tick is None and belief[2] < -50:
@@ -207,8 +245,9 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
                     res.surprise = True
     finally:
         h.close()
-        truth.close()
+        tw.close()
     res.false_fall = res.belief_fall_tick is not None and res.truth_fall_tick is None
+    res.swap_ends = swap_ends
     return res
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["calibration_plots", "grasp_plots", "perception_plots"]
+__all__ = ["calibration_plots", "grasp_plots", "occlusion_plots", "perception_plots"]
 
 
 def perception_plots(trials_by_scene: dict[str, list[Any]], out: Path) -> list[Path]:
@@ -163,3 +163,42 @@ def calibration_plots(cells: dict[str, list[Any]], out: Path) -> list[Path]:
     plt.close(fig)
     paths.append(p)
     return paths
+
+
+def occlusion_plots(trials: list[Any], out: Path) -> Path:
+    """The first trial's hidden cube, truth against belief (x along the push, and height),
+    with the swap ends and the falls; the fall latencies and hidden-cube errors of all."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
+    t = trials[0]
+    dt = t.params["tick_s"]
+    for key, style in (("truth", dict(color="k", lw=1.5)), ("belief", dict(color="tab:blue",
+                                                                            ls="--"))):
+        pts = [(i * dt, v) for i, v in enumerate(t.track.get(key, [])) if v]
+        if pts:
+            axes[0].plot([a for a, _ in pts], [v[0] for _, v in pts], label=f"{key} x", **style)
+            axes[0].plot([a for a, _ in pts], [v[2] for _, v in pts], label=f"{key} z",
+                         alpha=0.6, **style)
+    for k in t.swap_ends:
+        axes[0].axvline(k * dt, color="tab:green", lw=0.8)
+    axes[0].set_ylim(-300, 1000)
+    axes[0].set_xlabel("simulated time (s); green: swap ends")
+    axes[0].set_ylabel("mm")
+    axes[0].set_title(f"seed {t.seed}: the hidden cube, truth vs belief")
+    axes[0].legend(fontsize=7)
+    lat = [x.belief_fall_tick - x.truth_fall_tick for x in trials
+           if x.belief_fall_tick is not None and x.truth_fall_tick is not None]
+    axes[1].hist(lat, bins=range(-5, 7), color="tab:orange", align="left")
+    axes[1].set_title("fall detected: belief - truth (ticks of 50 ms)")
+    errs = [e for x in trials for e in x.hidden_error_mm]
+    axes[2].hist(errs, bins=20, color="tab:purple")
+    axes[2].set_title("hidden cube at the swap ends: belief error (mm)")
+    fig.tight_layout()
+    path = out / "occlusion.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

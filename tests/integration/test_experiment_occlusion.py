@@ -18,15 +18,29 @@ ROOT = Path(__file__).resolve().parents[2]
                                                      (2, 300.0, "box"), (1, 300.0, "cup")])
 def test_ci_subset_containment_fall_and_no_false_fall(swaps: int, speed: float,
                                                       box: str) -> None:
-    trials = [run_trial(s, OcclusionParams(swaps=swaps, speed=speed, box=box))
-              for s in range(5)]
+    trials = [run_trial(s, OcclusionParams(swaps=swaps, speed=speed, box=box,
+                                           noise="parametric")) for s in range(5)]
     s = summarize(trials)
     assert all(s["pass"].values()), s
     assert s["falls_detected"] == 1.0 and s["fall_latency_ticks_max"] <= 3
 
 
+def test_on_rendered_images_the_hidden_cube_falls_with_its_box() -> None:
+    trial = run_trial(0, OcclusionParams(swaps=1, noise="image"))
+    s = summarize([trial])
+    assert all(s["pass"].values()), s
+    assert trial.identity == [True] and trial.truth_fall_tick is not None
+    assert abs((trial.belief_fall_tick or 0) - trial.truth_fall_tick) <= 3
+
+
+def test_on_rendered_images_the_lifted_cup_shows_the_cube_where_predicted() -> None:
+    trial = run_trial(1, OcclusionParams(box="cup", swaps=1, ending="lift", noise="image"))
+    assert trial.identity == [True] and trial.reappear_error_mm is not None
+    assert trial.reappear_error_mm <= 15.0 and not trial.false_fall
+
+
 def test_the_tight_cup_lifted_shows_the_cube_where_the_belief_predicted_it() -> None:
-    p = OcclusionParams(box="cup", swaps=2, ending="lift")
+    p = OcclusionParams(box="cup", swaps=2, ending="lift", noise="parametric")
     trials = [run_trial(s, p) for s in range(5)]
     s = summarize(trials)
     assert all(s["pass"].values()), s
@@ -34,22 +48,27 @@ def test_the_tight_cup_lifted_shows_the_cube_where_the_belief_predicted_it() -> 
     assert s["falls_detected"] is None and s["false_falls"] == 0  # lifted: nothing falls
     with pytest.raises(ValueError, match="ending"):
         OcclusionParams(ending="drop")
+    with pytest.raises(ValueError, match="noise"):
+        OcclusionParams(noise="x-ray")
 
 
 def test_the_secret_removal_raises_a_surprise() -> None:
-    p = OcclusionParams(swaps=1, remove_cube=True)
-    trials = [run_trial(s, p) for s in range(2)]
+    p = OcclusionParams(swaps=1, remove_cube=True, noise="parametric")
+    trials = [run_trial(s, p) for s in range(2)] + [run_trial(0, OcclusionParams(
+        swaps=1, remove_cube=True, noise="image"))]
     assert summarize(trials)["surprise_rate_control"] == 1.0
 
 
 def test_the_command_writes_results(tmp_path: Path) -> None:
     res = subprocess.run(
         [sys.executable, "-m", "agents.cli", "experiment", "occlusion", "--trials", "1",
-         "--control", "--out", str(tmp_path)],
+         "--control", "--noise", "parametric", "--out", str(tmp_path)],
         cwd=ROOT, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
     assert res.returncode == 0, res.stdout + res.stderr
     rows = [json.loads(x) for x in (tmp_path / "trials.jsonl").read_text().splitlines()]
     assert len(rows) == 2 and rows[1]["params"]["remove_cube"]
+    assert len(rows[0]["track"]["truth"]) > 100
+    assert (tmp_path / "occlusion.png").stat().st_size > 1000
     bad = subprocess.run(
         [sys.executable, "-m", "agents.cli", "experiment", "occlusion", "--speed", "-1",
          "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=120)
