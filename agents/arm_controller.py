@@ -17,6 +17,7 @@ demos; the system never reads it). ``driver = "kinova"`` uses :mod:`hw.kinova`.
 from __future__ import annotations
 
 import json
+import logging
 import math
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,7 @@ from dsr.rtmath import euler_from_matrix, make_rt
 __all__ = ["ArmControllerAgent"]
 
 Array = np.ndarray[Any, Any]
+log = logging.getLogger("agents.arm_controller")
 
 
 class ArmControllerAgent(Agent):
@@ -55,6 +57,7 @@ class ArmControllerAgent(Agent):
         self.intr = camera_intrinsics(self.g, self.camera)
         self.rng = np.random.default_rng(int(self.params.get("seed", 0)))
         self.arm: Any = None
+        self._refused: tuple[float, ...] | None = None
         self.truth: Any = None
         self.writer: Any = None
         if driver == "kinova":
@@ -104,6 +107,9 @@ class ArmControllerAgent(Agent):
         target = self.g.get_attr(self.gripper, "arm_target", None)
         if target is None:
             return
+        key = tuple(round(float(v), 3) for v in np.asarray(target, float))
+        if key == self._refused:
+            return
         goal = make_rt(np.asarray(target[:3], float), np.asarray(target[3:6], float))
         now = self.arm.tool_pose(self.q)
         step = goal[:3, 3] - now[:3, 3]
@@ -112,7 +118,11 @@ class ArmControllerAgent(Agent):
         if dist > limit:  # move the position in steps, keep the goal's orientation
             goal[:3, 3] = now[:3, 3] + step * (limit / dist)
         if dist > 1e-3 or not np.allclose(now[:3, :3], goal[:3, :3], atol=1e-6):
-            self.q = self.arm.ik(goal)
+            try:
+                self.q = self.arm.ik(goal)
+            except ValueError as exc:  # unreachable: say so once, stay where we are
+                self._refused = key
+                log.warning("%s: arm_target %s refused: %s", self.name, list(key), exc)
 
     def step(self) -> None:
         if self.truth is None:  # the real arm
