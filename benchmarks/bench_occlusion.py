@@ -1,6 +1,6 @@
-"""Experiment E3 (occlusion) at full size: 30 trials per parametric cell, 10 on images.
+"""Experiment E3 (occlusion) at full size: 30 trials per cell.
 
-    python benchmarks/bench_occlusion.py            # rendered images on the main cells (10
+    python benchmarks/bench_occlusion.py            # rendered images on the main cells (30
                                                     # trials), then the parametric sweep: speeds
                                                     # x swaps, the 145 mm box and the 70 mm cup,
                                                     # noise 5 mm, lifting, the surprise control
@@ -30,12 +30,12 @@ def main() -> None:
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     n = 2 if args.quick else 30
-    n_img = 1 if args.quick else 10
+    n_img = 1 if args.quick else 30
     out = RESULTS / "occlusion"
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
     # the image pipeline (rendered frames, tag estimator) on the main cells: each trial renders
-    # ~250 frames, so 10 trials per cell; the parametric noise for the whole sweep
+    # ~250 frames (~15 s a trial); the parametric noise for the whole sweep
     cells = [OcclusionParams(speed=v, swaps=1) for v in (150.0, 300.0)]
     cells += [OcclusionParams(box="cup", speed=150.0, swaps=2, ending="lift"),
               OcclusionParams(speed=150.0, swaps=1, remove_cube=True)]

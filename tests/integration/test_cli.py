@@ -42,6 +42,8 @@ def test_live_demo_settles_cubes_and_survives_a_kill() -> None:
     live = json.loads(res.stdout)["live"]
     assert live["ok"] and live["problems"] == [] and live["restarted_rejoined"]
     assert all(abs(c["sim_z"] - 20) <= 1 for c in live["cubes"].values())
+    # perceived from rendered tags, floating (the injected failure); the belief near the truth
+    assert all(c["perceived_z"] > 35 and c["sim_error_mm"] <= 5 for c in live["cubes"].values())
     assert live["kill_noticed_s"] is not None
 
 
