@@ -12,7 +12,10 @@ node's CORTEX attributes (``cam_rgb_width``, ``cam_rgb_focalx``, ... and optiona
 ``hysteresis`` (frames, default 3), ``family`` (36h11), ``cube_mm`` (40), ``black_mm`` (30),
 ``optical_offset_mm`` (0: a systematic shift of every estimate along its viewing ray, as the
 reference's "+20 mm along the optical axis"; negative values bring cubes towards the camera,
-so they float - the perception failure the simulator corrects).
+so they float - the perception failure the simulator corrects), ``objects`` (tags on other
+things than cubes: a table of tag id -> ``{name, type, black_mm, depth_mm}``, the depth being
+from the tag to the object's centre; e.g. ``[params.objects.10]`` ``name = "box_a"``
+``type = "box"`` ``black_mm = 101.5`` ``depth_mm = 70``).
 """
 
 from __future__ import annotations
@@ -92,6 +95,23 @@ class SceneEstimator:
                         g.delete_edge(parent, name, "RT")
 
 
+def _objects(table: Any) -> tuple[dict[int, tuple[float, float]], dict[int, tuple[str, str]]]:
+    """``params.objects`` -> the estimator's and the scene's per-tag tables."""
+    if not isinstance(table, dict):
+        raise ValueError("params.objects must be a table of tag id -> {name, type, black_mm, "
+                         "depth_mm}")
+    shapes, names = {}, {}
+    for key, spec in table.items():
+        try:
+            tag = int(key)
+            shapes[tag] = (float(spec["black_mm"]), float(spec["depth_mm"]))
+            names[tag] = (str(spec["name"]), str(spec["type"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"params.objects.{key}: needs name, type, black_mm and depth_mm "
+                             f"({exc})") from None
+    return shapes, names
+
+
 def _depth_metres(depth: Array) -> Array:
     if depth.dtype == np.uint16:
         return depth.astype(np.float32) / 1000.0
@@ -108,13 +128,14 @@ class SceneEstimatorAgent(Agent):
         from dsr.streams import StreamReader
 
         camera = str(self.params.get("camera", "camera"))
+        shapes, names = _objects(self.params.get("objects", {}))
         self.estimator = CubeTagEstimator(
             camera_intrinsics(self.g, camera), family=str(self.params.get("family", "36h11")),
             cube_mm=float(self.params.get("cube_mm", 40.0)),
-            black_mm=float(self.params.get("black_mm", 30.0)))
+            black_mm=float(self.params.get("black_mm", 30.0)), objects=shapes)
         self.scene = SceneEstimator(
             self.g, camera, int(self.params.get("hysteresis", 3)),
-            optical_offset_mm=float(self.params.get("optical_offset_mm", 0.0)))
+            optical_offset_mm=float(self.params.get("optical_offset_mm", 0.0)), objects=names)
         self.reader: Any = None
         self._camera = camera
         self._reader_cls = StreamReader

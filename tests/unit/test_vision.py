@@ -120,3 +120,15 @@ def test_the_scene_estimator_keeps_cubes_under_the_camera_with_hysteresis() -> N
         SceneEstimator(g, "no_such_camera")
     with pytest.raises(ValueError, match="hysteresis"):
         SceneEstimator(g, "camera", hysteresis=0)
+
+
+def test_the_agent_reads_tagged_objects_from_its_params() -> None:
+    from agents.scene_estimator import _objects
+
+    shapes, names = _objects({"10": {"name": "box_a", "type": "box", "black_mm": 101.5,
+                                     "depth_mm": 70}})
+    assert shapes == {10: (101.5, 70.0)} and names == {10: ("box_a", "box")}
+    with pytest.raises(ValueError, match=r"objects\.11"):
+        _objects({"11": {"name": "box_b"}})
+    with pytest.raises(ValueError, match="table"):
+        _objects(["box"])
