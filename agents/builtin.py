@@ -36,10 +36,12 @@ class HeartbeatAgent(Agent):
 
 def _all() -> dict[str, type[Agent]]:
     from agents.arm_controller import ArmControllerAgent
+    from agents.hand_detector import HandDetectorAgent
     from agents.scene_estimator import SceneEstimatorAgent
     from agents.simulation import SimulationAgent
 
-    kinds = (IdleAgent, HeartbeatAgent, SimulationAgent, SceneEstimatorAgent, ArmControllerAgent)
+    kinds = (IdleAgent, HeartbeatAgent, SimulationAgent, SceneEstimatorAgent, ArmControllerAgent,
+             HandDetectorAgent)
     return {a.kind: a for a in kinds}
 
 

@@ -178,6 +178,10 @@ class BulletWorld:
         self.p.changeDynamics(body, -1, mass=mass, physicsClientId=self.cid)
         if not free:
             self.p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.cid)
+            # awake, or a body put down at rest (into the table, by noisy fingers) never
+            # gets its contacts resolved
+            self.p.changeDynamics(body, -1, activationState=self.p.ACTIVATION_STATE_WAKE_UP,
+                                  physicsClientId=self.cid)
 
     def overlapping(self, a: int, b: int) -> bool:
         return bool(self.p.getClosestPoints(a, b, 0.0, physicsClientId=self.cid))

@@ -1,0 +1,67 @@
+"""The hand detector's fingertips grasp a cube in the simulation; MediaPipe is optional."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.hand_detector import FingertipWriter, ScriptedPinch
+from dsr import Graph
+from dsr.world import load_world, packaged_worlds
+from sim.handler import SimulationHandler
+
+
+def test_a_scripted_pinch_grasps_lifts_and_puts_back_the_cube() -> None:
+    g = Graph(1, "hands")
+    load_world(g, packaged_worlds()["kinova_table"])
+    cube = g.insert_node("cube", "cube_0")
+    g.rt.insert_or_assign("root", cube, [437.0, 0.0, 20.0], [0.0, 0.0, 0.4])
+    h = SimulationHandler(g)
+    writer = FingertipWriter(g, "camera")
+    hand = ScriptedPinch(np.random.default_rng(2), sigma_mm=8.0, dropout=0.05)
+    held, heights = [], []
+    try:
+        h.tick()
+        for _ in range(180):  # 9 s at 20 Hz: one whole cycle
+            e = g.get_edge("root", "cube_0", "virtual_RT")
+            from dsr.rtmath import make_rt
+
+            world_cube = make_rt(e["rt_translation"], e["rt_rotation_euler_xyz"])
+            writer.update(hand.tips(world_cube, g.rt.transform("root", "camera")))
+            h.tick()
+            held.append(g.find_edge("right_hand", "cube_0", "grasping") is not None)
+            heights.append(float(g.get_edge("root", "cube_0", "virtual_RT")["rt_translation"][2]))
+        assert g.rt.parent_of("right_hand") == g.id_of("camera")
+        assert g.rt.parent_of("thumb_tip") == g.id_of("right_hand")
+        assert any(held) and not held[-1]  # grasped, then released
+        assert max(heights) > 90.0  # lifted about 10 cm with the fingers
+        assert heights[-1] == pytest.approx(20.0, abs=1.0)  # back on the table
+    finally:
+        h.close()
+
+
+def test_a_lost_hand_drops_its_fingertips_after_the_hysteresis() -> None:
+    g = Graph(1, "hands")
+    load_world(g, packaged_worlds()["kinova_table"])
+    w = FingertipWriter(g, "camera", hysteresis=2)
+    w.update([np.array([0.0, 0.0, 500.0]), np.array([60.0, 0.0, 500.0])])
+    assert g.find_edge("right_hand", "index_tip", "RT") is not None
+    w.update(None)
+    assert g.find_edge("right_hand", "index_tip", "RT") is not None
+    w.update(None)
+    assert g.find_edge("right_hand", "index_tip", "RT") is None
+    with pytest.raises(ValueError):
+        FingertipWriter(g, ema=0.0)
+
+
+def test_mediapipe_loads_and_finds_no_hand_on_a_blank_frame() -> None:
+    pytest.importorskip("mediapipe", reason="the optional 'hands' extra is not installed")
+    from agents.hand_detector import MediaPipeHands
+    from sim.camera import D415_640
+
+    mp = MediaPipeHands(D415_640)
+    try:
+        blank = np.zeros((480, 640, 3), np.uint8)
+        assert mp.tips(blank, np.zeros((480, 640), np.float32)) is None
+    finally:
+        mp.close()
