@@ -76,3 +76,29 @@ def test_rendered_tags_become_cubes_in_the_graph_and_in_the_simulation(
         wait_until(arrived, 30, "the gripper 30 mm lower")
     finally:
         obs.close()
+
+
+def test_a_scripted_hand_grasps_a_perceived_cube_across_processes(
+        procs: list[AgentProc]) -> None:
+    port = free_port()
+    specs = [("arm-controller", 1, "seed_world=kinova_table", "rate_hz=5", "params.cubes=1",
+              "params.seed=2"),
+             ("scene-estimator", 2, "rate_hz=10"),
+             ("simulation-handler", 3),
+             ("hand-detector", 4, "params.target=cube_0", "params.seed=1")]
+    for kind, aid, *sets in specs:
+        p = AgentProc(kind, aid, "lab", port, "join_timeout=1", *sets)
+        procs.append(p)
+        p.wait_ready(60)
+    obs = Observer("lab", port)
+    try:
+        g = obs.graph
+        g.join(timeout=10)
+        wait_until(lambda: g.find_edge("right_hand", "cube_0", "grasping") is not None, 60,
+                   "the hand grasping the cube")
+        assert g.rt.parent_of("thumb_tip") == g.id_of("right_hand")
+        assert g.rt.parent_of("right_hand") == g.id_of("camera")
+        wait_until(lambda: g.find_edge("right_hand", "cube_0", "grasping") is None, 30,
+                   "the grasp released")
+    finally:
+        obs.close()
