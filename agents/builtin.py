@@ -37,11 +37,12 @@ class HeartbeatAgent(Agent):
 def _all() -> dict[str, type[Agent]]:
     from agents.arm_controller import ArmControllerAgent
     from agents.hand_detector import HandDetectorAgent
+    from agents.mission_manager import MissionManagerAgent
     from agents.scene_estimator import SceneEstimatorAgent
     from agents.simulation import SimulationAgent
 
     kinds = (IdleAgent, HeartbeatAgent, SimulationAgent, SceneEstimatorAgent, ArmControllerAgent,
-             HandDetectorAgent)
+             HandDetectorAgent, MissionManagerAgent)
     return {a.kind: a for a in kinds}
 
 

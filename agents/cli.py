@@ -149,6 +149,38 @@ def cmd_graph(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_mission(args: argparse.Namespace) -> int:
+    import time
+
+    from agents import inspect as ins
+    from agents.mission_manager import INTENTION
+
+    with ins.inspector(_net_config(args), args.timeout) as g:
+        if args.action in ("set", "clear"):
+            text = " ".join(args.text) if args.action == "set" else ""
+            if args.action == "set" and not text.strip():
+                raise SystemExit("cortex mission set TEXT (e.g. 'pick cube_0')")
+            g.set_attr("mind", "mission_request", text)
+            asked = g.get_node("mind").attrs["mission_request"].hlc
+
+            def answered() -> bool:  # the mission manager wrote its status after our request
+                a = g.get_node("mind").attrs.get("mission_status")
+                return a is not None and a.hlc > asked
+
+            deadline = time.monotonic() + args.timeout
+            while not answered() and time.monotonic() < deadline:
+                time.sleep(0.02)
+            status = (g.get_attr("mind", "mission_status") if answered()
+                      else "(no mission manager answered)")
+            print(status)
+            return 1 if str(status).startswith(("refused", "(no")) else 0
+        node = g.find_node(INTENTION)
+        rec = {"status": g.get_attr("mind", "mission_status", None),
+               "intention": None if node is None else node.get("intention_text")}
+        print(json.dumps(rec) if args.json else f"{rec['status']}")
+    return 0
+
+
 def _linger(g: Graph, timeout: float = 2.0) -> None:
     """Wait until a live peer holds what this short-lived replica wrote (bounded)."""
     import time
@@ -243,6 +275,13 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("--register-types", action="store_true")
     _add_net(graph)
     graph.set_defaults(func=cmd_graph)
+
+    mission = sub.add_parser("mission", help="ask the mission manager for a mission")
+    mission.add_argument("action", choices=["set", "clear", "show"])
+    mission.add_argument("text", nargs="*", help="set: the mission, e.g. pick cube_0")
+    mission.add_argument("--json", action="store_true")
+    _add_net(mission)
+    mission.set_defaults(func=cmd_mission)
 
     router = sub.add_parser("router", help="run a Zenoh router (from the Python wheel)")
     router.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",

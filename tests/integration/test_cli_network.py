@@ -134,3 +134,29 @@ def test_router_runs_from_the_wheel_and_clients_meet_through_it() -> None:
     finally:
         router.terminate()
         router.wait(timeout=10)
+
+
+def test_missions_from_the_command_line_reach_the_mission_manager() -> None:
+    port = free_port()
+    keeper = AgentProc("mission-manager", 1, "lab", port, "join_timeout=0.5",
+                       "seed_world=kinova_table", "rate_hz=20")
+    try:
+        keeper.wait_ready()
+        env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
+
+        def mission(*args: str) -> subprocess.CompletedProcess[str]:
+            return subprocess.run(
+                [sys.executable, "-m", "agents.cli", "mission", *args, "--graph", "lab",
+                 "--timeout", "10"], cwd=ROOT, env=env, capture_output=True, text=True,
+                timeout=60, stdin=subprocess.DEVNULL)
+
+        res = mission("set", "watch", "table")
+        assert res.returncode == 0 and res.stdout.strip() == "active: watch table", res.stderr
+        shown = json.loads(mission("show", "--json").stdout)
+        assert shown["intention"] == "watch table"
+        bad = mission("set", "pick", "unicorn")
+        assert bad.returncode == 1 and "refused" in bad.stdout
+        done = mission("clear")
+        assert done.returncode == 0 and done.stdout.strip() == "idle"
+    finally:
+        keeper.stop()
