@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from pathlib import Path
 from typing import Any
 
@@ -72,7 +71,7 @@ class ArmControllerAgent(Agent):
                                    meta={"cam_rgb_cx": self.intr.cx, "cam_rgb_cy": self.intr.cy})
 
     def _start_sim(self) -> None:
-        from sim.experiments.imaging import scene_centre
+        from sim.experiments.imaging import random_layout
         from sim.kinova import KinovaGen3
         from sim.sensor_noise import D415Noise
         from sim.truth import TruthWorld
@@ -87,15 +86,8 @@ class ArmControllerAgent(Agent):
         n = int(self.params.get("cubes", 4))
         if not 0 <= n <= 16:
             raise ValueError("cubes must be 0..16")
-        centre = scene_centre()
-        pts: list[Array] = []
-        while len(pts) < n:
-            p = centre[:2] + self.rng.uniform(-0.5, 0.5, 2) * [200.0, 140.0]
-            if all(np.linalg.norm(p - q) >= 60 for q in pts):
-                pts.append(p)
-        self.bodies = [self.truth.add_cube(i, make_rt([p[0], p[1], 20.5],
-                                                      [0, 0, self.rng.uniform(-math.pi, math.pi)]))
-                       for i, p in enumerate(pts)]
+        self.bodies = [self.truth.add_cube(i, pose)
+                       for i, pose in enumerate(random_layout(self.rng, n))]
         self.truth.settle(1.0)
         out = self.params.get("truth_out")
         if out:

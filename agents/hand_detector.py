@@ -194,9 +194,10 @@ class HandDetectorAgent(Agent):
         frame = self.reader.latest()
         if frame is None:
             return
-        depth = np.asarray(frame["depth"])
-        depth_m = depth.astype(np.float32) / 1000.0 if depth.dtype == np.uint16 else depth
-        self.writer.update(self.source.tips(np.asarray(frame["rgb"]), depth_m))
+        from agents.scene_estimator import depth_metres
+
+        self.writer.update(self.source.tips(np.asarray(frame["rgb"]),
+                                            depth_metres(np.asarray(frame["depth"]))))
 
     def on_stop(self) -> None:
         if self.reader is not None:

@@ -31,7 +31,7 @@ from dsr import Graph
 from dsr.rtmath import euler_from_matrix
 from sim.camera import Intrinsics
 
-__all__ = ["SceneEstimator", "SceneEstimatorAgent", "camera_intrinsics"]
+__all__ = ["SceneEstimator", "SceneEstimatorAgent", "camera_intrinsics", "depth_metres"]
 
 Array = np.ndarray[Any, Any]
 
@@ -112,7 +112,8 @@ def _objects(table: Any) -> tuple[dict[int, tuple[float, float]], dict[int, tupl
     return shapes, names
 
 
-def _depth_metres(depth: Array) -> Array:
+def depth_metres(depth: Array) -> Array:
+    """A stream's depth image in metres: uint16 millimetres (RealSense z16) or float metres."""
     if depth.dtype == np.uint16:
         return depth.astype(np.float32) / 1000.0
     return np.asarray(depth, dtype=np.float32)
@@ -151,7 +152,7 @@ class SceneEstimatorAgent(Agent):
         if frame is None or frame.seq == self._last_seq:
             return
         self._last_seq = frame.seq
-        obs = self.estimator.estimate(np.asarray(frame["rgb"]), _depth_metres(frame["depth"]))
+        obs = self.estimator.estimate(np.asarray(frame["rgb"]), depth_metres(frame["depth"]))
         self.scene.update(obs)
         self.frames += 1
 

@@ -25,9 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.tag_detection import CubeTagEstimator
 from benchmarks._common import report
-from dsr.rtmath import invert, make_rt
+from dsr.rtmath import invert
 from sim.experiments.calibration import calibration_views
-from sim.experiments.imaging import HAND_EYE, RESOLUTIONS, scene_centre
+from sim.experiments.imaging import HAND_EYE, RESOLUTIONS, random_layout
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
@@ -48,14 +48,7 @@ def run(setting: str, n: int) -> dict[str, Any]:
     pos, rot, times, render = [], [], [], []
     for _ in range(n):
         tw = TruthWorld(friction=float(rng.uniform(0.45, 0.65)))
-        c = scene_centre()
-        pts: list[Any] = []
-        while len(pts) < 4:
-            q = c[:2] + rng.uniform(-0.5, 0.5, 2) * [200.0, 140.0]
-            if all(np.linalg.norm(q - p) >= 60 for p in pts):
-                pts.append(q)
-        bodies = [tw.add_cube(i, make_rt([q[0], q[1], 20.5], [0, 0, rng.uniform(-3.14, 3.14)]))
-                  for i, q in enumerate(pts)]
+        bodies = [tw.add_cube(i, pose) for i, pose in enumerate(random_layout(rng, 4))]
         tw.settle(1.0)
         t0 = time.perf_counter()
         frame = tw.render(cam, intr, D415Noise().trial(rng), rng)

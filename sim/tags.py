@@ -122,6 +122,9 @@ def tagged_box_obj(tag_id: int, size_mm: tuple[float, float, float], family: str
         raise ValueError("a tagged box needs a square top face and a positive size")
     stem = f"{family}_{tag_id}_{sx:g}x{sz:g}_{black_mm:g}"
     d = cache_dir("tags")
+    obj = d / f"{stem}.obj"
+    if obj.exists() and obj.with_suffix(".png").exists() and obj.with_suffix(".mtl").exists():
+        return obj  # written by an earlier body, trial or process: no need to encode again
     atlas = np.full((_FACE_PX, 2 * _FACE_PX), 255, np.uint8)
     atlas[:, :_FACE_PX] = tag_face_image(tag_id, family, sx, black_mm)
     ok, png = cv2.imencode(".png", atlas)
@@ -131,5 +134,5 @@ def tagged_box_obj(tag_id: int, size_mm: tuple[float, float, float], family: str
     mtl = f"newmtl tag\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nmap_Kd {stem}.png\n"
     _write_once(d / f"{stem}.mtl", mtl.encode())
     half = (sx / 2000.0, sy / 2000.0, sz / 2000.0)
-    _write_once(d / f"{stem}.obj", _obj_text(half, f"{stem}.mtl").encode())
-    return d / f"{stem}.obj"
+    _write_once(obj, _obj_text(half, f"{stem}.mtl").encode())
+    return obj

@@ -33,7 +33,15 @@ from scipy.spatial.transform import Rotation
 from dsr import Graph
 from dsr.rtmath import euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
-from sim.experiments.imaging import HAND_EYE, RESOLUTIONS, TOP_TOOL, look_at, observe, scene_centre
+from sim.experiments.imaging import (
+    HAND_EYE,
+    RESOLUTIONS,
+    TOP_TOOL,
+    look_at,
+    observe,
+    random_layout,
+    scene_centre,
+)
 from sim.handler import SimulationHandler
 from sim.kinova import KinovaGen3
 from sim.sensor_noise import D415Noise
@@ -141,16 +149,6 @@ def _error(x: Array) -> tuple[float, float]:
     return float(np.linalg.norm(m[:3, 3] - t[:3, 3])), math.degrees(float(ang))
 
 
-def _layout(rng: np.random.Generator, n: int, area: tuple[float, float]) -> list[Array]:
-    c = scene_centre()
-    pts: list[Array] = []
-    while len(pts) < n:
-        q = c[:2] + rng.uniform(-0.5, 0.5, 2) * area
-        if all(np.linalg.norm(q - p) >= 60 for p in pts):
-            pts.append(q)
-    return [make_rt([p[0], p[1], 20.5], [0, 0, rng.uniform(-math.pi, math.pi)]) for p in pts]
-
-
 class _Scene:
     """One trial's truth world and the means to look at it."""
 
@@ -249,7 +247,7 @@ def run_trial(seed: int, p: CalibrationParams | None = None) -> CalibrationTrial
     rng = np.random.default_rng([seed, 2])
     scene = _Scene(p, rng)
     try:
-        scene.place(_layout(rng, p.n_cubes, p.area))
+        scene.place(random_layout(rng, p.n_cubes, p.area))
         x_mat = _x_matrix(X_TRUE)
         belief = _belief(scene.look(TOP_TOOL @ x_mat))
         if p.control != "none":  # the world changes behind the belief's back
@@ -314,7 +312,7 @@ def _heldout(scene: _Scene, rng: np.random.Generator, p: CalibrationParams,
     errs = []
     x_true, x_rec = _x_matrix(X_TRUE), _x_matrix(x)
     for _ in range(p.heldout_layouts):
-        scene.place(_layout(rng, p.n_cubes, p.area))
+        scene.place(random_layout(rng, p.n_cubes, p.area))
         truth = scene.truth_poses()
         for view in calibration_views("four"):
             tool = scene.arm.tool_pose(scene.arm.ik(view))

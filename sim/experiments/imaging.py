@@ -17,7 +17,8 @@ from sim.camera import D415_640, D415_1280, Intrinsics
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
-__all__ = ["HAND_EYE", "RESOLUTIONS", "TOP_TOOL", "look_at", "observe", "scene_centre"]
+__all__ = ["HAND_EYE", "RESOLUTIONS", "TOP_TOOL", "look_at", "observe", "random_layout",
+           "scene_centre"]
 
 Array = np.ndarray[Any, Any]
 RESOLUTIONS: dict[str, Intrinsics] = {"640x480": D415_640, "1280x720": D415_1280}
@@ -29,6 +30,19 @@ def scene_centre() -> Array:
     """The table point under the top-view camera (mm): where the experiments put cubes."""
     cam = TOP_TOOL @ HAND_EYE
     return np.array([cam[0, 3], cam[1, 3], 0.0])
+
+
+def random_layout(rng: np.random.Generator, n: int,
+                  area: tuple[float, float] = (200.0, 140.0)) -> list[Array]:
+    """``n`` cube poses (mm) on the table, at random in ``area`` under the top-view camera,
+    centres at least 60 mm apart, random yaw."""
+    c = scene_centre()
+    pts: list[Array] = []
+    while len(pts) < n:
+        q = c[:2] + rng.uniform(-0.5, 0.5, 2) * area
+        if all(np.linalg.norm(q - p) >= 60 for p in pts):
+            pts.append(q)
+    return [make_rt([p[0], p[1], 20.5], [0, 0, rng.uniform(-math.pi, math.pi)]) for p in pts]
 
 
 def look_at(eye: Array, target: Array, up_hint: Array | None = None) -> Array:

@@ -8,6 +8,7 @@ import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -27,6 +28,15 @@ def procs() -> Iterator[list[AgentProc]]:
         p.stop()
 
 
+def _start(procs: list[AgentProc], port: int, specs: list[tuple[Any, ...]]) -> Observer:
+    """Start the agents (kind, id, --set items...) one after the other, then an observer."""
+    for kind, aid, *sets in specs:
+        p = AgentProc(kind, aid, "lab", port, "join_timeout=1", *sets)
+        procs.append(p)
+        p.wait_ready(60)
+    return Observer("lab", port)
+
+
 def test_rendered_tags_become_cubes_in_the_graph_and_in_the_simulation(
         procs: list[AgentProc], tmp_path: Path) -> None:
     port = free_port()
@@ -35,11 +45,7 @@ def test_rendered_tags_become_cubes_in_the_graph_and_in_the_simulation(
               "params.seed=4", f"params.truth_out={truth_file}"),
              ("scene-estimator", 2, "rate_hz=10"),
              ("simulation-handler", 3)]
-    for kind, aid, *sets in specs:
-        p = AgentProc(kind, aid, "lab", port, "join_timeout=1", *sets)
-        procs.append(p)
-        p.wait_ready(60)
-    obs = Observer("lab", port)
+    obs = _start(procs, port, specs)
     try:
         g = obs.graph
         g.join(timeout=10)
@@ -86,11 +92,7 @@ def test_a_scripted_hand_grasps_a_perceived_cube_across_processes(
              ("scene-estimator", 2, "rate_hz=10"),
              ("simulation-handler", 3),
              ("hand-detector", 4, "params.target=cube_0", "params.seed=1")]
-    for kind, aid, *sets in specs:
-        p = AgentProc(kind, aid, "lab", port, "join_timeout=1", *sets)
-        procs.append(p)
-        p.wait_ready(60)
-    obs = Observer("lab", port)
+    obs = _start(procs, port, specs)
     try:
         g = obs.graph
         g.join(timeout=10)
