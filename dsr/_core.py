@@ -41,6 +41,7 @@ N_BUCKETS = 256
 _M64 = (1 << 64) - 1
 
 KIND_N, KIND_G, KIND_E, KIND_A, KIND_B = range(5)
+_KIND_A_BITS = KIND_A << 60
 
 
 class NodeRec(NamedTuple):
@@ -77,8 +78,16 @@ def crc(s: str) -> int:
     return v
 
 
+_bucket_cache: dict[int, int] = {}
+
+
 def bucket_of(element: int) -> int:
-    return mix(element, 0x5BD1E995) % N_BUCKETS
+    b = _bucket_cache.get(element)
+    if b is None:
+        if len(_bucket_cache) > 200_000:
+            _bucket_cache.clear()
+        b = _bucket_cache[element] = mix(element, 0x5BD1E995) % N_BUCKETS
+    return b
 
 
 def _keep_newer(table: dict[Any, dict[str, Attribute]], elem: Any, name: str,
@@ -431,22 +440,25 @@ class Core:
         if nid not in self.nodes:
             self._park(("N", nid), op)
             return
-        if not self._type_ok(name, a):
+        if self.registry.attribute_types.get(name) is not a.type and not self._type_ok(name, a):
             return
         attrs = self.nattrs.get(nid)
         if attrs is None:
             attrs = self.nattrs[nid] = {}
         old = attrs.get(name)
-        b = bucket_of(nid)
-        h = self.h_nattr(nid, name, a)
+        # the hot path of every replica: h_nattr inlined, the old entry's hash flipped out
+        base = nid ^ (crc(name) << 29) ^ _KIND_A_BITS
+        h = mix(base, a.hlc ^ (a.agent_id << 40))
         if old is not None:
             if (old.hlc, old.agent_id) >= (a.hlc, a.agent_id):
                 return
-            h ^= self.h_nattr(nid, name, old)
+            h ^= mix(base, old.hlc ^ (old.agent_id << 40))
         attrs[name] = a
-        self.buckets[b] ^= h
-        if self.want_events and self.visible(nid) and (a.value is not None or old is not None):
-            self.emit(EventKind.UPDATE_NODE_ATTR, node=nid, attrs=(name,))
+        self.buckets[bucket_of(nid)] ^= h
+        if self.want_events and (a.value is not None or old is not None):
+            rec = self.nodes[nid]
+            if self.owner.get(rec.name) == nid:  # visible
+                self.emit(EventKind.UPDATE_NODE_ATTR, node=nid, attrs=(name,))
         if name == "parent":
             self.rt.refresh(nid)
 

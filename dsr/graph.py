@@ -53,7 +53,12 @@ from dsr.values import ValueType, coerce, infer_type, to_wire
 
 __all__ = ["Graph", "NodeRef", "Subscription"]
 
-_ECHOED = (wire.MsgKind.DELTA, wire.MsgKind.DIGEST)
+_ECHOED = (wire.MsgKind.DELTA, wire.MsgKind.DELTAS, wire.MsgKind.DIGEST)
+# Updates waiting for a busy transport (coalesced into one message when it gets to them): past
+# this many ops, a writer waits for the transport (backpressure) for at most send_timeout.
+MAX_QUEUED_OPS = 20_000
+# A batch this large is encoded at once, so that an oversized one fails in the writer's call.
+LARGE_BATCH_OPS = 100_000
 
 log = logging.getLogger("dsr.graph")
 
@@ -116,8 +121,15 @@ class Graph:
         self._joining = False
         self._settled = False
         self.transport = transport
+        # Deltas wait here while a transport that can coalesce them (publish_lazy) is busy.
+        self._lazy: Callable[[Callable[[], bytes | None]], None] | None = None
+        self._queued: list[list[Op]] = []
+        self._queued_ops = 0
+        self._queued_cv = threading.Condition(threading.Lock())
+        self.dropped_out = 0
         if transport is not None:
             transport.open(agent_id, self.receive)
+            self._lazy = getattr(transport, "publish_lazy", None)
             batch = getattr(transport, "set_batch_handler", None)
             if batch is not None:
                 batch(self.receive_many)
@@ -158,8 +170,10 @@ class Graph:
         t = self.transport
         if t is not None:
             if out:
-                body = wire.encode_ops(out, self.registry)
-                t.publish(wire.encode(wire.MsgKind.DELTA, self.agent_id, self.registry, body))
+                if self._lazy is not None and len(out) < LARGE_BATCH_OPS:
+                    self._queue_delta(out, self._lazy)
+                else:  # (anything queued before it is already in the transport's queue)
+                    t.publish(wire.encode_deltas([out], self.agent_id, self.registry))
             for peer, payload in replies:
                 if peer is None:
                     t.publish(payload)
@@ -167,6 +181,35 @@ class Graph:
                     t.send(peer, payload)
         if events:
             self._dispatch(events)
+
+    def _queue_delta(self, ops: list[Op], lazy: Callable[[Callable[[], bytes | None]], None]
+                     ) -> None:
+        """Hand one update to the transport. While it is busy, updates gather here and leave
+        as one message when it gets to them (one lazy call per gathering)."""
+        cv = self._queued_cv
+        with cv:
+            first = not self._queued
+            self._queued.append(ops)
+            self._queued_ops += len(ops)
+            if not first and self._queued_ops > MAX_QUEUED_OPS:
+                timeout = float(getattr(self.transport, "send_timeout", 1.0))
+                if not cv.wait_for(lambda: self._queued_ops <= MAX_QUEUED_OPS, timeout):
+                    n, self._queued, self._queued_ops = self._queued_ops, [], 0
+                    self.dropped_out += n
+                    log.warning("graph %r: the transport took nothing for %.1f s; dropped %d "
+                                "queued ops (anti-entropy repairs them)", self.name, timeout, n)
+                    return
+        if first:
+            lazy(self._take_deltas)
+
+    def _take_deltas(self) -> bytes | None:
+        """The queued updates as one message (None if another call took them)."""
+        with self._queued_cv:
+            groups, self._queued, self._queued_ops = self._queued, [], 0
+            self._queued_cv.notify_all()
+        if not groups:
+            return None
+        return wire.encode_deltas(groups, self.agent_id, self.registry)
 
     # --- events -------------------------------------------------------------------------------
 
@@ -565,6 +608,13 @@ class Graph:
     def _apply_remote(self, msg: wire.Message) -> None:
         core = self._core
         ops = msg.ops
+        if msg.groups is not None:  # coalesced updates: one event mark each, as if separate
+            for group in msg.groups:
+                core.event_mark = len(core.events)
+                for op in group:
+                    if op[0] == KIND_N:
+                        self._note_id(op[1])
+                    core.merge(op)
         if msg.columns is not None:
             for nid in msg.columns["n_id"]:
                 self._note_id(nid)

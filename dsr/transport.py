@@ -6,7 +6,9 @@ whatever is lost. Handlers may be called from any thread; the replica serialises
 
 :class:`Hub` connects replicas in one process. Messages wait in the hub until the test calls
 :meth:`Hub.pump`; under a seed, the hub can drop, duplicate, reorder and delay them, and cut the
-replicas into partitions.
+replicas into partitions. With ``coalesce=True`` it hands deltas over lazily, as the Zenoh
+transport does under load: a replica's updates gather until the next pump and leave as one
+message.
 """
 
 from __future__ import annotations
@@ -63,8 +65,11 @@ class Faults:
 class Hub:
     """An in-process network for replicas, deterministic under ``seed``."""
 
-    def __init__(self, seed: int = 0, faults: Faults | None = None) -> None:
+    def __init__(self, seed: int = 0, faults: Faults | None = None, *,
+                 coalesce: bool = False) -> None:
         self.faults = faults or Faults()
+        self.coalesce = coalesce
+        self._producers: list[tuple[HubTransport, Callable[[], bytes | None]]] = []
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
         self._members: dict[int, HubTransport] = {}
@@ -108,12 +113,18 @@ class Hub:
 
     @property
     def in_flight(self) -> int:
-        return len(self._queue)
+        return len(self._queue) + len(self._producers)
 
     def pump(self, rounds: int = 1) -> int:
         """Deliver the messages due in the next ``rounds`` rounds; returns how many."""
         n = 0
         for _ in range(rounds):
+            with self._lock:
+                producers, self._producers = self._producers, []
+            for sender, producer in producers:  # what gathered since the last pump leaves now
+                blob = producer()
+                if blob is not None and sender._handler is not None:
+                    sender.publish(blob)
             with self._lock:
                 self._round += 1
                 due = [m for m in self._queue if m[0] <= self._round]
@@ -136,7 +147,7 @@ class Hub:
         """Pump until nothing is in flight; raises RuntimeError if that takes too long."""
         total = 0
         for _ in range(max_rounds):
-            if not self._queue:
+            if not self._queue and not self._producers:
                 return total
             total += self.pump()
         raise RuntimeError(f"hub still has {len(self._queue)} messages after {max_rounds} rounds")
@@ -174,6 +185,16 @@ class HubTransport:
 
     def send(self, peer: int, payload: bytes) -> None:
         self._hub._enqueue(self._me(), peer, payload)
+
+    def publish_lazy(self, producer: Callable[[], bytes | None]) -> None:
+        """Publish ``producer()``: at once, or at the next pump if the hub coalesces."""
+        if not self._hub.coalesce:
+            blob = producer()
+            if blob is not None:
+                self.publish(blob)
+            return
+        with self._hub._lock:
+            self._hub._producers.append((self, producer))
 
     def peers(self) -> frozenset[int]:
         me = self._me()

@@ -22,7 +22,10 @@ from dsr.model import Attribute
 from dsr.registry import Registry
 from dsr.values import ValueType, from_wire, to_wire
 
-__all__ = ["VERSION", "Message", "MsgKind", "decode", "encode", "encode_ops", "wire_attribute"]
+__all__ = [
+    "VERSION", "Message", "MsgKind", "decode", "encode", "encode_deltas", "encode_ops",
+    "wire_attribute",
+]
 
 VERSION = 1
 MAX_MESSAGE_BYTES = 256 * 1024 * 1024
@@ -35,13 +38,14 @@ class MsgKind(IntEnum):
     DIGEST = 1
     SYNC = 2
     SNAPSHOT = 3
+    DELTAS = 4  # several deltas of one sender, coalesced: one update each, in order
 
 
 class Message:
     """A decoded message: ``ops`` for DELTA and SYNC, ``digest`` for DIGEST, ``request`` (the
     buckets the sender wants back) for SYNC."""
 
-    __slots__ = ("columns", "digest", "kind", "ops", "request", "sender")
+    __slots__ = ("columns", "digest", "groups", "kind", "ops", "request", "sender")
 
     def __init__(
         self,
@@ -57,6 +61,7 @@ class Message:
         self.digest = digest
         self.request = request
         self.columns: dict[str, list[Any]] | None = None
+        self.groups: list[list[Op]] | None = None  # DELTAS: the ops of each update
 
 
 # --- encoding --------------------------------------------------------------------------------
@@ -108,6 +113,14 @@ def encode(kind: MsgKind, sender: int, reg: Registry, body: Any) -> bytes:
         [VERSION, int(kind), sender, reg.codebook_id, body], use_bin_type=True
     )
     return out
+
+
+def encode_deltas(groups: list[list[Op]], sender: int, reg: Registry) -> bytes:
+    """One message for several updates (each a list of ops): a DELTA for one, else DELTAS,
+    which the receiver applies update by update (one change event each, as if separate)."""
+    if len(groups) == 1:
+        return encode(MsgKind.DELTA, sender, reg, encode_ops(groups[0], reg))
+    return encode(MsgKind.DELTAS, sender, reg, [encode_ops(g, reg) for g in groups])
 
 
 # --- decoding --------------------------------------------------------------------------------
@@ -246,6 +259,12 @@ def decode(payload: bytes, reg: Registry) -> Message:
         raise MalformedMessage(f"unknown message kind {kind!r}") from None
     if mk == MsgKind.DELTA:
         return Message(mk, sender, ops=_ops(body, reg))
+    if mk == MsgKind.DELTAS:
+        if type(body) is not list or not body:
+            raise MalformedMessage("coalesced deltas must be a non-empty list")
+        msg = Message(mk, sender)
+        msg.groups = [_ops(b, reg) for b in body]
+        return msg
     if mk == MsgKind.DIGEST:
         if type(body) is not bytes or len(body) != 8 * N_BUCKETS:
             raise MalformedMessage(f"a digest is {8 * N_BUCKETS} bytes")

@@ -12,7 +12,9 @@ Zenoh's callbacks only enqueue. One dispatcher thread per transport delivers inc
 payloads, answers snapshot queries and runs the periodic tick (anti-entropy, presence), so the
 replica is only ever fed from that thread. One sender thread drains a bounded outbound queue and
 coalesces what is waiting into one Zenoh message (backpressure: a full queue blocks the writer
-for at most ``send_timeout`` and then drops, counted; anti-entropy repairs any loss).
+for at most ``send_timeout`` and then drops, counted; anti-entropy repairs any loss). A replica
+hands its deltas over lazily (:meth:`ZenohTransport.publish_lazy`): while the sender is busy,
+updates gather in the replica and leave as one message, encoded once.
 """
 
 from __future__ import annotations
@@ -31,7 +33,10 @@ import msgpack
 from dsr.errors import DSRError
 from dsr.transport import Handler
 
-__all__ = ["ZenohTransport", "check_graph_name"]
+__all__ = ["Producer", "ZenohTransport", "check_graph_name"]
+
+Producer = Callable[[], bytes | None]
+"""Makes a payload when the sender gets to it (None: nothing to send any more)."""
 
 log = logging.getLogger("dsr.zenoh")
 
@@ -72,7 +77,7 @@ class ZenohTransport:
         self.send_timeout = send_timeout
         self.max_message_bytes = max_message_bytes
         self._inbox: queue.Queue[tuple[str, Any]] = queue.Queue(inbox_size)
-        self._outbox: queue.Queue[tuple[str, bytes] | None] = queue.Queue(outbox_size)
+        self._outbox: queue.Queue[tuple[str, bytes | Producer] | None] = queue.Queue(outbox_size)
         self._agent: int | None = None
         self._handler: Handler | None = None
         self._batch_handler: Callable[[list[bytes]], None] | None = None
@@ -117,6 +122,14 @@ class ZenohTransport:
 
     def publish(self, payload: bytes) -> None:
         self._enqueue_out(f"{self.base}/all/{self._me()}", payload)
+
+    def publish_lazy(self, producer: Producer) -> None:
+        """Publish ``producer()``, called when the sender gets to it: at once when idle, else
+        on the sender thread, in order with everything else published."""
+        if self._closed.is_set():
+            producer()  # release what it holds; nothing goes out any more
+            return
+        self._enqueue_out(f"{self.base}/all/{self._me()}", producer)
 
     def send(self, peer: int, payload: bytes) -> None:
         self._enqueue_out(f"{self.base}/to/{peer}/{self._me()}", payload)
@@ -282,10 +295,10 @@ class ZenohTransport:
         finally:
             query.drop()
 
-    def _enqueue_out(self, key: str, payload: bytes) -> None:
+    def _enqueue_out(self, key: str, payload: bytes | Producer) -> None:
         if self._closed.is_set():
             return
-        if len(payload) > self.max_message_bytes:
+        if isinstance(payload, bytes) and len(payload) > self.max_message_bytes:
             raise DSRError(
                 f"a message of {len(payload)} bytes exceeds the limit of "
                 f"{self.max_message_bytes}; send large data as a stream (dsr.streams)"
@@ -298,7 +311,9 @@ class ZenohTransport:
             try:
                 if self._outbox.empty():
                     self._last_inline = now
-                    self._put(key, _SINGLE + payload)
+                    frame = payload if isinstance(payload, bytes) else payload()
+                    if frame is not None:
+                        self._put(key, _SINGLE + frame)
                     return
             finally:
                 self._send_lock.release()
@@ -315,8 +330,8 @@ class ZenohTransport:
             item = self._outbox.get()
             if item is None:
                 return
-            batches: dict[str, list[bytes]] = {item[0]: [item[1]]}
-            size = len(item[1])
+            items = [item]
+            size = 0
             stop = False
             while size < MAX_BATCH_BYTES:  # coalesce whatever else is already waiting
                 try:
@@ -326,9 +341,15 @@ class ZenohTransport:
                 if nxt is None:
                     stop = True
                     break
-                batches.setdefault(nxt[0], []).append(nxt[1])
-                size += len(nxt[1])
-            with self._send_lock:
+                items.append(nxt)
+                p = nxt[1]
+                size += len(p) if isinstance(p, bytes) else 1024
+            with self._send_lock:  # producers run here: in order with the inline puts
+                batches: dict[str, list[bytes]] = {}
+                for key, p in items:
+                    frame = p if isinstance(p, bytes) else p()
+                    if frame is not None:
+                        batches.setdefault(key, []).append(frame)
                 for key, parts in batches.items():
                     frame = (_SINGLE + parts[0] if len(parts) == 1
                              else _BATCH + msgpack.packb(parts, use_bin_type=True))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -9,7 +10,7 @@ from typing import Any
 import msgpack
 import pytest
 
-from dsr import Graph, Hub, JoinTimeout
+from dsr import EventKind, Graph, Hub, JoinTimeout
 from dsr.wire import VERSION
 from dsr.zenoh_transport import ZenohTransport
 from dsr.zsession import open_session
@@ -194,3 +195,21 @@ def test_close_during_a_write_flood_does_not_deadlock(net: Backend) -> None:
     t.join(timeout=10)
     assert not t.is_alive()
     a.close()
+
+
+def test_a_write_burst_gives_one_event_per_update_in_order(net: Backend) -> None:
+    """However the transport coalesces a burst, a reader sees every update, in write order."""
+    a, b = net.replica(1), net.replica(2)
+    a.insert_node("object", "o")
+    net.until(lambda: b.has_node("o"), "o at b")
+    seen: list[int] = []
+    b.subscribe(lambda ev: seen.append(b.get_attr("o", "pos_z")) if ev.node is not None
+                else None, {EventKind.UPDATE_NODE_ATTR})
+    n = 3000
+    for i in range(n):
+        a.set_attr("o", "pos_z", i)
+    net.until(lambda: len(seen) >= n, f"{n} events at b", timeout=30)
+    # an event reads the replica after its whole message merged: values never go back
+    assert all(x <= y for x, y in itertools.pairwise(seen)), "events out of order"
+    assert len(seen) == n and seen[-1] == n - 1
+    net.until(lambda: same(a, b), "converged")

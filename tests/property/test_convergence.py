@@ -34,9 +34,12 @@ class Replicas(RuleBasedStateMachine):
         dup=st.sampled_from([0.0, 0.2]),
         reorder=st.booleans(),
         delay=st.integers(0, 3),
+        coalesce=st.booleans(),
     )
-    def setup(self, seed: int, drop: float, dup: float, reorder: bool, delay: int) -> None:
-        self.hub = Hub(seed, Faults(drop=drop, duplicate=dup, reorder=reorder, max_delay=delay))
+    def setup(self, seed: int, drop: float, dup: float, reorder: bool, delay: int,
+              coalesce: bool) -> None:
+        self.hub = Hub(seed, Faults(drop=drop, duplicate=dup, reorder=reorder, max_delay=delay),
+                       coalesce=coalesce)
         tick = [1_000_000]
 
         def clock() -> int:  # a shared fake wall clock that jumps around a little

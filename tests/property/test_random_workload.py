@@ -17,7 +17,9 @@ from tests.conftest import converge
 
 def run_workload(seed: int, n_ops: int, n_replicas: int = 5) -> list[Graph]:
     rng = random.Random(seed)
-    hub = Hub(seed, Faults(drop=0.2, duplicate=0.1, reorder=True, max_delay=4))
+    # odd seeds coalesce deltas as a loaded Zenoh transport does
+    hub = Hub(seed, Faults(drop=0.2, duplicate=0.1, reorder=True, max_delay=4),
+              coalesce=seed % 2 == 1)
     graphs = [Graph(i + 1, transport=hub.transport()) for i in range(n_replicas)]
     graphs[0].insert_node("root", "root", {"level": 0})
     hub.run_until_quiet()

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 import msgpack
 import pytest
 
-from dsr import EventKind, Faults, Graph, Hub
+from dsr import EventKind, Faults, Graph, Hub, wire
 from dsr.invariants import violations
 from dsr.wire import VERSION
 from tests.conftest import FakeClock, converge
@@ -262,3 +263,65 @@ def test_events_for_remote_changes(hub: Hub) -> None:
         EventKind.UPDATE_NODE, EventKind.UPDATE_NODE, EventKind.UPDATE_EDGE,
         EventKind.DELETE_EDGE, EventKind.DELETE_NODE,
     ]
+
+
+class _Lazy:
+    """A transport that hands deltas over lazily and runs the producer when told to."""
+
+    def __init__(self) -> None:
+        self.out: list[bytes] = []
+        self.producer: Any = None
+
+    def open(self, agent_id: int, handler: Any) -> None: ...
+    def publish(self, payload: bytes) -> None:
+        self.out.append(payload)
+    def send(self, peer: int, payload: bytes) -> None: ...
+    def peers(self) -> frozenset[int]:
+        return frozenset()
+    def close(self) -> None: ...
+    def publish_lazy(self, producer: Any) -> None:
+        assert self.producer is None, "one lazy call per gathering"
+        self.producer = producer
+
+    def drain(self) -> None:
+        p, self.producer = self.producer, None
+        blob = p() if p is not None else None
+        if blob is not None:
+            self.out.append(blob)
+
+
+def test_updates_gathered_while_the_transport_is_busy_leave_as_one_message() -> None:
+    lazy = _Lazy()
+    a = Graph(1, transport=lazy)
+    a.insert_node("object", "o")
+    lazy.drain()
+    b = Graph(2)
+    b.receive(lazy.out.pop())
+    events: list[tuple[str, ...]] = []
+    b.subscribe(lambda e: events.append(e.attrs), {EventKind.UPDATE_NODE_ATTR})
+    with a.batch():  # one update of two attributes ...
+        a.set_attr("o", "pos_x", 1.0)
+        a.set_attr("o", "pos_y", 2.0)
+    for i in range(5):  # ... then five updates of one
+        a.set_attr("o", "pos_z", float(i))
+    lazy.drain()
+    assert len(lazy.out) == 1
+    assert wire.decode(lazy.out[0], b.registry).kind == wire.MsgKind.DELTAS
+    b.receive(lazy.out[0])
+    # one event per update, as if each had been its own message
+    assert events == [("pos_x", "pos_y")] + [("pos_z",)] * 5
+    assert b.state_digest() == a.state_digest()
+    lazy.drain()
+    assert lazy.out == [lazy.out[0]], "nothing more to send"
+
+
+def test_malformed_coalesced_deltas_are_rejected_whole() -> None:
+    g = Graph(1)
+    oid = g.insert_node("object", "o")
+    before = g.state_digest()
+    reg = g.registry
+    good = [3, oid, 10**19 - 1, 1, [6, 2, b"\x00\x00\x80?", None]]
+    for body in ([], "x", [[good], "not a body"], [[good], [[3, oid, 5, 1, [6, 2, b"", None]]]]):
+        g.receive(msgpack.packb([VERSION, int(wire.MsgKind.DELTAS), 2, reg.codebook_id, body]))
+    assert g.malformed == 4
+    assert g.state_digest() == before
