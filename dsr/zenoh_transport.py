@@ -32,6 +32,7 @@ import msgpack
 
 from dsr.errors import DSRError
 from dsr.transport import Handler
+from dsr.zsession import close_before_exit
 
 __all__ = ["Producer", "ZenohTransport", "check_graph_name"]
 
@@ -114,6 +115,7 @@ class ZenohTransport:
         self._decl.append(self._pub_all)
         if self.presence:
             self._decl.append(s.liveliness().declare_token(f"{b}/alive/{agent_id}"))
+        close_before_exit(self)
         for target, name in ((self._dispatch_loop, "dispatch"), (self._send_loop, "send")):
             t = threading.Thread(target=target, name=f"dsr-{name}-{self.graph}-{agent_id}",
                                  daemon=True)

@@ -11,9 +11,12 @@ listen on (``listen``), or give a Zenoh JSON5 config file.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
+import threading
+import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -21,7 +24,7 @@ from typing import Any
 
 from dsr.errors import DSRError
 
-__all__ = ["DEFAULT_RENDEZVOUS", "ZenohSettings", "env_layer", "open_session"]
+__all__ = ["DEFAULT_RENDEZVOUS", "ZenohSettings", "close_before_exit", "env_layer", "open_session"]
 
 log = logging.getLogger("dsr.zenoh")
 
@@ -142,6 +145,57 @@ def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> 
     return conf
 
 
+# zenoh-python runs callbacks on Python threads that live as long as their session, and the
+# interpreter waits for them at exit: a script that forgets close() would never end. So what is
+# still open is closed just before the interpreter joins its threads (transports first).
+_open_sessions: list[Any] = []
+_open_closers: weakref.WeakSet[Any] = weakref.WeakSet()
+_exit_hook = threading.Lock()
+_hooked = False
+
+
+def close_before_exit(obj: Any) -> None:
+    """Call ``obj.close()`` at interpreter exit if it is still alive then (held weakly)."""
+    _hook()
+    _open_closers.add(obj)
+
+
+def _hook() -> None:
+    global _hooked
+    with _exit_hook:
+        if _hooked:
+            return
+        register = getattr(threading, "_register_atexit", None)
+        if register is not None:
+            with contextlib.suppress(RuntimeError):  # the interpreter is already exiting
+                register(_close_leftovers)
+        _hooked = True
+
+
+def _close_leftovers() -> None:
+    for obj in list(_open_closers):
+        with contextlib.suppress(Exception):
+            obj.close()
+    for session in _open_sessions:
+        with contextlib.suppress(Exception):
+            if not session.is_closed():
+                session.close()
+
+
+def _remember(session: Any) -> Any:
+    _hook()
+    with _exit_hook:
+        _open_sessions[:] = [x for x in _open_sessions if not _closed(x)] + [session]
+    return session
+
+
+def _closed(session: Any) -> bool:
+    try:
+        return bool(session.is_closed())
+    except Exception:
+        return True
+
+
 def open_session(settings: ZenohSettings | None = None) -> Any:
     """Open a Zenoh session as ``settings`` say (see the module doc for zero-config)."""
     import zenoh
@@ -163,7 +217,7 @@ def open_session(settings: ZenohSettings | None = None) -> Any:
         try:
             session = zenoh.open(_config(s, listen, conn))
             log.debug("zenoh %s session: listen %s, connect %s", s.mode, listen, conn)
-            return session
+            return _remember(session)
         except ZenohSetupError:
             raise
         except Exception as exc:  # zenoh.ZError: the rendezvous port is taken, and so on

@@ -213,3 +213,26 @@ def test_the_simulation_agent_settles_a_perceived_cube_over_zenoh(
         assert g.rt.parent_of(cube) == g.id_of("camera")  # perception's RT edge untouched
     finally:
         obs.close()
+
+
+def test_a_script_that_forgets_to_close_its_graph_still_exits(port: int) -> None:
+    """zenoh-python's callback threads would keep the interpreter waiting at exit."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = (
+        "from dsr import Graph\n"
+        "from dsr.zenoh_transport import ZenohTransport\n"
+        "from dsr.zsession import ZenohSettings, open_session\n"
+        f"s = open_session(ZenohSettings(rendezvous='tcp/127.0.0.1:{port}'))\n"
+        "bare = open_session(ZenohSettings(rendezvous=None))\n"
+        "g = Graph(5, 'forgetful', transport=ZenohTransport(s, 'forgetful'))\n"
+        "g.insert_node('object', 'left_behind')\n"
+        "print('done', flush=True)\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", script], cwd=root, capture_output=True,
+                         text=True, timeout=30, stdin=subprocess.DEVNULL)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "done"
