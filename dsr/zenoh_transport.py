@@ -8,9 +8,12 @@ Keys, for graph ``G`` and agent ``A``::
     cortex/G/alive/A        A's liveliness token
     cortex/G/snapshot/A     A's queryable: the whole graph, for a joiner
 
-Zenoh's callbacks only enqueue. One dispatcher thread per transport delivers incoming
-payloads, answers snapshot queries and runs the periodic tick (anti-entropy, presence), so the
-replica is only ever fed from that thread. One sender thread drains a bounded outbound queue and
+Zenoh only enqueues. The broadcast deltas, the hot path, arrive in a bounded Zenoh FIFO channel
+that the transport's one dispatcher thread blocks on (no Python thread of Zenoh's in between:
+zenoh-python's callbacks run on a thread of their own, one more hop). Everything else (directed
+messages, presence, snapshot queries, calls, the periodic tick) is put in a bounded inbox by a
+callback, which wakes the dispatcher with an empty session-local sample. So the replica is only
+ever fed from that thread. One sender thread drains a bounded outbound queue and
 coalesces what is waiting into one Zenoh message (backpressure: a full queue blocks the writer
 for at most ``send_timeout`` and then drops, counted; anti-entropy repairs any loss). A replica
 hands its deltas over lazily (:meth:`ZenohTransport.publish_lazy`): while the sender is busy,
@@ -46,6 +49,7 @@ _SINGLE, _BATCH = b"\x00", b"\x01"
 MAX_BATCH_BYTES = 1 << 20
 MAX_PAYLOAD_BYTES = 64 << 20
 INLINE_GAP_S = 0.0003
+TICK_S = 0.05  # how often the dispatcher looks at its periodic ticks
 
 
 def check_graph_name(name: str) -> str:
@@ -90,6 +94,7 @@ class ZenohTransport:
         self._live: set[int] = set()
         self._live_cv = threading.Condition()
         self._decl: list[Any] = []
+        self._data: Any = None  # the broadcast subscriber, read by the dispatcher
         self._threads: list[threading.Thread] = []
         self._closed = threading.Event()
         self.dropped_in = 0
@@ -103,20 +108,26 @@ class ZenohTransport:
             raise DSRError("this transport is already open")
         self._agent = agent_id
         self._handler = handler
+        import zenoh
+
         s, b = self.session, self.base
-        self._decl.append(s.declare_subscriber(f"{b}/all/*", self._on_sample))
+        self._own_key = f"{b}/all/{agent_id}"
+        self._wake_key = f"{b}/all/wake-{agent_id}"
+        self._local = zenoh.Locality.SESSION_LOCAL
+        self._data = s.declare_subscriber(f"{b}/all/*",
+                                          zenoh.handlers.FifoChannel(self._inbox.maxsize))
         self._decl.append(s.declare_subscriber(f"{b}/to/{agent_id}/*", self._on_sample))
         self._decl.append(
             s.liveliness().declare_subscriber(f"{b}/alive/*", self._on_alive, history=True)
         )
         self._decl.append(s.declare_queryable(f"{b}/snapshot/{agent_id}", self._on_query))
-        self._own_key = f"{b}/all/{agent_id}"
         self._pub_all = s.declare_publisher(self._own_key)
         self._decl.append(self._pub_all)
         if self.presence:
             self._decl.append(s.liveliness().declare_token(f"{b}/alive/{agent_id}"))
         close_before_exit(self)
-        for target, name in ((self._dispatch_loop, "dispatch"), (self._send_loop, "send")):
+        for target, name in ((self._dispatch_loop, "dispatch"), (self._send_loop, "send"),
+                             (self._tick_loop, "tick")):
             t = threading.Thread(target=target, name=f"dsr-{name}-{self.graph}-{agent_id}",
                                  daemon=True)
             t.start()
@@ -146,9 +157,13 @@ class ZenohTransport:
         self._closed.set()
         with contextlib.suppress(queue.Full):
             self._outbox.put_nowait(None)
+        self._wake()
         for t in self._threads:
             if t is not threading.current_thread():
                 t.join(timeout=2.0)
+        if self._data is not None:
+            self._decl.insert(0, self._data)
+            self._data = None
         for d in reversed(self._decl):
             try:
                 d.undeclare()
@@ -181,6 +196,7 @@ class ZenohTransport:
     def call_soon(self, fn: Callable[[], None]) -> None:
         """Run ``fn`` on the dispatcher thread (the one that feeds the replica)."""
         self._inbox.put(("call", fn))
+        self._wake()
 
     def wait_for_peers(self, timeout: float) -> frozenset[int]:
         """Block until at least one peer is alive or ``timeout`` passes; returns the peers."""
@@ -211,6 +227,7 @@ class ZenohTransport:
             self._inbox.put_nowait(("msg", sample.payload.to_bytes()))
         except queue.Full:
             self.dropped_in += 1
+        self._wake()
 
     def _on_alive(self, sample: Any) -> None:
         try:
@@ -223,22 +240,55 @@ class ZenohTransport:
             self._live_cv.notify_all()
         with contextlib.suppress(queue.Full):
             self._inbox.put_nowait(("peers", None))
+        self._wake()
 
     def _on_query(self, query: Any) -> None:
         try:
             self._inbox.put_nowait(("query", query))
         except queue.Full:
             self.dropped_in += 1
+        self._wake()
+
+    def _wake(self) -> None:
+        """Make the dispatcher look at its inbox: an empty sample, to this session only."""
+        try:
+            self.session.put(self._wake_key, b"", allowed_destination=self._local)
+        except Exception:  # the session is closed: the dispatcher's channel closes with it
+            pass
 
     # --- threads ----------------------------------------------------------------------------------
 
     def _dispatch_loop(self) -> None:
+        data, own = self._data, self._own_key
         while not self._closed.is_set():
-            due = min((t[1] for t in self._ticks), default=time.monotonic() + 0.05)
             try:
-                kind, item = self._inbox.get(timeout=max(0.0, min(0.05, due - time.monotonic())))
+                sample = data.recv()
+            except Exception:  # the channel closed with the session
+                if not self._closed.is_set():
+                    log.warning("graph %r: the Zenoh session closed under the replica",
+                                self.graph)
+                return
+            if self._closed.is_set():
+                return
+            try:
+                raw = sample.payload.to_bytes()
+                if raw and str(sample.key_expr) != own:  # not a wake-up, not our own echo
+                    self._deliver(raw)
+                self._drain_inbox()
+                now = time.monotonic()
+                for t in self._ticks:
+                    if now >= t[1]:
+                        t[1] = now + t[0]
+                        t[2]()
+            except Exception:
+                log.exception("graph %r: dispatcher step failed", self.graph)
+
+    def _drain_inbox(self) -> None:
+        while True:
+            try:
+                kind, item = self._inbox.get_nowait()
             except queue.Empty:
-                kind, item = "", None
+                return
             try:
                 if kind == "msg":
                     self._deliver(item)
@@ -249,13 +299,13 @@ class ZenohTransport:
                         fn()
                 elif kind == "call":
                     item()
-                now = time.monotonic()
-                for t in self._ticks:
-                    if now >= t[1]:
-                        t[1] = now + t[0]
-                        t[2]()
             except Exception:
-                log.exception("graph %r: dispatcher step failed", self.graph)
+                log.exception("graph %r: dispatcher step (%s) failed", self.graph, kind)
+
+    def _tick_loop(self) -> None:
+        while not self._closed.wait(TICK_S):
+            if self._ticks:
+                self._wake()
 
     def _deliver(self, raw: bytes) -> None:
         handler = self._handler
