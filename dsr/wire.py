@@ -9,6 +9,7 @@ stamp grouped under one element. Decoding validates every field; anything malfor
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterable
 from enum import IntEnum
 from typing import Any
@@ -108,10 +109,16 @@ def encode_ops(ops: Iterable[Op], reg: Registry) -> list[Any]:
     return out
 
 
+_packers = threading.local()
+
+
 def encode(kind: MsgKind, sender: int, reg: Registry, body: Any) -> bytes:
-    out: bytes = msgpack.packb(
-        [VERSION, int(kind), sender, reg.codebook_id, body], use_bin_type=True
-    )
+    # one Packer per thread: packb() makes (and frees) a Packer and its buffer every call
+    try:
+        packer = _packers.p
+    except AttributeError:
+        packer = _packers.p = msgpack.Packer(use_bin_type=True)
+    out: bytes = packer.pack([VERSION, int(kind), sender, reg.codebook_id, body])
     return out
 
 

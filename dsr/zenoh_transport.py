@@ -142,7 +142,7 @@ class ZenohTransport:
         if self._closed.is_set():
             producer()  # release what it holds; nothing goes out any more
             return
-        self._enqueue_out(f"{self.base}/all/{self._me()}", producer)
+        self._enqueue_out(self._own_key, producer)
 
     def send(self, peer: int, payload: bytes) -> None:
         self._enqueue_out(f"{self.base}/to/{peer}/{self._me()}", payload)
