@@ -116,7 +116,7 @@ def _attrs(tags: Any, vals: Any, ts: Any, hlcs: list[int], agents: list[int],
            what: str) -> list[Attribute]:
     if not all(type(c) is list for c in (tags, vals, ts)):
         raise MalformedMessage(f"snapshot {what}: tags, values and timestamps must be lists")
-    return [wire_attribute(tag, raw, t, h, a, f"snapshot {what}")
+    return [wire_attribute(tag, raw, t, h, a, what, "snapshot")
             for tag, raw, t, h, a in zip(tags, vals, ts, hlcs, agents, strict=True)]
 
 

@@ -265,7 +265,10 @@ class Graph:
             vt = registered
         else:
             vt = infer_type(value)
-        v = coerce(vt, value, f"attribute {name!r}")
+        try:
+            v = coerce(vt, value, "")  # the name goes in only on error: this is the hot path
+        except AttributeTypeError as exc:
+            raise AttributeTypeError(f"attribute {name!r}{exc}") from None
         if registered is None:
             self.registry.attribute_types[name] = vt
         return vt, v

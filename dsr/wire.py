@@ -152,19 +152,21 @@ def _name(x: Any, what: str) -> str:
 
 
 _TAGS = list(ValueType)
+_new_tuple = tuple.__new__
 _INT_RANGES = {1: (-(2**31), 2**31), 6: (0, 2**32), 7: (0, 2**64)}
 
 
-def wire_attribute(tag: Any, raw: Any, ts: Any, hlc: int, agent: int, what: str) -> Attribute:
+def wire_attribute(tag: Any, raw: Any, ts: Any, hlc: int, agent: int, name: str,
+                   where: str = "attribute") -> Attribute:
     """One attribute from its wire fields (deltas and snapshots alike); MalformedMessage if
-    the tag, value or timestamp is bad. RT poses and ints, the bulk of traffic, skip the
-    general coercion."""
+    the tag, value or timestamp is bad (the message names ``where`` and ``name``). RT poses and
+    ints, the bulk of traffic, skip the general coercion."""
     if type(tag) is not int or not 0 <= tag <= 13:
-        raise MalformedMessage(f"{what}: bad type tag {tag!r}")
+        raise MalformedMessage(f"{where} {name!r}: bad type tag {tag!r}")
     if ts is None:
         ts = hlc
     elif type(ts) is not int or not 0 <= ts < _U64:
-        raise MalformedMessage(f"{what}: bad timestamp {ts!r}")
+        raise MalformedMessage(f"{where} {name!r}: bad timestamp {ts!r}")
     rt = type(raw)
     if raw is None:
         value = None
@@ -176,8 +178,9 @@ def wire_attribute(tag: Any, raw: Any, ts: Any, hlc: int, agent: int, what: str)
         try:
             value = from_wire(tag, raw)
         except AttributeTypeError as exc:
-            raise MalformedMessage(f"{what}: {exc}") from None
-    return Attribute(value, _TAGS[tag], ts, agent, hlc)
+            raise MalformedMessage(f"{where} {name!r}: {exc}") from None
+    # tuple.__new__ skips the NamedTuple's Python-level __new__ (a tenth of a reader's time)
+    return _new_tuple(Attribute, (value, _TAGS[tag], ts, agent, hlc))
 
 
 def _attrs(
@@ -195,7 +198,7 @@ def _attrs(
         else:
             name = _name(attr, "attribute name")
         out.append((kind, elem, name,
-                    wire_attribute(tag, raw, ts, hlc, agent, f"attribute {name!r}")))
+                    wire_attribute(tag, raw, ts, hlc, agent, name)))
 
 
 def _ops(body: Any, reg: Registry) -> list[Op]:
