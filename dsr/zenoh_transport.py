@@ -8,9 +8,11 @@ Keys, for graph ``G`` and agent ``A``::
     cortex/G/alive/A        A's liveliness token
     cortex/G/snapshot/A     A's queryable: the whole graph, for a joiner
 
-Zenoh only enqueues. The broadcast deltas, the hot path, arrive in a bounded Zenoh FIFO channel
+Zenoh only enqueues. The broadcast deltas, the hot path, arrive in a bounded Zenoh ring channel
 that the transport's one dispatcher thread blocks on (no Python thread of Zenoh's in between:
-zenoh-python's callbacks run on a thread of their own, one more hop). Everything else (directed
+zenoh-python's callbacks run on a thread of their own, one more hop). A replica that falls that
+far behind loses the oldest messages rather than block Zenoh's network thread, which serves the
+session's streams and presence too; anti-entropy repairs the loss. Everything else (directed
 messages, presence, snapshot queries, calls, the periodic tick) is put in a bounded inbox by a
 callback, which wakes the dispatcher with an empty session-local sample. So the replica is only
 ever fed from that thread. One sender thread drains a bounded outbound queue and
@@ -115,7 +117,7 @@ class ZenohTransport:
         self._wake_key = f"{b}/all/wake-{agent_id}"
         self._local = zenoh.Locality.SESSION_LOCAL
         self._data = s.declare_subscriber(f"{b}/all/*",
-                                          zenoh.handlers.FifoChannel(self._inbox.maxsize))
+                                          zenoh.handlers.RingChannel(self._inbox.maxsize))
         self._decl.append(s.declare_subscriber(f"{b}/to/{agent_id}/*", self._on_sample))
         self._decl.append(
             s.liveliness().declare_subscriber(f"{b}/alive/*", self._on_alive, history=True)

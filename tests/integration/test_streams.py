@@ -61,3 +61,45 @@ def test_rgbd_stream_between_two_sessions_with_metadata_in_the_graph() -> None:
     finally:
         sa.close()
         sb.close()
+
+
+def test_a_replica_far_behind_does_not_stall_its_session_and_catches_up() -> None:
+    """A dispatcher that falls more than its channel behind loses the oldest deltas instead of
+    blocking Zenoh's network thread: frames still arrive, and anti-entropy repairs the loss."""
+    import threading
+
+    port = free_port()
+    sa, sb = open_session(loopback_settings(port)), open_session(loopback_settings(port))
+    release = threading.Event()
+    try:
+        ga = Graph(1, "busy", transport=ZenohTransport(sa, "busy"))
+        tb = ZenohTransport(sb, "busy", inbox_size=20)
+        gb = Graph(2, "busy", transport=tb)
+        gb.start_anti_entropy(0.2)
+        ga.insert_node("object", "o")
+        wait_until(lambda: gb.has_node("o"), 10, "o at b")
+        tb.call_soon(lambda: release.wait(20))  # b's replica is busy from now on
+        for i in range(200):  # far more messages than b's channel holds
+            ga.set_attr("o", "pos_x", float(i))
+            if i % 10 == 0:
+                wait_until(lambda: ga.transport._outbox.empty(), 5, "a's sender")  # type: ignore[union-attr]
+        cam = ga.insert_node("rgbd", "camera")
+        w = StreamWriter(sa, ga, cam, "rgbd", meta={"stream_width": 4, "stream_height": 2})
+        r = StreamReader(sb, w.key)
+        frame = {"depth": np.full((2, 4), 650, dtype=np.uint16)}
+
+        def got() -> bool:
+            w.publish(frame)
+            return r.latest() is not None
+
+        wait_until(got, 10, "a frame while the replica is busy")
+        release.set()
+        wait_until(lambda: gb.get_attr("o", "pos_x", None) == 199.0, 15,
+                   "b caught up")
+        wait_until(lambda: ga.state_digest() == gb.state_digest(), 15, "converged")
+        w.close()
+        r.close()
+    finally:
+        release.set()
+        for s in (sa, sb):
+            s.close()
