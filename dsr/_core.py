@@ -42,6 +42,7 @@ _M64 = (1 << 64) - 1
 
 KIND_N, KIND_G, KIND_E, KIND_A, KIND_B = range(5)
 _KIND_A_BITS = KIND_A << 60
+_new_tuple = tuple.__new__  # a NamedTuple without its Python-level __new__ (hot paths)
 
 
 class NodeRec(NamedTuple):
@@ -177,10 +178,8 @@ class Core:
                     merged = last.attrs + tuple(a for a in attrs if a not in last.attrs)
                     evs[-1] = ChangeEvent(kind, last.agent_id, last.local, node, edge, merged)
                     return
-            evs.append(
-                ChangeEvent(kind, self._origin_agent, self._origin_local, node, edge, attrs,
-                            node_type)
-            )
+            evs.append(_new_tuple(ChangeEvent, (kind, self._origin_agent, self._origin_local,
+                                                 node, edge, attrs, node_type)))
 
     # --- digest -------------------------------------------------------------------------------
 

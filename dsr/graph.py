@@ -31,6 +31,7 @@ from dsr._core import (
     RT,
     Core,
     Op,
+    _new_tuple,
     bucket_of,
 )
 from dsr._snapshot import encode_columns, ops_from_columns
@@ -290,7 +291,7 @@ class Graph:
                 if not isinstance(name, str) or not name:
                     raise AttributeTypeError(f"attribute names are non-empty strings, got {name!r}")
                 vt, v = self._value(name, value, types.get(name) if types else None)
-                ops.append((kind, elem, name, Attribute(v, vt, ts, agent, hlc)))
+                ops.append((kind, elem, name, _new_tuple(Attribute, (v, vt, ts, agent, hlc))))
         except AttributeTypeError as exc:
             raise AttributeTypeError(f"{self._describe(kind, elem)}: {exc}") from None
         return ops

@@ -108,13 +108,14 @@ class EventKind(Enum):
     DELETE_EDGE = "delete_edge"
 
 
-@dataclass(frozen=True, slots=True)
-class ChangeEvent:
-    """One visible change of the graph, local or remote.
+class ChangeEvent(NamedTuple):
+    """One visible change of the graph, local or remote (immutable).
 
     ``node`` is set for node events, ``edge`` for edge events; ``attrs`` names the attributes of
     an attribute event; ``agent_id`` is the agent whose write caused it; ``local`` tells whether
     it was this replica's own write. ``node_type`` is given for UPDATE_NODE and DELETE_NODE.
+    (A named tuple, like :class:`Attribute`: every replica makes one per update it applies, and
+    a tuple is made several times faster than a frozen dataclass.)
     """
 
     kind: EventKind

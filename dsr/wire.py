@@ -17,7 +17,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, N_BUCKETS, Op
+from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, N_BUCKETS, Op, _new_tuple
 from dsr.errors import AttributeTypeError, MalformedMessage
 from dsr.model import Attribute
 from dsr.registry import Registry
@@ -152,7 +152,6 @@ def _name(x: Any, what: str) -> str:
 
 
 _TAGS = list(ValueType)
-_new_tuple = tuple.__new__
 _INT_RANGES = {1: (-(2**31), 2**31), 6: (0, 2**32), 7: (0, 2**64)}
 
 
@@ -179,7 +178,7 @@ def wire_attribute(tag: Any, raw: Any, ts: Any, hlc: int, agent: int, name: str,
             value = from_wire(tag, raw)
         except AttributeTypeError as exc:
             raise MalformedMessage(f"{where} {name!r}: {exc}") from None
-    # tuple.__new__ skips the NamedTuple's Python-level __new__ (a tenth of a reader's time)
+    # skips the NamedTuple's Python-level __new__ (it was a tenth of a reader's time)
     return _new_tuple(Attribute, (value, _TAGS[tag], ts, agent, hlc))
 
 
