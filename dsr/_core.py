@@ -43,6 +43,7 @@ _M64 = (1 << 64) - 1
 KIND_N, KIND_G, KIND_E, KIND_A, KIND_B = range(5)
 _KIND_A_BITS = KIND_A << 60
 _new_tuple = tuple.__new__  # a NamedTuple without its Python-level __new__ (hot paths)
+_UPDATE_NODE_ATTR = EventKind.UPDATE_NODE_ATTR
 
 
 class NodeRec(NamedTuple):
@@ -446,18 +447,20 @@ class Core:
             attrs = self.nattrs[nid] = {}
         old = attrs.get(name)
         # the hot path of every replica: h_nattr inlined, the old entry's hash flipped out
-        base = nid ^ (crc(name) << 29) ^ _KIND_A_BITS
+        if old is not None and (old.hlc, old.agent_id) >= (a.hlc, a.agent_id):
+            return
+        c = _crc_cache.get(name)
+        base = nid ^ ((crc(name) if c is None else c) << 29) ^ _KIND_A_BITS
         h = mix(base, a.hlc ^ (a.agent_id << 40))
         if old is not None:
-            if (old.hlc, old.agent_id) >= (a.hlc, a.agent_id):
-                return
             h ^= mix(base, old.hlc ^ (old.agent_id << 40))
         attrs[name] = a
-        self.buckets[bucket_of(nid)] ^= h
+        b = _bucket_cache.get(nid)
+        self.buckets[bucket_of(nid) if b is None else b] ^= h
         if self.want_events and (a.value is not None or old is not None):
             rec = self.nodes[nid]
             if self.owner.get(rec.name) == nid:  # visible
-                self.emit(EventKind.UPDATE_NODE_ATTR, node=nid, attrs=(name,))
+                self.emit(_UPDATE_NODE_ATTR, nid, None, (name,))
         if name == "parent":
             self.rt.refresh(nid)
 
