@@ -69,9 +69,12 @@ def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: f
             done.set()
 
     g.subscribe(on, {EventKind.UPDATE_NODE_ATTR})
+    ru0 = resource.getrusage(resource.RUSAGE_SELF)
     emit({"event": "ready"})
     done.wait(seconds)
-    emit({"event": "result", "latencies_ms": lat, "received": count[0]})
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    emit({"event": "result", "latencies_ms": lat, "received": count[0],
+          "cpu_s": ru.ru_utime - ru0.ru_utime + ru.ru_stime - ru0.ru_stime})
     g.close()
     s.close()
 
@@ -215,11 +218,14 @@ def bench_throughput(n: int, readers: int = 3) -> dict[str, Any]:
     for k in kids:
         k.read()
     time.sleep(0.5)
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.monotonic()
     for _ in range(n):
         g.set_attr(node, "stream_last_timestamp", time.monotonic_ns())
     t_write = time.monotonic() - t0
     results = [k.read(180) for k in kids]
+    cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    writer_cpu = cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime
     t_all = max(max(r["latencies_ms"]) for r in results) / 1e3 + t_write  # bound on the last
     for k in kids:
         k.stop()
@@ -227,7 +233,8 @@ def bench_throughput(n: int, readers: int = 3) -> dict[str, Any]:
     s.close()
     received = [r["received"] for r in results]
     return {"writes_per_s": n / t_write, "delivered_per_s": n / t_all, "received": received,
-            "lost": [n - x for x in received]}
+            "lost": [n - x for x in received], "writer_us": writer_cpu / n * 1e6,
+            "reader_us": [r["cpu_s"] / n * 1e6 for r in results]}
 
 
 def bench_bootstrap(world: str, nodes: int, edges: int, repeats: int) -> list[float]:
@@ -335,6 +342,9 @@ def bench_stream(seconds: float) -> dict[str, Any]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", choices=["throughput"],
+                    help="run only this figure (with --repeat: several times)")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of the --only figure")
     ap.add_argument("--out", type=Path)
     ap.add_argument("--role", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -354,6 +364,21 @@ def main() -> None:
     def row(figure: str, value: Any, unit: str, goal: str = "", ok: bool | None = None) -> None:
         rows.append({"figure": figure, "value": value, "unit": unit, "goal": goal, "ok": ok})
 
+    if args.only == "throughput":
+        rates = []
+        for i in range(max(1, args.repeat)):
+            thr = bench_throughput(20_000 if q else 200_000)
+            rates.append(thr["delivered_per_s"])
+            print(f"run {i + 1}: {thr['delivered_per_s']:,.0f} /s delivered, lost "
+                  f"{sum(thr['lost'])}, CPU per update: writer {thr['writer_us']:.1f} us, "
+                  f"readers {', '.join(f'{x:.1f}' for x in thr['reader_us'])} us", flush=True)
+        row("sustained updates/s, 1 writer -> 3 readers (median)", pct(rates, 50), "/s",
+            ">= 50000", pct(rates, 50) >= 50_000)
+        row("  min / max", f"{min(rates):,.0f} / {max(rates):,.0f}", "/s")
+        row("  runs at or above 50,000", sum(r >= 50_000 for r in rates), f"/{len(rates)}")
+        report("zenoh_throughput", rows, args.out)
+        return
+
     lat = bench_latency(300 if q else 5000)
     d50, d99, d999 = lat["dsr"]
     r50, r99, r999 = lat["raw"]
@@ -371,6 +396,8 @@ def main() -> None:
         ">= 50000", thr["delivered_per_s"] >= 50_000 and lost == 0)
     row("  writer side rate", thr["writes_per_s"], "/s")
     row("  updates lost (sum over readers)", lost, "", "0", lost == 0)
+    row("  CPU per update: writer process", thr["writer_us"], "us")
+    row("  CPU per update: each reader process (max)", max(thr["reader_us"]), "us")
     from dsr.world import packaged_worlds
 
     shared = HERE.parents[2] / "shared" / "worlds" / "autonomyLab_objects.simscene.json"

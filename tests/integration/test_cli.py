@@ -95,12 +95,15 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("script", "figure"), [
     ("bench_vision.py", "640x480/top: detection rate (20 cubes)"),
     ("bench_calibration.py", "E2 four/paper: trials under 10 mm and 1 deg"),
+    ("bench_zenoh.py --only throughput", "sustained updates/s, 1 writer -> 3 readers (median)"),
 ])
-def test_vision_and_calibration_benchmark_scripts_run(tmp_path: Path, script: str,
-                                                      figure: str) -> None:
+def test_vision_calibration_and_throughput_benchmark_scripts_run(
+    tmp_path: Path, script: str, figure: str
+) -> None:
     out = tmp_path / "r.json"
+    name, *extra = script.split()
     res = subprocess.run(
-        [sys.executable, f"benchmarks/{script}", "--quick", "--out", str(out)],
+        [sys.executable, f"benchmarks/{name}", *extra, "--quick", "--out", str(out)],
         cwd=ROOT, capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL,
     )
     assert res.returncode == 0, res.stderr
