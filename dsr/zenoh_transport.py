@@ -50,7 +50,11 @@ _NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 _SINGLE, _BATCH = b"\x00", b"\x01"
 MAX_BATCH_BYTES = 1 << 20
 MAX_PAYLOAD_BYTES = 64 << 20
-INLINE_GAP_S = 0.0003
+# Puts made at once by the writing thread (no hand-off to the sender): a token bucket of this
+# rate and burst. A writer at 1 kHz, catching up after a stall included, always puts at once;
+# a faster one is queued, and the sender coalesces what waits.
+INLINE_RATE_HZ = 3000.0
+INLINE_BURST = 4.0
 TICK_S = 0.05  # how often the dispatcher looks at its periodic ticks
 
 
@@ -89,7 +93,8 @@ class ZenohTransport:
         self._handler: Handler | None = None
         self._batch_handler: Callable[[list[bytes]], None] | None = None
         self._send_lock = threading.Lock()
-        self._last_inline = 0.0
+        self._tokens = INLINE_BURST
+        self._tokens_at = 0.0
         self._snapshot: Callable[[], bytes | None] | None = None
         self._ticks: list[list[Any]] = []  # [every, next due, fn]
         self._peer_watchers: list[Callable[[], None]] = []
@@ -357,21 +362,24 @@ class ZenohTransport:
                 f"a message of {len(payload)} bytes exceeds the limit of "
                 f"{self.max_message_bytes}; send large data as a stream (dsr.streams)"
             )
-        # At a low rate (nothing queued, the sender idle, the last message a while ago) put
-        # now: it saves a thread hand-off. At a high rate, queue: the sender coalesces.
+        # At a low rate (a token left, nothing queued, the sender idle) put now: it saves a
+        # thread hand-off. At a high rate, queue: the sender coalesces. (Several writing
+        # threads may race on the tokens; the bucket is a rate, not an invariant.)
         now = time.monotonic()
-        if (now - self._last_inline > INLINE_GAP_S and self._outbox.empty()
+        tokens = min(INLINE_BURST, self._tokens + (now - self._tokens_at) * INLINE_RATE_HZ)
+        self._tokens_at = now
+        if (tokens >= 1.0 and self._outbox.empty()
                 and self._send_lock.acquire(blocking=False)):
             try:
                 if self._outbox.empty():
-                    self._last_inline = now
+                    self._tokens = tokens - 1.0
                     frame = payload if isinstance(payload, bytes) else payload()
                     if frame is not None:
                         self._put(key, _SINGLE + frame)
                     return
             finally:
                 self._send_lock.release()
-        self._last_inline = now
+        self._tokens = tokens
         try:
             self._outbox.put((key, payload), timeout=self.send_timeout)
         except queue.Full:
