@@ -79,6 +79,37 @@ def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: f
     s.close()
 
 
+def role_stage_reader(port: int, graph: str, agent: int, expect: int, seconds: float) -> None:
+    """Like graph_reader, timing only this side: a delta's arrival on the dispatcher thread (the
+    sample out of Zenoh's channel) -> its change event (decode, validate, merge, event)."""
+    s = open_session(settings(port))
+    t = ZenohTransport(s, graph)
+    arrived = [0]
+    deliver = t._deliver
+
+    def timed(raw: bytes) -> None:
+        arrived[0] = time.perf_counter_ns()
+        deliver(raw)
+
+    t._deliver = timed  # type: ignore[method-assign]
+    g = Graph(agent, graph, transport=t)
+    g.join(timeout=10)
+    spans: list[float] = []
+    done = threading.Event()
+
+    def on(ev: Any) -> None:
+        spans.append((time.perf_counter_ns() - arrived[0]) / 1e3)
+        if len(spans) >= expect:
+            done.set()
+
+    g.subscribe(on, {EventKind.UPDATE_NODE_ATTR})
+    emit({"event": "ready"})
+    done.wait(seconds)
+    emit({"event": "result", "spans_us": spans})
+    g.close()
+    s.close()
+
+
 def role_raw_reader(port: int, key: str, expect: int, seconds: float) -> None:
     s = open_session(settings(port))
     lat: list[float] = []
@@ -180,9 +211,12 @@ def bench_latency(n: int) -> dict[str, Any]:
     reader.read()
     time.sleep(0.5)  # let the reader's subscriptions settle before the clock starts
     period = 1e-3
+    calls: list[float] = []
     t0 = time.monotonic()
     for i in range(n):
+        c0 = time.perf_counter()
         g.set_attr(node, "stream_last_timestamp", time.monotonic_ns())
+        calls.append((time.perf_counter() - c0) * 1e3)
         delay = t0 + (i + 1) * period - time.monotonic()
         if delay > 0:
             time.sleep(delay)
@@ -205,7 +239,46 @@ def bench_latency(n: int) -> dict[str, Any]:
     s.close()
     d, r = dsr_res["latencies_ms"], raw_res["latencies_ms"]
     return {"dsr": (pct(d, 50), pct(d, 99), pct(d, 99.9)), "raw": (pct(r, 50), pct(r, 99),
-            pct(r, 99.9)), "dsr_received": dsr_res["received"], "sent": n}
+            pct(r, 99.9)), "dsr_received": dsr_res["received"], "sent": n,
+            "write_call": (pct(calls, 50), pct(calls, 99))}
+
+
+def bench_stages(n: int) -> dict[str, Any]:
+    """Where the Python time of a 1 kHz write goes: on the writer, the call's start -> its put
+    and the put itself; on the reader, arrival -> change event (microseconds, cold)."""
+    port = free_port()
+    s = open_session(settings(port))
+    t = ZenohTransport(s, "stages")
+    put_at = [0, 0]
+    put = t._put
+
+    def timed(key: str, frame: bytes) -> None:
+        put_at[0] = time.perf_counter_ns()
+        put(key, frame)
+        put_at[1] = time.perf_counter_ns()
+
+    t._put = timed  # type: ignore[method-assign]
+    g = Graph(1, "stages", transport=t)
+    node = g.insert_node("rgbd", "probe")
+    reader = Child("stage_reader", str(port), "stages", "2", str(n), "60")
+    reader.read()
+    time.sleep(0.5)
+    before, putting = [], []
+    t0 = time.monotonic()
+    for i in range(n):
+        c0 = time.perf_counter_ns()
+        g.set_attr(node, "stream_last_timestamp", time.monotonic_ns())
+        before.append((put_at[0] - c0) / 1e3)
+        putting.append((put_at[1] - put_at[0]) / 1e3)
+        delay = t0 + (i + 1) * 1e-3 - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    res = reader.read(120)
+    reader.stop()
+    g.close()
+    s.close()
+    return {"before_put": pct(before, 50), "put": pct(putting, 50),
+            "arrival_to_event": pct(res["spans_us"], 50)}
 
 
 def bench_throughput(n: int, readers: int = 3) -> dict[str, Any]:
@@ -342,7 +415,7 @@ def bench_stream(seconds: float) -> dict[str, Any]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", choices=["throughput"],
+    ap.add_argument("--only", choices=["throughput", "stages"],
                     help="run only this figure (with --repeat: several times)")
     ap.add_argument("--repeat", type=int, default=1, help="runs of the --only figure")
     ap.add_argument("--out", type=Path)
@@ -355,7 +428,9 @@ def main() -> None:
               "raw_reader": lambda a: role_raw_reader(int(a[0]), a[1], int(a[2]), float(a[3])),
               "seeder": lambda a: role_seeder(int(a[0]), a[1], int(a[2]), int(a[3]),
                                               a[4] if len(a) > 4 else ""),
-              "stream_reader": lambda a: role_stream_reader(int(a[0]), a[1], float(a[2]))}
+              "stream_reader": lambda a: role_stream_reader(int(a[0]), a[1], float(a[2])),
+              "stage_reader": lambda a: role_stage_reader(int(a[0]), a[1], int(a[2]),
+                                                          int(a[3]), float(a[4]))}
         fn[role](rest)
         return
     q = args.quick
@@ -364,6 +439,14 @@ def main() -> None:
     def row(figure: str, value: Any, unit: str, goal: str = "", ok: bool | None = None) -> None:
         rows.append({"figure": figure, "value": value, "unit": unit, "goal": goal, "ok": ok})
 
+    if args.only == "stages":
+        st = bench_stages(300 if q else 3000)
+        row("1 kHz write: the call's start -> its put (p50)", st["before_put"], "us")
+        row("1 kHz write: the put itself (p50)", st["put"], "us")
+        row("1 kHz write at the reader: arrival -> change event (p50)", st["arrival_to_event"],
+            "us")
+        report("zenoh_stages", rows, args.out)
+        return
     if args.only == "throughput":
         rates = []
         for i in range(max(1, args.repeat)):
@@ -390,6 +473,8 @@ def main() -> None:
     row("raw Zenoh put -> callback at 1 kHz, p99.9", r999, "ms")
     row("ratio DSR / raw, p50", d50 / r50, "x", "<= 3", d50 / r50 <= 3)
     row("1 kHz writes received (of sent)", lat["dsr_received"], f"/{lat['sent']}")
+    row("  the writer's set_attr call itself, p50", lat["write_call"][0], "ms")
+    row("  the writer's set_attr call itself, p99", lat["write_call"][1], "ms")
     thr = bench_throughput(20_000 if q else 200_000)
     lost = sum(thr["lost"])
     row("sustained updates/s, 1 writer -> 3 reader processes", thr["delivered_per_s"], "/s",
