@@ -126,7 +126,9 @@ class Graph:
         self._lazy: Callable[[Callable[[], bytes | None]], None] | None = None
         self._queued: list[list[Op]] = []
         self._queued_ops = 0
-        self._queued_cv = threading.Condition(threading.Lock())
+        self._queued_lock = threading.Lock()
+        self._queued_cv = threading.Condition(self._queued_lock)  # waits for the transport
+        self._queued_waiters = 0
         self.dropped_out = 0
         if transport is not None:
             transport.open(agent_id, self.receive)
@@ -187,14 +189,19 @@ class Graph:
                      ) -> None:
         """Hand one update to the transport. While it is busy, updates gather here and leave
         as one message when it gets to them (one lazy call per gathering)."""
-        cv = self._queued_cv
-        with cv:
+        with self._queued_lock:
             first = not self._queued
             self._queued.append(ops)
             self._queued_ops += len(ops)
             if not first and self._queued_ops > MAX_QUEUED_OPS:
                 timeout = float(getattr(self.transport, "send_timeout", 1.0))
-                if not cv.wait_for(lambda: self._queued_ops <= MAX_QUEUED_OPS, timeout):
+                self._queued_waiters += 1
+                try:
+                    taken = self._queued_cv.wait_for(
+                        lambda: self._queued_ops <= MAX_QUEUED_OPS, timeout)
+                finally:
+                    self._queued_waiters -= 1
+                if not taken:
                     n, self._queued, self._queued_ops = self._queued_ops, [], 0
                     self.dropped_out += n
                     log.warning("graph %r: the transport took nothing for %.1f s; dropped %d "
@@ -205,9 +212,10 @@ class Graph:
 
     def _take_deltas(self) -> bytes | None:
         """The queued updates as one message (None if another call took them)."""
-        with self._queued_cv:
+        with self._queued_lock:
             groups, self._queued, self._queued_ops = self._queued, [], 0
-            self._queued_cv.notify_all()
+            if self._queued_waiters:
+                self._queued_cv.notify_all()
         if not groups:
             return None
         return wire.encode_deltas(groups, self.agent_id, self.registry)
@@ -578,7 +586,7 @@ class Graph:
 
     def receive_many(self, payloads: Sequence[bytes]) -> None:
         """Merge several messages under one lock, then fire their events (a transport's batch)."""
-        big = sum(len(p) for p in payloads) > 1 << 20
+        big = (len(payloads[0]) if len(payloads) == 1 else sum(len(p) for p in payloads)) > 1 << 20
         if big:  # a snapshot allocates ~10^5 objects, none cyclic: spare the collector's passes
             gc_was_enabled = gc.isenabled()
             gc.disable()

@@ -152,6 +152,7 @@ def _name(x: Any, what: str) -> str:
 
 
 _TAGS = list(ValueType)
+_KINDS = {int(k): k for k in MsgKind}
 _INT_RANGES = {1: (-(2**31), 2**31), 6: (0, 2**32), 7: (0, 2**64)}
 
 
@@ -262,10 +263,9 @@ def decode(payload: bytes, reg: Registry) -> Message:
             f"agent {sender} uses another attribute codebook ({codebook!r}); "
             "all agents of a graph must run the same dsr data files"
         )
-    try:
-        mk = MsgKind(kind)
-    except ValueError:
-        raise MalformedMessage(f"unknown message kind {kind!r}") from None
+    mk = _KINDS.get(kind) if type(kind) is int else None
+    if mk is None:
+        raise MalformedMessage(f"unknown message kind {kind!r}")
     if mk == MsgKind.DELTA:
         return Message(mk, sender, ops=_ops(body, reg))
     if mk == MsgKind.DELTAS:

@@ -268,9 +268,10 @@ def test_events_for_remote_changes(hub: Hub) -> None:
 class _Lazy:
     """A transport that hands deltas over lazily and runs the producer when told to."""
 
-    def __init__(self) -> None:
+    def __init__(self, send_timeout: float = 1.0) -> None:
         self.out: list[bytes] = []
         self.producer: Any = None
+        self.send_timeout = send_timeout
 
     def open(self, agent_id: int, handler: Any) -> None: ...
     def publish(self, payload: bytes) -> None:
@@ -325,3 +326,42 @@ def test_malformed_coalesced_deltas_are_rejected_whole() -> None:
         g.receive(msgpack.packb([VERSION, int(wire.MsgKind.DELTAS), 2, reg.codebook_id, body]))
     assert g.malformed == 4
     assert g.state_digest() == before
+
+
+def test_a_writer_waits_for_a_busy_transport_then_drops_what_it_never_took(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    import threading
+
+    import dsr.graph
+
+    monkeypatch.setattr(dsr.graph, "MAX_QUEUED_OPS", 10)
+    lazy = _Lazy(send_timeout=5.0)
+    a = Graph(1, transport=lazy)
+    a.insert_node("object", "o")
+    lazy.drain()
+    for i in range(10):
+        a.set_attr("o", "pos_x", float(i))
+    # the transport takes the queue a little later: the writer waits for it, nothing is lost
+    threading.Timer(0.2, lazy.drain).start()
+    a.set_attr("o", "pos_x", 10.0)
+    assert a.dropped_out == 0
+    lazy.drain()
+    b = Graph(2)
+    for blob in lazy.out:
+        b.receive(blob)
+    assert b.get_attr("o", "pos_x") == 10.0
+    # a transport that takes nothing: after send_timeout the queued ops are dropped and logged
+    lazy.send_timeout = 0.05
+    sent = len(lazy.out)
+    for i in range(10):
+        a.set_attr("o", "pos_y", float(i))
+    with caplog.at_level(logging.WARNING, logger="dsr.graph"):
+        a.set_attr("o", "pos_y", 10.0)
+    assert a.dropped_out == 11 and "dropped 11 queued ops" in caplog.text
+    lazy.drain()  # the transport's stale call finds nothing to send
+    assert len(lazy.out) == sent
+    a.set_attr("o", "pos_y", 11.0)  # and the next write starts a new gathering
+    lazy.drain()
+    b.receive(lazy.out[-1])
+    assert b.get_attr("o", "pos_y") == 11.0
