@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import platform
 import resource
@@ -12,6 +13,14 @@ from pathlib import Path
 from typing import Any
 
 RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def bench_args(doc: str | None) -> argparse.ArgumentParser:
+    """The options every benchmark script takes: ``--quick`` (a smoke run) and ``--out``."""
+    ap = argparse.ArgumentParser(description=(doc or "").splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
+    ap.add_argument("--out", type=Path, help="JSON output path")
+    return ap
 
 
 def rss_mb() -> float:

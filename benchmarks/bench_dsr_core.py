@@ -8,7 +8,6 @@ Writes benchmarks/results/dsr_core.json.
 
 from __future__ import annotations
 
-import argparse
 import gc
 import sys
 import time
@@ -17,7 +16,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import report, rss_mb
+from benchmarks._common import bench_args, report, rss_mb
 from dsr import Graph
 
 
@@ -137,9 +136,7 @@ def delta_sizes() -> tuple[int, int]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
-    ap.add_argument("--out", type=Path, default=None, help="JSON output path")
+    ap = bench_args(__doc__)
     args = ap.parse_args()
     q = args.quick
     rows: list[dict[str, Any]] = []

@@ -11,7 +11,6 @@ Writes benchmarks/results/occlusion.json and occlusion/*.jsonl.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -19,15 +18,13 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import RESULTS, report
+from benchmarks._common import RESULTS, bench_args, report
 from sim.experiments.occlusion import OcclusionParams, run_trial, summarize
 from sim.experiments.report import write_jsonl
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--out", type=Path)
+    ap = bench_args(__doc__)
     args = ap.parse_args()
     n = 2 if args.quick else 30
     n_img = 1 if args.quick else 30

@@ -8,7 +8,6 @@ Writes benchmarks/results/sim.json (and E1 outputs under benchmarks/results/perc
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -17,7 +16,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import RESULTS, report
+from benchmarks._common import RESULTS, bench_args, report
 from dsr import Graph
 from dsr.world import load_world, packaged_worlds
 from sim.experiments.perception import SCENES, PerceptionParams, run_trial, summarize
@@ -50,9 +49,7 @@ def sync_rate(n: int, seconds: float, settle_s: float = 0.0) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--out", type=Path)
+    ap = bench_args(__doc__)
     args = ap.parse_args()
     rows: list[dict[str, Any]] = []
 

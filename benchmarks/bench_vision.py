@@ -12,7 +12,6 @@ calibration views) at 640x480. Writes benchmarks/results/vision.json.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -24,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.tag_detection import CubeTagEstimator
-from benchmarks._common import report
+from benchmarks._common import bench_args, report
 from dsr.rtmath import invert
 from sim.experiments.calibration import calibration_views
 from sim.experiments.imaging import HAND_EYE, RESOLUTIONS, random_layout
@@ -73,9 +72,7 @@ def run(setting: str, n: int) -> dict[str, Any]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--out", type=Path)
+    ap = bench_args(__doc__)
     args = ap.parse_args()
     n = 5 if args.quick else 50
     rows: list[dict[str, Any]] = []

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
-from benchmarks._common import report
+from benchmarks._common import bench_args, report
 from dsr import EventKind, Graph
 from dsr.zenoh_transport import ZenohTransport
 from dsr.zsession import ZenohSettings, open_session
@@ -48,12 +49,26 @@ def emit(obj: dict[str, Any]) -> None:
 # --- child roles --------------------------------------------------------------------------
 
 
-def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: float) -> None:
-    """Join, then record (receive time - write time) for every heartbeat-style write."""
+def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: float,
+                      stages: bool = False) -> None:
+    """Join, then record (receive time - write time) for every heartbeat-style write. With
+    ``stages``, record instead this side alone: a delta's arrival on the dispatcher thread (the
+    sample out of Zenoh's channel) -> its change event (decode, validate, merge, event)."""
     s = open_session(settings(port))
-    g = Graph(agent, graph, transport=ZenohTransport(s, graph))
+    t = ZenohTransport(s, graph)
+    arrived = [0]
+    if stages:
+        deliver = t._deliver
+
+        def timed(raw: bytes) -> None:
+            arrived[0] = time.perf_counter_ns()
+            deliver(raw)
+
+        t._deliver = timed  # type: ignore[method-assign]
+    g = Graph(agent, graph, transport=t)
     g.join(timeout=10)
     lat: list[float] = []
+    spans: list[float] = []
     done = threading.Event()
     count = [0]
 
@@ -61,9 +76,11 @@ def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: f
         # One attribute per update, its value the writer's monotonic clock at the write. Events
         # of one batch fire after the whole batch is merged, so the value read here is the
         # batch's newest: a latency bound for the others. Every update has its own event.
-        now = time.monotonic_ns()
-        t = g._core.nattrs[ev.node]["stream_last_timestamp"].value
-        lat.append((now - t) / 1e6)
+        if stages:
+            spans.append((time.perf_counter_ns() - arrived[0]) / 1e3)
+        else:
+            now = time.monotonic_ns()
+            lat.append((now - g._core.nattrs[ev.node]["stream_last_timestamp"].value) / 1e6)
         count[0] += 1
         if count[0] >= expect:
             done.set()
@@ -73,39 +90,8 @@ def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: f
     emit({"event": "ready"})
     done.wait(seconds)
     ru = resource.getrusage(resource.RUSAGE_SELF)
-    emit({"event": "result", "latencies_ms": lat, "received": count[0],
+    emit({"event": "result", "latencies_ms": lat, "spans_us": spans, "received": count[0],
           "cpu_s": ru.ru_utime - ru0.ru_utime + ru.ru_stime - ru0.ru_stime})
-    g.close()
-    s.close()
-
-
-def role_stage_reader(port: int, graph: str, agent: int, expect: int, seconds: float) -> None:
-    """Like graph_reader, timing only this side: a delta's arrival on the dispatcher thread (the
-    sample out of Zenoh's channel) -> its change event (decode, validate, merge, event)."""
-    s = open_session(settings(port))
-    t = ZenohTransport(s, graph)
-    arrived = [0]
-    deliver = t._deliver
-
-    def timed(raw: bytes) -> None:
-        arrived[0] = time.perf_counter_ns()
-        deliver(raw)
-
-    t._deliver = timed  # type: ignore[method-assign]
-    g = Graph(agent, graph, transport=t)
-    g.join(timeout=10)
-    spans: list[float] = []
-    done = threading.Event()
-
-    def on(ev: Any) -> None:
-        spans.append((time.perf_counter_ns() - arrived[0]) / 1e3)
-        if len(spans) >= expect:
-            done.set()
-
-    g.subscribe(on, {EventKind.UPDATE_NODE_ATTR})
-    emit({"event": "ready"})
-    done.wait(seconds)
-    emit({"event": "result", "spans_us": spans})
     g.close()
     s.close()
 
@@ -202,6 +188,16 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
+def at_1khz(n: int, step: Callable[[], Any]) -> None:
+    """Call ``step`` n times on a fixed 1 ms schedule (a late call does not shift the rest)."""
+    t0 = time.monotonic()
+    for i in range(n):
+        step()
+        delay = t0 + (i + 1) * 1e-3 - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+
 def bench_latency(n: int) -> dict[str, Any]:
     port = free_port()
     s = open_session(settings(port))
@@ -210,16 +206,14 @@ def bench_latency(n: int) -> dict[str, Any]:
     reader = Child("graph_reader", str(port), "lat", "2", str(n), "60")
     reader.read()
     time.sleep(0.5)  # let the reader's subscriptions settle before the clock starts
-    period = 1e-3
     calls: list[float] = []
-    t0 = time.monotonic()
-    for i in range(n):
+
+    def write() -> None:
         c0 = time.perf_counter()
         g.set_attr(node, "stream_last_timestamp", time.monotonic_ns())
         calls.append((time.perf_counter() - c0) * 1e3)
-        delay = t0 + (i + 1) * period - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
+
+    at_1khz(n, write)
     dsr_res = reader.read(120)
     reader.stop()
     raw_key = "bench/raw/lat"
@@ -227,12 +221,7 @@ def bench_latency(n: int) -> dict[str, Any]:
     raw.read()
     time.sleep(0.5)
     pub = s.declare_publisher(raw_key)
-    t0 = time.monotonic()
-    for i in range(n):
-        pub.put(time.monotonic_ns().to_bytes(8, "little") + b"\x00" * 56)
-        delay = t0 + (i + 1) * period - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
+    at_1khz(n, lambda: pub.put(time.monotonic_ns().to_bytes(8, "little") + b"\x00" * 56))
     raw_res = raw.read(120)
     raw.stop()
     g.close()
@@ -260,19 +249,19 @@ def bench_stages(n: int) -> dict[str, Any]:
     t._put = timed  # type: ignore[method-assign]
     g = Graph(1, "stages", transport=t)
     node = g.insert_node("rgbd", "probe")
-    reader = Child("stage_reader", str(port), "stages", "2", str(n), "60")
+    reader = Child("graph_reader", str(port), "stages", "2", str(n), "60", "stages")
     reader.read()
     time.sleep(0.5)
-    before, putting = [], []
-    t0 = time.monotonic()
-    for i in range(n):
+    before: list[float] = []
+    putting: list[float] = []
+
+    def write() -> None:
         c0 = time.perf_counter_ns()
         g.set_attr(node, "stream_last_timestamp", time.monotonic_ns())
         before.append((put_at[0] - c0) / 1e3)
         putting.append((put_at[1] - put_at[0]) / 1e3)
-        delay = t0 + (i + 1) * 1e-3 - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
+
+    at_1khz(n, write)
     res = reader.read(120)
     reader.stop()
     g.close()
@@ -413,24 +402,21 @@ def bench_stream(seconds: float) -> dict[str, Any]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
+    ap = bench_args(__doc__)
     ap.add_argument("--only", choices=["throughput", "stages"],
                     help="run only this figure (with --repeat: several times)")
     ap.add_argument("--repeat", type=int, default=1, help="runs of the --only figure")
-    ap.add_argument("--out", type=Path)
     ap.add_argument("--role", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.role:
         role, *rest = args.role
         fn = {"graph_reader": lambda a: role_graph_reader(int(a[0]), a[1], int(a[2]),
-                                                          int(a[3]), float(a[4])),
+                                                          int(a[3]), float(a[4]),
+                                                          a[5:] == ["stages"]),
               "raw_reader": lambda a: role_raw_reader(int(a[0]), a[1], int(a[2]), float(a[3])),
               "seeder": lambda a: role_seeder(int(a[0]), a[1], int(a[2]), int(a[3]),
                                               a[4] if len(a) > 4 else ""),
-              "stream_reader": lambda a: role_stream_reader(int(a[0]), a[1], float(a[2])),
-              "stage_reader": lambda a: role_stage_reader(int(a[0]), a[1], int(a[2]),
-                                                          int(a[3]), float(a[4]))}
+              "stream_reader": lambda a: role_stream_reader(int(a[0]), a[1], float(a[2]))}
         fn[role](rest)
         return
     q = args.quick

@@ -128,7 +128,6 @@ class Graph:
         self._queued_ops = 0
         self._queued_lock = threading.Lock()
         self._queued_cv = threading.Condition(self._queued_lock)  # waits for the transport
-        self._queued_waiters = 0
         self.dropped_out = 0
         if transport is not None:
             transport.open(agent_id, self.receive)
@@ -195,13 +194,8 @@ class Graph:
             self._queued_ops += len(ops)
             if not first and self._queued_ops > MAX_QUEUED_OPS:
                 timeout = float(getattr(self.transport, "send_timeout", 1.0))
-                self._queued_waiters += 1
-                try:
-                    taken = self._queued_cv.wait_for(
-                        lambda: self._queued_ops <= MAX_QUEUED_OPS, timeout)
-                finally:
-                    self._queued_waiters -= 1
-                if not taken:
+                if not self._queued_cv.wait_for(lambda: self._queued_ops <= MAX_QUEUED_OPS,
+                                                timeout):
                     n, self._queued, self._queued_ops = self._queued_ops, [], 0
                     self.dropped_out += n
                     log.warning("graph %r: the transport took nothing for %.1f s; dropped %d "
@@ -214,8 +208,7 @@ class Graph:
         """The queued updates as one message (None if another call took them)."""
         with self._queued_lock:
             groups, self._queued, self._queued_ops = self._queued, [], 0
-            if self._queued_waiters:
-                self._queued_cv.notify_all()
+            self._queued_cv.notify_all()
         if not groups:
             return None
         return wire.encode_deltas(groups, self.agent_id, self.registry)

@@ -141,7 +141,8 @@ class ZenohTransport:
             self._threads.append(t)
 
     def publish(self, payload: bytes) -> None:
-        self._enqueue_out(f"{self.base}/all/{self._me()}", payload)
+        self._me()  # raises unless open
+        self._enqueue_out(self._own_key, payload)
 
     def publish_lazy(self, producer: Producer) -> None:
         """Publish ``producer()``, called when the sender gets to it: at once when idle, else

@@ -8,6 +8,13 @@ from typing import Any
 __all__ = ["calibration_plots", "grasp_plots", "occlusion_plots", "perception_plots"]
 
 
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def perception_plots(trials_by_scene: dict[str, list[Any]], out: Path) -> list[Path]:
     import matplotlib
 
@@ -30,11 +37,7 @@ def perception_plots(trials_by_scene: dict[str, list[Any]], out: Path) -> list[P
                    tick_labels=["perceived", "settled"])
         ax.set_title(f"{scene}: tilt (deg)")
     fig.suptitle("E1: perceived cubes before and after settling in the simulator")
-    fig.tight_layout()
-    p = out / "perception_errors.png"
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(plt, fig, out / "perception_errors.png"))
     paths.append(_side_views(plt, trials_by_scene, out))
     return paths
 
@@ -75,11 +78,7 @@ def _side_views(plt: Any, trials_by_scene: dict[str, list[Any]], out: Path) -> P
         ax.set_ylabel("z (mm)")
         ax.set_title(f"{scene}, seed {t.seed}")
     axes[0][0].legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    p = out / "perception_scenes.png"
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    return p
+    return _save(plt, fig, out / "perception_scenes.png")
 
 
 def grasp_plots(trials: list[Any], out: Path) -> Path:
@@ -100,11 +99,7 @@ def grasp_plots(trials: list[Any], out: Path) -> Path:
                      [t.placed_error_mm for t in grasps]],
                     tick_labels=["carried (median)", "placed"])
     axes[2].set_title("belief error of the cube (mm)")
-    fig.tight_layout()
-    p = out / "grasp.png"
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    return p
+    return _save(plt, fig, out / "grasp.png")
 
 
 def calibration_plots(cells: dict[str, list[Any]], out: Path) -> list[Path]:
@@ -142,11 +137,7 @@ def calibration_plots(cells: dict[str, list[Any]], out: Path) -> list[Path]:
         row[1].set_xlabel("true camera error (mm)")
         row[1].set_ylabel("true camera error (deg)")
         row[1].set_title(f"{name}: recovered X against the truth")
-    fig.tight_layout()
-    p = out / "calibration_cost.png"
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(plt, fig, out / "calibration_cost.png"))
     labels = ["x (mm)", "y (mm)", "z (mm)", "roll (deg)", "pitch (deg)", "yaw (deg)"]
     truth = [17.0, 107.0, -150.0, 0.0, 0.0, 0.0]
     fig, axes = plt.subplots(len(names), 6, figsize=(16, 2.6 * len(names)), squeeze=False)
@@ -157,11 +148,7 @@ def calibration_plots(cells: dict[str, list[Any]], out: Path) -> list[Path]:
             ax.hist(rec[:, k], bins=15, color="tab:green")
             ax.axvline(truth[k], color="k", ls="--", lw=1)
             ax.set_title(f"{name}: {labels[k]}", fontsize=8)
-    fig.tight_layout()
-    p = out / "calibration_recovered.png"
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(plt, fig, out / "calibration_recovered.png"))
     return paths
 
 
@@ -197,8 +184,4 @@ def occlusion_plots(trials: list[Any], out: Path) -> Path:
     errs = [e for x in trials for e in x.hidden_error_mm]
     axes[2].hist(errs, bins=20, color="tab:purple")
     axes[2].set_title("hidden cube at the swap ends: belief error (mm)")
-    fig.tight_layout()
-    path = out / "occlusion.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "occlusion.png")

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -18,14 +17,6 @@ from tests.netutil import free_port, wait_until
 
 pytest.importorskip("cv2")
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture
-def procs() -> Iterator[list[AgentProc]]:
-    started: list[AgentProc] = []
-    yield started
-    for p in started:
-        p.stop()
 
 
 def _start(procs: list[AgentProc], port: int, specs: list[tuple[Any, ...]]) -> Observer:

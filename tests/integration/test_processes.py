@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 
 import pytest
 
@@ -17,14 +16,6 @@ pytestmark = pytest.mark.slow
 @pytest.fixture
 def port() -> int:
     return free_port()
-
-
-@pytest.fixture
-def procs() -> Iterator[list[AgentProc]]:
-    started: list[AgentProc] = []
-    yield started
-    for p in started:
-        p.stop()
 
 
 def start(procs: list[AgentProc], kind: str, aid: int, graph: str, port: int,

@@ -1,0 +1,18 @@
+"""Fixtures shared by the tests that start agents as processes."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from tests.integration.procs import AgentProc
+
+
+@pytest.fixture
+def procs() -> Iterator[list[AgentProc]]:
+    """A list to put started agent processes in; each is stopped after the test."""
+    started: list[AgentProc] = []
+    yield started
+    for p in started:
+        p.stop()
