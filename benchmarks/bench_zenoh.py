@@ -403,7 +403,7 @@ def bench_stream(seconds: float) -> dict[str, Any]:
 
 def main() -> None:
     ap = bench_args(__doc__)
-    ap.add_argument("--only", choices=["throughput", "stages"],
+    ap.add_argument("--only", choices=["latency", "throughput", "stages"],
                     help="run only this figure (with --repeat: several times)")
     ap.add_argument("--repeat", type=int, default=1, help="runs of the --only figure")
     ap.add_argument("--role", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
@@ -432,6 +432,20 @@ def main() -> None:
         row("1 kHz write at the reader: arrival -> change event (p50)", st["arrival_to_event"],
             "us")
         report("zenoh_stages", rows, args.out)
+        return
+    if args.only == "latency":
+        for i in range(max(1, args.repeat)):
+            lat = bench_latency(500 if q else 5000)
+            (d50, d99, d999), (r50, r99, r999) = lat["dsr"], lat["raw"]
+            print(f"run {i + 1}: DSR p50/p99/p99.9 {d50:.3f} / {d99:.3f} / {d999:.3f} ms, "
+                  f"raw Zenoh {r50:.3f} / {r99:.3f} / {r999:.3f} ms, "
+                  f"received {lat['dsr_received']}/{lat['sent']}", flush=True)
+            row(f"run {i + 1}: 1 kHz write -> remote event p50 / p99 / p99.9",
+                f"{d50:.3f} / {d99:.3f} / {d999:.3f}", "ms", "<= 0.3 / 1 / 5",
+                d50 <= 0.3 and d99 <= 1 and d999 <= 5)
+            row(f"run {i + 1}: raw Zenoh put -> callback p50 / p99 / p99.9",
+                f"{r50:.3f} / {r99:.3f} / {r999:.3f}", "ms")
+        report("zenoh_latency", rows, args.out)
         return
     if args.only == "throughput":
         rates = []

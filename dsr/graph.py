@@ -371,7 +371,17 @@ class Graph:
                 nid = self._resolve(ref)
                 hlc, _ = self.clock.now()
                 ops = self._attr_ops(KIND_A, nid, attrs, hlc, attr_types, timestamp)
-                self._commit(ops)
+                lazy = self._lazy
+                if lazy is not None and self._depth == 1 and not self._outbox and not self._queued:
+                    # A write of its own with nothing waiting before it: out first, merged
+                    # after, so no remote reader waits for our merge. (Under the lock: local
+                    # writers stay in order. A fresh local stamp always wins the merge.)
+                    self._queue_delta(ops, lazy)
+                    core = self._core
+                    for op in ops:
+                        core.merge(op, local=True)
+                else:
+                    self._commit(ops)
             finally:
                 self._depth -= 1
         if not self._depth:

@@ -15,7 +15,9 @@ far behind loses the oldest messages rather than block Zenoh's network thread, w
 session's streams and presence too; anti-entropy repairs the loss. Everything else (directed
 messages, presence, snapshot queries, calls, the periodic tick) is put in a bounded inbox by a
 callback, which wakes the dispatcher with an empty session-local sample. So the replica is only
-ever fed from that thread. One sender thread drains a bounded outbound queue and
+ever fed from that thread. A replica's broadcasts skip its own session in Zenoh (no echo to
+wake for, decode and drop); another replica of the graph on the same session gets them handed
+into its inbox. One sender thread drains a bounded outbound queue and
 coalesces what is waiting into one Zenoh message (backpressure: a full queue blocks the writer
 for at most ``send_timeout`` and then drops, counted; anti-entropy repairs any loss). A replica
 hands its deltas over lazily (:meth:`ZenohTransport.publish_lazy`): while the sender is busy,
@@ -56,6 +58,38 @@ MAX_PAYLOAD_BYTES = 64 << 20
 INLINE_RATE_HZ = 3000.0
 INLINE_BURST = 4.0
 TICK_S = 0.05  # how often the dispatcher looks at its periodic ticks
+
+
+class _SessionGraph:
+    """The open transports of one graph on one Zenoh session."""
+
+    __slots__ = ("members", "session")
+
+    def __init__(self, session: Any) -> None:
+        self.session = session
+        self.members: tuple[ZenohTransport, ...] = ()
+
+
+_groups: dict[tuple[int, str], _SessionGraph] = {}
+_groups_lock = threading.Lock()
+
+
+def _join_group(t: ZenohTransport) -> _SessionGraph:
+    with _groups_lock:
+        key = (id(t.session), t.base)
+        group = _groups.get(key)
+        if group is None or group.session is not t.session:
+            group = _groups[key] = _SessionGraph(t.session)
+        group.members = (*group.members, t)
+        return group
+
+
+def _leave_group(t: ZenohTransport, group: _SessionGraph) -> None:
+    with _groups_lock:
+        group.members = tuple(m for m in group.members if m is not t)
+        key = (id(t.session), t.base)
+        if not group.members and _groups.get(key) is group:
+            del _groups[key]
 
 
 def check_graph_name(name: str) -> str:
@@ -102,6 +136,7 @@ class ZenohTransport:
         self._live_cv = threading.Condition()
         self._decl: list[Any] = []
         self._data: Any = None  # the broadcast subscriber, read by the dispatcher
+        self._group: _SessionGraph | None = None  # replicas of the graph on this session
         self._threads: list[threading.Thread] = []
         self._closed = threading.Event()
         self.dropped_in = 0
@@ -128,8 +163,11 @@ class ZenohTransport:
             s.liveliness().declare_subscriber(f"{b}/alive/*", self._on_alive, history=True)
         )
         self._decl.append(s.declare_queryable(f"{b}/snapshot/{agent_id}", self._on_query))
-        self._pub_all = s.declare_publisher(self._own_key)
+        # our broadcasts skip this session (see _put for the other replicas on it)
+        self._pub_all = s.declare_publisher(self._own_key,
+                                            allowed_destination=zenoh.Locality.REMOTE)
         self._decl.append(self._pub_all)
+        self._group = _join_group(self)
         if self.presence:
             self._decl.append(s.liveliness().declare_token(f"{b}/alive/{agent_id}"))
         close_before_exit(self)
@@ -163,6 +201,8 @@ class ZenohTransport:
         if self._closed.is_set():
             return
         self._closed.set()
+        if self._group is not None:
+            _leave_group(self, self._group)
         with contextlib.suppress(queue.Full):
             self._outbox.put_nowait(None)
         self._wake()
@@ -230,12 +270,19 @@ class ZenohTransport:
 
     # --- zenoh callbacks: enqueue only ----------------------------------------------------------
 
-    def _on_sample(self, sample: Any) -> None:
+    def _enqueue(self, kind: str, item: Any) -> None:
         try:
-            self._inbox.put_nowait(("msg", sample.payload.to_bytes()))
+            self._inbox.put_nowait((kind, item))
         except queue.Full:
             self.dropped_in += 1
         self._wake()
+
+    def _on_sample(self, sample: Any) -> None:
+        self._enqueue("msg", sample.payload.to_bytes())
+
+    def _on_neighbour(self, frame: bytes) -> None:
+        """A broadcast of another replica of the graph on this session (Zenoh skips us)."""
+        self._enqueue("msg", frame)
 
     def _on_alive(self, sample: Any) -> None:
         try:
@@ -251,11 +298,7 @@ class ZenohTransport:
         self._wake()
 
     def _on_query(self, query: Any) -> None:
-        try:
-            self._inbox.put_nowait(("query", query))
-        except queue.Full:
-            self.dropped_in += 1
-        self._wake()
+        self._enqueue("query", query)
 
     def _wake(self) -> None:
         """Make the dispatcher look at its inbox: an empty sample, to this session only."""
@@ -267,7 +310,7 @@ class ZenohTransport:
     # --- threads ----------------------------------------------------------------------------------
 
     def _dispatch_loop(self) -> None:
-        data, own = self._data, self._own_key
+        data = self._data
         while not self._closed.is_set():
             try:
                 sample = data.recv()
@@ -280,7 +323,7 @@ class ZenohTransport:
                 return
             try:
                 raw = sample.payload.to_bytes()
-                if raw and str(sample.key_expr) != own:  # not a wake-up, not our own echo
+                if raw:  # (empty: a wake-up)
                     self._deliver(raw)
                 self._drain_inbox()
                 now = time.monotonic()
@@ -424,6 +467,11 @@ class ZenohTransport:
         try:
             if key == self._own_key:
                 self._pub_all.put(frame)
+                group = self._group
+                if group is not None and len(group.members) > 1:
+                    for t in group.members:
+                        if t is not self:
+                            t._on_neighbour(frame)
             else:
                 self.session.put(key, frame)
         except Exception as exc:
