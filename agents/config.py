@@ -12,10 +12,13 @@ Keys (dotted in ``--set``)::
     anti_entropy_s = 1.0         digest exchange period
     presence_grace_s = 0.25      how long an agent's token may be gone before its node goes
     max_message_mb = 64          larger incoming messages are rejected
+    cpu_latency_us = 0           hold a PM QoS CPU latency request while running (default:
+                                 none; 0 keeps idle CPUs polling, see dsr.cpu_latency)
     zenoh.mode / .listen / .connect / .rendezvous / .multicast / .config_file
     params.*                     the agent kind's own settings
 
-Environment: ``CORTEX_GRAPH``, ``CORTEX_AGENT_ID``, ``CORTEX_AGENT_NAME`` and the
+Environment: ``CORTEX_GRAPH``, ``CORTEX_AGENT_ID``, ``CORTEX_AGENT_NAME``,
+``CORTEX_CPU_LATENCY_US`` and the
 ``CORTEX_ZENOH_*`` variables of :mod:`dsr.zsession`.
 """
 
@@ -49,6 +52,7 @@ DEFAULTS: dict[str, Any] = {
     "anti_entropy_s": 1.0,
     "presence_grace_s": 0.25,
     "max_message_mb": 64,
+    "cpu_latency_us": None,
     "zenoh": {},
     "params": {},
 }
@@ -90,6 +94,12 @@ def _env_layer(env: Mapping[str, str]) -> dict[str, Any]:
             agent["id"] = int(env["CORTEX_AGENT_ID"])
         except ValueError:
             raise ConfigError(f"CORTEX_AGENT_ID={env['CORTEX_AGENT_ID']!r} is not an int") from None
+    if "CORTEX_CPU_LATENCY_US" in env:
+        try:
+            out["cpu_latency_us"] = int(env["CORTEX_CPU_LATENCY_US"])
+        except ValueError:
+            raise ConfigError(f"CORTEX_CPU_LATENCY_US={env['CORTEX_CPU_LATENCY_US']!r} is not "
+                              "an int") from None
     if "CORTEX_AGENT_NAME" in env:
         agent["name"] = env["CORTEX_AGENT_NAME"]
     if agent:
@@ -139,6 +149,9 @@ def load_config(
             continue
         if isinstance(v, bool) or not isinstance(v, int | float) or v <= 0:
             raise ConfigError(f"{k} must be a positive number, got {v!r}")
+    lat = cfg["cpu_latency_us"]
+    if lat is not None and (isinstance(lat, bool) or not isinstance(lat, int) or lat < 0):
+        raise ConfigError(f"cpu_latency_us must be an int >= 0 (microseconds), got {lat!r}")
     aid = cfg["agent"].get("id")
     if aid is not None and (isinstance(aid, bool) or not isinstance(aid, int)
                             or not 0 <= aid < 2**32):

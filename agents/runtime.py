@@ -1,11 +1,13 @@
 """The agent runtime: lifecycle, the step loop, graceful stop, rejoin after a restart.
 
-Construction touches no network. ``start()`` opens Zenoh, joins the graph (bootstrapping from
-any live replica; waiting ``join_timeout`` for one), starts anti-entropy and presence, then
-calls ``on_start()``. ``run()`` calls ``step()`` at ``rate_hz`` until ``stop()`` (SIGINT and
-SIGTERM stop it when run from the main thread). ``stop()`` is idempotent: it removes this
-agent's node, flushes and closes. A restart with the same ``agent.id`` rejoins and its new
-writes win at once (the hybrid clock moves past everything the snapshot holds).
+Construction touches no network. ``start()`` holds a CPU latency request if
+``cpu_latency_us`` asks for one (see :mod:`dsr.cpu_latency`), opens Zenoh, joins the graph
+(bootstrapping from any live replica; waiting ``join_timeout`` for one), starts anti-entropy
+and presence, then calls ``on_start()``. ``run()`` calls ``step()`` at ``rate_hz`` until
+``stop()`` (SIGINT and SIGTERM stop it when run from the main thread). ``stop()`` is
+idempotent: it removes this agent's node, flushes and closes. A restart with the same
+``agent.id`` rejoins and its new writes win at once (the hybrid clock moves past everything the
+snapshot holds).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import time
 from typing import Any, ClassVar
 
 from dsr import Graph, JoinTimeout
+from dsr.cpu_latency import CpuLatencyRequest, request_cpu_latency
 from dsr.presence import Presence
 from dsr.world import load_world, packaged_worlds
 from dsr.zenoh_transport import ZenohTransport
@@ -53,6 +56,7 @@ class Agent:
         self._stopped = False
         self._lock = threading.Lock()
         self.steps = 0
+        self.cpu_latency: CpuLatencyRequest | None = None
 
     # --- hooks ----------------------------------------------------------------------------
 
@@ -75,6 +79,8 @@ class Agent:
 
     def start(self) -> None:
         cfg = self.config
+        if cfg.get("cpu_latency_us") is not None and self.cpu_latency is None:
+            self.cpu_latency = request_cpu_latency(int(cfg["cpu_latency_us"]))
         if self._session is None:
             self._session = open_session(self.zenoh)
         transport = ZenohTransport(
@@ -155,3 +161,6 @@ class Agent:
             if self._owns_session and self._session is not None:
                 self._session.close()
                 self._session = None
+            if self.cpu_latency is not None:
+                self.cpu_latency.close()
+                self.cpu_latency = None

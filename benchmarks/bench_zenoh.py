@@ -2,6 +2,7 @@
 
     python benchmarks/bench_zenoh.py            # full run (about a minute)
     python benchmarks/bench_zenoh.py --quick    # small counts, to check the script runs
+    python benchmarks/bench_zenoh.py --cpu-latency-us 0   # idle CPUs poll (needs root)
 
 Writes benchmarks/results/zenoh.json. Every process meets at its own rendezvous port. One-way
 latencies use CLOCK_MONOTONIC, which all processes of one Linux host share.
@@ -24,6 +25,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import msgpack
 import numpy as np
 
 from benchmarks._common import bench_args, report
@@ -96,7 +98,13 @@ def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: f
     s.close()
 
 
-def role_raw_reader(port: int, key: str, expect: int, seconds: float) -> None:
+def role_raw_reader(port: int, key: str, expect: int, seconds: float,
+                    floor: bool = False) -> None:
+    """Raw Zenoh: the time in the first 8 bytes, read in a subscriber callback. With
+    ``floor``, what a replica at least does instead: a msgpack message shaped like a one-write
+    delta, read from a ring channel by a thread of ours (as the dispatcher does) and unpacked."""
+    import zenoh
+
     s = open_session(settings(port))
     lat: list[float] = []
     done = threading.Event()
@@ -107,7 +115,21 @@ def role_raw_reader(port: int, key: str, expect: int, seconds: float) -> None:
         if len(lat) >= expect:
             done.set()
 
-    sub = s.declare_subscriber(key, on)
+    def read_channel() -> None:
+        while len(lat) < expect:
+            try:
+                sample = sub.recv()
+            except Exception:  # closed
+                return
+            msg = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+            lat.append((time.monotonic_ns() - msg[4][0][4][2]) / 1e6)
+        done.set()
+
+    if floor:
+        sub = s.declare_subscriber(key, zenoh.handlers.RingChannel(10_000))
+        threading.Thread(target=read_channel, daemon=True).start()
+    else:
+        sub = s.declare_subscriber(key, on)
     emit({"event": "ready"})
     done.wait(seconds)
     emit({"event": "result", "latencies_ms": lat, "received": len(lat)})
@@ -224,11 +246,23 @@ def bench_latency(n: int) -> dict[str, Any]:
     at_1khz(n, lambda: pub.put(time.monotonic_ns().to_bytes(8, "little") + b"\x00" * 56))
     raw_res = raw.read(120)
     raw.stop()
+    floor_key = "bench/floor/lat"
+    floor = Child("raw_reader", str(port), floor_key, str(n), "60", "floor")
+    floor.read()
+    time.sleep(0.5)
+    fpub = s.declare_publisher(floor_key)
+    code = g.registry.attribute_codes["stream_last_timestamp"]
+    at_1khz(n, lambda: fpub.put(msgpack.packb(
+        [1, 0, 1, g.registry.codebook_id,
+         [[3, node, time.time_ns(), 1, [code, 7, time.monotonic_ns(), None]]]])))
+    floor_res = floor.read(120)
+    floor.stop()
     g.close()
     s.close()
-    d, r = dsr_res["latencies_ms"], raw_res["latencies_ms"]
+    d, r, f = dsr_res["latencies_ms"], raw_res["latencies_ms"], floor_res["latencies_ms"]
     return {"dsr": (pct(d, 50), pct(d, 99), pct(d, 99.9)), "raw": (pct(r, 50), pct(r, 99),
-            pct(r, 99.9)), "dsr_received": dsr_res["received"], "sent": n,
+            pct(r, 99.9)), "floor": (pct(f, 50), pct(f, 99), pct(f, 99.9)),
+            "dsr_received": dsr_res["received"], "sent": n,
             "write_call": (pct(calls, 50), pct(calls, 99))}
 
 
@@ -406,14 +440,27 @@ def main() -> None:
     ap.add_argument("--only", choices=["latency", "throughput", "stages"],
                     help="run only this figure (with --repeat: several times)")
     ap.add_argument("--repeat", type=int, default=1, help="runs of the --only figure")
+    ap.add_argument("--cpu-latency-us", type=int, default=None, metavar="US",
+                    help="hold a PM QoS CPU latency request of US microseconds during the run "
+                         "(0: idle CPUs poll; what agents do with cpu_latency_us, "
+                         "see dsr/cpu_latency.py)")
     ap.add_argument("--role", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.cpu_latency_us is not None and not args.role:
+        from dsr.cpu_latency import CpuLatencyRequest
+
+        try:
+            held = CpuLatencyRequest(args.cpu_latency_us)  # noqa: F841 (held to the exit)
+        except OSError as exc:
+            sys.exit(f"bench_zenoh: cannot hold the CPU latency request: {exc}")
+        print(f"holding a CPU latency request of {args.cpu_latency_us} us", flush=True)
     if args.role:
         role, *rest = args.role
         fn = {"graph_reader": lambda a: role_graph_reader(int(a[0]), a[1], int(a[2]),
                                                           int(a[3]), float(a[4]),
                                                           a[5:] == ["stages"]),
-              "raw_reader": lambda a: role_raw_reader(int(a[0]), a[1], int(a[2]), float(a[3])),
+              "raw_reader": lambda a: role_raw_reader(int(a[0]), a[1], int(a[2]), float(a[3]),
+                                                      a[4:] == ["floor"]),
               "seeder": lambda a: role_seeder(int(a[0]), a[1], int(a[2]), int(a[3]),
                                               a[4] if len(a) > 4 else ""),
               "stream_reader": lambda a: role_stream_reader(int(a[0]), a[1], float(a[2]))}
@@ -424,6 +471,9 @@ def main() -> None:
 
     def row(figure: str, value: Any, unit: str, goal: str = "", ok: bool | None = None) -> None:
         rows.append({"figure": figure, "value": value, "unit": unit, "goal": goal, "ok": ok})
+
+    row("CPU latency request held (PM QoS)",
+        "none" if args.cpu_latency_us is None else args.cpu_latency_us, "us")
 
     if args.only == "stages":
         st = bench_stages(300 if q else 3000)
@@ -437,14 +487,18 @@ def main() -> None:
         for i in range(max(1, args.repeat)):
             lat = bench_latency(500 if q else 5000)
             (d50, d99, d999), (r50, r99, r999) = lat["dsr"], lat["raw"]
+            f50, f99, f999 = lat["floor"]
             print(f"run {i + 1}: DSR p50/p99/p99.9 {d50:.3f} / {d99:.3f} / {d999:.3f} ms, "
                   f"raw Zenoh {r50:.3f} / {r99:.3f} / {r999:.3f} ms, "
+                  f"floor {f50:.3f} / {f99:.3f} / {f999:.3f} ms, "
                   f"received {lat['dsr_received']}/{lat['sent']}", flush=True)
             row(f"run {i + 1}: 1 kHz write -> remote event p50 / p99 / p99.9",
                 f"{d50:.3f} / {d99:.3f} / {d999:.3f}", "ms", "<= 0.3 / 1 / 5",
                 d50 <= 0.3 and d99 <= 1 and d999 <= 5)
             row(f"run {i + 1}: raw Zenoh put -> callback p50 / p99 / p99.9",
                 f"{r50:.3f} / {r99:.3f} / {r999:.3f}", "ms")
+            row(f"run {i + 1}: floor (msgpack delta, ring channel) p50 / p99 / p99.9",
+                f"{f50:.3f} / {f99:.3f} / {f999:.3f}", "ms")
         report("zenoh_latency", rows, args.out)
         return
     if args.only == "throughput":
@@ -472,6 +526,10 @@ def main() -> None:
     row("raw Zenoh put -> callback at 1 kHz, p99", r99, "ms")
     row("raw Zenoh put -> callback at 1 kHz, p99.9", r999, "ms")
     row("ratio DSR / raw, p50", d50 / r50, "x", "<= 3", d50 / r50 <= 3)
+    f50, f99, f999 = lat["floor"]
+    row("floor: a delta-shaped msgpack put -> ring channel -> unpacked, p50", f50, "ms")
+    row("floor, p99", f99, "ms")
+    row("floor, p99.9", f999, "ms")
     row("1 kHz writes received (of sent)", lat["dsr_received"], f"/{lat['sent']}")
     row("  the writer's set_attr call itself, p50", lat["write_call"][0], "ms")
     row("  the writer's set_attr call itself, p99", lat["write_call"][1], "ms")

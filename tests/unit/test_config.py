@@ -42,6 +42,8 @@ def test_parse_set() -> None:
         (["agent.id=-1"], "agent.id"),
         (["graph.x=1"], "not a section"),
         (["novalue"], "key=value"),
+        (["cpu_latency_us=-1"], "cpu_latency_us"),
+        (["cpu_latency_us=fast"], "cpu_latency_us"),
     ],
 )
 def test_bad_settings_are_named(sets: list[str], match: str) -> None:
@@ -58,6 +60,10 @@ def test_bad_files_and_env(tmp_path: Path) -> None:
         load_config(bad, env={})
     with pytest.raises(ConfigError, match="CORTEX_AGENT_ID"):
         load_config(None, env={"CORTEX_AGENT_ID": "x"})
+    with pytest.raises(ConfigError, match="CORTEX_CPU_LATENCY_US"):
+        load_config(None, env={"CORTEX_CPU_LATENCY_US": "x"})
+    assert load_config(None, env={})["cpu_latency_us"] is None
+    assert load_config(None, env={"CORTEX_CPU_LATENCY_US": "0"})["cpu_latency_us"] == 0
 
 
 def test_zenoh_settings_are_validated() -> None:
