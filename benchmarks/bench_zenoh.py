@@ -93,7 +93,8 @@ def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: f
     done.wait(seconds)
     ru = resource.getrusage(resource.RUSAGE_SELF)
     emit({"event": "result", "latencies_ms": lat, "spans_us": spans, "received": count[0],
-          "cpu_s": ru.ru_utime - ru0.ru_utime + ru.ru_stime - ru0.ru_stime})
+          "cpu_s": ru.ru_utime - ru0.ru_utime + ru.ru_stime - ru0.ru_stime,
+          "dropped_in": t.dropped_in, "malformed": t.malformed + g.malformed})
     g.close()
     s.close()
 
@@ -307,7 +308,8 @@ def bench_stages(n: int) -> dict[str, Any]:
 def bench_throughput(n: int, readers: int = 3) -> dict[str, Any]:
     port = free_port()
     s = open_session(settings(port))
-    g = Graph(1, "thr", transport=ZenohTransport(s, "thr", outbox_size=100_000))
+    t = ZenohTransport(s, "thr", outbox_size=100_000)
+    g = Graph(1, "thr", transport=t)
     node = g.insert_node("rgbd", "probe")
     kids = [Child("graph_reader", str(port), "thr", str(10 + i), str(n), "120")
             for i in range(readers)]
@@ -328,9 +330,14 @@ def bench_throughput(n: int, readers: int = 3) -> dict[str, Any]:
     g.close()
     s.close()
     received = [r["received"] for r in results]
+    # where a loss could come from, besides Zenoh dropping under congestion (which no counter
+    # of ours sees): the writer's own drops, and what the readers' inboxes refused
+    drops = {"writer_graph": g.dropped_out, "writer_transport": t.dropped_out,
+             "reader_inboxes": sum(r["dropped_in"] for r in results),
+             "malformed": sum(r["malformed"] for r in results)}
     return {"writes_per_s": n / t_write, "delivered_per_s": n / t_all, "received": received,
             "lost": [n - x for x in received], "writer_us": writer_cpu / n * 1e6,
-            "reader_us": [r["cpu_s"] / n * 1e6 for r in results]}
+            "reader_us": [r["cpu_s"] / n * 1e6 for r in results], "drops": drops}
 
 
 def bench_bootstrap(world: str, nodes: int, edges: int, repeats: int) -> list[float]:
@@ -508,7 +515,8 @@ def main() -> None:
             rates.append(thr["delivered_per_s"])
             print(f"run {i + 1}: {thr['delivered_per_s']:,.0f} /s delivered, lost "
                   f"{sum(thr['lost'])}, CPU per update: writer {thr['writer_us']:.1f} us, "
-                  f"readers {', '.join(f'{x:.1f}' for x in thr['reader_us'])} us", flush=True)
+                  f"readers {', '.join(f'{x:.1f}' for x in thr['reader_us'])} us"
+                  + (f"; counted drops {thr['drops']}" if sum(thr["lost"]) else ""), flush=True)
         row("sustained updates/s, 1 writer -> 3 readers (median)", pct(rates, 50), "/s",
             ">= 50000", pct(rates, 50) >= 50_000)
         row("  min / max", f"{min(rates):,.0f} / {max(rates):,.0f}", "/s")
@@ -539,6 +547,10 @@ def main() -> None:
         ">= 50000", thr["delivered_per_s"] >= 50_000 and lost == 0)
     row("  writer side rate", thr["writes_per_s"], "/s")
     row("  updates lost (sum over readers)", lost, "", "0", lost == 0)
+    if lost:
+        row("  of which dropped where we count (writer / reader inboxes)",
+            f"{thr['drops']['writer_graph'] + thr['drops']['writer_transport']} / "
+            f"{thr['drops']['reader_inboxes']}", "")
     row("  CPU per update: writer process", thr["writer_us"], "us")
     row("  CPU per update: each reader process (max)", max(thr["reader_us"]), "us")
     from dsr.world import packaged_worlds

@@ -603,7 +603,9 @@ class Graph:
                     log.warning("graph %r rejected a message: %s", self.name, exc)
                     continue
                 if msg.sender == self.agent_id and msg.kind in _ECHOED:
-                    continue  # our own publication echoed back
+                    # no transport echoes ours: another process runs with our id (a
+                    # misconfiguration); ignored, so that we never answer ourselves
+                    continue
                 msgs.append(msg)
             if not msgs:
                 return
