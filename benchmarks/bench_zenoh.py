@@ -52,12 +52,13 @@ def emit(obj: dict[str, Any]) -> None:
 
 
 def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: float,
-                      stages: bool = False) -> None:
+                      channel: int, stages: bool = False) -> None:
     """Join, then record (receive time - write time) for every heartbeat-style write. With
     ``stages``, record instead this side alone: a delta's arrival on the dispatcher thread (the
-    sample out of Zenoh's channel) -> its change event (decode, validate, merge, event)."""
+    sample out of Zenoh's channel) -> its change event (decode, validate, merge, event).
+    ``channel``: the messages the replica's Zenoh channel holds (its inbox size)."""
     s = open_session(settings(port))
-    t = ZenohTransport(s, graph)
+    t = ZenohTransport(s, graph, inbox_size=channel)
     arrived = [0]
     if stages:
         deliver = t._deliver
@@ -226,7 +227,7 @@ def bench_latency(n: int) -> dict[str, Any]:
     s = open_session(settings(port))
     g = Graph(1, "lat", transport=ZenohTransport(s, "lat"))
     node = g.insert_node("rgbd", "probe")
-    reader = Child("graph_reader", str(port), "lat", "2", str(n), "60")
+    reader = Child("graph_reader", str(port), "lat", "2", str(n), "60", "10000")
     reader.read()
     time.sleep(0.5)  # let the reader's subscriptions settle before the clock starts
     calls: list[float] = []
@@ -284,7 +285,7 @@ def bench_stages(n: int) -> dict[str, Any]:
     t._put = timed  # type: ignore[method-assign]
     g = Graph(1, "stages", transport=t)
     node = g.insert_node("rgbd", "probe")
-    reader = Child("graph_reader", str(port), "stages", "2", str(n), "60", "stages")
+    reader = Child("graph_reader", str(port), "stages", "2", str(n), "60", "10000", "stages")
     reader.read()
     time.sleep(0.5)
     before: list[float] = []
@@ -305,13 +306,13 @@ def bench_stages(n: int) -> dict[str, Any]:
             "arrival_to_event": pct(res["spans_us"], 50)}
 
 
-def bench_throughput(n: int, readers: int = 3) -> dict[str, Any]:
+def bench_throughput(n: int, readers: int = 3, channel: int = 10_000) -> dict[str, Any]:
     port = free_port()
     s = open_session(settings(port))
     t = ZenohTransport(s, "thr", outbox_size=100_000)
     g = Graph(1, "thr", transport=t)
     node = g.insert_node("rgbd", "probe")
-    kids = [Child("graph_reader", str(port), "thr", str(10 + i), str(n), "120")
+    kids = [Child("graph_reader", str(port), "thr", str(10 + i), str(n), "120", str(channel))
             for i in range(readers)]
     for k in kids:
         k.read()
@@ -447,6 +448,9 @@ def main() -> None:
     ap.add_argument("--only", choices=["latency", "throughput", "stages"],
                     help="run only this figure (with --repeat: several times)")
     ap.add_argument("--repeat", type=int, default=1, help="runs of the --only figure")
+    ap.add_argument("--readers", type=int, default=3, help="reader processes (--only throughput)")
+    ap.add_argument("--reader-channel", type=int, default=10_000, metavar="N",
+                    help="messages each reader's Zenoh channel holds (--only throughput)")
     ap.add_argument("--cpu-latency-us", type=int, default=None, metavar="US",
                     help="hold a PM QoS CPU latency request of US microseconds during the run "
                          "(0: idle CPUs poll; what agents do with cpu_latency_us, "
@@ -464,8 +468,8 @@ def main() -> None:
     if args.role:
         role, *rest = args.role
         fn = {"graph_reader": lambda a: role_graph_reader(int(a[0]), a[1], int(a[2]),
-                                                          int(a[3]), float(a[4]),
-                                                          a[5:] == ["stages"]),
+                                                          int(a[3]), float(a[4]), int(a[5]),
+                                                          a[6:] == ["stages"]),
               "raw_reader": lambda a: role_raw_reader(int(a[0]), a[1], int(a[2]), float(a[3]),
                                                       a[4:] == ["floor"]),
               "seeder": lambda a: role_seeder(int(a[0]), a[1], int(a[2]), int(a[3]),
@@ -511,14 +515,14 @@ def main() -> None:
     if args.only == "throughput":
         rates = []
         for i in range(max(1, args.repeat)):
-            thr = bench_throughput(20_000 if q else 200_000)
+            thr = bench_throughput(20_000 if q else 200_000, args.readers, args.reader_channel)
             rates.append(thr["delivered_per_s"])
             print(f"run {i + 1}: {thr['delivered_per_s']:,.0f} /s delivered, lost "
                   f"{sum(thr['lost'])}, CPU per update: writer {thr['writer_us']:.1f} us, "
                   f"readers {', '.join(f'{x:.1f}' for x in thr['reader_us'])} us"
                   + (f"; counted drops {thr['drops']}" if sum(thr["lost"]) else ""), flush=True)
-        row("sustained updates/s, 1 writer -> 3 readers (median)", pct(rates, 50), "/s",
-            ">= 50000", pct(rates, 50) >= 50_000)
+        row(f"sustained updates/s, 1 writer -> {args.readers} readers (median)",
+            pct(rates, 50), "/s", ">= 50000", pct(rates, 50) >= 50_000)
         row("  min / max", f"{min(rates):,.0f} / {max(rates):,.0f}", "/s")
         row("  runs at or above 50,000", sum(r >= 50_000 for r in rates), f"/{len(rates)}")
         report("zenoh_throughput", rows, args.out)
