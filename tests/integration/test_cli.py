@@ -97,6 +97,8 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
     ("bench_calibration.py", "E2 four/paper: trials under 10 mm and 1 deg"),
     ("bench_zenoh.py --only throughput", "sustained updates/s, 1 writer -> 3 readers (median)"),
     ("bench_zenoh.py --only stages", "1 kHz write at the reader: arrival -> change event (p50)"),
+    ("bench_zenoh.py --only latency",
+     "run 1: floor (msgpack delta, ring channel) p50 / p99 / p99.9"),
 ])
 def test_vision_calibration_and_throughput_benchmark_scripts_run(
     tmp_path: Path, script: str, figure: str
