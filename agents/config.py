@@ -84,22 +84,22 @@ def parse_set(item: str) -> tuple[list[str], Any]:
     return path, value
 
 
+def _env_int(env: Mapping[str, str], var: str) -> int:
+    try:
+        return int(env[var])
+    except ValueError:
+        raise ConfigError(f"{var}={env[var]!r} is not an int") from None
+
+
 def _env_layer(env: Mapping[str, str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if "CORTEX_GRAPH" in env:
         out["graph"] = env["CORTEX_GRAPH"]
     agent: dict[str, Any] = {}
     if "CORTEX_AGENT_ID" in env:
-        try:
-            agent["id"] = int(env["CORTEX_AGENT_ID"])
-        except ValueError:
-            raise ConfigError(f"CORTEX_AGENT_ID={env['CORTEX_AGENT_ID']!r} is not an int") from None
+        agent["id"] = _env_int(env, "CORTEX_AGENT_ID")
     if "CORTEX_CPU_LATENCY_US" in env:
-        try:
-            out["cpu_latency_us"] = int(env["CORTEX_CPU_LATENCY_US"])
-        except ValueError:
-            raise ConfigError(f"CORTEX_CPU_LATENCY_US={env['CORTEX_CPU_LATENCY_US']!r} is not "
-                              "an int") from None
+        out["cpu_latency_us"] = _env_int(env, "CORTEX_CPU_LATENCY_US")
     if "CORTEX_AGENT_NAME" in env:
         agent["name"] = env["CORTEX_AGENT_NAME"]
     if agent:

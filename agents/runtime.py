@@ -80,7 +80,7 @@ class Agent:
     def start(self) -> None:
         cfg = self.config
         if cfg.get("cpu_latency_us") is not None and self.cpu_latency is None:
-            self.cpu_latency = request_cpu_latency(int(cfg["cpu_latency_us"]))
+            self.cpu_latency = request_cpu_latency(cfg["cpu_latency_us"])
         if self._session is None:
             self._session = open_session(self.zenoh)
         transport = ZenohTransport(

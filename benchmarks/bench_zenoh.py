@@ -29,7 +29,9 @@ import msgpack
 import numpy as np
 
 from benchmarks._common import bench_args, report
-from dsr import EventKind, Graph
+from dsr import EventKind, Graph, wire
+from dsr._core import KIND_A
+from dsr.values import ValueType
 from dsr.zenoh_transport import ZenohTransport
 from dsr.zsession import ZenohSettings, open_session
 
@@ -222,6 +224,20 @@ def at_1khz(n: int, step: Callable[[], Any]) -> None:
             time.sleep(delay)
 
 
+def raw_phase(s: Any, port: int, key: str, n: int, payload: Callable[[], bytes],
+              *mode: str) -> dict[str, Any]:
+    """A raw_reader child on ``key``; ``payload()`` put to it at 1 kHz n times; its result."""
+    reader = Child("raw_reader", str(port), key, str(n), "60", *mode)
+    reader.read()
+    time.sleep(0.5)  # let the reader's subscription settle before the clock starts
+    pub = s.declare_publisher(key)
+    at_1khz(n, lambda: pub.put(payload()))
+    res = reader.read(120)
+    reader.stop()
+    pub.undeclare()
+    return res
+
+
 def bench_latency(n: int) -> dict[str, Any]:
     port = free_port()
     s = open_session(settings(port))
@@ -240,25 +256,13 @@ def bench_latency(n: int) -> dict[str, Any]:
     at_1khz(n, write)
     dsr_res = reader.read(120)
     reader.stop()
-    raw_key = "bench/raw/lat"
-    raw = Child("raw_reader", str(port), raw_key, str(n), "60")
-    raw.read()
-    time.sleep(0.5)
-    pub = s.declare_publisher(raw_key)
-    at_1khz(n, lambda: pub.put(time.monotonic_ns().to_bytes(8, "little") + b"\x00" * 56))
-    raw_res = raw.read(120)
-    raw.stop()
-    floor_key = "bench/floor/lat"
-    floor = Child("raw_reader", str(port), floor_key, str(n), "60", "floor")
-    floor.read()
-    time.sleep(0.5)
-    fpub = s.declare_publisher(floor_key)
-    code = g.registry.attribute_codes["stream_last_timestamp"]
-    at_1khz(n, lambda: fpub.put(msgpack.packb(
-        [1, 0, 1, g.registry.codebook_id,
-         [[3, node, time.time_ns(), 1, [code, 7, time.monotonic_ns(), None]]]])))
-    floor_res = floor.read(120)
-    floor.stop()
+    raw_res = raw_phase(s, port, "bench/raw/lat", n,
+                        lambda: time.monotonic_ns().to_bytes(8, "little") + b"\x00" * 56)
+    code, tag = g.registry.attribute_codes["stream_last_timestamp"], int(ValueType.UINT64)
+    head = [wire.VERSION, int(wire.MsgKind.DELTA), 1, g.registry.codebook_id]
+    floor_res = raw_phase(s, port, "bench/floor/lat", n, lambda: msgpack.packb(
+        [*head, [[KIND_A, node, time.time_ns(), 1, [code, tag, time.monotonic_ns(), None]]]]),
+        "floor")
     g.close()
     s.close()
     d, r, f = dsr_res["latencies_ms"], raw_res["latencies_ms"], floor_res["latencies_ms"]

@@ -280,10 +280,6 @@ class ZenohTransport:
     def _on_sample(self, sample: Any) -> None:
         self._enqueue("msg", sample.payload.to_bytes())
 
-    def _on_neighbour(self, frame: bytes) -> None:
-        """A broadcast of another replica of the graph on this session (Zenoh skips us)."""
-        self._enqueue("msg", frame)
-
     def _on_alive(self, sample: Any) -> None:
         try:
             agent = int(str(sample.key_expr).rsplit("/", 1)[1])
@@ -467,11 +463,11 @@ class ZenohTransport:
         try:
             if key == self._own_key:
                 self._pub_all.put(frame)
-                group = self._group
+                group = self._group  # Zenoh skips this session: hand it to the others on it
                 if group is not None and len(group.members) > 1:
                     for t in group.members:
                         if t is not self:
-                            t._on_neighbour(frame)
+                            t._enqueue("msg", frame)
             else:
                 self.session.put(key, frame)
         except Exception as exc:

@@ -74,7 +74,6 @@ def test_a_replicas_broadcasts_do_not_come_back_to_its_session() -> None:
             g.set_attr(node, "pos_x", float(i))
         wait_until(lambda: len(got["other"]) >= 1 and got["other"][-1] == "cortex/echo/all/1"
                    and g.transport._outbox.empty(), 10, "the remote session")  # type: ignore[union-attr]
-        wait_until(lambda: g.transport._outbox.empty(), 5, "the sender")  # type: ignore[union-attr]
         assert got["mine"] == []
     finally:
         g.close()
