@@ -39,6 +39,17 @@ def _to_native_attrs(attrs: Any, registry: dsr.Registry) -> tuple[dict[str, Any]
     return values, types
 
 
+def _changed(attrs: Any, current: Any, registry: dsr.Registry
+             ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The values (and types of unregistered names) of ``attrs`` that differ from ``current``:
+    an update writes only those, so readers see the attributes really written."""
+    values, types = _to_native_attrs(attrs, registry)
+    changed = {k: v for k, v in values.items()
+               if k not in current or not _same(current[k].value, v)
+               or (k in types and int(current[k].type) != int(types[k]))}
+    return changed, {k: t for k, t in types.items() if k in changed}
+
+
 def _same(a: Any, b: Any) -> bool:
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return bool(np.array_equal(np.asarray(a), np.asarray(b)))
@@ -155,20 +166,19 @@ class DSRGraph:
         return nid
 
     def update_node(self, node: Node) -> bool:
+        """Write back an edited copy: what changed is written, what the caller removed from
+        its copy is deleted, everything else is left alone (as CORTEX does)."""
         g = self.graph
         current = g.find_node(node.id) if node.id else g.find_node(node.name)
         if current is None or current.name != node.name or current.type != node.type:
             return False
-        values, types = _to_native_attrs(node.attrs, g.registry)
-        values = {  # only what changed, so that readers see the attributes really written
-            k: v for k, v in values.items()
-            if k not in current.attrs or not _same(current.attrs[k].value, v)
-        }
+        values, types = _changed(node.attrs, current.attrs, g.registry)
+        removed = [k for k in current.attrs if k not in node.attrs]
         try:
             with g.batch():
                 if values:
                     g.update_node(current.id, values, attr_types=types)
-                for k in set(current.attrs) - set(values):
+                for k in removed:
                     g.delete_attr(current.id, k)
         except DSRError as exc:
             log.warning("update_node(%r) failed: %s", node.name, exc)
@@ -198,7 +208,10 @@ class DSRGraph:
         return None if e is None else self._edge(e)
 
     def insert_or_assign_edge(self, edge: Edge) -> bool:
-        values, types = _to_native_attrs(edge.attrs, self.graph.registry)
+        """Insert the edge, or write the attributes of the copy that changed."""
+        current = self.graph.find_edge(edge.origin, edge.destination, edge.type)
+        values, types = _changed(edge.attrs, current.attrs if current else {},
+                                 self.graph.registry)
         try:
             self.graph.insert_or_assign_edge(
                 edge.origin, edge.destination, edge.type, values, attr_types=types
