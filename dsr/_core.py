@@ -28,6 +28,7 @@ import zlib
 from collections import OrderedDict, deque
 from typing import Any, NamedTuple
 
+from dsr._admit import DEFAULT_MAX_ATTR_BYTES, ROOT_TYPE, Refusals, attr_problem, cut, value_bytes
 from dsr._rttree import RTTree
 from dsr.clock import Stamp
 from dsr.model import Attribute, ChangeEvent, EdgeKey, EventKind
@@ -92,6 +93,13 @@ def bucket_of(element: int) -> int:
     return b
 
 
+def _op_bytes(op: Op) -> int:
+    """What a waiting op holds, about (the pending buffer's byte bound counts this)."""
+    if op[0] == KIND_A or op[0] == KIND_B:
+        return 64 + len(op[2]) + value_bytes(op[3].value)
+    return 64
+
+
 def _keep_newer(table: dict[Any, dict[str, Attribute]], elem: Any, name: str,
                 at: Attribute) -> None:
     """Store ``at`` under (elem, name) unless a register with a larger stamp is there."""
@@ -115,9 +123,17 @@ Op = tuple[Any, ...]
 class Core:
     """Stored entries, derived indexes, digest buckets and change events of one replica."""
 
-    def __init__(self, agent_id: int, registry: Registry, history_len: int, max_pending: int):
+    def __init__(self, agent_id: int, registry: Registry, history_len: int, max_pending: int,
+                 *, max_pending_bytes: int = 64 << 20,
+                 max_attr_bytes: int = DEFAULT_MAX_ATTR_BYTES, graph_name: str = "world"):
         self.agent_id = agent_id
         self.registry = registry
+        self.graph_name = graph_name
+        self.max_attr_bytes = max_attr_bytes
+        # remote entries stamped later than this are refused (set per message by the graph)
+        self.horizon = 0
+        self.sender = agent_id  # the sender of the message being merged (for refusals)
+        self.refusals = Refusals()
         self.nodes: dict[int, NodeRec] = {}
         self.graves: dict[int, Stamp] = {}
         self.nattrs: dict[int, dict[str, Attribute]] = {}
@@ -132,9 +148,10 @@ class Core:
         self.buckets = [0] * N_BUCKETS
         self.pending: OrderedDict[tuple[Any, ...], list[Op]] = OrderedDict()
         self.pending_count = 0
+        self.pending_bytes = 0
         self.max_pending = max_pending
+        self.max_pending_bytes = max_pending_bytes
         self.pending_evicted = 0
-        self.rejected = 0
         self.history_len = history_len
         self.history: dict[EdgeKey, deque[tuple[int, Any, Any]]] = {}
         self.rt = RTTree(self)
@@ -213,24 +230,88 @@ class Core:
     # --- pending ------------------------------------------------------------------------------
 
     def _park(self, waiting_for: tuple[Any, ...], op: Op) -> None:
+        """Keep ``op`` until what it names arrives, within ``max_pending`` ops and
+        ``max_pending_bytes``: past either, the oldest waiting ops go (anti-entropy re-sends
+        them once their element is there)."""
         self.pending.setdefault(waiting_for, []).append(op)
         self.pending_count += 1
-        while self.pending_count > self.max_pending and self.pending:
+        self.pending_bytes += _op_bytes(op)
+        while ((self.pending_count > self.max_pending
+                or self.pending_bytes > self.max_pending_bytes) and self.pending):
             _, dropped = self.pending.popitem(last=False)
-            self.pending_count -= len(dropped)
+            self._forget_pending(dropped)
             self.pending_evicted += len(dropped)
+
+    def _forget_pending(self, ops: list[Op]) -> None:
+        self.pending_count -= len(ops)
+        self.pending_bytes -= sum(_op_bytes(op) for op in ops)
 
     def _unpark(self, waiting_for: tuple[Any, ...]) -> None:
         ops = self.pending.pop(waiting_for, None)
         if ops:
-            self.pending_count -= len(ops)
+            self._forget_pending(ops)
             for op in ops:
                 self.merge(op)
 
     # --- merge --------------------------------------------------------------------------------
 
+    # --- admission (the checks themselves are in dsr._admit) ------------------------------
+
+    def problem(self, op: Op) -> str | None:
+        """Why this replica does not accept ``op`` (None: it does); see :mod:`dsr._admit`."""
+        kind = op[0]
+        if kind in (KIND_A, KIND_B):
+            a = op[3]
+            if a.hlc > self.horizon:
+                return self._future(a.hlc)
+            return attr_problem(self.registry, op[2], a, self.max_attr_bytes)
+        if op[-2] > self.horizon:
+            return self._future(op[-2])
+        if kind == KIND_E:
+            fr, to, ty = op[1]
+            if ty not in self.registry.edge_types:
+                return f"edge type: unknown edge type {cut(ty)}"
+            if ty == RT and fr == to:
+                return f"edge type: an RT edge from node {fr} to itself"
+        elif kind == KIND_N:
+            _, nid, name, typ, creator, _, agent = op
+            if typ not in self.registry.node_types:
+                return f"node type: unknown node type {cut(typ)} (node {cut(name)})"
+            if creator != agent:
+                return (f"writer: node record {cut(name)} says creator {creator} but was "
+                        f"written by agent {agent}")
+            owner = nid >> 32
+            if owner and owner != creator:
+                return (f"writer: node id {nid} belongs to agent {owner}, not to agent "
+                        f"{creator}")
+            old = self.nodes.get(nid)
+            if (old is not None and (old.name != name or old.type != typ)
+                    and (old.hlc, old.agent) < (op[5], agent)):
+                return (f"record: node {nid} is {cut(old.name)} ({cut(old.type)}); a later "
+                        f"record naming it {cut(name)} ({cut(typ)}) is refused")
+        elif kind == KIND_G:
+            rec = self.nodes.get(op[1])
+            if rec is not None and rec.type == ROOT_TYPE:
+                return f"root: the root node {cut(rec.name)} cannot be deleted"
+        return None
+
+    def _future(self, hlc: int) -> str:
+        ahead = (hlc - self.horizon) / 1e9
+        return f"clock: a stamp {ahead:.3g} s past the allowed clock drift"
+
+    def refuse(self, problem: str) -> None:
+        self.refusals.refuse(self.graph_name, self.sender, problem)
+
+    # --- merge --------------------------------------------------------------------------------
+
     def merge(self, op: Op, local: bool = False) -> None:
-        """Merge one parsed operation. Local ops were validated by the caller."""
+        """Merge one parsed operation; a remote one must pass :meth:`problem` first (local ops
+        passed the same checks when they were made)."""
+        if not local:
+            problem = self.problem(op)
+            if problem is not None:
+                self.refuse(problem)
+                return
         self._origin_local = local
         kind = op[0]
         if kind == KIND_A:
@@ -254,13 +335,16 @@ class Core:
 
     def _merge_node(self, nid: int, rec: NodeRec) -> None:
         if nid in self.graves:
-            return
+            if rec.type != ROOT_TYPE:
+                return
+            # the root outlives a grave that arrived before it (the same state in any order)
+            self._flip(nid, self.h_grave(nid, self.graves.pop(nid)))
         old = self.nodes.get(nid)
         if old is not None:
-            if (old.hlc, old.agent) >= (rec.hlc, rec.agent):
+            if (old.hlc, old.agent) <= (rec.hlc, rec.agent):
                 return
-            # A node record is written once; a different one under the same id means two
-            # writers claimed one id: the larger stamp wins and the loser's identity goes.
+            # A node's record is its first claim: of two records under one id (two agents
+            # seeding one world file, or a forgery), the smaller stamp wins on every replica.
             self._remove_node(nid, keep_data=True)
         prev_owner = self.owner.get(rec.name)
         self.nodes[nid] = rec
@@ -333,7 +417,7 @@ class Core:
             if (k[0] == "N" and k[1] == nid) or (k[0] == "E" and nid in (k[1][0], k[1][1]))
         ]
         for key in doomed:
-            self.pending_count -= len(self.pending.pop(key))
+            self._forget_pending(self.pending.pop(key))
 
     def _detach(self, nid: int) -> None:
         rec = self.nodes.pop(nid)
@@ -440,8 +524,6 @@ class Core:
         if nid not in self.nodes:
             self._park(("N", nid), op)
             return
-        if self.registry.attribute_types.get(name) is not a.type and not self._type_ok(name, a):
-            return
         attrs = self.nattrs.get(nid)
         if attrs is None:
             attrs = self.nattrs[nid] = {}
@@ -473,8 +555,6 @@ class Core:
             return
         if (a.hlc, a.agent_id) < (rec.hlc, rec.agent):
             return  # written to an older incarnation of the edge
-        if not self._type_ok(name, a):
-            return
         attrs = self.eattrs.get(key)
         if attrs is None:
             attrs = self.eattrs[key] = {}
@@ -490,43 +570,54 @@ class Core:
         if self.want_events and self.edge_visible(key):
             self.emit(EventKind.UPDATE_EDGE_ATTR, edge=key, attrs=(name,))
 
-    def _type_ok(self, name: str, a: Attribute) -> bool:
-        registered = self.registry.attribute_types.get(name)
-        if registered is None:
-            self.registry.attribute_types[name] = a.type
-            return True
-        if registered != a.type:
-            self.rejected += 1
-            log.warning(
-                "rejected a write of attribute %r as %s from agent %d: it is registered as %s",
-                name, a.type.name, a.agent_id, registered.name,
-            )
-            return False
-        return True
-
     # --- bulk load (a joiner's snapshot) --------------------------------------------------
 
     def is_empty(self) -> bool:
         return not (self.nodes or self.graves or self.edges or self.pending)
 
+    def _attr_refused(self, name: str, at: Attribute) -> bool:
+        problem = (self._future(at.hlc) if at.hlc > self.horizon
+                   else attr_problem(self.registry, name, at, self.max_attr_bytes))
+        if problem is None:
+            return False
+        self.refuse(problem)
+        return True
+
+    def _op_refused(self, op: Op) -> bool:
+        problem = self.problem(op)
+        if problem is None:
+            return False
+        self.refuse(problem)
+        return True
+
     def bulk_load(self, c: dict[str, list[Any]]) -> None:
         """Load validated snapshot columns into this empty replica; the same state as merging
-        every entry in turn, built table by table. Fires no events."""
+        every entry in turn (the same checks included), built table by table. Fires no
+        events."""
         if not self.is_empty():
             raise RuntimeError("bulk_load needs an empty replica")
+        top = self.max_hlc
         graves = self.graves
         for nid, h, a in zip(c["g_id"], c["g_hlc"], c["g_agent"], strict=True):
             st = (h, a)
+            if self._op_refused((KIND_G, nid, h, a)):
+                continue
+            top = max(top, h)
             if graves.get(nid, st) <= st:
                 graves[nid] = st
         nodes = self.nodes
         for nid, name, typ, cr, h, a in zip(c["n_id"], c["n_name"], c["n_type"],
                                             c["n_creator"], c["n_hlc"], c["n_agent"],
                                             strict=True):
-            if nid in graves:
+            if self._op_refused((KIND_N, nid, name, typ, cr, h, a)):
                 continue
+            if nid in graves:
+                if typ != ROOT_TYPE:
+                    continue
+                del graves[nid]  # the root outlives its grave (as in _merge_node)
+            top = max(top, h)
             old = nodes.get(nid)
-            if old is None or (old.hlc, old.agent) < (h, a):
+            if old is None or (old.hlc, old.agent) > (h, a):
                 nodes[nid] = NodeRec(name, typ, cr, h, a)
         for nid, rec in nodes.items():
             self.by_type.setdefault(rec.type, set()).add(nid)
@@ -541,7 +632,8 @@ class Core:
             if nid not in nodes:
                 parked.append((KIND_A, nid, name, at))
                 continue
-            if self._type_ok(name, at):
+            if not self._attr_refused(name, at):
+                top = max(top, at.hlc)
                 _keep_newer(nattrs, nid, name, at)
         edges = self.edges
         for fr, to, ty, alive, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
@@ -552,6 +644,9 @@ class Core:
             if fr not in nodes or to not in nodes:
                 parked.append((KIND_E, key, alive, h, a))
                 continue
+            if self._op_refused((KIND_E, key, alive, h, a)):
+                continue
+            top = max(top, h)
             old_e = edges.get(key)
             if old_e is None or (old_e.hlc, old_e.agent) < (h, a):
                 edges[key] = EdgeRec(alive, h, a)
@@ -570,7 +665,9 @@ class Core:
             if owner is None:
                 parked.append((KIND_B, key, name, at))
                 continue
-            if (at.hlc, at.agent_id) >= (owner.hlc, owner.agent) and self._type_ok(name, at):
+            if ((at.hlc, at.agent_id) >= (owner.hlc, owner.agent)
+                    and not self._attr_refused(name, at)):
+                top = max(top, at.hlc)
                 _keep_newer(eattrs, key, name, at)
         for key, attrs in eattrs.items():
             if key[2] == RT and "rt_translation" in attrs:
@@ -582,8 +679,7 @@ class Core:
         finally:
             self.want_events = want
         self.buckets = self.recompute_buckets()
-        self.max_hlc = max([self.max_hlc, *c["n_hlc"], *c["e_hlc"], *c["g_hlc"],
-                            *(a.hlc for a in c["a_attr"]), *(a.hlc for a in c["b_attr"])])
+        self.max_hlc = top
         for op in parked:
             self.merge(op)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from dsr._admit import cut
 from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, Core, Op
 from dsr.errors import MalformedMessage
 from dsr.model import Attribute
@@ -108,7 +109,7 @@ def _names(col: Any, reg: Registry, what: str) -> list[str]:
         elif type(x) is str and x and len(x) <= 1024:
             out.append(x)
         else:
-            raise MalformedMessage(f"snapshot column {what}: bad attribute name {x!r}")
+            raise MalformedMessage(f"snapshot column {what}: bad attribute name {cut(x)}")
     return out
 
 

@@ -12,7 +12,9 @@ import threading
 import time
 from collections.abc import Callable
 
-__all__ = ["HybridClock", "Stamp", "make_node_id", "node_id_agent"]
+from dsr.errors import DSRError
+
+__all__ = ["ClockError", "HybridClock", "Stamp", "make_node_id", "node_id_agent"]
 
 Stamp = tuple[int, int]
 WallClock = Callable[[], int]
@@ -22,12 +24,31 @@ _COUNTER_MASK = (1 << _AGENT_BITS) - 1
 MAX_AGENT_ID = (1 << _AGENT_BITS) - 1
 
 
-class HybridClock:
-    """A thread-safe hybrid logical clock for one agent; ``wall`` is injectable for tests."""
+DEFAULT_MAX_CLOCK_DRIFT_S = 60.0
+MAX_STAMP = (1 << 63) - 1
+"""No stamp is ever issued past this (the wire carries 64 bits; half of it is ~292 years of ns,
+so an honest clock never gets near; a refused remote stamp cannot push it there)."""
 
-    def __init__(self, agent_id: int, wall: WallClock = time.time_ns) -> None:
+
+class ClockError(DSRError):
+    """The hybrid clock cannot issue a stamp (the wall clock is past the wire's range)."""
+
+
+class HybridClock:
+    """A thread-safe hybrid logical clock for one agent; ``wall`` is injectable for tests.
+
+    It never observes a stamp more than ``max_drift`` seconds ahead of its own wall clock (the
+    replica refuses those entries), so one bad stamp cannot drag the clocks of every replica
+    into the future.
+    """
+
+    def __init__(self, agent_id: int, wall: WallClock = time.time_ns,
+                 max_drift: float = DEFAULT_MAX_CLOCK_DRIFT_S) -> None:
+        if not max_drift > 0:
+            raise DSRError(f"max_clock_drift must be > 0 s, got {max_drift!r}")
         self.agent_id = agent_id
         self._wall = wall
+        self.max_drift_ns = int(max_drift * 1e9)
         self._last = 0
         self._lock = threading.Lock()
 
@@ -35,15 +56,29 @@ class HybridClock:
         """A new stamp, strictly larger than every stamp issued or observed so far."""
         with self._lock:
             wall = self._wall()
-            self._last = wall if wall > self._last else self._last + 1
-            return (self._last, self.agent_id)
+            nxt = wall if wall > self._last else self._last + 1
+            if nxt > MAX_STAMP:
+                raise ClockError(f"the wall clock reads {wall} ns, past the stamp range")
+            self._last = nxt
+            return (nxt, self.agent_id)
 
-    def observe(self, hlc: int) -> None:
-        """Account for a stamp seen from another replica."""
+    def horizon(self) -> int:
+        """The latest stamp accepted from another replica now: wall clock + max drift."""
+        return min(self._wall() + self.max_drift_ns, MAX_STAMP)
+
+    def wall(self) -> int:
+        return self._wall()
+
+    def observe(self, hlc: int) -> bool:
+        """Account for a stamp seen from another replica; False (and ignored) if it is past
+        :meth:`horizon`."""
         if hlc > self._last:
+            if hlc > self.horizon():
+                return False
             with self._lock:
                 if hlc > self._last:
                     self._last = hlc
+        return True
 
     @property
     def last(self) -> int:

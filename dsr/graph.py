@@ -22,6 +22,7 @@ from typing import Any
 import msgpack
 
 from dsr import wire
+from dsr._admit import DEFAULT_MAX_ATTR_BYTES, ROOT_TYPE, Refusals, attr_problem, cut
 from dsr._core import (
     KIND_A,
     KIND_B,
@@ -35,7 +36,14 @@ from dsr._core import (
     bucket_of,
 )
 from dsr._snapshot import encode_columns, ops_from_columns
-from dsr.clock import MAX_AGENT_ID, HybridClock, WallClock, make_node_id, node_id_agent
+from dsr.clock import (
+    DEFAULT_MAX_CLOCK_DRIFT_S,
+    MAX_AGENT_ID,
+    HybridClock,
+    WallClock,
+    make_node_id,
+    node_id_agent,
+)
 from dsr.errors import (
     AttributeTypeError,
     DSRError,
@@ -84,7 +92,12 @@ class Graph:
 
     ``transport`` connects it to the other replicas (None: a local graph). ``clock`` returns
     wall time in ns (inject a fake one in tests). ``history`` bounds the pose history kept per
-    RT edge; ``max_pending`` bounds the buffer of remote writes that wait for their node.
+    RT edge; ``max_pending`` and ``max_pending_bytes`` bound the buffer of remote writes that
+    wait for their node. ``max_clock_drift`` (s): remote stamps further ahead of this
+    machine's clock are refused. ``max_attr_bytes``: the largest attribute value accepted
+    (larger data goes through :mod:`dsr.streams`). ``reply_bytes_per_s`` and
+    ``reply_burst_bytes``: each peer's budget of anti-entropy replies (a reply is sent when
+    the budget is not overdrawn, so one snapshot of any size always goes).
     """
 
     def __init__(
@@ -97,6 +110,11 @@ class Graph:
         clock: WallClock | None = None,
         history: int = 128,
         max_pending: int = 100_000,
+        max_pending_bytes: int = 64 << 20,
+        max_clock_drift: float = DEFAULT_MAX_CLOCK_DRIFT_S,
+        max_attr_bytes: int = DEFAULT_MAX_ATTR_BYTES,
+        reply_bytes_per_s: float = 1 << 20,
+        reply_burst_bytes: int = 8 << 20,
     ) -> None:
         if type(agent_id) is not int or not 0 <= agent_id <= MAX_AGENT_ID:
             raise DSRError(f"agent_id must be an int in [0, {MAX_AGENT_ID}], got {agent_id!r}")
@@ -104,11 +122,24 @@ class Graph:
             raise DSRError(f"a graph name is a non-empty string, got {name!r}")
         if history < 1:
             raise DSRError("history must be >= 1")
+        if type(max_attr_bytes) is not int or max_attr_bytes < 1:
+            raise DSRError(f"max_attr_bytes must be a positive int, got {max_attr_bytes!r}")
         self.agent_id = agent_id
         self.name = name
         self.registry = registry.copy() if registry is not None else default_registry()
-        self.clock = HybridClock(agent_id, clock) if clock is not None else HybridClock(agent_id)
-        self._core = Core(agent_id, self.registry, history, max_pending)
+        self.clock = HybridClock(agent_id, clock if clock is not None else time.time_ns,
+                                 max_clock_drift)
+        self.max_attr_bytes = max_attr_bytes
+        self._core = Core(agent_id, self.registry, history, max_pending,
+                          max_pending_bytes=max_pending_bytes, max_attr_bytes=max_attr_bytes,
+                          graph_name=name)
+        self._malformed_log = Refusals()
+        self.reply_bytes_per_s = reply_bytes_per_s
+        self.reply_burst_bytes = reply_burst_bytes
+        self._budgets: dict[int, _ByteBudget] = {}  # anti-entropy replies, per peer
+        self._asked: dict[int, float] = {}  # peer -> when we last asked it (digest, request)
+        self._asked_all = -1e18  # when we last offered our digest to every peer
+        self.replies_refused = 0
         self._lock = threading.RLock()
         self._depth = 0
         self._outbox: list[Op] = []
@@ -130,11 +161,11 @@ class Graph:
         self._queued_cv = threading.Condition(self._queued_lock)  # waits for the transport
         self.dropped_out = 0
         if transport is not None:
-            transport.open(agent_id, self.receive)
+            transport.open(agent_id, self._from_network)
             self._lazy = getattr(transport, "publish_lazy", None)
             batch = getattr(transport, "set_batch_handler", None)
             if batch is not None:
-                batch(self.receive_many)
+                batch(self._many_from_network)
             serve = getattr(transport, "serve_snapshots", None)
             if serve is not None:
                 serve(self._serve_snapshot)
@@ -255,7 +286,12 @@ class Graph:
             raise NodeNotFound(f"no node with id {ref} in graph {self.name!r}")
         return ref
 
-    def _value(self, name: str, value: Any, vtype: ValueType | int | None) -> Any:
+    def _value(self, name: str, value: Any, vtype: ValueType | int | None,
+               current: Attribute | None) -> Any:
+        """The type and canonical value of a write: the registered type; else the one asked
+        for; else the type the element's attribute has now, if the value fits it (an int
+        into a float attribute); else the value's own. An unregistered type is the write's
+        own: it travels with the value and the later write wins, type and all."""
         registered = self.registry.attribute_types.get(name)
         if vtype is not None:
             vt = ValueType(vtype)
@@ -267,12 +303,15 @@ class Graph:
             vt = registered
         else:
             vt = infer_type(value)
+            if current is not None and current.value is not None and current.type is not vt:
+                try:
+                    return current.type, coerce(current.type, value, "")
+                except AttributeTypeError:
+                    pass  # another kind of value: it takes its own type
         try:
             v = coerce(vt, value, "")  # the name goes in only on error: this is the hot path
         except AttributeTypeError as exc:
             raise AttributeTypeError(f"attribute {name!r}{exc}") from None
-        if registered is None:
-            self.registry.attribute_types[name] = vt
         return vt, v
 
     def _attr_ops(
@@ -287,12 +326,23 @@ class Graph:
         ops: list[Op] = []
         ts = hlc if timestamp is None else timestamp
         agent = self.agent_id
+        core = self._core
+        reg = self.registry
+        table = core.nattrs if kind == KIND_A else core.eattrs
+        current = table.get(elem)
         try:
             for name, value in attrs.items():
-                if not isinstance(name, str) or not name:
-                    raise AttributeTypeError(f"attribute names are non-empty strings, got {name!r}")
-                vt, v = self._value(name, value, types.get(name) if types else None)
-                ops.append((kind, elem, name, _new_tuple(Attribute, (v, vt, ts, agent, hlc))))
+                if not isinstance(name, str) or not name or len(name) > 1024:
+                    raise AttributeTypeError(
+                        f"attribute names are non-empty strings of at most 1024 characters, "
+                        f"got {cut(name)}")
+                vt, v = self._value(name, value, types.get(name) if types else None,
+                                    current.get(name) if current else None)
+                a = _new_tuple(Attribute, (v, vt, ts, agent, hlc))
+                problem = attr_problem(reg, name, a, self.max_attr_bytes)
+                if problem is not None:
+                    raise AttributeTypeError(problem.split(": ", 1)[1])
+                ops.append((kind, elem, name, a))
         except AttributeTypeError as exc:
             raise AttributeTypeError(f"{self._describe(kind, elem)}: {exc}") from None
         return ops
@@ -342,12 +392,16 @@ class Graph:
                     raise DSRError(f"a node id is an unsigned 64-bit int, got {id!r}")
                 if id in core.nodes or id in core.graves:
                     raise DSRError(f"node id {id} is already used in graph {self.name!r}")
+                if id >> 32 and id >> 32 != self.agent_id:
+                    raise DSRError(f"node id {id} belongs to agent {id >> 32}: an agent inserts "
+                                   "ids of its own (high 32 bits) or of a world file (0)")
                 nid = id
                 self._note_id(nid)
             if name is None or name == "":
                 name = f"{type}_{nid}"
-            if not isinstance(name, str):
-                raise DSRError(f"a node name is a string, got {name!r}")
+            if not isinstance(name, str) or len(name) > 1024:
+                raise DSRError(f"a node name is a string of at most 1024 characters, got "
+                               f"{cut(name)}")
             if name in core.owner:
                 raise DuplicateName(f"a node named {name!r} already exists (id {core.owner[name]})")
             hlc, _ = self.clock.now()
@@ -415,6 +469,8 @@ class Graph:
         """Delete a node, its attributes and every edge into or out of it, on every replica."""
         with self.batch():
             nid = self._resolve(ref)
+            if self._core.nodes[nid].type == ROOT_TYPE:
+                raise DSRError(f"the root node {self._core.nodes[nid].name!r} cannot be deleted")
             hlc, _ = self.clock.now()
             self._commit([(KIND_G, nid, hlc, self.agent_id)])
 
@@ -584,11 +640,21 @@ class Graph:
     # --- replication --------------------------------------------------------------------------
 
     def receive(self, payload: bytes) -> None:
-        """Merge a message from another replica; a malformed one is logged and dropped."""
+        """Merge a message from another replica, handed over by the caller (a snapshot it
+        fetched, say); a malformed one is logged and dropped, and every entry is checked."""
         self.receive_many((payload,))
 
-    def receive_many(self, payloads: Sequence[bytes]) -> None:
-        """Merge several messages under one lock, then fire their events (a transport's batch)."""
+    def _from_network(self, payload: bytes) -> None:
+        self.receive_many((payload,), network=True)
+
+    def _many_from_network(self, payloads: Sequence[bytes]) -> None:
+        self.receive_many(payloads, network=True)
+
+    def receive_many(self, payloads: Sequence[bytes], *, network: bool = False) -> None:
+        """Merge several messages under one lock, then fire their events (a transport's batch).
+
+        ``network``: they came from the transport, so relayed entries (anti-entropy, snapshots)
+        are taken only from a peer this replica asked."""
         big = (len(payloads[0]) if len(payloads) == 1 else sum(len(p) for p in payloads)) > 1 << 20
         if big:  # a snapshot allocates ~10^5 objects, none cyclic: spare the collector's passes
             gc_was_enabled = gc.isenabled()
@@ -600,7 +666,7 @@ class Graph:
                     msg = wire.decode(payload, self.registry)
                 except MalformedMessage as exc:
                     self.malformed += 1
-                    log.warning("graph %r rejected a message: %s", self.name, exc)
+                    self._malformed_log.refuse(self.name, None, f"malformed: {exc}", "a message")
                     continue
                 if msg.sender == self.agent_id and msg.kind in _ECHOED:
                     # no transport echoes ours: another process runs with our id (a
@@ -611,10 +677,13 @@ class Graph:
                 return
             with self._lock:
                 self._depth += 1
+                core = self._core
+                core.horizon = self.clock.horizon()
                 try:
                     for msg in msgs:
-                        self._core.event_mark = len(self._core.events)  # one event per update
-                        self._apply_remote(msg)
+                        core.event_mark = len(core.events)  # one event per update
+                        core.sender = msg.sender
+                        self._apply_remote(msg, network)
                 finally:
                     self._depth -= 1
             self._flush()
@@ -622,47 +691,85 @@ class Graph:
             if big and gc_was_enabled:
                 gc.enable()
 
-    def _apply_remote(self, msg: wire.Message) -> None:
+    def _apply_remote(self, msg: wire.Message, network: bool) -> None:
         core = self._core
-        ops = msg.ops
-        if msg.groups is not None:  # coalesced updates: one event mark each, as if separate
-            for group in msg.groups:
+        kind = msg.kind
+        if kind == wire.MsgKind.DELTA or kind == wire.MsgKind.DELTAS:
+            floor = self.clock.wall() - self.clock.max_drift_ns
+            groups = msg.groups if msg.groups is not None else [msg.ops]
+            for group in groups:  # coalesced updates: one event mark each, as if separate
                 core.event_mark = len(core.events)
                 for op in group:
+                    if _delta_problem(op, msg.sender, floor, core):
+                        continue
                     if op[0] == KIND_N:
                         self._note_id(op[1])
                     core.merge(op)
-        if msg.columns is not None:
-            for nid in msg.columns["n_id"]:
-                self._note_id(nid)
-            if core.is_empty():
-                core.bulk_load(msg.columns)
-                ops = []
+        elif msg.ops or msg.columns is not None:
+            # entries relayed by anti-entropy or a snapshot: only from a peer we asked
+            if network and not self._was_asked(msg.sender):
+                core.refuse(f"unsolicited: a {kind.name} with entries that nobody asked for")
+            elif msg.columns is not None:
+                for nid in msg.columns["n_id"]:
+                    self._note_id(nid)
+                if core.is_empty():
+                    core.bulk_load(msg.columns)
+                else:
+                    for op in ops_from_columns(msg.columns):
+                        core.merge(op)
             else:
-                ops = ops_from_columns(msg.columns)
-        for op in ops:
-            if op[0] == KIND_N:
-                self._note_id(op[1])
-            core.merge(op)
+                for op in msg.ops:
+                    if op[0] == KIND_N:
+                        self._note_id(op[1])
+                    core.merge(op)
         self.clock.observe(core.max_hlc)
-        if msg.kind == wire.MsgKind.DIGEST and msg.digest is not None:
+        if kind == wire.MsgKind.DIGEST and msg.digest is not None:
             mine = core.buckets
             if not any(msg.digest) and any(mine):
                 # an empty replica is joining: one columnar snapshot instead of 256 buckets
-                self._replies.append((msg.sender, self._snapshot_locked()))
+                self._reply(msg.sender, self._snapshot_locked)
                 return
             diff = [b for b in range(len(mine)) if mine[b] != msg.digest[b]]
             if diff:
-                body: list[Any] = [wire.encode_ops(self._entries(set(diff)), self.registry), diff]
-                self._replies.append(
-                    (msg.sender, wire.encode(wire.MsgKind.SYNC, self.agent_id, self.registry,
-                                             body))
-                )
-        elif msg.kind == wire.MsgKind.SYNC and msg.request:
-            body = [wire.encode_ops(self._entries(set(msg.request)), self.registry), None]
-            self._replies.append(
-                (msg.sender, wire.encode(wire.MsgKind.SYNC, self.agent_id, self.registry, body))
-            )
+                self._reply(msg.sender, lambda: wire.encode(
+                    wire.MsgKind.SYNC, self.agent_id, self.registry,
+                    [wire.encode_ops(self._entries(set(diff)), self.registry), diff]))
+                self._asked[msg.sender] = time.monotonic()  # the diff asks for its entries
+        elif kind == wire.MsgKind.SYNC and msg.request:
+            if network and not self._was_asked(msg.sender):
+                core.refuse("unsolicited: a sync request answering no digest of ours")
+                return
+            request = set(msg.request)
+            self._reply(msg.sender, lambda: wire.encode(
+                wire.MsgKind.SYNC, self.agent_id, self.registry,
+                [wire.encode_ops(self._entries(request), self.registry), None]))
+
+    def _was_asked(self, peer: int) -> bool:
+        """Whether we asked ``peer`` (or everyone) for entries within ASK_WINDOW_S."""
+        since = time.monotonic() - ASK_WINDOW_S
+        return self._asked.get(peer, -1e18) >= since or self._asked_all >= since
+
+    def _reply(self, peer: int, make: Callable[[], bytes]) -> None:
+        """Queue an anti-entropy reply to ``peer``: only to a live peer, and within its byte
+        budget (so forged digests cannot turn replicas into an amplifier)."""
+        t = self.transport
+        if t is None or peer not in t.peers():
+            self.replies_refused += 1
+            self._core.refuse(f"reply: agent {peer} is not a live peer; no reply")
+            return
+        budget = self._budgets.get(peer)
+        if budget is None:
+            if len(self._budgets) > 1024:
+                self._budgets.clear()
+            budget = self._budgets[peer] = _ByteBudget(self.reply_bytes_per_s,
+                                                       self.reply_burst_bytes)
+        if not budget.ready():
+            self.replies_refused += 1
+            self._core.refuse(f"reply: agent {peer} used its reply budget; no reply")
+            return
+        payload = make()
+        budget.spend(len(payload))
+        self._replies.append((peer, payload))
 
     def _entries(self, buckets: set[int]) -> list[Op]:
         """Every stored entry in ``buckets``, node records before what hangs from them."""
@@ -693,8 +800,10 @@ class Graph:
                 wire.encode_digest(self._core.buckets),
             )
         if peer is None:
+            self._asked_all = time.monotonic()
             self.transport.publish(payload)
         else:
+            self._asked[peer] = time.monotonic()
             self.transport.send(peer, payload)
 
     def join(self, timeout: float = 5.0) -> int:
@@ -804,7 +913,8 @@ class Graph:
             "edges": sum(1 for r in core.edges.values() if r.alive),
             "pending": core.pending_count,
             "pending_evicted": core.pending_evicted,
-            "rejected": core.rejected,
+            "rejected": core.refusals.total,
+            "replies_refused": self.replies_refused,
             "malformed": self.malformed,
         }
 
@@ -813,6 +923,48 @@ class Graph:
         t, self.transport = self.transport, None
         if t is not None:
             t.close()
+
+
+ASK_WINDOW_S = 30.0
+"""How long after asking a peer (a digest, a sync request, a snapshot) its entries are taken."""
+
+
+def _delta_problem(op: Op, sender: int, floor: int, core: Core) -> bool:
+    """Refuse (True) an op of a delta that its sender did not write, or stamped further back
+    than the clock drift allows: a delta is a fresh write of its sender's own; older entries
+    arrive only by anti-entropy, from a peer that was asked."""
+    if op[0] == KIND_A or op[0] == KIND_B:
+        writer, hlc = op[3].agent_id, op[3].hlc
+    else:
+        writer, hlc = op[-1], op[-2]
+    if writer != sender:
+        core.refuse(f"writer: a delta from agent {sender} carries a write of agent {writer}")
+        return True
+    if hlc < floor:
+        core.refuse(f"stale: a delta stamped {(floor - hlc) / 1e9:.3g} s before the allowed "
+                    "clock drift")
+        return True
+    return False
+
+
+class _ByteBudget:
+    """A token bucket in bytes: ``ready`` while not overdrawn; refills at ``rate`` per s."""
+
+    __slots__ = ("at", "burst", "rate", "tokens")
+
+    def __init__(self, rate: float, burst: int) -> None:
+        self.rate, self.burst = rate, burst
+        self.tokens = float(burst)
+        self.at = time.monotonic()
+
+    def ready(self) -> bool:
+        now = time.monotonic()
+        self.tokens = min(self.burst, self.tokens + (now - self.at) * self.rate)
+        self.at = now
+        return self.tokens > 0
+
+    def spend(self, n: int) -> None:
+        self.tokens -= n
 
 
 def _attrs_canon(attrs: dict[str, Attribute] | None) -> list[Any]:

@@ -17,6 +17,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
+from dsr._admit import cut
 from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, N_BUCKETS, Op, _new_tuple
 from dsr.errors import AttributeTypeError, MalformedMessage
 from dsr.model import Attribute
@@ -135,19 +136,23 @@ def encode_deltas(groups: list[list[Op]], sender: int, reg: Registry) -> bytes:
 
 def _u64(x: Any, what: str) -> int:
     if type(x) is not int or not 0 <= x < _U64:
-        raise MalformedMessage(f"{what} must be an unsigned 64-bit int, got {x!r}")
+        raise MalformedMessage(f"{what} must be an unsigned 64-bit int, got {cut(x)}")
     return x
 
 
 def _agent(x: Any) -> int:
     if type(x) is not int or not 0 <= x < _U32:
-        raise MalformedMessage(f"agent id must be an unsigned 32-bit int, got {x!r}")
+        raise MalformedMessage(f"agent id must be an unsigned 32-bit int, got {cut(x)}")
     return x
 
 
+MAX_NAME = 1024
+
+
 def _name(x: Any, what: str) -> str:
-    if type(x) is not str or not x or len(x) > 1024:
-        raise MalformedMessage(f"{what} must be a non-empty string, got {x!r}")
+    if type(x) is not str or not x or len(x) > MAX_NAME:
+        raise MalformedMessage(
+            f"{what} must be a non-empty string of at most {MAX_NAME} characters, got {cut(x)}")
     return x
 
 
@@ -162,11 +167,11 @@ def wire_attribute(tag: Any, raw: Any, ts: Any, hlc: int, agent: int, name: str,
     the tag, value or timestamp is bad (the message names ``where`` and ``name``). RT poses and
     ints, the bulk of traffic, skip the general coercion."""
     if type(tag) is not int or not 0 <= tag <= 13:
-        raise MalformedMessage(f"{where} {name!r}: bad type tag {tag!r}")
+        raise MalformedMessage(f"{where} {cut(name)}: bad type tag {cut(tag)}")
     if ts is None:
         ts = hlc
     elif type(ts) is not int or not 0 <= ts < _U64:
-        raise MalformedMessage(f"{where} {name!r}: bad timestamp {ts!r}")
+        raise MalformedMessage(f"{where} {cut(name)}: bad timestamp {cut(ts)}")
     rt = type(raw)
     if raw is None:
         value = None
@@ -178,7 +183,7 @@ def wire_attribute(tag: Any, raw: Any, ts: Any, hlc: int, agent: int, name: str,
         try:
             value = from_wire(tag, raw)
         except AttributeTypeError as exc:
-            raise MalformedMessage(f"{where} {name!r}: {exc}") from None
+            raise MalformedMessage(f"{where} {cut(name)}: {str(exc)[:200]}") from None
     # skips the NamedTuple's Python-level __new__ (it was a tenth of a reader's time)
     return _new_tuple(Attribute, (value, _TAGS[tag], ts, agent, hlc))
 
@@ -238,7 +243,7 @@ def _ops(body: Any, reg: Registry) -> list[Op]:
                 raise MalformedMessage("edge liveness must be a bool")
             out.append((KIND_E, key, raw[4], _u64(raw[5], "hlc"), _agent(raw[6])))
         else:
-            raise MalformedMessage(f"unknown operation kind {kind!r} with {n} fields")
+            raise MalformedMessage(f"unknown operation kind {cut(kind)} with {n} fields")
     return out
 
 
@@ -250,22 +255,27 @@ def decode(payload: bytes, reg: Registry) -> Message:
         raise MalformedMessage(f"message of {len(payload)} bytes exceeds {MAX_MESSAGE_BYTES}")
     try:
         top = msgpack.unpackb(payload, raw=False, use_list=True, strict_map_key=True)
+    except msgpack.StackError:
+        raise MalformedMessage("not a message: nested too deeply") from None
+    except UnicodeDecodeError:
+        raise MalformedMessage("not a message: a string that is not UTF-8") from None
     except Exception as exc:  # msgpack raises several unrelated types
-        raise MalformedMessage(f"not msgpack: {exc}") from None
+        raise MalformedMessage(
+            f"not msgpack: {type(exc).__name__}: {str(exc)[:200] or 'no detail'}") from None
     if type(top) is not list or len(top) != 5:
         raise MalformedMessage("a message is a 5-element list")
     version, kind, sender, codebook, body = top
     if version != VERSION:
-        raise MalformedMessage(f"wire version {version!r}, this replica speaks {VERSION}")
+        raise MalformedMessage(f"wire version {cut(version)}, this replica speaks {VERSION}")
     sender = _agent(sender)
     if codebook != reg.codebook_id:
         raise MalformedMessage(
-            f"agent {sender} uses another attribute codebook ({codebook!r}); "
+            f"agent {sender} uses another attribute codebook ({cut(codebook)}); "
             "all agents of a graph must run the same dsr data files"
         )
     mk = _KINDS.get(kind) if type(kind) is int else None
     if mk is None:
-        raise MalformedMessage(f"unknown message kind {kind!r}")
+        raise MalformedMessage(f"unknown message kind {cut(kind)}")
     if mk == MsgKind.DELTA:
         return Message(mk, sender, ops=_ops(body, reg))
     if mk == MsgKind.DELTAS:

@@ -126,11 +126,13 @@ def test_malformed_and_oversized_messages_harm_no_process(
     obs = Observer("lab", port, max_message_bytes=1 << 20)
     try:
         s = obs.session
-        forger = Graph(999)  # a well-formed delta, but over the agents' 1 MB limit
+        # a well-formed delta, but over the agents' 1 MB message limit
+        forger = Graph(999, max_attr_bytes=4 << 20)
         forger.insert_node("object", "huge", {"cam_rgb": b"\x01" * (2 << 20)})
         oversized = b"\x00" + forger.snapshot()
         def logged() -> int:
-            return sum("rejected" in line for p in (a, b) for line in p.stderr)
+            return sum("rejected" in line or "refused" in line
+                       for p in (a, b) for line in p.stderr)
 
         def oversize_refused() -> bool:
             return any("limit 1048576" in line for line in a.stderr)

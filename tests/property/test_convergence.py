@@ -9,11 +9,16 @@ import hypothesis.strategies as st
 from hypothesis import HealthCheck, settings
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
-from dsr import DSRError, Faults, Graph, Hub
+import numpy as np
+
+from dsr import DSRError, Faults, Graph, Hub, ValueType, wire
+from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N
 from dsr.invariants import violations
+from dsr.model import Attribute
+from dsr.transport import HubTransport
 
 NAMES = [f"n{i}" for i in range(8)]
-ATTRS = ["pos_x", "color", "level_hint", "blob"]
+ATTRS = ["pos_x", "color", "level_hint", "blob", "note"]
 EDGE_TYPES = ["RT", "in", "virtual_RT"]
 N_REPLICAS = 3
 
@@ -24,6 +29,9 @@ def attr_value(name: str) -> st.SearchStrategy[object]:
         "color": st.sampled_from(["red", "green", "blue"]),
         "level_hint": st.integers(-5, 5),
         "blob": st.binary(max_size=8),
+        # one unregistered name written with several types: the larger stamp wins, type and all
+        "note": st.one_of(st.integers(-5, 5), st.text(max_size=3), st.booleans(),
+                          st.floats(-1.0, 1.0, width=32), st.binary(max_size=3)),
     }[name]
 
 
@@ -46,9 +54,13 @@ class Replicas(RuleBasedStateMachine):
             tick[0] += 1000
             return tick[0]
 
+        self.clock = clock
         self.graphs = [Graph(i + 1, transport=self.hub.transport(), clock=clock)
                        for i in range(N_REPLICAS)]
         self.graphs[0].insert_node("root", "root", {"level": 0})
+        self.forger = HubTransport(self.hub)  # an outside peer: what it sends is refused
+        self.forger.open(77, lambda _payload: None)
+        self.forged = 0
 
     def _ids(self, g: Graph) -> list[int]:
         return [n.id for n in g.nodes()]
@@ -107,6 +119,32 @@ class Replicas(RuleBasedStateMachine):
             e = data.draw(st.sampled_from(edges))
             g.delete_edge(e.origin, e.destination, e.type)
 
+    @rule(r=st.integers(0, N_REPLICAS - 1), data=st.data(),
+          what=st.sampled_from(["node type", "edge type", "pose", "registered type",
+                                "rename", "root grave", "future"]))
+    def forge(self, r: int, data: st.DataObject, what: str) -> None:
+        """An outside peer sends an entry every replica must refuse, whatever it holds."""
+        g = self.graphs[r]
+        ids = self._ids(g)
+        t = self.clock()
+        other = 77 << 32 | data.draw(st.integers(1, 50))
+        a = ids[0] if ids else other
+        b = ids[-1] if ids else other
+        op: tuple[object, ...] = {
+            "node type": (KIND_N, other, f"x{other & 63}", "spaceship", 77, t, 77),
+            "edge type": (KIND_E, (a, b, "docked_at"), True, t, 77),
+            "pose": (KIND_B, (a, b, "RT"), "rt_translation",
+                     Attribute(np.array([np.nan, 0, 0], np.float32), ValueType.FLOAT_VEC, t,
+                               77, t)),
+            "registered type": (KIND_A, a, "pos_x",
+                                Attribute("text", ValueType.STRING, t, 77, t)),
+            "rename": (KIND_N, a, "renamed", "object", 77, t, 77),
+            "root grave": (KIND_G, g.id_of("root") or a, t, 77),
+            "future": (KIND_A, a, "color",
+                       Attribute("late", ValueType.STRING, t + 10**15, 77, t + 10**15)),
+        }[what]
+        self.forger.publish(wire.encode_deltas([[op]], 77, g.registry))
+
     @rule(rounds=st.integers(1, 3))
     def pump(self, rounds: int) -> None:
         self.hub.pump(rounds)
@@ -150,6 +188,10 @@ class Replicas(RuleBasedStateMachine):
         for g in self.graphs:
             assert violations(g) == []
             assert g.stats()["pending"] == 0
+            assert g.has_node("root")
+            assert all(n.type in g.registry.node_types for n in g.nodes())
+            assert all(e.type in g.registry.edge_types for e in g.edges())
+            assert all(not isinstance(n.attrs.get("pos_x"), str) for n in g.nodes())
 
 
 Replicas.TestCase.settings = settings(

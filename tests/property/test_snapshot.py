@@ -32,6 +32,7 @@ def test_bulk_load_equals_sequential_merge(seed: int) -> None:
     seq = Graph(51)
     msg = decode(blob, seq.registry)
     assert msg.columns is not None
+    seq._core.horizon = seq.clock.horizon()
     for op in ops_from_columns(msg.columns):
         seq._core.merge(op)
     _same(source, seq)

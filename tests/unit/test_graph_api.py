@@ -16,6 +16,7 @@ from dsr import (
     Registry,
     RenameRefused,
     UnknownType,
+    ValueType,
 )
 
 EXPECTED_API = {
@@ -75,8 +76,15 @@ def test_clear_errors() -> None:
     with pytest.raises(AttributeTypeError, match="pos_x"):
         g.set_attr("a", "pos_x", "not a number")
     g.set_attr("a", "my_flag", True)
-    with pytest.raises(AttributeTypeError, match="my_flag"):
-        g.set_attr("a", "my_flag", 3.0)  # the first write fixed the type
+    g.set_attr("a", "my_flag", 3.0)  # unregistered: the type is the write's own
+    assert g.get_node("a").attrs["my_flag"].type is ValueType.FLOAT
+    g.set_attr("a", "my_flag", 2)  # an int fits the float it has now
+    assert g.get_node("a").attrs["my_flag"].type is ValueType.FLOAT
+    with pytest.raises(AttributeTypeError, match="pos_x"):
+        g.set_attr("a", "pos_x", 1, type=ValueType.INT)  # registered as FLOAT
+    with pytest.raises(DSRError, match="root"):
+        g.insert_node("root", "root")
+        g.delete_node("root")
     with pytest.raises(NodeNotFound):
         g.insert_or_assign_edge("a", "missing", "in")
     with pytest.raises(UnknownType, match="likes"):

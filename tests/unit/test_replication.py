@@ -87,8 +87,9 @@ def test_concurrent_reparenting_into_a_cycle_is_cut_identically(hub: Hub) -> Non
 def test_concurrent_writes_same_winner_and_causally_later_write_wins() -> None:
     hub = Hub(seed=3)
     fast, slow = FakeClock(start=10**15), FakeClock(start=10**9)  # wall clocks far apart
-    a = Graph(1, transport=hub.transport(), clock=fast)
-    b = Graph(2, transport=hub.transport(), clock=slow)
+    drift = 30 * 86400.0  # within the bound these two replicas are configured with
+    a = Graph(1, transport=hub.transport(), clock=fast, max_clock_drift=drift)
+    b = Graph(2, transport=hub.transport(), clock=slow, max_clock_drift=drift)
     a.insert_node("object", "o")
     hub.run_until_quiet()
     hub.partition([1], [2])
@@ -195,7 +196,7 @@ def test_malformed_messages_are_rejected_and_logged(
     before = g.state_digest()
     with caplog.at_level(logging.WARNING, logger="dsr.graph"):
         g.receive(payload)
-    assert g.malformed == 1 and "rejected" in caplog.text
+    assert g.malformed == 1 and "refused a message" in caplog.text
     assert g.state_digest() == before
 
 
