@@ -6,10 +6,9 @@ from __future__ import annotations
 import contextlib
 
 import hypothesis.strategies as st
+import numpy as np
 from hypothesis import HealthCheck, settings
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
-
-import numpy as np
 
 from dsr import DSRError, Faults, Graph, Hub, ValueType, wire
 from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N

@@ -11,8 +11,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from dsr import DSRError, Graph, Hub, MalformedMessage, ValueType
-from dsr import wire
+from dsr import DSRError, Graph, Hub, MalformedMessage, ValueType, wire
 from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, Op
 from dsr.clock import MAX_STAMP, ClockError, HybridClock
 from dsr.invariants import violations
@@ -251,7 +250,7 @@ def test_the_root_cannot_be_deleted(lab: Any) -> None:
 def test_refusals_are_logged_once_per_sender_and_reason_with_names_cut(
     lab: Any, caplog: pytest.LogCaptureFixture,
 ) -> None:
-    hub, a, b, bad = lab
+    hub, _a, b, bad = lab
     t = now()
     long_type = "x" * 1000
     with caplog.at_level(logging.WARNING):
