@@ -12,9 +12,13 @@ Keys (dotted in ``--set``)::
     anti_entropy_s = 1.0         digest exchange period
     presence_grace_s = 0.25      how long an agent's token may be gone before its node goes
     max_message_mb = 64          larger incoming messages are rejected
+    max_attr_mb = 1.0            the largest attribute value (larger data: dsr.streams)
+    max_clock_drift_s = 60.0     remote stamps further ahead of this machine's clock are
+                                 refused (keep the machines' clocks within it: NTP/PTP)
     cpu_latency_us = 0           hold a PM QoS CPU latency request while running (default:
                                  none; 0 keeps idle CPUs polling, see dsr.cpu_latency)
-    zenoh.mode / .listen / .connect / .rendezvous / .multicast / .config_file
+    zenoh.mode / .listen / .connect / .rendezvous / .rendezvous_ports /
+        .handshake_timeout_ms / .multicast / .config_file
     params.*                     the agent kind's own settings
 
 Environment: ``CORTEX_GRAPH``, ``CORTEX_AGENT_ID``, ``CORTEX_AGENT_NAME``,
@@ -52,6 +56,8 @@ DEFAULTS: dict[str, Any] = {
     "anti_entropy_s": 1.0,
     "presence_grace_s": 0.25,
     "max_message_mb": 64,
+    "max_attr_mb": 1.0,
+    "max_clock_drift_s": 60.0,
     "cpu_latency_us": None,
     "zenoh": {},
     "params": {},
@@ -143,7 +149,8 @@ def load_config(
         )
     if cfg["alone"] not in ("create", "fail"):
         raise ConfigError(f"alone must be 'create' or 'fail', got {cfg['alone']!r}")
-    for k in ("rate_hz", "join_timeout", "anti_entropy_s", "presence_grace_s", "max_message_mb"):
+    for k in ("rate_hz", "join_timeout", "anti_entropy_s", "presence_grace_s", "max_message_mb",
+              "max_attr_mb", "max_clock_drift_s"):
         v = cfg[k]
         if v is None and k == "rate_hz":
             continue

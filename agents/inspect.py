@@ -29,7 +29,9 @@ def inspector(cfg: dict[str, Any], timeout: float, join: bool = True) -> Iterato
     settings = ZenohSettings.from_mapping(cfg.get("zenoh", {}))
     session = open_session(settings)
     aid = cfg["agent"].get("id") or random.randrange(2**31, 2**32)
-    g = Graph(aid, cfg["graph"], transport=ZenohTransport(session, cfg["graph"], presence=False))
+    g = Graph(aid, cfg["graph"], transport=ZenohTransport(session, cfg["graph"], presence=False),
+              max_attr_bytes=int(float(cfg["max_attr_mb"]) * (1 << 20)),
+              max_clock_drift=float(cfg["max_clock_drift_s"]))
     try:
         if join:
             g.join(timeout=timeout)

@@ -87,7 +87,9 @@ class Agent:
             self._session, self.graph_name,
             max_message_bytes=int(float(cfg["max_message_mb"]) * (1 << 20)),
         )
-        self.graph = Graph(self.agent_id, self.graph_name, transport=transport)
+        self.graph = Graph(self.agent_id, self.graph_name, transport=transport,
+                           max_attr_bytes=int(float(cfg["max_attr_mb"]) * (1 << 20)),
+                           max_clock_drift=float(cfg["max_clock_drift_s"]))
         try:
             peer = self.graph.join(timeout=float(cfg["join_timeout"]))
             log.info("%s joined graph %r from agent %d (%d nodes)", self.name, self.graph_name,

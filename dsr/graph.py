@@ -830,16 +830,21 @@ class Graph:
             return int(peer)
         self._joining = True
         try:
+            # Each round asks every live peer in turn, each for a short while at first and
+            # twice as long every round: a peer that hangs (stopped, overloaded) costs a
+            # fraction of the budget, and a large graph still gets the time it needs.
+            per_try = JOIN_FIRST_TRY_S
             while True:
                 left = deadline - time.monotonic()
                 peers = list(wait(max(0.0, left)) if wait is not None else t.peers())
                 random.shuffle(peers)
                 for peer in peers:
                     left = deadline - time.monotonic()
-                    blob = fetch(peer, max(0.05, min(left, 5.0)))
+                    blob = fetch(peer, max(0.05, min(left, per_try)))
                     if blob is not None:
                         self.receive(blob)
                         return int(peer)
+                per_try = min(per_try * 2, 8.0)
                 if time.monotonic() >= deadline:
                     raise JoinTimeout(
                         f"no live replica of graph {self.name!r} answered within {timeout:g} s"
@@ -925,6 +930,7 @@ class Graph:
             t.close()
 
 
+JOIN_FIRST_TRY_S = 0.5
 ASK_WINDOW_S = 30.0
 """How long after asking a peer (a digest, a sync request, a snapshot) its entries are taken."""
 

@@ -1,12 +1,15 @@
 """Opening Zenoh sessions for the graph: modes, endpoints and zero-config on one machine.
 
-Zero-config (no endpoints given): every process on the host meets at one *rendezvous* endpoint
-on loopback (``tcp/127.0.0.1:7447`` unless told otherwise). The first process binds it; the
-others listen on an ephemeral loopback port and connect to it, and Zenoh's gossip then meshes
-them all directly, so the rendezvous holder may die: a later process takes the port over and
-the others reconnect to it. Multicast scouting is off unless asked for, so nothing leaves the
-host. On several machines, name the peers or routers to connect to (``connect``) and what to
-listen on (``listen``), or give a Zenoh JSON5 config file.
+Zero-config (no endpoints given): every process on the host meets at a *rendezvous* range of
+``rendezvous_ports`` loopback ports (8 from ``tcp/127.0.0.1:7447`` unless told otherwise).
+Each process binds the first free port of the range (or, when all are taken, an ephemeral
+one) and connects to every other port of it; Zenoh's gossip then meshes them all directly. So
+no process is a door: a newcomer reaches every live holder of the range, and one that died or
+hangs (SIGSTOP) delays nobody - a connection to it just never completes. A later process
+takes a freed port over and the others reconnect to it. Multicast scouting is off unless
+asked for, so nothing leaves the host. On several machines, name the peers or routers to
+connect to (``connect``) and what to listen on (``listen``), or give a Zenoh JSON5 config
+file.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ __all__ = ["DEFAULT_RENDEZVOUS", "ZenohSettings", "close_before_exit", "env_laye
 log = logging.getLogger("dsr.zenoh")
 
 DEFAULT_RENDEZVOUS = "tcp/127.0.0.1:7447"
+DEFAULT_RENDEZVOUS_PORTS = 8
 MODES = ("peer", "client", "router")
 
 
@@ -44,6 +48,11 @@ class ZenohSettings:
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     rendezvous: str | None = DEFAULT_RENDEZVOUS
+    rendezvous_ports: int = DEFAULT_RENDEZVOUS_PORTS
+    # How long a link's handshake may take (Zenoh's own default is 10 s). A peer that hangs
+    # (SIGSTOP) accepts TCP but never answers; closing a session waits for that handshake,
+    # so this also bounds how long a short-lived CLI takes to exit.
+    handshake_timeout_ms: int = 2000
     multicast: bool = False
     config_file: str | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
@@ -54,11 +63,24 @@ class ZenohSettings:
         for ep in (*self.listen, *self.connect, *([self.rendezvous] if self.rendezvous else [])):
             if not isinstance(ep, str) or "/" not in ep:
                 raise ZenohSetupError(f"a Zenoh endpoint looks like tcp/HOST:PORT, got {ep!r}")
+        n = self.rendezvous_ports
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64:
+            raise ZenohSetupError(f"rendezvous_ports must be an int in [1, 64], got {n!r}")
+        if self.rendezvous:
+            _ring(self.rendezvous, n)  # a port that leaves room for the range
+        h = self.handshake_timeout_ms
+        if isinstance(h, bool) or not isinstance(h, int) or h < 100:
+            raise ZenohSetupError(f"handshake_timeout_ms must be an int >= 100, got {h!r}")
+
+    def ring(self) -> list[str]:
+        """The rendezvous endpoints of this host (empty when zero-config is off)."""
+        return _ring(self.rendezvous, self.rendezvous_ports) if self.rendezvous else []
 
     @classmethod
     def from_mapping(cls, m: Mapping[str, Any]) -> ZenohSettings:
         """From a config section: mode, listen, connect, rendezvous, multicast, config_file."""
-        known = {"mode", "listen", "connect", "rendezvous", "multicast", "config_file"}
+        known = {"mode", "listen", "connect", "rendezvous", "rendezvous_ports",
+                 "handshake_timeout_ms", "multicast", "config_file"}
         unknown = set(m) - known - {"extra"}
         if unknown:
             raise ZenohSetupError(
@@ -75,6 +97,12 @@ class ZenohSettings:
             kw["rendezvous"] = m["rendezvous"] or None
         if "multicast" in m:
             kw["multicast"] = _as_bool(m["multicast"])
+        for k in ("rendezvous_ports", "handshake_timeout_ms"):
+            if k in m:
+                try:
+                    kw[k] = int(m[k])
+                except (TypeError, ValueError):
+                    raise ZenohSetupError(f"{k} must be an int, got {m[k]!r}") from None
         return cls(**kw)
 
     def with_env(self, env: Mapping[str, str] | None = None) -> ZenohSettings:
@@ -88,15 +116,28 @@ class ZenohSettings:
 
 def env_layer(env: Mapping[str, str]) -> dict[str, Any]:
     """Settings from ``CORTEX_ZENOH_MODE``, ``_LISTEN``, ``_CONNECT`` (comma-separated),
-    ``_RENDEZVOUS`` (empty: off), ``_MULTICAST`` and ``_CONFIG``, as a config section."""
+    ``_RENDEZVOUS`` (empty: off), ``_RENDEZVOUS_PORTS``, ``_MULTICAST`` and ``_CONFIG``, as a
+    config section."""
     out: dict[str, Any] = {}
     for var, key in (("MODE", "mode"), ("LISTEN", "listen"), ("CONNECT", "connect"),
-                     ("RENDEZVOUS", "rendezvous"), ("MULTICAST", "multicast"),
-                     ("CONFIG", "config_file")):
+                     ("RENDEZVOUS", "rendezvous"), ("RENDEZVOUS_PORTS", "rendezvous_ports"),
+                     ("MULTICAST", "multicast"), ("CONFIG", "config_file")):
         v = env.get(f"CORTEX_ZENOH_{var}")
         if v is not None:
             out[key] = v
     return out
+
+
+def _ring(rendezvous: str, n: int) -> list[str]:
+    head, _, port = rendezvous.rpartition(":")
+    try:
+        first = int(port)
+    except ValueError:
+        raise ZenohSetupError(
+            f"a rendezvous endpoint looks like tcp/HOST:PORT, got {rendezvous!r}") from None
+    if not 0 < first <= 65536 - n:
+        raise ZenohSetupError(f"rendezvous port {first} leaves no room for {n} ports")
+    return [f"{head}:{first + i}" for i in range(n)]
 
 
 def _as_list(v: Any) -> list[str]:
@@ -131,6 +172,10 @@ def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> 
             raise ZenohSetupError(f"zenoh config file {path}: {exc}") from None
     else:
         conf = zenoh.Config()
+        try:
+            conf.insert_json5("transport/unicast/open_timeout", str(s.handshake_timeout_ms))
+        except Exception as exc:
+            raise ZenohSetupError(f"bad zenoh setting: {exc}") from None
     try:
         conf.insert_json5("mode", json.dumps(s.mode))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(s.multicast))
@@ -202,16 +247,18 @@ def open_session(settings: ZenohSettings | None = None) -> Any:
 
     s = settings or ZenohSettings()
     connect = list(s.connect)
+    ring = s.ring()
     attempts: list[tuple[list[str], list[str]]] = []
     if s.listen or s.mode == "client" or not s.rendezvous:
         attempts.append((list(s.listen), connect))
     else:
-        # hold the rendezvous if it is free, else meet there
-        attempts.append(([s.rendezvous], connect))
+        # hold the first free port of the range and meet every other holder of it
+        for ep in ring:
+            attempts.append(([ep], [*connect, *(r for r in ring if r != ep)]))
         ephemeral = s.rendezvous.rsplit(":", 1)[0] + ":0"
-        attempts.append(([ephemeral], [*connect, s.rendezvous]))
+        attempts.append(([ephemeral], [*connect, *ring]))
     if s.mode == "client" and s.rendezvous and not s.connect:
-        attempts = [([], [s.rendezvous])]
+        attempts = [([], ring)]
     last: Exception | None = None
     for listen, conn in attempts:
         try:
