@@ -43,6 +43,7 @@ _M64 = (1 << 64) - 1
 
 KIND_N, KIND_G, KIND_E, KIND_A, KIND_B = range(5)
 _KIND_A_BITS = KIND_A << 60
+_SCALARS = frozenset({int, float, bool, type(None)})
 _new_tuple = tuple.__new__  # a NamedTuple without its Python-level __new__ (hot paths)
 _UPDATE_NODE_ATTR = EventKind.UPDATE_NODE_ATTR
 
@@ -307,13 +308,21 @@ class Core:
     def merge(self, op: Op, local: bool = False) -> None:
         """Merge one parsed operation; a remote one must pass :meth:`problem` first (local ops
         passed the same checks when they were made)."""
-        if not local:
-            problem = self.problem(op)
-            if problem is not None:
-                self.refuse(problem)
-                return
-        self._origin_local = local
         kind = op[0]
+        if not local:
+            # the common case inline (a fresh scalar of its registered type), else every check
+            if kind == KIND_A:
+                a = op[3]
+                ok = (a.hlc <= self.horizon and type(a.value) in _SCALARS
+                      and self.registry.attribute_types.get(op[2], a.type) is a.type)
+            else:
+                ok = False
+            if not ok:
+                problem = self.problem(op)
+                if problem is not None:
+                    self.refuse(problem)
+                    return
+        self._origin_local = local
         if kind == KIND_A:
             self._origin_agent = op[3].agent_id
             self._merge_nattr(op[1], op[2], op[3], op)

@@ -69,11 +69,11 @@ class HybridClock:
     def wall(self) -> int:
         return self._wall()
 
-    def observe(self, hlc: int) -> bool:
+    def observe(self, hlc: int, horizon: int | None = None) -> bool:
         """Account for a stamp seen from another replica; False (and ignored) if it is past
-        :meth:`horizon`."""
+        :meth:`horizon` (or the ``horizon`` the caller read for this batch)."""
         if hlc > self._last:
-            if hlc > self.horizon():
+            if hlc > (self.horizon() if horizon is None else horizon):
                 return False
             with self._lock:
                 if hlc > self._last:

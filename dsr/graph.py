@@ -39,6 +39,7 @@ from dsr._snapshot import encode_columns, ops_from_columns
 from dsr.clock import (
     DEFAULT_MAX_CLOCK_DRIFT_S,
     MAX_AGENT_ID,
+    MAX_STAMP,
     HybridClock,
     WallClock,
     make_node_id,
@@ -140,6 +141,7 @@ class Graph:
         self._asked: dict[int, float] = {}  # peer -> when we last asked it (digest, request)
         self._asked_all = -1e18  # when we last offered our digest to every peer
         self.replies_refused = 0
+        self._floor = 0  # deltas stamped before this are stale (set per received batch)
         self._lock = threading.RLock()
         self._depth = 0
         self._outbox: list[Op] = []
@@ -678,7 +680,10 @@ class Graph:
             with self._lock:
                 self._depth += 1
                 core = self._core
-                core.horizon = self.clock.horizon()
+                wall = self.clock.wall()
+                drift = self.clock.max_drift_ns
+                core.horizon = min(wall + drift, MAX_STAMP)
+                self._floor = wall - drift
                 try:
                     for msg in msgs:
                         core.event_mark = len(core.events)  # one event per update
@@ -695,14 +700,24 @@ class Graph:
         core = self._core
         kind = msg.kind
         if kind == wire.MsgKind.DELTA or kind == wire.MsgKind.DELTAS:
-            floor = self.clock.wall() - self.clock.max_drift_ns
+            # A delta is a fresh write of its sender's own: an op another agent wrote, or one
+            # stamped further back than the clock drift allows, is refused (older entries
+            # arrive only by anti-entropy, from a peer that was asked).
+            floor, sender = self._floor, msg.sender
             groups = msg.groups if msg.groups is not None else [msg.ops]
             for group in groups:  # coalesced updates: one event mark each, as if separate
                 core.event_mark = len(core.events)
                 for op in group:
-                    if _delta_problem(op, msg.sender, floor, core):
+                    k = op[0]
+                    if k in (KIND_A, KIND_B):
+                        a = op[3]
+                        writer, hlc = a.agent_id, a.hlc
+                    else:
+                        writer, hlc = op[-1], op[-2]
+                    if writer != sender or hlc < floor:
+                        core.refuse(_delta_problem(writer, hlc, sender, floor))
                         continue
-                    if op[0] == KIND_N:
+                    if k == KIND_N:
                         self._note_id(op[1])
                     core.merge(op)
         elif msg.ops or msg.columns is not None:
@@ -722,7 +737,7 @@ class Graph:
                     if op[0] == KIND_N:
                         self._note_id(op[1])
                     core.merge(op)
-        self.clock.observe(core.max_hlc)
+        self.clock.observe(core.max_hlc, core.horizon)
         if kind == wire.MsgKind.DIGEST and msg.digest is not None:
             mine = core.buckets
             if not any(msg.digest) and any(mine):
@@ -935,22 +950,10 @@ ASK_WINDOW_S = 30.0
 """How long after asking a peer (a digest, a sync request, a snapshot) its entries are taken."""
 
 
-def _delta_problem(op: Op, sender: int, floor: int, core: Core) -> bool:
-    """Refuse (True) an op of a delta that its sender did not write, or stamped further back
-    than the clock drift allows: a delta is a fresh write of its sender's own; older entries
-    arrive only by anti-entropy, from a peer that was asked."""
-    if op[0] == KIND_A or op[0] == KIND_B:
-        writer, hlc = op[3].agent_id, op[3].hlc
-    else:
-        writer, hlc = op[-1], op[-2]
+def _delta_problem(writer: int, hlc: int, sender: int, floor: int) -> str:
     if writer != sender:
-        core.refuse(f"writer: a delta from agent {sender} carries a write of agent {writer}")
-        return True
-    if hlc < floor:
-        core.refuse(f"stale: a delta stamped {(floor - hlc) / 1e9:.3g} s before the allowed "
-                    "clock drift")
-        return True
-    return False
+        return f"writer: a delta from agent {sender} carries a write of agent {writer}"
+    return f"stale: a delta stamped {(floor - hlc) / 1e9:.3g} s before the allowed clock drift"
 
 
 class _ByteBudget:

@@ -58,6 +58,21 @@ MAX_PAYLOAD_BYTES = 64 << 20
 INLINE_RATE_HZ = 3000.0
 INLINE_BURST = 4.0
 TICK_S = 0.05  # how often the dispatcher looks at its periodic ticks
+REJECT_LOG_S = 10.0  # at most one log line per interval for rejected frames
+
+
+def _sender(b: bytes, at: int) -> int | None:
+    """The sender field of a graph message starting at ``b[at]`` (msgpack ``[VERSION, kind,
+    sender, ...]``), read without decoding the message; None if it is not there."""
+    if len(b) < at + 4 or b[at] != 0x95 or b[at + 1] > 0x7F or b[at + 2] > 0x7F:
+        return None
+    tag, i = b[at + 3], at + 4
+    if tag <= 0x7F:
+        return tag
+    width = {0xCC: 1, 0xCD: 2, 0xCE: 4}.get(tag)
+    if width is None or len(b) < i + width:
+        return None
+    return int.from_bytes(b[i:i + width], "big")
 
 
 class _SessionGraph:
@@ -142,6 +157,7 @@ class ZenohTransport:
         self.dropped_in = 0
         self.dropped_out = 0
         self.malformed = 0
+        self._rejected_logged: dict[str, float] = {}
 
     # --- Transport ----------------------------------------------------------------------------
 
@@ -278,7 +294,7 @@ class ZenohTransport:
         self._wake()
 
     def _on_sample(self, sample: Any) -> None:
-        self._enqueue("msg", sample.payload.to_bytes())
+        self._enqueue("msg", (str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_alive(self, sample: Any) -> None:
         try:
@@ -320,7 +336,7 @@ class ZenohTransport:
             try:
                 raw = sample.payload.to_bytes()
                 if raw:  # (empty: a wake-up)
-                    self._deliver(raw)
+                    self._deliver(raw, str(sample.key_expr))
                 self._drain_inbox()
                 now = time.monotonic()
                 for t in self._ticks:
@@ -338,7 +354,7 @@ class ZenohTransport:
                 return
             try:
                 if kind == "msg":
-                    self._deliver(item)
+                    self._deliver(item[1], item[0])
                 elif kind == "query":
                     self._answer(item)
                 elif kind == "peers":
@@ -354,16 +370,23 @@ class ZenohTransport:
             if self._ticks:
                 self._wake()
 
-    def _deliver(self, raw: bytes) -> None:
+    def _deliver(self, raw: bytes, key: str) -> None:
         handler = self._handler
         if handler is None or not raw:
             return
         if len(raw) > self.max_message_bytes:
-            self.malformed += 1
-            log.warning("graph %r: rejected a message of %d bytes (limit %d)", self.graph,
-                        len(raw), self.max_message_bytes)
+            self._reject("size", f"a message of {len(raw)} bytes (limit {self.max_message_bytes})")
+            return
+        try:  # the key says who published: .../all/A or .../to/ME/A
+            publisher = int(key[key.rindex("/") + 1:])
+        except ValueError:
+            self._reject("key", f"a message on key {key[:80]!r}, which names no agent")
             return
         if raw[:1] == _SINGLE:
+            if _sender(raw, 1) != publisher:
+                self._reject("sender", f"a message on agent {publisher}'s key from another "
+                             "sender (or no graph message)")
+                return
             handler(raw[1:])
             return
         if raw[:1] == _BATCH:
@@ -372,8 +395,10 @@ class ZenohTransport:
                 if type(parts) is not list or not all(type(p) is bytes for p in parts):
                     raise ValueError("not a list of payloads")
             except Exception as exc:
-                self.malformed += 1
-                log.warning("graph %r: rejected a malformed batch: %s", self.graph, exc)
+                self._reject("batch", f"a malformed batch: {str(exc)[:100]}")
+                return
+            if any(_sender(p, 0) != publisher for p in parts):
+                self._reject("sender", f"a batch on agent {publisher}'s key from another sender")
                 return
             if self._batch_handler is not None:
                 self._batch_handler(parts)  # one lock and one flush for the whole batch
@@ -381,8 +406,17 @@ class ZenohTransport:
                 for p in parts:
                     handler(p)
             return
+        self._reject("frame", "a message with an unknown frame tag")
+
+    def _reject(self, reason: str, what: str) -> None:
+        """Count a rejected frame; log it unless one of the same reason was within
+        REJECT_LOG_S (the network must not be able to flood the log)."""
         self.malformed += 1
-        log.warning("graph %r: rejected a message with an unknown frame tag", self.graph)
+        now = time.monotonic()
+        if now - self._rejected_logged.get(reason, -1e18) >= REJECT_LOG_S:
+            self._rejected_logged[reason] = now
+            log.warning("graph %r: rejected %s (%d rejected so far)", self.graph, what,
+                        self.malformed)
 
     def _answer(self, query: Any) -> None:
         try:
@@ -467,7 +501,7 @@ class ZenohTransport:
                 if group is not None and len(group.members) > 1:
                     for t in group.members:
                         if t is not self:
-                            t._enqueue("msg", frame)
+                            t._enqueue("msg", (key, frame))
             else:
                 self.session.put(key, frame)
         except Exception as exc:

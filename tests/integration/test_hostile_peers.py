@@ -71,24 +71,32 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
             [(KIND_G, root, now, EVIL)],
             [(KIND_A, gid, "blob", at(b"\0" * (2 << 20), ValueType.BYTES, now))],
         ]
-        frames = [b"\x00" + wire.encode_deltas([ops], EVIL, REG) for ops in attacks]
+        mine = f"cortex/lab/all/{EVIL}"
+        frames = [(mine, b"\x00" + wire.encode_deltas([ops], EVIL, REG)) for ops in attacks]
+        # an all-zero digest from an agent that is not alive: nobody may answer it
         zero = wire.encode(wire.MsgKind.DIGEST, 999, REG, wire.encode_digest([0] * 256))
-        frames.append(b"\x00" + zero)
+        frames.append(("cortex/lab/all/999", b"\x00" + zero))
+        # a write in agent 1's name, put on the outside peer's own key
+        as_one = Attribute("forged", ValueType.STRING, now, 1, now)
+        frames.append((mine, b"\x00" + wire.encode_deltas([[(KIND_A, gid, "note", as_one)]], 1,
+                                                           REG)))
 
         def refused(p: AgentProc) -> int:
             return sum("refused" in line for line in p.stderr)
 
         for _ in range(20):  # a new session's first puts may reach nobody: repeat, bounded
-            for f in frames:
-                s.put(f"cortex/lab/all/{EVIL}", f)
+            for key, f in frames:
+                s.put(key, f)
             try:
-                wait_until(lambda: refused(a) >= 8 and refused(b) >= 8, 2.0, "refusals")
+                wait_until(lambda: refused(a) >= 9 and refused(b) >= 9, 2.0, "refusals")
                 break
             except AssertionError:
                 continue
-        assert refused(a) >= 8 and refused(b) >= 8, "".join(a.stderr[-20:])
+        assert refused(a) >= 9 and refused(b) >= 9, "".join(a.stderr[-20:])
+        assert any("not a live peer" in line for line in a.stderr)
         assert a.proc.poll() is None and b.proc.poll() is None
         assert all(len(line) < 400 for p in (a, b) for line in p.stderr)
+        assert any("from another sender" in line for line in a.stderr)
 
         res = cortex(port, "graph", "set", "gripper", "color", "after", "--graph", "lab")
         assert res.returncode == 0, res.stderr
@@ -107,6 +115,7 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
             assert r.has_node("root") and not r.has_node("ship")
             assert np.isfinite(r.rt.world_pose("camera")).all()
             assert "blob" not in r.get_node("gripper").attrs
+            assert "note" not in r.get_node("gripper").attrs
             assert r.clock.last < time.time_ns() + 10**9
         assert c.proc.poll() is None
         assert replies == []  # nobody answered the spoofed digest
