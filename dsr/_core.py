@@ -3,7 +3,8 @@
 State is a set of entries, each a last-writer-wins register under a total order of stamps
 ``(hlc, agent_id)``:
 
-* ``N`` node record ``id -> (name, type, creator)``, written once by the node's creator;
+* ``N`` node record ``id -> (name, type, creator)``, written once by the node's creator; of
+  two records under one id, the smaller stamp wins (a node's record is its first claim);
 * ``G`` graveyard ``id`` (a deleted node; it dominates every entry that names the node);
 * ``E`` edge record ``(from, to, type) -> alive``; its stamp is the edge's incarnation;
 * ``A`` node attribute ``(id, name) -> Attribute`` (value None: deleted);
@@ -12,7 +13,10 @@ State is a set of entries, each a last-writer-wins register under a total order 
 
 The stored set is a pure function of the set of entries received (merge is commutative,
 associative and idempotent, and dominated entries are dropped whatever the order), so replicas
-that saw the same entries hold the same state. Entries naming a node or edge this replica has
+that saw the same entries hold the same state. Remote entries pass :meth:`Core.problem`
+first (see :mod:`dsr._admit`): what it refuses is refused identically on every replica,
+except for the clock bound, which reads the local clock (an entry refused for it is taken
+once the clocks agree, by anti-entropy). Entries naming a node or edge this replica has
 not seen yet wait in a bounded pending buffer (anti-entropy re-sends anything evicted).
 
 What is *visible* is derived: a node is visible unless another live node with the same name

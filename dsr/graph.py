@@ -12,6 +12,7 @@ import gc
 import hashlib
 import logging
 import random
+import re
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -668,7 +669,8 @@ class Graph:
                     msg = wire.decode(payload, self.registry)
                 except MalformedMessage as exc:
                     self.malformed += 1
-                    self._malformed_log.refuse(self.name, None, f"malformed: {exc}", "a message")
+                    self._malformed_log.refuse(self.name, None,
+                                               f"malformed ({_shape(exc)}): {exc}", "a message")
                     continue
                 if msg.sender == self.agent_id and msg.kind in _ECHOED:
                     # no transport echoes ours: another process runs with our id (a
@@ -943,6 +945,15 @@ class Graph:
         t, self.transport = self.transport, None
         if t is not None:
             t.close()
+
+
+_VARIABLE = re.compile(r"[0-9]+|'[^']*'|\"[^\"]*\"|:")
+
+
+def _shape(exc: Exception) -> str:
+    """What kind of refusal a decoder message is (its numbers and quoted parts removed), so
+    that each kind is logged once per interval."""
+    return _VARIABLE.sub("", str(exc))[:40].strip()
 
 
 JOIN_FIRST_TRY_S = 0.5

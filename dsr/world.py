@@ -117,6 +117,32 @@ def _check_types(graph: Graph, kinds: Iterable[str], what: str, register: bool) 
         known.add(t)
 
 
+def _adopt_foreign_ids(graph: Graph, nodes: list[dict[str, Any]],
+                       edges: list[dict[str, Any]]) -> None:
+    """Give the nodes whose id names another agent (a graph dumped while agents ran) fresh
+    ids of this agent, edges and ``parent`` references following: a node id's high 32 bits
+    are its creator's, and replicas refuse a record that claims otherwise."""
+    new: dict[int, int] = {}
+    for n in nodes:  # fresh ids must not collide with this agent's own ids in the file
+        graph._note_id(n["id"])
+    for n in nodes:
+        owner = n["id"] >> 32
+        if owner and owner != graph.agent_id:
+            new[n["id"]] = graph._new_id()
+    if not new:
+        return
+    log.info("world file: %d nodes created by other agents get ids of agent %d",
+             len(new), graph.agent_id)
+    for n in nodes:
+        n["id"] = new.get(n["id"], n["id"])
+        parent = n["attrs"].get("parent")
+        if isinstance(parent, int) and parent in new:
+            n["attrs"]["parent"] = new[parent]
+    for e in edges:
+        e["src"] = new.get(e["src"], e["src"])
+        e["dst"] = new.get(e["dst"], e["dst"])
+
+
 def load_world(graph: Graph, source: str | Path | dict[str, Any], *,
                register_types: bool = False) -> int:
     """Insert a world (a path or a parsed document) into ``graph``, keeping its ids.
@@ -145,6 +171,7 @@ def load_world(graph: Graph, source: str | Path | dict[str, Any], *,
                     f"attribute {name!r} has type {tag.name} in the file but is registered as "
                     f"{reg.name}"
                 )
+    _adopt_foreign_ids(graph, nodes, edges)
     with graph.batch():
         for n in nodes:
             try:

@@ -61,6 +61,13 @@ TICK_S = 0.05  # how often the dispatcher looks at its periodic ticks
 REJECT_LOG_S = 10.0  # at most one log line per interval for rejected frames
 
 
+def _wrong_sender(sender: int | None, publisher: int) -> tuple[str, str]:
+    if sender is None:
+        return ("header", "a frame that is not a graph message (no [version, kind, sender, "
+                "...] header)")
+    return ("sender", f"a message of agent {sender} on agent {publisher}'s key")
+
+
 def _sender(b: bytes, at: int) -> int | None:
     """The sender field of a graph message starting at ``b[at]`` (msgpack ``[VERSION, kind,
     sender, ...]``), read without decoding the message; None if it is not there."""
@@ -383,9 +390,9 @@ class ZenohTransport:
             self._reject("key", f"a message on key {key[:80]!r}, which names no agent")
             return
         if raw[:1] == _SINGLE:
-            if _sender(raw, 1) != publisher:
-                self._reject("sender", f"a message on agent {publisher}'s key from another "
-                             "sender (or no graph message)")
+            sender = _sender(raw, 1)
+            if sender != publisher:
+                self._reject(*_wrong_sender(sender, publisher))
                 return
             handler(raw[1:])
             return
@@ -397,8 +404,9 @@ class ZenohTransport:
             except Exception as exc:
                 self._reject("batch", f"a malformed batch: {str(exc)[:100]}")
                 return
-            if any(_sender(p, 0) != publisher for p in parts):
-                self._reject("sender", f"a batch on agent {publisher}'s key from another sender")
+            wrong = next((x for x in map(lambda p: _sender(p, 0), parts) if x != publisher), -1)
+            if wrong != -1:
+                self._reject(*_wrong_sender(wrong, publisher))
                 return
             if self._batch_handler is not None:
                 self._batch_handler(parts)  # one lock and one flush for the whole batch

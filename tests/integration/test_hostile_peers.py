@@ -10,6 +10,7 @@ import sys
 import time
 from typing import Any
 
+import msgpack
 import numpy as np
 import pytest
 
@@ -76,6 +77,11 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
         # an all-zero digest from an agent that is not alive: nobody may answer it
         zero = wire.encode(wire.MsgKind.DIGEST, 999, REG, wire.encode_digest([0] * 256))
         frames.append(("cortex/lab/all/999", b"\x00" + zero))
+        # a 1 MB node name and a message nested 100,000 levels deep
+        huge = msgpack.packb([wire.VERSION, 0, EVIL, REG.codebook_id,
+                              [[KIND_N, EVIL << 32 | 3, "n" * (1 << 20), "object", EVIL, now,
+                                EVIL]]])
+        frames += [(mine, b"\x00" + huge), (mine, b"\x00" + b"\x91" * 100_000 + b"\x00")]
         # a write in agent 1's name, put on the outside peer's own key
         as_one = Attribute("forged", ValueType.STRING, now, 1, now)
         frames.append((mine, b"\x00" + wire.encode_deltas([[(KIND_A, gid, "note", as_one)]], 1,
@@ -84,19 +90,24 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
         def refused(p: AgentProc) -> int:
             return sum("refused" in line for line in p.stderr)
 
+        marks = ("not a live peer", "not a graph message",
+                 "a message of agent 1 on agent 666's key")
+
+        def all_seen(p: AgentProc) -> bool:  # every frame was handled (they come in order)
+            return refused(p) >= 9 and all(any(m in ln for ln in p.stderr) for m in marks)
+
         for _ in range(20):  # a new session's first puts may reach nobody: repeat, bounded
             for key, f in frames:
                 s.put(key, f)
             try:
-                wait_until(lambda: refused(a) >= 9 and refused(b) >= 9, 2.0, "refusals")
+                wait_until(lambda: all_seen(a) and all_seen(b), 2.0, "refusals")
                 break
             except AssertionError:
                 continue
-        assert refused(a) >= 9 and refused(b) >= 9, "".join(a.stderr[-20:])
-        assert any("not a live peer" in line for line in a.stderr)
+        assert all_seen(a) and all_seen(b), "".join(a.stderr[-20:])
         assert a.proc.poll() is None and b.proc.poll() is None
         assert all(len(line) < 400 for p in (a, b) for line in p.stderr)
-        assert any("from another sender" in line for line in a.stderr)
+        assert sum(len(line) for line in a.stderr) < 20_000
 
         res = cortex(port, "graph", "set", "gripper", "color", "after", "--graph", "lab")
         assert res.returncode == 0, res.stderr
@@ -132,12 +143,11 @@ def test_a_stopped_agent_delays_no_newcomer(procs: list[AgentProc]) -> None:
     start(procs, "idle", 3, port)
     first.proc.send_signal(signal.SIGSTOP)  # it holds the rendezvous port
     try:
-        t0 = time.monotonic()
-        dump = cortex(port, "graph", "dump", "--graph", "lab", "--timeout", "3")
-        took = time.monotonic() - t0
+        # bounded: before, the command failed after 10.6 s (its session's close alone waited
+        # 10 s for the stopped peer's handshake)
+        dump = cortex(port, "graph", "dump", "--graph", "lab", "--timeout", "3", timeout=9)
         assert dump.returncode == 0, dump.stderr
         assert '"camera"' in dump.stdout
-        assert took < 8, f"cortex graph dump took {took:.1f} s"  # process start included
         late = start(procs, "idle", 4, port)
         assert late.proc.poll() is None
     finally:

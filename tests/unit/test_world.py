@@ -3,6 +3,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dsr import DSRError, Graph, MalformedWorld, ValueType
@@ -81,3 +82,25 @@ def test_bad_files(tmp_path: Path) -> None:
     load_world(g, packaged_worlds()["kinova_table"])
     with pytest.raises(DSRError, match="already used"):
         load_world(g, packaged_worlds()["kinova_table"])
+
+
+def test_a_dump_of_a_live_graph_loads_into_another_agent_and_replicates() -> None:
+    from dsr import Hub
+
+    a = Graph(5)
+    load_world(a, packaged_worlds()["kinova_table"])
+    a.insert_node("transform", "cube_9")
+    a.rt.insert_or_assign("camera", "cube_9", [1, 2, 3], [0, 0, 0])
+    a.insert_node("transform", "kid")
+    a.rt.insert_or_assign("cube_9", "kid", [1, 0, 0], [0, 0, 0])
+    doc = dump_world(a)
+    hub = Hub()
+    b = Graph(6, transport=hub.transport())
+    c = Graph(7, transport=hub.transport())
+    load_world(b, doc)  # ids of agent 5 become ids of agent 6, references follow
+    hub.run_until_quiet()
+    for g in (b, c):
+        assert g.id_of("cube_9") >> 32 == 6 and g.rt.parent_of("kid") == g.id_of("cube_9")
+        assert g.get_attr("kid", "parent") == g.id_of("cube_9")
+        assert np.allclose(g.rt.transform("root", "kid"), a.rt.transform("root", "kid"))
+    assert c.stats()["rejected"] == 0
