@@ -290,10 +290,11 @@ class Core:
                 return (f"writer: node id {nid} belongs to agent {owner}, not to agent "
                         f"{creator}")
             old = self.nodes.get(nid)
-            if (old is not None and (old.name != name or old.type != typ)
+            if (old is not None and (old.name, old.type, old.creator) != (name, typ, creator)
                     and (old.hlc, old.agent) < (op[5], agent)):
-                return (f"record: node {nid} is {cut(old.name)} ({cut(old.type)}); a later "
-                        f"record naming it {cut(name)} ({cut(typ)}) is refused")
+                return (f"record: node {nid} is {cut(old.name)} ({cut(old.type)}, by agent "
+                        f"{old.creator}); a later record making it {cut(name)} ({cut(typ)}, "
+                        f"by agent {creator}) is refused")
         elif kind == KIND_G:
             rec = self.nodes.get(op[1])
             if rec is not None and rec.type == ROOT_TYPE:

@@ -218,6 +218,19 @@ def test_unknown_types_and_rewritten_records_are_refused(lab: Any) -> None:
         assert g.stats()["rejected"] == 4
 
 
+def test_of_two_records_under_one_id_the_first_claim_wins_everywhere() -> None:
+    hub = Hub()
+    a = Graph(1, transport=hub.transport())
+    b = Graph(2, transport=hub.transport())
+    hub.partition([1], [2])
+    a.insert_node("root", "root", id=100)  # two agents seed one world file
+    b.insert_node("root", "root", id=100)
+    converge(hub, [a, b])
+    rec = a._core.nodes[100]
+    assert rec == b._core.nodes[100] and rec.creator == 1  # a's stamp is the smaller
+    assert a.stats()["rejected"] >= 1  # b's later claim is refused where a's is known
+
+
 def test_a_forged_old_record_cannot_take_a_name(lab: Any) -> None:
     hub, a, b, bad = lab
     gid = a.id_of("gripper")
