@@ -139,6 +139,8 @@ class Graph:
         self.reply_bytes_per_s = reply_bytes_per_s
         self.reply_burst_bytes = reply_burst_bytes
         self._budgets: dict[int, _ByteBudget] = {}  # anti-entropy replies, per peer
+        # snapshots for joiners: several peers' worth at once, then the per-peer rate x 4
+        self._snapshot_budget = _ByteBudget(4 * reply_bytes_per_s, 4 * reply_burst_bytes)
         self._asked: dict[int, float] = {}  # peer -> when we last asked it (digest, request)
         self._asked_all = -1e18  # when we last offered our digest to every peer
         self.replies_refused = 0
@@ -879,7 +881,13 @@ class Graph:
         return not self._joining and (self._settled or not self._core.is_empty())
 
     def _serve_snapshot(self) -> bytes | None:
-        return self.snapshot() if self.ready else None
+        """A joiner's snapshot; None (not ready, or over the snapshot budget that all
+        queriers share, so that repeated queries cannot make this replica an amplifier)."""
+        if not self.ready or not self._snapshot_budget.ready():
+            return None
+        blob = self.snapshot()
+        self._snapshot_budget.spend(len(blob))
+        return blob
 
     def start_anti_entropy(self, every: float = 1.0) -> None:
         """Offer the digest to one random live peer every ``every`` s (transports with a tick)."""

@@ -353,3 +353,10 @@ def test_replies_to_one_peer_stay_within_its_byte_budget() -> None:
         bad.raw(zero)
     hub.run_until_quiet()
     assert a.stats()["replies_refused"] == 19  # one snapshot, then the budget is spent
+
+
+def test_snapshots_for_joiners_stay_within_a_shared_byte_budget() -> None:
+    g = Graph(1, reply_bytes_per_s=1.0, reply_burst_bytes=1)
+    g.insert_node("root", "root")
+    served = [g._serve_snapshot() for _ in range(10)]
+    assert served[0] is not None and served[1:] == [None] * 9
