@@ -749,10 +749,9 @@ class Graph:
                 self._reply(msg.sender, self._snapshot_locked)
                 return
             diff = [b for b in range(len(mine)) if mine[b] != msg.digest[b]]
-            if diff:
-                self._reply(msg.sender, lambda: wire.encode(
+            if diff and self._reply(msg.sender, lambda: wire.encode(
                     wire.MsgKind.SYNC, self.agent_id, self.registry,
-                    [wire.encode_ops(self._entries(set(diff)), self.registry), diff]))
+                    [wire.encode_ops(self._entries(set(diff)), self.registry), diff])):
                 self._asked[msg.sender] = time.monotonic()  # the diff asks for its entries
         elif kind == wire.MsgKind.SYNC and msg.request:
             if network and not self._was_asked(msg.sender):
@@ -768,14 +767,14 @@ class Graph:
         since = time.monotonic() - ASK_WINDOW_S
         return self._asked.get(peer, -1e18) >= since or self._asked_all >= since
 
-    def _reply(self, peer: int, make: Callable[[], bytes]) -> None:
+    def _reply(self, peer: int, make: Callable[[], bytes]) -> bool:
         """Queue an anti-entropy reply to ``peer``: only to a live peer, and within its byte
-        budget (so forged digests cannot turn replicas into an amplifier)."""
+        budget (so forged digests cannot turn replicas into an amplifier). False: refused."""
         t = self.transport
         if t is None or peer not in t.peers():
             self.replies_refused += 1
             self._core.refuse(f"reply: agent {peer} is not a live peer; no reply")
-            return
+            return False
         budget = self._budgets.get(peer)
         if budget is None:
             if len(self._budgets) > 1024:
@@ -785,10 +784,11 @@ class Graph:
         if not budget.ready():
             self.replies_refused += 1
             self._core.refuse(f"reply: agent {peer} used its reply budget; no reply")
-            return
+            return False
         payload = make()
         budget.spend(len(payload))
         self._replies.append((peer, payload))
+        return True
 
     def _entries(self, buckets: set[int]) -> list[Op]:
         """Every stored entry in ``buckets``, node records before what hangs from them."""

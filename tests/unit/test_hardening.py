@@ -339,6 +339,11 @@ def test_no_reply_to_a_digest_from_a_spoofed_or_dead_sender(lab: Any) -> None:
     hub.run_until_quiet()
     assert hub.delivered - sent == 2  # the forged digest reached a and b; nothing went back
     assert a.stats()["replies_refused"] == 1 and b.stats()["replies_refused"] == 1
+    for sender in range(1000, 1100):  # digests that differ everywhere, from forged senders
+        bad.raw(wire.encode(wire.MsgKind.DIGEST, sender, REG, wire.encode_digest([1] * 256)))
+    hub.run_until_quiet()
+    assert a.stats()["replies_refused"] == 101
+    assert not set(a._asked) & set(range(1000, 1100))  # and they leave nothing behind
 
 
 def test_replies_to_one_peer_stay_within_its_byte_budget() -> None:
