@@ -28,7 +28,7 @@ import numpy as np
 from dsr.model import Attribute
 from dsr.registry import Registry
 
-__all__ = ["Refusals", "attr_problem", "cut", "value_bytes"]
+__all__ = ["SCALARS", "Refusals", "attr_problem", "cut", "value_bytes"]
 
 log = logging.getLogger("dsr.replica")
 
@@ -36,7 +36,8 @@ ROOT_TYPE = "root"
 POSE_ATTRS = frozenset({"rt_translation", "rt_rotation_euler_xyz", "rt_translation_velocity",
                         "rt_rotation_euler_xyz_velocity"})
 DEFAULT_MAX_ATTR_BYTES = 1 << 20
-_FIXED = (int, float, bool)
+SCALARS = frozenset({int, float, bool, type(None)})
+"""Value types whose size and shape need no check."""
 
 
 def cut(x: Any, n: int = 40) -> str:
@@ -50,7 +51,7 @@ def cut(x: Any, n: int = 40) -> str:
 def value_bytes(v: Any) -> int:
     """About how many bytes a value takes on the wire (what the size bound counts)."""
     t = type(v)
-    if t in _FIXED or v is None:
+    if t in SCALARS:
         return 8
     if t is bytes:
         return len(v)
@@ -69,7 +70,7 @@ def attr_problem(registry: Registry, name: str, a: Attribute, max_bytes: int) ->
         return (f"type: attribute {cut(name)} is registered as {registered.name}, "
                 f"not {a.type.name}")
     v = a.value
-    if v is None or type(v) in _FIXED:
+    if type(v) in SCALARS:
         return None
     size = value_bytes(v)
     if size > max_bytes:

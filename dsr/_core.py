@@ -32,7 +32,15 @@ import zlib
 from collections import OrderedDict, deque
 from typing import Any, NamedTuple
 
-from dsr._admit import DEFAULT_MAX_ATTR_BYTES, ROOT_TYPE, Refusals, attr_problem, cut, value_bytes
+from dsr._admit import (
+    DEFAULT_MAX_ATTR_BYTES,
+    ROOT_TYPE,
+    SCALARS,
+    Refusals,
+    attr_problem,
+    cut,
+    value_bytes,
+)
 from dsr._rttree import RTTree
 from dsr.clock import Stamp
 from dsr.model import Attribute, ChangeEvent, EdgeKey, EventKind
@@ -47,7 +55,6 @@ _M64 = (1 << 64) - 1
 
 KIND_N, KIND_G, KIND_E, KIND_A, KIND_B = range(5)
 _KIND_A_BITS = KIND_A << 60
-_SCALARS = frozenset({int, float, bool, type(None)})
 _new_tuple = tuple.__new__  # a NamedTuple without its Python-level __new__ (hot paths)
 _UPDATE_NODE_ATTR = EventKind.UPDATE_NODE_ATTR
 
@@ -262,15 +269,16 @@ class Core:
 
     # --- admission (the checks themselves are in dsr._admit) ------------------------------
 
-    def problem(self, op: Op) -> str | None:
-        """Why this replica does not accept ``op`` (None: it does); see :mod:`dsr._admit`."""
+    def problem(self, op: Op, local: bool = False) -> str | None:
+        """Why this replica does not accept ``op`` (None: it does); see :mod:`dsr._admit`.
+        ``local``: an op of this replica's own, whose stamp is its own clock's."""
         kind = op[0]
         if kind in (KIND_A, KIND_B):
             a = op[3]
-            if a.hlc > self.horizon:
+            if a.hlc > self.horizon and not local:
                 return self._future(a.hlc)
             return attr_problem(self.registry, op[2], a, self.max_attr_bytes)
-        if op[-2] > self.horizon:
+        if op[-2] > self.horizon and not local:
             return self._future(op[-2])
         if kind == KIND_E:
             fr, to, ty = op[1]
@@ -318,7 +326,7 @@ class Core:
             # the common case inline (a fresh scalar of its registered type), else every check
             if kind == KIND_A:
                 a = op[3]
-                ok = (a.hlc <= self.horizon and type(a.value) in _SCALARS
+                ok = (a.hlc <= self.horizon and type(a.value) in SCALARS
                       and self.registry.attribute_types.get(op[2], a.type) is a.type)
             else:
                 ok = False
@@ -589,14 +597,6 @@ class Core:
     def is_empty(self) -> bool:
         return not (self.nodes or self.graves or self.edges or self.pending)
 
-    def _attr_refused(self, name: str, at: Attribute) -> bool:
-        problem = (self._future(at.hlc) if at.hlc > self.horizon
-                   else attr_problem(self.registry, name, at, self.max_attr_bytes))
-        if problem is None:
-            return False
-        self.refuse(problem)
-        return True
-
     def _op_refused(self, op: Op) -> bool:
         problem = self.problem(op)
         if problem is None:
@@ -646,7 +646,7 @@ class Core:
             if nid not in nodes:
                 parked.append((KIND_A, nid, name, at))
                 continue
-            if not self._attr_refused(name, at):
+            if not self._op_refused((KIND_A, nid, name, at)):
                 top = max(top, at.hlc)
                 _keep_newer(nattrs, nid, name, at)
         edges = self.edges
@@ -680,7 +680,7 @@ class Core:
                 parked.append((KIND_B, key, name, at))
                 continue
             if ((at.hlc, at.agent_id) >= (owner.hlc, owner.agent)
-                    and not self._attr_refused(name, at)):
+                    and not self._op_refused((KIND_B, key, name, at))):
                 top = max(top, at.hlc)
                 _keep_newer(eattrs, key, name, at)
         for key, attrs in eattrs.items():

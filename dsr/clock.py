@@ -12,7 +12,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from dsr.errors import DSRError
+from dsr.errors import ClockError, DSRError
 
 __all__ = ["ClockError", "HybridClock", "Stamp", "make_node_id", "node_id_agent"]
 
@@ -28,10 +28,6 @@ DEFAULT_MAX_CLOCK_DRIFT_S = 60.0
 MAX_STAMP = (1 << 63) - 1
 """No stamp is ever issued past this (the wire carries 64 bits; half of it is ~292 years of ns,
 so an honest clock never gets near; a refused remote stamp cannot push it there)."""
-
-
-class ClockError(DSRError):
-    """The hybrid clock cannot issue a stamp (the wall clock is past the wire's range)."""
 
 
 class HybridClock:
@@ -62,12 +58,15 @@ class HybridClock:
             self._last = nxt
             return (nxt, self.agent_id)
 
+    def bounds(self) -> tuple[int, int]:
+        """From one wall-clock reading: (floor, horizon), wall clock -/+ max drift. A remote
+        stamp past the horizon is refused; a delta stamped before the floor is stale."""
+        wall = self._wall()
+        return wall - self.max_drift_ns, min(wall + self.max_drift_ns, MAX_STAMP)
+
     def horizon(self) -> int:
         """The latest stamp accepted from another replica now: wall clock + max drift."""
-        return min(self._wall() + self.max_drift_ns, MAX_STAMP)
-
-    def wall(self) -> int:
-        return self._wall()
+        return self.bounds()[1]
 
     def observe(self, hlc: int, horizon: int | None = None) -> bool:
         """Account for a stamp seen from another replica; False (and ignored) if it is past

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 __all__ = [
     "AttributeTypeError",
+    "ClockError",
     "DSRError",
     "DuplicateName",
     "EdgeNotFound",
@@ -61,6 +62,10 @@ class MalformedWorld(DSRError, ValueError):
 
 class JoinTimeout(DSRError, TimeoutError):
     """No live replica of the graph answered in time: nothing to join."""
+
+
+class ClockError(DSRError):
+    """The hybrid clock cannot issue a stamp (the wall clock is past the wire's range)."""
 
 
 class MalformedMessage(DSRError, ValueError):

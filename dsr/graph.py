@@ -23,7 +23,7 @@ from typing import Any
 import msgpack
 
 from dsr import wire
-from dsr._admit import DEFAULT_MAX_ATTR_BYTES, ROOT_TYPE, Refusals, attr_problem, cut
+from dsr._admit import DEFAULT_MAX_ATTR_BYTES, Refusals, attr_problem, cut
 from dsr._core import (
     KIND_A,
     KIND_B,
@@ -40,7 +40,6 @@ from dsr._snapshot import encode_columns, ops_from_columns
 from dsr.clock import (
     DEFAULT_MAX_CLOCK_DRIFT_S,
     MAX_AGENT_ID,
-    MAX_STAMP,
     HybridClock,
     WallClock,
     make_node_id,
@@ -191,6 +190,11 @@ class Graph:
 
     def _commit(self, ops: list[Op]) -> None:
         core = self._core
+        for op in ops:
+            if op[0] not in (KIND_A, KIND_B):  # (attribute writes were checked as they were made)
+                problem = core.problem(op, local=True)
+                if problem is not None:
+                    raise DSRError(problem.split(": ", 1)[1])
         for op in ops:
             core.merge(op, local=True)
         if self.transport is not None:
@@ -397,9 +401,6 @@ class Graph:
                     raise DSRError(f"a node id is an unsigned 64-bit int, got {id!r}")
                 if id in core.nodes or id in core.graves:
                     raise DSRError(f"node id {id} is already used in graph {self.name!r}")
-                if id >> 32 and id >> 32 != self.agent_id:
-                    raise DSRError(f"node id {id} belongs to agent {id >> 32}: an agent inserts "
-                                   "ids of its own (high 32 bits) or of a world file (0)")
                 nid = id
                 self._note_id(nid)
             if name is None or name == "":
@@ -474,8 +475,6 @@ class Graph:
         """Delete a node, its attributes and every edge into or out of it, on every replica."""
         with self.batch():
             nid = self._resolve(ref)
-            if self._core.nodes[nid].type == ROOT_TYPE:
-                raise DSRError(f"the root node {self._core.nodes[nid].name!r} cannot be deleted")
             hlc, _ = self.clock.now()
             self._commit([(KIND_G, nid, hlc, self.agent_id)])
 
@@ -684,10 +683,7 @@ class Graph:
             with self._lock:
                 self._depth += 1
                 core = self._core
-                wall = self.clock.wall()
-                drift = self.clock.max_drift_ns
-                core.horizon = min(wall + drift, MAX_STAMP)
-                self._floor = wall - drift
+                self._floor, core.horizon = self.clock.bounds()
                 try:
                     for msg in msgs:
                         core.event_mark = len(core.events)  # one event per update

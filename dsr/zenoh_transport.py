@@ -37,6 +37,7 @@ from typing import Any
 
 import msgpack
 
+from dsr._admit import Refusals
 from dsr.errors import DSRError
 from dsr.transport import Handler
 from dsr.zsession import close_before_exit
@@ -58,7 +59,6 @@ MAX_PAYLOAD_BYTES = 64 << 20
 INLINE_RATE_HZ = 3000.0
 INLINE_BURST = 4.0
 TICK_S = 0.05  # how often the dispatcher looks at its periodic ticks
-REJECT_LOG_S = 10.0  # at most one log line per interval for rejected frames
 
 
 def _wrong_sender(sender: int | None, publisher: int) -> tuple[str, str]:
@@ -164,7 +164,7 @@ class ZenohTransport:
         self.dropped_in = 0
         self.dropped_out = 0
         self.malformed = 0
-        self._rejected_logged: dict[str, float] = {}
+        self._rejections = Refusals()
 
     # --- Transport ----------------------------------------------------------------------------
 
@@ -417,14 +417,10 @@ class ZenohTransport:
         self._reject("frame", "a message with an unknown frame tag")
 
     def _reject(self, reason: str, what: str) -> None:
-        """Count a rejected frame; log it unless one of the same reason was within
-        REJECT_LOG_S (the network must not be able to flood the log)."""
+        """Count a rejected frame; logged once per reason per interval (the network must not
+        be able to flood the log)."""
         self.malformed += 1
-        now = time.monotonic()
-        if now - self._rejected_logged.get(reason, -1e18) >= REJECT_LOG_S:
-            self._rejected_logged[reason] = now
-            log.warning("graph %r: rejected %s (%d rejected so far)", self.graph, what,
-                        self.malformed)
+        self._rejections.refuse(self.graph, None, f"{reason}: {what}", "a frame")
 
     def _answer(self, query: Any) -> None:
         try:
