@@ -6,7 +6,10 @@ import argparse
 import json
 import platform
 import resource
+import socket
+import subprocess
 import sys
+import threading
 import time
 from importlib import metadata
 from pathlib import Path
@@ -61,3 +64,38 @@ def report(name: str, rows: list[dict[str, Any]], out: Path | None = None) -> Pa
                                 "figures": rows}, indent=2) + "\n")
     print(f"written {path}")
     return path
+
+
+class Child:
+    """A benchmark script run as a child process in one of its roles, speaking JSON lines."""
+
+    def __init__(self, script: str, *args: str) -> None:
+        self.p = subprocess.Popen([sys.executable, script, "--role", *args],
+                                  stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+
+    def read(self, timeout: float = 60) -> dict[str, Any]:
+        """The child's next JSON line (RuntimeError if it says nothing within ``timeout``)."""
+        stdout = self.p.stdout
+        assert stdout is not None
+        out: list[str] = []
+        t = threading.Thread(target=lambda: out.append(stdout.readline()), daemon=True)
+        t.start()
+        t.join(timeout)
+        if not out or not out[0]:
+            raise RuntimeError(f"child {self.p.args} said nothing in {timeout} s")
+        return dict(json.loads(out[0]))
+
+    def stop(self) -> None:
+        if self.p.poll() is None:
+            self.p.terminate()
+            try:
+                self.p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(timeout=5)
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])

@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import msgpack
 import numpy as np
 
-from benchmarks._common import bench_args, report
+from benchmarks._common import Child, bench_args, free_port, report
 from dsr import EventKind, Graph, wire
 from dsr._core import KIND_A
 from dsr.values import ValueType
@@ -36,6 +36,11 @@ from dsr.zenoh_transport import ZenohTransport
 from dsr.zsession import ZenohSettings, open_session
 
 HERE = Path(__file__).resolve()
+
+
+def _child(*args: str) -> Child:
+    """This script, run in one of its roles."""
+    return Child(str(HERE), *args)
 
 
 def settings(port: int) -> ZenohSettings:
@@ -181,39 +186,6 @@ def role_stream_reader(port: int, key: str, seconds: float) -> None:
 # --- parent helpers ------------------------------------------------------------------------
 
 
-class Child:
-    def __init__(self, *args: str) -> None:
-        self.p = subprocess.Popen([sys.executable, str(HERE), "--role", *args],
-                                  stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-
-    def read(self, timeout: float = 60) -> dict[str, Any]:
-        assert self.p.stdout is not None
-        out: list[str] = []
-        t = threading.Thread(target=lambda: out.append(self.p.stdout.readline()))  # type: ignore[union-attr]
-        t.start()
-        t.join(timeout)
-        if not out or not out[0]:
-            raise RuntimeError(f"child {self.p.args} said nothing in {timeout} s")
-        return dict(json.loads(out[0]))
-
-    def stop(self) -> None:
-        if self.p.poll() is None:
-            self.p.terminate()
-            try:
-                self.p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(timeout=5)
-
-
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def at_1khz(n: int, step: Callable[[], Any]) -> None:
     """Call ``step`` n times on a fixed 1 ms schedule (a late call does not shift the rest)."""
     t0 = time.monotonic()
@@ -227,7 +199,7 @@ def at_1khz(n: int, step: Callable[[], Any]) -> None:
 def raw_phase(s: Any, port: int, key: str, n: int, payload: Callable[[], bytes],
               *mode: str) -> dict[str, Any]:
     """A raw_reader child on ``key``; ``payload()`` put to it at 1 kHz n times; its result."""
-    reader = Child("raw_reader", str(port), key, str(n), "60", *mode)
+    reader = _child("raw_reader", str(port), key, str(n), "60", *mode)
     reader.read()
     time.sleep(0.5)  # let the reader's subscription settle before the clock starts
     pub = s.declare_publisher(key)
@@ -243,7 +215,7 @@ def bench_latency(n: int) -> dict[str, Any]:
     s = open_session(settings(port))
     g = Graph(1, "lat", transport=ZenohTransport(s, "lat"))
     node = g.insert_node("rgbd", "probe")
-    reader = Child("graph_reader", str(port), "lat", "2", str(n), "60", "10000")
+    reader = _child("graph_reader", str(port), "lat", "2", str(n), "60", "10000")
     reader.read()
     time.sleep(0.5)  # let the reader's subscriptions settle before the clock starts
     calls: list[float] = []
@@ -289,7 +261,7 @@ def bench_stages(n: int) -> dict[str, Any]:
     t._put = timed  # type: ignore[method-assign]
     g = Graph(1, "stages", transport=t)
     node = g.insert_node("rgbd", "probe")
-    reader = Child("graph_reader", str(port), "stages", "2", str(n), "60", "10000", "stages")
+    reader = _child("graph_reader", str(port), "stages", "2", str(n), "60", "10000", "stages")
     reader.read()
     time.sleep(0.5)
     before: list[float] = []
@@ -316,7 +288,7 @@ def bench_throughput(n: int, readers: int = 3, channel: int = 10_000) -> dict[st
     t = ZenohTransport(s, "thr", outbox_size=100_000)
     g = Graph(1, "thr", transport=t)
     node = g.insert_node("rgbd", "probe")
-    kids = [Child("graph_reader", str(port), "thr", str(10 + i), str(n), "120", str(channel))
+    kids = [_child("graph_reader", str(port), "thr", str(10 + i), str(n), "120", str(channel))
             for i in range(readers)]
     for k in kids:
         k.read()
@@ -347,7 +319,7 @@ def bench_throughput(n: int, readers: int = 3, channel: int = 10_000) -> dict[st
 
 def bench_bootstrap(world: str, nodes: int, edges: int, repeats: int) -> list[float]:
     port = free_port()
-    seeder = Child("seeder", str(port), "boot", str(nodes), str(edges), world)
+    seeder = _child("seeder", str(port), "boot", str(nodes), str(edges), world)
     seeder.read(120)
     times = []
     s = open_session(settings(port))
@@ -416,7 +388,7 @@ def bench_stream(seconds: float) -> dict[str, Any]:
     cam = g.insert_node("rgbd", "camera")
     w = StreamWriter(s, g, cam, "rgbd", meta={"stream_width": 640, "stream_height": 480})
     # readers listen 3 s longer than the writer sends, so that none misses the last frames
-    kids = [Child("stream_reader", str(port), w.key, str(seconds + 3)) for _ in range(2)]
+    kids = [_child("stream_reader", str(port), w.key, str(seconds + 3)) for _ in range(2)]
     for k in kids:
         k.read()
     time.sleep(0.5)

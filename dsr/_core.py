@@ -57,6 +57,8 @@ KIND_N, KIND_G, KIND_E, KIND_A, KIND_B = range(5)
 _KIND_A_BITS = KIND_A << 60
 _new_tuple = tuple.__new__  # a NamedTuple without its Python-level __new__ (hot paths)
 _UPDATE_NODE_ATTR = EventKind.UPDATE_NODE_ATTR
+_UPDATE_NODE = EventKind.UPDATE_NODE
+_UPDATE_EDGE = EventKind.UPDATE_EDGE
 
 
 class NodeRec(NamedTuple):
@@ -169,7 +171,8 @@ class Core:
         self.rt = RTTree(self)
         self.events: list[ChangeEvent] = []
         self.want_events = False
-        self.event_mark = 0  # events before this index belong to an earlier message
+        self.event_mark = 0  # events before this index belong to an earlier update
+        self._appeared: list[int] = []  # UPDATE_NODE/_EDGE events of the current update
         self.max_hlc = 0
         self._origin_local = True
         self._origin_agent = agent_id
@@ -198,6 +201,7 @@ class Core:
         edge: EdgeKey | None = None,
         attrs: tuple[str, ...] = (),
         node_type: str | None = None,
+        values: tuple[Attribute, ...] = (),
     ) -> None:
         if self.want_events:
             evs = self.events
@@ -205,11 +209,42 @@ class Core:
                 last = evs[-1]
                 if (last.kind is kind and last.node == node and last.edge == edge
                         and last.agent_id == self._origin_agent):
-                    merged = last.attrs + tuple(a for a in attrs if a not in last.attrs)
-                    evs[-1] = ChangeEvent(kind, last.agent_id, last.local, node, edge, merged)
+                    # one event per element per update: later writes of a name replace its value
+                    names, vals = list(last.attrs), list(last.values)
+                    for n, v in zip(attrs, values, strict=True):
+                        if n in names:
+                            vals[names.index(n)] = v
+                        else:
+                            names.append(n)
+                            vals.append(v)
+                    evs[-1] = _new_tuple(ChangeEvent, (kind, last.agent_id, last.local, node,
+                                                        edge, tuple(names), None, tuple(vals)))
                     return
+            if kind is _UPDATE_NODE or kind is _UPDATE_EDGE:
+                self._appeared.append(len(evs))  # its attributes are filled in by end_update
             evs.append(_new_tuple(ChangeEvent, (kind, self._origin_agent, self._origin_local,
-                                                 node, edge, attrs, node_type)))
+                                                 node, edge, attrs, node_type, values)))
+
+    def end_update(self) -> None:
+        """Close the update being merged: the UPDATE_NODE and UPDATE_EDGE events it emitted get
+        the element's attributes as the update left them."""
+        marks = self._appeared
+        if not marks:
+            return
+        evs = self.events
+        for i in marks:
+            if i >= len(evs):
+                continue
+            ev = evs[i]
+            if ev.edge is not None:
+                table = self.eattrs.get(ev.edge)
+            else:
+                table = self.nattrs.get(ev.node) if ev.node is not None else None
+            if table:
+                live = [(n, a) for n, a in table.items() if a.value is not None]
+                evs[i] = ev._replace(attrs=tuple(n for n, _ in live),
+                                     values=tuple(a for _, a in live))
+        marks.clear()
 
     # --- digest -------------------------------------------------------------------------------
 
@@ -394,9 +429,10 @@ class Core:
         self.emit(EventKind.UPDATE_NODE, node=nid, node_type=rec.type)
         attrs = self.nattrs.get(nid)
         if attrs:
-            names = tuple(k for k, a in attrs.items() if a.value is not None)
-            if names:
-                self.emit(EventKind.UPDATE_NODE_ATTR, node=nid, attrs=names)
+            live = [(k, a) for k, a in attrs.items() if a.value is not None]
+            if live:
+                self.emit(EventKind.UPDATE_NODE_ATTR, node=nid,
+                          attrs=tuple(k for k, _ in live), values=tuple(a for _, a in live))
         for k in self._incident(nid):
             if k[2] != RT and self.edge_visible(k):
                 self.emit(EventKind.UPDATE_EDGE, edge=k)
@@ -564,7 +600,7 @@ class Core:
         if self.want_events and (a.value is not None or old is not None):
             rec = self.nodes[nid]
             if self.owner.get(rec.name) == nid:  # visible
-                self.emit(_UPDATE_NODE_ATTR, nid, None, (name,))
+                self.emit(_UPDATE_NODE_ATTR, nid, None, (name,), None, (a,))
         if name == "parent":
             self.rt.refresh(nid)
 
@@ -590,7 +626,7 @@ class Core:
         if key[2] == RT and name in RT_POSE_ATTRS:
             self.rt.pose_changed(key, attrs)
         if self.want_events and self.edge_visible(key):
-            self.emit(EventKind.UPDATE_EDGE_ATTR, edge=key, attrs=(name,))
+            self.emit(EventKind.UPDATE_EDGE_ATTR, edge=key, attrs=(name,), values=(a,))
 
     # --- bulk load (a joiner's snapshot) --------------------------------------------------
 

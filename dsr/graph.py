@@ -63,7 +63,8 @@ from dsr.values import ValueType, coerce, infer_type, to_wire
 
 __all__ = ["Graph", "NodeRef", "Subscription"]
 
-_ECHOED = (wire.MsgKind.DELTA, wire.MsgKind.DELTAS, wire.MsgKind.DIGEST)
+_ECHOED = (wire.MsgKind.DELTA, wire.MsgKind.DELTAS, wire.MsgKind.DIGEST, wire.MsgKind.HELLO,
+           wire.MsgKind.HELLO_ACK)
 # Updates waiting for a busy transport (coalesced into one message when it gets to them): past
 # this many ops, a writer waits for the transport (backpressure) for at most send_timeout.
 MAX_QUEUED_OPS = 20_000
@@ -79,10 +80,12 @@ Callback = Callable[[ChangeEvent], None]
 class Subscription:
     """Returned by :meth:`Graph.subscribe`; call :meth:`cancel` to stop receiving events."""
 
-    def __init__(self, graph: Graph, callback: Callback, kinds: frozenset[EventKind] | None):
+    def __init__(self, graph: Graph, callback: Callback, kinds: frozenset[EventKind] | None,
+                 per_update: bool = False):
         self._graph = graph
         self.callback = callback
         self.kinds = kinds
+        self.per_update = per_update
 
     def cancel(self) -> None:
         self._graph._unsubscribe(self)
@@ -149,6 +152,7 @@ class Graph:
         self._outbox: list[Op] = []
         self._replies: list[tuple[int | None, bytes]] = []
         self._subs: list[Subscription] = []
+        self._per_update = False  # a subscription wants remote updates applied one at a time
         self._next_counter = 1
         self.malformed = 0
         self.rt = RTAPI(self)
@@ -156,6 +160,15 @@ class Graph:
         # joining, nor while it is empty and has never joined (it may be a joiner about to).
         self._joining = False
         self._settled = False
+        # While joining, writes wait here and leave once the replica reaches its peers (each
+        # answered a HELLO sent the way deltas go), so that none is left for anti-entropy.
+        self._holding = False
+        self._held: list[list[Op]] = []
+        self._held_ops = 0
+        self._hello_nonce = 0
+        self._acked: set[int] = set()
+        self._reach_cv = threading.Condition(self._lock)
+        self.unreached: frozenset[int] = frozenset()  # peers the last join could not reach
         self.transport = transport
         # Deltas wait here while a transport that can coalesce them (publish_lazy) is busy.
         self._lazy: Callable[[Callable[[], bytes | None]], None] | None = None
@@ -206,9 +219,14 @@ class Graph:
                 return
             out, self._outbox = self._outbox, []
             replies, self._replies = self._replies, []
-            events = self._core.events
-            self._core.events = []
-            self._core.event_mark = 0
+            core = self._core
+            core.end_update()
+            events = core.events
+            core.events = []
+            core.event_mark = 0
+            if out and self._holding:
+                self._hold(out)
+                out = []
         t = self.transport
         if t is not None:
             if out:
@@ -256,19 +274,32 @@ class Graph:
     # --- events -------------------------------------------------------------------------------
 
     def subscribe(
-        self, callback: Callback, kinds: set[EventKind] | frozenset[EventKind] | None = None
+        self, callback: Callback, kinds: set[EventKind] | frozenset[EventKind] | None = None,
+        *, per_update: bool = False,
     ) -> Subscription:
-        """Call ``callback(event)`` for every visible change (``kinds``: a filter)."""
-        sub = Subscription(self, callback, frozenset(kinds) if kinds else None)
+        """Call ``callback(event)`` for every visible change (``kinds``: a filter).
+
+        Every event carries the values its update wrote (:class:`~dsr.model.ChangeEvent`).
+        Updates that arrive coalesced are merged together and their events fire afterwards,
+        so a callback that *reads the graph* sees the bundle's last state. ``per_update=True``
+        makes the replica apply remote updates one at a time and fire the events of each
+        before merging the next: reads in the callback then see the graph exactly as the
+        event's update left it (what pydsr's signals do). It costs a lock round and a dispatch
+        per update instead of per bundle, for every subscriber, while such a subscription
+        exists.
+        """
+        sub = Subscription(self, callback, frozenset(kinds) if kinds else None, per_update)
         with self._lock:
             self._subs = [*self._subs, sub]
             self._core.want_events = True
+            self._per_update = any(s.per_update for s in self._subs)
         return sub
 
     def _unsubscribe(self, sub: Subscription) -> None:
         with self._lock:
             self._subs = [s for s in self._subs if s is not sub]
             self._core.want_events = bool(self._subs)
+            self._per_update = any(s.per_update for s in self._subs)
 
     def _dispatch(self, events: list[ChangeEvent]) -> None:
         subs = self._subs
@@ -680,47 +711,74 @@ class Graph:
                 msgs.append(msg)
             if not msgs:
                 return
+            core = self._core
             with self._lock:
-                self._depth += 1
-                core = self._core
                 self._floor, core.horizon = self.clock.bounds()
-                try:
-                    for msg in msgs:
-                        core.event_mark = len(core.events)  # one event per update
-                        core.sender = msg.sender
-                        self._apply_remote(msg, network)
-                finally:
-                    self._depth -= 1
-            self._flush()
+                if not self._per_update:
+                    self._depth += 1
+                    try:
+                        for msg in msgs:
+                            core.sender = msg.sender
+                            self._apply_remote(msg, network)
+                    finally:
+                        self._depth -= 1
+            if self._per_update:
+                for msg in msgs:
+                    self._apply_stepwise(msg, network)
+            else:
+                self._flush()
         finally:
             if big and gc_was_enabled:
                 gc.enable()
+
+    def _apply_stepwise(self, msg: wire.Message, network: bool) -> None:
+        """Merge ``msg`` one update at a time, firing each update's events before the next."""
+        core = self._core
+        groups = msg.groups if msg.kind == wire.MsgKind.DELTAS else None
+        for group in groups if groups is not None else [None]:
+            with self._lock:
+                self._depth += 1
+                try:
+                    core.sender = msg.sender
+                    if group is None:
+                        self._apply_remote(msg, network)
+                    else:
+                        self._merge_delta(group, msg.sender)
+                        self.clock.observe(core.max_hlc, core.horizon)
+                finally:
+                    self._depth -= 1
+            self._flush()
+
+    def _merge_delta(self, ops: list[Op], sender: int) -> None:
+        """Merge one update of a delta. A delta is a fresh write of its sender's own: an op
+        another agent wrote, or one stamped further back than the clock drift allows, is
+        refused (older entries arrive only by anti-entropy, from a peer that was asked)."""
+        core = self._core
+        floor = self._floor
+        core.event_mark = len(core.events)  # one event per element per update
+        for op in ops:
+            k = op[0]
+            if k in (KIND_A, KIND_B):
+                a = op[3]
+                writer, hlc = a.agent_id, a.hlc
+            else:
+                writer, hlc = op[-1], op[-2]
+            if writer != sender or hlc < floor:
+                core.refuse(_delta_problem(writer, hlc, sender, floor))
+                continue
+            if k == KIND_N:
+                self._note_id(op[1])
+            core.merge(op)
+        core.end_update()
 
     def _apply_remote(self, msg: wire.Message, network: bool) -> None:
         core = self._core
         kind = msg.kind
         if kind == wire.MsgKind.DELTA or kind == wire.MsgKind.DELTAS:
-            # A delta is a fresh write of its sender's own: an op another agent wrote, or one
-            # stamped further back than the clock drift allows, is refused (older entries
-            # arrive only by anti-entropy, from a peer that was asked).
-            floor, sender = self._floor, msg.sender
-            groups = msg.groups if msg.groups is not None else [msg.ops]
-            for group in groups:  # coalesced updates: one event mark each, as if separate
-                core.event_mark = len(core.events)
-                for op in group:
-                    k = op[0]
-                    if k in (KIND_A, KIND_B):
-                        a = op[3]
-                        writer, hlc = a.agent_id, a.hlc
-                    else:
-                        writer, hlc = op[-1], op[-2]
-                    if writer != sender or hlc < floor:
-                        core.refuse(_delta_problem(writer, hlc, sender, floor))
-                        continue
-                    if k == KIND_N:
-                        self._note_id(op[1])
-                    core.merge(op)
+            for group in msg.groups if msg.groups is not None else [msg.ops]:
+                self._merge_delta(group, msg.sender)  # coalesced: one update after the other
         elif msg.ops or msg.columns is not None:
+            core.event_mark = len(core.events)
             # entries relayed by anti-entropy or a snapshot: only from a peer we asked
             if network and not self._was_asked(msg.sender):
                 core.refuse(f"unsolicited: a {kind.name} with entries that nobody asked for")
@@ -737,8 +795,15 @@ class Graph:
                     if op[0] == KIND_N:
                         self._note_id(op[1])
                     core.merge(op)
+            core.end_update()
         self.clock.observe(core.max_hlc, core.horizon)
-        if kind == wire.MsgKind.DIGEST and msg.digest is not None:
+        if kind == wire.MsgKind.HELLO:
+            self._ack(msg.sender, msg.nonce)
+        elif kind == wire.MsgKind.HELLO_ACK:
+            if self._joining and msg.nonce == self._hello_nonce and msg.sender in self._expected():
+                self._acked.add(msg.sender)
+                self._reach_cv.notify_all()
+        elif kind == wire.MsgKind.DIGEST and msg.digest is not None:
             mine = core.buckets
             if not any(msg.digest) and any(mine):
                 # an empty replica is joining: one columnar snapshot instead of 256 buckets
@@ -758,6 +823,74 @@ class Graph:
                 wire.MsgKind.SYNC, self.agent_id, self.registry,
                 [wire.encode_ops(self._entries(request), self.registry), None]))
 
+    def _ack(self, peer: int, nonce: int) -> None:
+        """Answer a HELLO, within the sender's reply budget. Also to a replica without a
+        presence token (an observer): the answer is no larger than the HELLO, so forged
+        HELLOs gain nothing."""
+        if self.transport is None:
+            return
+        budget = self._budget(peer)
+        if budget.ready():
+            payload = wire.encode(wire.MsgKind.HELLO_ACK, self.agent_id, self.registry, nonce)
+            budget.spend(len(payload))
+            self._replies.append((peer, payload))
+
+    def _expected(self) -> set[int]:
+        """The replicas this one must reach: the live peers, and every agent the graph lists
+        (an agent node whose agent is gone is removed by the others' presence)."""
+        core = self._core
+        t = self.transport
+        out = set(t.peers()) if t is not None else set()
+        for nid in core.by_type.get("agent", ()):
+            if core.visible(nid):
+                a = core.nattrs.get(nid, {}).get("agent_id")
+                if a is not None and type(a.value) is int:
+                    out.add(a.value)
+        out.discard(self.agent_id)
+        return out
+
+    def _hold(self, ops: list[Op]) -> None:
+        """Keep a write made while joining (bounded: past MAX_QUEUED_OPS the oldest go, and
+        anti-entropy carries them)."""
+        self._held.append(ops)
+        self._held_ops += len(ops)
+        while self._held_ops > MAX_QUEUED_OPS and len(self._held) > 1:
+            dropped = self._held.pop(0)
+            self._held_ops -= len(dropped)
+            self.dropped_out += len(dropped)
+
+    def _reach(self, deadline: float) -> None:
+        """Say HELLO the way deltas go until every expected replica answered, or ``deadline``
+        (the ones that did not are logged and kept in :attr:`unreached`)."""
+        t = self.transport
+        assert t is not None
+        hello = wire.encode(wire.MsgKind.HELLO, self.agent_id, self.registry, self._hello_nonce)
+        while True:
+            with self._lock:
+                missing = self._expected() - self._acked
+            if not missing:
+                self.unreached = frozenset()
+                return
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self.unreached = frozenset(missing)
+                log.warning("graph %r: agents %s did not answer within the join timeout; "
+                            "writes reach them by anti-entropy", self.name, sorted(missing))
+                return
+            t.publish(hello)
+            with self._reach_cv:
+                self._reach_cv.wait(min(left, HELLO_EVERY_S))
+
+    def _release(self) -> None:
+        """Send what was written while joining, one update after the other."""
+        with self._lock:
+            self._holding = False
+            held, self._held, self._held_ops = self._held, [], 0
+        t = self.transport
+        for i in range(0, len(held), 1000):
+            if t is not None:
+                t.publish(wire.encode_deltas(held[i:i + 1000], self.agent_id, self.registry))
+
     def _was_asked(self, peer: int) -> bool:
         """Whether we asked ``peer`` (or everyone) for entries within ASK_WINDOW_S."""
         since = time.monotonic() - ASK_WINDOW_S
@@ -771,12 +904,7 @@ class Graph:
             self.replies_refused += 1
             self._core.refuse(f"reply: agent {peer} is not a live peer; no reply")
             return False
-        budget = self._budgets.get(peer)
-        if budget is None:
-            if len(self._budgets) > 1024:
-                self._budgets.clear()
-            budget = self._budgets[peer] = _ByteBudget(self.reply_bytes_per_s,
-                                                       self.reply_burst_bytes)
+        budget = self._budget(peer)
         if not budget.ready():
             self.replies_refused += 1
             self._core.refuse(f"reply: agent {peer} used its reply budget; no reply")
@@ -785,6 +913,15 @@ class Graph:
         budget.spend(len(payload))
         self._replies.append((peer, payload))
         return True
+
+    def _budget(self, peer: int) -> _ByteBudget:
+        budget = self._budgets.get(peer)
+        if budget is None:
+            if len(self._budgets) > 1024:
+                self._budgets.clear()
+            budget = self._budgets[peer] = _ByteBudget(self.reply_bytes_per_s,
+                                                       self.reply_burst_bytes)
+        return budget
 
     def _entries(self, buckets: set[int]) -> list[Op]:
         """Every stored entry in ``buckets``, node records before what hangs from them."""
@@ -829,6 +966,11 @@ class Graph:
         that is itself still joining does not answer, so agents started together never
         bootstrap from each other's empty graphs. On a transport without snapshot queries
         (the hub), sends a digest instead (the reply arrives with the next delivery).
+
+        Ready means reachable: once it has the graph, the replica says HELLO the way its
+        deltas go until every live peer and every agent the graph lists has answered (or
+        ``timeout`` runs out: those are logged and left in :attr:`unreached`). Writes made
+        while it joins are held and leave when it returns, so none waits for anti-entropy.
         """
         t = self.transport
         if t is None:
@@ -843,7 +985,12 @@ class Graph:
             peer = random.choice(peers)
             self.anti_entropy(peer)
             return int(peer)
-        self._joining = True
+        with self._lock:
+            self._joining = True
+            self._holding = True
+            self._hello_nonce = random.getrandbits(62) + 1
+            self._acked = set()
+        hello = wire.encode(wire.MsgKind.HELLO, self.agent_id, self.registry, self._hello_nonce)
         try:
             # Each round asks every live peer in turn, each for a short while at first and
             # twice as long every round: a peer that hangs (stopped, overloaded) costs a
@@ -852,12 +999,17 @@ class Graph:
             while True:
                 left = deadline - time.monotonic()
                 peers = list(wait(max(0.0, left)) if wait is not None else t.peers())
+                if peers:
+                    t.publish(hello)  # the peers' answers gather while we fetch
                 random.shuffle(peers)
                 for peer in peers:
                     left = deadline - time.monotonic()
                     blob = fetch(peer, max(0.05, min(left, per_try)))
                     if blob is not None:
                         self.receive(blob)
+                        # ready means reachable: every replica the graph knows has heard
+                        # from us the way our deltas go (HELLO, answered), before we write
+                        self._reach(deadline)
                         return int(peer)
                 per_try = min(per_try * 2, 8.0)
                 if time.monotonic() >= deadline:
@@ -870,10 +1022,12 @@ class Graph:
         finally:
             self._joining = False
             self._settled = True
+            self._release()
 
     @property
     def ready(self) -> bool:
-        """Whether this replica answers joiners (it knows the graph, or stands alone)."""
+        """Whether this replica has joined (it knows the graph and reached the replicas it
+        lists, or stands alone), so it answers joiners; its writes reach every peer."""
         return not self._joining and (self._settled or not self._core.is_empty())
 
     def _serve_snapshot(self) -> bytes | None:
@@ -961,6 +1115,7 @@ def _shape(exc: Exception) -> str:
 
 
 JOIN_FIRST_TRY_S = 0.5
+HELLO_EVERY_S = 0.02  # a joiner says HELLO again this often until every peer answered
 ASK_WINDOW_S = 30.0
 """How long after asking a peer (a digest, a sync request, a snapshot) its entries are taken."""
 

@@ -109,13 +109,26 @@ class EventKind(Enum):
 
 
 class ChangeEvent(NamedTuple):
-    """One visible change of the graph, local or remote (immutable).
+    """One visible change of the graph, local or remote (immutable), with what changed.
 
-    ``node`` is set for node events, ``edge`` for edge events; ``attrs`` names the attributes of
-    an attribute event; ``agent_id`` is the agent whose write caused it; ``local`` tells whether
-    it was this replica's own write. ``node_type`` is given for UPDATE_NODE and DELETE_NODE.
-    (A named tuple, like :class:`Attribute`: every replica makes one per update it applies, and
-    a tuple is made several times faster than a frozen dataclass.)
+    ``node`` is set for node events, ``edge`` for edge events; ``agent_id`` is the agent whose
+    write caused it; ``local`` tells whether it was this replica's own write. ``node_type`` is
+    given for UPDATE_NODE and DELETE_NODE.
+
+    ``attrs`` names attributes and ``values`` holds their :class:`Attribute` (value, type and
+    stamp), in the same order:
+
+    - UPDATE_NODE_ATTR, UPDATE_EDGE_ATTR: the attributes the update wrote, as it wrote them. A
+      deleted attribute comes as an Attribute whose ``value`` is None (its stamp is the
+      delete's).
+    - UPDATE_NODE, UPDATE_EDGE: every attribute of the element at the end of the update that
+      made it appear (or re-created it).
+    - DELETE_NODE, DELETE_EDGE: none.
+
+    Events come in the order the replica applied the updates, one update at a time, also when
+    updates travelled coalesced: a subscriber sees every value written, not only the last of a
+    bundle. (A named tuple, like :class:`Attribute`: every replica makes one per update it
+    applies, and a tuple is made several times faster than a frozen dataclass.)
     """
 
     kind: EventKind
@@ -125,3 +138,12 @@ class ChangeEvent(NamedTuple):
     edge: EdgeKey | None = None
     attrs: tuple[str, ...] = ()
     node_type: str | None = None
+    values: tuple[Attribute, ...] = ()
+
+    def value_of(self, name: str, default: Any = None) -> Any:
+        """The value the event carries for attribute ``name`` (``default`` if it carries none;
+        None for a deleted attribute)."""
+        for n, a in zip(self.attrs, self.values, strict=False):
+            if n == name:
+                return a.value
+        return default

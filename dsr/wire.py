@@ -41,13 +41,15 @@ class MsgKind(IntEnum):
     SYNC = 2
     SNAPSHOT = 3
     DELTAS = 4  # several deltas of one sender, coalesced: one update each, in order
+    HELLO = 5  # "does what I publish reach you?" (body: a nonce), broadcast like a delta
+    HELLO_ACK = 6  # "it does": the HELLO's nonce, sent back to its sender alone
 
 
 class Message:
     """A decoded message: ``ops`` for DELTA and SYNC, ``digest`` for DIGEST, ``request`` (the
-    buckets the sender wants back) for SYNC."""
+    buckets the sender wants back) for SYNC, ``nonce`` for HELLO and HELLO_ACK."""
 
-    __slots__ = ("columns", "digest", "groups", "kind", "ops", "request", "sender")
+    __slots__ = ("columns", "digest", "groups", "kind", "nonce", "ops", "request", "sender")
 
     def __init__(
         self,
@@ -64,6 +66,7 @@ class Message:
         self.request = request
         self.columns: dict[str, list[Any]] | None = None
         self.groups: list[list[Op]] | None = None  # DELTAS: the ops of each update
+        self.nonce = 0
 
 
 # --- encoding --------------------------------------------------------------------------------
@@ -289,6 +292,12 @@ def decode(payload: bytes, reg: Registry) -> Message:
             raise MalformedMessage(f"a digest is {8 * N_BUCKETS} bytes")
         digest = [int.from_bytes(body[i : i + 8], "little") for i in range(0, len(body), 8)]
         return Message(mk, sender, digest=digest)
+    if mk == MsgKind.HELLO or mk == MsgKind.HELLO_ACK:
+        if type(body) is not int or not 0 <= body < 2**63:
+            raise MalformedMessage(f"a {mk.name} carries a nonce in [0, 2^63)")
+        msg = Message(mk, sender)
+        msg.nonce = body
+        return msg
     if mk == MsgKind.SNAPSHOT:
         from dsr._snapshot import decode_columns
 

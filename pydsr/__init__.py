@@ -69,7 +69,15 @@ class DSRGraph:
     ``dsr.JoinTimeout`` if nobody answers). With a file, it seeds graph ``name`` with that world
     (ids kept as in the file). ``root`` and ``all_same_host`` are accepted and ignored, as in
     CORTEX. Extensions: ``transport`` (None: the process's shared Zenoh session; pass
-    ``local=True`` for a graph that talks to nobody) and ``close()``.
+    ``local=True`` for a graph that talks to nobody), ``per_update_signals`` and ``close()``.
+
+    Signals behave as in CORTEX: a handler that reads the graph (``get_node`` in an
+    ``UPDATE_NODE_ATTR`` handler, say) sees it as that signal's update left it, also when
+    updates arrived coalesced. For this the replica applies remote updates one at a time
+    while a signal is connected, which costs about a lock round and a dispatch per update.
+    ``per_update_signals=False`` (set it before connecting) applies a coalesced bundle
+    whole, then fires its signals: faster under a flood, but a handler then reads the
+    bundle's last values (the native events still carry every value: ``dsr.ChangeEvent``).
     """
 
     def __init__(
@@ -83,8 +91,10 @@ class DSRGraph:
         transport: dsr.Transport | None = None,
         local: bool = False,
         join_timeout: float | None = None,
+        per_update_signals: bool = True,
     ) -> None:
         self.agent_id = agent_id
+        self.per_update_signals = per_update_signals
         self.presence: Presence | None = None
         name = name or "world"
         if transport is None and not local:

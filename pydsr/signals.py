@@ -43,7 +43,12 @@ def _args(ev: ChangeEvent) -> tuple[Any, ...]:
 
 
 def connect(g: DSRGraph, signal: EventKind, callback: Callable[..., Any]) -> None:
-    """Call ``callback`` with pydsr's arguments for every ``signal`` event, local or remote."""
+    """Call ``callback`` with pydsr's arguments for every ``signal`` event, local or remote.
+
+    As in CORTEX, a handler that reads the graph sees it as the signal's update left it: the
+    replica applies remote updates one at a time while such a handler is connected (see
+    ``DSRGraph(per_update_signals=...)`` for the cost and how to turn it off)."""
     if not isinstance(signal, EventKind):
         raise TypeError(f"unknown signal {signal!r}")
-    g.graph.subscribe(lambda ev: callback(*_args(ev)), {signal})
+    g.graph.subscribe(lambda ev: callback(*_args(ev)), {signal},
+                      per_update=g.per_update_signals)

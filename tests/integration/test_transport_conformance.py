@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -198,18 +197,20 @@ def test_close_during_a_write_flood_does_not_deadlock(net: Backend) -> None:
 
 
 def test_a_write_burst_gives_one_event_per_update_in_order(net: Backend) -> None:
-    """However the transport coalesces a burst, a reader sees every update, in write order."""
+    """However the transport coalesces a burst, a reader sees every update, in write order:
+    in the values the events carry, and in the graph itself when it reads per update."""
     a, b = net.replica(1), net.replica(2)
     a.insert_node("object", "o")
     net.until(lambda: b.has_node("o"), "o at b")
-    seen: list[int] = []
-    b.subscribe(lambda ev: seen.append(b.get_attr("o", "pos_z")) if ev.node is not None
-                else None, {EventKind.UPDATE_NODE_ATTR})
+    carried: list[int] = []
+    read: list[int] = []
+    kinds = {EventKind.UPDATE_NODE_ATTR}
+    b.subscribe(lambda ev: carried.append(ev.value_of("pos_z")), kinds)
+    b.subscribe(lambda ev: read.append(b.get_attr("o", "pos_z")), kinds, per_update=True)
     n = 3000
     for i in range(n):
         a.set_attr("o", "pos_z", i)
-    net.until(lambda: len(seen) >= n, f"{n} events at b", timeout=30)
-    # an event reads the replica after its whole message merged: values never go back
-    assert all(x <= y for x, y in itertools.pairwise(seen)), "events out of order"
-    assert len(seen) == n and seen[-1] == n - 1
+    net.until(lambda: len(carried) >= n and len(read) >= n, f"{n} events at b", timeout=30)
+    assert carried == list(range(n))
+    assert read == list(range(n))
     net.until(lambda: same(a, b), "converged")
