@@ -285,6 +285,21 @@ class ZenohTransport:
                 self._live_cv.wait(min(left, 0.1))
             return frozenset(self._live - {self._agent})
 
+    def discover_peers(self, timeout: float) -> frozenset[int]:
+        """The replicas of this graph alive now, asked of the network (a liveliness query,
+        which ends as soon as every linked Zenoh node answered: at once when alone)."""
+        found: set[int] = set()
+        try:
+            for reply in self.session.liveliness().get(f"{self.base}/alive/*", timeout=timeout):
+                if reply.ok is not None:
+                    with contextlib.suppress(ValueError):
+                        found.add(int(str(reply.ok.key_expr).rsplit("/", 1)[1]))
+        except Exception as exc:
+            log.warning("graph %r: liveliness query failed: %s", self.graph, exc)
+        with self._live_cv:
+            found |= self._live
+        return frozenset(found - {self._agent})
+
     def fetch_snapshot(self, peer: int, timeout: float) -> bytes | None:
         """Ask ``peer`` for the whole graph; None if it did not answer in time."""
         try:

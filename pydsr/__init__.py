@@ -67,7 +67,11 @@ class DSRGraph:
     Without a file, the replica joins the live graph ``name`` over Zenoh, bootstrapping from any
     live agent (waiting up to ``join_timeout`` s, default ``$CORTEX_JOIN_TIMEOUT`` or 5;
     ``dsr.JoinTimeout`` if nobody answers). With a file, it seeds graph ``name`` with that world
-    (ids kept as in the file). ``root`` and ``all_same_host`` are accepted and ignored, as in
+    (ids kept as in the file) when nobody holds the graph; when the graph is live (an agent
+    restarted with its file), it joins it instead and leaves the file unread, so the live
+    values stay. Either way the constructor returns once the replica is ready: it has the
+    graph and every peer has answered it (``dsr.Graph.join``), so no write of the agent is
+    left for anti-entropy. ``root`` and ``all_same_host`` are accepted and ignored, as in
     CORTEX. Extensions: ``transport`` (None: the process's shared Zenoh session; pass
     ``local=True`` for a graph that talks to nobody), ``per_update_signals`` and ``close()``.
 
@@ -103,12 +107,12 @@ class DSRGraph:
 
             transport = ZenohTransport(_net.session(), name)
         self.graph = dsr.Graph(agent_id, name, transport=transport)
+        timeout = (float(os.environ.get("CORTEX_JOIN_TIMEOUT", "5"))
+                   if join_timeout is None else join_timeout)
         try:
             if dsr_input_file:
-                load_world(self.graph, dsr_input_file, register_types=True)
+                self._join_or_seed(dsr_input_file, timeout)
             elif transport is not None:
-                timeout = (float(os.environ.get("CORTEX_JOIN_TIMEOUT", "5"))
-                           if join_timeout is None else join_timeout)
                 self.graph.join(timeout=timeout)
         except Exception:
             self.graph.close()
@@ -117,6 +121,25 @@ class DSRGraph:
             self.graph.start_anti_entropy(1.0)
             self.presence = Presence(self.graph, f"pydsr_{agent_id}")
             self.presence.start()
+
+    def _join_or_seed(self, path: str, timeout: float) -> None:
+        """A file seeds a new graph; a live graph is joined and the file left unread (the live
+        graph is newer than any file: an agent restarted with its file must not turn the
+        others' values back)."""
+        g = self.graph
+        t = g.transport
+        if t is not None:
+            discover = getattr(t, "discover_peers", None)
+            peers = discover(min(timeout, 2.0)) if discover is not None else t.peers()
+            if peers:
+                try:
+                    g.join(timeout=timeout)
+                    log.info("graph %r is live (agents %s): joined it; %s not loaded",
+                             g.name, sorted(peers), path)
+                    return
+                except dsr.JoinTimeout:
+                    pass  # only joiners around (agents started together): seed
+        load_world(g, path, register_types=True)
 
     def __enter__(self) -> DSRGraph:
         return self

@@ -14,7 +14,7 @@ from typing import Any
 
 from dsr import Graph
 from dsr.zenoh_transport import ZenohTransport
-from dsr.zsession import open_session
+from dsr.zsession import ZenohSettings, open_session
 from tests.netutil import loopback_settings
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -82,12 +82,15 @@ class AgentProc:
 class Observer:
     """An in-process replica (no presence token) plus direct reads of agents' replicas."""
 
-    def __init__(self, graph: str, port: int, max_message_bytes: int = 64 << 20) -> None:
-        self.session = open_session(loopback_settings(port))
-        self.transport = ZenohTransport(self.session, graph, presence=False,
+    def __init__(self, graph: str, port: int, max_message_bytes: int = 64 << 20,
+                 anti_entropy_s: float | None = 0.2, presence: bool = False,
+                 settings: ZenohSettings | None = None) -> None:
+        self.session = open_session(settings or loopback_settings(port))
+        self.transport = ZenohTransport(self.session, graph, presence=presence,
                                         max_message_bytes=max_message_bytes)
         self.graph = Graph(2**31 + 7, graph, transport=self.transport)
-        self.graph.start_anti_entropy(0.2)
+        if anti_entropy_s is not None:
+            self.graph.start_anti_entropy(anti_entropy_s)
 
     def replica_of(self, agent_id: int, timeout: float = 2.0) -> Graph | None:
         """What agent ``agent_id``'s own process holds right now (its snapshot)."""

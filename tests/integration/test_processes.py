@@ -6,7 +6,8 @@ import time
 
 import pytest
 
-from dsr import Graph
+from dsr import ChangeEvent, EventKind, Graph
+from dsr.zsession import ZenohSettings
 from tests.integration.procs import AgentProc, Observer
 from tests.netutil import free_port, wait_until
 
@@ -229,3 +230,102 @@ def test_a_script_that_forgets_to_close_its_graph_still_exits(port: int) -> None
                          text=True, timeout=30, stdin=subprocess.DEVNULL)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "done"
+
+
+def test_a_restarted_agent_delivers_every_write_without_anti_entropy(
+    port: int, procs: list[AgentProc]
+) -> None:
+    """Killed while writing at 1 kHz and restarted with the same id: every write of the new
+    process reaches the observer directly (anti-entropy is off everywhere, so a write left
+    for it would be a gap in the counter)."""
+    quiet = "anti_entropy_s=3600"
+    start(procs, "idle", 1, "lab", port, "seed_world=kinova_table", quiet)
+    victim = start(procs, "heartbeat", 3, "lab", port, "rate_hz=1000", quiet)
+    obs = Observer("lab", port, anti_entropy_s=None)
+    seen: list[tuple[int, int]] = []  # (value, writer's timestamp) in arrival order
+    try:
+        g = obs.graph
+        g.join(timeout=10)
+
+        def on(ev: ChangeEvent) -> None:
+            if ev.node is not None and g.name_of(ev.node) == "heartbeat_3":
+                for name, a in zip(ev.attrs, ev.values, strict=True):
+                    if name == "heartbeat" and a.value is not None:
+                        seen.append((a.value, a.timestamp))
+
+        g.subscribe(on, {EventKind.UPDATE_NODE_ATTR})
+        wait_until(lambda: len(seen) >= 200, 20, "the first process's writes")
+        victim.kill9()
+        wait_until(lambda: not g.has_node("agent_3"), 10, "agent 3's node removed")
+        keeper = obs.replica_of(1)
+        assert keeper is not None
+        c0 = keeper.get_attr("heartbeat_3", "heartbeat")  # what the restarted agent joins with
+        t_restart = time.time_ns()
+        restarted = AgentProc("heartbeat", 3, "lab", port, "join_timeout=5", "rate_hz=1000",
+                              quiet)
+        procs.append(restarted)
+        restarted.wait_ready()
+        wait_until(lambda: sum(ts > t_restart for _, ts in seen) >= 500, 20, "new writes")
+        assert restarted.stop() == 0
+        wait_until(lambda: not g.has_node("agent_3"), 10, "the graceful stop's delete")
+        new = [v for v, ts in seen if ts > t_restart]
+        assert new == list(range(c0 + 1, c0 + 1 + len(new)))  # none missing, in order
+    finally:
+        obs.close()
+
+
+def test_a_restarted_agent_reaching_peers_through_gossip_loses_no_write(
+    procs: list[AgentProc]
+) -> None:
+    """The same restart where the new process knows one peer (the keeper) and meets the
+    observer only through Zenoh's gossip: it is ready once the observer answers too."""
+    keeper_port, obs_port = free_port(), free_port()
+
+    def net(listen: int) -> list[str]:
+        return ["zenoh.rendezvous=", f"zenoh.listen=tcp/127.0.0.1:{listen}",
+                f"zenoh.connect=tcp/127.0.0.1:{keeper_port}"]
+
+    quiet = "anti_entropy_s=3600"
+    keeper = AgentProc("idle", 1, "gossip", 0, "seed_world=kinova_table", quiet,
+                       "zenoh.rendezvous=", f"zenoh.listen=tcp/127.0.0.1:{keeper_port}",
+                       "join_timeout=0.5")
+    procs.append(keeper)
+    keeper.wait_ready()
+    obs = Observer("gossip", 0, anti_entropy_s=None, presence=True,
+                   settings=ZenohSettings(rendezvous=None,
+                                          listen=(f"tcp/127.0.0.1:{obs_port}",),
+                                          connect=(f"tcp/127.0.0.1:{keeper_port}",)))
+    seen: list[tuple[int, int]] = []
+    try:
+        g = obs.graph
+        g.join(timeout=10)
+
+        def on(ev: ChangeEvent) -> None:
+            if ev.node is not None and g.name_of(ev.node) == "heartbeat_3":
+                v = ev.value_of("heartbeat")
+                if v is not None:
+                    seen.append((v, ev.values[ev.attrs.index("heartbeat")].timestamp))
+
+        g.subscribe(on, {EventKind.UPDATE_NODE_ATTR})
+        victim = AgentProc("heartbeat", 3, "gossip", 0, "rate_hz=1000", quiet,
+                           "join_timeout=5", *net(free_port()))
+        procs.append(victim)
+        victim.wait_ready()
+        wait_until(lambda: len(seen) >= 200, 20, "the first process's writes")
+        victim.kill9()
+        wait_until(lambda: not g.has_node("agent_3"), 10, "agent 3's node removed")
+        keeper_replica = obs.replica_of(1)
+        assert keeper_replica is not None
+        c0 = keeper_replica.get_attr("heartbeat_3", "heartbeat")
+        t_restart = time.time_ns()
+        restarted = AgentProc("heartbeat", 3, "gossip", 0, "rate_hz=1000", quiet,
+                              "join_timeout=5", *net(free_port()))
+        procs.append(restarted)
+        restarted.wait_ready()
+        wait_until(lambda: sum(ts > t_restart for _, ts in seen) >= 500, 20, "new writes")
+        new = [v for v, ts in seen if ts > t_restart]
+        assert new[0] == c0 + 1, f"the first {new[0] - c0 - 1} writes after the restart " \
+                                 "did not arrive"
+        assert new == list(range(c0 + 1, c0 + 1 + len(new)))
+    finally:
+        obs.close()
