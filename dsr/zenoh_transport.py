@@ -361,10 +361,8 @@ class ZenohTransport:
             if self._closed.is_set():
                 return
             try:
-                raw = sample.payload.to_bytes()
-                if raw:  # (empty: a wake-up)
-                    self._deliver(raw, str(sample.key_expr))
-                self._drain_inbox()
+                self._deliver_sample(sample)
+                self._drain_inbox(data)
                 now = time.monotonic()
                 for t in self._ticks:
                     if now >= t[1]:
@@ -373,12 +371,31 @@ class ZenohTransport:
             except Exception:
                 log.exception("graph %r: dispatcher step failed", self.graph)
 
-    def _drain_inbox(self) -> None:
+    def _deliver_sample(self, sample: Any) -> None:
+        raw = sample.payload.to_bytes()
+        if raw:  # (empty: a wake-up)
+            self._deliver(raw, str(sample.key_expr))
+
+    def _drain_ring(self, data: Any) -> None:
+        """Deliver every broadcast already in the channel."""
+        while not self._closed.is_set():
+            sample = data.try_recv()
+            if sample is None:
+                return
+            self._deliver_sample(sample)
+
+    def _drain_inbox(self, data: Any) -> None:
+        """Handle the inbox, each item after the broadcasts already waiting: Zenoh hands
+        samples over in the order they arrived, and an anti-entropy reply that overtook the
+        deltas sent before it would make the replica skip their values (its newer entry
+        supersedes them)."""
         while True:
             try:
                 kind, item = self._inbox.get_nowait()
             except queue.Empty:
                 return
+            if kind == "msg":
+                self._drain_ring(data)
             try:
                 if kind == "msg":
                     self._deliver(item[1], item[0])

@@ -16,7 +16,7 @@ __all__ = ["add_parser"]
 def add_parser(sub: Any) -> None:
     ex = sub.add_parser("experiment", help="run one of the paper's experiments headless")
     exsub = ex.add_subparsers(dest="experiment", required=True)
-    from sim.experiments.perception import SCENES, PerceptionParams
+    from sim.experiments.params import KINDS, SCENES, GraspParams, PerceptionParams
 
     per = exsub.add_parser("perception", help="E1: settle perceived cubes into a feasible scene")
     per.add_argument("--scene", choices=[*SCENES, "all"], default="all")
@@ -31,8 +31,6 @@ def add_parser(sub: Any) -> None:
             per.add_argument(f"--{f.name.replace('_', '-')}", type=float, default=f.default,
                              help=f"(default {f.default})")
     per.set_defaults(func=run_perception)
-
-    from sim.experiments.grasp import KINDS, GraspParams
 
     gr = exsub.add_parser("grasp", help="G: grasp detection by fingertip spheres")
     gr.add_argument("--kind", choices=[*KINDS, "all"], default="all")

@@ -24,34 +24,13 @@ import numpy as np
 
 from dsr import Graph
 from dsr.world import load_world, packaged_worlds
+from sim.experiments.params import KINDS, GraspParams
 from sim.handler import SimulationHandler
 from sim.models import load_models
 
 __all__ = ["KINDS", "GraspParams", "run_trial", "summarize"]
 
-KINDS = ("grasp", "near_miss", "touch_and_go")
 HALF = 20.0  # half the cube, mm
-
-
-@dataclass(frozen=True)
-class GraspParams:
-    radius: float = 15.0  # fingertip sphere, mm
-    sigma: float = 8.0  # fingertip noise per axis, mm
-    dropout: float = 0.05
-    ema: float = 0.6  # weight of the new sample
-    pad: float = 10.0  # pads this far outside the faces when pinching, mm
-    miss: float = 25.0  # near miss: pads stop this far from the faces, mm
-    release_ticks: int = 5
-    tick_s: float = 0.05
-    onset_window: int = 3  # ticks within which every fingertip must have touched
-
-    def __post_init__(self) -> None:
-        if self.radius <= 0 or self.sigma < 0 or not 0 <= self.dropout < 1:
-            raise ValueError("need radius > 0, sigma >= 0, 0 <= dropout < 1")
-        if not 0 < self.ema <= 1 or self.release_ticks < 1 or not 0 < self.tick_s <= 0.2:
-            raise ValueError("need 0 < ema <= 1, release_ticks >= 1, 0 < tick_s <= 0.2")
-        if self.pad < 0 or self.miss < 0:
-            raise ValueError("pad and miss are distances >= 0")
 
 
 def _script(kind: str, p: GraspParams) -> list[tuple[float, float, float, float, float]]:

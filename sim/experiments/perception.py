@@ -29,52 +29,15 @@ from dsr import Graph
 from dsr.rtmath import euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
 from sim.experiments.imaging import HAND_EYE, RESOLUTIONS, TOP_TOOL, observe, scene_centre
+from sim.experiments.params import SCENES, PerceptionParams
 from sim.handler import SimulationHandler
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
 __all__ = ["SCENES", "PerceptionParams", "run_trial", "summarize"]
 
-SCENES = ("spread", "touching", "tower")
 Array = np.ndarray[Any, Any]
 CUBE = 40.0  # mm
-
-
-@dataclass(frozen=True)
-class PerceptionParams:
-    """Every scene parameter of E1 (mm, degrees, seconds)."""
-
-    hover_min: float = 5.0
-    hover_max: float = 30.0
-    pos_sigma: float = 1.5
-    yaw_sigma_deg: float = 1.0
-    tilt_sigma_deg: float = 5.0
-    outlier_rate: float = 0.05
-    outlier_tilt_deg: tuple[float, float] = (10.0, 25.0)
-    penetration: tuple[float, float] = (5.0, 15.0)
-    tower_offset: tuple[float, float] = (-10.0, 20.0)
-    friction: tuple[float, float] = (0.45, 0.65)
-    tick_s: float = 0.05
-    calm_s: float = 0.25
-    max_s: float = 3.0
-    area: tuple[float, float] = (200.0, 140.0)
-    noise: str = "image"  # "image" (rendered frames + tag estimator) or "parametric" (b)
-
-    def __post_init__(self) -> None:
-        if self.noise not in ("image", "parametric"):
-            raise ValueError("noise must be 'image' or 'parametric'")
-        if not 0 <= self.hover_min <= self.hover_max:
-            raise ValueError("need 0 <= hover_min <= hover_max")
-        for name in ("pos_sigma", "yaw_sigma_deg", "tilt_sigma_deg"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0")
-        if not 0 <= self.outlier_rate <= 1:
-            raise ValueError("outlier_rate must be in [0, 1]")
-        if not 0 < self.tick_s <= 0.2 or self.max_s <= 0 or self.calm_s < 0:
-            raise ValueError("need 0 < tick_s <= 0.2, max_s > 0, calm_s >= 0")
-        lo, hi = self.friction
-        if not 0 < lo <= hi:
-            raise ValueError("friction range must be positive and ordered")
 
 
 @dataclass

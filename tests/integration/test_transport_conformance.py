@@ -214,3 +214,42 @@ def test_a_write_burst_gives_one_event_per_update_in_order(net: Backend) -> None
     assert carried == list(range(n))
     assert read == list(range(n))
     net.until(lambda: same(a, b), "converged")
+
+
+def test_anti_entropy_during_a_burst_skips_no_value(net: Backend) -> None:
+    """A reader that lags behind a burst keeps asking for anti-entropy: the replies carry the
+    writer's newest values, yet the reader's events still show every value, in order (a reply
+    is handled after the deltas that reached the replica before it)."""
+    a, b = net.replica(1), net.replica(2)
+    a.insert_node("object", "o")
+    net.until(lambda: b.has_node("o"), "o at b")
+    carried: list[int] = []
+
+    def slow(ev: Any) -> None:  # a reader that lags: the deltas wait in its channel
+        v = ev.value_of("pos_z")
+        if v is not None:
+            carried.append(int(v))
+            for _ in range(200):
+                pass
+
+    b.subscribe(slow, {EventKind.UPDATE_NODE_ATTR}, per_update=True)
+    stop = threading.Event()
+
+    def ask() -> None:  # bounded: at most 2,000 digests, every 2 ms
+        for _ in range(2000):
+            if stop.wait(0.002):
+                return
+            b.anti_entropy(1)
+
+    asker = threading.Thread(target=ask, daemon=True)
+    asker.start()
+    n = 20_000
+    try:
+        for i in range(n):
+            a.set_attr("o", "pos_z", i)
+        net.until(lambda: bool(carried) and carried[-1] == n - 1, "the last value at b",
+                  timeout=60)
+    finally:
+        stop.set()
+        asker.join(timeout=10)
+    assert carried == list(range(n))
