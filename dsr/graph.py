@@ -857,13 +857,17 @@ class Graph:
         while self._held_ops > MAX_QUEUED_OPS and len(self._held) > 1:
             dropped = self._held.pop(0)
             self._held_ops -= len(dropped)
+            if not self.dropped_out:
+                log.warning("graph %r: over %d ops written while joining; the oldest leave "
+                            "by anti-entropy", self.name, MAX_QUEUED_OPS)
             self.dropped_out += len(dropped)
 
     def _reach(self, deadline: float) -> None:
         """Say HELLO the way deltas go until every expected replica answered, or ``deadline``
         (the ones that did not are logged and kept in :attr:`unreached`)."""
         t = self.transport
-        assert t is not None
+        if t is None:
+            return
         hello = wire.encode(wire.MsgKind.HELLO, self.agent_id, self.registry, self._hello_nonce)
         while True:
             with self._lock:
@@ -1028,7 +1032,8 @@ class Graph:
     def ready(self) -> bool:
         """Whether this replica has joined (it knows the graph and reached the replicas it
         lists, or stands alone), so it answers joiners; its writes reach every peer."""
-        return not self._joining and (self._settled or not self._core.is_empty())
+        return not self._joining and (self._settled or self.transport is None
+                                      or not self._core.is_empty())
 
     def _serve_snapshot(self) -> bytes | None:
         """A joiner's snapshot; None (not ready, or over the snapshot budget that all

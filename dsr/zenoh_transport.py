@@ -186,14 +186,9 @@ class ZenohTransport:
             s.liveliness().declare_subscriber(f"{b}/alive/*", self._on_alive, history=True)
         )
         self._decl.append(s.declare_queryable(f"{b}/snapshot/{agent_id}", self._on_query))
-        # Our broadcasts skip this session (see _put for the other replicas on it). They
-        # block rather than drop when a peer's link is full: a reader that lags (one that
-        # applies update by update, say) slows the writer down instead of losing updates;
-        # the outbound queue bounds that wait (send_timeout), and Zenoh closes a link that
-        # stays blocked (a hung peer) after its block.wait_before_close.
+        # our broadcasts skip this session (see _put for the other replicas on it)
         self._pub_all = s.declare_publisher(self._own_key,
-                                            allowed_destination=zenoh.Locality.REMOTE,
-                                            congestion_control=zenoh.CongestionControl.BLOCK)
+                                            allowed_destination=zenoh.Locality.REMOTE)
         self._decl.append(self._pub_all)
         self._group = _join_group(self)
         if self.presence:

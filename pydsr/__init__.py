@@ -141,6 +141,12 @@ class DSRGraph:
                     pass  # only joiners around (agents started together): seed
         load_world(g, path, register_types=True)
 
+    @property
+    def ready(self) -> bool:
+        """Whether the replica has the graph and reached its peers (an extension; the
+        constructor returns only once it is)."""
+        return self.graph.ready
+
     def __enter__(self) -> DSRGraph:
         return self
 

@@ -28,6 +28,7 @@ def test_a_file_seeds_the_graph_and_a_graph_without_file_joins_it() -> None:
     seeder = DSRGraph(0, "pylab", 11, str(packaged_worlds()["kinova_table"]))
     joiner = DSRGraph(0, "pylab", 12)
     try:
+        assert joiner.ready and seeder.ready  # the constructor returns a ready replica
         assert joiner.get_node("camera") is not None
         nid = joiner.insert_node(Node(12, "cube", "cube_7"))
         wait_until(lambda: seeder.get_node("cube_7") is not None, 10, "the joiner's write")
