@@ -12,7 +12,7 @@ import pytest
 from dsr import EventKind, Graph, JoinTimeout
 from dsr.world import packaged_worlds
 from dsr.zenoh_transport import ZenohTransport
-from pydsr import Attribute, DSRGraph, Node, _net
+from pydsr import Attribute, DSRGraph, Node, _net, signals
 from tests.integration.procs import ROOT
 from tests.netutil import free_port, loopback_settings, wait_until
 
@@ -134,3 +134,54 @@ def test_a_pydsr_writer_restarted_with_its_file_loses_no_write_at_1khz() -> None
             p.kill()
             p.wait(timeout=10)
         reader.close()
+
+
+FLOOD = """
+import sys
+from pydsr import Attribute, DSRGraph, Node
+g = DSRGraph(0, "flood", 40, sys.argv[1])
+g.insert_node(Node(40, "object", "counter"))
+node = g.get_node("counter")
+print("ready", flush=True)
+sys.stdin.readline()  # the reader is there
+for i in range(1, int(sys.argv[2]) + 1):  # flat out
+    node.attrs["heartbeat"] = Attribute(i, 40)
+    g.update_node(node)
+print("done", flush=True)
+sys.stdin.readline()
+"""
+
+
+def test_a_pydsr_handler_reads_every_value_of_a_flat_out_writer() -> None:
+    """As in CORTEX: the UPDATE_NODE_ATTR handler reads the node with get_node and finds each
+    value written, in order, although the writer's updates travel coalesced."""
+    port = free_port()
+    _net.configure(loopback_settings(port))
+    env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
+           "PYTHONUNBUFFERED": "1"}
+    n = 20_000
+    writer = subprocess.Popen([sys.executable, "-c", FLOOD, str(packaged_worlds()["kinova_table"]),
+                               str(n)], cwd=ROOT, env=env, stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert writer.stdout is not None and writer.stdin is not None
+    try:
+        assert writer.stdout.readline().strip() == "ready", writer.stderr.read() if \
+            writer.stderr else ""
+        reader = DSRGraph(0, "flood", 41)
+        read: list[int] = []
+
+        def on_attr(nid: int, names: list[str]) -> None:
+            node = reader.get_node(nid)
+            if node is not None and "heartbeat" in names:
+                read.append(node.attrs["heartbeat"].value)
+
+        signals.connect(reader, signals.UPDATE_NODE_ATTR, on_attr)
+        writer.stdin.write("go\n")
+        writer.stdin.flush()
+        assert writer.stdout.readline().strip() == "done"
+        wait_until(lambda: bool(read) and read[-1] == n, 30, "the last value")
+        assert read == list(range(1, n + 1))
+        reader.close()
+    finally:
+        writer.kill()
+        writer.wait(timeout=10)
