@@ -99,6 +99,11 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
     ("bench_zenoh.py --only stages", "1 kHz write at the reader: arrival -> change event (p50)"),
     ("bench_zenoh.py --only latency",
      "run 1: floor (msgpack delta, ring channel) p50 / p99 / p99.9"),
+    ("bench_pydsr.py --only signals", "distinct values a pydsr handler reads, 5,000 flat-out "
+     "writes"),
+    ("bench_pydsr.py --only restart",
+     "restarted pydsr writer (file, 1 kHz): its first new write seen after (max)"),
+    ("bench_pydsr.py --only rss", "idle RSS: idle"),
 ])
 def test_vision_calibration_and_throughput_benchmark_scripts_run(
     tmp_path: Path, script: str, figure: str
