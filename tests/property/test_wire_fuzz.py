@@ -81,6 +81,9 @@ def messages(draw: st.DrawFn) -> bytes:
     elif kind == wire.MsgKind.SYNC:
         req = draw(st.one_of(st.none(), st.lists(st.integers(0, N_BUCKETS - 1), max_size=4)))
         body = [draw(bodies), req]
+    elif kind in (wire.MsgKind.HELLO, wire.MsgKind.HELLO_ACK):  # a nonce, or not
+        body = draw(st.one_of(st.integers(0, 2**63 - 1), st.integers(-(2**63), 2**64 - 1),
+                              st.text(max_size=3)))
     else:
         body = draw(snapshot_bodies())
     return bytes(msgpack.packb([wire.VERSION, int(kind), sender, REG.codebook_id, body],
