@@ -99,3 +99,15 @@ def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
+
+
+def emit(obj: dict[str, Any]) -> None:
+    """One JSON line to the parent process (a child role's output)."""
+    print(json.dumps(obj), flush=True)
+
+
+def loopback(port: int) -> Any:
+    """Zenoh settings meeting at our own rendezvous port on loopback (multicast off)."""
+    from dsr.zsession import ZenohSettings
+
+    return ZenohSettings(rendezvous=f"tcp/127.0.0.1:{port}")

@@ -33,20 +33,10 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import Child, bench_args, free_port, report
+from benchmarks._common import Child, bench_args, emit, free_port, loopback, report
 
 HERE = Path(__file__).resolve()
 ATTR = "heartbeat"  # a registered uint64
-
-
-def emit(obj: dict[str, Any]) -> None:
-    print(json.dumps(obj), flush=True)
-
-
-def _loopback(port: int) -> Any:
-    from dsr.zsession import ZenohSettings
-
-    return ZenohSettings(rendezvous=f"tcp/127.0.0.1:{port}")
 
 
 # --- child roles --------------------------------------------------------------------------
@@ -58,7 +48,7 @@ def role_signal_reader(port: int, graph: str, agent: int, expect: int, seconds: 
     from dsr import EventKind
     from pydsr import DSRGraph, _net, signals
 
-    _net.configure(_loopback(port))
+    _net.configure(loopback(port))
     g = DSRGraph(0, graph, agent, join_timeout=10, per_update_signals=per_update)
     read: list[int] = []
     carried: list[int] = []
@@ -107,7 +97,7 @@ def bench_signals(n: int, per_update: bool = True) -> dict[str, Any]:
     from pydsr import Attribute, DSRGraph, Node, _net
 
     port = free_port()
-    _net.configure(_loopback(port))
+    _net.configure(loopback(port))
     w = DSRGraph(0, "signals", 1, str(packaged_worlds()["kinova_table"]))
     try:
         w.insert_node(Node(1, "object", "counter"))
@@ -189,7 +179,7 @@ def bench_restart(rounds: int) -> list[dict[str, Any]]:
         return p, int(json.loads(p.stdout.readline())["count"])
 
     first, _ = writer()
-    s = open_session(_loopback(port))
+    s = open_session(loopback(port))
     obs = Graph(31, "restart", transport=ZenohTransport(s, "restart"))
     obs.join(timeout=10)
     obs.start_anti_entropy(1.0)

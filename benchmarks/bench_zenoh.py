@@ -11,7 +11,6 @@ latencies use CLOCK_MONOTONIC, which all processes of one Linux host share.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import resource
 import signal
@@ -28,12 +27,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import msgpack
 import numpy as np
 
-from benchmarks._common import Child, bench_args, free_port, report
+from benchmarks._common import Child, bench_args, emit, free_port, loopback, report
 from dsr import EventKind, Graph, wire
 from dsr._core import KIND_A
 from dsr.values import ValueType
 from dsr.zenoh_transport import ZenohTransport
-from dsr.zsession import ZenohSettings, open_session
+from dsr.zsession import open_session
 
 HERE = Path(__file__).resolve()
 
@@ -43,16 +42,8 @@ def _child(*args: str) -> Child:
     return Child(str(HERE), *args)
 
 
-def settings(port: int) -> ZenohSettings:
-    return ZenohSettings(rendezvous=f"tcp/127.0.0.1:{port}")
-
-
 def pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
-
-
-def emit(obj: dict[str, Any]) -> None:
-    print(json.dumps(obj), flush=True)
 
 
 # --- child roles --------------------------------------------------------------------------
@@ -64,7 +55,7 @@ def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: f
     ``stages``, record instead this side alone: a delta's arrival on the dispatcher thread (the
     sample out of Zenoh's channel) -> its change event (decode, validate, merge, event).
     ``channel``: the messages the replica's Zenoh channel holds (its inbox size)."""
-    s = open_session(settings(port))
+    s = open_session(loopback(port))
     t = ZenohTransport(s, graph, inbox_size=channel)
     arrived = [0]
     if stages:
@@ -114,7 +105,7 @@ def role_raw_reader(port: int, key: str, expect: int, seconds: float,
     delta, read from a ring channel by a thread of ours (as the dispatcher does) and unpacked."""
     import zenoh
 
-    s = open_session(settings(port))
+    s = open_session(loopback(port))
     lat: list[float] = []
     done = threading.Event()
 
@@ -147,7 +138,7 @@ def role_raw_reader(port: int, key: str, expect: int, seconds: float,
 
 
 def role_seeder(port: int, graph: str, nodes: int, edges: int, world: str) -> None:
-    s = open_session(settings(port))
+    s = open_session(loopback(port))
     g = Graph(1, graph, transport=ZenohTransport(s, graph))
     if world:
         from dsr.world import load_world
@@ -166,7 +157,7 @@ def role_seeder(port: int, graph: str, nodes: int, edges: int, world: str) -> No
 def role_stream_reader(port: int, key: str, seconds: float) -> None:
     from dsr.streams import StreamReader
 
-    s = open_session(settings(port))
+    s = open_session(loopback(port))
     r = StreamReader(s, key)
     lat: list[float] = []
     seqs: set[int] = set()
@@ -212,7 +203,7 @@ def raw_phase(s: Any, port: int, key: str, n: int, payload: Callable[[], bytes],
 
 def bench_latency(n: int) -> dict[str, Any]:
     port = free_port()
-    s = open_session(settings(port))
+    s = open_session(loopback(port))
     g = Graph(1, "lat", transport=ZenohTransport(s, "lat"))
     node = g.insert_node("rgbd", "probe")
     reader = _child("graph_reader", str(port), "lat", "2", str(n), "60", "10000")
@@ -248,7 +239,7 @@ def bench_stages(n: int) -> dict[str, Any]:
     """Where the Python time of a 1 kHz write goes: on the writer, the call's start -> its put
     and the put itself; on the reader, arrival -> change event (microseconds, cold)."""
     port = free_port()
-    s = open_session(settings(port))
+    s = open_session(loopback(port))
     t = ZenohTransport(s, "stages")
     put_at = [0, 0]
     put = t._put
@@ -284,7 +275,7 @@ def bench_stages(n: int) -> dict[str, Any]:
 
 def bench_throughput(n: int, readers: int = 3, channel: int = 10_000) -> dict[str, Any]:
     port = free_port()
-    s = open_session(settings(port))
+    s = open_session(loopback(port))
     t = ZenohTransport(s, "thr", outbox_size=100_000)
     g = Graph(1, "thr", transport=t)
     node = g.insert_node("rgbd", "probe")
@@ -322,7 +313,7 @@ def bench_bootstrap(world: str, nodes: int, edges: int, repeats: int) -> list[fl
     seeder = _child("seeder", str(port), "boot", str(nodes), str(edges), world)
     seeder.read(120)
     times = []
-    s = open_session(settings(port))
+    s = open_session(loopback(port))
     for i in range(repeats):
         g = Graph(100 + i, "boot", transport=ZenohTransport(s, "boot", presence=False))
         g.transport.wait_for_peers(10)  # type: ignore[union-attr]
@@ -351,7 +342,7 @@ def bench_kill(repeats: int) -> list[float]:
         return p
 
     keepers = [agent(1), agent(2)]
-    s = open_session(settings(port))
+    s = open_session(loopback(port))
     obs = Graph(2**31 + 1, "kill", transport=ZenohTransport(s, "kill", presence=False))
     obs.join(timeout=10)
     gone: dict[int, float] = {}
@@ -383,7 +374,7 @@ def bench_stream(seconds: float) -> dict[str, Any]:
     from dsr.streams import StreamWriter
 
     port = free_port()
-    s = open_session(settings(port))
+    s = open_session(loopback(port))
     g = Graph(1, "cam", transport=ZenohTransport(s, "cam"))
     cam = g.insert_node("rgbd", "camera")
     w = StreamWriter(s, g, cam, "rgbd", meta={"stream_width": 640, "stream_height": 480})

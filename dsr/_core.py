@@ -114,6 +114,12 @@ def _op_bytes(op: Op) -> int:
     return 64
 
 
+def _live(table: dict[str, Attribute]) -> tuple[tuple[str, ...], tuple[Attribute, ...]]:
+    """The names and registers of the attributes in ``table`` that are not deleted."""
+    live = [(n, a) for n, a in table.items() if a.value is not None]
+    return tuple(n for n, _ in live), tuple(a for _, a in live)
+
+
 def _keep_newer(table: dict[Any, dict[str, Attribute]], elem: Any, name: str,
                 at: Attribute) -> None:
     """Store ``at`` under (elem, name) unless a register with a larger stamp is there."""
@@ -241,9 +247,8 @@ class Core:
             else:
                 table = self.nattrs.get(ev.node) if ev.node is not None else None
             if table:
-                live = [(n, a) for n, a in table.items() if a.value is not None]
-                evs[i] = ev._replace(attrs=tuple(n for n, _ in live),
-                                     values=tuple(a for _, a in live))
+                names, values = _live(table)
+                evs[i] = ev._replace(attrs=names, values=values)
         marks.clear()
 
     # --- digest -------------------------------------------------------------------------------
@@ -429,10 +434,9 @@ class Core:
         self.emit(EventKind.UPDATE_NODE, node=nid, node_type=rec.type)
         attrs = self.nattrs.get(nid)
         if attrs:
-            live = [(k, a) for k, a in attrs.items() if a.value is not None]
-            if live:
-                self.emit(EventKind.UPDATE_NODE_ATTR, node=nid,
-                          attrs=tuple(k for k, _ in live), values=tuple(a for _, a in live))
+            names, values = _live(attrs)
+            if names:
+                self.emit(EventKind.UPDATE_NODE_ATTR, node=nid, attrs=names, values=values)
         for k in self._incident(nid):
             if k[2] != RT and self.edge_visible(k):
                 self.emit(EventKind.UPDATE_EDGE, edge=k)

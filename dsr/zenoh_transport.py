@@ -389,10 +389,9 @@ class ZenohTransport:
                 kind, item = self._inbox.get_nowait()
             except queue.Empty:
                 return
-            if kind == "msg":
-                self._drain_ring(data)
             try:
                 if kind == "msg":
+                    self._drain_ring(data)
                     self._deliver(item[1], item[0])
                 elif kind == "query":
                     self._answer(item)

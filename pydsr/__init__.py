@@ -25,6 +25,9 @@ from pydsr._values import Attribute, Edge, Node
 __all__ = ["Attribute", "DSRGraph", "Edge", "Node", "inner_api", "rt_api", "signals"]
 
 log = logging.getLogger("pydsr")
+# The upper bound of the "who holds the graph?" query of a graph given a file (the query ends
+# as soon as every linked Zenoh node answered, at once when nobody is linked).
+DISCOVERY_TIMEOUT_S = 2.0
 Ref = int | str
 Array = np.ndarray[Any, Any]
 
@@ -130,7 +133,8 @@ class DSRGraph:
         t = g.transport
         if t is not None:
             discover = getattr(t, "discover_peers", None)
-            peers = discover(min(timeout, 2.0)) if discover is not None else t.peers()
+            peers = (discover(min(timeout, DISCOVERY_TIMEOUT_S)) if discover is not None
+                     else t.peers())
             if peers:
                 try:
                     g.join(timeout=timeout)
