@@ -65,7 +65,7 @@ class ArmControllerAgent(Agent):
             self.arm = KinovaArm.from_params(self.params)
         else:
             self._start_sim()
-        from dsr.streams import StreamWriter
+        from dsr.zenoh.streams import StreamWriter
 
         self.writer = StreamWriter(self._session, self.g, self.camera, "rgbd",
                                    meta={"cam_rgb_cx": self.intr.cx, "cam_rgb_cy": self.intr.cy})

@@ -185,16 +185,15 @@ def _linger(g: Graph, timeout: float = 2.0) -> None:
     """Wait until a live peer holds what this short-lived replica wrote (bounded)."""
     import time
 
-    t = g.transport
+    caps = g.caps
     deadline = time.monotonic() + timeout
     seen: set[int] = set()
-    while time.monotonic() < deadline and t is not None:
-        peers = t.peers()
+    while time.monotonic() < deadline and caps is not None:
+        peers = caps.transport.peers()
         if peers and seen >= peers:
             return
         for p in peers - seen:
-            fetch = getattr(t, "fetch_snapshot", None)
-            blob = fetch(p, 1.0) if fetch else None
+            blob = caps.snapshots.fetch_snapshot(p, 1.0) if caps.snapshots else None
             if blob is not None:
                 other = Graph(0)
                 other.receive(blob)
@@ -207,7 +206,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from dsr.zsession import ZenohSettings, open_session
+    from dsr.zenoh.session import ZenohSettings, open_session
 
     settings = ZenohSettings(mode="router", listen=tuple(args.listen), rendezvous=None,
                              multicast=args.multicast, config_file=args.zenoh_config)

@@ -12,18 +12,18 @@ Keys (dotted in ``--set``)::
     anti_entropy_s = 1.0         digest exchange period
     presence_grace_s = 0.25      how long an agent's token may be gone before its node goes
     max_message_mb = 64          larger incoming messages are rejected
-    max_attr_mb = 1.0            the largest attribute value (larger data: dsr.streams)
+    max_attr_mb = 1.0            the largest attribute value (larger data: dsr.zenoh.streams)
     max_clock_drift_s = 60.0     remote stamps further ahead of this machine's clock are
                                  refused (keep the machines' clocks within it: NTP/PTP)
     cpu_latency_us = 0           hold a PM QoS CPU latency request while running (default:
-                                 none; 0 keeps idle CPUs polling, see dsr.cpu_latency)
+                                 none; 0 keeps idle CPUs polling, see agents.cpu_latency)
     zenoh.mode / .listen / .connect / .rendezvous / .rendezvous_ports /
         .handshake_timeout_ms / .multicast / .config_file
     params.*                     the agent kind's own settings
 
 Environment: ``CORTEX_GRAPH``, ``CORTEX_AGENT_ID``, ``CORTEX_AGENT_NAME``,
 ``CORTEX_CPU_LATENCY_US`` and the
-``CORTEX_ZENOH_*`` variables of :mod:`dsr.zsession`.
+``CORTEX_ZENOH_*`` variables of :mod:`dsr.zenoh.session`.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from dsr.errors import DSRError
-from dsr.zsession import env_layer
+from dsr.zenoh.session import env_layer
 
 __all__ = ["ConfigError", "load_config", "parse_set"]
 

@@ -186,7 +186,7 @@ class HandDetectorAgent(Agent):
             self.writer.update(self.source.tips(world_cube, g.rt.transform("root", self.camera)))
             return
         if self.reader is None:
-            from dsr.streams import StreamReader
+            from dsr.zenoh.streams import StreamReader
 
             if g.get_attr(self.camera, "stream_key", None) is None:
                 return

@@ -18,8 +18,8 @@ from typing import Any
 from agents.treeview import render_tree
 from dsr import ChangeEvent, Graph
 from dsr.world import dump_world, load_world
-from dsr.zenoh_transport import ZenohTransport
-from dsr.zsession import ZenohSettings, open_session
+from dsr.zenoh.session import ZenohSettings, open_session
+from dsr.zenoh.transport import ZenohTransport
 
 __all__ = ["agents_table", "inspector"]
 

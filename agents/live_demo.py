@@ -32,8 +32,8 @@ from pathlib import Path
 from typing import Any
 
 from dsr import Graph
-from dsr.zenoh_transport import ZenohTransport
-from dsr.zsession import ZenohSettings, open_session
+from dsr.zenoh.session import ZenohSettings, open_session
+from dsr.zenoh.transport import ZenohTransport
 
 __all__ = ["LiveResult", "run_live_demo"]
 

@@ -1,7 +1,7 @@
 """The agent runtime: lifecycle, the step loop, graceful stop, rejoin after a restart.
 
 Construction touches no network. ``start()`` holds a CPU latency request if
-``cpu_latency_us`` asks for one (see :mod:`dsr.cpu_latency`), opens Zenoh, joins the graph
+``cpu_latency_us`` asks for one (see :mod:`agents.cpu_latency`), opens Zenoh, joins the graph
 (bootstrapping from any live replica; waiting ``join_timeout`` for one), starts anti-entropy
 and presence, then calls ``on_start()``. ``run()`` calls ``step()`` at ``rate_hz`` until
 ``stop()`` (SIGINT and SIGTERM stop it when run from the main thread). ``stop()`` is
@@ -21,12 +21,12 @@ import threading
 import time
 from typing import Any, ClassVar
 
+from agents.cpu_latency import CpuLatencyRequest, request_cpu_latency
 from dsr import Graph, JoinTimeout
-from dsr.cpu_latency import CpuLatencyRequest, request_cpu_latency
 from dsr.presence import Presence
 from dsr.world import load_world, packaged_worlds
-from dsr.zenoh_transport import ZenohTransport
-from dsr.zsession import ZenohSettings, open_session
+from dsr.zenoh.session import ZenohSettings, open_session
+from dsr.zenoh.transport import ZenohTransport
 
 __all__ = ["Agent"]
 

@@ -126,7 +126,7 @@ class SceneEstimatorAgent(Agent):
     default_rate_hz = 10.0
 
     def on_start(self) -> None:
-        from dsr.streams import StreamReader
+        from dsr.zenoh.streams import StreamReader
 
         camera = str(self.params.get("camera", "camera"))
         shapes, names = _objects(self.params.get("objects", {}))

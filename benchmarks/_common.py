@@ -108,6 +108,6 @@ def emit(obj: dict[str, Any]) -> None:
 
 def loopback(port: int) -> Any:
     """Zenoh settings meeting at our own rendezvous port on loopback (multicast off)."""
-    from dsr.zsession import ZenohSettings
+    from dsr.zenoh.session import ZenohSettings
 
     return ZenohSettings(rendezvous=f"tcp/127.0.0.1:{port}")

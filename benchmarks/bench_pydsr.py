@@ -137,7 +137,7 @@ def bench_signals(n: int, per_update: bool = True) -> dict[str, Any]:
 RESTART_WRITER = """
 import json, sys, time
 from pydsr import Attribute, DSRGraph, Node, _net
-from dsr.zsession import ZenohSettings
+from dsr.zenoh.session import ZenohSettings
 _net.configure(ZenohSettings(rendezvous=sys.argv[2]))
 g = DSRGraph(0, "restart", 30, sys.argv[1])  # the same command each time: with its file
 node = g.get_node("counter")
@@ -164,8 +164,8 @@ def bench_restart(rounds: int) -> list[dict[str, Any]]:
 
     from dsr import EventKind, Graph
     from dsr.world import packaged_worlds
-    from dsr.zenoh_transport import ZenohTransport
-    from dsr.zsession import open_session
+    from dsr.zenoh.session import open_session
+    from dsr.zenoh.transport import ZenohTransport
 
     port = free_port()
     rendezvous = f"tcp/127.0.0.1:{port}"

@@ -31,8 +31,8 @@ from benchmarks._common import Child, bench_args, emit, free_port, loopback, rep
 from dsr import EventKind, Graph, wire
 from dsr._core import KIND_A
 from dsr.values import ValueType
-from dsr.zenoh_transport import ZenohTransport
-from dsr.zsession import open_session
+from dsr.zenoh.session import open_session
+from dsr.zenoh.transport import ZenohTransport
 
 HERE = Path(__file__).resolve()
 
@@ -155,7 +155,7 @@ def role_seeder(port: int, graph: str, nodes: int, edges: int, world: str) -> No
 
 
 def role_stream_reader(port: int, key: str, seconds: float) -> None:
-    from dsr.streams import StreamReader
+    from dsr.zenoh.streams import StreamReader
 
     s = open_session(loopback(port))
     r = StreamReader(s, key)
@@ -371,7 +371,7 @@ def bench_kill(repeats: int) -> list[float]:
 
 
 def bench_stream(seconds: float) -> dict[str, Any]:
-    from dsr.streams import StreamWriter
+    from dsr.zenoh.streams import StreamWriter
 
     port = free_port()
     s = open_session(loopback(port))
@@ -421,11 +421,11 @@ def main() -> None:
     ap.add_argument("--cpu-latency-us", type=int, default=None, metavar="US",
                     help="hold a PM QoS CPU latency request of US microseconds during the run "
                          "(0: idle CPUs poll; what agents do with cpu_latency_us, "
-                         "see dsr/cpu_latency.py)")
+                         "see agents/cpu_latency.py)")
     ap.add_argument("--role", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.cpu_latency_us is not None and not args.role:
-        from dsr.cpu_latency import CpuLatencyRequest
+        from agents.cpu_latency import CpuLatencyRequest
 
         try:
             held = CpuLatencyRequest(args.cpu_latency_us)  # noqa: F841 (held to the exit)

@@ -16,7 +16,8 @@ from dsr.graph import Graph, Subscription
 from dsr.model import Attribute, ChangeEvent, Edge, EdgeKey, EventKind, Node
 from dsr.registry import Registry, default_registry
 from dsr.rt import RTAPI, VIRTUAL_RT
-from dsr.transport import Faults, Hub, HubTransport, Transport
+from dsr.testing.hub import Faults, Hub, HubTransport
+from dsr.transport import Transport
 from dsr.values import ValueType
 
 __all__ = [

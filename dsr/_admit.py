@@ -75,7 +75,7 @@ def attr_problem(registry: Registry, name: str, a: Attribute, max_bytes: int) ->
     size = value_bytes(v)
     if size > max_bytes:
         return (f"size: attribute {cut(name)} holds {size} bytes, over the limit of "
-                f"{max_bytes}; send large data as a stream (dsr.streams)")
+                f"{max_bytes}; send large data as a stream (dsr.zenoh.streams)")
     if name in POSE_ATTRS and (not isinstance(v, np.ndarray) or len(v) != 3
                                or not math.isfinite(sum(v.tolist()))):
         return f"pose: {name} must be 3 finite numbers, got {cut(v)}"

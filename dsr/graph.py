@@ -34,7 +34,6 @@ from dsr._core import (
     Core,
     Op,
     _new_tuple,
-    bucket_of,
 )
 from dsr._snapshot import encode_columns, ops_from_columns
 from dsr.clock import (
@@ -50,7 +49,6 @@ from dsr.errors import (
     DSRError,
     DuplicateName,
     EdgeNotFound,
-    JoinTimeout,
     MalformedMessage,
     NodeNotFound,
     RenameRefused,
@@ -58,7 +56,8 @@ from dsr.errors import (
 from dsr.model import Attribute, ChangeEvent, Edge, EdgeKey, EventKind, Node
 from dsr.registry import Registry, default_registry
 from dsr.rt import RTAPI
-from dsr.transport import Transport
+from dsr.sync import MAX_HELD_OPS, Sync
+from dsr.transport import Capabilities, LazyPublish, Transport
 from dsr.values import ValueType, coerce, infer_type, to_wire
 
 __all__ = ["Graph", "NodeRef", "Subscription"]
@@ -67,7 +66,7 @@ _ECHOED = (wire.MsgKind.DELTA, wire.MsgKind.DELTAS, wire.MsgKind.DIGEST, wire.Ms
            wire.MsgKind.HELLO_ACK)
 # Updates waiting for a busy transport (coalesced into one message when it gets to them): past
 # this many ops, a writer waits for the transport (backpressure) for at most send_timeout.
-MAX_QUEUED_OPS = 20_000
+MAX_QUEUED_OPS = MAX_HELD_OPS
 # A batch this large is encoded at once, so that an oversized one fails in the writer's call.
 LARGE_BATCH_OPS = 100_000
 
@@ -99,9 +98,11 @@ class Graph:
     RT edge; ``max_pending`` and ``max_pending_bytes`` bound the buffer of remote writes that
     wait for their node. ``max_clock_drift`` (s): remote stamps further ahead of this
     machine's clock are refused. ``max_attr_bytes``: the largest attribute value accepted
-    (larger data goes through :mod:`dsr.streams`). ``reply_bytes_per_s`` and
+    (larger data goes through :mod:`dsr.zenoh.streams`). ``reply_bytes_per_s`` and
     ``reply_burst_bytes``: each peer's budget of anti-entropy replies (a reply is sent when
-    the budget is not overdrawn, so one snapshot of any size always goes).
+    the budget is not overdrawn, so one snapshot of any size always goes). ``monotonic`` and
+    ``rng`` are the sync protocol's clock and random source (:mod:`dsr.sync`; seed one for a
+    reproducible run).
     """
 
     def __init__(
@@ -119,6 +120,8 @@ class Graph:
         max_attr_bytes: int = DEFAULT_MAX_ATTR_BYTES,
         reply_bytes_per_s: float = 1 << 20,
         reply_burst_bytes: int = 8 << 20,
+        monotonic: Callable[[], float] = time.monotonic,
+        rng: random.Random | None = None,
     ) -> None:
         if type(agent_id) is not int or not 0 <= agent_id <= MAX_AGENT_ID:
             raise DSRError(f"agent_id must be an int in [0, {MAX_AGENT_ID}], got {agent_id!r}")
@@ -138,14 +141,6 @@ class Graph:
                           max_pending_bytes=max_pending_bytes, max_attr_bytes=max_attr_bytes,
                           graph_name=name)
         self._malformed_log = Refusals()
-        self.reply_bytes_per_s = reply_bytes_per_s
-        self.reply_burst_bytes = reply_burst_bytes
-        self._budgets: dict[int, _ByteBudget] = {}  # anti-entropy replies, per peer
-        # snapshots for joiners: several peers' worth at once, then the per-peer rate x 4
-        self._snapshot_budget = _ByteBudget(4 * reply_bytes_per_s, 4 * reply_burst_bytes)
-        self._asked: dict[int, float] = {}  # peer -> when we last asked it (digest, request)
-        self._asked_all = -1e18  # when we last offered our digest to every peer
-        self.replies_refused = 0
         self._floor = 0  # deltas stamped before this are stale (set per received batch)
         self._lock = threading.RLock()
         self._depth = 0
@@ -156,36 +151,51 @@ class Graph:
         self._next_counter = 1
         self.malformed = 0
         self.rt = RTAPI(self)
-        # Joiners bootstrap only from replicas that know the graph: not while this one is
-        # joining, nor while it is empty and has never joined (it may be a joiner about to).
-        self._joining = False
-        self._settled = False
-        # While joining, writes wait here and leave once the replica reaches its peers (each
-        # answered a HELLO sent the way deltas go), so that none is left for anti-entropy.
-        self._holding = False
-        self._held: list[list[Op]] = []
-        self._held_ops = 0
-        self._hello_nonce = 0
-        self._acked: set[int] = set()
-        self._reach_cv = threading.Condition(self._lock)
-        self.unreached: frozenset[int] = frozenset()  # peers the last join could not reach
         self.transport = transport
-        # Deltas wait here while a transport that can coalesce them (publish_lazy) is busy.
-        self._lazy: Callable[[Callable[[], bytes | None]], None] | None = None
+        # the transport's capabilities, found once
+        self.caps = Capabilities.of(transport) if transport is not None else None
+        self._sync = Sync(
+            agent_id=agent_id, name=name, core=self._core, registry=self.registry,
+            lock=self._lock, caps=self.caps, reply=self._queue_reply, receive=self.receive,
+            snapshot=self._snapshot_locked, reply_bytes_per_s=reply_bytes_per_s,
+            reply_burst_bytes=reply_burst_bytes, now=monotonic, rng=rng,
+        )
+        # Deltas wait here while a transport that can coalesce them (LazyPublish) is busy.
+        self._lazy: LazyPublish | None = self.caps.lazy if self.caps is not None else None
         self._queued: list[list[Op]] = []
         self._queued_ops = 0
         self._queued_lock = threading.Lock()
         self._queued_cv = threading.Condition(self._queued_lock)  # waits for the transport
-        self.dropped_out = 0
-        if transport is not None:
+        self._dropped_queued = 0
+        if transport is not None and self.caps is not None:
             transport.open(agent_id, self._from_network)
-            self._lazy = getattr(transport, "publish_lazy", None)
-            batch = getattr(transport, "set_batch_handler", None)
-            if batch is not None:
-                batch(self._many_from_network)
-            serve = getattr(transport, "serve_snapshots", None)
-            if serve is not None:
-                serve(self._serve_snapshot)
+            if self.caps.batch is not None:
+                self.caps.batch.set_batch_handler(self._many_from_network)
+            if self.caps.snapshots is not None:
+                self.caps.snapshots.serve_snapshots(self._sync.serve_snapshot)
+
+    @property
+    def sync(self) -> Sync:
+        """This replica's sync protocol (anti-entropy, joining, snapshot serving)."""
+        return self._sync
+
+    @property
+    def dropped_out(self) -> int:
+        """Ops that left by anti-entropy instead of a delta: dropped while the transport took
+        nothing for its send timeout, or past the bound of writes held while joining."""
+        return self._dropped_queued + self._sync.dropped_held
+
+    @property
+    def replies_refused(self) -> int:
+        return self._sync.replies_refused
+
+    @property
+    def unreached(self) -> frozenset[int]:
+        """The peers the last join could not reach."""
+        return self._sync.unreached
+
+    def _queue_reply(self, peer: int | None, payload: bytes) -> None:
+        self._replies.append((peer, payload))
 
     # --- write plumbing -----------------------------------------------------------------------
 
@@ -224,14 +234,14 @@ class Graph:
             events = core.events
             core.events = []
             core.event_mark = 0
-            if out and self._holding:
-                self._hold(out)
+            if out and self._sync.holding:
+                self._sync.hold(out)
                 out = []
         t = self.transport
         if t is not None:
             if out:
                 if self._lazy is not None and len(out) < LARGE_BATCH_OPS:
-                    self._queue_delta(out, self._lazy)
+                    self._queue_delta(out, self._lazy.publish_lazy)
                 else:  # (anything queued before it is already in the transport's queue)
                     t.publish(wire.encode_deltas([out], self.agent_id, self.registry))
             for peer, payload in replies:
@@ -251,11 +261,11 @@ class Graph:
             self._queued.append(ops)
             self._queued_ops += len(ops)
             if not first and self._queued_ops > MAX_QUEUED_OPS:
-                timeout = float(getattr(self.transport, "send_timeout", 1.0))
+                timeout = self._lazy.send_timeout if self._lazy is not None else 1.0
                 if not self._queued_cv.wait_for(lambda: self._queued_ops <= MAX_QUEUED_OPS,
                                                 timeout):
                     n, self._queued, self._queued_ops = self._queued_ops, [], 0
-                    self.dropped_out += n
+                    self._dropped_queued += n
                     log.warning("graph %r: the transport took nothing for %.1f s; dropped %d "
                                 "queued ops (anti-entropy repairs them)", self.name, timeout, n)
                     return
@@ -467,7 +477,7 @@ class Graph:
                     # A write of its own with nothing waiting before it: out first, merged
                     # after, so no remote reader waits for our merge. (Under the lock: local
                     # writers stay in order. A fresh local stamp always wins the merge.)
-                    self._queue_delta(ops, lazy)
+                    self._queue_delta(ops, lazy.publish_lazy)
                     core = self._core
                     for op in ops:
                         core.merge(op, local=True)
@@ -780,7 +790,7 @@ class Graph:
         elif msg.ops or msg.columns is not None:
             core.event_mark = len(core.events)
             # entries relayed by anti-entropy or a snapshot: only from a peer we asked
-            if network and not self._was_asked(msg.sender):
+            if network and not self._sync.was_asked(msg.sender):
                 core.refuse(f"unsolicited: a {kind.name} with entries that nobody asked for")
             elif msg.columns is not None:
                 for nid in msg.columns["n_id"]:
@@ -797,170 +807,19 @@ class Graph:
                     core.merge(op)
             core.end_update()
         self.clock.observe(core.max_hlc, core.horizon)
+        sync = self._sync
         if kind == wire.MsgKind.HELLO:
-            self._ack(msg.sender, msg.nonce)
+            sync.on_hello(msg.sender, msg.nonce)
         elif kind == wire.MsgKind.HELLO_ACK:
-            if self._joining and msg.nonce == self._hello_nonce and msg.sender in self._expected():
-                self._acked.add(msg.sender)
-                self._reach_cv.notify_all()
+            sync.on_hello_ack(msg.sender, msg.nonce)
         elif kind == wire.MsgKind.DIGEST and msg.digest is not None:
-            mine = core.buckets
-            if not any(msg.digest) and any(mine):
-                # an empty replica is joining: one columnar snapshot instead of 256 buckets
-                self._reply(msg.sender, self._snapshot_locked)
-                return
-            diff = [b for b in range(len(mine)) if mine[b] != msg.digest[b]]
-            if diff and self._reply(msg.sender, lambda: wire.encode(
-                    wire.MsgKind.SYNC, self.agent_id, self.registry,
-                    [wire.encode_ops(self._entries(set(diff)), self.registry), diff])):
-                self._asked[msg.sender] = time.monotonic()  # the diff asks for its entries
+            sync.on_digest(msg.sender, msg.digest)
         elif kind == wire.MsgKind.SYNC and msg.request:
-            if network and not self._was_asked(msg.sender):
-                core.refuse("unsolicited: a sync request answering no digest of ours")
-                return
-            request = set(msg.request)
-            self._reply(msg.sender, lambda: wire.encode(
-                wire.MsgKind.SYNC, self.agent_id, self.registry,
-                [wire.encode_ops(self._entries(request), self.registry), None]))
-
-    def _ack(self, peer: int, nonce: int) -> None:
-        """Answer a HELLO, within the sender's reply budget. Also to a replica without a
-        presence token (an observer): the answer is no larger than the HELLO, so forged
-        HELLOs gain nothing."""
-        if self.transport is None:
-            return
-        budget = self._budget(peer)
-        if budget.ready():
-            payload = wire.encode(wire.MsgKind.HELLO_ACK, self.agent_id, self.registry, nonce)
-            budget.spend(len(payload))
-            self._replies.append((peer, payload))
-
-    def _expected(self) -> set[int]:
-        """The replicas this one must reach: the live peers, and every agent the graph lists
-        (an agent node whose agent is gone is removed by the others' presence)."""
-        core = self._core
-        t = self.transport
-        out = set(t.peers()) if t is not None else set()
-        for nid in core.by_type.get("agent", ()):
-            if core.visible(nid):
-                a = core.nattrs.get(nid, {}).get("agent_id")
-                if a is not None and type(a.value) is int:
-                    out.add(a.value)
-        out.discard(self.agent_id)
-        return out
-
-    def _hold(self, ops: list[Op]) -> None:
-        """Keep a write made while joining (bounded: past MAX_QUEUED_OPS the oldest go, and
-        anti-entropy carries them)."""
-        self._held.append(ops)
-        self._held_ops += len(ops)
-        while self._held_ops > MAX_QUEUED_OPS and len(self._held) > 1:
-            dropped = self._held.pop(0)
-            self._held_ops -= len(dropped)
-            if not self.dropped_out:
-                log.warning("graph %r: over %d ops written while joining; the oldest leave "
-                            "by anti-entropy", self.name, MAX_QUEUED_OPS)
-            self.dropped_out += len(dropped)
-
-    def _reach(self, deadline: float) -> None:
-        """Say HELLO the way deltas go until every expected replica answered, or ``deadline``
-        (the ones that did not are logged and kept in :attr:`unreached`)."""
-        t = self.transport
-        if t is None:
-            return
-        hello = wire.encode(wire.MsgKind.HELLO, self.agent_id, self.registry, self._hello_nonce)
-        while True:
-            with self._lock:
-                missing = self._expected() - self._acked
-            if not missing:
-                self.unreached = frozenset()
-                return
-            left = deadline - time.monotonic()
-            if left <= 0:
-                self.unreached = frozenset(missing)
-                log.warning("graph %r: agents %s did not answer within the join timeout; "
-                            "writes reach them by anti-entropy", self.name, sorted(missing))
-                return
-            t.publish(hello)
-            with self._reach_cv:
-                self._reach_cv.wait(min(left, HELLO_EVERY_S))
-
-    def _release(self) -> None:
-        """Send what was written while joining, one update after the other."""
-        with self._lock:
-            self._holding = False
-            held, self._held, self._held_ops = self._held, [], 0
-        t = self.transport
-        for i in range(0, len(held), 1000):
-            if t is not None:
-                t.publish(wire.encode_deltas(held[i:i + 1000], self.agent_id, self.registry))
-
-    def _was_asked(self, peer: int) -> bool:
-        """Whether we asked ``peer`` (or everyone) for entries within ASK_WINDOW_S."""
-        since = time.monotonic() - ASK_WINDOW_S
-        return self._asked.get(peer, -1e18) >= since or self._asked_all >= since
-
-    def _reply(self, peer: int, make: Callable[[], bytes]) -> bool:
-        """Queue an anti-entropy reply to ``peer``: only to a live peer, and within its byte
-        budget (so forged digests cannot turn replicas into an amplifier). False: refused."""
-        t = self.transport
-        if t is None or peer not in t.peers():
-            self.replies_refused += 1
-            self._core.refuse(f"reply: agent {peer} is not a live peer; no reply")
-            return False
-        budget = self._budget(peer)
-        if not budget.ready():
-            self.replies_refused += 1
-            self._core.refuse(f"reply: agent {peer} used its reply budget; no reply")
-            return False
-        payload = make()
-        budget.spend(len(payload))
-        self._replies.append((peer, payload))
-        return True
-
-    def _budget(self, peer: int) -> _ByteBudget:
-        budget = self._budgets.get(peer)
-        if budget is None:
-            if len(self._budgets) > 1024:
-                self._budgets.clear()
-            budget = self._budgets[peer] = _ByteBudget(self.reply_bytes_per_s,
-                                                       self.reply_burst_bytes)
-        return budget
-
-    def _entries(self, buckets: set[int]) -> list[Op]:
-        """Every stored entry in ``buckets``, node records before what hangs from them."""
-        core = self._core
-        ops: list[Op] = []
-        for nid, st in core.graves.items():
-            if bucket_of(nid) in buckets:
-                ops.append((KIND_G, nid, st[0], st[1]))
-        for nid, rec in core.nodes.items():
-            if bucket_of(nid) in buckets:
-                ops.append((KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent))
-                for name, a in core.nattrs.get(nid, {}).items():
-                    ops.append((KIND_A, nid, name, a))
-        for key, erec in core.edges.items():
-            if bucket_of(key[0]) in buckets:
-                ops.append((KIND_E, key, erec.alive, erec.hlc, erec.agent))
-                for name, a in core.eattrs.get(key, {}).items():
-                    ops.append((KIND_B, key, name, a))
-        return ops
+            sync.on_sync_request(msg.sender, msg.request, network)
 
     def anti_entropy(self, peer: int | None = None) -> None:
         """Offer this replica's digest to ``peer`` (or every peer); differences are exchanged."""
-        if self.transport is None:
-            return
-        with self._lock:
-            payload = wire.encode(
-                wire.MsgKind.DIGEST, self.agent_id, self.registry,
-                wire.encode_digest(self._core.buckets),
-            )
-        if peer is None:
-            self._asked_all = time.monotonic()
-            self.transport.publish(payload)
-        else:
-            self._asked[peer] = time.monotonic()
-            self.transport.send(peer, payload)
+        self._sync.anti_entropy(peer)
 
     def join(self, timeout: float = 5.0) -> int:
         """Bootstrap from a live replica: wait up to ``timeout`` s for one, fetch its graph.
@@ -968,7 +827,7 @@ class Graph:
         Returns the agent id of the replica it joined from; raises JoinTimeout if none
         answered (the replica then stands on its own and serves joiners itself). A replica
         that is itself still joining does not answer, so agents started together never
-        bootstrap from each other's empty graphs. On a transport without snapshot queries
+        bootstrap from each other's empty graphs. On a transport without snapshot exchange
         (the hub), sends a digest instead (the reply arrives with the next delivery).
 
         Ready means reachable: once it has the graph, the replica says HELLO the way its
@@ -976,87 +835,18 @@ class Graph:
         ``timeout`` runs out: those are logged and left in :attr:`unreached`). Writes made
         while it joins are held and leave when it returns, so none waits for anti-entropy.
         """
-        t = self.transport
-        if t is None:
-            raise DSRError(f"graph {self.name!r} has no transport to join through")
-        deadline = time.monotonic() + timeout
-        wait = getattr(t, "wait_for_peers", None)
-        fetch = getattr(t, "fetch_snapshot", None)
-        if fetch is None:
-            peers = sorted(t.peers())
-            if not peers:
-                raise JoinTimeout(f"no live replica of graph {self.name!r} to join")
-            peer = random.choice(peers)
-            self.anti_entropy(peer)
-            return int(peer)
-        with self._lock:
-            self._joining = True
-            self._holding = True
-            self._hello_nonce = random.getrandbits(62) + 1
-            self._acked = set()
-        hello = wire.encode(wire.MsgKind.HELLO, self.agent_id, self.registry, self._hello_nonce)
-        try:
-            # Each round asks every live peer in turn, each for a short while at first and
-            # twice as long every round: a peer that hangs (stopped, overloaded) costs a
-            # fraction of the budget, and a large graph still gets the time it needs.
-            per_try = JOIN_FIRST_TRY_S
-            while True:
-                left = deadline - time.monotonic()
-                peers = list(wait(max(0.0, left)) if wait is not None else t.peers())
-                if peers:
-                    t.publish(hello)  # the peers' answers gather while we fetch
-                random.shuffle(peers)
-                for peer in peers:
-                    left = deadline - time.monotonic()
-                    blob = fetch(peer, max(0.05, min(left, per_try)))
-                    if blob is not None:
-                        self.receive(blob)
-                        # ready means reachable: every replica the graph knows has heard
-                        # from us the way our deltas go (HELLO, answered), before we write
-                        self._reach(deadline)
-                        return int(peer)
-                per_try = min(per_try * 2, 8.0)
-                if time.monotonic() >= deadline:
-                    raise JoinTimeout(
-                        f"no live replica of graph {self.name!r} answered within {timeout:g} s"
-                        + (f" (agents {sorted(peers)} are still joining)" if peers else "")
-                    )
-                if peers:  # only joiners around: ask again shortly
-                    time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
-        finally:
-            self._joining = False
-            self._settled = True
-            self._release()
+        return self._sync.join(timeout)
 
     @property
     def ready(self) -> bool:
         """Whether this replica has joined (it knows the graph and reached the replicas it
         lists, or stands alone), so it answers joiners; its writes reach every peer."""
-        return not self._joining and (self._settled or self.transport is None
-                                      or not self._core.is_empty())
-
-    def _serve_snapshot(self) -> bytes | None:
-        """A joiner's snapshot; None (not ready, or over the snapshot budget that all
-        queriers share, so that repeated queries cannot make this replica an amplifier)."""
-        if not self.ready or not self._snapshot_budget.ready():
-            return None
-        blob = self.snapshot()
-        self._snapshot_budget.spend(len(blob))
-        return blob
+        return self._sync.ready
 
     def start_anti_entropy(self, every: float = 1.0) -> None:
-        """Offer the digest to one random live peer every ``every`` s (transports with a tick)."""
-        add_tick = getattr(self.transport, "add_tick", None)
-        if add_tick is None:
-            raise DSRError("this transport has no periodic tick; call anti_entropy() yourself")
-
-        def tick() -> None:
-            t = self.transport
-            peers = sorted(t.peers()) if t is not None else []
-            if peers:
-                self.anti_entropy(random.choice(peers))
-
-        add_tick(every, tick)
+        """Offer the digest to one random live peer every ``every`` s (a transport with a
+        :class:`~dsr.transport.Scheduler`)."""
+        self._sync.start_anti_entropy(every)
 
     def snapshot(self) -> bytes:
         """The whole replicated state as one message (what a joiner applies)."""
@@ -1119,36 +909,10 @@ def _shape(exc: Exception) -> str:
     return _VARIABLE.sub("", str(exc))[:40].strip()
 
 
-JOIN_FIRST_TRY_S = 0.5
-HELLO_EVERY_S = 0.02  # a joiner says HELLO again this often until every peer answered
-ASK_WINDOW_S = 30.0
-"""How long after asking a peer (a digest, a sync request, a snapshot) its entries are taken."""
-
-
 def _delta_problem(writer: int, hlc: int, sender: int, floor: int) -> str:
     if writer != sender:
         return f"writer: a delta from agent {sender} carries a write of agent {writer}"
     return f"stale: a delta stamped {(floor - hlc) / 1e9:.3g} s before the allowed clock drift"
-
-
-class _ByteBudget:
-    """A token bucket in bytes: ``ready`` while not overdrawn; refills at ``rate`` per s."""
-
-    __slots__ = ("at", "burst", "rate", "tokens")
-
-    def __init__(self, rate: float, burst: int) -> None:
-        self.rate, self.burst = rate, burst
-        self.tokens = float(burst)
-        self.at = time.monotonic()
-
-    def ready(self) -> bool:
-        now = time.monotonic()
-        self.tokens = min(self.burst, self.tokens + (now - self.at) * self.rate)
-        self.at = now
-        return self.tokens > 0
-
-    def spend(self, n: int) -> None:
-        self.tokens -= n
 
 
 def _attrs_canon(attrs: dict[str, Attribute] | None) -> list[Any]:

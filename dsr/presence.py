@@ -43,18 +43,14 @@ class Presence:
 
     def start(self) -> None:
         """Publish this agent's node and watch the others (on the transport's thread)."""
-        t = self.graph.transport
-        watch = getattr(t, "watch_peers", None)
-        if watch is not None:
-            watch(self.reconcile)
-        add_tick = getattr(t, "add_tick", None)
-        if add_tick is not None:
-            add_tick(max(self.grace / 2, 0.02), self.reconcile)
-        call_soon = getattr(t, "call_soon", None)
-        if call_soon is not None:
-            call_soon(self.reconcile)
-        else:
+        caps = self.graph.caps
+        scheduler = caps.scheduler if caps is not None else None
+        if scheduler is None:  # (a transport without an owner thread: reconcile by hand)
             self.reconcile()
+            return
+        scheduler.watch_peers(self.reconcile)
+        scheduler.add_tick(max(self.grace / 2, 0.02), self.reconcile)
+        scheduler.call_soon(self.reconcile)
 
     def _ensure_own_node(self) -> None:
         g = self.graph

@@ -1,27 +1,42 @@
-"""The transport a replica speaks through, and the in-memory hub that tests control.
+"""What a replica needs from the network: the :class:`Transport` contract and its optional
+capabilities, each a typed Protocol.
 
 A transport moves opaque payloads between the replicas of one graph: ``publish`` to every peer,
 ``send`` to one. It gives no ordering or delivery guarantee; the replica's anti-entropy heals
 whatever is lost. Handlers may be called from any thread; the replica serialises them.
 
-:class:`Hub` connects replicas in one process. Messages wait in the hub until the test calls
-:meth:`Hub.pump`; under a seed, the hub can drop, duplicate, reorder and delay them, and cut the
-replicas into partitions. With ``coalesce=True`` it hands deltas over lazily, as the Zenoh
-transport does under load: a replica's updates gather until the next pump and leave as one
-message.
+A transport may offer more (:class:`LazyPublish`, :class:`BatchDelivery`,
+:class:`SnapshotExchange`, :class:`Scheduler`); :meth:`Capabilities.of` finds out once, when a
+replica is built on it, and the replica and its helpers use what was found - nothing probes a
+transport later. The in-memory hub of :mod:`dsr.testing` has the first, Zenoh
+(:mod:`dsr.zenoh`) all four; :mod:`dsr.testing.conformance` is the suite every transport
+passes.
 """
 
 from __future__ import annotations
 
-import random
-import threading
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-__all__ = ["Faults", "Handler", "Hub", "HubTransport", "Transport"]
+from dsr.errors import DSRError
+
+__all__ = [
+    "BatchDelivery",
+    "BatchHandler",
+    "Capabilities",
+    "Handler",
+    "LazyPublish",
+    "Producer",
+    "Scheduler",
+    "SnapshotExchange",
+    "Transport",
+]
 
 Handler = Callable[[bytes], None]
+BatchHandler = Callable[[Sequence[bytes]], None]
+Producer = Callable[[], bytes | None]
+"""Makes a payload when the transport gets to it (None: nothing to send any more)."""
 
 
 @runtime_checkable
@@ -44,163 +59,83 @@ class Transport(Protocol):
         """Stop; idempotent."""
 
 
+@runtime_checkable
+class LazyPublish(Protocol):
+    """Publishing a payload made when the transport gets to it, so that updates written
+    meanwhile gather in the replica and leave as one message."""
+
+    send_timeout: float
+    """How long a writer may wait for a busy transport before its queued updates drop."""
+
+    def publish_lazy(self, producer: Producer) -> None:
+        """Publish ``producer()``, in order with everything else published."""
+
+
+@runtime_checkable
+class BatchDelivery(Protocol):
+    """Handing over several payloads that arrived together in one call."""
+
+    def set_batch_handler(self, fn: BatchHandler) -> None:
+        """Deliver coalesced payloads with ``fn(payloads)`` (the replica merges them under
+        one lock)."""
+
+
+@runtime_checkable
+class SnapshotExchange(Protocol):
+    """Joiners' snapshots: served by ready replicas, fetched from one peer."""
+
+    def serve_snapshots(self, provider: Callable[[], bytes | None]) -> None:
+        """Answer snapshot requests with ``provider()`` (None: not ready, refused)."""
+
+    def fetch_snapshot(self, peer: int, timeout: float) -> bytes | None:
+        """Ask ``peer`` for its snapshot; None if it did not answer in time."""
+
+    def wait_for_peers(self, timeout: float) -> frozenset[int]:
+        """Block until a peer is alive or ``timeout`` passes; the peers."""
+
+    def discover_peers(self, timeout: float) -> frozenset[int]:
+        """The live replicas, asked of the network (not only those seen so far)."""
+
+
+@runtime_checkable
+class Scheduler(Protocol):
+    """The thread that feeds the replica, available to run more work (see
+    :class:`dsr.owner.OwnerLoop`)."""
+
+    def add_tick(self, every: float, fn: Callable[[], None]) -> None:
+        """Run ``fn`` every ``every`` seconds on that thread."""
+
+    def watch_peers(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` on that thread whenever a peer appears or disappears."""
+
+    def call_soon(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` on that thread."""
+
+
+_CORE = ("open", "publish", "send", "peers", "close")
+
+
 @dataclass(frozen=True)
-class Faults:
-    """Per-message fault probabilities of the hub; ``max_delay`` is in pump rounds."""
+class Capabilities:
+    """What one transport can do, found once (:meth:`of`)."""
 
-    drop: float = 0.0
-    duplicate: float = 0.0
-    reorder: bool = False
-    max_delay: int = 0
+    transport: Transport
+    lazy: LazyPublish | None = None
+    batch: BatchDelivery | None = None
+    snapshots: SnapshotExchange | None = None
+    scheduler: Scheduler | None = None
 
-    def __post_init__(self) -> None:
-        for name in ("drop", "duplicate"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"Faults.{name} must be in [0, 1], got {v}")
-        if self.max_delay < 0:
-            raise ValueError("Faults.max_delay must be >= 0")
-
-
-class Hub:
-    """An in-process network for replicas, deterministic under ``seed``."""
-
-    def __init__(self, seed: int = 0, faults: Faults | None = None, *,
-                 coalesce: bool = False) -> None:
-        self.faults = faults or Faults()
-        self.coalesce = coalesce
-        self._producers: list[tuple[HubTransport, Callable[[], bytes | None]]] = []
-        self._rng = random.Random(seed)
-        self._lock = threading.Lock()
-        self._members: dict[int, HubTransport] = {}
-        self._queue: list[tuple[int, int, int, int, bytes]] = []  # (due, seq, src, dst, data)
-        self._round = 0
-        self._seq = 0
-        self._groups: list[frozenset[int]] | None = None
-        self.delivered = 0
-        self.dropped = 0
-
-    def transport(self) -> HubTransport:
-        return HubTransport(self)
-
-    # --- faults -------------------------------------------------------------------------------
-
-    def partition(self, *groups: Iterable[int]) -> None:
-        """Only agents in the same group reach each other until :meth:`heal`."""
-        self._groups = [frozenset(g) for g in groups]
-
-    def heal(self) -> None:
-        self._groups = None
-
-    def reachable(self, a: int, b: int) -> bool:
-        if self._groups is None:
-            return True
-        return any(a in g and b in g for g in self._groups)
-
-    # --- delivery -----------------------------------------------------------------------------
-
-    def _enqueue(self, src: int, dst: int, data: bytes) -> None:
-        f = self.faults
-        with self._lock:
-            copies = 2 if f.duplicate and self._rng.random() < f.duplicate else 1
-            for _ in range(copies):
-                if f.drop and self._rng.random() < f.drop:
-                    self.dropped += 1
-                    continue
-                delay = self._rng.randint(0, f.max_delay) if f.max_delay else 0
-                self._seq += 1
-                self._queue.append((self._round + 1 + delay, self._seq, src, dst, data))
-
-    @property
-    def in_flight(self) -> int:
-        return len(self._queue) + len(self._producers)
-
-    def pump(self, rounds: int = 1) -> int:
-        """Deliver the messages due in the next ``rounds`` rounds; returns how many."""
-        n = 0
-        for _ in range(rounds):
-            with self._lock:
-                producers, self._producers = self._producers, []
-            for sender, producer in producers:  # what gathered since the last pump leaves now
-                blob = producer()
-                if blob is not None and sender._handler is not None:
-                    sender.publish(blob)
-            with self._lock:
-                self._round += 1
-                due = [m for m in self._queue if m[0] <= self._round]
-                self._queue = [m for m in self._queue if m[0] > self._round]
-                if self.faults.reorder:
-                    self._rng.shuffle(due)
-                else:
-                    due.sort(key=lambda m: m[1])
-            for _, _, src, dst, data in due:
-                member = self._members.get(dst)
-                if member is None or not self.reachable(src, dst):
-                    self.dropped += 1
-                    continue
-                member.deliver(data)
-                n += 1
-        self.delivered += n
-        return n
-
-    def run_until_quiet(self, max_rounds: int = 10_000) -> int:
-        """Pump until nothing is in flight; raises RuntimeError if that takes too long."""
-        total = 0
-        for _ in range(max_rounds):
-            if not self._queue and not self._producers:
-                return total
-            total += self.pump()
-        raise RuntimeError(f"hub still has {len(self._queue)} messages after {max_rounds} rounds")
-
-
-class HubTransport:
-    """One replica's connection to a :class:`Hub`."""
-
-    def __init__(self, hub: Hub) -> None:
-        self._hub = hub
-        self._agent: int | None = None
-        self._handler: Handler | None = None
-
-    def open(self, agent_id: int, handler: Handler) -> None:
-        if agent_id in self._hub._members and self._hub._members[agent_id] is not self:
-            raise ValueError(f"agent id {agent_id} is already connected to this hub")
-        self._agent = agent_id
-        self._handler = handler
-        self._hub._members[agent_id] = self
-
-    def deliver(self, data: bytes) -> None:
-        if self._handler is not None:
-            self._handler(data)
-
-    def _me(self) -> int:
-        if self._agent is None:
-            raise RuntimeError("transport is not open")
-        return self._agent
-
-    def publish(self, payload: bytes) -> None:
-        me = self._me()
-        for peer in list(self._hub._members):
-            if peer != me:
-                self._hub._enqueue(me, peer, payload)
-
-    def send(self, peer: int, payload: bytes) -> None:
-        self._hub._enqueue(self._me(), peer, payload)
-
-    def publish_lazy(self, producer: Callable[[], bytes | None]) -> None:
-        """Publish ``producer()``: at once, or at the next pump if the hub coalesces."""
-        if not self._hub.coalesce:
-            blob = producer()
-            if blob is not None:
-                self.publish(blob)
-            return
-        with self._hub._lock:
-            self._hub._producers.append((self, producer))
-
-    def peers(self) -> frozenset[int]:
-        me = self._me()
-        return frozenset(p for p in self._hub._members if p != me and self._hub.reachable(me, p))
-
-    def close(self) -> None:
-        if self._agent is not None and self._hub._members.get(self._agent) is self:
-            del self._hub._members[self._agent]
-        self._handler = None
+    @classmethod
+    def of(cls, transport: object) -> Capabilities:
+        """The capabilities of ``transport``; DSRError naming what a transport lacks."""
+        if not isinstance(transport, Transport):
+            missing = [m for m in _CORE if m not in dir(transport)]
+            raise DSRError(f"{type(transport).__name__} is not a Transport: it lacks "
+                           f"{', '.join(missing)}")
+        return cls(
+            transport,
+            lazy=transport if isinstance(transport, LazyPublish) else None,
+            batch=transport if isinstance(transport, BatchDelivery) else None,
+            snapshots=transport if isinstance(transport, SnapshotExchange) else None,
+            scheduler=transport if isinstance(transport, Scheduler) else None,
+        )

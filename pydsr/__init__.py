@@ -105,7 +105,7 @@ class DSRGraph:
         self.presence: Presence | None = None
         name = name or "world"
         if transport is None and not local:
-            from dsr.zenoh_transport import ZenohTransport
+            from dsr.zenoh.transport import ZenohTransport
             from pydsr import _net
 
             transport = ZenohTransport(_net.session(), name)
@@ -120,7 +120,8 @@ class DSRGraph:
         except Exception:
             self.graph.close()
             raise
-        if transport is not None and hasattr(transport, "add_tick"):
+        caps = self.graph.caps
+        if caps is not None and caps.scheduler is not None:
             self.graph.start_anti_entropy(1.0)
             self.presence = Presence(self.graph, f"pydsr_{agent_id}")
             self.presence.start()
@@ -130,11 +131,10 @@ class DSRGraph:
         graph is newer than any file: an agent restarted with its file must not turn the
         others' values back)."""
         g = self.graph
-        t = g.transport
-        if t is not None:
-            discover = getattr(t, "discover_peers", None)
-            peers = (discover(min(timeout, DISCOVERY_TIMEOUT_S)) if discover is not None
-                     else t.peers())
+        caps = g.caps
+        if caps is not None:
+            peers = (caps.snapshots.discover_peers(min(timeout, DISCOVERY_TIMEOUT_S))
+                     if caps.snapshots is not None else caps.transport.peers())
             if peers:
                 try:
                     g.join(timeout=timeout)

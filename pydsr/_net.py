@@ -5,7 +5,7 @@ from __future__ import annotations
 import threading
 from typing import Any
 
-from dsr.zsession import ZenohSettings, open_session
+from dsr.zenoh.session import ZenohSettings, open_session
 
 _lock = threading.Lock()
 _session: Any = None

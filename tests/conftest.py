@@ -6,22 +6,13 @@ from pathlib import Path
 import pytest
 
 from dsr import Faults, Graph, Hub
+from dsr.testing import FakeClock, converge
+
+__all__ = ["SHARED_WORLD", "FakeClock", "converge"]
 
 SHARED_WORLD = Path(__file__).resolve().parents[2] / "shared" / "worlds" / (
     "autonomyLab_objects.simscene.json"
 )
-
-
-class FakeClock:
-    """A wall clock in ns that tests move by hand."""
-
-    def __init__(self, start: int = 1_000_000_000, step: int = 1_000_000) -> None:
-        self.t = start
-        self.step = step
-
-    def __call__(self) -> int:
-        self.t += self.step
-        return self.t
 
 
 @pytest.fixture
@@ -37,17 +28,3 @@ def replicas(hub: Hub) -> Callable[..., list[Graph]]:
         return [Graph(i + 1, transport=hub.transport()) for i in range(n)]
 
     return make
-
-
-def converge(hub: Hub, graphs: list[Graph], rounds: int = 10) -> None:
-    """Heal and run anti-entropy until every replica has the same digest (bounded)."""
-    hub.heal()
-    hub.faults = Faults()
-    for _ in range(rounds):
-        hub.run_until_quiet()
-        if len({g.state_digest() for g in graphs}) == 1:
-            return
-        for g in graphs:
-            g.anti_entropy()
-    hub.run_until_quiet()
-    assert len({g.state_digest() for g in graphs}) == 1, "replicas did not converge"

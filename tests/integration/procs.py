@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from dsr import Graph
-from dsr.zenoh_transport import ZenohTransport
-from dsr.zsession import ZenohSettings, open_session
+from dsr.zenoh.session import ZenohSettings, open_session
+from dsr.zenoh.transport import ZenohTransport
 from tests.netutil import loopback_settings
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -8,8 +8,8 @@ import pytest
 
 from agents.builtin import IdleAgent
 from agents.config import load_config
-from dsr.cpu_latency import DEVICE, current_cpu_latency_us
-from dsr.zsession import open_session
+from agents.cpu_latency import DEVICE, current_cpu_latency_us
+from dsr.zenoh.session import open_session
 from tests.netutil import free_port, loopback_settings
 
 needs_device = pytest.mark.skipif(

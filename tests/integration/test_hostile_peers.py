@@ -18,7 +18,7 @@ from dsr import ValueType, wire
 from dsr._core import KIND_A, KIND_B, KIND_G, KIND_N, Op
 from dsr.model import Attribute
 from dsr.registry import default_registry
-from dsr.zsession import open_session
+from dsr.zenoh.session import open_session
 from tests.integration.procs import ROOT, AgentProc, Observer
 from tests.netutil import free_port, loopback_settings, wait_until
 

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from dsr import ChangeEvent, EventKind, Graph
-from dsr.zsession import ZenohSettings
+from dsr.zenoh.session import ZenohSettings
 from tests.integration.procs import AgentProc, Observer
 from tests.netutil import free_port, wait_until
 
@@ -217,8 +217,8 @@ def test_a_script_that_forgets_to_close_its_graph_still_exits(port: int) -> None
 
     script = (
         "from dsr import Graph\n"
-        "from dsr.zenoh_transport import ZenohTransport\n"
-        "from dsr.zsession import ZenohSettings, open_session\n"
+        "from dsr.zenoh.transport import ZenohTransport\n"
+        "from dsr.zenoh.session import ZenohSettings, open_session\n"
         f"s = open_session(ZenohSettings(rendezvous='tcp/127.0.0.1:{port}'))\n"
         "bare = open_session(ZenohSettings(rendezvous=None))\n"
         "g = Graph(5, 'forgetful', transport=ZenohTransport(s, 'forgetful'))\n"

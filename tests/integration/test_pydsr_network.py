@@ -11,7 +11,7 @@ import pytest
 
 from dsr import EventKind, Graph, JoinTimeout
 from dsr.world import packaged_worlds
-from dsr.zenoh_transport import ZenohTransport
+from dsr.zenoh.transport import ZenohTransport
 from pydsr import Attribute, DSRGraph, Node, _net, signals
 from tests.integration.procs import ROOT
 from tests.netutil import free_port, loopback_settings, wait_until

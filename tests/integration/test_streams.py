@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from dsr import DSRError, Graph
-from dsr.streams import StreamReader, StreamWriter, decode_frame, encode_frame
-from dsr.zenoh_transport import ZenohTransport
-from dsr.zsession import open_session
+from dsr.zenoh.session import open_session
+from dsr.zenoh.streams import StreamReader, StreamWriter, decode_frame, encode_frame
+from dsr.zenoh.transport import ZenohTransport
 from tests.netutil import free_port, loopback_settings, wait_until
 
 
@@ -82,7 +82,7 @@ def test_a_replica_far_behind_does_not_stall_its_session_and_catches_up() -> Non
         for i in range(200):  # far more messages than b's channel holds
             ga.set_attr("o", "pos_x", float(i))
             if i % 10 == 0:
-                wait_until(lambda: ga.transport._outbox.empty(), 5, "a's sender")  # type: ignore[union-attr]
+                wait_until(lambda: ga.transport.sending is False, 5, "a's sender")  # type: ignore[union-attr]
         cam = ga.insert_node("rgbd", "camera")
         w = StreamWriter(sa, ga, cam, "rgbd", meta={"stream_width": 4, "stream_height": 2})
         r = StreamReader(sb, w.key)

@@ -10,8 +10,8 @@ import threading
 from typing import Any
 
 from dsr import EventKind, Graph
-from dsr.zenoh_transport import ZenohTransport
-from dsr.zsession import open_session
+from dsr.zenoh.session import open_session
+from dsr.zenoh.transport import ZenohTransport
 from tests.netutil import free_port, loopback_settings, wait_until
 
 
@@ -73,7 +73,7 @@ def test_a_replicas_broadcasts_do_not_come_back_to_its_session() -> None:
         for i in range(20):
             g.set_attr(node, "pos_x", float(i))
         wait_until(lambda: len(got["other"]) >= 1 and got["other"][-1] == "cortex/echo/all/1"
-                   and g.transport._outbox.empty(), 10, "the remote session")  # type: ignore[union-attr]
+                   and g.transport.sending is False, 10, "the remote session")  # type: ignore[union-attr]
         assert got["mine"] == []
     finally:
         g.close()

@@ -14,7 +14,7 @@ from dsr import DSRError, Faults, Graph, Hub, ValueType, wire
 from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N
 from dsr.invariants import violations
 from dsr.model import Attribute
-from dsr.transport import HubTransport
+from dsr.testing import HubTransport
 
 NAMES = [f"n{i}" for i in range(8)]
 ATTRS = ["pos_x", "color", "level_hint", "blob", "note"]

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from agents.config import ConfigError, load_config, parse_set
-from dsr.zsession import ZenohSettings, ZenohSetupError
+from dsr.zenoh.session import ZenohSettings, ZenohSetupError
 
 
 def test_layers_defaults_file_env_flags(tmp_path: Path) -> None:

@@ -17,7 +17,7 @@ from dsr.clock import MAX_STAMP, ClockError, HybridClock
 from dsr.invariants import violations
 from dsr.model import Attribute
 from dsr.registry import default_registry
-from dsr.transport import HubTransport
+from dsr.testing import HubTransport
 from tests.conftest import FakeClock, converge
 
 REG = default_registry()
@@ -343,7 +343,7 @@ def test_no_reply_to_a_digest_from_a_spoofed_or_dead_sender(lab: Any) -> None:
         bad.raw(wire.encode(wire.MsgKind.DIGEST, sender, REG, wire.encode_digest([1] * 256)))
     hub.run_until_quiet()
     assert a.stats()["replies_refused"] == 101
-    assert not set(a._asked) & set(range(1000, 1100))  # and they leave nothing behind
+    assert not set(a.sync.asked) & set(range(1000, 1100))  # and they leave nothing behind
 
 
 def test_replies_to_one_peer_stay_within_its_byte_budget() -> None:
@@ -363,5 +363,5 @@ def test_replies_to_one_peer_stay_within_its_byte_budget() -> None:
 def test_snapshots_for_joiners_stay_within_a_shared_byte_budget() -> None:
     g = Graph(1, reply_bytes_per_s=1.0, reply_burst_bytes=1)
     g.insert_node("root", "root")
-    served = [g._serve_snapshot() for _ in range(10)]
+    served = [g.sync.serve_snapshot() for _ in range(10)]
     assert served[0] is not None and served[1:] == [None] * 9

@@ -52,6 +52,12 @@ class Scripted:
         self.release.wait(10)
         return self.snapshot
 
+    def discover_peers(self, timeout: float) -> frozenset[int]:
+        return frozenset(self.live)
+
+    def serve_snapshots(self, provider: Callable[[], bytes | None]) -> None:
+        pass  # (nobody joins from this replica)
+
     def kinds(self) -> list[wire.MsgKind]:
         return [m.kind for m in self.published]
 

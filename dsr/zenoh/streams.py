@@ -25,6 +25,7 @@ import numpy as np
 
 from dsr.errors import DSRError
 from dsr.graph import Graph, NodeRef
+from dsr.zenoh.keys import GraphKeys
 
 __all__ = ["Frame", "StreamReader", "StreamWriter", "stream_key"]
 
@@ -34,10 +35,7 @@ MAX_HEADER = 64 * 1024
 
 
 def stream_key(graph: str, node: str, name: str) -> str:
-    for part, what in ((node, "node name"), (name, "stream name")):
-        if not part or any(c in part for c in "/*$?# "):
-            raise DSRError(f"{what} {part!r} cannot be part of a Zenoh key")
-    return f"cortex/{graph}/stream/{node}/{name}"
+    return GraphKeys(graph).stream(node, name)
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,14 @@ from typing import Any
 
 from dsr.errors import DSRError
 
-__all__ = ["DEFAULT_RENDEZVOUS", "ZenohSettings", "close_before_exit", "env_layer", "open_session"]
+__all__ = [
+    "DEFAULT_RENDEZVOUS",
+    "ZenohSettings",
+    "ZenohSetupError",
+    "close_before_exit",
+    "env_layer",
+    "open_session",
+]
 
 log = logging.getLogger("dsr.zenoh")
 

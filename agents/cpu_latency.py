@@ -23,7 +23,7 @@ from dsr.errors import DSRError
 
 __all__ = ["DEVICE", "CpuLatencyRequest", "current_cpu_latency_us", "request_cpu_latency"]
 
-log = logging.getLogger("dsr.cpu_latency")
+log = logging.getLogger("agents.cpu_latency")
 
 DEVICE = "/dev/cpu_dma_latency"
 MAX_US = 2_000_000_000  # the device takes a signed 32-bit int

@@ -1,0 +1,392 @@
+"""The sync protocol of a replica: anti-entropy, joining, snapshot serving.
+
+A :class:`~dsr.graph.Graph` is the API and the replica; this is its provider (as pycrdt splits
+a document from the provider that syncs it). It speaks through the transport's
+:class:`~dsr.transport.Capabilities` and takes its time, randomness and sleeps injected
+(``now``, ``rng``, ``sleep``), so that tests drive it deterministically.
+
+- Anti-entropy: a replica offers its digest (256 bucket hashes); a peer answers with the
+  entries of the buckets that differ and asks for ours; an empty replica gets one snapshot.
+  Replies go only to live peers and within a per-peer byte budget (forged digests cannot make
+  a replica an amplifier), and relayed entries are taken only from a peer this replica asked
+  within :data:`ASK_WINDOW_S`.
+- Joining: fetch a snapshot from a ready peer (each peer a short while at first, twice as
+  long each round), then say HELLO the way deltas go until every live peer and every agent
+  the graph lists answered (*ready means reachable*). Writes made meanwhile are held and leave
+  afterwards, so none waits for anti-entropy.
+- Snapshot serving: only when ready, within a budget all queriers share.
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+import threading
+import time
+from collections.abc import Callable
+
+from dsr import wire
+from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, Core, Op, bucket_of
+from dsr.errors import DSRError, JoinTimeout
+from dsr.registry import Registry
+from dsr.transport import Capabilities
+
+__all__ = ["ASK_WINDOW_S", "HELLO_EVERY_S", "JOIN_FIRST_TRY_S", "MAX_HELD_OPS", "ByteBudget",
+           "Sync"]
+
+log = logging.getLogger("dsr.graph")
+
+JOIN_FIRST_TRY_S = 0.5
+HELLO_EVERY_S = 0.02  # a joiner says HELLO again this often until every peer answered
+ASK_WINDOW_S = 30.0
+"""How long after asking a peer (a digest, a sync request, a snapshot) its entries are taken."""
+MAX_HELD_OPS = 20_000
+"""Ops written while joining that are kept to send afterwards (older ones go by anti-entropy)."""
+
+Reply = Callable[[int | None, bytes], None]
+
+
+class ByteBudget:
+    """A token bucket in bytes: ``ready`` while not overdrawn; refills at ``rate`` per s."""
+
+    __slots__ = ("at", "burst", "now", "rate", "tokens")
+
+    def __init__(self, rate: float, burst: int, now: Callable[[], float]) -> None:
+        self.rate, self.burst, self.now = rate, burst, now
+        self.tokens = float(burst)
+        self.at = now()
+
+    def ready(self) -> bool:
+        now = self.now()
+        self.tokens = min(self.burst, self.tokens + (now - self.at) * self.rate)
+        self.at = now
+        return self.tokens > 0
+
+    def spend(self, n: int) -> None:
+        self.tokens -= n
+
+
+class Sync:
+    """The sync protocol of one replica.
+
+    It reads the replica's ``core`` under ``lock`` and hands what it sends back through
+    ``reply(peer, payload)`` (peer None: to everyone), which the replica sends after its lock
+    is released. ``receive`` merges a fetched snapshot; ``snapshot`` makes one (under the
+    lock).
+    """
+
+    def __init__(
+        self,
+        *,
+        agent_id: int,
+        name: str,
+        core: Core,
+        registry: Registry,
+        lock: threading.RLock,
+        caps: Capabilities | None,
+        reply: Reply,
+        receive: Callable[[bytes], None],
+        snapshot: Callable[[], bytes],
+        reply_bytes_per_s: float,
+        reply_burst_bytes: int,
+        now: Callable[[], float] = time.monotonic,
+        rng: random.Random | None = None,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        self.agent_id = agent_id
+        self.name = name
+        self.caps = caps
+        self._core = core
+        self._registry = registry
+        self._lock = lock
+        self._reply_out = reply
+        self._receive = receive
+        self._snapshot = snapshot
+        self.now = now
+        self.rng = rng if rng is not None else random.Random()
+        self.sleep = sleep
+        self.reply_bytes_per_s = reply_bytes_per_s
+        self.reply_burst_bytes = reply_burst_bytes
+        self._budgets: dict[int, ByteBudget] = {}  # anti-entropy replies, per peer
+        # snapshots for joiners: several peers' worth at once, then the per-peer rate x 4
+        self._snapshot_budget = ByteBudget(4 * reply_bytes_per_s, 4 * reply_burst_bytes, now)
+        self.asked: dict[int, float] = {}  # peer -> when we last asked it (digest, request)
+        self._asked_all = -1e18  # when we last offered our digest to every peer
+        self.replies_refused = 0
+        # Joiners bootstrap only from replicas that know the graph: not while this one is
+        # joining, nor while it is empty and has never joined (it may be a joiner about to).
+        self.joining = False
+        self.settled = False
+        # While joining, writes wait here and leave once the replica reaches its peers (each
+        # answered a HELLO sent the way deltas go), so that none is left for anti-entropy.
+        self.holding = False
+        self._held: list[list[Op]] = []
+        self._held_ops = 0
+        self.dropped_held = 0
+        self._hello_nonce = 0
+        self._acked: set[int] = set()
+        self._reach_cv = threading.Condition(lock)
+        self.unreached: frozenset[int] = frozenset()  # peers the last join could not reach
+
+    @property
+    def transport(self) -> object | None:
+        return self.caps.transport if self.caps is not None else None
+
+    def peers(self) -> frozenset[int]:
+        return self.caps.transport.peers() if self.caps is not None else frozenset()
+
+    # --- anti-entropy -----------------------------------------------------------------------
+
+    def anti_entropy(self, peer: int | None = None) -> None:
+        """Offer this replica's digest to ``peer`` (or every peer)."""
+        if self.caps is None:
+            return
+        with self._lock:
+            payload = wire.encode(wire.MsgKind.DIGEST, self.agent_id, self._registry,
+                                  wire.encode_digest(self._core.buckets))
+        t = self.caps.transport
+        if peer is None:
+            self._asked_all = self.now()
+            t.publish(payload)
+        else:
+            self.asked[peer] = self.now()
+            t.send(peer, payload)
+
+    def start_anti_entropy(self, every: float) -> None:
+        """Offer the digest to one random live peer every ``every`` s (on the scheduler)."""
+        scheduler = self.caps.scheduler if self.caps is not None else None
+        if scheduler is None:
+            raise DSRError("this transport has no periodic tick; call anti_entropy() yourself")
+
+        def tick() -> None:
+            peers = sorted(self.peers())
+            if peers:
+                self.anti_entropy(self.rng.choice(peers))
+
+        scheduler.add_tick(every, tick)
+
+    def was_asked(self, peer: int) -> bool:
+        """Whether we asked ``peer`` (or everyone) for entries within ASK_WINDOW_S."""
+        since = self.now() - ASK_WINDOW_S
+        return self.asked.get(peer, -1e18) >= since or self._asked_all >= since
+
+    def on_digest(self, sender: int, digest: list[int]) -> None:
+        """Answer a peer's digest (under the lock): a snapshot to an empty replica, else the
+        entries of the buckets that differ, which also ask for the peer's."""
+        core = self._core
+        mine = core.buckets
+        if not any(digest) and any(mine):
+            # an empty replica is joining: one columnar snapshot instead of 256 buckets
+            self._reply(sender, self._snapshot)
+            return
+        diff = [b for b in range(len(mine)) if mine[b] != digest[b]]
+        if diff and self._reply(sender, lambda: wire.encode(
+                wire.MsgKind.SYNC, self.agent_id, self._registry,
+                [wire.encode_ops(self.entries(set(diff)), self._registry), diff])):
+            self.asked[sender] = self.now()  # the diff asks for its entries
+
+    def on_sync_request(self, sender: int, request: list[int], network: bool) -> None:
+        """Send the entries of the buckets a peer asked for (under the lock), if we asked it."""
+        if network and not self.was_asked(sender):
+            self._core.refuse("unsolicited: a sync request answering no digest of ours")
+            return
+        buckets = set(request)
+        self._reply(sender, lambda: wire.encode(
+            wire.MsgKind.SYNC, self.agent_id, self._registry,
+            [wire.encode_ops(self.entries(buckets), self._registry), None]))
+
+    def _reply(self, peer: int, make: Callable[[], bytes]) -> bool:
+        """Queue an anti-entropy reply to ``peer``: only to a live peer, and within its byte
+        budget (so forged digests cannot turn replicas into an amplifier). False: refused."""
+        if self.caps is None or peer not in self.peers():
+            self.replies_refused += 1
+            self._core.refuse(f"reply: agent {peer} is not a live peer; no reply")
+            return False
+        budget = self._budget(peer)
+        if not budget.ready():
+            self.replies_refused += 1
+            self._core.refuse(f"reply: agent {peer} used its reply budget; no reply")
+            return False
+        payload = make()
+        budget.spend(len(payload))
+        self._reply_out(peer, payload)
+        return True
+
+    def _budget(self, peer: int) -> ByteBudget:
+        budget = self._budgets.get(peer)
+        if budget is None:
+            if len(self._budgets) > 1024:
+                self._budgets.clear()
+            budget = self._budgets[peer] = ByteBudget(self.reply_bytes_per_s,
+                                                      self.reply_burst_bytes, self.now)
+        return budget
+
+    def entries(self, buckets: set[int]) -> list[Op]:
+        """Every stored entry in ``buckets``, node records before what hangs from them."""
+        core = self._core
+        ops: list[Op] = []
+        for nid, st in core.graves.items():
+            if bucket_of(nid) in buckets:
+                ops.append((KIND_G, nid, st[0], st[1]))
+        for nid, rec in core.nodes.items():
+            if bucket_of(nid) in buckets:
+                ops.append((KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent))
+                for name, a in core.nattrs.get(nid, {}).items():
+                    ops.append((KIND_A, nid, name, a))
+        for key, erec in core.edges.items():
+            if bucket_of(key[0]) in buckets:
+                ops.append((KIND_E, key, erec.alive, erec.hlc, erec.agent))
+                for name, a in core.eattrs.get(key, {}).items():
+                    ops.append((KIND_B, key, name, a))
+        return ops
+
+    # --- joining --------------------------------------------------------------------------
+
+    @property
+    def ready(self) -> bool:
+        """Joined: it knows the graph and reached the replicas it lists, or stands alone."""
+        return not self.joining and (self.settled or self.caps is None
+                                     or not self._core.is_empty())
+
+    def join(self, timeout: float) -> int:
+        """Bootstrap from a live replica (see :meth:`dsr.graph.Graph.join`)."""
+        caps = self.caps
+        if caps is None:
+            raise DSRError(f"graph {self.name!r} has no transport to join through")
+        t = caps.transport
+        deadline = self.now() + timeout
+        snaps = caps.snapshots
+        if snaps is None:
+            peers = sorted(t.peers())
+            if not peers:
+                raise JoinTimeout(f"no live replica of graph {self.name!r} to join")
+            peer = self.rng.choice(peers)
+            self.anti_entropy(peer)
+            return int(peer)
+        with self._lock:
+            self.joining = True
+            self.holding = True
+            self._hello_nonce = self.rng.getrandbits(62) + 1
+            self._acked = set()
+        hello = wire.encode(wire.MsgKind.HELLO, self.agent_id, self._registry, self._hello_nonce)
+        try:
+            # Each round asks every live peer in turn, each for a short while at first and
+            # twice as long every round: a peer that hangs (stopped, overloaded) costs a
+            # fraction of the budget, and a large graph still gets the time it needs.
+            per_try = JOIN_FIRST_TRY_S
+            while True:
+                left = deadline - self.now()
+                peers = list(snaps.wait_for_peers(max(0.0, left)))
+                if peers:
+                    t.publish(hello)  # the peers' answers gather while we fetch
+                self.rng.shuffle(peers)
+                for peer in peers:
+                    left = deadline - self.now()
+                    blob = snaps.fetch_snapshot(peer, max(0.05, min(left, per_try)))
+                    if blob is not None:
+                        self._receive(blob)
+                        # ready means reachable: every replica the graph knows has heard
+                        # from us the way our deltas go (HELLO, answered), before we write
+                        self._reach(deadline)
+                        return int(peer)
+                per_try = min(per_try * 2, 8.0)
+                if self.now() >= deadline:
+                    raise JoinTimeout(
+                        f"no live replica of graph {self.name!r} answered within {timeout:g} s"
+                        + (f" (agents {sorted(peers)} are still joining)" if peers else "")
+                    )
+                if peers:  # only joiners around: ask again shortly
+                    self.sleep(min(0.05, max(0.0, deadline - self.now())))
+        finally:
+            self.joining = False
+            self.settled = True
+            self._release()
+
+    def expected(self) -> set[int]:
+        """The replicas this one must reach: the live peers, and every agent the graph lists
+        (an agent node whose agent is gone is removed by the others' presence)."""
+        core = self._core
+        out = set(self.peers())
+        for nid in core.by_type.get("agent", ()):
+            if core.visible(nid):
+                a = core.nattrs.get(nid, {}).get("agent_id")
+                if a is not None and type(a.value) is int:
+                    out.add(a.value)
+        out.discard(self.agent_id)
+        return out
+
+    def on_hello(self, sender: int, nonce: int) -> None:
+        """Answer a HELLO, within the sender's reply budget. Also to a replica without a
+        presence token (an observer): the answer is no larger than the HELLO, so forged
+        HELLOs gain nothing."""
+        if self.caps is None:
+            return
+        budget = self._budget(sender)
+        if budget.ready():
+            payload = wire.encode(wire.MsgKind.HELLO_ACK, self.agent_id, self._registry, nonce)
+            budget.spend(len(payload))
+            self._reply_out(sender, payload)
+
+    def on_hello_ack(self, sender: int, nonce: int) -> None:
+        if self.joining and nonce == self._hello_nonce and sender in self.expected():
+            self._acked.add(sender)
+            self._reach_cv.notify_all()
+
+    def hold(self, ops: list[Op]) -> None:
+        """Keep a write made while joining (bounded: past MAX_HELD_OPS the oldest go, and
+        anti-entropy carries them)."""
+        self._held.append(ops)
+        self._held_ops += len(ops)
+        while self._held_ops > MAX_HELD_OPS and len(self._held) > 1:
+            dropped = self._held.pop(0)
+            self._held_ops -= len(dropped)
+            if not self.dropped_held:
+                log.warning("graph %r: over %d ops written while joining; the oldest leave "
+                            "by anti-entropy", self.name, MAX_HELD_OPS)
+            self.dropped_held += len(dropped)
+
+    def _reach(self, deadline: float) -> None:
+        """Say HELLO the way deltas go until every expected replica answered, or ``deadline``
+        (the ones that did not are logged and kept in :attr:`unreached`)."""
+        if self.caps is None:
+            return
+        t = self.caps.transport
+        hello = wire.encode(wire.MsgKind.HELLO, self.agent_id, self._registry, self._hello_nonce)
+        while True:
+            with self._lock:
+                missing = self.expected() - self._acked
+            if not missing:
+                self.unreached = frozenset()
+                return
+            left = deadline - self.now()
+            if left <= 0:
+                self.unreached = frozenset(missing)
+                log.warning("graph %r: agents %s did not answer within the join timeout; "
+                            "writes reach them by anti-entropy", self.name, sorted(missing))
+                return
+            t.publish(hello)
+            with self._reach_cv:
+                self._reach_cv.wait(min(left, HELLO_EVERY_S))
+
+    def _release(self) -> None:
+        """Send what was written while joining, one update after the other."""
+        with self._lock:
+            self.holding = False
+            held, self._held, self._held_ops = self._held, [], 0
+        if self.caps is None:
+            return
+        t = self.caps.transport
+        for i in range(0, len(held), 1000):
+            t.publish(wire.encode_deltas(held[i:i + 1000], self.agent_id, self._registry))
+
+    # --- snapshots for joiners ---------------------------------------------------------------
+
+    def serve_snapshot(self) -> bytes | None:
+        """A joiner's snapshot; None (not ready, or over the snapshot budget that all
+        queriers share, so that repeated queries cannot make this replica an amplifier)."""
+        if not self.ready or not self._snapshot_budget.ready():
+            return None
+        with self._lock:
+            blob = self._snapshot()
+        self._snapshot_budget.spend(len(blob))
+        return blob

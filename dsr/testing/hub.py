@@ -1,0 +1,182 @@
+"""The in-memory hub that tests control: replicas in one process, faults under a seed.
+
+Messages wait in the hub until the test calls :meth:`Hub.pump`; under a seed, the hub can
+drop, duplicate, reorder and delay them, and cut the replicas into partitions. With
+``coalesce=True`` it hands deltas over lazily, as the Zenoh transport does under load: a
+replica's updates gather until the next pump and leave as one message.
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from dsr.transport import Handler, Producer
+
+__all__ = ["Faults", "Hub", "HubTransport"]
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Per-message fault probabilities of the hub; ``max_delay`` is in pump rounds."""
+
+    drop: float = 0.0
+    duplicate: float = 0.0
+    reorder: bool = False
+    max_delay: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("drop", "duplicate"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"Faults.{name} must be in [0, 1], got {v}")
+        if self.max_delay < 0:
+            raise ValueError("Faults.max_delay must be >= 0")
+
+
+class Hub:
+    """An in-process network for replicas, deterministic under ``seed``."""
+
+    def __init__(self, seed: int = 0, faults: Faults | None = None, *,
+                 coalesce: bool = False) -> None:
+        self.faults = faults or Faults()
+        self.coalesce = coalesce
+        self._producers: list[tuple[HubTransport, Producer]] = []
+        self._rng = random.Random(seed)
+        self._lock = threading.Lock()
+        self._members: dict[int, HubTransport] = {}
+        self._queue: list[tuple[int, int, int, int, bytes]] = []  # (due, seq, src, dst, data)
+        self._round = 0
+        self._seq = 0
+        self._groups: list[frozenset[int]] | None = None
+        self.delivered = 0
+        self.dropped = 0
+
+    def transport(self) -> HubTransport:
+        return HubTransport(self)
+
+    # --- faults -------------------------------------------------------------------------------
+
+    def partition(self, *groups: Iterable[int]) -> None:
+        """Only agents in the same group reach each other until :meth:`heal`."""
+        self._groups = [frozenset(g) for g in groups]
+
+    def heal(self) -> None:
+        self._groups = None
+
+    def reachable(self, a: int, b: int) -> bool:
+        if self._groups is None:
+            return True
+        return any(a in g and b in g for g in self._groups)
+
+    # --- delivery -----------------------------------------------------------------------------
+
+    def _enqueue(self, src: int, dst: int, data: bytes) -> None:
+        f = self.faults
+        with self._lock:
+            copies = 2 if f.duplicate and self._rng.random() < f.duplicate else 1
+            for _ in range(copies):
+                if f.drop and self._rng.random() < f.drop:
+                    self.dropped += 1
+                    continue
+                delay = self._rng.randint(0, f.max_delay) if f.max_delay else 0
+                self._seq += 1
+                self._queue.append((self._round + 1 + delay, self._seq, src, dst, data))
+
+    @property
+    def in_flight(self) -> int:
+        return len(self._queue) + len(self._producers)
+
+    def pump(self, rounds: int = 1) -> int:
+        """Deliver the messages due in the next ``rounds`` rounds; returns how many."""
+        n = 0
+        for _ in range(rounds):
+            with self._lock:
+                producers, self._producers = self._producers, []
+            for sender, producer in producers:  # what gathered since the last pump leaves now
+                blob = producer()
+                if blob is not None and sender._handler is not None:
+                    sender.publish(blob)
+            with self._lock:
+                self._round += 1
+                due = [m for m in self._queue if m[0] <= self._round]
+                self._queue = [m for m in self._queue if m[0] > self._round]
+                if self.faults.reorder:
+                    self._rng.shuffle(due)
+                else:
+                    due.sort(key=lambda m: m[1])
+            for _, _, src, dst, data in due:
+                member = self._members.get(dst)
+                if member is None or not self.reachable(src, dst):
+                    self.dropped += 1
+                    continue
+                member.deliver(data)
+                n += 1
+        self.delivered += n
+        return n
+
+    def run_until_quiet(self, max_rounds: int = 10_000) -> int:
+        """Pump until nothing is in flight; raises RuntimeError if that takes too long."""
+        total = 0
+        for _ in range(max_rounds):
+            if not self._queue and not self._producers:
+                return total
+            total += self.pump()
+        raise RuntimeError(f"hub still has {len(self._queue)} messages after {max_rounds} rounds")
+
+
+class HubTransport:
+    """One replica's connection to a :class:`Hub`."""
+
+    send_timeout = 1.0  # (LazyPublish: the hub never makes a writer wait)
+
+    def __init__(self, hub: Hub) -> None:
+        self._hub = hub
+        self._agent: int | None = None
+        self._handler: Handler | None = None
+
+    def open(self, agent_id: int, handler: Handler) -> None:
+        if agent_id in self._hub._members and self._hub._members[agent_id] is not self:
+            raise ValueError(f"agent id {agent_id} is already connected to this hub")
+        self._agent = agent_id
+        self._handler = handler
+        self._hub._members[agent_id] = self
+
+    def deliver(self, data: bytes) -> None:
+        if self._handler is not None:
+            self._handler(data)
+
+    def _me(self) -> int:
+        if self._agent is None:
+            raise RuntimeError("transport is not open")
+        return self._agent
+
+    def publish(self, payload: bytes) -> None:
+        me = self._me()
+        for peer in list(self._hub._members):
+            if peer != me:
+                self._hub._enqueue(me, peer, payload)
+
+    def send(self, peer: int, payload: bytes) -> None:
+        self._hub._enqueue(self._me(), peer, payload)
+
+    def publish_lazy(self, producer: Producer) -> None:
+        """Publish ``producer()``: at once, or at the next pump if the hub coalesces."""
+        if not self._hub.coalesce:
+            blob = producer()
+            if blob is not None:
+                self.publish(blob)
+            return
+        with self._hub._lock:
+            self._hub._producers.append((self, producer))
+
+    def peers(self) -> frozenset[int]:
+        me = self._me()
+        return frozenset(p for p in self._hub._members if p != me and self._hub.reachable(me, p))
+
+    def close(self) -> None:
+        if self._agent is not None and self._hub._members.get(self._agent) is self:
+            del self._hub._members[self._agent]
+        self._handler = None

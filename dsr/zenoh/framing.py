@@ -1,0 +1,83 @@
+"""How graph messages travel in Zenoh samples: pure functions over bytes.
+
+A sample holds one graph message (tag ``0x00`` then the message) or a batch the sender
+coalesced (tag ``0x01`` then a msgpack list of messages). The receiver checks every message's
+sender field against the agent its key names before the replica decodes it, so an agent can
+only speak for itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import msgpack
+
+__all__ = ["BATCH", "SINGLE", "FrameRejected", "frame", "message_sender", "unframe"]
+
+SINGLE, BATCH = b"\x00", b"\x01"
+
+
+class FrameRejected(Exception):
+    """A sample that does not carry graph messages of its publisher: ``reason`` is the
+    refusal's kind (one log line per kind and interval), ``what`` says what arrived."""
+
+    def __init__(self, reason: str, what: str) -> None:
+        super().__init__(f"{reason}: {what}")
+        self.reason = reason
+        self.what = what
+
+
+def frame(parts: Sequence[bytes]) -> bytes:
+    """One sample's bytes for one or several messages."""
+    if len(parts) == 1:
+        return SINGLE + parts[0]
+    packed: bytes = msgpack.packb(list(parts), use_bin_type=True)
+    return BATCH + packed
+
+
+def message_sender(b: bytes, at: int = 0) -> int | None:
+    """The sender field of a graph message starting at ``b[at]`` (msgpack ``[VERSION, kind,
+    sender, ...]``), read without decoding the message; None if it is not there."""
+    if len(b) < at + 4 or b[at] != 0x95 or b[at + 1] > 0x7F or b[at + 2] > 0x7F:
+        return None
+    tag, i = b[at + 3], at + 4
+    if tag <= 0x7F:
+        return tag
+    width = {0xCC: 1, 0xCD: 2, 0xCE: 4}.get(tag)
+    if width is None or len(b) < i + width:
+        return None
+    return int.from_bytes(b[i:i + width], "big")
+
+
+def _wrong_sender(sender: int | None, publisher: int) -> FrameRejected:
+    if sender is None:
+        return FrameRejected("header", "a frame that is not a graph message (no [version, "
+                             "kind, sender, ...] header)")
+    return FrameRejected("sender", f"a message of agent {sender} on agent {publisher}'s key")
+
+
+def unframe(raw: bytes, publisher: int) -> tuple[bool, list[bytes]]:
+    """The messages of a sample published by agent ``publisher``, and whether it was a batch.
+
+    Raises FrameRejected for an unknown tag, a malformed batch, or a message whose sender is
+    not ``publisher``.
+    """
+    tag = raw[:1]
+    if tag == SINGLE:
+        sender = message_sender(raw, 1)
+        if sender != publisher:
+            raise _wrong_sender(sender, publisher)
+        return False, [raw[1:]]
+    if tag == BATCH:
+        try:
+            parts = msgpack.unpackb(raw[1:], raw=False)
+            if type(parts) is not list or not all(type(p) is bytes for p in parts):
+                raise ValueError("not a list of payloads")
+        except Exception as exc:
+            raise FrameRejected("batch", f"a malformed batch: {str(exc)[:100]}") from None
+        for p in parts:
+            sender = message_sender(p)
+            if sender != publisher:
+                raise _wrong_sender(sender, publisher)
+        return True, parts
+    raise FrameRejected("frame", "a message with an unknown frame tag")

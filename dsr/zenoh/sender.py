@@ -1,0 +1,133 @@
+"""The outbound side of a transport: a token bucket for inline puts and a coalescing sender.
+
+At a low rate (a token left, nothing queued, the sender idle) a payload is put by the writing
+thread itself: it saves a thread hand-off. At a high rate it is queued, and one sender thread
+drains the bounded queue, coalescing what waits for the same key into one sample (one
+:func:`~dsr.zenoh.framing.frame`). A full queue blocks the writer for at most
+``send_timeout`` and then drops the payload, counted in :attr:`Sender.dropped`; anti-entropy
+repairs any loss. A payload may be a producer, called when the sender gets to it (None:
+nothing to send any more), so that updates gather in the replica meanwhile.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+
+from dsr.errors import DSRError
+from dsr.zenoh.framing import frame
+
+__all__ = ["INLINE_BURST", "INLINE_RATE_HZ", "MAX_BATCH_BYTES", "Producer", "Sender"]
+
+Producer = Callable[[], bytes | None]
+"""Makes a payload when the sender gets to it (None: nothing to send any more)."""
+
+log = logging.getLogger("dsr.zenoh")
+
+MAX_BATCH_BYTES = 1 << 20
+# Puts made at once by the writing thread (no hand-off to the sender): a token bucket of this
+# rate and burst. A writer at 1 kHz, catching up after a stall included, always puts at once;
+# a faster one is queued, and the sender coalesces what waits.
+INLINE_RATE_HZ = 3000.0
+INLINE_BURST = 4.0
+
+
+class Sender:
+    """Puts payloads with ``put(key, sample_bytes)``: inline or on its own thread."""
+
+    def __init__(self, put: Callable[[str, bytes], None], *, name: str, queue_size: int,
+                 send_timeout: float, max_message_bytes: int) -> None:
+        self._put = put
+        self.name = name
+        self.send_timeout = send_timeout
+        self.max_message_bytes = max_message_bytes
+        self._queue: queue.Queue[tuple[str, bytes | Producer] | None] = queue.Queue(queue_size)
+        self._lock = threading.Lock()  # held while putting: inline puts and batches in order
+        self._tokens = INLINE_BURST
+        self._tokens_at = 0.0
+        self._closed = False
+        self.dropped = 0
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Send nothing more; the thread ends after what it already took."""
+        self._closed = True
+        try:
+            self._queue.put_nowait(None)
+        except queue.Full:
+            pass
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+
+    @property
+    def idle(self) -> bool:
+        """Whether nothing waits in the queue (the sender may still be putting a batch)."""
+        return self._queue.empty()
+
+    def send(self, key: str, payload: bytes | Producer) -> None:
+        """Put ``payload`` on ``key``: now, or queued behind what waits."""
+        if self._closed:
+            return
+        if isinstance(payload, bytes) and len(payload) > self.max_message_bytes:
+            raise DSRError(
+                f"a message of {len(payload)} bytes exceeds the limit of "
+                f"{self.max_message_bytes}; send large data as a stream (dsr.zenoh.streams)"
+            )
+        # (Several writing threads may race on the tokens; the bucket is a rate, not an
+        # invariant.)
+        now = time.monotonic()
+        tokens = min(INLINE_BURST, self._tokens + (now - self._tokens_at) * INLINE_RATE_HZ)
+        self._tokens_at = now
+        if tokens >= 1.0 and self._queue.empty() and self._lock.acquire(blocking=False):
+            try:
+                if self._queue.empty():
+                    self._tokens = tokens - 1.0
+                    data = payload if isinstance(payload, bytes) else payload()
+                    if data is not None:
+                        self._put(key, frame((data,)))
+                    return
+            finally:
+                self._lock.release()
+        self._tokens = tokens
+        try:
+            self._queue.put((key, payload), timeout=self.send_timeout)
+        except queue.Full:
+            self.dropped += 1
+            log.warning("%s: outbound queue full for %.1f s; dropped a message", self.name,
+                        self.send_timeout)
+
+    def _loop(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            items = [item]
+            size = 0
+            stop = False
+            while size < MAX_BATCH_BYTES:  # coalesce whatever else is already waiting
+                try:
+                    nxt = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                if nxt is None:
+                    stop = True
+                    break
+                items.append(nxt)
+                p = nxt[1]
+                size += len(p) if isinstance(p, bytes) else 1024
+            with self._lock:  # producers run here: in order with the inline puts
+                batches: dict[str, list[bytes]] = {}
+                for key, p in items:
+                    data = p if isinstance(p, bytes) else p()
+                    if data is not None:
+                        batches.setdefault(key, []).append(data)
+                for key, parts in batches.items():
+                    self._put(key, frame(parts))
+            if stop:
+                return

@@ -1,0 +1,416 @@
+"""The Zenoh transport of a replica: deltas on pub/sub, directed anti-entropy, presence by
+liveliness tokens and a queryable that serves snapshots to joiners.
+
+The keys are :mod:`dsr.zenoh.keys`'s, the sample framing :mod:`dsr.zenoh.framing`'s, the
+outbound side :mod:`dsr.zenoh.sender`'s.
+
+Zenoh only enqueues. The broadcast deltas, the hot path, arrive in a bounded Zenoh ring channel
+that the transport's one dispatcher thread blocks on (no Python thread of Zenoh's in between:
+zenoh-python's callbacks run on a thread of their own, one more hop). A replica that falls that
+far behind loses the oldest messages rather than block Zenoh's network thread, which serves the
+session's streams and presence too; anti-entropy repairs the loss. Everything else (directed
+messages, presence, snapshot queries, calls, the periodic tick) is put in a bounded inbox (the
+replica's :class:`~dsr.owner.OwnerLoop`) by a callback, which wakes the dispatcher with an
+empty session-local sample. So the replica is only ever fed from that thread. A replica's
+broadcasts skip its own session in Zenoh (no echo to wake for, decode and drop); another
+replica of the graph on the same session gets them handed into its inbox. The
+:class:`~dsr.zenoh.sender.Sender` coalesces what waits into one Zenoh message (backpressure: a
+full queue blocks the writer for at most ``send_timeout`` and then drops, counted;
+anti-entropy repairs any loss). A replica hands its deltas over lazily
+(:meth:`ZenohTransport.publish_lazy`): while the sender is busy, updates gather in the replica
+and leave as one message, encoded once.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from dsr._admit import Refusals
+from dsr.errors import DSRError
+from dsr.owner import OwnerLoop
+from dsr.transport import BatchHandler, Handler
+from dsr.zenoh.framing import FrameRejected, unframe
+from dsr.zenoh.keys import DEFAULT_PREFIX, GraphKeys, last_agent
+from dsr.zenoh.sender import Producer, Sender
+from dsr.zenoh.session import close_before_exit
+
+__all__ = ["MAX_PAYLOAD_BYTES", "ZenohTransport"]
+
+log = logging.getLogger("dsr.zenoh")
+
+MAX_PAYLOAD_BYTES = 64 << 20
+TICK_S = 0.05  # how often the dispatcher looks at its periodic ticks
+
+
+class _SessionGraph:
+    """The open transports of one graph on one Zenoh session."""
+
+    __slots__ = ("members", "session")
+
+    def __init__(self, session: Any) -> None:
+        self.session = session
+        self.members: tuple[ZenohTransport, ...] = ()
+
+
+_groups: dict[tuple[int, str], _SessionGraph] = {}
+_groups_lock = threading.Lock()
+
+
+def _join_group(t: ZenohTransport) -> _SessionGraph:
+    with _groups_lock:
+        key = (id(t.session), t.base)
+        group = _groups.get(key)
+        if group is None or group.session is not t.session:
+            group = _groups[key] = _SessionGraph(t.session)
+        group.members = (*group.members, t)
+        return group
+
+
+def _leave_group(t: ZenohTransport, group: _SessionGraph) -> None:
+    with _groups_lock:
+        group.members = tuple(m for m in group.members if m is not t)
+        key = (id(t.session), t.base)
+        if not group.members and _groups.get(key) is group:
+            del _groups[key]
+
+
+class ZenohTransport:
+    """A :class:`~dsr.transport.Transport` over an open Zenoh session (which it does not own),
+    with every optional capability: lazy publishing, batch delivery, snapshots and an owner
+    thread (ticks, peer watchers, calls)."""
+
+    def __init__(
+        self,
+        session: Any,
+        graph: str,
+        *,
+        prefix: str = DEFAULT_PREFIX,
+        inbox_size: int = 10_000,
+        outbox_size: int = 10_000,
+        send_timeout: float = 1.0,
+        presence: bool = True,
+        max_message_bytes: int = MAX_PAYLOAD_BYTES,
+    ) -> None:
+        self.session = session
+        self.keys = GraphKeys(graph, prefix)
+        self.graph = graph
+        self.base = self.keys.base
+        self.presence = presence
+        self.send_timeout = send_timeout
+        self.max_message_bytes = max_message_bytes
+        self._ring_size = inbox_size
+        self._owner = OwnerLoop(f"graph {graph!r}", time.monotonic, inbox_size)
+        self._sender = Sender(self._put, name=f"dsr-send-{graph}", queue_size=outbox_size,
+                              send_timeout=send_timeout, max_message_bytes=max_message_bytes)
+        self._agent: int | None = None
+        self._handler: Handler | None = None
+        self._batch_handler: BatchHandler | None = None
+        self._snapshot: Callable[[], bytes | None] | None = None
+        self._live: set[int] = set()
+        self._live_cv = threading.Condition()
+        self._decl: list[Any] = []
+        self._data: Any = None  # the broadcast subscriber, read by the dispatcher
+        self._group: _SessionGraph | None = None  # replicas of the graph on this session
+        self._threads: list[threading.Thread] = []
+        self._closed = threading.Event()
+        self.malformed = 0
+        self._rejections = Refusals()
+
+    @property
+    def dropped_in(self) -> int:
+        """Directed messages, queries and calls the full inbox dropped."""
+        return self._owner.dropped
+
+    @property
+    def dropped_out(self) -> int:
+        """Messages the full outbound queue dropped."""
+        return self._sender.dropped
+
+    @property
+    def sending(self) -> bool:
+        """Whether messages wait for the sender thread."""
+        return not self._sender.idle
+
+    # --- Transport ----------------------------------------------------------------------------
+
+    def open(self, agent_id: int, handler: Handler) -> None:
+        if self._agent is not None:
+            raise DSRError("this transport is already open")
+        self._agent = agent_id
+        self._handler = handler
+        import zenoh
+
+        s, k = self.session, self.keys
+        self._own_key = k.all(agent_id)
+        self._wake_key = k.wake(agent_id)
+        self._local = zenoh.Locality.SESSION_LOCAL
+        self._data = s.declare_subscriber(k.all_any, zenoh.handlers.RingChannel(self._ring_size))
+        self._decl.append(s.declare_subscriber(k.to_me(agent_id), self._on_sample))
+        self._decl.append(
+            s.liveliness().declare_subscriber(k.alive_any, self._on_alive, history=True)
+        )
+        self._decl.append(s.declare_queryable(k.snapshot(agent_id), self._on_query))
+        # our broadcasts skip this session (see _put for the other replicas on it)
+        self._pub_all = s.declare_publisher(self._own_key,
+                                            allowed_destination=zenoh.Locality.REMOTE)
+        self._decl.append(self._pub_all)
+        self._group = _join_group(self)
+        if self.presence:
+            self._decl.append(s.liveliness().declare_token(k.alive(agent_id)))
+        close_before_exit(self)
+        self._sender.name = f"graph {self.graph!r}"
+        self._sender.start()
+        for target, name in ((self._dispatch_loop, "dispatch"), (self._tick_loop, "tick")):
+            t = threading.Thread(target=target, name=f"dsr-{name}-{self.graph}-{agent_id}",
+                                 daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def publish(self, payload: bytes) -> None:
+        self._me()  # raises unless open
+        self._sender.send(self._own_key, payload)
+
+    def publish_lazy(self, producer: Producer) -> None:
+        """Publish ``producer()``, called when the sender gets to it: at once when idle, else
+        on the sender thread, in order with everything else published."""
+        if self._closed.is_set():
+            producer()  # release what it holds; nothing goes out any more
+            return
+        self._sender.send(self._own_key, producer)
+
+    def send(self, peer: int, payload: bytes) -> None:
+        self._sender.send(self.keys.to(peer, self._me()), payload)
+
+    def peers(self) -> frozenset[int]:
+        with self._live_cv:
+            return frozenset(self._live - {self._agent})
+
+    def close(self) -> None:
+        if self._closed.is_set():
+            return
+        self._closed.set()
+        if self._group is not None:
+            _leave_group(self, self._group)
+        self._sender.stop()
+        self._wake()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=2.0)
+        if self._data is not None:
+            self._decl.insert(0, self._data)
+            self._data = None
+        for d in reversed(self._decl):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        self._decl.clear()
+        self._handler = None
+
+    # --- capabilities (dsr.transport) ------------------------------------------------------
+
+    def set_batch_handler(self, fn: BatchHandler) -> None:
+        """Deliver a coalesced batch in one call (the replica merges it under one lock)."""
+        self._batch_handler = fn
+
+    def serve_snapshots(self, provider: Callable[[], bytes | None]) -> None:
+        """Answer joiners' queries with ``provider()`` (called on the dispatcher thread);
+        None means "not ready" and is answered with an error reply."""
+        self._snapshot = provider
+
+    def add_tick(self, every: float, fn: Callable[[], None]) -> None:
+        """Run ``fn`` every ``every`` seconds on the dispatcher thread."""
+        self._owner.add_tick(every, fn)
+
+    def watch_peers(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` on the dispatcher thread whenever a peer appears or disappears."""
+        self._owner.watch_peers(fn)
+
+    def call_soon(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` on the dispatcher thread (the one that feeds the replica)."""
+        self._owner.call_soon(fn)
+        self._wake()
+
+    def wait_for_peers(self, timeout: float) -> frozenset[int]:
+        """Block until at least one peer is alive or ``timeout`` passes; returns the peers."""
+        deadline = time.monotonic() + timeout
+        with self._live_cv:
+            while not (self._live - {self._agent}):
+                left = deadline - time.monotonic()
+                if left <= 0 or self._closed.is_set():
+                    break
+                self._live_cv.wait(min(left, 0.1))
+            return frozenset(self._live - {self._agent})
+
+    def discover_peers(self, timeout: float) -> frozenset[int]:
+        """The replicas of this graph alive now, asked of the network (a liveliness query,
+        which ends as soon as every linked Zenoh node answered: at once when alone)."""
+        found: set[int] = set()
+        try:
+            for reply in self.session.liveliness().get(self.keys.alive_any, timeout=timeout):
+                if reply.ok is not None:
+                    agent = last_agent(str(reply.ok.key_expr))
+                    if agent is not None:
+                        found.add(agent)
+        except Exception as exc:
+            log.warning("graph %r: liveliness query failed: %s", self.graph, exc)
+        with self._live_cv:
+            found |= self._live
+        return frozenset(found - {self._agent})
+
+    def fetch_snapshot(self, peer: int, timeout: float) -> bytes | None:
+        """Ask ``peer`` for the whole graph; None if it did not answer in time."""
+        try:
+            replies = self.session.get(self.keys.snapshot(peer), timeout=timeout)
+            for reply in replies:
+                if reply.ok is not None:
+                    return bytes(reply.ok.payload.to_bytes())
+        except Exception as exc:
+            log.warning("snapshot query to agent %s failed: %s", peer, exc)
+        return None
+
+    # --- zenoh callbacks: enqueue only ----------------------------------------------------------
+
+    def _enqueue(self, kind: str, item: Any) -> None:
+        self._owner.post(kind, item)
+        self._wake()
+
+    def _on_sample(self, sample: Any) -> None:
+        self._enqueue("msg", (str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_alive(self, sample: Any) -> None:
+        agent = last_agent(str(sample.key_expr))
+        if agent is None:
+            return
+        alive = str(sample.kind).endswith("PUT")
+        with self._live_cv:
+            (self._live.add if alive else self._live.discard)(agent)
+            self._live_cv.notify_all()
+        self._owner.peers_changed()
+        self._wake()
+
+    def _on_query(self, query: Any) -> None:
+        self._enqueue("query", query)
+
+    def _wake(self) -> None:
+        """Make the dispatcher look at its inbox: an empty sample, to this session only."""
+        try:
+            self.session.put(self._wake_key, b"", allowed_destination=self._local)
+        except Exception:
+            pass
+
+    # --- threads ----------------------------------------------------------------------------------
+
+    def _dispatch_loop(self) -> None:
+        data = self._data
+        owner = self._owner
+
+        def handle(kind: str, item: Any) -> None:
+            if kind == "msg":
+                # each directed message after the broadcasts already waiting: Zenoh hands
+                # samples over in the order they arrived, and an anti-entropy reply that
+                # overtook the deltas sent before it would make the replica skip their values
+                # (its newer entry supersedes them)
+                self._drain_ring(data)
+                self._deliver(item[1], item[0])
+            elif kind == "query":
+                self._answer(item)
+
+        while not self._closed.is_set():
+            try:
+                sample = data.recv()
+            except Exception:
+                if not self._closed.is_set():
+                    log.warning("graph %r: the Zenoh session closed under the replica",
+                                self.graph)
+                return
+            if self._closed.is_set():
+                return
+            try:
+                self._deliver_sample(sample)
+                owner.drain(handle)
+                owner.run_ticks()
+            except Exception:
+                log.exception("graph %r: dispatcher step failed", self.graph)
+
+    def _deliver_sample(self, sample: Any) -> None:
+        raw = sample.payload.to_bytes()
+        if raw:  # (empty: a wake-up)
+            self._deliver(raw, str(sample.key_expr))
+
+    def _drain_ring(self, data: Any) -> None:
+        """Deliver every broadcast already in the channel."""
+        while not self._closed.is_set():
+            sample = data.try_recv()
+            if sample is None:
+                return
+            self._deliver_sample(sample)
+
+    def _tick_loop(self) -> None:
+        while not self._closed.wait(TICK_S):
+            if self._owner.has_ticks:
+                self._wake()
+
+    def _deliver(self, raw: bytes, key: str) -> None:
+        handler = self._handler
+        if handler is None or not raw:
+            return
+        if len(raw) > self.max_message_bytes:
+            self._reject("size", f"a message of {len(raw)} bytes (limit {self.max_message_bytes})")
+            return
+        publisher = last_agent(key)  # the key says who published: .../all/A or .../to/ME/A
+        if publisher is None:
+            self._reject("key", f"a message on key {key[:80]!r}, which names no agent")
+            return
+        try:
+            batch, parts = unframe(raw, publisher)
+        except FrameRejected as exc:
+            self._reject(exc.reason, exc.what)
+            return
+        if not batch:
+            handler(parts[0])
+        elif self._batch_handler is not None:
+            self._batch_handler(parts)  # one lock and one flush for the whole batch
+        else:
+            for p in parts:
+                handler(p)
+
+    def _reject(self, reason: str, what: str) -> None:
+        """Count a rejected frame; logged once per reason per interval (the network must not
+        be able to flood the log)."""
+        self.malformed += 1
+        self._rejections.refuse(self.graph, None, f"{reason}: {what}", "a frame")
+
+    def _answer(self, query: Any) -> None:
+        try:
+            blob = self._snapshot() if self._snapshot is not None else None
+            if blob is None:
+                query.reply_err(b"not ready")
+            else:
+                query.reply(self.keys.snapshot(self._me()), blob)
+        finally:
+            query.drop()
+
+    def _put(self, key: str, frame: bytes) -> None:
+        try:
+            if key == self._own_key:
+                self._pub_all.put(frame)
+                group = self._group  # Zenoh skips this session: hand it to the others on it
+                if group is not None and len(group.members) > 1:
+                    for t in group.members:
+                        if t is not self:
+                            t._enqueue("msg", (key, frame))
+            else:
+                self.session.put(key, frame)
+        except Exception as exc:
+            if not self._closed.is_set():
+                log.warning("graph %r: publish failed: %s", self.graph, exc)
+
+    def _me(self) -> int:
+        if self._agent is None:
+            raise DSRError("transport is not open")
+        return self._agent
