@@ -2,34 +2,112 @@
 
 Every step writes the RT edge ``arm_base -> gripper`` (the tool pose, SE(3) from the arm base,
 CORTEX units) and, every ``camera_every`` steps, publishes an RGB-D frame of the wrist camera on
-the camera node's stream (``rgb`` uint8 (h, w, 3), ``depth`` uint16 mm, as a RealSense z16).
+the camera node's stream (``rgb`` uint8 (h, w, 3), ``depth`` uint16 mm, as a RealSense z16). A
+target tool pose written on the gripper node as ``arm_target`` (vec6: mm, rad) is passed to
+the arm, moving at most ``max_speed_mm_s``; an unreachable one is refused once, logged.
 
-Headless (``driver = "sim"``, the default) the arm is :class:`sim.kinova.KinovaGen3` and the
-camera renders a truth world of its own: ``cubes`` tagged cubes (tag ids 0..n-1) settled at
-random (``seed``) in a 20 x 14 cm area under the top view, with the D415-like noise. The camera
-sits where the graph's RT tree puts it (tool pose * hand-eye edge), so a corrupted hand-eye
-edge in the graph does not move the real camera, exactly as on the robot. A target tool pose
-written on the gripper node as ``arm_target`` (vec6: mm, rad) is reached by IK, moving at most
-``max_speed_mm_s``. ``truth_out``: a file the sim writes the true cube poses to (for tests and
-demos; the system never reads it). ``driver = "kinova"`` uses :mod:`hw.kinova`.
+The arm is an :class:`~hw.interfaces.ArmDriver` and the camera an
+:class:`~hw.interfaces.RGBDSource`, made by the ``driver``'s factory and used alike:
+
+- ``driver = "sim"`` (the default, headless): :class:`sim.arm.SimulatedGen3` and
+  :class:`sim.wrist_camera.SimulatedWristCamera`, which renders a truth world of its own with
+  ``cubes`` tagged cubes settled at random (``seed``) under the top view, with the D415-like
+  noise. The camera sits where the graph's RT tree puts it (tool pose * the hand-eye edge as
+  it was at start), so a later corrupted hand-eye edge in the graph does not move the real
+  camera, exactly as on the robot. ``truth_out``: a file the true cube poses go to (for tests
+  and demos; the system never reads it).
+- ``driver = "kinova"``: :class:`hw.kinova.KinovaArm` (``ip``, ``username``, ``password``)
+  and, with ``wrist_camera = "realsense"``, :class:`hw.realsense.RealSenseCamera`
+  (``realsense_serial``), whose intrinsics are written on the camera node.
 """
 
 from __future__ import annotations
 
-import json
 import logging
-from pathlib import Path
-from typing import Any
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from agents.runtime import Agent
 from dsr.rtmath import euler_from_matrix, make_rt
+from hw.interfaces import ArmDriver, RGBDSource
 
-__all__ = ["ArmControllerAgent"]
+__all__ = ["DRIVERS", "ArmControllerAgent", "ArmParams"]
 
 Array = np.ndarray[Any, Any]
 log = logging.getLogger("agents.arm_controller")
+
+
+@runtime_checkable
+class SupportsCameraAttrs(Protocol):
+    def camera_attrs(self) -> dict[str, float]: ...
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    arm_base: str = "arm_base"
+    gripper: str = "gripper"
+    camera: str = "camera"
+    driver: str = "sim"
+    camera_every: int = 1
+    max_speed_mm_s: float = 100.0
+    # the simulated camera's world
+    seed: int = 0
+    cubes: int = 4
+    truth_out: str | None = None
+    # the real arm and camera
+    ip: str = "192.168.1.10"
+    username: str = "admin"
+    password: str = "admin"
+    wrist_camera: str = "realsense"
+    realsense_serial: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.driver not in DRIVERS:
+            raise ValueError(f"driver must be one of {sorted(DRIVERS)}, not {self.driver!r}")
+        if self.camera_every < 1:
+            raise ValueError("camera_every must be >= 1")
+        if self.max_speed_mm_s <= 0:
+            raise ValueError("max_speed_mm_s must be > 0")
+        if self.wrist_camera not in ("realsense", "none"):
+            raise ValueError(f"wrist_camera must be 'realsense' or 'none', not "
+                             f"{self.wrist_camera!r}")
+
+
+Devices = tuple[ArmDriver, RGBDSource | None]
+
+
+def _simulated(agent: ArmControllerAgent) -> Devices:
+    from sim.arm import SimulatedGen3
+    from sim.wrist_camera import SimulatedWristCamera
+
+    g, p = agent.g, agent.params
+    arm = SimulatedGen3(g.rt.transform(p.arm_base, p.gripper))
+    # where the camera really is on the wrist: a later change of the graph's hand-eye edge
+    # (a corrupted calibration) is a belief, it does not move the camera
+    hand_eye = g.rt.transform(p.gripper, p.camera)
+
+    def pose() -> Array:
+        return g.rt.transform("root", p.arm_base) @ arm.tool_pose() @ hand_eye
+
+    camera = SimulatedWristCamera(agent.intr, pose, cubes=p.cubes, seed=p.seed,
+                                  truth_out=p.truth_out)
+    return arm, camera
+
+
+def _kinova(agent: ArmControllerAgent) -> Devices:
+    from hw.kinova import KinovaArm
+    from hw.realsense import RealSenseCamera
+
+    p = agent.params
+    camera = RealSenseCamera(p.realsense_serial) if p.wrist_camera == "realsense" else None
+    return KinovaArm(p.ip, p.username, p.password), camera
+
+
+DRIVERS: dict[str, Callable[[ArmControllerAgent], Devices]] = {
+    "sim": _simulated, "kinova": _kinova}
 
 
 class ArmControllerAgent(Agent):
@@ -37,111 +115,72 @@ class ArmControllerAgent(Agent):
 
     kind = "arm-controller"
     default_rate_hz = 10.0
+    Params = ArmParams
+    params: ArmParams
+
+    def __init__(self, config: dict[str, Any], **kw: Any) -> None:
+        super().__init__(config, **kw)
+        self.arm: ArmDriver | None = None
+        self.rgbd: RGBDSource | None = None
 
     def on_start(self) -> None:
-        from agents.scene_estimator import camera_intrinsics
+        from agents.perception.scene import camera_intrinsics
 
-        self.base = str(self.params.get("arm_base", "arm_base"))
-        self.gripper = str(self.params.get("gripper", "gripper"))
-        self.camera = str(self.params.get("camera", "camera"))
-        for node in (self.base, self.gripper, self.camera):
+        p = self.params
+        for node in (p.arm_base, p.gripper, p.camera):
             if not self.g.has_node(node):
                 raise ValueError(f"the graph has no {node!r} node: load a world with the arm "
                                  "(cortex graph load, or --set seed_world=kinova_table)")
-        driver = str(self.params.get("driver", "sim"))
-        if driver not in ("sim", "kinova"):
-            raise ValueError(f"driver must be 'sim' or 'kinova', not {driver!r}")
-        self.camera_every = max(1, int(self.params.get("camera_every", 1)))
-        self.max_speed = float(self.params.get("max_speed_mm_s", 100.0))
-        self.intr = camera_intrinsics(self.g, self.camera)
-        self.rng = np.random.default_rng(int(self.params.get("seed", 0)))
-        self.arm: Any = None
+        self.intr = camera_intrinsics(self.g, p.camera)
         self._refused: tuple[float, ...] | None = None
-        self.truth: Any = None
         self.writer: Any = None
-        if driver == "kinova":
-            from hw.kinova import KinovaArm
-
-            self.arm = KinovaArm.from_params(self.params)
-        else:
-            self._start_sim()
+        arm, rgbd = DRIVERS[p.driver](self)
+        self.arm, self.rgbd = arm, rgbd
+        arm.start()
+        if rgbd is not None:
+            rgbd.start()
+            if rgbd.intrinsics != self.intr and isinstance(rgbd, SupportsCameraAttrs):
+                self.g.update_node(p.camera, rgbd.camera_attrs())
+            self.intr = rgbd.intrinsics
         from dsr.zenoh.streams import StreamWriter
 
-        self.writer = StreamWriter(self._session, self.g, self.camera, "rgbd",
+        self.writer = StreamWriter(self._session, self.g, p.camera, "rgbd",
                                    meta={"cam_rgb_cx": self.intr.cx, "cam_rgb_cy": self.intr.cy})
 
-    def _start_sim(self) -> None:
-        from sim.experiments.imaging import random_layout
-        from sim.kinova import KinovaGen3
-        from sim.sensor_noise import D415Noise
-        from sim.truth import TruthWorld
-
-        self.arm = KinovaGen3()
-        self.q = self.arm.ik(self.g.rt.transform(self.base, self.gripper))
-        # where the camera really is on the wrist: a later change of the graph's hand-eye edge
-        # (a corrupted calibration) is a belief, it does not move the camera
-        self.hand_eye = self.g.rt.transform(self.gripper, self.camera)
-        self.truth = TruthWorld(friction=float(self.rng.uniform(0.45, 0.65)))
-        self.noise = D415Noise().trial(self.rng)
-        n = int(self.params.get("cubes", 4))
-        if not 0 <= n <= 16:
-            raise ValueError("cubes must be 0..16")
-        self.bodies = [self.truth.add_cube(i, pose)
-                       for i, pose in enumerate(random_layout(self.rng, n))]
-        self.truth.settle(1.0)
-        out = self.params.get("truth_out")
-        if out:
-            Path(str(out)).write_text(json.dumps(
-                {f"cube_{i}": self.truth.pose(b).round(3).tolist()
-                 for i, b in enumerate(self.bodies)}))
-
     def _follow_target(self) -> None:
-        target = self.g.get_attr(self.gripper, "arm_target", None)
+        target = self.g.get_attr(self.params.gripper, "arm_target", None)
         if target is None:
             return
         key = tuple(round(float(v), 3) for v in np.asarray(target, float))
         if key == self._refused:
             return
         goal = make_rt(np.asarray(target[:3], float), np.asarray(target[3:6], float))
-        now = self.arm.tool_pose(self.q)
-        step = goal[:3, 3] - now[:3, 3]
-        dist = float(np.linalg.norm(step))
-        limit = self.max_speed / self.rate_hz
-        if dist > limit:  # move the position in steps, keep the goal's orientation
-            goal[:3, 3] = now[:3, 3] + step * (limit / dist)
-        if dist > 1e-3 or not np.allclose(now[:3, :3], goal[:3, :3], atol=1e-6):
-            try:
-                self.q = self.arm.ik(goal)
-            except ValueError as exc:  # unreachable: say so once, stay where we are
-                self._refused = key
-                log.warning("%s: arm_target %s refused: %s", self.name, list(key), exc)
+        if self.arm is None:
+            return
+        try:
+            self.arm.move_towards(goal, self.params.max_speed_mm_s, 1.0 / self.rate_hz)
+        except ValueError as exc:  # unreachable: say so once, stay where we are
+            self._refused = key
+            log.warning("%s: arm_target %s refused: %s", self.name, list(key), exc)
 
     def step(self) -> None:
-        if self.truth is None:  # the real arm
-            tool = self.arm.tool_pose()
-        else:
-            self._follow_target()
-            tool = self.arm.tool_pose(self.q)
-        self.g.rt.insert_or_assign(self.base, self.gripper, tool[:3, 3],
-                                   euler_from_matrix(tool[:3, :3]))
-        if self.steps % self.camera_every:
+        p = self.params
+        if self.arm is None:
             return
-        if self.truth is None:
-            frame = self.arm.camera_frame()
-            if frame is None:
-                return
-            rgb, depth = frame
-        else:
-            cam = self.g.rt.transform("root", self.base) @ tool @ self.hand_eye
-            f = self.truth.render(cam, self.intr, self.noise, self.rng)
-            rgb = f.rgb
-            depth = np.clip(np.rint(f.depth * 1000.0), 0, 65535).astype(np.uint16)
-        self.writer.publish({"rgb": rgb, "depth": depth})
+        self._follow_target()
+        tool = self.arm.tool_pose()
+        self.g.rt.insert_or_assign(p.arm_base, p.gripper, tool[:3, 3],
+                                   euler_from_matrix(tool[:3, :3]))
+        if self.steps % p.camera_every or self.rgbd is None:
+            return
+        frame = self.rgbd.frame()
+        if frame is not None:
+            self.writer.publish({"rgb": frame[0], "depth": frame[1]})
 
     def on_stop(self) -> None:
         if self.writer is not None:
             self.writer.close()
-        if self.truth is not None:
-            self.truth.close()
+        if self.rgbd is not None:
+            self.rgbd.close()
         if self.arm is not None:
             self.arm.close()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from agents.runtime import Agent
 
 __all__ = ["AGENTS", "HeartbeatAgent", "IdleAgent"]
@@ -13,19 +15,26 @@ class IdleAgent(Agent):
     kind = "idle"
 
 
+@dataclass(frozen=True)
+class HeartbeatParams:
+    node: str | None = None
+    max_beats: int | None = None
+
+
 class HeartbeatAgent(Agent):
     """Writes an increasing ``heartbeat`` counter on node ``params.node`` (default
     ``heartbeat_<id>``, created if missing) every step, up to ``params.max_beats`` if given."""
 
     kind = "heartbeat"
+    Params = HeartbeatParams
+    params: HeartbeatParams
 
     def on_start(self) -> None:
-        self.node = str(self.params.get("node") or f"heartbeat_{self.agent_id}")
+        self.node = self.params.node or f"heartbeat_{self.agent_id}"
         if not self.g.has_node(self.node):
             self.g.insert_node("object", self.node)
         self.count = int(self.g.get_attr(self.node, "heartbeat", 0))
-        limit = self.params.get("max_beats")
-        self.max_beats = int(limit) if limit is not None else None
+        self.max_beats = self.params.max_beats
 
     def step(self) -> None:
         if self.max_beats is not None and self.count >= self.max_beats:

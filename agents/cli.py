@@ -290,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     router.set_defaults(func=cmd_router)
 
     try:
-        from sim.experiments.cli import add_parser as add_experiments
+        from agents.experiments.cli import add_parser as add_experiments
     except ImportError:  # the sim extra is not installed
         pass
     else:

@@ -13,6 +13,7 @@ is refused with a reason in ``mission_status``.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 from agents.runtime import Agent
 from dsr import Graph
@@ -65,14 +66,21 @@ class MissionManager:
             g.set_attr(self.mind, "mission_status", f"active: {text}")
 
 
+@dataclass(frozen=True)
+class MissionParams:
+    mind: str = "mind"
+
+
 class MissionManagerAgent(Agent):
     """Keeps the current intention under ``mind`` from mission requests (cortex mission)."""
 
     kind = "mission-manager"
     default_rate_hz = 10.0
+    Params = MissionParams
+    params: MissionParams
 
     def on_start(self) -> None:
-        self.manager = MissionManager(self.g, str(self.params.get("mind", "mind")))
+        self.manager = MissionManager(self.g, self.params.mind)
 
     def step(self) -> None:
         self.manager.poll()

@@ -22,6 +22,7 @@ import time
 from typing import Any, ClassVar
 
 from agents.cpu_latency import CpuLatencyRequest, request_cpu_latency
+from agents.params import NoParams, parse_params
 from dsr import Graph, JoinTimeout
 from dsr.presence import Presence
 from dsr.world import load_world, packaged_worlds
@@ -38,10 +39,13 @@ class Agent:
 
     kind: ClassVar[str] = "agent"
     default_rate_hz: ClassVar[float] = 10.0
+    Params: ClassVar[type[Any]] = NoParams
+    """The frozen dataclass of this kind's ``params.*`` (:mod:`agents.params`)."""
+    params: Any
 
     def __init__(self, config: dict[str, Any], *, session: Any = None) -> None:
         self.config = config
-        self.params: dict[str, Any] = dict(config.get("params", {}))
+        self.params = parse_params(self.Params, config.get("params") or {}, self.kind)
         aid = config["agent"].get("id")
         self.agent_id: int = aid if aid is not None else random.randrange(1000, 2**31)
         self.name: str = config["agent"].get("name") or self.kind

@@ -6,11 +6,17 @@ Params: ``params.root`` (the world frame node, default ``root``). The tick is ``
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from agents.runtime import Agent
 
 __all__ = ["SimulationAgent"]
+
+
+@dataclass(frozen=True)
+class SimulationParams:
+    root: str = "root"
 
 
 class SimulationAgent(Agent):
@@ -19,6 +25,8 @@ class SimulationAgent(Agent):
     kind = "simulation-handler"
 
     default_rate_hz = 20.0
+    Params = SimulationParams
+    params: SimulationParams
 
     def __init__(self, config: dict[str, Any], **kw: Any) -> None:
         super().__init__(config, **kw)
@@ -27,7 +35,7 @@ class SimulationAgent(Agent):
     def on_start(self) -> None:
         from sim.handler import SimulationHandler
 
-        self.handler = SimulationHandler(self.g, root=str(self.params.get("root", "root")),
+        self.handler = SimulationHandler(self.g, root=self.params.root,
                                          tick_s=1.0 / self.rate_hz)
 
     def step(self) -> None:

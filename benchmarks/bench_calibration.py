@@ -18,9 +18,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents.experiments.calibration import CalibrationParams, run_trial, summarize
+from agents.experiments.report import write_jsonl
 from benchmarks._common import RESULTS, bench_args, report
-from sim.experiments.calibration import CalibrationParams, run_trial, summarize
-from sim.experiments.report import write_jsonl
 
 CELLS: list[tuple[str, CalibrationParams]] = [
     ("four/paper", CalibrationParams(views="four")),

@@ -18,9 +18,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents.experiments.occlusion import OcclusionParams, run_trial, summarize
+from agents.experiments.report import write_jsonl
 from benchmarks._common import RESULTS, bench_args, report
-from sim.experiments.occlusion import OcclusionParams, run_trial, summarize
-from sim.experiments.report import write_jsonl
 
 
 def main() -> None:

@@ -16,11 +16,11 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agents.experiments.perception import SCENES, PerceptionParams, run_trial, summarize
+from agents.experiments.report import write_jsonl, write_summary
 from benchmarks._common import RESULTS, bench_args, report
 from dsr import Graph
 from dsr.world import load_world, packaged_worlds
-from sim.experiments.perception import SCENES, PerceptionParams, run_trial, summarize
-from sim.experiments.report import write_jsonl, write_summary
 from sim.handler import SimulationHandler
 
 
@@ -93,9 +93,9 @@ def main() -> None:
             f"{s['explosions']} / {s['towers_collapsed']}", "", "0 / 0",
             s["explosions"] == 0 and s["towers_collapsed"] == 0)
         row(f"E1 {scene}: trials, wall time", f"{seeds}, {dt:.1f} s", "")
-    from sim.experiments.grasp import GraspParams
-    from sim.experiments.grasp import run_trial as grasp_trial
-    from sim.experiments.grasp import summarize as grasp_summary
+    from agents.experiments.grasp import GraspParams
+    from agents.experiments.grasp import run_trial as grasp_trial
+    from agents.experiments.grasp import summarize as grasp_summary
 
     n = 5 if args.quick else 200
     for radius, pad in ((10.0, 10.0), (15.0, 10.0), (15.0, 5.0), (20.0, 10.0)):

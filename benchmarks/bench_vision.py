@@ -22,11 +22,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agents.tag_detection import CubeTagEstimator
+from agents.experiments.calibration import calibration_views
+from agents.experiments.imaging import RESOLUTIONS
+from agents.perception.tags import CubeTagEstimator
 from benchmarks._common import bench_args, report
 from dsr.rtmath import invert
-from sim.experiments.calibration import calibration_views
-from sim.experiments.imaging import HAND_EYE, RESOLUTIONS, random_layout
+from sim.layouts import HAND_EYE, random_layout
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 

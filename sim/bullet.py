@@ -1,4 +1,5 @@
-"""A PyBullet (DIRECT) world: the one place that speaks metres and quaternions.
+"""A PyBullet (DIRECT) world: the one place that imports PyBullet and speaks metres and
+quaternions.
 
 Poses cross this boundary as 4x4 matrices in the graph's units (millimetres); conversion to
 PyBullet's metres and (x, y, z, w) quaternions happens here and nowhere else. Physics runs at
@@ -15,13 +16,14 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from sim.models import Model, ModelError
 
-__all__ = ["BulletWorld", "matrix_from_bullet", "matrix_to_bullet"]
+__all__ = ["BulletWorld", "matrix_from_bullet", "matrix_to_bullet", "pybullet_module"]
 
 Array = np.ndarray[Any, Any]
 PHYSICS_HZ = 240
 
 
-def _pybullet() -> Any:
+def pybullet_module() -> Any:
+    """The ``pybullet`` module (this is the one module of the project that imports it)."""
     try:
         import pybullet
     except ImportError:
@@ -48,7 +50,7 @@ class BulletWorld:
     """One PyBullet client with bodies made from :class:`Model` s."""
 
     def __init__(self, gravity: float = -9.81, solver_iterations: int = 50) -> None:
-        self.p = _pybullet()
+        self.p = pybullet_module()
         self.cid = self.p.connect(self.p.DIRECT)
         self.p.setGravity(0, 0, gravity, physicsClientId=self.cid)
         self.p.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=self.cid)

@@ -1,4 +1,4 @@
-"""The synthetic RGB-D camera: OpenCV intrinsics rendered by PyBullet, metric depth.
+"""The synthetic RGB-D camera: a :mod:`hw.camera` pinhole rendered by PyBullet, metric depth.
 
 The camera frame is OpenCV's (x right, y down, z forward), which is also the frame of the
 graph's ``camera`` node, so a pose from the graph (mm) renders directly. PyBullet wants OpenGL
@@ -14,57 +14,33 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["D415_640", "D415_1280", "RGBD", "Intrinsics", "deproject", "render"]
+from hw.camera import D415_640, Intrinsics
+
+__all__ = ["RGBD", "gl_projection", "linear_depth", "render", "view_matrix"]
 
 Array = np.ndarray[Any, Any]
 _GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
-@dataclass(frozen=True)
-class Intrinsics:
-    """A pinhole camera: pixels, focal lengths and principal point (px), clip planes (m)."""
-
-    width: int = 640
-    height: int = 480
-    fx: float = 615.0
-    fy: float = 615.0
-    cx: float = 319.5
-    cy: float = 239.5
-    near: float = 0.01
-    far: float = 5.0
-
-    def __post_init__(self) -> None:
-        if self.width <= 0 or self.height <= 0 or self.fx <= 0 or self.fy <= 0:
-            raise ValueError("camera size and focal lengths must be positive")
-        if not 0 < self.near < self.far:
-            raise ValueError("need 0 < near < far")
-
-    @property
-    def K(self) -> Array:
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    def projection(self) -> list[float]:
-        """The OpenGL projection matrix, flattened column-major for PyBullet."""
-        w, h, n, f = self.width, self.height, self.near, self.far
-        # measured: TinyRenderer's flipped rows land one pixel low against OpenCV's convention
-        # (columns are exact); with this shift a point renders at K @ X (tests/unit/test_camera)
-        cx, cy = self.cx, self.cy + 1.0
-        m = np.array([
-            [2 * self.fx / w, 0.0, (w - 2 * cx) / w, 0.0],
-            [0.0, 2 * self.fy / h, (2 * cy - h) / h, 0.0],
-            [0.0, 0.0, (n + f) / (n - f), 2 * n * f / (n - f)],
-            [0.0, 0.0, -1.0, 0.0],
-        ])
-        return [float(v) for v in m.T.flatten()]
-
-    def linear_depth(self, zbuf: Array) -> Array:
-        """Metric depth (m) along the optical axis from a [0, 1] z-buffer."""
-        n, f = self.near, self.far
-        return (f * n / (f - (f - n) * zbuf)).astype(np.float32)
+def gl_projection(intr: Intrinsics) -> list[float]:
+    """The OpenGL projection matrix of ``intr``, flattened column-major for PyBullet."""
+    w, h, n, f = intr.width, intr.height, intr.near, intr.far
+    # measured: TinyRenderer's flipped rows land one pixel low against OpenCV's convention
+    # (columns are exact); with this shift a point renders at K @ X (tests/unit/test_camera)
+    cx, cy = intr.cx, intr.cy + 1.0
+    m = np.array([
+        [2 * intr.fx / w, 0.0, (w - 2 * cx) / w, 0.0],
+        [0.0, 2 * intr.fy / h, (2 * cy - h) / h, 0.0],
+        [0.0, 0.0, (n + f) / (n - f), 2 * n * f / (n - f)],
+        [0.0, 0.0, -1.0, 0.0],
+    ])
+    return [float(v) for v in m.T.flatten()]
 
 
-D415_640 = Intrinsics()
-D415_1280 = Intrinsics(1280, 720, 920.0, 920.0, 639.5, 359.5)
+def linear_depth(intr: Intrinsics, zbuf: Array) -> Array:
+    """Metric depth (m) along the optical axis from a [0, 1] z-buffer."""
+    n, f = intr.near, intr.far
+    return (f * n / (f - (f - n) * zbuf)).astype(np.float32)
 
 
 def view_matrix(world_cam_mm: Array) -> list[float]:
@@ -93,16 +69,10 @@ def render(p: Any, cid: int, world_cam_mm: Array, intr: Intrinsics = D415_640) -
     """Render client ``cid`` of the PyBullet module ``p`` from a camera pose (mm)."""
     _, _, rgba, zbuf, _ = p.getCameraImage(
         intr.width, intr.height, viewMatrix=view_matrix(world_cam_mm),
-        projectionMatrix=intr.projection(), renderer=p.ER_TINY_RENDERER,
+        projectionMatrix=gl_projection(intr), renderer=p.ER_TINY_RENDERER,
         shadow=0, flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=cid)
     rgb = np.reshape(np.asarray(rgba, dtype=np.uint8), (intr.height, intr.width, 4))[..., :3]
     z = np.reshape(np.asarray(zbuf, dtype=np.float64), (intr.height, intr.width))
-    depth = intr.linear_depth(z)
+    depth = linear_depth(intr, z)
     depth[z >= 1.0] = 0.0  # nothing there (beyond the far plane)
     return RGBD(np.ascontiguousarray(rgb), depth, intr)
-
-
-def deproject(intr: Intrinsics, u: Array, v: Array, z: Array) -> Array:
-    """Pixels (u, v) at depth z (any unit) -> points (..., 3) in the camera frame, same unit."""
-    u, v, z = (np.asarray(a, dtype=float) for a in (u, v, z))
-    return np.stack([(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z, z], axis=-1)

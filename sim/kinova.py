@@ -111,9 +111,9 @@ class KinovaGen3:
     """The arm in a PyBullet client of its own: kinematics only (no dynamics is stepped)."""
 
     def __init__(self) -> None:
-        import pybullet as p
+        from sim.bullet import pybullet_module
 
-        self.p = p
+        self.p = p = pybullet_module()
         self.cid = p.connect(p.DIRECT)
         self.body = p.loadURDF(str(gen3_urdf()), useFixedBase=True, physicsClientId=self.cid)
         n = p.getNumJoints(self.body, physicsClientId=self.cid)

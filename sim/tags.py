@@ -17,27 +17,12 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FAMILIES", "cache_dir", "tag_dictionary", "tag_face_image", "tagged_box_obj",
-           "tagged_cube_obj"]
+from hw.markers import opencv, tag_dictionary
+
+__all__ = ["cache_dir", "tag_face_image", "tagged_box_obj", "tagged_cube_obj"]
 
 Array = np.ndarray[Any, Any]
-FAMILIES = {"36h11": "DICT_APRILTAG_36h11", "16h5": "DICT_APRILTAG_16h5"}
 _FACE_PX = 320
-
-
-def _cv2() -> Any:
-    try:
-        import cv2
-    except ImportError:
-        raise ImportError("AprilTags need OpenCV contrib: pip install -e '.[vision]'") from None
-    return cv2
-
-
-def tag_dictionary(family: str = "36h11") -> Any:
-    if family not in FAMILIES:
-        raise ValueError(f"unknown tag family {family!r}; known: {', '.join(FAMILIES)}")
-    cv2 = _cv2()
-    return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, FAMILIES[family]))
 
 
 def tag_face_image(tag_id: int, family: str = "36h11", size_mm: float = 40.0,
@@ -50,7 +35,7 @@ def tag_face_image(tag_id: int, family: str = "36h11", size_mm: float = 40.0,
     if not 0 <= tag_id < n_markers:
         raise ValueError(f"tag id {tag_id} is not in family {family} (0..{n_markers - 1})")
     black_px = round(_FACE_PX * black_mm / size_mm)
-    tag = _cv2().aruco.generateImageMarker(d, tag_id, black_px, borderBits=1)
+    tag = opencv().aruco.generateImageMarker(d, tag_id, black_px, borderBits=1)
     face = np.full((_FACE_PX, _FACE_PX), 255, np.uint8)
     o = (_FACE_PX - black_px) // 2
     face[o:o + black_px, o:o + black_px] = tag
@@ -116,7 +101,7 @@ def tagged_box_obj(tag_id: int, size_mm: tuple[float, float, float], family: str
                    black_mm: float = 30.0) -> Path:
     """The same for a closed box of ``size_mm`` (x, y, z), centred on its origin, whose square
     top face carries the tag (the visual of an inverted open box seen from above)."""
-    cv2 = _cv2()
+    cv2 = opencv()
     sx, sy, sz = size_mm
     if abs(sx - sy) > 1e-9 or min(size_mm) <= 0:
         raise ValueError("a tagged box needs a square top face and a positive size")

@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from hw.camera import D415_640, Intrinsics
 from sim.bullet import BulletWorld
-from sim.camera import D415_640, RGBD, Intrinsics, render
+from sim.camera import RGBD, render
 from sim.models import Model, load_models
 from sim.sensor_noise import D415Noise
 from sim.tags import tagged_box_obj

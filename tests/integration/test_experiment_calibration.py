@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("cv2")
 
-from sim.experiments.calibration import (
+from agents.experiments.calibration import (
     X_TRUE,
     CalibrationParams,
     cost,

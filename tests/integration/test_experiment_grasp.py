@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.experiments.grasp import GraspParams, run_trial, summarize
+from agents.experiments.grasp import GraspParams, run_trial, summarize
 
 ROOT = Path(__file__).resolve().parents[2]
 

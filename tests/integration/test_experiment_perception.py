@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.experiments.perception import SCENES, PerceptionParams, run_trial, summarize
+from agents.experiments.perception import SCENES, PerceptionParams, run_trial, summarize
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from dsr.rtmath import make_rt
-from sim.camera import D415_640, D415_1280, Intrinsics, deproject, render, view_matrix
+from hw.camera import D415_640, D415_1280, Intrinsics, deproject
+from sim.camera import render, view_matrix
 from sim.sensor_noise import D415Noise
 
 pb = pytest.importorskip("pybullet")

@@ -88,7 +88,7 @@ def test_the_shipped_deployment_configs_parse() -> None:
         cfg = load_config(path, env={})
         s = ZenohSettings.from_mapping(cfg["zenoh"])
         assert s.rendezvous is None and s.connect and cfg["graph"] == "lab", path
-    from agents.scene_estimator import _objects
+    from agents.perception.scene import parse_objects as _objects
 
     est = load_config(deploy / "pipeline" / "scene-estimator.toml", env={})
     assert _objects(est["params"]["objects"])[1] == {10: ("box_a", "box")}

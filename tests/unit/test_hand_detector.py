@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.hand_detector import FingertipWriter, ScriptedPinch
+from agents.perception.hands import FingertipWriter, ScriptedPinch
 from dsr import Graph
 from dsr.world import load_world, packaged_worlds
 from sim.handler import SimulationHandler
@@ -56,8 +56,8 @@ def test_a_lost_hand_drops_its_fingertips_after_the_hysteresis() -> None:
 
 def test_mediapipe_loads_and_finds_no_hand_on_a_blank_frame() -> None:
     pytest.importorskip("mediapipe", reason="the optional 'hands' extra is not installed")
-    from agents.hand_detector import MediaPipeHands
-    from sim.camera import D415_640
+    from agents.perception.hands import MediaPipeHands
+    from hw.camera import D415_640
 
     mp = MediaPipeHands(D415_640)
     try:

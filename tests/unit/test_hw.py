@@ -17,8 +17,9 @@ def test_without_kortex_the_arm_says_how_to_install_it(monkeypatch: pytest.Monke
     monkeypatch.setitem(sys.modules, "kortex_api", None)  # an import of it fails
     from hw.kinova import KinovaArm
 
+    arm = KinovaArm()  # building an adapter touches no device
     with pytest.raises(HardwareUnavailable, match="not on PyPI"):
-        KinovaArm()
+        arm.start()
 
 
 def test_without_pyrealsense2_the_camera_says_how_to_install_it(
@@ -26,8 +27,9 @@ def test_without_pyrealsense2_the_camera_says_how_to_install_it(
     monkeypatch.setitem(sys.modules, "pyrealsense2", None)
     from hw.realsense import RealSenseCamera
 
+    camera = RealSenseCamera()
     with pytest.raises(HardwareUnavailable, match=r"\[realsense\]"):
-        RealSenseCamera()
+        camera.start()
 
 
 def test_no_connected_camera_is_an_error_before_the_pipeline_blocks(
@@ -35,12 +37,12 @@ def test_no_connected_camera_is_an_error_before_the_pipeline_blocks(
     fake: Any = types.SimpleNamespace(
         context=lambda: types.SimpleNamespace(query_devices=lambda: []),
         camera_info=types.SimpleNamespace(serial_number=1),
-        pipeline=lambda: pytest.fail("the pipeline must not start without a device"))
+        syncer=lambda: pytest.fail("no sensor may start without a device"))
     monkeypatch.setitem(sys.modules, "pyrealsense2", fake)
     from hw.realsense import RealSenseCamera
 
     with pytest.raises(HardwareUnavailable, match="no RealSense camera"):
-        RealSenseCamera()
+        RealSenseCamera().start()
 
 
 def test_the_tool_pose_of_the_feedback_in_graph_units() -> None:

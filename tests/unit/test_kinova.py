@@ -10,10 +10,10 @@ import pytest
 
 pytest.importorskip("pybullet")
 
+from agents.experiments.calibration import calibration_views
 from dsr import Graph
 from dsr.rtmath import make_rt
 from dsr.world import load_world, packaged_worlds
-from sim.experiments.calibration import calibration_views
 from sim.kinova import KinovaGen3, dh_forward
 
 

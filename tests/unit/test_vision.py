@@ -11,13 +11,14 @@ import pytest
 pytest.importorskip("cv2")
 pytest.importorskip("pybullet")
 
-from agents.scene_estimator import SceneEstimator, camera_intrinsics
-from agents.tag_detection import CubeTagEstimator, TagObservation
+from agents.experiments.imaging import look_at
+from agents.perception.scene import SceneEstimator, camera_intrinsics
+from agents.perception.tags import CubeTagEstimator, TagObservation
 from dsr import Graph
 from dsr.rtmath import invert, make_rt
 from dsr.world import load_world, packaged_worlds
-from sim.camera import D415_640
-from sim.experiments.imaging import HAND_EYE, TOP_TOOL, look_at, scene_centre
+from hw.camera import D415_640
+from sim.layouts import HAND_EYE, TOP_TOOL, scene_centre
 from sim.sensor_noise import D415Noise
 from sim.tags import tag_face_image, tagged_cube_obj
 from sim.truth import TruthWorld
@@ -123,7 +124,7 @@ def test_the_scene_estimator_keeps_cubes_under_the_camera_with_hysteresis() -> N
 
 
 def test_the_agent_reads_tagged_objects_from_its_params() -> None:
-    from agents.scene_estimator import _objects
+    from agents.perception.scene import parse_objects as _objects
 
     shapes, names = _objects({"10": {"name": "box_a", "type": "box", "black_mm": 101.5,
                                      "depth_mm": 70}})

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from sim.camera import Intrinsics, deproject
-from sim.tags import tag_dictionary
+from hw.camera import Intrinsics, deproject
+from hw.markers import tag_dictionary
 
 __all__ = ["CubeTagEstimator", "TagObservation"]
 

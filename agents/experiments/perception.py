@@ -25,12 +25,13 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from agents.experiments.imaging import RESOLUTIONS, observe
+from agents.experiments.params import SCENES, PerceptionParams
 from dsr import Graph
 from dsr.rtmath import euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
-from sim.experiments.imaging import HAND_EYE, RESOLUTIONS, TOP_TOOL, observe, scene_centre
-from sim.experiments.params import SCENES, PerceptionParams
 from sim.handler import SimulationHandler
+from sim.layouts import HAND_EYE, TOP_TOOL, scene_centre
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
@@ -117,7 +118,7 @@ def _truth_and_seen(poses: list[Array], scene: str, friction: float,
         cam = TOP_TOOL @ HAND_EYE
         est = None
         if p.noise == "image":
-            from agents.tag_detection import CubeTagEstimator
+            from agents.perception.tags import CubeTagEstimator
 
             est = CubeTagEstimator(RESOLUTIONS["640x480"])
             noise = D415Noise().trial(rng)

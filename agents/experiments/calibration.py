@@ -30,20 +30,13 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
+from agents.experiments.imaging import RESOLUTIONS, look_at, observe
 from dsr import Graph
 from dsr.rtmath import euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
-from sim.experiments.imaging import (
-    HAND_EYE,
-    RESOLUTIONS,
-    TOP_TOOL,
-    look_at,
-    observe,
-    random_layout,
-    scene_centre,
-)
 from sim.handler import SimulationHandler
 from sim.kinova import KinovaGen3
+from sim.layouts import HAND_EYE, TOP_TOOL, random_layout, scene_centre
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
@@ -160,7 +153,7 @@ class _Scene:
         self.noise = D415Noise().trial(rng)
         self.estimator: Any = None
         if p.noise == "image":
-            from agents.tag_detection import CubeTagEstimator
+            from agents.perception.tags import CubeTagEstimator
 
             self.estimator = CubeTagEstimator(self.intr)
         self.bodies: list[int] = []

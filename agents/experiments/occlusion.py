@@ -20,12 +20,13 @@ from typing import Any
 
 import numpy as np
 
+from agents.experiments.imaging import look_at
 from dsr import Graph
 from dsr.rtmath import euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
-from sim.camera import D415_640
-from sim.experiments.imaging import HAND_EYE, look_at
+from hw.camera import D415_640
 from sim.handler import SimulationHandler
+from sim.layouts import HAND_EYE
 from sim.models import load_models
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
@@ -167,8 +168,8 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
     scene: Any = None
     noise = D415Noise().trial(rng)
     if p.noise == "image":
-        from agents.scene_estimator import SceneEstimator
-        from agents.tag_detection import CubeTagEstimator
+        from agents.perception.scene import SceneEstimator
+        from agents.perception.tags import CubeTagEstimator
 
         estimator = CubeTagEstimator(
             D415_640, objects={t: (box_black, height / 2) for t in BOX_TAGS})

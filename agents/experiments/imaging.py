@@ -7,42 +7,18 @@ noise, and the scene estimator's detector turns them into cube poses in the came
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-from dsr.rtmath import make_rt
-from sim.camera import D415_640, D415_1280, Intrinsics
+from hw.camera import D415_640, D415_1280, Intrinsics
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
-__all__ = ["HAND_EYE", "RESOLUTIONS", "TOP_TOOL", "look_at", "observe", "random_layout",
-           "scene_centre"]
+__all__ = ["RESOLUTIONS", "look_at", "observe"]
 
 Array = np.ndarray[Any, Any]
 RESOLUTIONS: dict[str, Intrinsics] = {"640x480": D415_640, "1280x720": D415_1280}
-HAND_EYE = make_rt([17.0, 107.0, -150.0], [0.0, 0.0, 0.0])  # gripper -> camera, the repo's X
-TOP_TOOL = make_rt([330.0, -20.0, 500.0], [0.0, math.pi, math.pi / 2])  # the top-view tool pose
-
-
-def scene_centre() -> Array:
-    """The table point under the top-view camera (mm): where the experiments put cubes."""
-    cam = TOP_TOOL @ HAND_EYE
-    return np.array([cam[0, 3], cam[1, 3], 0.0])
-
-
-def random_layout(rng: np.random.Generator, n: int,
-                  area: tuple[float, float] = (200.0, 140.0)) -> list[Array]:
-    """``n`` cube poses (mm) on the table, at random in ``area`` under the top-view camera,
-    centres at least 60 mm apart, random yaw."""
-    c = scene_centre()
-    pts: list[Array] = []
-    while len(pts) < n:
-        q = c[:2] + rng.uniform(-0.5, 0.5, 2) * area
-        if all(np.linalg.norm(q - p) >= 60 for p in pts):
-            pts.append(q)
-    return [make_rt([p[0], p[1], 20.5], [0, 0, rng.uniform(-math.pi, math.pi)]) for p in pts]
 
 
 def look_at(eye: Array, target: Array, up_hint: Array | None = None) -> Array:

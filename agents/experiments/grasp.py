@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from agents.experiments.params import KINDS, GraspParams
 from dsr import Graph
 from dsr.world import load_world, packaged_worlds
-from sim.experiments.params import KINDS, GraspParams
 from sim.handler import SimulationHandler
 from sim.models import load_models
 

@@ -1,0 +1,65 @@
+"""The floors of the house only look down: dsr < hw < sim < agents (and pydsr on dsr).
+
+Every import of every module counts, the lazy ones inside functions too."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PACKAGES = ("dsr", "hw", "sim", "agents", "pydsr")
+
+# package -> the project packages it must never import
+FORBIDDEN = {
+    "dsr": {"hw", "sim", "agents", "pydsr"},
+    "hw": {"sim", "agents", "pydsr"},
+    "sim": {"agents", "pydsr"},
+    "pydsr": {"hw", "sim", "agents"},
+    "agents": {"pydsr"},
+}
+# third-party modules only one place may import
+OWNERS = {
+    "zenoh": "dsr/zenoh/",
+    "pybullet": "sim/bullet.py",
+}
+
+
+def _imports(path: Path) -> list[tuple[int, str]]:
+    tree = ast.parse(path.read_text(), str(path))
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.append((node.lineno, node.module))
+    return out
+
+
+def _modules() -> list[Path]:
+    return sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py"))
+
+
+def test_the_packages_are_where_the_layering_expects_them() -> None:
+    assert all((ROOT / pkg / "__init__.py").is_file() for pkg in PACKAGES)
+    assert len(_modules()) > 50
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_a_module_imports_nothing_above_its_floor(path: Path) -> None:
+    rel = path.relative_to(ROOT).as_posix()
+    pkg = rel.split("/", 1)[0]
+    wrong = []
+    for line, name in _imports(path):
+        top = name.split(".", 1)[0]
+        if top in FORBIDDEN[pkg]:
+            wrong.append(f"{rel}:{line} imports {name}")
+        owner = OWNERS.get(top)
+        if owner is not None and not rel.startswith(owner):
+            wrong.append(f"{rel}:{line} imports {name}, which only {owner} may import")
+        if rel.startswith("agents/perception/") and (
+                top == "sim" or (top == "agents" and not name.startswith("agents.perception"))):
+            wrong.append(f"{rel}:{line}: perception is a library under the agents: {name}")
+    assert not wrong, "\n".join(wrong)
