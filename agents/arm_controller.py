@@ -31,12 +31,11 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from agents.runtime import Agent
-from dsr.rtmath import euler_from_matrix, make_rt
+from dsr.rtmath import Array, euler_from_matrix, make_rt
 from hw.interfaces import ArmDriver, RGBDSource
 
 __all__ = ["DRIVERS", "ArmControllerAgent", "ArmParams"]
 
-Array = np.ndarray[Any, Any]
 log = logging.getLogger("agents.arm_controller")
 
 

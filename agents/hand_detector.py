@@ -25,7 +25,6 @@ from agents.runtime import Agent
 
 __all__ = ["HandDetectorAgent"]
 
-Array = np.ndarray[Any, Any]
 
 
 @dataclass(frozen=True)

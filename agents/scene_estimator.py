@@ -15,6 +15,7 @@ reference's "+20 mm along the optical axis"; negative values bring cubes towards
 so they float - the perception failure the simulator corrects), ``objects`` (tags on other
 things than cubes: a table of tag id -> ``{name, type, black_mm, depth_mm}``, the depth being
 from the tag to the object's centre; e.g. ``[params.objects.10]`` ``name = "box_a"``
+from dsr.rtmath import Array
 ``type = "box"`` ``black_mm = 101.5`` ``depth_mm = 70``).
 """
 
@@ -37,7 +38,6 @@ from agents.runtime import Agent
 
 __all__ = ["SceneEstimatorAgent"]
 
-Array = np.ndarray[Any, Any]
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ import numpy as np
 
 from benchmarks._common import Child, bench_args, emit, free_port, loopback, report
 from dsr import EventKind, Graph, wire
-from dsr._core import KIND_A
+from dsr._ops import KIND_A
 from dsr.values import ValueType
 from dsr.zenoh.session import open_session
 from dsr.zenoh.transport import ZenohTransport

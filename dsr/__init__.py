@@ -13,14 +13,15 @@ from dsr.errors import (
     UnknownType,
 )
 from dsr.graph import Graph, Subscription
-from dsr.model import Attribute, ChangeEvent, Edge, EdgeKey, EventKind, Node
+from dsr.model import RT, VIRTUAL_RT, Attribute, ChangeEvent, Edge, EdgeKey, EventKind, Node
 from dsr.registry import Registry, default_registry
-from dsr.rt import RTAPI, VIRTUAL_RT
+from dsr.rt import RTAPI
 from dsr.testing.hub import Faults, Hub, HubTransport
 from dsr.transport import Transport
 from dsr.values import ValueType
 
 __all__ = [
+    "RT",
     "RTAPI",
     "VIRTUAL_RT",
     "Attribute",

@@ -28,7 +28,6 @@ into its child (see :mod:`dsr._rttree`).
 from __future__ import annotations
 
 import logging
-import zlib
 from collections import OrderedDict, deque
 from typing import Any, NamedTuple
 
@@ -41,21 +40,43 @@ from dsr._admit import (
     cut,
     value_bytes,
 )
+from dsr._digest import (
+    N_BUCKETS,
+    bucket_cache,
+    bucket_of,
+    crc,
+    crc_cache,
+    h_eattr,
+    h_edge,
+    h_grave,
+    h_nattr,
+    h_node,
+    mix,
+    recompute_buckets,
+)
+from dsr._ops import (
+    KIND_A,
+    KIND_B,
+    KIND_E,
+    KIND_N,
+    EdgeAttrOp,
+    EdgeOp,
+    GraveOp,
+    NodeAttrOp,
+    NodeOp,
+    Op,
+    new_op,
+)
 from dsr._rttree import RTTree
 from dsr.clock import Stamp
-from dsr.model import Attribute, ChangeEvent, EdgeKey, EventKind
+from dsr.model import RT, Attribute, ChangeEvent, EdgeKey, EventKind
 from dsr.registry import Registry
 
 log = logging.getLogger("dsr.replica")
 
-RT = "RT"
 RT_POSE_ATTRS = ("rt_translation", "rt_rotation_euler_xyz")
-N_BUCKETS = 256
-_M64 = (1 << 64) - 1
 
-KIND_N, KIND_G, KIND_E, KIND_A, KIND_B = range(5)
 _KIND_A_BITS = KIND_A << 60
-_new_tuple = tuple.__new__  # a NamedTuple without its Python-level __new__ (hot paths)
 _UPDATE_NODE_ATTR = EventKind.UPDATE_NODE_ATTR
 _UPDATE_NODE = EventKind.UPDATE_NODE
 _UPDATE_EDGE = EventKind.UPDATE_EDGE
@@ -75,42 +96,10 @@ class EdgeRec(NamedTuple):
     agent: int
 
 
-def mix(a: int, b: int) -> int:
-    """A stable 64-bit mixer (digests must agree across processes and Python versions)."""
-    x = (a * 0x9E3779B97F4A7C15 + b) & _M64
-    x ^= x >> 29
-    x = (x * 0xBF58476D1CE4E5B9) & _M64
-    return x ^ (x >> 32)
-
-
-_crc_cache: dict[str, int] = {}
-
-
-def crc(s: str) -> int:
-    v = _crc_cache.get(s)
-    if v is None:
-        if len(_crc_cache) > 100_000:
-            _crc_cache.clear()
-        v = _crc_cache[s] = zlib.crc32(s.encode())
-    return v
-
-
-_bucket_cache: dict[int, int] = {}
-
-
-def bucket_of(element: int) -> int:
-    b = _bucket_cache.get(element)
-    if b is None:
-        if len(_bucket_cache) > 200_000:
-            _bucket_cache.clear()
-        b = _bucket_cache[element] = mix(element, 0x5BD1E995) % N_BUCKETS
-    return b
-
-
 def _op_bytes(op: Op) -> int:
     """What a waiting op holds, about (the pending buffer's byte bound counts this)."""
-    if op[0] == KIND_A or op[0] == KIND_B:
-        return 64 + len(op[2]) + value_bytes(op[3].value)
+    if op.kind == KIND_A or op.kind == KIND_B:
+        return 64 + len(op.name) + value_bytes(op.attr.value)  # type: ignore[union-attr]
     return 64
 
 
@@ -120,7 +109,7 @@ def _live(table: dict[str, Attribute]) -> tuple[tuple[str, ...], tuple[Attribute
     return tuple(n for n, _ in live), tuple(a for _, a in live)
 
 
-def _keep_newer(table: dict[Any, dict[str, Attribute]], elem: Any, name: str,
+def keep_newer(table: dict[Any, dict[str, Attribute]], elem: Any, name: str,
                 at: Attribute) -> None:
     """Store ``at`` under (elem, name) unless a register with a larger stamp is there."""
     attrs = table.get(elem)
@@ -130,14 +119,6 @@ def _keep_newer(table: dict[Any, dict[str, Attribute]], elem: Any, name: str,
     if old is None or (old.hlc, old.agent_id) < (at.hlc, at.agent_id):
         attrs[name] = at
 
-
-# Parsed operations (the wire layer produces and consumes these):
-#   (KIND_N, id, name, type, creator, hlc, agent)
-#   (KIND_G, id, hlc, agent)
-#   (KIND_E, key, alive, hlc, agent)
-#   (KIND_A, id, name, Attribute)
-#   (KIND_B, key, name, Attribute)
-Op = tuple[Any, ...]
 
 
 class Core:
@@ -223,12 +204,12 @@ class Core:
                         else:
                             names.append(n)
                             vals.append(v)
-                    evs[-1] = _new_tuple(ChangeEvent, (kind, last.agent_id, last.local, node,
+                    evs[-1] = new_op(ChangeEvent, (kind, last.agent_id, last.local, node,
                                                         edge, tuple(names), None, tuple(vals)))
                     return
             if kind is _UPDATE_NODE or kind is _UPDATE_EDGE:
                 self._appeared.append(len(evs))  # its attributes are filled in by end_update
-            evs.append(_new_tuple(ChangeEvent, (kind, self._origin_agent, self._origin_local,
+            evs.append(new_op(ChangeEvent, (kind, self._origin_agent, self._origin_local,
                                                  node, edge, attrs, node_type, values)))
 
     def end_update(self) -> None:
@@ -255,29 +236,6 @@ class Core:
 
     def _flip(self, element: int, h: int) -> None:
         self.buckets[bucket_of(element)] ^= h
-
-    # One mixing round per entry: the XOR of these over a bucket is its digest.
-    @staticmethod
-    def h_node(nid: int, hlc: int, agent: int) -> int:
-        return mix(nid ^ (KIND_N << 60), hlc ^ (agent << 40))
-
-    @staticmethod
-    def h_grave(nid: int, stamp: Stamp) -> int:
-        return mix(nid ^ (KIND_G << 60), stamp[0] ^ (stamp[1] << 40))
-
-    @staticmethod
-    def h_edge(key: EdgeKey, hlc: int, agent: int) -> int:
-        x = key[0] ^ (key[1] << 7) ^ (crc(key[2]) << 29) ^ (KIND_E << 60)
-        return mix(x, hlc ^ (agent << 40))
-
-    @staticmethod
-    def h_nattr(nid: int, name: str, a: Attribute) -> int:
-        return mix(nid ^ (crc(name) << 29) ^ (KIND_A << 60), a.hlc ^ (a.agent_id << 40))
-
-    @staticmethod
-    def h_eattr(key: EdgeKey, name: str, a: Attribute) -> int:
-        x = key[0] ^ (key[1] << 7) ^ (crc(key[2]) << 29) ^ (crc(name) << 13) ^ (KIND_B << 60)
-        return mix(x, a.hlc ^ (a.agent_id << 40))
 
     # --- pending ------------------------------------------------------------------------------
 
@@ -312,22 +270,24 @@ class Core:
     def problem(self, op: Op, local: bool = False) -> str | None:
         """Why this replica does not accept ``op`` (None: it does); see :mod:`dsr._admit`.
         ``local``: an op of this replica's own, whose stamp is its own clock's."""
-        kind = op[0]
+        kind = op.kind
         if kind in (KIND_A, KIND_B):
-            a = op[3]
+            at: NodeAttrOp | EdgeAttrOp = op  # type: ignore[assignment]  # (by its kind)
+            a = at.attr
             if a.hlc > self.horizon and not local:
                 return self._future(a.hlc)
-            return attr_problem(self.registry, op[2], a, self.max_attr_bytes)
-        if op[-2] > self.horizon and not local:
-            return self._future(op[-2])
+            return attr_problem(self.registry, at.name, a, self.max_attr_bytes)
+        rec_op: NodeOp | GraveOp | EdgeOp = op  # type: ignore[assignment]
+        if rec_op.hlc > self.horizon and not local:
+            return self._future(rec_op.hlc)
         if kind == KIND_E:
-            fr, to, ty = op[1]
+            fr, to, ty = op.key  # type: ignore[union-attr]
             if ty not in self.registry.edge_types:
                 return f"edge type: unknown edge type {cut(ty)}"
             if ty == RT and fr == to:
                 return f"edge type: an RT edge from node {fr} to itself"
         elif kind == KIND_N:
-            _, nid, name, typ, creator, _, agent = op
+            _, nid, name, typ, creator, hlc, agent = op  # type: ignore[misc]
             if typ not in self.registry.node_types:
                 return f"node type: unknown node type {cut(typ)} (node {cut(name)})"
             if creator != agent:
@@ -339,12 +299,12 @@ class Core:
                         f"{creator}")
             old = self.nodes.get(nid)
             if (old is not None and (old.name, old.type, old.creator) != (name, typ, creator)
-                    and (old.hlc, old.agent) < (op[5], agent)):
+                    and (old.hlc, old.agent) < (hlc, agent)):
                 return (f"record: node {nid} is {cut(old.name)} ({cut(old.type)}, by agent "
                         f"{old.creator}); a later record making it {cut(name)} ({cut(typ)}, "
                         f"by agent {creator}) is refused")
-        elif kind == KIND_G:
-            rec = self.nodes.get(op[1])
+        else:
+            rec = self.nodes.get(op.id)  # type: ignore[union-attr]
             if rec is not None and rec.type == ROOT_TYPE:
                 return f"root: the root node {cut(rec.name)} cannot be deleted"
         return None
@@ -365,9 +325,10 @@ class Core:
         if not local:
             # the common case inline (a fresh scalar of its registered type), else every check
             if kind == KIND_A:
-                a = op[3]
+                a: Attribute = op[3]  # type: ignore[assignment]  # (NodeAttrOp.attr)
+                name: str = op[2]  # type: ignore[assignment]
                 ok = (a.hlc <= self.horizon and type(a.value) in SCALARS
-                      and self.registry.attribute_types.get(op[2], a.type) is a.type)
+                      and self.registry.attribute_types.get(name, a.type) is a.type)
             else:
                 ok = False
             if not ok:
@@ -377,21 +338,30 @@ class Core:
                     return
         self._origin_local = local
         if kind == KIND_A:
-            self._origin_agent = op[3].agent_id
-            self._merge_nattr(op[1], op[2], op[3], op)
+            a = op.attr  # type: ignore[union-attr]  # (the kind says which op it is)
+            self._origin_agent = a.agent_id
+            self._merge_nattr(op.id, op.name, a, op)  # type: ignore[union-attr]
+            hlc = a.hlc
         elif kind == KIND_B:
-            self._origin_agent = op[3].agent_id
-            self._merge_eattr(op[1], op[2], op[3], op)
+            a = op.attr  # type: ignore[union-attr]
+            self._origin_agent = a.agent_id
+            self._merge_eattr(op.key, op.name, a, op)  # type: ignore[union-attr]
+            hlc = a.hlc
         elif kind == KIND_E:
-            self._origin_agent = op[4]
-            self._merge_edge(op[1], op[2], op[3], op[4], op)
+            e: EdgeOp = op  # type: ignore[assignment]
+            self._origin_agent = e.agent
+            self._merge_edge(e.key, e.alive, e.hlc, e.agent, e)
+            hlc = e.hlc
         elif kind == KIND_N:
-            self._origin_agent = op[6]
-            self._merge_node(op[1], NodeRec(op[2], op[3], op[4], op[5], op[6]))
-        elif kind == KIND_G:
-            self._origin_agent = op[3]
-            self._merge_grave(op[1], (op[2], op[3]))
-        hlc = op[3].hlc if kind in (KIND_A, KIND_B) else op[-2]
+            n: NodeOp = op  # type: ignore[assignment]
+            self._origin_agent = n.agent
+            self._merge_node(n.id, NodeRec(n.name, n.type, n.creator, n.hlc, n.agent))
+            hlc = n.hlc
+        else:
+            g: GraveOp = op  # type: ignore[assignment]
+            self._origin_agent = g.agent
+            self._merge_grave(g.id, (g.hlc, g.agent))
+            hlc = g.hlc
         if hlc > self.max_hlc:
             self.max_hlc = hlc
 
@@ -400,7 +370,7 @@ class Core:
             if rec.type != ROOT_TYPE:
                 return
             # the root outlives a grave that arrived before it (the same state in any order)
-            self._flip(nid, self.h_grave(nid, self.graves.pop(nid)))
+            self._flip(nid, h_grave(nid, self.graves.pop(nid)))
         old = self.nodes.get(nid)
         if old is not None:
             if (old.hlc, old.agent) <= (rec.hlc, rec.agent):
@@ -410,7 +380,7 @@ class Core:
             self._remove_node(nid, keep_data=True)
         prev_owner = self.owner.get(rec.name)
         self.nodes[nid] = rec
-        self._flip(nid, self.h_node(nid, rec.hlc, rec.agent))
+        self._flip(nid, h_node(nid, rec.hlc, rec.agent))
         self.by_type.setdefault(rec.type, set()).add(nid)
         self.name_members.setdefault(rec.name, []).append(nid)
         new_owner = self._pick_owner(rec.name)
@@ -469,9 +439,9 @@ class Core:
         if old is not None:
             if old >= stamp:
                 return
-            self._flip(nid, self.h_grave(nid, old))
+            self._flip(nid, h_grave(nid, old))
         self.graves[nid] = stamp
-        self._flip(nid, self.h_grave(nid, stamp))
+        self._flip(nid, h_grave(nid, stamp))
         if nid in self.nodes:
             self._remove_node(nid, keep_data=False)
         doomed = [
@@ -483,7 +453,7 @@ class Core:
 
     def _detach(self, nid: int) -> None:
         rec = self.nodes.pop(nid)
-        self._flip(nid, self.h_node(nid, rec.hlc, rec.agent))
+        self._flip(nid, h_node(nid, rec.hlc, rec.agent))
         self.by_type[rec.type].discard(nid)
         members = self.name_members[rec.name]
         members.remove(nid)
@@ -511,14 +481,14 @@ class Core:
         attrs = self.nattrs.pop(nid, None)
         if attrs:
             for name, a in attrs.items():
-                self._flip(nid, self.h_nattr(nid, name, a))
+                self._flip(nid, h_nattr(nid, name, a))
         self.rt.forget(nid)
 
     def _drop_edge(self, key: EdgeKey) -> None:
         rec = self.edges.pop(key, None)
         if rec is None:
             return
-        self._flip(key[0], self.h_edge(key, rec.hlc, rec.agent))
+        self._flip(key[0], h_edge(key, rec.hlc, rec.agent))
         if rec.alive:
             self.edges_by_type[key[2]].discard(key)
         self.out_keys[key[0]].discard(key)
@@ -535,7 +505,7 @@ class Core:
         for name in list(attrs):
             a = attrs[name]
             if below is None or (a.hlc, a.agent_id) < below:
-                self._flip(key[0], self.h_eattr(key, name, a))
+                self._flip(key[0], h_eattr(key, name, a))
                 del attrs[name]
         if not attrs:
             del self.eattrs[key]
@@ -554,11 +524,11 @@ class Core:
         if old is not None:
             if (old.hlc, old.agent) >= (hlc, agent):
                 return
-            self._flip(fr, self.h_edge(key, old.hlc, old.agent))
+            self._flip(fr, h_edge(key, old.hlc, old.agent))
         was_visible = self.edge_visible(key)
         had_attrs = bool(self.eattrs.get(key))
         self.edges[key] = EdgeRec(alive, hlc, agent)
-        self._flip(fr, self.h_edge(key, hlc, agent))
+        self._flip(fr, h_edge(key, hlc, agent))
         self.out_keys.setdefault(fr, set()).add(key)
         self.in_keys.setdefault(to, set()).add(key)
         if alive:
@@ -593,13 +563,13 @@ class Core:
         # the hot path of every replica: h_nattr inlined, the old entry's hash flipped out
         if old is not None and (old.hlc, old.agent_id) >= (a.hlc, a.agent_id):
             return
-        c = _crc_cache.get(name)
+        c = crc_cache.get(name)
         base = nid ^ ((crc(name) if c is None else c) << 29) ^ _KIND_A_BITS
         h = mix(base, a.hlc ^ (a.agent_id << 40))
         if old is not None:
             h ^= mix(base, old.hlc ^ (old.agent_id << 40))
         attrs[name] = a
-        b = _bucket_cache.get(nid)
+        b = bucket_cache.get(nid)
         self.buckets[bucket_of(nid) if b is None else b] ^= h
         if self.want_events and (a.value is not None or old is not None):
             rec = self.nodes[nid]
@@ -624,9 +594,9 @@ class Core:
         if old is not None:
             if (old.hlc, old.agent_id) >= (a.hlc, a.agent_id):
                 return
-            self._flip(key[0], self.h_eattr(key, name, old))
+            self._flip(key[0], h_eattr(key, name, old))
         attrs[name] = a
-        self._flip(key[0], self.h_eattr(key, name, a))
+        self._flip(key[0], h_eattr(key, name, a))
         if key[2] == RT and name in RT_POSE_ATTRS:
             self.rt.pose_changed(key, attrs)
         if self.want_events and self.edge_visible(key):
@@ -637,121 +607,14 @@ class Core:
     def is_empty(self) -> bool:
         return not (self.nodes or self.graves or self.edges or self.pending)
 
-    def _op_refused(self, op: Op) -> bool:
+    def op_refused(self, op: Op) -> bool:
+        """Refuse ``op`` (counted, logged) if :meth:`problem` finds one; True if refused."""
         problem = self.problem(op)
         if problem is None:
             return False
         self.refuse(problem)
         return True
 
-    def bulk_load(self, c: dict[str, list[Any]]) -> None:
-        """Load validated snapshot columns into this empty replica; the same state as merging
-        every entry in turn (the same checks included), built table by table. Fires no
-        events."""
-        if not self.is_empty():
-            raise RuntimeError("bulk_load needs an empty replica")
-        top = self.max_hlc
-        graves = self.graves
-        for nid, h, a in zip(c["g_id"], c["g_hlc"], c["g_agent"], strict=True):
-            st = (h, a)
-            if self._op_refused((KIND_G, nid, h, a)):
-                continue
-            top = max(top, h)
-            if graves.get(nid, st) <= st:
-                graves[nid] = st
-        nodes = self.nodes
-        for nid, name, typ, cr, h, a in zip(c["n_id"], c["n_name"], c["n_type"],
-                                            c["n_creator"], c["n_hlc"], c["n_agent"],
-                                            strict=True):
-            if self._op_refused((KIND_N, nid, name, typ, cr, h, a)):
-                continue
-            if nid in graves:
-                if typ != ROOT_TYPE:
-                    continue
-                del graves[nid]  # the root outlives its grave (as in _merge_node)
-            top = max(top, h)
-            old = nodes.get(nid)
-            if old is None or (old.hlc, old.agent) > (h, a):
-                nodes[nid] = NodeRec(name, typ, cr, h, a)
-        for nid, rec in nodes.items():
-            self.by_type.setdefault(rec.type, set()).add(nid)
-            self.name_members.setdefault(rec.name, []).append(nid)
-        for name in self.name_members:
-            self.owner[name] = self._pick_owner(name)
-        parked: list[Op] = []
-        nattrs = self.nattrs
-        for nid, name, at in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True):
-            if nid in graves:
-                continue
-            if nid not in nodes:
-                parked.append((KIND_A, nid, name, at))
-                continue
-            if not self._op_refused((KIND_A, nid, name, at)):
-                top = max(top, at.hlc)
-                _keep_newer(nattrs, nid, name, at)
-        edges = self.edges
-        for fr, to, ty, alive, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
-                                           c["e_hlc"], c["e_agent"], strict=True):
-            if fr in graves or to in graves:
-                continue
-            key = (fr, to, ty)
-            if fr not in nodes or to not in nodes:
-                parked.append((KIND_E, key, alive, h, a))
-                continue
-            if self._op_refused((KIND_E, key, alive, h, a)):
-                continue
-            top = max(top, h)
-            old_e = edges.get(key)
-            if old_e is None or (old_e.hlc, old_e.agent) < (h, a):
-                edges[key] = EdgeRec(alive, h, a)
-        for key, erec in edges.items():
-            self.out_keys.setdefault(key[0], set()).add(key)
-            self.in_keys.setdefault(key[1], set()).add(key)
-            if erec.alive:
-                self.edges_by_type.setdefault(key[2], set()).add(key)
-        eattrs = self.eattrs
-        for fr, to, ty, name, at in zip(c["b_from"], c["b_to"], c["b_type"], c["b_name"],
-                                        c["b_attr"], strict=True):
-            key = (fr, to, ty)
-            if fr in graves or to in graves:
-                continue
-            owner = edges.get(key)
-            if owner is None:
-                parked.append((KIND_B, key, name, at))
-                continue
-            if ((at.hlc, at.agent_id) >= (owner.hlc, owner.agent)
-                    and not self._op_refused((KIND_B, key, name, at))):
-                top = max(top, at.hlc)
-                _keep_newer(eattrs, key, name, at)
-        for key, attrs in eattrs.items():
-            if key[2] == RT and "rt_translation" in attrs:
-                self.rt.pose_changed(key, attrs)
-        want, self.want_events = self.want_events, False
-        try:
-            for child in {k[1] for k in self.edges_by_type.get(RT, ())}:
-                self.rt.refresh(child)
-        finally:
-            self.want_events = want
-        self.buckets = self.recompute_buckets()
-        self.max_hlc = top
-        for op in parked:
-            self.merge(op)
-
     def recompute_buckets(self) -> list[int]:
         """The anti-entropy digest computed from scratch over the stored entries."""
-        b = [0] * N_BUCKETS
-        for nid, rec in self.nodes.items():
-            b[bucket_of(nid)] ^= self.h_node(nid, rec.hlc, rec.agent)
-        for nid, st in self.graves.items():
-            b[bucket_of(nid)] ^= self.h_grave(nid, st)
-        for nid, attrs in self.nattrs.items():
-            bk = bucket_of(nid)
-            for name, a in attrs.items():
-                b[bk] ^= self.h_nattr(nid, name, a)
-        for key, erec in self.edges.items():
-            b[bucket_of(key[0])] ^= self.h_edge(key, erec.hlc, erec.agent)
-        for key, eattrs in self.eattrs.items():
-            bk = bucket_of(key[0])
-            for name, a in eattrs.items():
-                b[bk] ^= self.h_eattr(key, name, a)
-        return b
+        return recompute_buckets(self.nodes, self.graves, self.nattrs, self.edges, self.eattrs)

@@ -15,23 +15,54 @@ a bounded local history (each replica records the poses it sees with their write
 from __future__ import annotations
 
 from collections import deque
-from typing import TYPE_CHECKING, Any
+from collections.abc import Mapping
+from typing import Any, Protocol
 
 import numpy as np
 
 from dsr.clock import Stamp
-from dsr.model import Attribute, EdgeKey, EventKind
-from dsr.rtmath import invert, make_rt
+from dsr.model import RT, Attribute, EdgeKey, EventKind
+from dsr.rtmath import Array, invert, make_rt
 
-if TYPE_CHECKING:
-    from dsr._core import Core
+__all__ = ["EdgeRecord", "RTTree", "TreeView"]
 
-RT = "RT"
-Array = np.ndarray[Any, Any]
+
+class EdgeRecord(Protocol):
+    @property
+    def alive(self) -> bool: ...
+    @property
+    def hlc(self) -> int: ...
+    @property
+    def agent(self) -> int: ...
+
+
+class TreeView(Protocol):
+    """What the tree reads of the replica's state (the :class:`~dsr._core.Core` is one),
+    and the two things it writes: change events and the pose history."""
+
+    @property
+    def nattrs(self) -> Mapping[int, Mapping[str, Attribute]]: ...
+    @property
+    def eattrs(self) -> Mapping[EdgeKey, Mapping[str, Attribute]]: ...
+    @property
+    def edges(self) -> Mapping[EdgeKey, EdgeRecord]: ...
+    @property
+    def in_keys(self) -> Mapping[int, set[EdgeKey]]: ...
+    @property
+    def out_keys(self) -> Mapping[int, set[EdgeKey]]: ...
+    @property
+    def history(self) -> dict[EdgeKey, deque[tuple[int, Any, Any]]]: ...
+    @property
+    def history_len(self) -> int: ...
+
+    def visible(self, nid: int) -> bool: ...
+
+    def emit(self, kind: EventKind, node: int | None = None, edge: EdgeKey | None = None
+             ) -> None: ...
 
 
 class RTTree:
-    def __init__(self, core: Core) -> None:
+    def __init__(self, core: TreeView) -> None:
         self.core = core
         self.cand: dict[int, tuple[int, Stamp]] = {}
         self.broken: set[int] = set()

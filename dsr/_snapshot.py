@@ -10,15 +10,29 @@ from __future__ import annotations
 
 from typing import Any
 
-from dsr._admit import cut
-from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, Core, Op
+from dsr._admit import ROOT_TYPE, cut
+from dsr._core import Core, EdgeRec, NodeRec, keep_newer
+from dsr._fields import wire_attribute
+from dsr._ops import (
+    KIND_A,
+    KIND_B,
+    KIND_E,
+    KIND_G,
+    KIND_N,
+    EdgeAttrOp,
+    EdgeOp,
+    GraveOp,
+    NodeAttrOp,
+    NodeOp,
+    Op,
+    new_op,
+)
 from dsr.errors import MalformedMessage
-from dsr.model import Attribute
+from dsr.model import RT, Attribute
 from dsr.registry import Registry
 from dsr.values import to_wire
-from dsr.wire import wire_attribute
 
-__all__ = ["decode_columns", "encode_columns", "ops_from_columns"]
+__all__ = ["bulk_load", "decode_columns", "encode_columns", "ops_from_columns"]
 
 _U64 = 1 << 64
 _U32 = 1 << 32
@@ -164,22 +178,119 @@ def decode_columns(body: Any, reg: Registry) -> dict[str, list[Any]]:
 def ops_from_columns(c: dict[str, list[Any]]) -> list[Op]:
     """The same entries as parsed operations, node records first (for a non-empty replica)."""
     ops: list[Op] = [
-        (KIND_G, i, h, a) for i, h, a in zip(c["g_id"], c["g_hlc"], c["g_agent"], strict=True)
+        new_op(GraveOp, (KIND_G, i, h, a))
+        for i, h, a in zip(c["g_id"], c["g_hlc"], c["g_agent"], strict=True)
     ]
     ops += [
-        (KIND_N, *row)
+        new_op(NodeOp, (KIND_N, *row))
         for row in zip(c["n_id"], c["n_name"], c["n_type"], c["n_creator"], c["n_hlc"],
                        c["n_agent"], strict=True)
     ]
-    ops += [(KIND_A, i, n, a) for i, n, a in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True)]
+    ops += [new_op(NodeAttrOp, (KIND_A, i, n, a))
+            for i, n, a in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True)]
     ops += [
-        (KIND_E, (f, t, ty), al, h, a)
+        new_op(EdgeOp, (KIND_E, (f, t, ty), al, h, a))
         for f, t, ty, al, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
                                       c["e_hlc"], c["e_agent"], strict=True)
     ]
     ops += [
-        (KIND_B, (f, t, ty), n, a)
+        new_op(EdgeAttrOp, (KIND_B, (f, t, ty), n, a))
         for f, t, ty, n, a in zip(c["b_from"], c["b_to"], c["b_type"], c["b_name"], c["b_attr"],
                                   strict=True)
     ]
     return ops
+
+
+def bulk_load(core: Core, c: dict[str, list[Any]]) -> None:
+    """Load validated snapshot columns into the empty replica ``core``: the same state as
+    merging every entry in turn (the same checks included), built table by table. Fires no
+    events."""
+    if not core.is_empty():
+        raise RuntimeError("bulk_load needs an empty replica")
+    top = core.max_hlc
+    graves = core.graves
+    for nid, h, a in zip(c["g_id"], c["g_hlc"], c["g_agent"], strict=True):
+        st = (h, a)
+        if core.op_refused(new_op(GraveOp, (KIND_G, nid, h, a))):
+            continue
+        top = max(top, h)
+        if graves.get(nid, st) <= st:
+            graves[nid] = st
+    nodes = core.nodes
+    for nid, name, typ, cr, h, a in zip(c["n_id"], c["n_name"], c["n_type"],
+                                        c["n_creator"], c["n_hlc"], c["n_agent"],
+                                        strict=True):
+        if core.op_refused(new_op(NodeOp, (KIND_N, nid, name, typ, cr, h, a))):
+            continue
+        if nid in graves:
+            if typ != ROOT_TYPE:
+                continue
+            del graves[nid]  # the root outlives its grave (as in _merge_node)
+        top = max(top, h)
+        old = nodes.get(nid)
+        if old is None or (old.hlc, old.agent) > (h, a):
+            nodes[nid] = NodeRec(name, typ, cr, h, a)
+    for nid, rec in nodes.items():
+        core.by_type.setdefault(rec.type, set()).add(nid)
+        core.name_members.setdefault(rec.name, []).append(nid)
+    for name in core.name_members:
+        core.owner[name] = core._pick_owner(name)
+    parked: list[Op] = []
+    nattrs = core.nattrs
+    for nid, name, at in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True):
+        if nid in graves:
+            continue
+        if nid not in nodes:
+            parked.append(new_op(NodeAttrOp, (KIND_A, nid, name, at)))
+            continue
+        if not core.op_refused(new_op(NodeAttrOp, (KIND_A, nid, name, at))):
+            top = max(top, at.hlc)
+            keep_newer(nattrs, nid, name, at)
+    edges = core.edges
+    for fr, to, ty, alive, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
+                                       c["e_hlc"], c["e_agent"], strict=True):
+        if fr in graves or to in graves:
+            continue
+        key = (fr, to, ty)
+        if fr not in nodes or to not in nodes:
+            parked.append(new_op(EdgeOp, (KIND_E, key, alive, h, a)))
+            continue
+        if core.op_refused(new_op(EdgeOp, (KIND_E, key, alive, h, a))):
+            continue
+        top = max(top, h)
+        old_e = edges.get(key)
+        if old_e is None or (old_e.hlc, old_e.agent) < (h, a):
+            edges[key] = EdgeRec(alive, h, a)
+    for key, erec in edges.items():
+        core.out_keys.setdefault(key[0], set()).add(key)
+        core.in_keys.setdefault(key[1], set()).add(key)
+        if erec.alive:
+            core.edges_by_type.setdefault(key[2], set()).add(key)
+    eattrs = core.eattrs
+    for fr, to, ty, name, at in zip(c["b_from"], c["b_to"], c["b_type"], c["b_name"],
+                                    c["b_attr"], strict=True):
+        key = (fr, to, ty)
+        if fr in graves or to in graves:
+            continue
+        owner = edges.get(key)
+        if owner is None:
+            parked.append(new_op(EdgeAttrOp, (KIND_B, key, name, at)))
+            continue
+        if ((at.hlc, at.agent_id) >= (owner.hlc, owner.agent)
+                and not core.op_refused(new_op(EdgeAttrOp, (KIND_B, key, name, at)))):
+            top = max(top, at.hlc)
+            keep_newer(eattrs, key, name, at)
+    for key, attrs in eattrs.items():
+        if key[2] == RT and "rt_translation" in attrs:
+            core.rt.pose_changed(key, attrs)
+    want, core.want_events = core.want_events, False
+    try:
+        for child in {k[1] for k in core.edges_by_type.get(RT, ())}:
+            core.rt.refresh(child)
+    finally:
+        core.want_events = want
+    core.buckets = core.recompute_buckets()
+    core.max_hlc = top
+    for op in parked:
+        core.merge(op)
+

@@ -16,7 +16,7 @@ import re
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from types import MappingProxyType
 from typing import Any
 
@@ -24,18 +24,24 @@ import msgpack
 
 from dsr import wire
 from dsr._admit import DEFAULT_MAX_ATTR_BYTES, Refusals, attr_problem, cut
-from dsr._core import (
+from dsr._core import Core
+from dsr._ops import (
     KIND_A,
     KIND_B,
     KIND_E,
     KIND_G,
     KIND_N,
-    RT,
-    Core,
+    EdgeAttrOp,
+    EdgeOp,
+    GraveOp,
+    NodeAttrOp,
+    NodeOp,
     Op,
-    _new_tuple,
+    new_op,
+    stamp_of,
 )
-from dsr._snapshot import encode_columns, ops_from_columns
+from dsr._rttree import RTTree
+from dsr._snapshot import bulk_load, encode_columns, ops_from_columns
 from dsr.clock import (
     DEFAULT_MAX_CLOCK_DRIFT_S,
     MAX_AGENT_ID,
@@ -53,9 +59,10 @@ from dsr.errors import (
     NodeNotFound,
     RenameRefused,
 )
-from dsr.model import Attribute, ChangeEvent, Edge, EdgeKey, EventKind, Node
+from dsr.model import RT, Attribute, ChangeEvent, Edge, EdgeKey, EventKind, Node, NodeRef
 from dsr.registry import Registry, default_registry
 from dsr.rt import RTAPI
+from dsr.rtmath import Array
 from dsr.sync import MAX_HELD_OPS, Sync
 from dsr.transport import Capabilities, LazyPublish, Transport
 from dsr.values import ValueType, coerce, infer_type, to_wire
@@ -72,8 +79,8 @@ LARGE_BATCH_OPS = 100_000
 
 log = logging.getLogger("dsr.graph")
 
-NodeRef = int | str
 Callback = Callable[[ChangeEvent], None]
+_NO_ATTRS: Mapping[str, Attribute] = MappingProxyType({})
 
 
 class Subscription:
@@ -150,7 +157,7 @@ class Graph:
         self._per_update = False  # a subscription wants remote updates applied one at a time
         self._next_counter = 1
         self.malformed = 0
-        self.rt = RTAPI(self)
+        self.rt = RTAPI(_RTAccess(self))
         self.transport = transport
         # the transport's capabilities, found once
         self.caps = Capabilities.of(transport) if transport is not None else None
@@ -374,6 +381,7 @@ class Graph:
         timestamp: int | None = None,
     ) -> list[Op]:
         ops: list[Op] = []
+        cls: type[NodeAttrOp | EdgeAttrOp] = NodeAttrOp if kind == KIND_A else EdgeAttrOp
         ts = hlc if timestamp is None else timestamp
         agent = self.agent_id
         core = self._core
@@ -388,11 +396,11 @@ class Graph:
                         f"got {cut(name)}")
                 vt, v = self._value(name, value, types.get(name) if types else None,
                                     current.get(name) if current else None)
-                a = _new_tuple(Attribute, (v, vt, ts, agent, hlc))
+                a = new_op(Attribute, (v, vt, ts, agent, hlc))
                 problem = attr_problem(reg, name, a, self.max_attr_bytes)
                 if problem is not None:
                     raise AttributeTypeError(problem.split(": ", 1)[1])
-                ops.append((kind, elem, name, a))
+                ops.append(new_op(cls, (kind, elem, name, a)))
         except AttributeTypeError as exc:
             raise AttributeTypeError(f"{self._describe(kind, elem)}: {exc}") from None
         return ops
@@ -452,7 +460,7 @@ class Graph:
             if name in core.owner:
                 raise DuplicateName(f"a node named {name!r} already exists (id {core.owner[name]})")
             hlc, _ = self.clock.now()
-            ops: list[Op] = [(KIND_N, nid, name, type, self.agent_id, hlc, self.agent_id)]
+            ops: list[Op] = [NodeOp(KIND_N, nid, name, type, self.agent_id, hlc, self.agent_id)]
             ops += self._attr_ops(KIND_A, nid, attrs or {}, hlc, attr_types)
             self._commit(ops)
             return nid
@@ -509,7 +517,8 @@ class Graph:
             if old is None or old.value is None:
                 return False
             hlc, _ = self.clock.now()
-            self._commit([(KIND_A, nid, name, Attribute(None, old.type, hlc, self.agent_id, hlc))])
+            self._commit([NodeAttrOp(KIND_A, nid, name,
+                                    Attribute(None, old.type, hlc, self.agent_id, hlc))])
             return True
 
     def delete_node(self, ref: NodeRef) -> None:
@@ -517,7 +526,7 @@ class Graph:
         with self.batch():
             nid = self._resolve(ref)
             hlc, _ = self.clock.now()
-            self._commit([(KIND_G, nid, hlc, self.agent_id)])
+            self._commit([GraveOp(KIND_G, nid, hlc, self.agent_id)])
 
     def rename_node(self, ref: NodeRef, new_name: str) -> None:
         """Always refused: names and types are identities in CORTEX."""
@@ -596,12 +605,12 @@ class Graph:
             if key[0] == key[1] and type == RT:
                 raise DSRError(f"an RT edge cannot go from node {key[0]} to itself")
             if type == RT:
-                self.rt._check_no_cycle(key[0], key[1])
+                self.rt.check_no_cycle(key[0], key[1])
             hlc, _ = self.clock.now()
             rec = self._core.edges.get(key)
             ops: list[Op] = []
             if rec is None or not rec.alive:
-                ops.append((KIND_E, key, True, hlc, self.agent_id))
+                ops.append(EdgeOp(KIND_E, key, True, hlc, self.agent_id))
             ops += self._attr_ops(KIND_B, key, attrs or {}, hlc, attr_types, timestamp)
             self._commit(ops)
             return key
@@ -617,7 +626,7 @@ class Graph:
             if rec is None or not rec.alive:
                 return False
             hlc, _ = self.clock.now()
-            self._commit([(KIND_E, key, False, hlc, self.agent_id)])
+            self._commit([EdgeOp(KIND_E, key, False, hlc, self.agent_id)])
             return True
 
     def delete_edge_attr(self, fr: NodeRef, to: NodeRef, type: str, name: str) -> bool:
@@ -627,7 +636,8 @@ class Graph:
             if old is None or old.value is None or not self._core.edge_visible(key):
                 return False
             hlc, _ = self.clock.now()
-            self._commit([(KIND_B, key, name, Attribute(None, old.type, hlc, self.agent_id, hlc))])
+            self._commit([EdgeAttrOp(KIND_B, key, name,
+                                    Attribute(None, old.type, hlc, self.agent_id, hlc))])
             return True
 
     def _edge(self, key: EdgeKey) -> Edge:
@@ -767,17 +777,12 @@ class Graph:
         floor = self._floor
         core.event_mark = len(core.events)  # one event per element per update
         for op in ops:
-            k = op[0]
-            if k in (KIND_A, KIND_B):
-                a = op[3]
-                writer, hlc = a.agent_id, a.hlc
-            else:
-                writer, hlc = op[-1], op[-2]
+            hlc, writer = stamp_of(op)
             if writer != sender or hlc < floor:
                 core.refuse(_delta_problem(writer, hlc, sender, floor))
                 continue
-            if k == KIND_N:
-                self._note_id(op[1])
+            if op.kind == KIND_N:
+                self._note_id(op.id)  # type: ignore[union-attr]  # (a NodeOp)
             core.merge(op)
         core.end_update()
 
@@ -796,14 +801,14 @@ class Graph:
                 for nid in msg.columns["n_id"]:
                     self._note_id(nid)
                 if core.is_empty():
-                    core.bulk_load(msg.columns)
+                    bulk_load(core, msg.columns)
                 else:
                     for op in ops_from_columns(msg.columns):
                         core.merge(op)
             else:
                 for op in msg.ops:
-                    if op[0] == KIND_N:
-                        self._note_id(op[1])
+                    if op.kind == KIND_N:
+                        self._note_id(op.id)  # type: ignore[union-attr]  # (a NodeOp)
                     core.merge(op)
             core.end_update()
         self.clock.observe(core.max_hlc, core.horizon)
@@ -898,6 +903,52 @@ class Graph:
         t, self.transport = self.transport, None
         if t is not None:
             t.close()
+
+
+class _RTAccess:
+    """The one accessor through which a graph's RT API reads its replica (a
+    :class:`~dsr.rt.RTHost`)."""
+
+    __slots__ = ("_g",)
+
+    def __init__(self, graph: Graph) -> None:
+        self._g = graph
+
+    @property
+    def lock(self) -> threading.RLock:
+        return self._g._lock
+
+    @property
+    def tree(self) -> RTTree:
+        return self._g._core.rt
+
+    def resolve(self, ref: NodeRef) -> int:
+        return self._g._resolve(ref)
+
+    def node_attrs(self, nid: int) -> Mapping[str, Attribute]:
+        return self._g._core.nattrs.get(nid, _NO_ATTRS)
+
+    def edge_attrs(self, key: EdgeKey) -> Mapping[str, Attribute]:
+        return self._g._core.eattrs.get(key, _NO_ATTRS)
+
+    def pose_history(self, key: EdgeKey) -> list[tuple[int, Array, Array]]:
+        return list(self._g._core.history.get(key, ()))
+
+    def batch(self) -> AbstractContextManager[Graph]:
+        return self._g.batch()
+
+    def update_node(self, ref: NodeRef, attrs: Mapping[str, Any]) -> None:
+        self._g.update_node(ref, attrs)
+
+    def delete_edge(self, fr: NodeRef, to: NodeRef, type: str) -> bool:
+        return self._g.delete_edge(fr, to, type)
+
+    def insert_or_assign_edge(self, fr: NodeRef, to: NodeRef, type: str,
+                              attrs: Mapping[str, Any] | None = None, *,
+                              attr_types: Mapping[str, ValueType | int] | None = None,
+                              timestamp: int | None = None) -> EdgeKey:
+        return self._g.insert_or_assign_edge(fr, to, type, attrs, attr_types=attr_types,
+                                             timestamp=timestamp)
 
 
 _VARIABLE = re.compile(r"[0-9]+|'[^']*'|\"[^\"]*\"|:")

@@ -15,9 +15,25 @@ from typing import Any, NamedTuple
 from dsr.clock import Stamp
 from dsr.values import ValueType, values_equal
 
-__all__ = ["Attribute", "ChangeEvent", "Edge", "EdgeKey", "EventKind", "Node"]
+__all__ = [
+    "RT",
+    "VIRTUAL_RT",
+    "Attribute",
+    "ChangeEvent",
+    "Edge",
+    "EdgeKey",
+    "EventKind",
+    "Node",
+    "NodeRef",
+]
 
 EdgeKey = tuple[int, int, str]
+NodeRef = int | str
+"""A node named by its id or its name."""
+RT = "RT"
+"""The geometric edge type: a parent's transform to its child, the edges of the RT tree."""
+VIRTUAL_RT = "virtual_RT"
+"""The simulator's opinion of a pose: a symbolic edge, outside the RT tree."""
 """(from id, to id, edge type): an edge's identity."""
 
 _EMPTY: Mapping[str, Attribute] = MappingProxyType({})

@@ -7,23 +7,20 @@ attributes but are symbolic and never enter the tree.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from collections.abc import Mapping, Sequence
+from contextlib import AbstractContextManager
+from typing import Any, Protocol
 
 import numpy as np
 
+from dsr._rttree import RTTree
 from dsr.errors import DSRError, EdgeNotFound
-from dsr.rtmath import invert, make_rt, pose_from_matrix
+from dsr.model import RT, VIRTUAL_RT, Attribute, EdgeKey, NodeRef
+from dsr.rtmath import Array, invert, make_rt, pose_from_matrix
 from dsr.values import ValueType
 
-if TYPE_CHECKING:
-    from dsr.graph import Graph, NodeRef
+__all__ = ["RTAPI", "RTHost"]
 
-__all__ = ["RTAPI", "VIRTUAL_RT"]
-
-RT = "RT"
-VIRTUAL_RT = "virtual_RT"
-Array = np.ndarray[Any, Any]
 _POSE_TYPES = {"rt_translation": ValueType.FLOAT_VEC, "rt_rotation_euler_xyz": ValueType.FLOAT_VEC}
 
 
@@ -34,16 +31,47 @@ def _vec3(v: Sequence[float] | Array, what: str) -> list[float]:
     return [float(x) for x in arr]
 
 
+class RTHost(Protocol):
+    """What the RT API uses of its graph, all through one declared accessor (the graph's):
+    the replica's lock, resolving a node, the RT tree and the stored attributes (read under
+    the lock), and the graph's public writes."""
+
+    @property
+    def lock(self) -> AbstractContextManager[Any]: ...
+    @property
+    def tree(self) -> RTTree: ...
+
+    def resolve(self, ref: NodeRef) -> int: ...
+
+    def node_attrs(self, nid: int) -> Mapping[str, Attribute]: ...
+
+    def edge_attrs(self, key: EdgeKey) -> Mapping[str, Attribute]: ...
+
+    def pose_history(self, key: EdgeKey) -> list[tuple[int, Array, Array]]: ...
+
+    def batch(self) -> AbstractContextManager[Any]: ...
+
+    def update_node(self, ref: NodeRef, attrs: Mapping[str, Any]) -> None: ...
+
+    def delete_edge(self, fr: NodeRef, to: NodeRef, type: str) -> bool: ...
+
+    def insert_or_assign_edge(self, fr: NodeRef, to: NodeRef, type: str,
+                              attrs: Mapping[str, Any] | None = None, *,
+                              attr_types: Mapping[str, ValueType | int] | None = None,
+                              timestamp: int | None = None) -> EdgeKey: ...
+
+
 class RTAPI:
     """``graph.rt``: set and read RT edges, and transform between frames."""
 
-    def __init__(self, graph: Graph) -> None:
-        self._g = graph
+    def __init__(self, host: RTHost) -> None:
+        self._g = host
 
     # --- writing ------------------------------------------------------------------------------
 
-    def _check_no_cycle(self, parent: int, child: int) -> None:
-        tree = self._g._core.rt
+    def check_no_cycle(self, parent: int, child: int) -> None:
+        """DSRError if an RT edge ``parent -> child`` would close a cycle."""
+        tree = self._g.tree
         if child in tree.chain(parent):
             raise DSRError(
                 f"an RT edge {parent} -> {child} would close a cycle: {child} is an ancestor "
@@ -65,17 +93,17 @@ class RTAPI:
         t = _vec3(translation, "translation")
         r = _vec3(rotation, "rotation")
         with g.batch():
-            p = g._resolve(parent)
-            c = g._resolve(child)
+            p = g.resolve(parent)
+            c = g.resolve(child)
             if p == c:
                 raise DSRError(f"node {p} cannot be its own RT parent")
-            self._check_no_cycle(p, c)
-            old = g._core.rt.parent_of(c)
+            self.check_no_cycle(p, c)
+            old = g.tree.parent_of(c)
             if old is not None and old != p:
                 g.delete_edge(old, c, RT)
-            level = g._core.nattrs.get(p, {}).get("level")
+            level = g.node_attrs(p).get("level")
             plevel = level.value if level is not None and level.value is not None else 0
-            cattrs = g._core.nattrs.get(c, {})
+            cattrs = g.node_attrs(c)
             want = {"parent": p, "level": plevel + 1}
             stale = {
                 k: v for k, v in want.items()
@@ -109,13 +137,13 @@ class RTAPI:
 
     def parent_of(self, child: NodeRef) -> int | None:
         g = self._g
-        with g._lock:
-            return g._core.rt.parent_of(g._resolve(child))
+        with g.lock:
+            return g.tree.parent_of(g.resolve(child))
 
     def children_of(self, parent: NodeRef) -> list[int]:
         g = self._g
-        with g._lock:
-            return sorted(g._core.rt.children_of(g._resolve(parent)))
+        with g.lock:
+            return sorted(g.tree.children_of(g.resolve(parent)))
 
     def get_pose(self, parent: NodeRef, child: NodeRef, timestamp: int = 0) -> tuple[Array, Array]:
         """(translation mm, euler xyz rad) of ``child`` in ``parent``; EdgeNotFound if absent.
@@ -124,11 +152,11 @@ class RTAPI:
         unique: a decomposition of the matrix could give an equivalent triple)."""
         g = self._g
         if not timestamp:
-            with g._lock:
-                p, c = g._resolve(parent), g._resolve(child)
-                attrs = g._core.eattrs.get((p, c, RT), {})
+            with g.lock:
+                p, c = g.resolve(parent), g.resolve(child)
+                attrs = g.edge_attrs((p, c, RT))
                 t, r = attrs.get("rt_translation"), attrs.get("rt_rotation_euler_xyz")
-                if (g._core.rt.parent_of(c) == p and t is not None and r is not None
+                if (g.tree.parent_of(c) == p and t is not None and r is not None
                         and t.value is not None and r.value is not None):
                     return t.value.astype(float), r.value.astype(float)
         m = self.edge_matrix(parent, child, timestamp)
@@ -137,23 +165,23 @@ class RTAPI:
 
     def edge_matrix(self, parent: NodeRef, child: NodeRef, timestamp: int = 0) -> Array:
         g = self._g
-        with g._lock:
-            p, c = g._resolve(parent), g._resolve(child)
-            if g._core.rt.parent_of(c) != p:
+        with g.lock:
+            p, c = g.resolve(parent), g.resolve(child)
+            if g.tree.parent_of(c) != p:
                 raise EdgeNotFound(f"no RT edge {parent!r} -> {child!r}")
             if not timestamp:
-                attrs = g._core.eattrs.get((p, c, RT), {})
+                attrs = g.edge_attrs((p, c, RT))
                 t, r = attrs.get("rt_translation"), attrs.get("rt_rotation_euler_xyz")
                 if t is not None and r is not None and t.value is not None and r.value is not None:
                     return make_rt(t.value, r.value)
-            return g._core.rt.edge_matrix((p, c, RT), timestamp)
+            return g.tree.edge_matrix((p, c, RT), timestamp)
 
     def history(self, parent: NodeRef, child: NodeRef) -> list[tuple[int, Array, Array]]:
         """The stored poses of an RT edge, oldest first: (timestamp ns, translation, euler)."""
         g = self._g
-        with g._lock:
-            key = (g._resolve(parent), g._resolve(child), RT)
-            return list(g._core.history.get(key, ()))
+        with g.lock:
+            key = (g.resolve(parent), g.resolve(child), RT)
+            return g.pose_history(key)
 
     def transform(self, dest: NodeRef, src: NodeRef, timestamp: int = 0) -> Array:
         """The 4x4 matrix mapping points in frame ``src`` to frame ``dest``.
@@ -162,9 +190,9 @@ class RTAPI:
         Raises DSRError if the two frames are not in the same RT tree.
         """
         g = self._g
-        with g._lock:
-            d, s = g._resolve(dest), g._resolve(src)
-            m = g._core.rt.transform(d, s, timestamp)
+        with g.lock:
+            d, s = g.resolve(dest), g.resolve(src)
+            m = g.tree.transform(d, s, timestamp)
         if m is None:
             raise DSRError(f"frames {dest!r} and {src!r} are not connected by RT edges")
         return m.copy()
@@ -190,8 +218,8 @@ class RTAPI:
     def world_pose(self, node: NodeRef, timestamp: int = 0) -> Array:
         """The 4x4 pose of ``node`` in the root of its RT tree."""
         g = self._g
-        with g._lock:
-            return g._core.rt.world(g._resolve(node), timestamp)[1].copy()
+        with g.lock:
+            return g.tree.world(g.resolve(node), timestamp)[1].copy()
 
     @staticmethod
     def invert(m: Array) -> Array:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "Array",
     "euler_from_matrix",
     "invert",
     "make_rt",
@@ -21,6 +22,7 @@ __all__ = [
 ]
 
 Array = np.ndarray[Any, Any]
+"""Any numpy array (the one alias of the project: poses, images, point sets)."""
 
 
 def rotation_from_euler(euler_xyz: Sequence[float] | Array) -> Array:

@@ -26,7 +26,21 @@ import time
 from collections.abc import Callable
 
 from dsr import wire
-from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, Core, Op, bucket_of
+from dsr._core import Core
+from dsr._digest import bucket_of
+from dsr._ops import (
+    KIND_A,
+    KIND_B,
+    KIND_E,
+    KIND_G,
+    KIND_N,
+    EdgeAttrOp,
+    EdgeOp,
+    GraveOp,
+    NodeAttrOp,
+    NodeOp,
+    Op,
+)
 from dsr.errors import DSRError, JoinTimeout
 from dsr.registry import Registry
 from dsr.transport import Capabilities
@@ -227,17 +241,17 @@ class Sync:
         ops: list[Op] = []
         for nid, st in core.graves.items():
             if bucket_of(nid) in buckets:
-                ops.append((KIND_G, nid, st[0], st[1]))
+                ops.append(GraveOp(KIND_G, nid, st[0], st[1]))
         for nid, rec in core.nodes.items():
             if bucket_of(nid) in buckets:
-                ops.append((KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent))
+                ops.append(NodeOp(KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent))
                 for name, a in core.nattrs.get(nid, {}).items():
-                    ops.append((KIND_A, nid, name, a))
+                    ops.append(NodeAttrOp(KIND_A, nid, name, a))
         for key, erec in core.edges.items():
             if bucket_of(key[0]) in buckets:
-                ops.append((KIND_E, key, erec.alive, erec.hlc, erec.agent))
+                ops.append(EdgeOp(KIND_E, key, erec.alive, erec.hlc, erec.agent))
                 for name, a in core.eattrs.get(key, {}).items():
-                    ops.append((KIND_B, key, name, a))
+                    ops.append(EdgeAttrOp(KIND_B, key, name, a))
         return ops
 
     # --- joining --------------------------------------------------------------------------

@@ -12,17 +12,32 @@ from __future__ import annotations
 import threading
 from collections.abc import Iterable
 from enum import IntEnum
-from typing import Any
+from typing import Any, cast
 
 import msgpack
-import numpy as np
 
 from dsr._admit import cut
-from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, N_BUCKETS, Op, _new_tuple
-from dsr.errors import AttributeTypeError, MalformedMessage
-from dsr.model import Attribute
+from dsr._digest import N_BUCKETS
+from dsr._fields import agent_field, name_field, u64_field, wire_attribute
+from dsr._ops import (
+    KIND_A,
+    KIND_B,
+    KIND_E,
+    KIND_G,
+    KIND_N,
+    EdgeAttrOp,
+    EdgeOp,
+    GraveOp,
+    NodeAttrOp,
+    NodeOp,
+    Op,
+    new_op,
+)
+from dsr._snapshot import decode_columns
+from dsr.errors import MalformedMessage
+from dsr.model import Attribute, EdgeKey
 from dsr.registry import Registry
-from dsr.values import ValueType, from_wire, to_wire
+from dsr.values import to_wire
 
 __all__ = [
     "VERSION", "Message", "MsgKind", "decode", "encode", "encode_deltas", "encode_ops",
@@ -31,8 +46,6 @@ __all__ = [
 
 VERSION = 1
 MAX_MESSAGE_BYTES = 256 * 1024 * 1024
-_U64 = 1 << 64
-_U32 = 1 << 32
 
 
 class MsgKind(IntEnum):
@@ -90,16 +103,17 @@ def encode_ops(ops: Iterable[Op], reg: Registry) -> list[Any]:
     for op in ops:
         kind = op[0]
         if kind in (KIND_A, KIND_B):
-            a: Attribute = op[3]
-            sig = (kind, op[1], a.hlc, a.agent_id)
+            _, elem, name, a = cast(NodeAttrOp | EdgeAttrOp, op)
+            sig = (kind, elem, a.hlc, a.agent_id)
             if sig == last_sig and last_group is not None:
-                last_group.extend(_attr_quad(op[2], a, reg))
+                last_group.extend(_attr_quad(name, a, reg))
                 continue
-            quads = _attr_quad(op[2], a, reg)
+            quads = _attr_quad(name, a, reg)
+            entry: list[Any]
             if kind == KIND_A:
-                entry = [KIND_A, op[1], a.hlc, a.agent_id, quads]
+                entry = [KIND_A, elem, a.hlc, a.agent_id, quads]
             else:
-                fr, to, ty = op[1]
+                fr, to, ty = cast(EdgeKey, elem)
                 entry = [KIND_B, fr, to, ty, a.hlc, a.agent_id, quads]
             out.append(entry)
             last_group, last_sig = quads, sig
@@ -108,8 +122,8 @@ def encode_ops(ops: Iterable[Op], reg: Registry) -> list[Any]:
         if kind in (KIND_N, KIND_G):
             out.append(list(op))
         elif kind == KIND_E:
-            fr, to, ty = op[1]
-            out.append([KIND_E, fr, to, ty, op[2], op[3], op[4]])
+            _, (fr, to, ty), alive, hlc, agent = cast(EdgeOp, op)
+            out.append([KIND_E, fr, to, ty, alive, hlc, agent])
     return out
 
 
@@ -137,63 +151,13 @@ def encode_deltas(groups: list[list[Op]], sender: int, reg: Registry) -> bytes:
 # --- decoding --------------------------------------------------------------------------------
 
 
-def _u64(x: Any, what: str) -> int:
-    if type(x) is not int or not 0 <= x < _U64:
-        raise MalformedMessage(f"{what} must be an unsigned 64-bit int, got {cut(x)}")
-    return x
-
-
-def _agent(x: Any) -> int:
-    if type(x) is not int or not 0 <= x < _U32:
-        raise MalformedMessage(f"agent id must be an unsigned 32-bit int, got {cut(x)}")
-    return x
-
-
-MAX_NAME = 1024
-
-
-def _name(x: Any, what: str) -> str:
-    if type(x) is not str or not x or len(x) > MAX_NAME:
-        raise MalformedMessage(
-            f"{what} must be a non-empty string of at most {MAX_NAME} characters, got {cut(x)}")
-    return x
-
-
-_TAGS = list(ValueType)
 _KINDS = {int(k): k for k in MsgKind}
-_INT_RANGES = {1: (-(2**31), 2**31), 6: (0, 2**32), 7: (0, 2**64)}
-
-
-def wire_attribute(tag: Any, raw: Any, ts: Any, hlc: int, agent: int, name: str,
-                   where: str = "attribute") -> Attribute:
-    """One attribute from its wire fields (deltas and snapshots alike); MalformedMessage if
-    the tag, value or timestamp is bad (the message names ``where`` and ``name``). RT poses and
-    ints, the bulk of traffic, skip the general coercion."""
-    if type(tag) is not int or not 0 <= tag <= 13:
-        raise MalformedMessage(f"{where} {cut(name)}: bad type tag {cut(tag)}")
-    if ts is None:
-        ts = hlc
-    elif type(ts) is not int or not 0 <= ts < _U64:
-        raise MalformedMessage(f"{where} {cut(name)}: bad timestamp {cut(ts)}")
-    rt = type(raw)
-    if raw is None:
-        value = None
-    elif tag == 3 and rt is bytes and not len(raw) % 4:
-        value = np.frombuffer(raw, dtype=np.float32)
-    elif rt is int and tag in _INT_RANGES and _INT_RANGES[tag][0] <= raw < _INT_RANGES[tag][1]:
-        value = raw
-    else:
-        try:
-            value = from_wire(tag, raw)
-        except AttributeTypeError as exc:
-            raise MalformedMessage(f"{where} {cut(name)}: {str(exc)[:200]}") from None
-    # skips the NamedTuple's Python-level __new__ (it was a tenth of a reader's time)
-    return _new_tuple(Attribute, (value, _TAGS[tag], ts, agent, hlc))
 
 
 def _attrs(
     quads: Any, hlc: int, agent: int, reg: Registry, kind: int, elem: Any, out: list[Op]
 ) -> None:
+    cls: type[NodeAttrOp | EdgeAttrOp] = NodeAttrOp if kind == KIND_A else EdgeAttrOp
     if type(quads) is not list or not quads or len(quads) % 4:
         raise MalformedMessage("attribute group must be a non-empty list of 4-tuples")
     codes = reg.code_names
@@ -204,9 +168,14 @@ def _attrs(
                 raise MalformedMessage(f"unknown attribute code {attr}")
             name = codes[attr]
         else:
-            name = _name(attr, "attribute name")
-        out.append((kind, elem, name,
-                    wire_attribute(tag, raw, ts, hlc, agent, name)))
+            name = name_field(attr, "attribute name")
+        out.append(new_op(cls, (kind, elem, name,
+                                wire_attribute(tag, raw, ts, hlc, agent, name))))
+
+
+def _edge_key(raw: list[Any]) -> tuple[int, int, str]:
+    return (u64_field(raw[1], "edge from"), u64_field(raw[2], "edge to"),
+            name_field(raw[3], "edge type"))
 
 
 def _ops(body: Any, reg: Registry) -> list[Op]:
@@ -219,32 +188,32 @@ def _ops(body: Any, reg: Registry) -> list[Op]:
         kind = raw[0]
         n = len(raw)
         if kind == KIND_A and n == 5:
-            nid = _u64(raw[1], "node id")
-            hlc = _u64(raw[2], "hlc")
-            _attrs(raw[4], hlc, _agent(raw[3]), reg, KIND_A, nid, out)
+            nid = u64_field(raw[1], "node id")
+            hlc = u64_field(raw[2], "hlc")
+            _attrs(raw[4], hlc, agent_field(raw[3]), reg, KIND_A, nid, out)
         elif kind == KIND_B and n == 7:
-            key = (_u64(raw[1], "edge from"), _u64(raw[2], "edge to"), _name(raw[3], "edge type"))
-            hlc = _u64(raw[4], "hlc")
-            _attrs(raw[6], hlc, _agent(raw[5]), reg, KIND_B, key, out)
+            key = _edge_key(raw)
+            hlc = u64_field(raw[4], "hlc")
+            _attrs(raw[6], hlc, agent_field(raw[5]), reg, KIND_B, key, out)
         elif kind == KIND_N and n == 7:
-            out.append(
-                (
-                    KIND_N,
-                    _u64(raw[1], "node id"),
-                    _name(raw[2], "node name"),
-                    _name(raw[3], "node type"),
-                    _agent(raw[4]),
-                    _u64(raw[5], "hlc"),
-                    _agent(raw[6]),
-                )
-            )
+            out.append(new_op(NodeOp, (
+                KIND_N,
+                u64_field(raw[1], "node id"),
+                name_field(raw[2], "node name"),
+                name_field(raw[3], "node type"),
+                agent_field(raw[4]),
+                u64_field(raw[5], "hlc"),
+                agent_field(raw[6]),
+            )))
         elif kind == KIND_G and n == 4:
-            out.append((KIND_G, _u64(raw[1], "node id"), _u64(raw[2], "hlc"), _agent(raw[3])))
+            out.append(new_op(GraveOp, (KIND_G, u64_field(raw[1], "node id"),
+                                        u64_field(raw[2], "hlc"), agent_field(raw[3]))))
         elif kind == KIND_E and n == 7:
-            key = (_u64(raw[1], "edge from"), _u64(raw[2], "edge to"), _name(raw[3], "edge type"))
+            key = _edge_key(raw)
             if type(raw[4]) is not bool:
                 raise MalformedMessage("edge liveness must be a bool")
-            out.append((KIND_E, key, raw[4], _u64(raw[5], "hlc"), _agent(raw[6])))
+            out.append(new_op(EdgeOp, (KIND_E, key, raw[4], u64_field(raw[5], "hlc"),
+                                       agent_field(raw[6]))))
         else:
             raise MalformedMessage(f"unknown operation kind {cut(kind)} with {n} fields")
     return out
@@ -270,7 +239,7 @@ def decode(payload: bytes, reg: Registry) -> Message:
     version, kind, sender, codebook, body = top
     if version != VERSION:
         raise MalformedMessage(f"wire version {cut(version)}, this replica speaks {VERSION}")
-    sender = _agent(sender)
+    sender = agent_field(sender)
     if codebook != reg.codebook_id:
         raise MalformedMessage(
             f"agent {sender} uses another attribute codebook ({cut(codebook)}); "
@@ -299,8 +268,6 @@ def decode(payload: bytes, reg: Registry) -> Message:
         msg.nonce = body
         return msg
     if mk == MsgKind.SNAPSHOT:
-        from dsr._snapshot import decode_columns
-
         msg = Message(mk, sender)
         msg.columns = decode_columns(body, reg)
         return msg

@@ -7,13 +7,13 @@ and what perception computes with. The camera frame is OpenCV's: x right, y down
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
+from dsr.rtmath import Array
+
 __all__ = ["D415_640", "D415_1280", "Intrinsics", "deproject"]
 
-Array = np.ndarray[Any, Any]
 
 
 @dataclass(frozen=True)

@@ -8,15 +8,13 @@ device), and ``close()`` is idempotent. Poses are 4x4 matrices in the graph's un
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
-import numpy as np
-
+from dsr.rtmath import Array
 from hw.camera import Intrinsics
 
 __all__ = ["ArmDriver", "RGBDSource"]
 
-Array = np.ndarray[Any, Any]
 
 
 @runtime_checkable

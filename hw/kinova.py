@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from dsr.rtmath import Array
 from hw import HardwareUnavailable
 
 __all__ = ["KinovaArm", "feedback_angles", "tool_pose_from_feedback"]
 
-Array = np.ndarray[Any, Any]
 
 
 def _kortex() -> dict[str, Any]:

@@ -15,12 +15,12 @@ from typing import Any
 
 import numpy as np
 
+from dsr.rtmath import Array
 from hw import HardwareUnavailable
 from hw.camera import Intrinsics
 
 __all__ = ["RealSenseCamera"]
 
-Array = np.ndarray[Any, Any]
 
 
 def _rs() -> Any:

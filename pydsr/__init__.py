@@ -17,7 +17,7 @@ import numpy as np
 import dsr
 from dsr.errors import DSRError
 from dsr.presence import Presence
-from dsr.rtmath import euler_from_matrix
+from dsr.rtmath import Array, euler_from_matrix
 from dsr.world import load_world, save_world
 from pydsr import signals
 from pydsr._values import Attribute, Edge, Node
@@ -29,7 +29,6 @@ log = logging.getLogger("pydsr")
 # as soon as every linked Zenoh node answered, at once when nobody is linked).
 DISCOVERY_TIMEOUT_S = 2.0
 Ref = int | str
-Array = np.ndarray[Any, Any]
 
 
 def _to_native_attrs(attrs: Any, registry: dsr.Registry) -> tuple[dict[str, Any], dict[str, Any]]:

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
+from dsr.graph import Graph
 from dsr.model import ChangeEvent, EventKind
 
-if TYPE_CHECKING:
-    from pydsr import DSRGraph
+
+class SignalSource(Protocol):
+    """What ``connect`` needs of a pydsr graph (a :class:`pydsr.DSRGraph`)."""
+
+    graph: Graph
+    per_update_signals: bool
 
 __all__ = [
     "DELETE_EDGE",
@@ -17,6 +22,7 @@ __all__ = [
     "UPDATE_EDGE_ATTR",
     "UPDATE_NODE",
     "UPDATE_NODE_ATTR",
+    "SignalSource",
     "connect",
 ]
 
@@ -42,7 +48,7 @@ def _args(ev: ChangeEvent) -> tuple[Any, ...]:
     return ev.edge
 
 
-def connect(g: DSRGraph, signal: EventKind, callback: Callable[..., Any]) -> None:
+def connect(g: SignalSource, signal: EventKind, callback: Callable[..., Any]) -> None:
     """Call ``callback`` with pydsr's arguments for every ``signal`` event, local or remote.
 
     As in CORTEX, a handler that reads the graph sees it as the signal's update left it: the

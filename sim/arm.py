@@ -7,9 +7,10 @@ from typing import Any
 
 import numpy as np
 
+from dsr.rtmath import Array
+
 __all__ = ["SimulatedGen3"]
 
-Array = np.ndarray[Any, Any]
 
 
 class SimulatedGen3:

@@ -14,11 +14,11 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from dsr.rtmath import Array
 from sim.models import Model, ModelError
 
 __all__ = ["BulletWorld", "matrix_from_bullet", "matrix_to_bullet", "pybullet_module"]
 
-Array = np.ndarray[Any, Any]
 PHYSICS_HZ = 240
 
 

@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
+from dsr.rtmath import Array
 from hw.camera import D415_640, Intrinsics
 
 __all__ = ["RGBD", "gl_projection", "linear_depth", "render", "view_matrix"]
 
-Array = np.ndarray[Any, Any]
 _GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 
 

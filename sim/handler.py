@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from dsr import DSRError, Graph
-from dsr.rtmath import euler_from_matrix
+from dsr.rtmath import Array, euler_from_matrix
 from sim.bullet import BulletWorld
 from sim.models import Model, load_models
 
@@ -32,7 +32,6 @@ __all__ = ["Body", "SimulationHandler"]
 
 log = logging.getLogger("sim.handler")
 
-Array = np.ndarray[Any, Any]
 _MOVED_MM = 0.5
 _MOVED_RAD = 0.002
 _GATE_RAD = np.radians(5.0)

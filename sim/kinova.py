@@ -19,12 +19,12 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from dsr.rtmath import Array
 from sim.bullet import matrix_from_bullet, matrix_to_bullet
 from sim.tags import cache_dir
 
 __all__ = ["KinovaGen3", "dh_forward", "gen3_urdf", "load_kinematics"]
 
-Array = np.ndarray[Any, Any]
 
 
 def load_kinematics() -> dict[str, Any]:

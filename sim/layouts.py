@@ -7,15 +7,13 @@ transform :data:`HAND_EYE` (the reference's); cubes lie on the table under it.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
-from dsr.rtmath import make_rt
+from dsr.rtmath import Array, make_rt
 
 __all__ = ["HAND_EYE", "TOP_TOOL", "random_layout", "scene_centre"]
 
-Array = np.ndarray[Any, Any]
 HAND_EYE = make_rt([17.0, 107.0, -150.0], [0.0, 0.0, 0.0])  # gripper -> camera, the repo's X
 TOP_TOOL = make_rt([330.0, -20.0, 500.0], [0.0, math.pi, math.pi / 2])  # the top-view tool pose
 

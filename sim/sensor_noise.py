@@ -10,16 +10,15 @@ nothing below the D415's 0.16 m minimum range.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 from scipy import ndimage
 
+from dsr.rtmath import Array
 from sim.camera import RGBD
 
 __all__ = ["D415Noise"]
 
-Array = np.ndarray[Any, Any]
 
 
 @dataclass(frozen=True)

@@ -13,15 +13,14 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from dsr.rtmath import Array
 from hw.markers import opencv, tag_dictionary
 
 __all__ = ["cache_dir", "tag_face_image", "tagged_box_obj", "tagged_cube_obj"]
 
-Array = np.ndarray[Any, Any]
 _FACE_PX = 320
 
 

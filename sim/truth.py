@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from dsr.rtmath import Array
 from hw.camera import D415_640, Intrinsics
 from sim.bullet import BulletWorld
 from sim.camera import RGBD, render
@@ -21,7 +22,6 @@ from sim.tags import tagged_box_obj
 
 __all__ = ["TruthWorld"]
 
-Array = np.ndarray[Any, Any]
 TABLE_RGBA = (0.52, 0.43, 0.34, 1.0)
 
 

@@ -16,11 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from dsr.rtmath import Array
 from hw.camera import Intrinsics
 
 __all__ = ["SimulatedWristCamera"]
 
-Array = np.ndarray[Any, Any]
 MAX_CUBES = 16
 
 

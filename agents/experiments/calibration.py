@@ -32,7 +32,7 @@ from scipy.spatial.transform import Rotation
 
 from agents.experiments.imaging import RESOLUTIONS, look_at, observe
 from dsr import Graph
-from dsr.rtmath import euler_from_matrix, invert, make_rt
+from dsr.rtmath import Array, euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
 from sim.handler import SimulationHandler
 from sim.kinova import KinovaGen3
@@ -43,7 +43,6 @@ from sim.truth import TruthWorld
 __all__ = ["CalibrationParams", "CalibrationTrial", "calibration_views", "cost", "run_trial",
            "summarize"]
 
-Array = np.ndarray[Any, Any]
 C0 = np.array([22.9, 72.57, -145.05, -0.053, -0.006, 0.0])
 X_TRUE = np.array([17.0, 107.0, -150.0, 0.0, 0.0, 0.0])
 TRIGGER = 12.0

@@ -11,13 +11,13 @@ from typing import Any
 
 import numpy as np
 
+from dsr.rtmath import Array
 from hw.camera import D415_640, D415_1280, Intrinsics
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
 __all__ = ["RESOLUTIONS", "look_at", "observe"]
 
-Array = np.ndarray[Any, Any]
 RESOLUTIONS: dict[str, Intrinsics] = {"640x480": D415_640, "1280x720": D415_1280}
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from agents.experiments.imaging import look_at
 from dsr import Graph
-from dsr.rtmath import euler_from_matrix, invert, make_rt
+from dsr.rtmath import Array, euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
 from hw.camera import D415_640
 from sim.handler import SimulationHandler
@@ -33,7 +33,6 @@ from sim.truth import TruthWorld
 
 __all__ = ["OcclusionParams", "run_trial", "summarize"]
 
-Array = np.ndarray[Any, Any]
 EDGE = 700.0
 BOX_TAGS = (10, 11)  # the tags on the tops of box A and box B (the cube carries tag 0)
 BOX_TAG_FRACTION = 0.7  # the black square's share of a box's top

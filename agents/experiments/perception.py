@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 from agents.experiments.imaging import RESOLUTIONS, observe
 from agents.experiments.params import SCENES, PerceptionParams
 from dsr import Graph
-from dsr.rtmath import euler_from_matrix, invert, make_rt
+from dsr.rtmath import Array, euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
 from sim.handler import SimulationHandler
 from sim.layouts import HAND_EYE, TOP_TOOL, scene_centre
@@ -37,7 +37,6 @@ from sim.truth import TruthWorld
 
 __all__ = ["SCENES", "PerceptionParams", "run_trial", "summarize"]
 
-Array = np.ndarray[Any, Any]
 CUBE = 40.0  # mm
 
 

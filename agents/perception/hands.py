@@ -11,16 +11,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
 from dsr import Graph
+from dsr.rtmath import Array
 from hw.camera import Intrinsics, deproject
 
 __all__ = ["LANDMARKS", "TIPS", "FingertipWriter", "MediaPipeHands", "ScriptedPinch"]
 
-Array = np.ndarray[Any, Any]
 TIPS = ("thumb_tip", "index_tip")
 LANDMARKS = (4, 8)  # MediaPipe: THUMB_TIP, INDEX_FINGER_TIP
 

@@ -14,12 +14,11 @@ import numpy as np
 
 from agents.perception.tags import TagObservation
 from dsr import Graph
-from dsr.rtmath import euler_from_matrix
+from dsr.rtmath import Array, euler_from_matrix
 from hw.camera import Intrinsics
 
 __all__ = ["SceneEstimator", "camera_intrinsics", "depth_metres", "parse_objects"]
 
-Array = np.ndarray[Any, Any]
 
 
 def camera_intrinsics(g: Graph, camera: str) -> Intrinsics:

@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
+from dsr.rtmath import Array
 from hw.camera import Intrinsics, deproject
 from hw.markers import tag_dictionary
 
 __all__ = ["CubeTagEstimator", "TagObservation"]
 
-Array = np.ndarray[Any, Any]
 
 
 @dataclass(frozen=True)

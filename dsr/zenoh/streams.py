@@ -24,12 +24,13 @@ import msgpack
 import numpy as np
 
 from dsr.errors import DSRError
-from dsr.graph import Graph, NodeRef
+from dsr.graph import Graph
+from dsr.model import NodeRef
+from dsr.rtmath import Array
 from dsr.zenoh.keys import GraphKeys
 
 __all__ = ["Frame", "StreamReader", "StreamWriter", "stream_key"]
 
-Array = np.ndarray[Any, Any]
 _HDR = struct.Struct("<I")  # header length
 MAX_HEADER = 64 * 1024
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from dsr import ValueType, wire
-from dsr._core import KIND_A, KIND_B, KIND_G, KIND_N, Op
+from dsr._ops import KIND_A, KIND_B, KIND_G, KIND_N, EdgeAttrOp, GraveOp, NodeAttrOp, NodeOp, Op
 from dsr.model import Attribute
 from dsr.registry import default_registry
 from dsr.zenoh.session import open_session
@@ -60,17 +60,18 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
         pose_key = (g.rt.parent_of("gripper"), gid, "RT")
         now = time.time_ns()
         attacks: list[list[Op]] = [
-            [(KIND_A, gid, "color", at("end", ValueType.STRING, (1 << 64) - 1))],
-            [(KIND_A, gid, "color", at("later", ValueType.STRING, now + 10 * 365 * 86400 * 10**9))],
-            [(KIND_B, pose_key, "rt_translation",
+            [NodeAttrOp(KIND_A, gid, "color", at("end", ValueType.STRING, (1 << 64) - 1))],
+            [NodeAttrOp(KIND_A, gid, "color",
+                        at("later", ValueType.STRING, now + 10 * 365 * 86400 * 10**9))],
+            [EdgeAttrOp(KIND_B, pose_key, "rt_translation",
               at(np.array([np.nan, 0, 0], np.float32), ValueType.FLOAT_VEC, now))],
-            [(KIND_B, pose_key, "rt_rotation_euler_xyz",
+            [EdgeAttrOp(KIND_B, pose_key, "rt_rotation_euler_xyz",
               at(np.zeros(100, np.float32), ValueType.FLOAT_VEC, now))],
-            [(KIND_N, EVIL << 32 | 1, "ship", "spaceship", EVIL, now, EVIL)],
-            [(KIND_N, cam, "not_a_camera", "rgbd", EVIL, now, EVIL)],
-            [(KIND_N, EVIL << 32 | 2, "gripper", "transform", EVIL, 1, EVIL)],
-            [(KIND_G, root, now, EVIL)],
-            [(KIND_A, gid, "blob", at(b"\0" * (2 << 20), ValueType.BYTES, now))],
+            [NodeOp(KIND_N, EVIL << 32 | 1, "ship", "spaceship", EVIL, now, EVIL)],
+            [NodeOp(KIND_N, cam, "not_a_camera", "rgbd", EVIL, now, EVIL)],
+            [NodeOp(KIND_N, EVIL << 32 | 2, "gripper", "transform", EVIL, 1, EVIL)],
+            [GraveOp(KIND_G, root, now, EVIL)],
+            [NodeAttrOp(KIND_A, gid, "blob", at(b"\0" * (2 << 20), ValueType.BYTES, now))],
         ]
         mine = f"cortex/lab/all/{EVIL}"
         frames = [(mine, b"\x00" + wire.encode_deltas([ops], EVIL, REG)) for ops in attacks]
@@ -84,8 +85,8 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
         frames += [(mine, b"\x00" + huge), (mine, b"\x00" + b"\x91" * 100_000 + b"\x00")]
         # a write in agent 1's name, put on the outside peer's own key
         as_one = Attribute("forged", ValueType.STRING, now, 1, now)
-        frames.append((mine, b"\x00" + wire.encode_deltas([[(KIND_A, gid, "note", as_one)]], 1,
-                                                           REG)))
+        forged = NodeAttrOp(KIND_A, gid, "note", as_one)
+        frames.append((mine, b"\x00" + wire.encode_deltas([[forged]], 1, REG)))
 
         def refused(p: AgentProc) -> int:
             return sum("refused" in line for line in p.stderr)

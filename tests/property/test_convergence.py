@@ -11,7 +11,18 @@ from hypothesis import HealthCheck, settings
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from dsr import DSRError, Faults, Graph, Hub, ValueType, wire
-from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N
+from dsr._ops import (
+    KIND_A,
+    KIND_B,
+    KIND_E,
+    KIND_G,
+    KIND_N,
+    EdgeAttrOp,
+    EdgeOp,
+    GraveOp,
+    NodeAttrOp,
+    NodeOp,
+)
 from dsr.invariants import violations
 from dsr.model import Attribute
 from dsr.testing import HubTransport
@@ -130,16 +141,16 @@ class Replicas(RuleBasedStateMachine):
         a = ids[0] if ids else other
         b = ids[-1] if ids else other
         op: tuple[object, ...] = {
-            "node type": (KIND_N, other, f"x{other & 63}", "spaceship", 77, t, 77),
-            "edge type": (KIND_E, (a, b, "docked_at"), True, t, 77),
-            "pose": (KIND_B, (a, b, "RT"), "rt_translation",
+            "node type": NodeOp(KIND_N, other, f"x{other & 63}", "spaceship", 77, t, 77),
+            "edge type": EdgeOp(KIND_E, (a, b, "docked_at"), True, t, 77),
+            "pose": EdgeAttrOp(KIND_B, (a, b, "RT"), "rt_translation",
                      Attribute(np.array([np.nan, 0, 0], np.float32), ValueType.FLOAT_VEC, t,
                                77, t)),
-            "registered type": (KIND_A, a, "pos_x",
+            "registered type": NodeAttrOp(KIND_A, a, "pos_x",
                                 Attribute("text", ValueType.STRING, t, 77, t)),
-            "rename": (KIND_N, a, "renamed", "object", 77, t, 77),
-            "root grave": (KIND_G, g.id_of("root") or a, t, 77),
-            "future": (KIND_A, a, "color",
+            "rename": NodeOp(KIND_N, a, "renamed", "object", 77, t, 77),
+            "root grave": GraveOp(KIND_G, g.id_of("root") or a, t, 77),
+            "future": NodeAttrOp(KIND_A, a, "color",
                        Attribute("late", ValueType.STRING, t + 10**15, 77, t + 10**15)),
         }[what]
         self.forger.publish(wire.encode_deltas([[op]], 77, g.registry))

@@ -18,7 +18,8 @@ import msgpack
 from hypothesis import HealthCheck, given, settings
 
 from dsr import Graph, Hub, MalformedMessage, wire
-from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, N_BUCKETS
+from dsr._digest import N_BUCKETS
+from dsr._ops import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N
 from dsr.invariants import violations
 from dsr.registry import default_registry
 from tests.conftest import FakeClock

@@ -20,7 +20,7 @@ from dsr import (
 )
 
 EXPECTED_API = {
-    "RTAPI", "VIRTUAL_RT", "Attribute", "AttributeTypeError", "ChangeEvent", "DSRError",
+    "RT", "RTAPI", "VIRTUAL_RT", "Attribute", "AttributeTypeError", "ChangeEvent", "DSRError",
     "DuplicateName", "Edge", "EdgeKey", "EdgeNotFound", "EventKind", "Faults", "Graph", "Hub",
     "HubTransport", "JoinTimeout", "MalformedMessage", "MalformedWorld", "Node", "NodeNotFound",
     "Registry",

@@ -12,7 +12,19 @@ import numpy as np
 import pytest
 
 from dsr import DSRError, Graph, Hub, MalformedMessage, ValueType, wire
-from dsr._core import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, Op
+from dsr._ops import (
+    KIND_A,
+    KIND_B,
+    KIND_E,
+    KIND_G,
+    KIND_N,
+    EdgeAttrOp,
+    EdgeOp,
+    GraveOp,
+    NodeAttrOp,
+    NodeOp,
+    Op,
+)
 from dsr.clock import MAX_STAMP, ClockError, HybridClock
 from dsr.invariants import violations
 from dsr.model import Attribute
@@ -71,7 +83,7 @@ def lab() -> tuple[Hub, Graph, Graph, Forger]:
 def test_a_stamp_at_the_end_of_the_range_is_refused_and_writes_go_on(lab: Any) -> None:
     hub, a, b, bad = lab
     gid = a.id_of("gripper")
-    bad.delta([(KIND_A, gid, "color", attr("evil", ValueType.STRING, (1 << 64) - 1))])
+    bad.delta([NodeAttrOp(KIND_A, gid, "color", attr("evil", ValueType.STRING, (1 << 64) - 1))])
     hub.run_until_quiet()
     for g in (a, b):
         assert "color" not in g.get_node("gripper").attrs
@@ -89,7 +101,8 @@ def test_a_stamp_at_the_end_of_the_range_is_refused_and_writes_go_on(lab: Any) -
 def test_a_stamp_ten_years_ahead_does_not_move_any_clock(lab: Any) -> None:
     hub, a, b, bad = lab
     gid = a.id_of("gripper")
-    bad.delta([(KIND_A, gid, "color", attr("future", ValueType.STRING, now() + 10 * YEAR_NS))])
+    future = attr("future", ValueType.STRING, now() + 10 * YEAR_NS)
+    bad.delta([NodeAttrOp(KIND_A, gid, "color", future)])
     hub.run_until_quiet()
     assert all(g.clock.last < now() + 10**9 for g in (a, b))
     assert "color" not in b.get_node("gripper").attrs
@@ -166,7 +179,7 @@ def test_one_name_written_with_two_types_converges_type_and_all() -> None:
 def test_a_registered_attribute_of_another_type_is_refused_on_every_path(lab: Any) -> None:
     hub, a, b, bad = lab
     gid = a.id_of("gripper")
-    wrong = (KIND_A, gid, "pos_x", attr("text", ValueType.STRING, now()))
+    wrong = NodeAttrOp(KIND_A, gid, "pos_x", attr("text", ValueType.STRING, now()))
     bad.delta([wrong])
     bad.sync([wrong], to=2)
     hub.run_until_quiet()
@@ -192,7 +205,7 @@ def test_bad_poses_from_a_peer_are_refused(lab: Any, name: str, value: list[floa
     hub, a, b, bad = lab
     key = (a.id_of("root"), a.id_of("gripper"), "RT")
     arr = np.array(value, dtype=np.float32)
-    bad.delta([(KIND_B, key, name, attr(arr, ValueType.FLOAT_VEC, now()))])
+    bad.delta([EdgeAttrOp(KIND_B, key, name, attr(arr, ValueType.FLOAT_VEC, now()))])
     hub.run_until_quiet()
     for g in (a, b):
         assert np.isfinite(g.rt.world_pose("camera")).all()
@@ -206,10 +219,10 @@ def test_unknown_types_and_rewritten_records_are_refused(lab: Any) -> None:
     t = now()
     gid, root = a.id_of("gripper"), a.id_of("root")
     bad.delta([
-        (KIND_N, 66 << 32 | 1, "ship", "spaceship", 66, t, 66),
-        (KIND_E, (root, gid, "docked_at"), True, t, 66),
-        (KIND_N, gid, "renamed", "transform", 66, t + 1, 66),  # reuses the gripper's id
-        (KIND_N, 66 << 32 | 2, "imposter", "object", 1, t, 66),  # creator is not the writer
+        NodeOp(KIND_N, 66 << 32 | 1, "ship", "spaceship", 66, t, 66),
+        EdgeOp(KIND_E, (root, gid, "docked_at"), True, t, 66),
+        NodeOp(KIND_N, gid, "renamed", "transform", 66, t + 1, 66),  # reuses the gripper's id
+        NodeOp(KIND_N, 66 << 32 | 2, "imposter", "object", 1, t, 66),  # creator is not the writer
     ])
     hub.run_until_quiet()
     for g in (a, b):
@@ -234,7 +247,7 @@ def test_of_two_records_under_one_id_the_first_claim_wins_everywhere() -> None:
 def test_a_forged_old_record_cannot_take_a_name(lab: Any) -> None:
     hub, a, b, bad = lab
     gid = a.id_of("gripper")
-    forged = (KIND_N, 66 << 32 | 7, "gripper", "transform", 66, 1, 66)
+    forged = NodeOp(KIND_N, 66 << 32 | 7, "gripper", "transform", 66, 1, 66)
     bad.delta([forged])  # a delta is a fresh write: stamp 1 is far too old
     bad.sync([forged], to=1)  # anti-entropy entries nobody asked for
     bad.sync([forged], to=2, sender=1)  # ... also under another agent's id
@@ -249,13 +262,13 @@ def test_the_root_cannot_be_deleted(lab: Any) -> None:
     root = a.id_of("root")
     with pytest.raises(DSRError, match="root"):
         a.delete_node("root")
-    bad.delta([(KIND_G, root, now(), 66)])
+    bad.delta([GraveOp(KIND_G, root, now(), 66)])
     hub.run_until_quiet()
     assert a.has_node("root") and b.has_node("root")
     # a grave that reaches a replica before the root does is undone by the root's record
     c = Graph(3)
     c._core.horizon = c.clock.horizon()
-    c._core.merge((KIND_G, root, now(), 66))
+    c._core.merge(GraveOp(KIND_G, root, now(), 66))
     c.receive(a.snapshot())
     assert c.has_node("root") and c.bucket_digest() == a.bucket_digest()
 
@@ -268,7 +281,7 @@ def test_refusals_are_logged_once_per_sender_and_reason_with_names_cut(
     long_type = "x" * 1000
     with caplog.at_level(logging.WARNING):
         for i in range(50):
-            bad.delta([(KIND_N, 66 << 32 | (100 + i), f"n{i}", long_type, 66, t + i, 66)])
+            bad.delta([NodeOp(KIND_N, 66 << 32 | (100 + i), f"n{i}", long_type, 66, t + i, 66)])
         hub.run_until_quiet()
     lines = [r for r in caplog.records if "node type" in r.getMessage()]
     assert len(lines) == 2  # one per replica
@@ -287,7 +300,7 @@ def test_attributes_over_the_size_bound_are_refused_with_a_pointer_to_streams(la
     small.insert_node("object", "o")
     with pytest.raises(DSRError, match="1000"):
         small.set_attr("o", "s", "y" * 1001)
-    bad.delta([(KIND_A, a.id_of("gripper"), "blob",
+    bad.delta([NodeAttrOp(KIND_A, a.id_of("gripper"), "blob",
                 attr(b"\0" * (2 << 20), ValueType.BYTES, now()))])
     hub.run_until_quiet()
     assert "blob" not in b.get_node("gripper").attrs
@@ -298,7 +311,7 @@ def test_the_pending_buffer_is_bounded_in_bytes() -> None:
     g = Graph(1, transport=hub.transport(), max_pending_bytes=3 << 20)
     bad = Forger(hub)
     for i in range(8):  # 0.9 MB each, for nodes that never arrive
-        bad.delta([(KIND_A, 66 << 32 | (500 + i), "blob",
+        bad.delta([NodeAttrOp(KIND_A, 66 << 32 | (500 + i), "blob",
                     attr(b"\0" * 900_000, ValueType.BYTES, now()))])
     hub.run_until_quiet()
     s = g.stats()

@@ -63,3 +63,51 @@ def test_a_module_imports_nothing_above_its_floor(path: Path) -> None:
                 top == "sim" or (top == "agents" and not name.startswith("agents.perception"))):
             wrong.append(f"{rel}:{line}: perception is a library under the agents: {name}")
     assert not wrong, "\n".join(wrong)
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """Module -> the project modules it imports (``from pkg import sub`` counts as the
+    submodule, ``from pkg import name`` as the package)."""
+    paths = {_module_name(p): p for p in _modules()}
+    graph: dict[str, set[str]] = {m: set() for m in paths}
+    for mod, path in paths.items():
+        tree = ast.parse(path.read_text(), str(path))
+        for node in ast.walk(tree):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                for a in node.names:
+                    sub = f"{node.module}.{a.name}"
+                    targets.append(sub if sub in paths else node.module)
+            graph[mod] |= {t for t in targets if t in paths and t != mod}
+    return graph
+
+
+def test_no_module_imports_itself_through_others() -> None:
+    """No import cycle between modules, lazy and type-checking imports included."""
+    graph = _import_graph()
+    state: dict[str, int] = {}
+    cycles: list[list[str]] = []
+
+    def visit(m: str, path: list[str]) -> None:
+        state[m] = 1
+        for n in sorted(graph[m]):
+            if state.get(n) == 1:
+                cycles.append([*path[path.index(n):], n] if n in path else [m, n])
+            elif n not in state:
+                visit(n, [*path, n])
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [m])
+    assert not cycles, "\n".join(" -> ".join(c) for c in cycles)

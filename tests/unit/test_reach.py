@@ -8,7 +8,7 @@ import threading
 from collections.abc import Callable
 
 from dsr import Graph, wire
-from dsr._core import KIND_N
+from dsr._ops import KIND_N
 from dsr.transport import Handler
 
 
