@@ -98,7 +98,7 @@ class _Proc:
                 self.p.wait(timeout=10)
 
 
-def run_live_demo(quiet: bool = False) -> LiveResult:
+def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's script, stage after stage
     say: Callable[..., Any] = (lambda *_: None) if quiet else print
     t0 = time.monotonic()
     res = LiveResult(ok=False)

@@ -25,7 +25,7 @@ class NoParams:
     """An agent kind without parameters."""
 
 
-def _convert(kind: str, key: str, hint: Any, value: Any) -> Any:
+def _convert(kind: str, key: str, hint: Any, value: Any) -> Any:  # noqa: C901 - one branch per supported field type
     origin = typing.get_origin(hint)
     if origin in (types.UnionType, typing.Union):
         options = typing.get_args(hint)

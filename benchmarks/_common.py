@@ -34,7 +34,7 @@ def rss_mb() -> float:
 
 
 def environment() -> dict[str, Any]:
-    versions = {}
+    versions: dict[str, str | None] = {}
     for pkg in ("msgpack", "numpy", "eclipse-zenoh"):
         try:
             versions[pkg] = metadata.version(pkg)
@@ -82,7 +82,7 @@ class Child:
         t.start()
         t.join(timeout)
         if not out or not out[0]:
-            raise RuntimeError(f"child {self.p.args} said nothing in {timeout} s")
+            raise RuntimeError(f"child {self.p.args!r} said nothing in {timeout} s")
         return dict(json.loads(out[0]))
 
     def stop(self) -> None:

@@ -36,7 +36,7 @@ def main() -> None:
     cells = [OcclusionParams(speed=v, swaps=1) for v in (150.0, 300.0)]
     cells += [OcclusionParams(box="cup", speed=150.0, swaps=2, ending="lift"),
               OcclusionParams(speed=150.0, swaps=1, remove_cube=True)]
-    par = dict(noise="parametric")
+    par: dict[str, Any] = {"noise": "parametric"}
     cells += [OcclusionParams(speed=v, swaps=k, **par) for v in (150.0, 300.0)
               for k in (1, 2, 3)]
     cells += [OcclusionParams(box="cup", speed=150.0, swaps=1, **par),

@@ -101,11 +101,11 @@ def main() -> None:
     for radius, pad in ((10.0, 10.0), (15.0, 10.0), (15.0, 5.0), (20.0, 10.0)):
         p = GraspParams(radius=radius, sigma=8.0, miss=25.0, pad=pad)
         t0 = time.perf_counter()
-        trials = ([grasp_trial("grasp", s, p) for s in range(n)]
+        grasps = ([grasp_trial("grasp", s, p) for s in range(n)]
                   + [grasp_trial("near_miss", s, p) for s in range(n)])
         near15 = GraspParams(radius=radius, sigma=8.0, miss=15.0)
         n15 = [grasp_trial("near_miss", s, near15) for s in range(n)]
-        s = grasp_summary(trials, p)
+        s = grasp_summary(grasps, p)
         tag = f"G r={radius:.0f} mm, pads {pad:.0f} mm off, sigma 8 mm"
         row(f"{tag}: onset within 0.2 s", s["onset_within_0.2s"], "", "1.0",
             s["onset_within_0.2s"] == 1.0)

@@ -28,7 +28,7 @@ import msgpack
 import numpy as np
 
 from benchmarks._common import Child, bench_args, emit, free_port, loopback, report
-from dsr import EventKind, Graph, wire
+from dsr import ChangeEvent, EventKind, Graph, wire
 from dsr._ops import KIND_A
 from dsr.values import ValueType
 from dsr.zenoh.session import open_session
@@ -61,9 +61,9 @@ def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: f
     if stages:
         deliver = t._deliver
 
-        def timed(raw: bytes) -> None:
+        def timed(raw: bytes, key: str) -> None:
             arrived[0] = time.perf_counter_ns()
-            deliver(raw)
+            deliver(raw, key)
 
         t._deliver = timed  # type: ignore[method-assign]
     g = Graph(agent, graph, transport=t)
@@ -119,7 +119,7 @@ def role_raw_reader(port: int, key: str, expect: int, seconds: float,
         while len(lat) < expect:
             try:
                 sample = sub.recv()
-            except Exception:  # closed
+            except Exception:  # noqa: BLE001 - closed
                 return
             msg = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
             lat.append((time.monotonic_ns() - msg[4][0][4][2]) / 1e6)
@@ -346,8 +346,10 @@ def bench_kill(repeats: int) -> list[float]:
     obs = Graph(2**31 + 1, "kill", transport=ZenohTransport(s, "kill", presence=False))
     obs.join(timeout=10)
     gone: dict[int, float] = {}
-    obs.subscribe(lambda ev: gone.setdefault(ev.node or 0, time.monotonic()),
-                  {EventKind.DELETE_NODE})
+    def note(ev: ChangeEvent) -> None:
+        gone.setdefault(ev.node or 0, time.monotonic())
+
+    obs.subscribe(note, {EventKind.DELETE_NODE})
     out = []
     for i in range(repeats):
         aid = 10 + i

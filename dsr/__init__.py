@@ -1,4 +1,12 @@
-"""dsr: the Deep State Representation, a replicated graph working memory for robots."""
+"""dsr: the Deep State Representation, a replicated graph working memory for robots.
+
+The bottom floor: it imports nothing of :mod:`hw`, :mod:`sim`, :mod:`agents` or
+:mod:`pydsr`. :class:`Graph` is the API and the replica (:mod:`~dsr.graph`, its state and
+merge rules in the private :mod:`dsr._core`); :mod:`~dsr.sync` is the protocol that keeps
+replicas in step (anti-entropy, joining, snapshots) through a :mod:`~dsr.transport`;
+:mod:`dsr.zenoh` is the one package that speaks Zenoh; :mod:`dsr.testing` has the in-memory
+hub, fake clocks and the transport conformance suite.
+"""
 
 from dsr.errors import (
     AttributeTypeError,
@@ -10,6 +18,7 @@ from dsr.errors import (
     MalformedWorld,
     NodeNotFound,
     RenameRefused,
+    RTCycle,
     UnknownType,
 )
 from dsr.graph import Graph, Subscription
@@ -42,6 +51,7 @@ __all__ = [
     "MalformedWorld",
     "Node",
     "NodeNotFound",
+    "RTCycle",
     "Registry",
     "RenameRefused",
     "Subscription",

@@ -383,7 +383,7 @@ class Core:
         self._flip(nid, h_node(nid, rec.hlc, rec.agent))
         self.by_type.setdefault(rec.type, set()).add(nid)
         self.name_members.setdefault(rec.name, []).append(nid)
-        new_owner = self._pick_owner(rec.name)
+        new_owner = self.pick_owner(rec.name)
         if prev_owner is None:
             self.owner[rec.name] = new_owner
             self._show_node(nid)
@@ -393,7 +393,7 @@ class Core:
             self._show_node(new_owner)
         self._unpark(("N", nid))
 
-    def _pick_owner(self, name: str) -> int:
+    def pick_owner(self, name: str) -> int:
         members = self.name_members[name]
         if len(members) == 1:
             return members[0]
@@ -458,7 +458,7 @@ class Core:
         members = self.name_members[rec.name]
         members.remove(nid)
         if members:
-            self.owner[rec.name] = self._pick_owner(rec.name)
+            self.owner[rec.name] = self.pick_owner(rec.name)
         else:
             del self.name_members[rec.name]
             self.owner.pop(rec.name, None)

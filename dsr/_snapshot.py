@@ -207,80 +207,11 @@ def bulk_load(core: Core, c: dict[str, list[Any]]) -> None:
     events."""
     if not core.is_empty():
         raise RuntimeError("bulk_load needs an empty replica")
-    top = core.max_hlc
-    graves = core.graves
-    for nid, h, a in zip(c["g_id"], c["g_hlc"], c["g_agent"], strict=True):
-        st = (h, a)
-        if core.op_refused(new_op(GraveOp, (KIND_G, nid, h, a))):
-            continue
-        top = max(top, h)
-        if graves.get(nid, st) <= st:
-            graves[nid] = st
-    nodes = core.nodes
-    for nid, name, typ, cr, h, a in zip(c["n_id"], c["n_name"], c["n_type"],
-                                        c["n_creator"], c["n_hlc"], c["n_agent"],
-                                        strict=True):
-        if core.op_refused(new_op(NodeOp, (KIND_N, nid, name, typ, cr, h, a))):
-            continue
-        if nid in graves:
-            if typ != ROOT_TYPE:
-                continue
-            del graves[nid]  # the root outlives its grave (as in _merge_node)
-        top = max(top, h)
-        old = nodes.get(nid)
-        if old is None or (old.hlc, old.agent) > (h, a):
-            nodes[nid] = NodeRec(name, typ, cr, h, a)
-    for nid, rec in nodes.items():
-        core.by_type.setdefault(rec.type, set()).add(nid)
-        core.name_members.setdefault(rec.name, []).append(nid)
-    for name in core.name_members:
-        core.owner[name] = core._pick_owner(name)
     parked: list[Op] = []
-    nattrs = core.nattrs
-    for nid, name, at in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True):
-        if nid in graves:
-            continue
-        if nid not in nodes:
-            parked.append(new_op(NodeAttrOp, (KIND_A, nid, name, at)))
-            continue
-        if not core.op_refused(new_op(NodeAttrOp, (KIND_A, nid, name, at))):
-            top = max(top, at.hlc)
-            keep_newer(nattrs, nid, name, at)
-    edges = core.edges
-    for fr, to, ty, alive, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
-                                       c["e_hlc"], c["e_agent"], strict=True):
-        if fr in graves or to in graves:
-            continue
-        key = (fr, to, ty)
-        if fr not in nodes or to not in nodes:
-            parked.append(new_op(EdgeOp, (KIND_E, key, alive, h, a)))
-            continue
-        if core.op_refused(new_op(EdgeOp, (KIND_E, key, alive, h, a))):
-            continue
-        top = max(top, h)
-        old_e = edges.get(key)
-        if old_e is None or (old_e.hlc, old_e.agent) < (h, a):
-            edges[key] = EdgeRec(alive, h, a)
-    for key, erec in edges.items():
-        core.out_keys.setdefault(key[0], set()).add(key)
-        core.in_keys.setdefault(key[1], set()).add(key)
-        if erec.alive:
-            core.edges_by_type.setdefault(key[2], set()).add(key)
-    eattrs = core.eattrs
-    for fr, to, ty, name, at in zip(c["b_from"], c["b_to"], c["b_type"], c["b_name"],
-                                    c["b_attr"], strict=True):
-        key = (fr, to, ty)
-        if fr in graves or to in graves:
-            continue
-        owner = edges.get(key)
-        if owner is None:
-            parked.append(new_op(EdgeAttrOp, (KIND_B, key, name, at)))
-            continue
-        if ((at.hlc, at.agent_id) >= (owner.hlc, owner.agent)
-                and not core.op_refused(new_op(EdgeAttrOp, (KIND_B, key, name, at)))):
-            top = max(top, at.hlc)
-            keep_newer(eattrs, key, name, at)
-    for key, attrs in eattrs.items():
+    top = max(core.max_hlc, _load_graves(core, c), _load_nodes(core, c),
+              _load_node_attrs(core, c, parked), _load_edges(core, c, parked),
+              _load_edge_attrs(core, c, parked))
+    for key, attrs in core.eattrs.items():
         if key[2] == RT and "rt_translation" in attrs:
             core.rt.pose_changed(key, attrs)
     want, core.want_events = core.want_events, False
@@ -291,6 +222,100 @@ def bulk_load(core: Core, c: dict[str, list[Any]]) -> None:
         core.want_events = want
     core.buckets = core.recompute_buckets()
     core.max_hlc = top
-    for op in parked:
+    for op in parked:  # entries whose node or edge the snapshot lacks: the usual path
         core.merge(op)
 
+
+def _load_graves(core: Core, c: dict[str, list[Any]]) -> int:
+    top = 0
+    graves = core.graves
+    for nid, h, a in zip(c["g_id"], c["g_hlc"], c["g_agent"], strict=True):
+        st = (h, a)
+        if core.op_refused(new_op(GraveOp, (KIND_G, nid, h, a))):
+            continue
+        top = max(top, h)
+        if graves.get(nid, st) <= st:
+            graves[nid] = st
+    return top
+
+
+def _load_nodes(core: Core, c: dict[str, list[Any]]) -> int:
+    top = 0
+    graves, nodes = core.graves, core.nodes
+    for nid, name, typ, cr, h, a in zip(c["n_id"], c["n_name"], c["n_type"], c["n_creator"],
+                                        c["n_hlc"], c["n_agent"], strict=True):
+        if core.op_refused(new_op(NodeOp, (KIND_N, nid, name, typ, cr, h, a))):
+            continue
+        if nid in graves:
+            if typ != ROOT_TYPE:
+                continue
+            del graves[nid]  # the root outlives its grave (as in Core._merge_node)
+        top = max(top, h)
+        old = nodes.get(nid)
+        if old is None or (old.hlc, old.agent) > (h, a):
+            nodes[nid] = NodeRec(name, typ, cr, h, a)
+    for nid, rec in nodes.items():
+        core.by_type.setdefault(rec.type, set()).add(nid)
+        core.name_members.setdefault(rec.name, []).append(nid)
+    for name in core.name_members:
+        core.owner[name] = core.pick_owner(name)
+    return top
+
+
+def _load_node_attrs(core: Core, c: dict[str, list[Any]], parked: list[Op]) -> int:
+    top = 0
+    graves, nodes, nattrs = core.graves, core.nodes, core.nattrs
+    for nid, name, at in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True):
+        if nid in graves:
+            continue
+        op = new_op(NodeAttrOp, (KIND_A, nid, name, at))
+        if nid not in nodes:
+            parked.append(op)
+        elif not core.op_refused(op):
+            top = max(top, at.hlc)
+            keep_newer(nattrs, nid, name, at)
+    return top
+
+
+def _load_edges(core: Core, c: dict[str, list[Any]], parked: list[Op]) -> int:
+    top = 0
+    graves, nodes, edges = core.graves, core.nodes, core.edges
+    for fr, to, ty, alive, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
+                                       c["e_hlc"], c["e_agent"], strict=True):
+        if fr in graves or to in graves:
+            continue
+        key = (fr, to, ty)
+        op = new_op(EdgeOp, (KIND_E, key, alive, h, a))
+        if fr not in nodes or to not in nodes:
+            parked.append(op)
+            continue
+        if core.op_refused(op):
+            continue
+        top = max(top, h)
+        old = edges.get(key)
+        if old is None or (old.hlc, old.agent) < (h, a):
+            edges[key] = EdgeRec(alive, h, a)
+    for key, erec in edges.items():
+        core.out_keys.setdefault(key[0], set()).add(key)
+        core.in_keys.setdefault(key[1], set()).add(key)
+        if erec.alive:
+            core.edges_by_type.setdefault(key[2], set()).add(key)
+    return top
+
+
+def _load_edge_attrs(core: Core, c: dict[str, list[Any]], parked: list[Op]) -> int:
+    top = 0
+    graves, edges, eattrs = core.graves, core.edges, core.eattrs
+    for fr, to, ty, name, at in zip(c["b_from"], c["b_to"], c["b_type"], c["b_name"],
+                                    c["b_attr"], strict=True):
+        if fr in graves or to in graves:
+            continue
+        key = (fr, to, ty)
+        op = new_op(EdgeAttrOp, (KIND_B, key, name, at))
+        owner = edges.get(key)
+        if owner is None:
+            parked.append(op)
+        elif (at.hlc, at.agent_id) >= (owner.hlc, owner.agent) and not core.op_refused(op):
+            top = max(top, at.hlc)
+            keep_newer(eattrs, key, name, at)
+    return top

@@ -17,6 +17,7 @@ __all__ = [
     "MalformedMessage",
     "MalformedWorld",
     "NodeNotFound",
+    "RTCycle",
     "RenameRefused",
     "UnknownType",
 ]
@@ -58,6 +59,10 @@ class RenameRefused(DSRError, ValueError):
 
 class MalformedWorld(DSRError, ValueError):
     """A CORTEX JSON world file does not follow the format."""
+
+
+class RTCycle(DSRError, ValueError):
+    """An RT edge would close a cycle in the RT tree (a node its own ancestor, or parent)."""
 
 
 class JoinTimeout(DSRError, TimeoutError):

@@ -15,7 +15,7 @@ import random
 import re
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import AbstractContextManager, contextmanager
 from types import MappingProxyType
 from typing import Any
@@ -58,6 +58,7 @@ from dsr.errors import (
     MalformedMessage,
     NodeNotFound,
     RenameRefused,
+    RTCycle,
 )
 from dsr.model import RT, Attribute, ChangeEvent, Edge, EdgeKey, EventKind, Node, NodeRef
 from dsr.registry import Registry, default_registry
@@ -94,7 +95,7 @@ class Subscription:
         self.per_update = per_update
 
     def cancel(self) -> None:
-        self._graph._unsubscribe(self)
+        self._graph._unsubscribe(self)  # noqa: SLF001 - a subscription belongs to its graph
 
 
 class Graph:
@@ -419,6 +420,14 @@ class Graph:
             if nid not in core.nodes and nid not in core.graves:
                 return nid
 
+    def new_node_id(self, avoiding: Iterable[int] = ()) -> int:
+        """A node id of this agent that no node of this replica uses, nor any of ``avoiding``
+        (ids about to be inserted, a world file's)."""
+        with self._lock:
+            for nid in avoiding:
+                self._note_id(nid)
+            return self._new_id()
+
     def _note_id(self, nid: int) -> None:
         if node_id_agent(nid) == self.agent_id:
             self._next_counter = max(self._next_counter, (nid & 0xFFFFFFFF) + 1)
@@ -603,7 +612,7 @@ class Graph:
         with self.batch():
             key = (self._resolve(fr), self._resolve(to), type)
             if key[0] == key[1] and type == RT:
-                raise DSRError(f"an RT edge cannot go from node {key[0]} to itself")
+                raise RTCycle(f"an RT edge cannot go from node {key[0]} to itself")
             if type == RT:
                 self.rt.check_no_cycle(key[0], key[1])
             hlc, _ = self.clock.now()
@@ -916,23 +925,23 @@ class _RTAccess:
 
     @property
     def lock(self) -> threading.RLock:
-        return self._g._lock
+        return self._g._lock  # noqa: SLF001 - the declared accessor
 
     @property
     def tree(self) -> RTTree:
-        return self._g._core.rt
+        return self._g._core.rt  # noqa: SLF001 - the declared accessor
 
     def resolve(self, ref: NodeRef) -> int:
-        return self._g._resolve(ref)
+        return self._g._resolve(ref)  # noqa: SLF001 - the declared accessor
 
     def node_attrs(self, nid: int) -> Mapping[str, Attribute]:
-        return self._g._core.nattrs.get(nid, _NO_ATTRS)
+        return self._g._core.nattrs.get(nid, _NO_ATTRS)  # noqa: SLF001 - the declared accessor
 
     def edge_attrs(self, key: EdgeKey) -> Mapping[str, Attribute]:
-        return self._g._core.eattrs.get(key, _NO_ATTRS)
+        return self._g._core.eattrs.get(key, _NO_ATTRS)  # noqa: SLF001 - the declared accessor
 
     def pose_history(self, key: EdgeKey) -> list[tuple[int, Array, Array]]:
-        return list(self._g._core.history.get(key, ()))
+        return list(self._g._core.history.get(key, ()))  # noqa: SLF001 - the declared accessor
 
     def batch(self) -> AbstractContextManager[Graph]:
         return self._g.batch()

@@ -14,7 +14,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from dsr._rttree import RTTree
-from dsr.errors import DSRError, EdgeNotFound
+from dsr.errors import DSRError, EdgeNotFound, RTCycle
 from dsr.model import RT, VIRTUAL_RT, Attribute, EdgeKey, NodeRef
 from dsr.rtmath import Array, invert, make_rt, pose_from_matrix
 from dsr.values import ValueType
@@ -70,10 +70,10 @@ class RTAPI:
     # --- writing ------------------------------------------------------------------------------
 
     def check_no_cycle(self, parent: int, child: int) -> None:
-        """DSRError if an RT edge ``parent -> child`` would close a cycle."""
+        """RTCycle if an RT edge ``parent -> child`` would close a cycle."""
         tree = self._g.tree
         if child in tree.chain(parent):
-            raise DSRError(
+            raise RTCycle(
                 f"an RT edge {parent} -> {child} would close a cycle: {child} is an ancestor "
                 f"of {parent}"
             )
@@ -96,7 +96,7 @@ class RTAPI:
             p = g.resolve(parent)
             c = g.resolve(child)
             if p == c:
-                raise DSRError(f"node {p} cannot be its own RT parent")
+                raise RTCycle(f"node {p} cannot be its own RT parent")
             self.check_no_cycle(p, c)
             old = g.tree.parent_of(c)
             if old is not None and old != p:

@@ -10,7 +10,7 @@ stamp grouped under one element. Decoding validates every field; anything malfor
 from __future__ import annotations
 
 import threading
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from enum import IntEnum
 from typing import Any, cast
 
@@ -219,21 +219,25 @@ def _ops(body: Any, reg: Registry) -> list[Op]:
     return out
 
 
-def decode(payload: bytes, reg: Registry) -> Message:
-    """Decode and validate a message; raises MalformedMessage."""
+def _unpack(payload: bytes) -> Any:
     if not isinstance(payload, bytes | bytearray | memoryview):
         raise MalformedMessage(f"a message is bytes, got {type(payload).__name__}")
     if len(payload) > MAX_MESSAGE_BYTES:
         raise MalformedMessage(f"message of {len(payload)} bytes exceeds {MAX_MESSAGE_BYTES}")
     try:
-        top = msgpack.unpackb(payload, raw=False, use_list=True, strict_map_key=True)
+        return msgpack.unpackb(payload, raw=False, use_list=True, strict_map_key=True)
     except msgpack.StackError:
         raise MalformedMessage("not a message: nested too deeply") from None
     except UnicodeDecodeError:
         raise MalformedMessage("not a message: a string that is not UTF-8") from None
-    except Exception as exc:  # msgpack raises several unrelated types
+    except Exception as exc:  # noqa: BLE001 - msgpack raises several unrelated types
         raise MalformedMessage(
             f"not msgpack: {type(exc).__name__}: {str(exc)[:200] or 'no detail'}") from None
+
+
+def decode(payload: bytes, reg: Registry) -> Message:
+    """Decode and validate a message; raises MalformedMessage."""
+    top = _unpack(payload)
     if type(top) is not list or len(top) != 5:
         raise MalformedMessage("a message is a 5-element list")
     version, kind, sender, codebook, body = top
@@ -248,29 +252,43 @@ def decode(payload: bytes, reg: Registry) -> Message:
     mk = _KINDS.get(kind) if type(kind) is int else None
     if mk is None:
         raise MalformedMessage(f"unknown message kind {cut(kind)}")
-    if mk == MsgKind.DELTA:
-        return Message(mk, sender, ops=_ops(body, reg))
-    if mk == MsgKind.DELTAS:
-        if type(body) is not list or not body:
-            raise MalformedMessage("coalesced deltas must be a non-empty list")
-        msg = Message(mk, sender)
-        msg.groups = [_ops(b, reg) for b in body]
-        return msg
-    if mk == MsgKind.DIGEST:
-        if type(body) is not bytes or len(body) != 8 * N_BUCKETS:
-            raise MalformedMessage(f"a digest is {8 * N_BUCKETS} bytes")
-        digest = [int.from_bytes(body[i : i + 8], "little") for i in range(0, len(body), 8)]
-        return Message(mk, sender, digest=digest)
-    if mk == MsgKind.HELLO or mk == MsgKind.HELLO_ACK:
-        if type(body) is not int or not 0 <= body < 2**63:
-            raise MalformedMessage(f"a {mk.name} carries a nonce in [0, 2^63)")
-        msg = Message(mk, sender)
-        msg.nonce = body
-        return msg
-    if mk == MsgKind.SNAPSHOT:
-        msg = Message(mk, sender)
-        msg.columns = decode_columns(body, reg)
-        return msg
+    return _BODIES[mk](mk, sender, body, reg)
+
+
+def _delta(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
+    return Message(mk, sender, ops=_ops(body, reg))
+
+
+def _deltas(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
+    if type(body) is not list or not body:
+        raise MalformedMessage("coalesced deltas must be a non-empty list")
+    msg = Message(mk, sender)
+    msg.groups = [_ops(b, reg) for b in body]
+    return msg
+
+
+def _digest(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
+    if type(body) is not bytes or len(body) != 8 * N_BUCKETS:
+        raise MalformedMessage(f"a digest is {8 * N_BUCKETS} bytes")
+    digest = [int.from_bytes(body[i : i + 8], "little") for i in range(0, len(body), 8)]
+    return Message(mk, sender, digest=digest)
+
+
+def _hello(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
+    if type(body) is not int or not 0 <= body < 2**63:
+        raise MalformedMessage(f"a {mk.name} carries a nonce in [0, 2^63)")
+    msg = Message(mk, sender)
+    msg.nonce = body
+    return msg
+
+
+def _snapshot(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
+    msg = Message(mk, sender)
+    msg.columns = decode_columns(body, reg)
+    return msg
+
+
+def _sync(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
     if type(body) is not list or len(body) != 2:
         raise MalformedMessage("a sync body is [ops, request]")
     ops, req = body
@@ -279,6 +297,13 @@ def decode(payload: bytes, reg: Registry) -> Message:
     ):
         raise MalformedMessage("a sync request is a list of bucket numbers")
     return Message(mk, sender, ops=_ops(ops, reg), request=req)
+
+
+_BODIES: dict[MsgKind, Callable[[MsgKind, int, Any, Registry], Message]] = {
+    MsgKind.DELTA: _delta, MsgKind.DELTAS: _deltas, MsgKind.DIGEST: _digest,
+    MsgKind.HELLO: _hello, MsgKind.HELLO_ACK: _hello, MsgKind.SNAPSHOT: _snapshot,
+    MsgKind.SYNC: _sync,
+}
 
 
 def encode_digest(buckets: list[int]) -> bytes:

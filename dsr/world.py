@@ -54,7 +54,7 @@ def _id(raw: Any, where: str) -> int:
     return i
 
 
-def parse_world(doc: Any) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+def parse_world(doc: Any) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:  # noqa: C901 - one check after the other of a document's fields
     """Validate a parsed world document; returns (nodes, edges) in plain Python form."""
     if not isinstance(doc, dict) or not isinstance(doc.get("DSRModel"), dict):
         raise MalformedWorld("a world file is an object with a 'DSRModel' object")
@@ -123,12 +123,13 @@ def _adopt_foreign_ids(graph: Graph, nodes: list[dict[str, Any]],
     ids of this agent, edges and ``parent`` references following: a node id's high 32 bits
     are its creator's, and replicas refuse a record that claims otherwise."""
     new: dict[int, int] = {}
-    for n in nodes:  # fresh ids must not collide with this agent's own ids in the file
-        graph._note_id(n["id"])
+    # fresh ids must not collide with this agent's own ids in the file
+    avoid: list[int] = [n["id"] for n in nodes]
     for n in nodes:
         owner = n["id"] >> 32
         if owner and owner != graph.agent_id:
-            new[n["id"]] = graph._new_id()
+            new[n["id"]] = graph.new_node_id(avoid)
+            avoid = []  # (noted once)
     if not new:
         return
     log.info("world file: %d nodes created by other agents get ids of agent %d",

@@ -101,7 +101,7 @@ def _inside(cube: Array, box_xy: Array, half: float) -> bool:
     return bool(abs(cube[0] - box_xy[0]) < half and abs(cube[1] - box_xy[1]) < half)
 
 
-def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:
+def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  # noqa: C901 - the protocol, step after step
     p = p or OcclusionParams()
     rng = np.random.default_rng([seed, 3])
     models = load_models()

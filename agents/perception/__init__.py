@@ -9,3 +9,5 @@
 
 It may import :mod:`dsr` and :mod:`hw` (the camera model, the markers), never :mod:`sim`.
 """
+
+__all__: list[str] = []

@@ -153,12 +153,14 @@ def late_joiner_bootstraps_from_a_peer_that_did_not_create_the_graph(net: Networ
 
 def joiner_with_nobody_there_raises_a_clear_error(net: Network) -> None:
     lonely = net.replica(1, graph="empty_world")
+    error: JoinTimeout | None = None
     try:
         lonely.join(timeout=0.3)
     except JoinTimeout as exc:
-        assert "empty_world" in str(exc), exc
-    else:
+        error = exc
+    if error is None:
         raise AssertionError("join() with nobody there returned")
+    assert "empty_world" in str(error), error
 
 
 @_blocking

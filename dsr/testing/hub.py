@@ -4,18 +4,26 @@ Messages wait in the hub until the test calls :meth:`Hub.pump`; under a seed, th
 drop, duplicate, reorder and delay them, and cut the replicas into partitions. With
 ``coalesce=True`` it hands deltas over lazily, as the Zenoh transport does under load: a
 replica's updates gather until the next pump and leave as one message.
+
+``hub.transport(scheduled=True)`` gives a transport with an owner thread as well (a
+:class:`~dsr.transport.Scheduler`: ticks, peer watchers, calls): the hub runs each such
+replica's :class:`~dsr.owner.OwnerLoop` at the end of every pump round, on the hub's clock
+(``clock``; a :class:`~dsr.testing.clock.FakeMonotonic` makes it move only when told), so
+presence and periodic anti-entropy run deterministically too.
 """
 
 from __future__ import annotations
 
 import random
 import threading
-from collections.abc import Iterable
+import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+from dsr.owner import OwnerLoop
 from dsr.transport import Handler, Producer
 
-__all__ = ["Faults", "Hub", "HubTransport"]
+__all__ = ["Faults", "Hub", "HubTransport", "ScheduledHubTransport"]
 
 
 @dataclass(frozen=True)
@@ -40,9 +48,10 @@ class Hub:
     """An in-process network for replicas, deterministic under ``seed``."""
 
     def __init__(self, seed: int = 0, faults: Faults | None = None, *,
-                 coalesce: bool = False) -> None:
+                 coalesce: bool = False, clock: Callable[[], float] = time.monotonic) -> None:
         self.faults = faults or Faults()
         self.coalesce = coalesce
+        self.clock = clock
         self._producers: list[tuple[HubTransport, Producer]] = []
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
@@ -54,17 +63,41 @@ class Hub:
         self.delivered = 0
         self.dropped = 0
 
-    def transport(self) -> HubTransport:
-        return HubTransport(self)
+    def transport(self, *, scheduled: bool = False) -> HubTransport:
+        """A new replica's connection (with an owner loop if ``scheduled``)."""
+        return ScheduledHubTransport(self) if scheduled else HubTransport(self)
+
+    # --- membership (what a HubTransport does to its hub) --------------------------------
+
+    def connect(self, agent_id: int, member: HubTransport) -> None:
+        if self._members.get(agent_id, member) is not member:
+            raise ValueError(f"agent id {agent_id} is already connected to this hub")
+        self._members[agent_id] = member
+        self._peers_changed()
+
+    def disconnect(self, agent_id: int, member: HubTransport) -> None:
+        if self._members.get(agent_id) is member:
+            del self._members[agent_id]
+            self._peers_changed()
+
+    def members(self) -> frozenset[int]:
+        """The agent ids connected now."""
+        return frozenset(self._members)
+
+    def _peers_changed(self) -> None:
+        for m in list(self._members.values()):
+            m.peers_changed()
 
     # --- faults -------------------------------------------------------------------------------
 
     def partition(self, *groups: Iterable[int]) -> None:
         """Only agents in the same group reach each other until :meth:`heal`."""
         self._groups = [frozenset(g) for g in groups]
+        self._peers_changed()
 
     def heal(self) -> None:
         self._groups = None
+        self._peers_changed()
 
     def reachable(self, a: int, b: int) -> bool:
         if self._groups is None:
@@ -73,7 +106,8 @@ class Hub:
 
     # --- delivery -----------------------------------------------------------------------------
 
-    def _enqueue(self, src: int, dst: int, data: bytes) -> None:
+    def enqueue(self, src: int, dst: int, data: bytes) -> None:
+        """A message from ``src`` to ``dst``, subject to the faults; delivered by a pump."""
         f = self.faults
         with self._lock:
             copies = 2 if f.duplicate and self._rng.random() < f.duplicate else 1
@@ -85,19 +119,25 @@ class Hub:
                 self._seq += 1
                 self._queue.append((self._round + 1 + delay, self._seq, src, dst, data))
 
+    def defer(self, sender: HubTransport, producer: Producer) -> None:
+        """Publish ``producer()`` from ``sender`` at the next pump (coalescing)."""
+        with self._lock:
+            self._producers.append((sender, producer))
+
     @property
     def in_flight(self) -> int:
         return len(self._queue) + len(self._producers)
 
     def pump(self, rounds: int = 1) -> int:
-        """Deliver the messages due in the next ``rounds`` rounds; returns how many."""
+        """Deliver the messages due in the next ``rounds`` rounds, then run the owner loops of
+        scheduled replicas; returns how many messages were delivered."""
         n = 0
         for _ in range(rounds):
             with self._lock:
                 producers, self._producers = self._producers, []
             for sender, producer in producers:  # what gathered since the last pump leaves now
                 blob = producer()
-                if blob is not None and sender._handler is not None:
+                if blob is not None and sender.is_open:
                     sender.publish(blob)
             with self._lock:
                 self._round += 1
@@ -114,6 +154,8 @@ class Hub:
                     continue
                 member.deliver(data)
                 n += 1
+            for member in list(self._members.values()):
+                member.run_owner()
         self.delivered += n
         return n
 
@@ -128,7 +170,7 @@ class Hub:
 
 
 class HubTransport:
-    """One replica's connection to a :class:`Hub`."""
+    """One replica's connection to a :class:`Hub` (a Transport with lazy publishing)."""
 
     send_timeout = 1.0  # (LazyPublish: the hub never makes a writer wait)
 
@@ -138,15 +180,24 @@ class HubTransport:
         self._handler: Handler | None = None
 
     def open(self, agent_id: int, handler: Handler) -> None:
-        if agent_id in self._hub._members and self._hub._members[agent_id] is not self:
-            raise ValueError(f"agent id {agent_id} is already connected to this hub")
+        self._hub.connect(agent_id, self)
         self._agent = agent_id
         self._handler = handler
-        self._hub._members[agent_id] = self
+
+    @property
+    def is_open(self) -> bool:
+        return self._handler is not None
 
     def deliver(self, data: bytes) -> None:
         if self._handler is not None:
             self._handler(data)
+
+    def peers_changed(self) -> None:
+        """The hub's membership or partitions changed (a scheduled transport tells its
+        watchers)."""
+
+    def run_owner(self) -> None:
+        """The hub's pump round ended (a scheduled transport runs its owner loop)."""
 
     def _me(self) -> int:
         if self._agent is None:
@@ -155,12 +206,12 @@ class HubTransport:
 
     def publish(self, payload: bytes) -> None:
         me = self._me()
-        for peer in list(self._hub._members):
+        for peer in self._hub.members():
             if peer != me:
-                self._hub._enqueue(me, peer, payload)
+                self._hub.enqueue(me, peer, payload)
 
     def send(self, peer: int, payload: bytes) -> None:
-        self._hub._enqueue(self._me(), peer, payload)
+        self._hub.enqueue(self._me(), peer, payload)
 
     def publish_lazy(self, producer: Producer) -> None:
         """Publish ``producer()``: at once, or at the next pump if the hub coalesces."""
@@ -169,14 +220,38 @@ class HubTransport:
             if blob is not None:
                 self.publish(blob)
             return
-        with self._hub._lock:
-            self._hub._producers.append((self, producer))
+        self._hub.defer(self, producer)
 
     def peers(self) -> frozenset[int]:
         me = self._me()
-        return frozenset(p for p in self._hub._members if p != me and self._hub.reachable(me, p))
+        return frozenset(p for p in self._hub.members() if p != me and self._hub.reachable(me, p))
 
     def close(self) -> None:
-        if self._agent is not None and self._hub._members.get(self._agent) is self:
-            del self._hub._members[self._agent]
+        if self._agent is not None:
+            self._hub.disconnect(self._agent, self)
         self._handler = None
+
+
+class ScheduledHubTransport(HubTransport):
+    """A hub transport with an owner loop, run by the hub's pump on the hub's clock."""
+
+    def __init__(self, hub: Hub) -> None:
+        super().__init__(hub)
+        self._owner = OwnerLoop("hub replica", hub.clock)
+
+    def add_tick(self, every: float, fn: Callable[[], None]) -> None:
+        self._owner.add_tick(every, fn)
+
+    def watch_peers(self, fn: Callable[[], None]) -> None:
+        self._owner.watch_peers(fn)
+
+    def call_soon(self, fn: Callable[[], None]) -> None:
+        self._owner.call_soon(fn)
+
+    def peers_changed(self) -> None:
+        self._owner.peers_changed()
+
+    def run_owner(self) -> None:
+        if self.is_open:
+            self._owner.drain(lambda kind, item: None)
+            self._owner.run_ticks()

@@ -73,7 +73,7 @@ def unframe(raw: bytes, publisher: int) -> tuple[bool, list[bytes]]:
             parts = msgpack.unpackb(raw[1:], raw=False)
             if type(parts) is not list or not all(type(p) is bytes for p in parts):
                 raise ValueError("not a list of payloads")
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - msgpack raises several unrelated types on hostile bytes
             raise FrameRejected("batch", f"a malformed batch: {str(exc)[:100]}") from None
         for p in parts:
             sender = message_sender(p)

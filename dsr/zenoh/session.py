@@ -175,13 +175,13 @@ def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> 
             raise ZenohSetupError(f"zenoh config file {path} does not exist")
         try:
             conf = zenoh.Config.from_file(str(path))
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - zenoh raises its own ZError, or a parse error
             raise ZenohSetupError(f"zenoh config file {path}: {exc}") from None
     else:
         conf = zenoh.Config()
         try:
             conf.insert_json5("transport/unicast/open_timeout", str(s.handshake_timeout_ms))
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - zenoh's ZError
             raise ZenohSetupError(f"bad zenoh setting: {exc}") from None
     try:
         conf.insert_json5("mode", json.dumps(s.mode))
@@ -192,7 +192,7 @@ def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> 
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
         for key, value in s.extra.items():
             conf.insert_json5(key, json.dumps(value))
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - zenoh's ZError
         raise ZenohSetupError(f"bad zenoh setting: {exc}") from None
     return conf
 
@@ -244,7 +244,7 @@ def _remember(session: Any) -> Any:
 def _closed(session: Any) -> bool:
     try:
         return bool(session.is_closed())
-    except Exception:
+    except Exception:  # noqa: BLE001 - a session that cannot say is gone
         return True
 
 
@@ -274,6 +274,6 @@ def open_session(settings: ZenohSettings | None = None) -> Any:
             return _remember(session)
         except ZenohSetupError:
             raise
-        except Exception as exc:  # zenoh.ZError: the rendezvous port is taken, and so on
+        except Exception as exc:  # noqa: BLE001 - zenoh.ZError: the rendezvous port is taken, and so on
             last = exc
     raise ZenohSetupError(f"cannot open a zenoh session: {last}")

@@ -71,7 +71,7 @@ def decode_frame(raw: bytes | memoryview) -> Frame:
         raise DSRError("stream frame header is malformed")
     try:
         seq, ts, meta = msgpack.unpackb(mv[4 : 4 + n], raw=False)
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - msgpack raises several unrelated types on bad bytes
         raise DSRError(f"stream frame header is malformed: {exc}") from None
     off = 4 + n
     arrays: dict[str, Array] = {}

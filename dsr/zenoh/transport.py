@@ -206,7 +206,7 @@ class ZenohTransport:
         for d in reversed(self._decl):
             try:
                 d.undeclare()
-            except Exception:
+            except Exception:  # noqa: BLE001 - already gone with the session
                 pass
         self._decl.clear()
         self._handler = None
@@ -256,7 +256,7 @@ class ZenohTransport:
                     agent = last_agent(str(reply.ok.key_expr))
                     if agent is not None:
                         found.add(agent)
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - zenoh's ZError, a closed session
             log.warning("graph %r: liveliness query failed: %s", self.graph, exc)
         with self._live_cv:
             found |= self._live
@@ -269,7 +269,7 @@ class ZenohTransport:
             for reply in replies:
                 if reply.ok is not None:
                     return bytes(reply.ok.payload.to_bytes())
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - zenoh's ZError, a closed session
             log.warning("snapshot query to agent %s failed: %s", peer, exc)
         return None
 
@@ -300,7 +300,7 @@ class ZenohTransport:
         """Make the dispatcher look at its inbox: an empty sample, to this session only."""
         try:
             self.session.put(self._wake_key, b"", allowed_destination=self._local)
-        except Exception:
+        except Exception:  # noqa: BLE001 - the session is closed: the channel closes with it
             pass
 
     # --- threads ----------------------------------------------------------------------------------
@@ -323,7 +323,7 @@ class ZenohTransport:
         while not self._closed.is_set():
             try:
                 sample = data.recv()
-            except Exception:
+            except Exception:  # noqa: BLE001 - the channel closed with the session
                 if not self._closed.is_set():
                     log.warning("graph %r: the Zenoh session closed under the replica",
                                 self.graph)
@@ -403,10 +403,10 @@ class ZenohTransport:
                 if group is not None and len(group.members) > 1:
                     for t in group.members:
                         if t is not self:
-                            t._enqueue("msg", (key, frame))
+                            t._enqueue("msg", (key, frame))  # noqa: SLF001 - a sibling replica
             else:
                 self.session.put(key, frame)
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - zenoh's ZError; the replica heals the loss
             if not self._closed.is_set():
                 log.warning("graph %r: publish failed: %s", self.graph, exc)
 

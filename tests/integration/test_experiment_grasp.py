@@ -30,7 +30,7 @@ def test_a_near_miss_closer_than_the_sphere_is_a_grasp() -> None:
 
 
 def test_bad_parameters_are_refused() -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="radius > 0"):
         GraspParams(radius=0)
     with pytest.raises(ValueError, match="unknown trajectory"):
         run_trial("juggle", 0)

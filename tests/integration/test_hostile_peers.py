@@ -3,6 +3,7 @@ graph's keys, a hung agent, and pydsr's copy-edit-writeback across processes."""
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import subprocess
@@ -120,7 +121,7 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
                     and r.has_node("agent_3"))
 
         for aid in (1, 2, 3):
-            wait_until(lambda aid=aid: healthy(aid), 20, f"agent {aid}'s replica")
+            wait_until(functools.partial(healthy, aid), 20, f"agent {aid}'s replica")
             r = obs.replica_of(aid)
             assert r is not None
             assert r.id_of("gripper") == gid and r.name_of(cam) == "camera"
@@ -202,7 +203,7 @@ def test_thousands_of_pydsr_writebacks_reach_every_replica(procs: list[AgentProc
             return all(r.get_attr("thing_3", f"a{k}") == k for k in range(per_node))
 
         for aid in (1, 2, 40):
-            wait_until(lambda aid=aid: complete(aid), 30, f"every attribute on agent {aid}")
+            wait_until(functools.partial(complete, aid), 30, f"every attribute on agent {aid}")
     finally:
         writer.terminate()
         writer.wait(timeout=10)

@@ -126,7 +126,7 @@ def test_a_pydsr_writer_restarted_with_its_file_loses_no_write_at_1khz() -> None
         second, c0 = writer()
         procs.append(second)
         assert c0 >= 200  # it joined the live graph: the file would have said nothing
-        wait_until(lambda: len(seen) and seen[-1] >= c0 + 500, 20, "the restarted writer")
+        wait_until(lambda: bool(seen) and seen[-1] >= c0 + 500, 20, "the restarted writer")
         new = [v for v in seen if v > c0]
         assert new[:500] == list(range(c0 + 1, c0 + 501)), "writes after the restart lost"
     finally:

@@ -72,17 +72,21 @@ def test_a_replica_far_behind_does_not_stall_its_session_and_catches_up() -> Non
     sa, sb = open_session(loopback_settings(port)), open_session(loopback_settings(port))
     release = threading.Event()
     try:
-        ga = Graph(1, "busy", transport=ZenohTransport(sa, "busy"))
+        ta = ZenohTransport(sa, "busy")
+        ga = Graph(1, "busy", transport=ta)
         tb = ZenohTransport(sb, "busy", inbox_size=20)
         gb = Graph(2, "busy", transport=tb)
         gb.start_anti_entropy(0.2)
         ga.insert_node("object", "o")
         wait_until(lambda: gb.has_node("o"), 10, "o at b")
-        tb.call_soon(lambda: release.wait(20))  # b's replica is busy from now on
+        def busy() -> None:
+            release.wait(20)
+
+        tb.call_soon(busy)  # b's replica is busy from now on
         for i in range(200):  # far more messages than b's channel holds
             ga.set_attr("o", "pos_x", float(i))
             if i % 10 == 0:
-                wait_until(lambda: ga.transport.sending is False, 5, "a's sender")  # type: ignore[union-attr]
+                wait_until(lambda: not ta.sending, 5, "a's sender")
         cam = ga.insert_node("rgbd", "camera")
         w = StreamWriter(sa, ga, cam, "rgbd", meta={"stream_width": 4, "stream_height": 2})
         r = StreamReader(sb, w.key)

@@ -66,14 +66,15 @@ def test_a_replicas_broadcasts_do_not_come_back_to_its_session() -> None:
 
     subs = [mine.declare_subscriber("cortex/echo/all/*", listener("mine")),
             other.declare_subscriber("cortex/echo/all/*", listener("other"))]
-    g = Graph(1, "echo", transport=ZenohTransport(mine, "echo", presence=False))
+    t = ZenohTransport(mine, "echo", presence=False)
+    g = Graph(1, "echo", transport=t)
     try:
         wait_until(lambda: len(list(mine.info.peers_zid())) >= 1, 10, "the mesh")
         node = g.insert_node("object", "o")
         for i in range(20):
             g.set_attr(node, "pos_x", float(i))
         wait_until(lambda: len(got["other"]) >= 1 and got["other"][-1] == "cortex/echo/all/1"
-                   and g.transport.sending is False, 10, "the remote session")  # type: ignore[union-attr]
+                   and not t.sending, 10, "the remote session")
         assert got["mine"] == []
     finally:
         g.close()

@@ -10,7 +10,7 @@ import numpy as np
 from hypothesis import HealthCheck, settings
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
-from dsr import DSRError, Faults, Graph, Hub, ValueType, wire
+from dsr import DuplicateName, Faults, Graph, Hub, RTCycle, ValueType, wire
 from dsr._ops import (
     KIND_A,
     KIND_B,
@@ -22,6 +22,7 @@ from dsr._ops import (
     GraveOp,
     NodeAttrOp,
     NodeOp,
+    Op,
 )
 from dsr.invariants import violations
 from dsr.model import Attribute
@@ -78,7 +79,7 @@ class Replicas(RuleBasedStateMachine):
     @rule(r=st.integers(0, N_REPLICAS - 1), name=st.sampled_from(NAMES),
           typ=st.sampled_from(["object", "cube", "transform"]))
     def insert_node(self, r: int, name: str, typ: str) -> None:
-        with contextlib.suppress(DSRError):
+        with contextlib.suppress(DuplicateName):
             self.graphs[r].insert_node(typ, name)
 
     @rule(r=st.integers(0, N_REPLICAS - 1), data=st.data(), attr=st.sampled_from(ATTRS))
@@ -109,7 +110,7 @@ class Replicas(RuleBasedStateMachine):
         ids = self._ids(g)
         if len(ids) >= 2:
             a, b = data.draw(st.permutations(ids))[:2]
-            with contextlib.suppress(DSRError):
+            with contextlib.suppress(RTCycle):  # (the only refusal: ends and types exist)
                 g.insert_or_assign_edge(a, b, typ, {"rt_translation": [1.0, 2.0, 3.0]})
 
     @rule(r=st.integers(0, N_REPLICAS - 1), data=st.data())
@@ -118,7 +119,7 @@ class Replicas(RuleBasedStateMachine):
         ids = self._ids(g)
         if len(ids) >= 2:
             a, b = data.draw(st.permutations(ids))[:2]
-            with contextlib.suppress(DSRError):
+            with contextlib.suppress(RTCycle):
                 g.rt.insert_or_assign(a, b, [data.draw(st.floats(-10, 10)), 0, 0], [0, 0, 0])
 
     @rule(r=st.integers(0, N_REPLICAS - 1), data=st.data())
@@ -140,7 +141,7 @@ class Replicas(RuleBasedStateMachine):
         other = 77 << 32 | data.draw(st.integers(1, 50))
         a = ids[0] if ids else other
         b = ids[-1] if ids else other
-        op: tuple[object, ...] = {
+        forged: dict[str, Op] = {
             "node type": NodeOp(KIND_N, other, f"x{other & 63}", "spaceship", 77, t, 77),
             "edge type": EdgeOp(KIND_E, (a, b, "docked_at"), True, t, 77),
             "pose": EdgeAttrOp(KIND_B, (a, b, "RT"), "rt_translation",
@@ -152,8 +153,8 @@ class Replicas(RuleBasedStateMachine):
             "root grave": GraveOp(KIND_G, g.id_of("root") or a, t, 77),
             "future": NodeAttrOp(KIND_A, a, "color",
                        Attribute("late", ValueType.STRING, t + 10**15, 77, t + 10**15)),
-        }[what]
-        self.forger.publish(wire.encode_deltas([[op]], 77, g.registry))
+        }
+        self.forger.publish(wire.encode_deltas([[forged[what]]], 77, g.registry))
 
     @rule(rounds=st.integers(1, 3))
     def pump(self, rounds: int) -> None:

@@ -10,7 +10,7 @@ import random
 
 import pytest
 
-from dsr import DSRError, Faults, Graph, Hub
+from dsr import DuplicateName, Faults, Graph, Hub, RTCycle
 from dsr.invariants import violations
 from tests.conftest import converge
 
@@ -48,7 +48,7 @@ def run_workload(seed: int, n_ops: int, n_replicas: int = 5) -> list[Graph]:
                 if edges:
                     e = rng.choice(edges)
                     g.delete_edge(e.origin, e.destination, e.type)
-        except DSRError:
+        except (DuplicateName, RTCycle):  # the refusals these ops can meet
             pass
         if rng.random() < 0.3:
             hub.pump(rng.randint(1, 3))

@@ -67,7 +67,7 @@ def test_joiner_gets_a_snapshot_and_keeps_pose_history() -> None:
     assert a.rt.transform_point("root", [0, 0, 0], "cam").tolist() == [4, 5, 6]
 
 
-@pytest.mark.parametrize("column,bad", [(3, [-1]), (4, [""]), (19, ["yes"]), (27, [b"\x00"])])
+@pytest.mark.parametrize(("column", "bad"), [(3, [-1]), (4, [""]), (19, ["yes"]), (27, [b"\x00"])])
 def test_malformed_snapshots_are_rejected(column: int, bad: list[object]) -> None:
     a = Graph(1)
     a.insert_node("root", "root")

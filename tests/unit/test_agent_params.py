@@ -9,18 +9,19 @@ import pytest
 
 from agents.builtin import AGENTS
 from agents.config import ConfigError, load_config
+from agents.runtime import Agent
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 
 
-def _agent(kind: str, *sets: str) -> object:
+def _agent(kind: str, *sets: str) -> Agent:
     return AGENTS[kind](load_config(None, ["agent.id=7", *sets], env={}))
 
 
 def test_every_agent_kind_declares_frozen_params_with_defaults() -> None:
     for kind, cls in AGENTS.items():
         agent = AGENTS[kind](load_config(None, ["agent.id=7"], env={}))
-        params = agent.params  # type: ignore[attr-defined]
+        params = agent.params
         assert type(params) is cls.Params, kind
         fields = type(params).__dataclass_fields__
         if fields:
@@ -52,9 +53,9 @@ def test_a_mistyped_value_names_the_key_and_the_type() -> None:
 
 def test_values_convert_where_the_meaning_is_plain() -> None:
     a = _agent("arm-controller", "params.max_speed_mm_s=50", "params.truth_out=/tmp/t.json")
-    assert a.params.max_speed_mm_s == 50.0 and isinstance(a.params.max_speed_mm_s, float)  # type: ignore[attr-defined]
+    assert a.params.max_speed_mm_s == 50.0 and isinstance(a.params.max_speed_mm_s, float)
     h = _agent("heartbeat", "params.node=7")
-    assert h.params.node == "7" and h.params.max_beats is None  # type: ignore[attr-defined]
+    assert h.params.node == "7" and h.params.max_beats is None
 
 
 def test_a_file_with_an_unknown_key_is_refused(tmp_path: Path) -> None:
@@ -69,9 +70,9 @@ def test_the_shipped_pipeline_configs_give_valid_params() -> None:
     for path in sorted((DEPLOY / "pipeline").glob("*.toml")):
         cfg = load_config(path, env={})
         agent = AGENTS[kinds.get(path.stem, path.stem)](cfg)
-        assert agent.params is not None, path  # type: ignore[attr-defined]
+        assert agent.params is not None, path
     arm = AGENTS["arm-controller"](load_config(DEPLOY / "pipeline" / "arm-controller.toml",
                                                env={}))
-    p = arm.params  # type: ignore[attr-defined]
+    p = arm.params
     assert (p.driver, p.wrist_camera, p.camera, p.camera_every) == ("kinova", "realsense",
                                                                     "camera", 3)

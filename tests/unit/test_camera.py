@@ -97,5 +97,5 @@ def test_depth_edges_lose_readings_and_colour_gets_grey_noise() -> None:
     rgb = np.full((100, 100, 3), 128, np.uint8)
     out = D415Noise().colour(rgb, rng)
     assert float(np.std(out.astype(float))) == pytest.approx(3.0, rel=0.1)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="edge_drop"):
         D415Noise(edge_drop=2.0)

@@ -20,11 +20,11 @@ from dsr import (
 )
 
 EXPECTED_API = {
-    "RT", "RTAPI", "VIRTUAL_RT", "Attribute", "AttributeTypeError", "ChangeEvent", "DSRError",
-    "DuplicateName", "Edge", "EdgeKey", "EdgeNotFound", "EventKind", "Faults", "Graph", "Hub",
-    "HubTransport", "JoinTimeout", "MalformedMessage", "MalformedWorld", "Node", "NodeNotFound",
-    "Registry",
-    "RenameRefused", "Subscription", "Transport", "UnknownType", "ValueType", "default_registry",
+    "RT", "RTAPI", "RTCycle", "VIRTUAL_RT", "Attribute", "AttributeTypeError", "ChangeEvent",
+    "DSRError", "DuplicateName", "Edge", "EdgeKey", "EdgeNotFound", "EventKind", "Faults",
+    "Graph", "Hub", "HubTransport", "JoinTimeout", "MalformedMessage", "MalformedWorld", "Node",
+    "NodeNotFound", "Registry", "RenameRefused", "Subscription", "Transport", "UnknownType",
+    "ValueType", "default_registry",
 }
 
 
@@ -82,8 +82,8 @@ def test_clear_errors() -> None:
     assert g.get_node("a").attrs["my_flag"].type is ValueType.FLOAT
     with pytest.raises(AttributeTypeError, match="pos_x"):
         g.set_attr("a", "pos_x", 1, type=ValueType.INT)  # registered as FLOAT
-    with pytest.raises(DSRError, match="root"):
-        g.insert_node("root", "root")
+    g.insert_node("root", "root")
+    with pytest.raises(DSRError, match="root node 'root' cannot be deleted"):
         g.delete_node("root")
     with pytest.raises(NodeNotFound):
         g.insert_or_assign_edge("a", "missing", "in")

@@ -50,7 +50,7 @@ def test_a_lost_hand_drops_its_fingertips_after_the_hysteresis() -> None:
     assert g.find_edge("right_hand", "index_tip", "RT") is not None
     w.update(None)
     assert g.find_edge("right_hand", "index_tip", "RT") is None
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="0 < ema <= 1"):
         FingertipWriter(g, ema=0.0)
 
 

@@ -195,7 +195,7 @@ def test_a_registered_attribute_of_another_type_is_refused_on_every_path(lab: An
 # --- 3. the same validation for remote entries --------------------------------------------------
 
 
-@pytest.mark.parametrize("name,value", [
+@pytest.mark.parametrize(("name", "value"), [
     ("rt_translation", [np.nan, 0.0, 0.0]),
     ("rt_translation", [np.inf, 0.0, 0.0]),
     ("rt_translation", [1.0]),
@@ -319,7 +319,7 @@ def test_the_pending_buffer_is_bounded_in_bytes() -> None:
     assert s["pending_evicted"] >= 5
 
 
-@pytest.mark.parametrize("payload,reason", [
+@pytest.mark.parametrize(("payload", "reason"), [
     (b"\x91" * 100_000 + b"\x00", "nested too deeply"),
     (b"\xc1", "no detail|unpack|Unpack"),
     (msgpack.packb([1, 0, 1, REG.codebook_id, [[KIND_N, 1, "n" * 10**6, "object", 1, 1, 1]]]),

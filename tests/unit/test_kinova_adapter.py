@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import sys
 import types
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -98,11 +97,11 @@ def _fake_modules(k: Kortex) -> dict[str, types.ModuleType]:
 
 
 @pytest.fixture
-def kortex(monkeypatch: pytest.MonkeyPatch) -> Iterator[Kortex]:
+def kortex(monkeypatch: pytest.MonkeyPatch) -> Kortex:
     k = Kortex()
     for name, mod in _fake_modules(k).items():
         monkeypatch.setitem(sys.modules, name, mod)
-    yield k
+    return k
 
 
 def test_start_opens_a_session_and_close_ends_it(kortex: Kortex) -> None:

@@ -8,7 +8,7 @@ from typing import Any
 import msgpack
 import pytest
 
-from dsr import EventKind, Faults, Graph, Hub, wire
+from dsr import ChangeEvent, EventKind, Faults, Graph, Hub, wire
 from dsr.invariants import violations
 from dsr.wire import VERSION
 from tests.conftest import FakeClock, converge
@@ -22,7 +22,7 @@ def _pair(hub: Hub) -> tuple[Graph, Graph]:
 
 def test_writes_replicate_with_the_writer_agent_id(hub: Hub) -> None:
     a, b = _pair(hub)
-    events = []
+    events: list[ChangeEvent] = []
     b.subscribe(events.append)
     a.insert_node("object", "cup", {"color": "red"})
     hub.run_until_quiet()

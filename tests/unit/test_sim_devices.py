@@ -29,7 +29,7 @@ def test_the_simulated_arm_moves_at_a_bounded_speed_and_refuses_the_unreachable(
             assert moved == pytest.approx(10.0 * step, abs=0.3)
         far = make_rt([5000.0, 0.0, 0.0], [0.0, np.pi, 0.0])
         before = arm.tool_pose()
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match="out of reach"):
             arm.move_towards(far, 1e6, 1.0)
         np.testing.assert_allclose(arm.tool_pose(), before)
     finally:

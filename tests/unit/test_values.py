@@ -28,7 +28,7 @@ SAMPLES = {
 
 def test_tags_are_cortex_tags() -> None:
     assert [t.value for t in ValueType] == list(range(14))
-    assert ValueType.UINT64 == 7 and ValueType.VEC6 == 13
+    assert int(ValueType.UINT64) == 7 and int(ValueType.VEC6) == 13
 
 
 @pytest.mark.parametrize("tag", list(ValueType))

@@ -66,7 +66,7 @@ def test_the_cortex_world_loads_and_round_trips(tmp_path: Path) -> None:
             {"src": "1", "dst": "2", "label": "RT"}]}}}}, "not a symbol"),
     ],
 )
-def test_malformed_worlds_give_clear_errors(doc: dict, match: str) -> None:
+def test_malformed_worlds_give_clear_errors(doc: dict[str, object], match: str) -> None:
     with pytest.raises(MalformedWorld, match=match):
         load_world(Graph(1), doc)
 
