@@ -1,5 +1,6 @@
 """The conformance suite (dsr.testing.conformance) over every transport of the project: the
-in-memory hub, Zenoh on loopback, and the hub coalescing deltas as Zenoh does under load."""
+in-memory hub (plain, coalescing deltas as Zenoh does under load, and with an owner loop) and
+Zenoh on loopback."""
 
 from __future__ import annotations
 
@@ -22,9 +23,20 @@ class CoalescingHubNetwork(HubNetwork):
         return g
 
 
+class ScheduledHubNetwork(HubNetwork):
+    """The hub with an owner loop per replica (presence-ready, ticks on the hub's clock)."""
+
+    def replica(self, agent_id: int, graph: str = "conformance") -> Graph:
+        hub = self.hubs.setdefault(graph, Hub(seed=self.seed))
+        g = Graph(agent_id, graph, transport=hub.transport(scheduled=True))
+        self.graphs.append(g)
+        return g
+
+
 NETWORKS: dict[str, Callable[[], Network]] = {
     "hub": HubNetwork,
     "hub-coalescing": CoalescingHubNetwork,
+    "hub-scheduled": ScheduledHubNetwork,
     "zenoh": ZenohNetwork,
 }
 
