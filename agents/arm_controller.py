@@ -71,8 +71,9 @@ class ArmParams:
         if self.max_speed_mm_s <= 0:
             raise ValueError("max_speed_mm_s must be > 0")
         if self.wrist_camera not in ("realsense", "none"):
-            raise ValueError(f"wrist_camera must be 'realsense' or 'none', not "
-                             f"{self.wrist_camera!r}")
+            raise ValueError(
+                f"wrist_camera must be 'realsense' or 'none', not {self.wrist_camera!r}"
+            )
 
 
 Devices = tuple[ArmDriver, RGBDSource | None]
@@ -91,8 +92,9 @@ def _simulated(agent: ArmControllerAgent) -> Devices:
     def pose() -> Array:
         return g.rt.transform("root", p.arm_base) @ arm.tool_pose() @ hand_eye
 
-    camera = SimulatedWristCamera(agent.intr, pose, cubes=p.cubes, seed=p.seed,
-                                  truth_out=p.truth_out)
+    camera = SimulatedWristCamera(
+        agent.intr, pose, cubes=p.cubes, seed=p.seed, truth_out=p.truth_out
+    )
     return arm, camera
 
 
@@ -105,8 +107,7 @@ def _kinova(agent: ArmControllerAgent) -> Devices:
     return KinovaArm(p.ip, p.username, p.password), camera
 
 
-DRIVERS: dict[str, Callable[[ArmControllerAgent], Devices]] = {
-    "sim": _simulated, "kinova": _kinova}
+DRIVERS: dict[str, Callable[[ArmControllerAgent], Devices]] = {"sim": _simulated, "kinova": _kinova}
 
 
 class ArmControllerAgent(Agent):
@@ -128,8 +129,10 @@ class ArmControllerAgent(Agent):
         p = self.params
         for node in (p.arm_base, p.gripper, p.camera):
             if not self.g.has_node(node):
-                raise ValueError(f"the graph has no {node!r} node: load a world with the arm "
-                                 "(cortex graph load, or --set seed_world=kinova_table)")
+                raise ValueError(
+                    f"the graph has no {node!r} node: load a world with the arm "
+                    "(cortex graph load, or --set seed_world=kinova_table)"
+                )
         self.intr = camera_intrinsics(self.g, p.camera)
         self._refused: tuple[float, ...] | None = None
         self.writer: Any = None
@@ -143,8 +146,13 @@ class ArmControllerAgent(Agent):
             self.intr = rgbd.intrinsics
         from dsr.zenoh.streams import StreamWriter
 
-        self.writer = StreamWriter(self._session, self.g, p.camera, "rgbd",
-                                   meta={"cam_rgb_cx": self.intr.cx, "cam_rgb_cy": self.intr.cy})
+        self.writer = StreamWriter(
+            self._session,
+            self.g,
+            p.camera,
+            "rgbd",
+            meta={"cam_rgb_cx": self.intr.cx, "cam_rgb_cy": self.intr.cy},
+        )
 
     def _follow_target(self) -> None:
         target = self.g.get_attr(self.params.gripper, "arm_target", None)
@@ -168,8 +176,9 @@ class ArmControllerAgent(Agent):
             return
         self._follow_target()
         tool = self.arm.tool_pose()
-        self.g.rt.insert_or_assign(p.arm_base, p.gripper, tool[:3, 3],
-                                   euler_from_matrix(tool[:3, :3]))
+        self.g.rt.insert_or_assign(
+            p.arm_base, p.gripper, tool[:3, 3], euler_from_matrix(tool[:3, :3])
+        )
         if self.steps % p.camera_every or self.rgbd is None:
             return
         frame = self.rgbd.frame()

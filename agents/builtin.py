@@ -50,8 +50,15 @@ def _all() -> dict[str, type[Agent]]:
     from agents.scene_estimator import SceneEstimatorAgent
     from agents.simulation import SimulationAgent
 
-    kinds = (IdleAgent, HeartbeatAgent, SimulationAgent, SceneEstimatorAgent, ArmControllerAgent,
-             HandDetectorAgent, MissionManagerAgent)
+    kinds = (
+        IdleAgent,
+        HeartbeatAgent,
+        SimulationAgent,
+        SceneEstimatorAgent,
+        ArmControllerAgent,
+        HandDetectorAgent,
+        MissionManagerAgent,
+    )
     return {a.kind: a for a in kinds}
 
 

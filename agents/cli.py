@@ -43,8 +43,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
         import importlib.util
 
         if importlib.util.find_spec("pybullet") is None:
-            print("cortex demo: the live part needs the sim extra: pip install -e '.[sim]'",
-                  file=sys.stderr)
+            print(
+                "cortex demo: the live part needs the sim extra: pip install -e '.[sim]'",
+                file=sys.stderr,
+            )
             return 1
         from agents.live_demo import run_live_demo
 
@@ -72,9 +74,12 @@ def cmd_world(args: argparse.Namespace) -> int:
     if args.action == "check":
         bad = violations(g)
         summary = {**graph_summary(g), "violations": bad}
-        print(json.dumps(summary, indent=2) if args.json else
-              f"{summary['nodes']} nodes, {summary['edges']} edges "
-              f"({summary['rt_edges']} RT), {len(bad)} violations")
+        print(
+            json.dumps(summary, indent=2)
+            if args.json
+            else f"{summary['nodes']} nodes, {summary['edges']} edges "
+            f"({summary['rt_edges']} RT), {len(bad)} violations"
+        )
         return 1 if bad else 0
     if args.json:
         from dsr.world import dump_world
@@ -102,8 +107,9 @@ def cmd_agent(args: argparse.Namespace) -> int:
             print(f"{name}\t{((cls.__doc__ or '').strip().splitlines() or [''])[0]}")
         return 0
     if args.name not in AGENTS:
-        raise SystemExit(f"cortex agent run: unknown agent {args.name!r}; "
-                         f"known: {', '.join(sorted(AGENTS))}")
+        raise SystemExit(
+            f"cortex agent run: unknown agent {args.name!r}; known: {', '.join(sorted(AGENTS))}"
+        )
     cfg = _net_config(args)
     if args.id is not None:
         cfg["agent"]["id"] = args.id
@@ -170,13 +176,18 @@ def cmd_mission(args: argparse.Namespace) -> int:
             deadline = time.monotonic() + args.timeout
             while not answered() and time.monotonic() < deadline:
                 time.sleep(0.02)
-            status = (g.get_attr("mind", "mission_status") if answered()
-                      else "(no mission manager answered)")
+            status = (
+                g.get_attr("mind", "mission_status")
+                if answered()
+                else "(no mission manager answered)"
+            )
             print(status)
             return 1 if str(status).startswith(("refused", "(no")) else 0
         node = g.find_node(INTENTION)
-        rec = {"status": g.get_attr("mind", "mission_status", None),
-               "intention": None if node is None else node.get("intention_text")}
+        rec = {
+            "status": g.get_attr("mind", "mission_status", None),
+            "intention": None if node is None else node.get("intention_text"),
+        }
         print(json.dumps(rec) if args.json else f"{rec['status']}")
     return 0
 
@@ -208,11 +219,20 @@ def cmd_router(args: argparse.Namespace) -> int:
 
     from dsr.zenoh.session import ZenohSettings, open_session
 
-    settings = ZenohSettings(mode="router", listen=tuple(args.listen), rendezvous=None,
-                             multicast=args.multicast, config_file=args.zenoh_config)
+    settings = ZenohSettings(
+        mode="router",
+        listen=tuple(args.listen),
+        rendezvous=None,
+        multicast=args.multicast,
+        config_file=args.zenoh_config,
+    )
     session = open_session(settings)
-    print(json.dumps({"event": "ready", "router": str(session.info.zid()),
-                      "listen": list(args.listen)}), flush=True)
+    print(
+        json.dumps(
+            {"event": "ready", "router": str(session.info.zid()), "listen": list(args.listen)}
+        ),
+        flush=True,
+    )
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
@@ -238,9 +258,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--steps", type=int, default=600, help="arm pose updates to stream")
     demo.add_argument("--drop", type=float, default=0.2, help="message drop probability")
     demo.add_argument("--json", action="store_true", help="print the result as JSON only")
-    demo.add_argument("--part", choices=["memory", "live", "all"], default="all",
-                      help="memory: replication on a faulty in-process network; live: agent "
-                      "processes over Zenoh with the simulator (default: both)")
+    demo.add_argument(
+        "--part",
+        choices=["memory", "live", "all"],
+        default="all",
+        help="memory: replication on a faulty in-process network; live: agent "
+        "processes over Zenoh with the simulator (default: both)",
+    )
     demo.set_defaults(func=cmd_demo)
 
     world = sub.add_parser("world", help="inspect CORTEX JSON world files")
@@ -248,8 +272,11 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("file", nargs="?", help="a path, or the name of a packaged world")
     world.add_argument("--attrs", action="store_true", help="show attributes too")
     world.add_argument("--json", action="store_true")
-    world.add_argument("--register-types", action="store_true",
-                       help="accept node/edge types that are not registered")
+    world.add_argument(
+        "--register-types",
+        action="store_true",
+        help="accept node/edge types that are not registered",
+    )
     world.set_defaults(func=cmd_world)
 
     agent = sub.add_parser("agent", help="run an agent process")
@@ -283,8 +310,13 @@ def build_parser() -> argparse.ArgumentParser:
     mission.set_defaults(func=cmd_mission)
 
     router = sub.add_parser("router", help="run a Zenoh router (from the Python wheel)")
-    router.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                        help="e.g. tcp/0.0.0.0:7447 (repeatable)")
+    router.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="e.g. tcp/0.0.0.0:7447 (repeatable)",
+    )
     router.add_argument("--multicast", action="store_true", help="enable multicast scouting")
     router.add_argument("--zenoh-config", help="a Zenoh JSON5 config file")
     router.set_defaults(func=cmd_router)

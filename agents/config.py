@@ -149,8 +149,15 @@ def load_config(
         )
     if cfg["alone"] not in ("create", "fail"):
         raise ConfigError(f"alone must be 'create' or 'fail', got {cfg['alone']!r}")
-    for k in ("rate_hz", "join_timeout", "anti_entropy_s", "presence_grace_s", "max_message_mb",
-              "max_attr_mb", "max_clock_drift_s"):
+    for k in (
+        "rate_hz",
+        "join_timeout",
+        "anti_entropy_s",
+        "presence_grace_s",
+        "max_message_mb",
+        "max_attr_mb",
+        "max_clock_drift_s",
+    ):
         v = cfg[k]
         if v is None and k == "rate_hz":
             continue
@@ -160,7 +167,8 @@ def load_config(
     if lat is not None and (isinstance(lat, bool) or not isinstance(lat, int) or lat < 0):
         raise ConfigError(f"cpu_latency_us must be an int >= 0 (microseconds), got {lat!r}")
     aid = cfg["agent"].get("id")
-    if aid is not None and (isinstance(aid, bool) or not isinstance(aid, int)
-                            or not 0 <= aid < 2**32):
+    if aid is not None and (
+        isinstance(aid, bool) or not isinstance(aid, int) or not 0 <= aid < 2**32
+    ):
         raise ConfigError(f"agent.id must be an int in [0, 2**32), got {aid!r}")
     return cfg

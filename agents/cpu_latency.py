@@ -34,8 +34,9 @@ class CpuLatencyRequest:
 
     def __init__(self, max_us: int, device: str | Path = DEVICE) -> None:
         if isinstance(max_us, bool) or not isinstance(max_us, int) or not 0 <= max_us <= MAX_US:
-            raise DSRError(f"a CPU latency bound is an int of microseconds in [0, {MAX_US}], "
-                           f"got {max_us!r}")
+            raise DSRError(
+                f"a CPU latency bound is an int of microseconds in [0, {MAX_US}], got {max_us!r}"
+            )
         self.max_us = max_us
         self.device = str(device)
         self._fd: int | None = os.open(self.device, os.O_WRONLY)
@@ -59,8 +60,12 @@ class CpuLatencyRequest:
     def __enter__(self) -> CpuLatencyRequest:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()
 
 
@@ -70,12 +75,20 @@ def request_cpu_latency(max_us: int, device: str | Path = DEVICE) -> CpuLatencyR
     try:
         req = CpuLatencyRequest(max_us, device)
     except OSError as exc:
-        log.warning("cannot hold a CPU latency request of %d us on %s (%s); running with the "
-                    "default idle states. It needs write access to the device (root, or a udev "
-                    "rule giving it to this user).", max_us, device, exc.strerror or exc)
+        log.warning(
+            "cannot hold a CPU latency request of %d us on %s (%s); running with the "
+            "default idle states. It needs write access to the device (root, or a udev "
+            "rule giving it to this user).",
+            max_us,
+            device,
+            exc.strerror or exc,
+        )
         return None
-    log.info("holding a CPU latency request of %d us (%s): idle CPUs will not sleep deeper",
-             max_us, device)
+    log.info(
+        "holding a CPU latency request of %d us (%s): idle CPUs will not sleep deeper",
+        max_us,
+        device,
+    )
     return req
 
 

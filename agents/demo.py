@@ -47,22 +47,30 @@ def run_demo(seed: int = 0, steps: int = 600, drop: float = 0.2, quiet: bool = F
     for g in (perception, viewer):
         g.anti_entropy(peer=1)
     hub.run_until_quiet()
-    say(f"[scene-estimator, viewer] joined: digests equal = "
-        f"{perception.state_digest() == arm.state_digest() == viewer.state_digest()}")
+    say(
+        f"[scene-estimator, viewer] joined: digests equal = "
+        f"{perception.state_digest() == arm.state_digest() == viewer.state_digest()}"
+    )
     cube = None
     for step in range(steps):
         # the arm streams the gripper pose (a slow circle over the table)
         a = 2 * math.pi * step / steps
-        arm.rt.insert_or_assign("arm_base", "gripper",
-                                [330 + 50 * math.cos(a), -20 + 50 * math.sin(a), 500],
-                                [0, math.pi, math.pi / 2])
+        arm.rt.insert_or_assign(
+            "arm_base",
+            "gripper",
+            [330 + 50 * math.cos(a), -20 + 50 * math.sin(a), 500],
+            [0, math.pi, math.pi / 2],
+        )
         if step == steps // 5 and perception.find_node("camera") is not None:
             cube = perception.insert_node("cube", "cube_0", {"tag_id": 0, "cube_size": 40.0})
             say(f"[scene-estimator] step {step}: cube_0 detected under the camera")
         if cube is not None and perception.has_node(cube) and perception.has_node("camera"):
-            perception.rt.insert_or_assign("camera", cube,
-                                           [rng.gauss(0, 1.5), rng.gauss(0, 1.5), 630],
-                                           [0, 0, rng.gauss(0, 0.02)])
+            perception.rt.insert_or_assign(
+                "camera",
+                cube,
+                [rng.gauss(0, 1.5), rng.gauss(0, 1.5), 630],
+                [0, 0, rng.gauss(0, 0.02)],
+            )
         if step == steps // 3:
             hub.partition([1], [2, 3])
             say(f"[network] step {step}: partition {{arm}} | {{scene-estimator, viewer}}")
@@ -96,7 +104,9 @@ def run_demo(seed: int = 0, steps: int = 600, drop: float = 0.2, quiet: bool = F
         seconds=time.perf_counter() - t0,
         camera_in_world_mm=[round(float(x), 2) for x in cam],
     )
-    say(f"\nconverged: {converged}   invariant violations: {len(bad)}   "
+    say(
+        f"\nconverged: {converged}   invariant violations: {len(bad)}   "
         f"messages delivered: {hub.delivered}, dropped: {hub.dropped}   "
-        f"time: {result.seconds:.2f} s")
+        f"time: {result.seconds:.2f} s"
+    )
     return result

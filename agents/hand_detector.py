@@ -26,7 +26,6 @@ from agents.runtime import Agent
 __all__ = ["HandDetectorAgent"]
 
 
-
 @dataclass(frozen=True)
 class HandParams:
     camera: str = "camera"
@@ -63,8 +62,9 @@ class HandDetectorAgent(Agent):
         if source == "mediapipe":
             self.source = MediaPipeHands(camera_intrinsics(self.g, self.camera))
         elif source == "scripted":
-            self.source = ScriptedPinch(np.random.default_rng(p.seed), p.sigma_mm, p.dropout,
-                                        self.rate_hz)
+            self.source = ScriptedPinch(
+                np.random.default_rng(p.seed), p.sigma_mm, p.dropout, self.rate_hz
+            )
         else:
             raise ValueError(f"source must be 'mediapipe' or 'scripted', not {source!r}")
         self.target = p.target
@@ -91,8 +91,9 @@ class HandDetectorAgent(Agent):
             return
         from agents.perception.scene import depth_metres
 
-        self.writer.update(self.source.tips(np.asarray(frame["rgb"]),
-                                            depth_metres(np.asarray(frame["depth"]))))
+        self.writer.update(
+            self.source.tips(np.asarray(frame["rgb"]), depth_metres(np.asarray(frame["depth"])))
+        )
 
     def on_stop(self) -> None:
         if self.reader is not None:

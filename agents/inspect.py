@@ -29,9 +29,13 @@ def inspector(cfg: dict[str, Any], timeout: float, join: bool = True) -> Iterato
     settings = ZenohSettings.from_mapping(cfg.get("zenoh", {}))
     session = open_session(settings)
     aid = cfg["agent"].get("id") or random.randrange(2**31, 2**32)
-    g = Graph(aid, cfg["graph"], transport=ZenohTransport(session, cfg["graph"], presence=False),
-              max_attr_bytes=int(float(cfg["max_attr_mb"]) * (1 << 20)),
-              max_clock_drift=float(cfg["max_clock_drift_s"]))
+    g = Graph(
+        aid,
+        cfg["graph"],
+        transport=ZenohTransport(session, cfg["graph"], presence=False),
+        max_attr_bytes=int(float(cfg["max_attr_mb"]) * (1 << 20)),
+        max_clock_drift=float(cfg["max_clock_drift_s"]),
+    )
     try:
         if join:
             g.join(timeout=timeout)
@@ -45,15 +49,17 @@ def agents_table(g: Graph) -> list[dict[str, Any]]:
     live = set(g.transport.peers()) if g.transport is not None else set()
     rows = []
     for n in g.nodes("agent"):
-        rows.append({
-            "agent_id": n.get("agent_id"),
-            "name": n.get("agent_name"),
-            "host": n.get("agent_host"),
-            "pid": n.get("agent_pid"),
-            "start_time_ns": n.get("agent_start_time"),
-            "node": n.name,
-            "alive": n.get("agent_id") in live,
-        })
+        rows.append(
+            {
+                "agent_id": n.get("agent_id"),
+                "name": n.get("agent_name"),
+                "host": n.get("agent_host"),
+                "pid": n.get("agent_pid"),
+                "start_time_ns": n.get("agent_start_time"),
+                "node": n.name,
+                "alive": n.get("agent_id") in live,
+            }
+        )
     return sorted(rows, key=lambda r: (r["agent_id"] is None, r["agent_id"]))
 
 
@@ -65,8 +71,10 @@ def print_agents(g: Graph, as_json: bool) -> None:
     if not rows:
         print("no agents")
     for r in rows:
-        print(f"{r['agent_id']:>10}  {r['name'] or '?':<20} {r['host'] or '?':<16} "
-              f"pid {r['pid']}  {'alive' if r['alive'] else 'gone'}")
+        print(
+            f"{r['agent_id']:>10}  {r['name'] or '?':<20} {r['host'] or '?':<16} "
+            f"pid {r['pid']}  {'alive' if r['alive'] else 'gone'}"
+        )
 
 
 def print_graph(g: Graph, as_json: bool, attrs: bool) -> None:

@@ -70,9 +70,15 @@ def _wait(pred: Callable[[], bool], timeout: float) -> bool:
 class _Proc:
     def __init__(self, port: int, *args: str) -> None:
         env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
-        self.p = subprocess.Popen([sys.executable, "-m", "agents.cli", "agent", "run", *args],
-                                  cwd=ROOT, env=env, stdin=subprocess.DEVNULL,
-                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        self.p = subprocess.Popen(
+            [sys.executable, "-m", "agents.cli", "agent", "run", *args],
+            cwd=ROOT,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
 
     def ready(self, timeout: float = 60.0) -> bool:
         assert self.p.stdout is not None
@@ -118,22 +124,63 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
         return None
 
     try:
-        if start("the keeper agent", "idle", "--id", "1", "--graph", "demo", "--set",
-                 "join_timeout=0.5", "--set", "seed_world=kinova_table") is None:
+        if (
+            start(
+                "the keeper agent",
+                "idle",
+                "--id",
+                "1",
+                "--graph",
+                "demo",
+                "--set",
+                "join_timeout=0.5",
+                "--set",
+                "seed_world=kinova_table",
+            )
+            is None
+        ):
             return res
         say("[keeper]             seeded graph 'demo' with the kinova_table world")
-        if start("the arm controller", "arm-controller", "--id", "4", "--graph", "demo",
-                 "--set", "rate_hz=5", "--set", "params.cubes=3", "--set", "params.seed=11",
-                 "--set", f"params.truth_out={truth_file}") is None:
+        if (
+            start(
+                "the arm controller",
+                "arm-controller",
+                "--id",
+                "4",
+                "--graph",
+                "demo",
+                "--set",
+                "rate_hz=5",
+                "--set",
+                "params.cubes=3",
+                "--set",
+                "params.seed=11",
+                "--set",
+                f"params.truth_out={truth_file}",
+            )
+            is None
+        ):
             return res
         say("[arm-controller]     simulated Gen3 at the top view; wrist RGB-D rendered at 5 Hz")
-        if start("the scene estimator", "scene-estimator", "--id", "5", "--graph", "demo",
-                 "--set", f"params.optical_offset_mm={-HOVER_MM}") is None:
+        if (
+            start(
+                "the scene estimator",
+                "scene-estimator",
+                "--id",
+                "5",
+                "--graph",
+                "demo",
+                "--set",
+                f"params.optical_offset_mm={-HOVER_MM}",
+            )
+            is None
+        ):
             return res
-        say(f"[scene-estimator]    AprilTag 36h11 cubes under the camera (perception failure on:"
-            f" {HOVER_MM:.0f} mm towards the camera)")
-        sim = start("the simulation handler", "simulation-handler", "--id", "2", "--graph",
-                    "demo")
+        say(
+            f"[scene-estimator]    AprilTag 36h11 cubes under the camera (perception failure on:"
+            f" {HOVER_MM:.0f} mm towards the camera)"
+        )
+        sim = start("the simulation handler", "simulation-handler", "--id", "2", "--graph", "demo")
         if sim is None:
             return res
         say("[simulation-handler] joined: PyBullet mirrors the graph at 20 Hz")
@@ -159,15 +206,24 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
         for name in CUBES:
             e = g.find_edge("root", name, "virtual_RT")
             sim_t = [float(x) for x in e["rt_translation"]] if e else [float("nan")] * 3
-            seen = (g.rt.transform("root", name)[:3, 3] if g.has_node(name)
-                    and g.rt.parent_of(name) is not None else [float("nan")] * 3)
+            seen = (
+                g.rt.transform("root", name)[:3, 3]
+                if g.has_node(name) and g.rt.parent_of(name) is not None
+                else [float("nan")] * 3
+            )
             true_t = truth.get(name, [[0, 0, 0, float("nan")]] * 3)
             true_xyz = [float(true_t[i][3]) for i in range(3)]
             err = math.dist(sim_t, true_xyz)
-            res.cubes[name] = {"truth_z": true_xyz[2], "perceived_z": float(seen[2]),
-                               "sim_z": sim_t[2], "sim_error_mm": err}
-            say(f" {name}  {true_xyz[2]:>7.1f}   {float(seen[2]):>11.1f}   {sim_t[2]:>11.2f}"
-                f"   {err:>8.2f}")
+            res.cubes[name] = {
+                "truth_z": true_xyz[2],
+                "perceived_z": float(seen[2]),
+                "sim_z": sim_t[2],
+                "sim_error_mm": err,
+            }
+            say(
+                f" {name}  {true_xyz[2]:>7.1f}   {float(seen[2]):>11.1f}   {sim_t[2]:>11.2f}"
+                f"   {err:>8.2f}"
+            )
             if not err <= 5.0:
                 res.problems.append(f"{name}: the simulator's opinion is {err:.1f} mm off")
         t_kill = time.monotonic()
@@ -175,17 +231,22 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
         say("\n[demo]               kill -9 the simulation handler")
         if _wait(lambda: g is not None and not g.has_node("agent_2"), 10):
             res.kill_noticed_s = round(time.monotonic() - t_kill, 3)
-            say(f"[presence]           agent_2 removed from the graph after "
-                f"{res.kill_noticed_s:.2f} s; its cubes and their virtual_RT stay")
+            say(
+                f"[presence]           agent_2 removed from the graph after "
+                f"{res.kill_noticed_s:.2f} s; its cubes and their virtual_RT stay"
+            )
         else:
             res.problems.append("the killed agent's node was not removed")
         restart_ns = time.time_ns()
-        sim2 = start("the restarted simulation handler", "simulation-handler", "--id", "2",
-                     "--graph", "demo")
+        sim2 = start(
+            "the restarted simulation handler", "simulation-handler", "--id", "2", "--graph", "demo"
+        )
         if sim2 is not None:
             res.restarted_rejoined = _wait(lambda: settled(restart_ns), 30)
-            say("[simulation-handler] restarted with the same id: rejoined, rebuilt the cubes "
-                f"from perception and settled them again: {res.restarted_rejoined}")
+            say(
+                "[simulation-handler] restarted with the same id: rejoined, rebuilt the cubes "
+                f"from perception and settled them again: {res.restarted_rejoined}"
+            )
         if not res.restarted_rejoined:
             res.problems.append("the restarted simulation handler did not take over")
         res.ok = not res.problems
@@ -199,5 +260,7 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
             p.stop()
         tmp.cleanup()
         res.seconds = round(time.monotonic() - t0, 2)
-        say(f"\nlive demo: {'OK' if res.ok else 'FAILED: ' + '; '.join(res.problems)} "
-            f"({res.seconds:.1f} s)")
+        say(
+            f"\nlive demo: {'OK' if res.ok else 'FAILED: ' + '; '.join(res.problems)} "
+            f"({res.seconds:.1f} s)"
+        )

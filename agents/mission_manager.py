@@ -48,8 +48,11 @@ class MissionManager:
             return
         verb, *rest = text.split()
         if verb not in VERBS:
-            g.set_attr(self.mind, "mission_status",
-                       f"refused: unknown verb {verb!r}; known: {', '.join(VERBS)}")
+            g.set_attr(
+                self.mind,
+                "mission_status",
+                f"refused: unknown verb {verb!r}; known: {', '.join(VERBS)}",
+            )
             return
         missing = [n for n in rest if not g.has_node(n)]
         if missing:
@@ -60,9 +63,15 @@ class MissionManager:
                 g.insert_node("intention", INTENTION)
                 g.rt.insert_or_assign(self.mind, INTENTION, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
                 g.insert_or_assign_edge(self.mind, INTENTION, "has_intention")
-            g.update_node(INTENTION, {"intention_text": text, "intention_state": "active",
-                                      "intention_since": time.time_ns()},
-                          attr_types={"intention_since": ValueType.UINT64})
+            g.update_node(
+                INTENTION,
+                {
+                    "intention_text": text,
+                    "intention_state": "active",
+                    "intention_since": time.time_ns(),
+                },
+                attr_types={"intention_since": ValueType.UINT64},
+            )
             g.set_attr(self.mind, "mission_status", f"active: {text}")
 
 

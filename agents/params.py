@@ -72,8 +72,9 @@ def parse_params(cls: type[P], raw: Mapping[str, Any], kind: str) -> P:
     unknown = sorted(set(raw) - set(fields))
     if unknown:
         known = ", ".join(sorted(fields)) or "none"
-        raise ConfigError(f"{kind} has no parameter {', '.join(map(repr, unknown))}; its "
-                          f"parameters: {known}")
+        raise ConfigError(
+            f"{kind} has no parameter {', '.join(map(repr, unknown))}; its parameters: {known}"
+        )
     hints = typing.get_type_hints(cls)
     values = {k: _convert(kind, k, hints[k], v) for k, v in raw.items()}
     try:

@@ -88,16 +88,26 @@ class Agent:
         if self._session is None:
             self._session = open_session(self.zenoh)
         transport = ZenohTransport(
-            self._session, self.graph_name,
+            self._session,
+            self.graph_name,
             max_message_bytes=int(float(cfg["max_message_mb"]) * (1 << 20)),
         )
-        self.graph = Graph(self.agent_id, self.graph_name, transport=transport,
-                           max_attr_bytes=int(float(cfg["max_attr_mb"]) * (1 << 20)),
-                           max_clock_drift=float(cfg["max_clock_drift_s"]))
+        self.graph = Graph(
+            self.agent_id,
+            self.graph_name,
+            transport=transport,
+            max_attr_bytes=int(float(cfg["max_attr_mb"]) * (1 << 20)),
+            max_clock_drift=float(cfg["max_clock_drift_s"]),
+        )
         try:
             peer = self.graph.join(timeout=float(cfg["join_timeout"]))
-            log.info("%s joined graph %r from agent %d (%d nodes)", self.name, self.graph_name,
-                     peer, len(self.graph))
+            log.info(
+                "%s joined graph %r from agent %d (%d nodes)",
+                self.name,
+                self.graph_name,
+                peer,
+                len(self.graph),
+            )
         except JoinTimeout:
             if cfg["alone"] == "fail":
                 self.stop()
@@ -125,8 +135,17 @@ class Agent:
             print(f"cortex: {exc}", file=sys.stderr)
             return 3
         if ready_line:
-            print(json.dumps({"event": "ready", "agent": self.name, "agent_id": self.agent_id,
-                              "graph": self.graph_name}), flush=True)
+            print(
+                json.dumps(
+                    {
+                        "event": "ready",
+                        "agent": self.name,
+                        "agent_id": self.agent_id,
+                        "graph": self.graph_name,
+                    }
+                ),
+                flush=True,
+            )
         period = 1.0 / self.rate_hz
         next_t = time.monotonic()
         try:

@@ -39,7 +39,6 @@ from agents.runtime import Agent
 __all__ = ["SceneEstimatorAgent"]
 
 
-
 @dataclass(frozen=True)
 class SceneParams:
     camera: str = "camera"
@@ -66,10 +65,15 @@ class SceneEstimatorAgent(Agent):
         camera = p.camera
         shapes, names = parse_objects(dict(p.objects))
         self.estimator = CubeTagEstimator(
-            camera_intrinsics(self.g, camera), family=p.family, cube_mm=p.cube_mm,
-            black_mm=p.black_mm, objects=shapes)
-        self.scene = SceneEstimator(self.g, camera, p.hysteresis,
-                                    optical_offset_mm=p.optical_offset_mm, objects=names)
+            camera_intrinsics(self.g, camera),
+            family=p.family,
+            cube_mm=p.cube_mm,
+            black_mm=p.black_mm,
+            objects=shapes,
+        )
+        self.scene = SceneEstimator(
+            self.g, camera, p.hysteresis, optical_offset_mm=p.optical_offset_mm, objects=names
+        )
         self.reader: Any = None
         self._camera = camera
         self._reader_cls = StreamReader

@@ -35,8 +35,7 @@ class SimulationAgent(Agent):
     def on_start(self) -> None:
         from sim.handler import SimulationHandler
 
-        self.handler = SimulationHandler(self.g, root=self.params.root,
-                                         tick_s=1.0 / self.rate_hz)
+        self.handler = SimulationHandler(self.g, root=self.params.root, tick_s=1.0 / self.rate_hz)
 
     def step(self) -> None:
         self.handler.tick()

@@ -45,9 +45,7 @@ def render_tree(g: Graph, attrs: bool = False) -> str:
     if sym:
         lines.append("symbolic edges:")
         for e in sym:
-            lines.append(
-                f"  {nodes[e.origin].name} -[{e.type}]-> {nodes[e.destination].name}"
-            )
+            lines.append(f"  {nodes[e.origin].name} -[{e.type}]-> {nodes[e.destination].name}")
     return "\n".join(lines)
 
 

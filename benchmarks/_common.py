@@ -60,8 +60,10 @@ def report(name: str, rows: list[dict[str, Any]], out: Path | None = None) -> Pa
         print(f"{r['figure'].ljust(width)}  {vs:>14} {r['unit']:<5} {r.get('goal', ''):>9}  {ok}")
     path = out or RESULTS / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"benchmark": name, "environment": environment(),
-                                "figures": rows}, indent=2) + "\n")
+    path.write_text(
+        json.dumps({"benchmark": name, "environment": environment(), "figures": rows}, indent=2)
+        + "\n"
+    )
     print(f"written {path}")
     return path
 
@@ -70,8 +72,12 @@ class Child:
     """A benchmark script run as a child process in one of its roles, speaking JSON lines."""
 
     def __init__(self, script: str, *args: str) -> None:
-        self.p = subprocess.Popen([sys.executable, script, "--role", *args],
-                                  stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+        self.p = subprocess.Popen(
+            [sys.executable, script, "--role", *args],
+            stdout=subprocess.PIPE,
+            text=True,
+            stdin=subprocess.DEVNULL,
+        )
 
     def read(self, timeout: float = 60) -> dict[str, Any]:
         """The child's next JSON line (RuntimeError if it says nothing within ``timeout``)."""

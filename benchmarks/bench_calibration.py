@@ -30,15 +30,18 @@ CELLS: list[tuple[str, CalibrationParams]] = [
     ("four/paper 1280x720", CalibrationParams(views="four", resolution="1280x720")),
     ("four/paper maxfev 5000", CalibrationParams(views="four", maxfev=5000)),
     ("top/paper maxfev 5000", CalibrationParams(views="top", maxfev=5000)),
-    ("four/paper C2 maxfev 5000", CalibrationParams(views="four", corruption="C2",
-                                                    maxfev=5000)),
+    ("four/paper C2 maxfev 5000", CalibrationParams(views="four", corruption="C2", maxfev=5000)),
     ("four/paper 1 cube", CalibrationParams(views="four", n_cubes=1)),
     ("four/paper 2 cubes", CalibrationParams(views="four", n_cubes=2)),
     ("four/paper 3 cubes", CalibrationParams(views="four", n_cubes=3)),
-    ("control unsystematic", CalibrationParams(views="four", control="unsystematic",
-                                               heldout_layouts=0)),
-    ("control coordinated", CalibrationParams(views="four", control="coordinated",
-                                              heldout_layouts=0)),
+    (
+        "control unsystematic",
+        CalibrationParams(views="four", control="unsystematic", heldout_layouts=0),
+    ),
+    (
+        "control coordinated",
+        CalibrationParams(views="four", control="coordinated", heldout_layouts=0),
+    ),
 ]
 
 
@@ -63,39 +66,81 @@ def main() -> None:
         if p.control == "none":
             held = s["heldout_median_mm"]
             rows += [
-                {"figure": f"E2 {name}: camera error median", "unit": "mm / deg",
-                 "value": f"{s['error_median_mm']:.2f} / {s['error_median_deg']:.3f}",
-                 "goal": "<= 3 / 0.3" if gated else "",
-                 "ok": (s["error_median_mm"] <= 3 and s["error_median_deg"] <= 0.3)
-                 if gated else None},
-                {"figure": f"E2 {name}: trials under 10 mm and 1 deg", "unit": "",
-                 "value": f"{s['under_10mm_1deg']}/{n}", "goal": f">= {0.94 * n:.0f}"
-                 if gated else "", "ok": s["under_10mm_1deg"] >= 0.94 * n if gated else None},
-                {"figure": f"E2 {name}: cost start / end / at the true X (medians)", "unit": "",
-                 "value": f"{s['cost_start_median']:.1f} / {s['cost_end_median']:.2f} / "
-                          f"{s['cost_true_median']:.2f}", "goal": "", "ok": None},
-                {"figure": f"E2 {name}: held-out world error median", "unit": "mm",
-                 "value": "-" if held is None else f"{held:.2f}",
-                 "goal": "<= 5" if gated else "", "ok": (held is not None and held <= 5)
-                 if gated else None},
-                {"figure": f"E2 {name}: recalibration time max / evaluations median",
-                 "unit": "s", "value": f"{s['seconds_max']:.3f} / "
-                 f"{s['evaluations_median']:.0f}", "goal": "<= 5" if gated else "",
-                 "ok": s["seconds_max"] <= 5 if gated else None},
-                {"figure": f"E2 {name}: triggered (C0/C1 starts) / false triggers", "unit": "",
-                 "value": f"{s['triggered']}/{n} / {s['false_triggers']}", "goal": "",
-                 "ok": None},
+                {
+                    "figure": f"E2 {name}: camera error median",
+                    "unit": "mm / deg",
+                    "value": f"{s['error_median_mm']:.2f} / {s['error_median_deg']:.3f}",
+                    "goal": "<= 3 / 0.3" if gated else "",
+                    "ok": (s["error_median_mm"] <= 3 and s["error_median_deg"] <= 0.3)
+                    if gated
+                    else None,
+                },
+                {
+                    "figure": f"E2 {name}: trials under 10 mm and 1 deg",
+                    "unit": "",
+                    "value": f"{s['under_10mm_1deg']}/{n}",
+                    "goal": f">= {0.94 * n:.0f}" if gated else "",
+                    "ok": s["under_10mm_1deg"] >= 0.94 * n if gated else None,
+                },
+                {
+                    "figure": f"E2 {name}: cost start / end / at the true X (medians)",
+                    "unit": "",
+                    "value": f"{s['cost_start_median']:.1f} / {s['cost_end_median']:.2f} / "
+                    f"{s['cost_true_median']:.2f}",
+                    "goal": "",
+                    "ok": None,
+                },
+                {
+                    "figure": f"E2 {name}: held-out world error median",
+                    "unit": "mm",
+                    "value": "-" if held is None else f"{held:.2f}",
+                    "goal": "<= 5" if gated else "",
+                    "ok": (held is not None and held <= 5) if gated else None,
+                },
+                {
+                    "figure": f"E2 {name}: recalibration time max / evaluations median",
+                    "unit": "s",
+                    "value": f"{s['seconds_max']:.3f} / {s['evaluations_median']:.0f}",
+                    "goal": "<= 5" if gated else "",
+                    "ok": s["seconds_max"] <= 5 if gated else None,
+                },
+                {
+                    "figure": f"E2 {name}: triggered (C0/C1 starts) / false triggers",
+                    "unit": "",
+                    "value": f"{s['triggered']}/{n} / {s['false_triggers']}",
+                    "goal": "",
+                    "ok": None,
+                },
             ]
         elif p.control == "unsystematic":
-            rows.append({"figure": f"E2 {name}: moved cube flagged, recalibration not kept",
-                         "unit": "", "value": str(all(s["pass"].values())), "goal": "True",
-                         "ok": all(s["pass"].values())})
+            rows.append(
+                {
+                    "figure": f"E2 {name}: moved cube flagged, recalibration not kept",
+                    "unit": "",
+                    "value": str(all(s["pass"].values())),
+                    "goal": "True",
+                    "ok": all(s["pass"].values()),
+                }
+            )
         else:
-            rows.append({"figure": f"E2 {name}: recalibrated (wrongly, as expected) / error",
-                         "unit": "mm", "value": f"{sum(t.accepted for t in trials)}/{n} / "
-                         f"{s['error_median_mm']:.1f}", "goal": "", "ok": None})
-        rows.append({"figure": f"E2 {name}: wall time", "unit": "s", "goal": "", "ok": None,
-                     "value": round(time.perf_counter() - t0, 1)})
+            rows.append(
+                {
+                    "figure": f"E2 {name}: recalibrated (wrongly, as expected) / error",
+                    "unit": "mm",
+                    "value": f"{sum(t.accepted for t in trials)}/{n} / {s['error_median_mm']:.1f}",
+                    "goal": "",
+                    "ok": None,
+                }
+            )
+        rows.append(
+            {
+                "figure": f"E2 {name}: wall time",
+                "unit": "s",
+                "goal": "",
+                "ok": None,
+                "value": round(time.perf_counter() - t0, 1),
+            }
+        )
     report("calibration", rows, args.out)
 
 

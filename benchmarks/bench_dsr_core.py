@@ -145,13 +145,17 @@ def main() -> None:
         rows.append({"figure": figure, "value": value, "unit": unit, "goal": goal, "ok": ok})
 
     lw = local_writes(20_000 if q else 300_000)
-    row("local attribute writes/s, one replica (encoding included)", lw, "/s", ">= 50000",
-        lw >= 50_000)
+    row(
+        "local attribute writes/s, one replica (encoding included)",
+        lw,
+        "/s",
+        ">= 50000",
+        lw >= 50_000,
+    )
     ra = remote_applies(20_000 if q else 300_000)
     row("remote attribute deltas applied/s", ra, "/s", ">= 50000", ra >= 50_000)
     growth, rate, base = memory_growth(100_000 if q else 2_000_000)
-    row("RSS growth, overwrites over 1000 nodes x 5 attrs", growth, "MB", "<= 32",
-        growth <= 32)
+    row("RSS growth, overwrites over 1000 nodes x 5 attrs", growth, "MB", "<= 32", growth <= 32)
     row("  (RSS of the process before the overwrites)", base, "MB", "", None)
     row("  (write rate during that run)", rate, "/s", "", None)
     enc, app, size = snapshot_join(1_000 if q else 10_000, 3_000 if q else 30_000)

@@ -42,8 +42,9 @@ ATTR = "heartbeat"  # a registered uint64
 # --- child roles --------------------------------------------------------------------------
 
 
-def role_signal_reader(port: int, graph: str, agent: int, expect: int, seconds: float,
-                       per_update: bool) -> None:
+def role_signal_reader(
+    port: int, graph: str, agent: int, expect: int, seconds: float, per_update: bool
+) -> None:
     """Join with pydsr; read the value in the handler (pydsr) and in the event (native)."""
     from dsr import EventKind
     from pydsr import DSRGraph, _net, signals
@@ -75,20 +76,33 @@ def role_signal_reader(port: int, graph: str, agent: int, expect: int, seconds: 
     emit({"event": "ready"})
     done.wait(seconds)
     t = g.graph.transport
-    emit({"event": "result", "read": read, "carried": carried, "last_ns": last_ns[0],
-          "cpu_s": time.process_time() - cpu0,
-          "counted_drops": {"reader_inbox": getattr(t, "dropped_in", 0),
-                            "reader_rejected": g.graph.stats()["rejected"],
-                            "reader_malformed": g.graph.malformed
-                            + getattr(t, "malformed", 0)}})
+    emit(
+        {
+            "event": "result",
+            "read": read,
+            "carried": carried,
+            "last_ns": last_ns[0],
+            "cpu_s": time.process_time() - cpu0,
+            "counted_drops": {
+                "reader_inbox": getattr(t, "dropped_in", 0),
+                "reader_rejected": g.graph.stats()["rejected"],
+                "reader_malformed": g.graph.malformed + getattr(t, "malformed", 0),
+            },
+        }
+    )
     g.close()
 
 
 def _order_stats(xs: list[int], n: int) -> dict[str, Any]:
     gaps = [(a, b) for a, b in itertools.pairwise([0, *sorted(set(xs))]) if b - a > 1]
-    return {"seen": len(xs), "distinct": len(set(xs)), "gaps": gaps[:10],
-            "in_order": all(a < b for a, b in itertools.pairwise(xs)),
-            "last": xs[-1] if xs else None, "expected_last": n}
+    return {
+        "seen": len(xs),
+        "distinct": len(set(xs)),
+        "gaps": gaps[:10],
+        "in_order": all(a < b for a, b in itertools.pairwise(xs)),
+        "last": xs[-1] if xs else None,
+        "expected_last": n,
+    }
 
 
 def bench_signals(n: int, per_update: bool = True) -> dict[str, Any]:
@@ -105,8 +119,16 @@ def bench_signals(n: int, per_update: bool = True) -> dict[str, Any]:
         assert node is not None
         node.attrs[ATTR] = Attribute(0, 1)
         w.update_node(node)
-        reader = Child(str(HERE), "signal_reader", str(port), "signals", "2", str(n), "180",
-                       "1" if per_update else "0")
+        reader = Child(
+            str(HERE),
+            "signal_reader",
+            str(port),
+            "signals",
+            "2",
+            str(n),
+            "180",
+            "1" if per_update else "0",
+        )
         try:
             reader.read()  # ready
             deadline = time.monotonic() + 20
@@ -120,18 +142,26 @@ def bench_signals(n: int, per_update: bool = True) -> dict[str, Any]:
             rate = n / (time.perf_counter() - t0)
             res = reader.read(240)
             t = w.graph.transport
-            drops = {"writer_graph": w.graph.dropped_out,
-                     "writer_transport": getattr(t, "dropped_out", 0),
-                     **res["counted_drops"]}
+            drops = {
+                "writer_graph": w.graph.dropped_out,
+                "writer_transport": getattr(t, "dropped_out", 0),
+                **res["counted_drops"],
+            }
         finally:
             reader.stop()
     finally:
         w.close()
         _net.shutdown()
     done_s = (res["last_ns"] - t0_ns) / 1e9 if res["last_ns"] else float("nan")
-    return {"writes": n, "write_rate": rate, "delivered_rate": n / done_s, "drops": drops,
-            "reader_cpu_us": res["cpu_s"] / n * 1e6,
-            "pydsr": _order_stats(res["read"], n), "native": _order_stats(res["carried"], n)}
+    return {
+        "writes": n,
+        "write_rate": rate,
+        "delivered_rate": n / done_s,
+        "drops": drops,
+        "reader_cpu_us": res["cpu_s"] / n * 1e6,
+        "pydsr": _order_stats(res["read"], n),
+        "native": _order_stats(res["carried"], n),
+    }
 
 
 RESTART_WRITER = """
@@ -172,9 +202,13 @@ def bench_restart(rounds: int) -> list[dict[str, Any]]:
     world = str(packaged_worlds()["kinova_table"])
 
     def writer() -> tuple[subprocess.Popen[str], int]:
-        p = subprocess.Popen([sys.executable, "-c", RESTART_WRITER, world, rendezvous],
-                             stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
-                             cwd=HERE.parents[1])
+        p = subprocess.Popen(
+            [sys.executable, "-c", RESTART_WRITER, world, rendezvous],
+            stdout=subprocess.PIPE,
+            text=True,
+            stdin=subprocess.DEVNULL,
+            cwd=HERE.parents[1],
+        )
         assert p.stdout is not None
         return p, int(json.loads(p.stdout.readline())["count"])
 
@@ -205,10 +239,17 @@ def bench_restart(rounds: int) -> list[dict[str, Any]]:
             first_new = arrivals.get(c0 + 1)
             top = new[-1] if new else c0
             lost = (top - c0) - len(new)
-            out.append({"first_write_delay_ms": (first_new[0] - first_new[1]) / 1e6
-                        if first_new else float("nan"),
-                        "first_seen": new[0] if new else None, "expected_first": c0 + 1,
-                        "written_seen": len(new), "lost": lost})
+            out.append(
+                {
+                    "first_write_delay_ms": (first_new[0] - first_new[1]) / 1e6
+                    if first_new
+                    else float("nan"),
+                    "first_seen": new[0] if new else None,
+                    "expected_first": c0 + 1,
+                    "written_seen": len(new),
+                    "lost": lost,
+                }
+            )
     finally:
         proc.kill()
         proc.wait(timeout=10)
@@ -234,8 +275,15 @@ def bench_rss(settle_s: float) -> dict[str, dict[str, Any]]:
         cmd = [*cortex, kind, "--id", str(aid), "--graph", "rss", "--set", "join_timeout=5"]
         for x in sets:
             cmd += ["--set", x]
-        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                             env=env, stdin=subprocess.DEVNULL, cwd=HERE.parents[1])
+        p = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            cwd=HERE.parents[1],
+        )
         assert p.stdout is not None
         for line in p.stdout:
             if '"ready"' in line:
@@ -245,16 +293,27 @@ def bench_rss(settle_s: float) -> dict[str, dict[str, Any]]:
     keeper = start("idle", 1, "seed_world=kinova_table", "join_timeout=0.5")
     out: dict[str, dict[str, Any]] = {}
     try:
-        for i, kind in enumerate(["idle", "heartbeat", "mission-manager", "arm-controller",
-                                  "scene-estimator", "simulation-handler", "hand-detector"]):
+        for i, kind in enumerate(
+            [
+                "idle",
+                "heartbeat",
+                "mission-manager",
+                "arm-controller",
+                "scene-estimator",
+                "simulation-handler",
+                "hand-detector",
+            ]
+        ):
             p = start(kind, 10 + i)
             try:
                 time.sleep(settle_s)
                 status = Path(f"/proc/{p.pid}/status").read_text()
                 rss_kb = int(status.split("VmRSS:")[1].split()[0])
                 maps = Path(f"/proc/{p.pid}/maps").read_text()
-                out[kind] = {"rss_mib": rss_kb / 1024,
-                             "heavy": [h for h in HEAVY if f"/{h}" in maps]}
+                out[kind] = {
+                    "rss_mib": rss_kb / 1024,
+                    "heavy": [h for h in HEAVY if f"/{h}" in maps],
+                }
             finally:
                 p.terminate()
                 p.wait(timeout=10)
@@ -286,52 +345,104 @@ def main() -> None:
         for i in range(max(1, args.repeat)):
             s = bench_signals(n)
             p, nat = s["pydsr"], s["native"]
-            print(f"run {i + 1}: writer {s['write_rate']:,.0f}/s, delivered "
-                  f"{s['delivered_rate']:,.0f}/s; pydsr handler read {p['distinct']:,} "
-                  f"distinct of {n:,} (in order: {p['in_order']}); native events carried "
-                  f"{nat['distinct']:,} (in order: {nat['in_order']}); reader CPU "
-                  f"{s['reader_cpu_us']:.1f} us per update"
-                  + (f"; counted drops {s['drops']}, gaps {s['pydsr']['gaps']}"
-                     if p["distinct"] < n else ""), flush=True)
+            print(
+                f"run {i + 1}: writer {s['write_rate']:,.0f}/s, delivered "
+                f"{s['delivered_rate']:,.0f}/s; pydsr handler read {p['distinct']:,} "
+                f"distinct of {n:,} (in order: {p['in_order']}); native events carried "
+                f"{nat['distinct']:,} (in order: {nat['in_order']}); reader CPU "
+                f"{s['reader_cpu_us']:.1f} us per update"
+                + (
+                    f"; counted drops {s['drops']}, gaps {s['pydsr']['gaps']}"
+                    if p["distinct"] < n
+                    else ""
+                ),
+                flush=True,
+            )
             tag = f"run {i + 1}: " if args.repeat > 1 else ""
-            row(f"{tag}distinct values a pydsr handler reads, {n:,} flat-out writes",
-                p["distinct"], f"/{n}", str(n), p["distinct"] == n and p["in_order"])
-            row(f"{tag}  values native events carry", nat["distinct"], f"/{n}", str(n),
-                nat["distinct"] == n and nat["in_order"])
-            row(f"{tag}  flat-out write rate (pydsr update_node)", s["write_rate"], "/s",
-                ">= 14000", s["write_rate"] >= 14_000)
-            row(f"{tag}  delivered rate (first write -> the reader's last value)",
-                s["delivered_rate"], "/s", ">= 14000", s["delivered_rate"] >= 14_000)
-            row(f"{tag}  reader CPU per update (handler and native subscriber)",
-                s["reader_cpu_us"], "us")
+            row(
+                f"{tag}distinct values a pydsr handler reads, {n:,} flat-out writes",
+                p["distinct"],
+                f"/{n}",
+                str(n),
+                p["distinct"] == n and p["in_order"],
+            )
+            row(
+                f"{tag}  values native events carry",
+                nat["distinct"],
+                f"/{n}",
+                str(n),
+                nat["distinct"] == n and nat["in_order"],
+            )
+            row(
+                f"{tag}  flat-out write rate (pydsr update_node)",
+                s["write_rate"],
+                "/s",
+                ">= 14000",
+                s["write_rate"] >= 14_000,
+            )
+            row(
+                f"{tag}  delivered rate (first write -> the reader's last value)",
+                s["delivered_rate"],
+                "/s",
+                ">= 14000",
+                s["delivered_rate"] >= 14_000,
+            )
+            row(
+                f"{tag}  reader CPU per update (handler and native subscriber)",
+                s["reader_cpu_us"],
+                "us",
+            )
         off = bench_signals(n, per_update=False)
-        print(f"per_update_signals=False: delivered {off['delivered_rate']:,.0f}/s; the pydsr "
-              f"handler read {off['pydsr']['distinct']:,} distinct; reader CPU "
-              f"{off['reader_cpu_us']:.1f} us per update", flush=True)
-        row("per_update_signals=False: distinct values the handler reads",
-            off["pydsr"]["distinct"], f"/{n}")
-        row("  native events carry", off["native"]["distinct"], f"/{n}", str(n),
-            off["native"]["distinct"] == n)
+        print(
+            f"per_update_signals=False: delivered {off['delivered_rate']:,.0f}/s; the pydsr "
+            f"handler read {off['pydsr']['distinct']:,} distinct; reader CPU "
+            f"{off['reader_cpu_us']:.1f} us per update",
+            flush=True,
+        )
+        row(
+            "per_update_signals=False: distinct values the handler reads",
+            off["pydsr"]["distinct"],
+            f"/{n}",
+        )
+        row(
+            "  native events carry",
+            off["native"]["distinct"],
+            f"/{n}",
+            str(n),
+            off["native"]["distinct"] == n,
+        )
         row("  reader CPU per update", off["reader_cpu_us"], "us")
     if args.only in (None, "restart"):
         res = bench_restart(2 if q else 5)
         for i, r in enumerate(res):
-            print(f"restart {i + 1}: first new write seen {r['first_write_delay_ms']:.1f} ms "
-                  f"after it was made; {r['written_seen']} written and seen, {r['lost']} "
-                  f"missing", flush=True)
+            print(
+                f"restart {i + 1}: first new write seen {r['first_write_delay_ms']:.1f} ms "
+                f"after it was made; {r['written_seen']} written and seen, {r['lost']} "
+                f"missing",
+                flush=True,
+            )
         delays = [r["first_write_delay_ms"] for r in res]
         worst = max(delays)
-        row("restarted pydsr writer (file, 1 kHz): its first new write seen after (max)",
-            worst, "ms", "<= 50", worst <= 50)
+        row(
+            "restarted pydsr writer (file, 1 kHz): its first new write seen after (max)",
+            worst,
+            "ms",
+            "<= 50",
+            worst <= 50,
+        )
         row("  (median)", sorted(delays)[len(delays) // 2], "ms")
         lost = sum(r["lost"] for r in res)
         row("  writes after a restart missing at the observer (sum)", lost, "", "0", lost == 0)
     if args.only in (None, "rss"):
         for kind, r in bench_rss(2.0 if q else 5.0).items():
             goal = "<= 55" if kind == "idle" else ""
-            row(f"idle RSS: {kind}" + (f" (loads {', '.join(r['heavy'])})" if r["heavy"]
-                                       else ""),
-                r["rss_mib"], "MiB", goal, r["rss_mib"] <= 55 if kind == "idle" else None)
+            row(
+                f"idle RSS: {kind}" + (f" (loads {', '.join(r['heavy'])})" if r["heavy"] else ""),
+                r["rss_mib"],
+                "MiB",
+                goal,
+                r["rss_mib"] <= 55 if kind == "idle" else None,
+            )
     report("pydsr", rows, args.out)
 
 

@@ -74,24 +74,43 @@ def main() -> None:
         write_summary(out / f"{scene}_{noise}_summary.json", s)
         scene = f"{scene} ({noise})"
         if noise == "image":
-            row(f"E1 {scene}: cubes the estimator missed", s["missed"], "", "0",
-                s["missed"] == 0)
-        row(f"E1 {scene}: cubes settled (|dz| <= 1 mm, tilt <= 1 deg)", s["settled_fraction"],
-            "", ">= 0.99", s["settled_fraction"] >= 0.99)
-        row(f"E1 {scene}: |dz| median before -> after", f"{s['dz_before_median_mm']:.2f} -> "
-            f"{s['dz_after_median_mm']:.3f}", "mm")
-        row(f"E1 {scene}: lateral median before -> after, p95 after",
+            row(f"E1 {scene}: cubes the estimator missed", s["missed"], "", "0", s["missed"] == 0)
+        row(
+            f"E1 {scene}: cubes settled (|dz| <= 1 mm, tilt <= 1 deg)",
+            s["settled_fraction"],
+            "",
+            ">= 0.99",
+            s["settled_fraction"] >= 0.99,
+        )
+        row(
+            f"E1 {scene}: |dz| median before -> after",
+            f"{s['dz_before_median_mm']:.2f} -> {s['dz_after_median_mm']:.3f}",
+            "mm",
+        )
+        row(
+            f"E1 {scene}: lateral median before -> after, p95 after",
             f"{s['lateral_before_median_mm']:.2f} -> {s['lateral_after_median_mm']:.2f}, "
-            f"{s['lateral_after_p95_mm']:.2f}", "mm", "p95 <= 12",
+            f"{s['lateral_after_p95_mm']:.2f}",
+            "mm",
+            "p95 <= 12",
             s["pass"]["lateral p95 after <= 12 mm"]
-            and s["pass"]["lateral median after <= before + 3 mm"])
-        row(f"E1 {scene}: max penetration", s["max_penetration_mm"], "mm", "<= 1",
-            s["max_penetration_mm"] <= 1)
-        row(f"E1 {scene}: max settle time", s["settle_max_s"], "s", "<= 1",
-            s["settle_max_s"] <= 1)
-        row(f"E1 {scene}: explosions / collapsed towers",
-            f"{s['explosions']} / {s['towers_collapsed']}", "", "0 / 0",
-            s["explosions"] == 0 and s["towers_collapsed"] == 0)
+            and s["pass"]["lateral median after <= before + 3 mm"],
+        )
+        row(
+            f"E1 {scene}: max penetration",
+            s["max_penetration_mm"],
+            "mm",
+            "<= 1",
+            s["max_penetration_mm"] <= 1,
+        )
+        row(f"E1 {scene}: max settle time", s["settle_max_s"], "s", "<= 1", s["settle_max_s"] <= 1)
+        row(
+            f"E1 {scene}: explosions / collapsed towers",
+            f"{s['explosions']} / {s['towers_collapsed']}",
+            "",
+            "0 / 0",
+            s["explosions"] == 0 and s["towers_collapsed"] == 0,
+        )
         row(f"E1 {scene}: trials, wall time", f"{seeds}, {dt:.1f} s", "")
     from agents.experiments.grasp import GraspParams
     from agents.experiments.grasp import run_trial as grasp_trial
@@ -101,26 +120,50 @@ def main() -> None:
     for radius, pad in ((10.0, 10.0), (15.0, 10.0), (15.0, 5.0), (20.0, 10.0)):
         p = GraspParams(radius=radius, sigma=8.0, miss=25.0, pad=pad)
         t0 = time.perf_counter()
-        grasps = ([grasp_trial("grasp", s, p) for s in range(n)]
-                  + [grasp_trial("near_miss", s, p) for s in range(n)])
+        grasps = [grasp_trial("grasp", s, p) for s in range(n)] + [
+            grasp_trial("near_miss", s, p) for s in range(n)
+        ]
         near15 = GraspParams(radius=radius, sigma=8.0, miss=15.0)
         n15 = [grasp_trial("near_miss", s, near15) for s in range(n)]
         s = grasp_summary(grasps, p)
         tag = f"G r={radius:.0f} mm, pads {pad:.0f} mm off, sigma 8 mm"
-        row(f"{tag}: onset within 0.2 s", s["onset_within_0.2s"], "", "1.0",
-            s["onset_within_0.2s"] == 1.0)
-        row(f"{tag}: release latency max", s["release_latency_max_s"], "s", "<= 0.55",
-            s["pass"]["release <= 0.55 s"])
+        row(
+            f"{tag}: onset within 0.2 s",
+            s["onset_within_0.2s"],
+            "",
+            "1.0",
+            s["onset_within_0.2s"] == 1.0,
+        )
+        row(
+            f"{tag}: release latency max",
+            s["release_latency_max_s"],
+            "s",
+            "<= 0.55",
+            s["pass"]["release <= 0.55 s"],
+        )
         row(f"{tag}: losses during the hold", s["losses"], "", "0", s["losses"] == 0)
-        row(f"{tag}: false grasps, 25 mm near miss", s["false_grasps"], "", "<= 0.02",
-            s["false_grasps"] <= 0.02)
-        row(f"{tag}: false grasps, 15 mm near miss", grasp_summary(n15, near15)["false_grasps"],
-            "")
-        row(f"{tag}: carried cube error, median", s["carried_error_median_mm"], "mm", "<= 15",
-            (s["carried_error_median_mm"] or 99) <= 15)
-        row(f"{tag}: placed cube error median / max",
-            f"{s['placed_error_median_mm']:.2f} / {s['placed_error_max_mm']:.2f}", "mm", "<= 5",
-            s["placed_error_median_mm"] <= 5)
+        row(
+            f"{tag}: false grasps, 25 mm near miss",
+            s["false_grasps"],
+            "",
+            "<= 0.02",
+            s["false_grasps"] <= 0.02,
+        )
+        row(f"{tag}: false grasps, 15 mm near miss", grasp_summary(n15, near15)["false_grasps"], "")
+        row(
+            f"{tag}: carried cube error, median",
+            s["carried_error_median_mm"],
+            "mm",
+            "<= 15",
+            (s["carried_error_median_mm"] or 99) <= 15,
+        )
+        row(
+            f"{tag}: placed cube error median / max",
+            f"{s['placed_error_median_mm']:.2f} / {s['placed_error_max_mm']:.2f}",
+            "mm",
+            "<= 5",
+            s["placed_error_median_mm"] <= 5,
+        )
         row(f"{tag}: trials, wall time", f"{3 * n}, {time.perf_counter() - t0:.1f} s", "")
     report("sim", rows, args.out)
 

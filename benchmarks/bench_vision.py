@@ -65,11 +65,16 @@ def run(setting: str, n: int) -> dict[str, Any]:
             pos.append(float(np.linalg.norm(o.pose[:3, 3] - truth[:3, 3])))
             rot.append(_rot_deg(o.pose, truth))
         tw.close()
-    return {"rate": seen / total, "pos_med": float(np.median(pos)),
-            "pos_p95": float(np.percentile(pos, 95)), "rot_med": float(np.median(rot)),
-            "t_med_ms": 1000 * float(np.median(times)), "t_p95_ms": 1000 * float(
-                np.percentile(times, 95)), "render_ms": 1000 * float(np.median(render)),
-            "cubes": total}
+    return {
+        "rate": seen / total,
+        "pos_med": float(np.median(pos)),
+        "pos_p95": float(np.percentile(pos, 95)),
+        "rot_med": float(np.median(rot)),
+        "t_med_ms": 1000 * float(np.median(times)),
+        "t_p95_ms": 1000 * float(np.percentile(times, 95)),
+        "render_ms": 1000 * float(np.median(render)),
+        "cubes": total,
+    }
 
 
 def main() -> None:
@@ -81,19 +86,41 @@ def main() -> None:
         r = run(setting, n)
         gated = setting == "640x480/top"
         rows += [
-            {"figure": f"{setting}: detection rate ({r['cubes']} cubes)", "value": r["rate"],
-             "unit": "", "goal": ">= 0.97" if gated else "", "ok": r["rate"] >= 0.97
-             if gated else None},
-            {"figure": f"{setting}: position error median / p95", "unit": "mm",
-             "value": f"{r['pos_med']:.2f} / {r['pos_p95']:.2f}",
-             "goal": "<= 3 median" if gated else "", "ok": r["pos_med"] <= 3 if gated else None},
-            {"figure": f"{setting}: rotation error median", "unit": "deg",
-             "value": r["rot_med"], "goal": "", "ok": None},
-            {"figure": f"{setting}: estimator time per frame median / p95", "unit": "ms",
-             "value": f"{r['t_med_ms']:.1f} / {r['t_p95_ms']:.1f}",
-             "goal": "<= 20" if gated else "", "ok": r["t_med_ms"] <= 20 if gated else None},
-            {"figure": f"{setting}: render time per frame (TinyRenderer)", "unit": "ms",
-             "value": r["render_ms"], "goal": "", "ok": None},
+            {
+                "figure": f"{setting}: detection rate ({r['cubes']} cubes)",
+                "value": r["rate"],
+                "unit": "",
+                "goal": ">= 0.97" if gated else "",
+                "ok": r["rate"] >= 0.97 if gated else None,
+            },
+            {
+                "figure": f"{setting}: position error median / p95",
+                "unit": "mm",
+                "value": f"{r['pos_med']:.2f} / {r['pos_p95']:.2f}",
+                "goal": "<= 3 median" if gated else "",
+                "ok": r["pos_med"] <= 3 if gated else None,
+            },
+            {
+                "figure": f"{setting}: rotation error median",
+                "unit": "deg",
+                "value": r["rot_med"],
+                "goal": "",
+                "ok": None,
+            },
+            {
+                "figure": f"{setting}: estimator time per frame median / p95",
+                "unit": "ms",
+                "value": f"{r['t_med_ms']:.1f} / {r['t_p95_ms']:.1f}",
+                "goal": "<= 20" if gated else "",
+                "ok": r["t_med_ms"] <= 20 if gated else None,
+            },
+            {
+                "figure": f"{setting}: render time per frame (TinyRenderer)",
+                "unit": "ms",
+                "value": r["render_ms"],
+                "goal": "",
+                "ok": None,
+            },
         ]
     report("vision", rows, args.out)
 

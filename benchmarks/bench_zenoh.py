@@ -49,8 +49,15 @@ def pct(xs: list[float], q: float) -> float:
 # --- child roles --------------------------------------------------------------------------
 
 
-def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: float,
-                      channel: int, stages: bool = False) -> None:
+def role_graph_reader(
+    port: int,
+    graph: str,
+    agent: int,
+    expect: int,
+    seconds: float,
+    channel: int,
+    stages: bool = False,
+) -> None:
     """Join, then record (receive time - write time) for every heartbeat-style write. With
     ``stages``, record instead this side alone: a delta's arrival on the dispatcher thread (the
     sample out of Zenoh's channel) -> its change event (decode, validate, merge, event).
@@ -91,15 +98,22 @@ def role_graph_reader(port: int, graph: str, agent: int, expect: int, seconds: f
     emit({"event": "ready"})
     done.wait(seconds)
     ru = resource.getrusage(resource.RUSAGE_SELF)
-    emit({"event": "result", "latencies_ms": lat, "spans_us": spans, "received": count[0],
-          "cpu_s": ru.ru_utime - ru0.ru_utime + ru.ru_stime - ru0.ru_stime,
-          "dropped_in": t.dropped_in, "malformed": t.malformed + g.malformed})
+    emit(
+        {
+            "event": "result",
+            "latencies_ms": lat,
+            "spans_us": spans,
+            "received": count[0],
+            "cpu_s": ru.ru_utime - ru0.ru_utime + ru.ru_stime - ru0.ru_stime,
+            "dropped_in": t.dropped_in,
+            "malformed": t.malformed + g.malformed,
+        }
+    )
     g.close()
     s.close()
 
 
-def role_raw_reader(port: int, key: str, expect: int, seconds: float,
-                    floor: bool = False) -> None:
+def role_raw_reader(port: int, key: str, expect: int, seconds: float, floor: bool = False) -> None:
     """Raw Zenoh: the time in the first 8 bytes, read in a subscriber callback. With
     ``floor``, what a replica at least does instead: a msgpack message shaped like a one-write
     delta, read from a ring channel by a thread of ours (as the dispatcher does) and unpacked."""
@@ -169,8 +183,7 @@ def role_stream_reader(port: int, key: str, seconds: float) -> None:
             lat.append((time.monotonic_ns() - f.timestamp_ns) / 1e6)
             seqs.add(f.seq)
     # frames the subscriber got (a reader that is busy keeps only the newest: latest-only)
-    emit({"event": "result", "latencies_ms": lat, "received": r.received,
-          "consumed": len(seqs)})
+    emit({"event": "result", "latencies_ms": lat, "received": r.received, "consumed": len(seqs)})
     s.close()
 
 
@@ -187,8 +200,9 @@ def at_1khz(n: int, step: Callable[[], Any]) -> None:
             time.sleep(delay)
 
 
-def raw_phase(s: Any, port: int, key: str, n: int, payload: Callable[[], bytes],
-              *mode: str) -> dict[str, Any]:
+def raw_phase(
+    s: Any, port: int, key: str, n: int, payload: Callable[[], bytes], *mode: str
+) -> dict[str, Any]:
     """A raw_reader child on ``key``; ``payload()`` put to it at 1 kHz n times; its result."""
     reader = _child("raw_reader", str(port), key, str(n), "60", *mode)
     reader.read()
@@ -219,20 +233,36 @@ def bench_latency(n: int) -> dict[str, Any]:
     at_1khz(n, write)
     dsr_res = reader.read(120)
     reader.stop()
-    raw_res = raw_phase(s, port, "bench/raw/lat", n,
-                        lambda: time.monotonic_ns().to_bytes(8, "little") + b"\x00" * 56)
+    raw_res = raw_phase(
+        s,
+        port,
+        "bench/raw/lat",
+        n,
+        lambda: time.monotonic_ns().to_bytes(8, "little") + b"\x00" * 56,
+    )
     code, tag = g.registry.attribute_codes["stream_last_timestamp"], int(ValueType.UINT64)
     head = [wire.VERSION, int(wire.MsgKind.DELTA), 1, g.registry.codebook_id]
-    floor_res = raw_phase(s, port, "bench/floor/lat", n, lambda: msgpack.packb(
-        [*head, [[KIND_A, node, time.time_ns(), 1, [code, tag, time.monotonic_ns(), None]]]]),
-        "floor")
+    floor_res = raw_phase(
+        s,
+        port,
+        "bench/floor/lat",
+        n,
+        lambda: msgpack.packb(
+            [*head, [[KIND_A, node, time.time_ns(), 1, [code, tag, time.monotonic_ns(), None]]]]
+        ),
+        "floor",
+    )
     g.close()
     s.close()
     d, r, f = dsr_res["latencies_ms"], raw_res["latencies_ms"], floor_res["latencies_ms"]
-    return {"dsr": (pct(d, 50), pct(d, 99), pct(d, 99.9)), "raw": (pct(r, 50), pct(r, 99),
-            pct(r, 99.9)), "floor": (pct(f, 50), pct(f, 99), pct(f, 99.9)),
-            "dsr_received": dsr_res["received"], "sent": n,
-            "write_call": (pct(calls, 50), pct(calls, 99))}
+    return {
+        "dsr": (pct(d, 50), pct(d, 99), pct(d, 99.9)),
+        "raw": (pct(r, 50), pct(r, 99), pct(r, 99.9)),
+        "floor": (pct(f, 50), pct(f, 99), pct(f, 99.9)),
+        "dsr_received": dsr_res["received"],
+        "sent": n,
+        "write_call": (pct(calls, 50), pct(calls, 99)),
+    }
 
 
 def bench_stages(n: int) -> dict[str, Any]:
@@ -269,8 +299,11 @@ def bench_stages(n: int) -> dict[str, Any]:
     reader.stop()
     g.close()
     s.close()
-    return {"before_put": pct(before, 50), "put": pct(putting, 50),
-            "arrival_to_event": pct(res["spans_us"], 50)}
+    return {
+        "before_put": pct(before, 50),
+        "put": pct(putting, 50),
+        "arrival_to_event": pct(res["spans_us"], 50),
+    }
 
 
 def bench_throughput(n: int, readers: int = 3, channel: int = 10_000) -> dict[str, Any]:
@@ -279,8 +312,10 @@ def bench_throughput(n: int, readers: int = 3, channel: int = 10_000) -> dict[st
     t = ZenohTransport(s, "thr", outbox_size=100_000)
     g = Graph(1, "thr", transport=t)
     node = g.insert_node("rgbd", "probe")
-    kids = [_child("graph_reader", str(port), "thr", str(10 + i), str(n), "120", str(channel))
-            for i in range(readers)]
+    kids = [
+        _child("graph_reader", str(port), "thr", str(10 + i), str(n), "120", str(channel))
+        for i in range(readers)
+    ]
     for k in kids:
         k.read()
     time.sleep(0.5)
@@ -300,12 +335,21 @@ def bench_throughput(n: int, readers: int = 3, channel: int = 10_000) -> dict[st
     received = [r["received"] for r in results]
     # where a loss could come from, besides Zenoh dropping under congestion (which no counter
     # of ours sees): the writer's own drops, and what the readers' inboxes refused
-    drops = {"writer_graph": g.dropped_out, "writer_transport": t.dropped_out,
-             "reader_inboxes": sum(r["dropped_in"] for r in results),
-             "malformed": sum(r["malformed"] for r in results)}
-    return {"writes_per_s": n / t_write, "delivered_per_s": n / t_all, "received": received,
-            "lost": [n - x for x in received], "writer_us": writer_cpu / n * 1e6,
-            "reader_us": [r["cpu_s"] / n * 1e6 for r in results], "drops": drops}
+    drops = {
+        "writer_graph": g.dropped_out,
+        "writer_transport": t.dropped_out,
+        "reader_inboxes": sum(r["dropped_in"] for r in results),
+        "malformed": sum(r["malformed"] for r in results),
+    }
+    return {
+        "writes_per_s": n / t_write,
+        "delivered_per_s": n / t_all,
+        "received": received,
+        "lost": [n - x for x in received],
+        "writer_us": writer_cpu / n * 1e6,
+        "reader_us": [r["cpu_s"] / n * 1e6 for r in results],
+        "drops": drops,
+    }
 
 
 def bench_bootstrap(world: str, nodes: int, edges: int, repeats: int) -> list[float]:
@@ -333,10 +377,27 @@ def bench_kill(repeats: int) -> list[float]:
     root = str(HERE.parents[1])
 
     def agent(aid: int) -> subprocess.Popen[str]:
-        p = subprocess.Popen([sys.executable, "-m", "agents.cli", "agent", "run", "heartbeat",
-                              "--id", str(aid), "--graph", "kill", "--set", "join_timeout=0.5"],
-                             cwd=root, env=env, stdout=subprocess.PIPE, text=True,
-                             stdin=subprocess.DEVNULL)
+        p = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "agents.cli",
+                "agent",
+                "run",
+                "heartbeat",
+                "--id",
+                str(aid),
+                "--graph",
+                "kill",
+                "--set",
+                "join_timeout=0.5",
+            ],
+            cwd=root,
+            env=env,
+            stdout=subprocess.PIPE,
+            text=True,
+            stdin=subprocess.DEVNULL,
+        )
         assert p.stdout is not None
         p.stdout.readline()
         return p
@@ -346,6 +407,7 @@ def bench_kill(repeats: int) -> list[float]:
     obs = Graph(2**31 + 1, "kill", transport=ZenohTransport(s, "kill", presence=False))
     obs.join(timeout=10)
     gone: dict[int, float] = {}
+
     def note(ev: ChangeEvent) -> None:
         gone.setdefault(ev.node or 0, time.monotonic())
 
@@ -407,23 +469,39 @@ def bench_stream(seconds: float) -> dict[str, Any]:
     w.close()
     g.close()
     s.close()
-    return {"sent_hz": sent / wall, "rates_hz": [sent / wall * min(1.0, r["received"] / sent)
-                                                 for r in results],
-            "p50_ms": [pct(r["latencies_ms"], 50) for r in results], "writer_cpu": cpu}
+    return {
+        "sent_hz": sent / wall,
+        "rates_hz": [sent / wall * min(1.0, r["received"] / sent) for r in results],
+        "p50_ms": [pct(r["latencies_ms"], 50) for r in results],
+        "writer_cpu": cpu,
+    }
 
 
 def main() -> None:
     ap = bench_args(__doc__)
-    ap.add_argument("--only", choices=["latency", "throughput", "stages"],
-                    help="run only this figure (with --repeat: several times)")
+    ap.add_argument(
+        "--only",
+        choices=["latency", "throughput", "stages"],
+        help="run only this figure (with --repeat: several times)",
+    )
     ap.add_argument("--repeat", type=int, default=1, help="runs of the --only figure")
     ap.add_argument("--readers", type=int, default=3, help="reader processes (--only throughput)")
-    ap.add_argument("--reader-channel", type=int, default=10_000, metavar="N",
-                    help="messages each reader's Zenoh channel holds (--only throughput)")
-    ap.add_argument("--cpu-latency-us", type=int, default=None, metavar="US",
-                    help="hold a PM QoS CPU latency request of US microseconds during the run "
-                         "(0: idle CPUs poll; what agents do with cpu_latency_us, "
-                         "see agents/cpu_latency.py)")
+    ap.add_argument(
+        "--reader-channel",
+        type=int,
+        default=10_000,
+        metavar="N",
+        help="messages each reader's Zenoh channel holds (--only throughput)",
+    )
+    ap.add_argument(
+        "--cpu-latency-us",
+        type=int,
+        default=None,
+        metavar="US",
+        help="hold a PM QoS CPU latency request of US microseconds during the run "
+        "(0: idle CPUs poll; what agents do with cpu_latency_us, "
+        "see agents/cpu_latency.py)",
+    )
     ap.add_argument("--role", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.cpu_latency_us is not None and not args.role:
@@ -436,14 +514,18 @@ def main() -> None:
         print(f"holding a CPU latency request of {args.cpu_latency_us} us", flush=True)
     if args.role:
         role, *rest = args.role
-        fn = {"graph_reader": lambda a: role_graph_reader(int(a[0]), a[1], int(a[2]),
-                                                          int(a[3]), float(a[4]), int(a[5]),
-                                                          a[6:] == ["stages"]),
-              "raw_reader": lambda a: role_raw_reader(int(a[0]), a[1], int(a[2]), float(a[3]),
-                                                      a[4:] == ["floor"]),
-              "seeder": lambda a: role_seeder(int(a[0]), a[1], int(a[2]), int(a[3]),
-                                              a[4] if len(a) > 4 else ""),
-              "stream_reader": lambda a: role_stream_reader(int(a[0]), a[1], float(a[2]))}
+        fn = {
+            "graph_reader": lambda a: role_graph_reader(
+                int(a[0]), a[1], int(a[2]), int(a[3]), float(a[4]), int(a[5]), a[6:] == ["stages"]
+            ),
+            "raw_reader": lambda a: role_raw_reader(
+                int(a[0]), a[1], int(a[2]), float(a[3]), a[4:] == ["floor"]
+            ),
+            "seeder": lambda a: role_seeder(
+                int(a[0]), a[1], int(a[2]), int(a[3]), a[4] if len(a) > 4 else ""
+            ),
+            "stream_reader": lambda a: role_stream_reader(int(a[0]), a[1], float(a[2])),
+        }
         fn[role](rest)
         return
     q = args.quick
@@ -452,15 +534,19 @@ def main() -> None:
     def row(figure: str, value: Any, unit: str, goal: str = "", ok: bool | None = None) -> None:
         rows.append({"figure": figure, "value": value, "unit": unit, "goal": goal, "ok": ok})
 
-    row("CPU latency request held (PM QoS)",
-        "none" if args.cpu_latency_us is None else args.cpu_latency_us, "us")
+    row(
+        "CPU latency request held (PM QoS)",
+        "none" if args.cpu_latency_us is None else args.cpu_latency_us,
+        "us",
+    )
 
     if args.only == "stages":
         st = bench_stages(300 if q else 3000)
         row("1 kHz write: the call's start -> its put (p50)", st["before_put"], "us")
         row("1 kHz write: the put itself (p50)", st["put"], "us")
-        row("1 kHz write at the reader: arrival -> change event (p50)", st["arrival_to_event"],
-            "us")
+        row(
+            "1 kHz write at the reader: arrival -> change event (p50)", st["arrival_to_event"], "us"
+        )
         report("zenoh_stages", rows, args.out)
         return
     if args.only == "latency":
@@ -468,17 +554,30 @@ def main() -> None:
             lat = bench_latency(500 if q else 5000)
             (d50, d99, d999), (r50, r99, r999) = lat["dsr"], lat["raw"]
             f50, f99, f999 = lat["floor"]
-            print(f"run {i + 1}: DSR p50/p99/p99.9 {d50:.3f} / {d99:.3f} / {d999:.3f} ms, "
-                  f"raw Zenoh {r50:.3f} / {r99:.3f} / {r999:.3f} ms, "
-                  f"floor {f50:.3f} / {f99:.3f} / {f999:.3f} ms, "
-                  f"received {lat['dsr_received']}/{lat['sent']}", flush=True)
-            row(f"run {i + 1}: 1 kHz write -> remote event p50 / p99 / p99.9",
-                f"{d50:.3f} / {d99:.3f} / {d999:.3f}", "ms", "<= 0.3 / 1 / 5",
-                d50 <= 0.3 and d99 <= 1 and d999 <= 5)
-            row(f"run {i + 1}: raw Zenoh put -> callback p50 / p99 / p99.9",
-                f"{r50:.3f} / {r99:.3f} / {r999:.3f}", "ms")
-            row(f"run {i + 1}: floor (msgpack delta, ring channel) p50 / p99 / p99.9",
-                f"{f50:.3f} / {f99:.3f} / {f999:.3f}", "ms")
+            print(
+                f"run {i + 1}: DSR p50/p99/p99.9 {d50:.3f} / {d99:.3f} / {d999:.3f} ms, "
+                f"raw Zenoh {r50:.3f} / {r99:.3f} / {r999:.3f} ms, "
+                f"floor {f50:.3f} / {f99:.3f} / {f999:.3f} ms, "
+                f"received {lat['dsr_received']}/{lat['sent']}",
+                flush=True,
+            )
+            row(
+                f"run {i + 1}: 1 kHz write -> remote event p50 / p99 / p99.9",
+                f"{d50:.3f} / {d99:.3f} / {d999:.3f}",
+                "ms",
+                "<= 0.3 / 1 / 5",
+                d50 <= 0.3 and d99 <= 1 and d999 <= 5,
+            )
+            row(
+                f"run {i + 1}: raw Zenoh put -> callback p50 / p99 / p99.9",
+                f"{r50:.3f} / {r99:.3f} / {r999:.3f}",
+                "ms",
+            )
+            row(
+                f"run {i + 1}: floor (msgpack delta, ring channel) p50 / p99 / p99.9",
+                f"{f50:.3f} / {f99:.3f} / {f999:.3f}",
+                "ms",
+            )
         report("zenoh_latency", rows, args.out)
         return
     if args.only == "throughput":
@@ -486,12 +585,20 @@ def main() -> None:
         for i in range(max(1, args.repeat)):
             thr = bench_throughput(20_000 if q else 200_000, args.readers, args.reader_channel)
             rates.append(thr["delivered_per_s"])
-            print(f"run {i + 1}: {thr['delivered_per_s']:,.0f} /s delivered, lost "
-                  f"{sum(thr['lost'])}, CPU per update: writer {thr['writer_us']:.1f} us, "
-                  f"readers {', '.join(f'{x:.1f}' for x in thr['reader_us'])} us"
-                  + (f"; counted drops {thr['drops']}" if sum(thr["lost"]) else ""), flush=True)
-        row(f"sustained updates/s, 1 writer -> {args.readers} readers (median)",
-            pct(rates, 50), "/s", ">= 50000", pct(rates, 50) >= 50_000)
+            print(
+                f"run {i + 1}: {thr['delivered_per_s']:,.0f} /s delivered, lost "
+                f"{sum(thr['lost'])}, CPU per update: writer {thr['writer_us']:.1f} us, "
+                f"readers {', '.join(f'{x:.1f}' for x in thr['reader_us'])} us"
+                + (f"; counted drops {thr['drops']}" if sum(thr["lost"]) else ""),
+                flush=True,
+            )
+        row(
+            f"sustained updates/s, 1 writer -> {args.readers} readers (median)",
+            pct(rates, 50),
+            "/s",
+            ">= 50000",
+            pct(rates, 50) >= 50_000,
+        )
         row("  min / max", f"{min(rates):,.0f} / {max(rates):,.0f}", "/s")
         row("  runs at or above 50,000", sum(r >= 50_000 for r in rates), f"/{len(rates)}")
         report("zenoh_throughput", rows, args.out)
@@ -516,14 +623,22 @@ def main() -> None:
     row("  the writer's set_attr call itself, p99", lat["write_call"][1], "ms")
     thr = bench_throughput(20_000 if q else 200_000)
     lost = sum(thr["lost"])
-    row("sustained updates/s, 1 writer -> 3 reader processes", thr["delivered_per_s"], "/s",
-        ">= 50000", thr["delivered_per_s"] >= 50_000 and lost == 0)
+    row(
+        "sustained updates/s, 1 writer -> 3 reader processes",
+        thr["delivered_per_s"],
+        "/s",
+        ">= 50000",
+        thr["delivered_per_s"] >= 50_000 and lost == 0,
+    )
     row("  writer side rate", thr["writes_per_s"], "/s")
     row("  updates lost (sum over readers)", lost, "", "0", lost == 0)
     if lost:
-        row("  of which dropped where we count (writer / reader inboxes)",
+        row(
+            "  of which dropped where we count (writer / reader inboxes)",
             f"{thr['drops']['writer_graph'] + thr['drops']['writer_transport']} / "
-            f"{thr['drops']['reader_inboxes']}", "")
+            f"{thr['drops']['reader_inboxes']}",
+            "",
+        )
     row("  CPU per update: writer process", thr["writer_us"], "us")
     row("  CPU per update: each reader process (max)", max(thr["reader_us"]), "us")
     from dsr.world import packaged_worlds
@@ -531,19 +646,30 @@ def main() -> None:
     shared = HERE.parents[2] / "shared" / "worlds" / "autonomyLab_objects.simscene.json"
     world = str(shared if shared.exists() else packaged_worlds()["kinova_table"])
     b41 = bench_bootstrap(world, 0, 0, 3 if q else 10)
-    row(f"joiner bootstrap, {Path(world).name} (median)", pct(b41, 50), "s", "<= 0.1",
-        pct(b41, 50) <= 0.1)
+    row(
+        f"joiner bootstrap, {Path(world).name} (median)",
+        pct(b41, 50),
+        "s",
+        "<= 0.1",
+        pct(b41, 50) <= 0.1,
+    )
     n, e = (1_000, 3_000) if q else (10_000, 30_000)
     b10k = bench_bootstrap("", n, e, 3 if q else 5)
-    row(f"joiner bootstrap, {n}-node graph (median)", pct(b10k, 50), "s", "<= 1",
-        pct(b10k, 50) <= 1)
+    row(
+        f"joiner bootstrap, {n}-node graph (median)", pct(b10k, 50), "s", "<= 1", pct(b10k, 50) <= 1
+    )
     kill = bench_kill(2 if q else 5)
     row("killed agent noticed by the others (max)", max(kill), "s", "<= 1", max(kill) <= 1)
     row("  (median)", pct(kill, 50), "s")
     st = bench_stream(3 if q else 10)
     row("640x480 RGB-D at 30 Hz: writer rate", st["sent_hz"], "Hz")
-    row("  delivered rate, slowest of 2 readers", min(st["rates_hz"]), "Hz", ">= 29",
-        min(st["rates_hz"]) >= 29)
+    row(
+        "  delivered rate, slowest of 2 readers",
+        min(st["rates_hz"]),
+        "Hz",
+        ">= 29",
+        min(st["rates_hz"]) >= 29,
+    )
     row("  latency p50, worst reader", max(st["p50_ms"]), "ms", "<= 5", max(st["p50_ms"]) <= 5)
     row("  writer CPU (fraction of one core)", st["writer_cpu"], "")
     report("zenoh", rows, args.out)

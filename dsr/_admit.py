@@ -33,8 +33,14 @@ __all__ = ["SCALARS", "Refusals", "attr_problem", "cut", "value_bytes"]
 log = logging.getLogger("dsr.replica")
 
 ROOT_TYPE = "root"
-POSE_ATTRS = frozenset({"rt_translation", "rt_rotation_euler_xyz", "rt_translation_velocity",
-                        "rt_rotation_euler_xyz_velocity"})
+POSE_ATTRS = frozenset(
+    {
+        "rt_translation",
+        "rt_rotation_euler_xyz",
+        "rt_translation_velocity",
+        "rt_rotation_euler_xyz_velocity",
+    }
+)
 DEFAULT_MAX_ATTR_BYTES = 1 << 20
 SCALARS = frozenset({int, float, bool, type(None)})
 """Value types whose size and shape need no check."""
@@ -67,17 +73,19 @@ def attr_problem(registry: Registry, name: str, a: Attribute, max_bytes: int) ->
     """Why attribute ``name`` = ``a`` is not acceptable (None: it is). No stamp check here."""
     registered = registry.attribute_types.get(name)
     if registered is not None and registered is not a.type:
-        return (f"type: attribute {cut(name)} is registered as {registered.name}, "
-                f"not {a.type.name}")
+        return f"type: attribute {cut(name)} is registered as {registered.name}, not {a.type.name}"
     v = a.value
     if type(v) in SCALARS:
         return None
     size = value_bytes(v)
     if size > max_bytes:
-        return (f"size: attribute {cut(name)} holds {size} bytes, over the limit of "
-                f"{max_bytes}; send large data as a stream (dsr.zenoh.streams)")
-    if name in POSE_ATTRS and (not isinstance(v, np.ndarray) or len(v) != 3
-                               or not math.isfinite(sum(v.tolist()))):
+        return (
+            f"size: attribute {cut(name)} holds {size} bytes, over the limit of "
+            f"{max_bytes}; send large data as a stream (dsr.zenoh.streams)"
+        )
+    if name in POSE_ATTRS and (
+        not isinstance(v, np.ndarray) or len(v) != 3 or not math.isfinite(sum(v.tolist()))
+    ):
         return f"pose: {name} must be 3 finite numbers, got {cut(v)}"
     return None
 
@@ -86,8 +94,7 @@ class Refusals:
     """Counts refused remote entries by reason and logs each (sender, reason) once per
     ``interval`` seconds, with how many were refused in between."""
 
-    def __init__(self, interval: float = 10.0, clock: Callable[[], float] = time.monotonic
-                 ) -> None:
+    def __init__(self, interval: float = 10.0, clock: Callable[[], float] = time.monotonic) -> None:
         self.interval = interval
         self._clock = clock
         self.by_reason: dict[str, int] = {}
@@ -97,8 +104,7 @@ class Refusals:
     def total(self) -> int:
         return sum(self.by_reason.values())
 
-    def refuse(self, graph: str, sender: int | None, problem: str, what: str = "an entry"
-               ) -> None:
+    def refuse(self, graph: str, sender: int | None, problem: str, what: str = "an entry") -> None:
         """Count ``problem`` (its reason is the text before the first colon) and log it unless
         the same sender had the same reason logged within ``interval``."""
         reason = problem.split(":", 1)[0]

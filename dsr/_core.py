@@ -109,8 +109,7 @@ def _live(table: dict[str, Attribute]) -> tuple[tuple[str, ...], tuple[Attribute
     return tuple(n for n, _ in live), tuple(a for _, a in live)
 
 
-def keep_newer(table: dict[Any, dict[str, Attribute]], elem: Any, name: str,
-                at: Attribute) -> None:
+def keep_newer(table: dict[Any, dict[str, Attribute]], elem: Any, name: str, at: Attribute) -> None:
     """Store ``at`` under (elem, name) unless a register with a larger stamp is there."""
     attrs = table.get(elem)
     if attrs is None:
@@ -120,13 +119,20 @@ def keep_newer(table: dict[Any, dict[str, Attribute]], elem: Any, name: str,
         attrs[name] = at
 
 
-
 class Core:
     """Stored entries, derived indexes, digest buckets and change events of one replica."""
 
-    def __init__(self, agent_id: int, registry: Registry, history_len: int, max_pending: int,
-                 *, max_pending_bytes: int = 64 << 20,
-                 max_attr_bytes: int = DEFAULT_MAX_ATTR_BYTES, graph_name: str = "world"):
+    def __init__(
+        self,
+        agent_id: int,
+        registry: Registry,
+        history_len: int,
+        max_pending: int,
+        *,
+        max_pending_bytes: int = 64 << 20,
+        max_attr_bytes: int = DEFAULT_MAX_ATTR_BYTES,
+        graph_name: str = "world",
+    ):
         self.agent_id = agent_id
         self.registry = registry
         self.graph_name = graph_name
@@ -194,8 +200,12 @@ class Core:
             evs = self.events
             if attrs and evs and len(evs) > self.event_mark:
                 last = evs[-1]
-                if (last.kind is kind and last.node == node and last.edge == edge
-                        and last.agent_id == self._origin_agent):
+                if (
+                    last.kind is kind
+                    and last.node == node
+                    and last.edge == edge
+                    and last.agent_id == self._origin_agent
+                ):
                     # one event per element per update: later writes of a name replace its value
                     names, vals = list(last.attrs), list(last.values)
                     for n, v in zip(attrs, values, strict=True):
@@ -204,13 +214,37 @@ class Core:
                         else:
                             names.append(n)
                             vals.append(v)
-                    evs[-1] = new_op(ChangeEvent, (kind, last.agent_id, last.local, node,
-                                                        edge, tuple(names), None, tuple(vals)))
+                    evs[-1] = new_op(
+                        ChangeEvent,
+                        (
+                            kind,
+                            last.agent_id,
+                            last.local,
+                            node,
+                            edge,
+                            tuple(names),
+                            None,
+                            tuple(vals),
+                        ),
+                    )
                     return
             if kind is _UPDATE_NODE or kind is _UPDATE_EDGE:
                 self._appeared.append(len(evs))  # its attributes are filled in by end_update
-            evs.append(new_op(ChangeEvent, (kind, self._origin_agent, self._origin_local,
-                                                 node, edge, attrs, node_type, values)))
+            evs.append(
+                new_op(
+                    ChangeEvent,
+                    (
+                        kind,
+                        self._origin_agent,
+                        self._origin_local,
+                        node,
+                        edge,
+                        attrs,
+                        node_type,
+                        values,
+                    ),
+                )
+            )
 
     def end_update(self) -> None:
         """Close the update being merged: the UPDATE_NODE and UPDATE_EDGE events it emitted get
@@ -246,8 +280,9 @@ class Core:
         self.pending.setdefault(waiting_for, []).append(op)
         self.pending_count += 1
         self.pending_bytes += _op_bytes(op)
-        while ((self.pending_count > self.max_pending
-                or self.pending_bytes > self.max_pending_bytes) and self.pending):
+        while (
+            self.pending_count > self.max_pending or self.pending_bytes > self.max_pending_bytes
+        ) and self.pending:
             _, dropped = self.pending.popitem(last=False)
             self._forget_pending(dropped)
             self.pending_evicted += len(dropped)
@@ -291,18 +326,24 @@ class Core:
             if typ not in self.registry.node_types:
                 return f"node type: unknown node type {cut(typ)} (node {cut(name)})"
             if creator != agent:
-                return (f"writer: node record {cut(name)} says creator {creator} but was "
-                        f"written by agent {agent}")
+                return (
+                    f"writer: node record {cut(name)} says creator {creator} but was "
+                    f"written by agent {agent}"
+                )
             owner = nid >> 32
             if owner and owner != creator:
-                return (f"writer: node id {nid} belongs to agent {owner}, not to agent "
-                        f"{creator}")
+                return f"writer: node id {nid} belongs to agent {owner}, not to agent {creator}"
             old = self.nodes.get(nid)
-            if (old is not None and (old.name, old.type, old.creator) != (name, typ, creator)
-                    and (old.hlc, old.agent) < (hlc, agent)):
-                return (f"record: node {nid} is {cut(old.name)} ({cut(old.type)}, by agent "
-                        f"{old.creator}); a later record making it {cut(name)} ({cut(typ)}, "
-                        f"by agent {creator}) is refused")
+            if (
+                old is not None
+                and (old.name, old.type, old.creator) != (name, typ, creator)
+                and (old.hlc, old.agent) < (hlc, agent)
+            ):
+                return (
+                    f"record: node {nid} is {cut(old.name)} ({cut(old.type)}, by agent "
+                    f"{old.creator}); a later record making it {cut(name)} ({cut(typ)}, "
+                    f"by agent {creator}) is refused"
+                )
         else:
             rec = self.nodes.get(op.id)  # type: ignore[union-attr]
             if rec is not None and rec.type == ROOT_TYPE:
@@ -327,8 +368,11 @@ class Core:
             if kind == KIND_A:
                 a: Attribute = op[3]  # type: ignore[assignment]  # (NodeAttrOp.attr)
                 name: str = op[2]  # type: ignore[assignment]
-                ok = (a.hlc <= self.horizon and type(a.value) in SCALARS
-                      and self.registry.attribute_types.get(name, a.type) is a.type)
+                ok = (
+                    a.hlc <= self.horizon
+                    and type(a.value) in SCALARS
+                    and self.registry.attribute_types.get(name, a.type) is a.type
+                )
             else:
                 ok = False
             if not ok:
@@ -445,7 +489,8 @@ class Core:
         if nid in self.nodes:
             self._remove_node(nid, keep_data=False)
         doomed = [
-            k for k in self.pending
+            k
+            for k in self.pending
             if (k[0] == "N" and k[1] == nid) or (k[0] == "E" and nid in (k[1][0], k[1][1]))
         ]
         for key in doomed:

@@ -17,8 +17,18 @@ from dsr._ops import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N
 from dsr.clock import Stamp
 from dsr.model import Attribute, EdgeKey
 
-__all__ = ["N_BUCKETS", "bucket_of", "crc", "h_eattr", "h_edge", "h_grave", "h_nattr",
-           "h_node", "mix", "recompute_buckets"]
+__all__ = [
+    "N_BUCKETS",
+    "bucket_of",
+    "crc",
+    "h_eattr",
+    "h_edge",
+    "h_grave",
+    "h_nattr",
+    "h_node",
+    "mix",
+    "recompute_buckets",
+]
 
 N_BUCKETS = 256
 _M64 = (1 << 64) - 1
@@ -59,25 +69,32 @@ def bucket_of(element: int) -> int:
 def h_node(nid: int, hlc: int, agent: int) -> int:
     return mix(nid ^ (KIND_N << 60), hlc ^ (agent << 40))
 
+
 def h_grave(nid: int, stamp: Stamp) -> int:
     return mix(nid ^ (KIND_G << 60), stamp[0] ^ (stamp[1] << 40))
+
 
 def h_edge(key: EdgeKey, hlc: int, agent: int) -> int:
     x = key[0] ^ (key[1] << 7) ^ (crc(key[2]) << 29) ^ (KIND_E << 60)
     return mix(x, hlc ^ (agent << 40))
 
+
 def h_nattr(nid: int, name: str, a: Attribute) -> int:
     return mix(nid ^ (crc(name) << 29) ^ (KIND_A << 60), a.hlc ^ (a.agent_id << 40))
+
 
 def h_eattr(key: EdgeKey, name: str, a: Attribute) -> int:
     x = key[0] ^ (key[1] << 7) ^ (crc(key[2]) << 29) ^ (crc(name) << 13) ^ (KIND_B << 60)
     return mix(x, a.hlc ^ (a.agent_id << 40))
 
 
-def recompute_buckets(nodes: Mapping[int, Any], graves: Mapping[int, Stamp],
-                      nattrs: Mapping[int, Mapping[str, Attribute]],
-                      edges: Mapping[EdgeKey, Any],
-                      eattrs: Mapping[EdgeKey, Mapping[str, Attribute]]) -> list[int]:
+def recompute_buckets(
+    nodes: Mapping[int, Any],
+    graves: Mapping[int, Stamp],
+    nattrs: Mapping[int, Mapping[str, Attribute]],
+    edges: Mapping[EdgeKey, Any],
+    eattrs: Mapping[EdgeKey, Mapping[str, Attribute]],
+) -> list[int]:
     """The anti-entropy digest computed from scratch over stored entries (node and edge
     records carry ``hlc`` and ``agent``)."""
     b = [0] * N_BUCKETS

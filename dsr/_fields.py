@@ -13,8 +13,7 @@ from dsr.errors import AttributeTypeError, MalformedMessage
 from dsr.model import Attribute
 from dsr.values import ValueType, from_wire
 
-__all__ = ["MAX_NAME", "U32", "U64", "agent_field", "name_field", "u64_field",
-           "wire_attribute"]
+__all__ = ["MAX_NAME", "U32", "U64", "agent_field", "name_field", "u64_field", "wire_attribute"]
 
 U64 = 1 << 64
 U32 = 1 << 32
@@ -39,7 +38,8 @@ MAX_NAME = 1024
 def name_field(x: Any, what: str) -> str:
     if type(x) is not str or not x or len(x) > MAX_NAME:
         raise MalformedMessage(
-            f"{what} must be a non-empty string of at most {MAX_NAME} characters, got {cut(x)}")
+            f"{what} must be a non-empty string of at most {MAX_NAME} characters, got {cut(x)}"
+        )
     return x
 
 
@@ -47,8 +47,9 @@ _TAGS = list(ValueType)
 _INT_RANGES = {1: (-(2**31), 2**31), 6: (0, 2**32), 7: (0, 2**64)}
 
 
-def wire_attribute(tag: Any, raw: Any, ts: Any, hlc: int, agent: int, name: str,
-                   where: str = "attribute") -> Attribute:
+def wire_attribute(
+    tag: Any, raw: Any, ts: Any, hlc: int, agent: int, name: str, where: str = "attribute"
+) -> Attribute:
     """One attribute from its wire fields (deltas and snapshots alike); MalformedMessage if
     the tag, value or timestamp is bad (the message names ``where`` and ``name``). RT poses and
     ints, the bulk of traffic, skip the general coercion."""

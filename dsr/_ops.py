@@ -23,8 +23,21 @@ from typing import Any, NamedTuple, Protocol, TypeAlias, TypeVar
 
 from dsr.model import Attribute, EdgeKey
 
-__all__ = ["KIND_A", "KIND_B", "KIND_E", "KIND_G", "KIND_N", "EdgeAttrOp", "EdgeOp",
-           "GraveOp", "NodeAttrOp", "NodeOp", "Op", "new_op", "stamp_of"]
+__all__ = [
+    "KIND_A",
+    "KIND_B",
+    "KIND_E",
+    "KIND_G",
+    "KIND_N",
+    "EdgeAttrOp",
+    "EdgeOp",
+    "GraveOp",
+    "NodeAttrOp",
+    "NodeOp",
+    "Op",
+    "new_op",
+    "stamp_of",
+]
 
 KIND_N, KIND_G, KIND_E, KIND_A, KIND_B = range(5)
 

@@ -57,8 +57,9 @@ class TreeView(Protocol):
 
     def visible(self, nid: int) -> bool: ...
 
-    def emit(self, kind: EventKind, node: int | None = None, edge: EdgeKey | None = None
-             ) -> None: ...
+    def emit(
+        self, kind: EventKind, node: int | None = None, edge: EdgeKey | None = None
+    ) -> None: ...
 
 
 class RTTree:

@@ -127,12 +127,15 @@ def _names(col: Any, reg: Registry, what: str) -> list[str]:
     return out
 
 
-def _attrs(tags: Any, vals: Any, ts: Any, hlcs: list[int], agents: list[int],
-           what: str) -> list[Attribute]:
+def _attrs(
+    tags: Any, vals: Any, ts: Any, hlcs: list[int], agents: list[int], what: str
+) -> list[Attribute]:
     if not all(type(c) is list for c in (tags, vals, ts)):
         raise MalformedMessage(f"snapshot {what}: tags, values and timestamps must be lists")
-    return [wire_attribute(tag, raw, t, h, a, what, "snapshot")
-            for tag, raw, t, h, a in zip(tags, vals, ts, hlcs, agents, strict=True)]
+    return [
+        wire_attribute(tag, raw, t, h, a, what, "snapshot")
+        for tag, raw, t, h, a in zip(tags, vals, ts, hlcs, agents, strict=True)
+    ]
 
 
 def decode_columns(body: Any, reg: Registry) -> dict[str, list[Any]]:
@@ -156,22 +159,34 @@ def decode_columns(body: Any, reg: Registry) -> dict[str, list[Any]]:
     if e_al and set(map(type, e_al)) != {bool}:
         raise MalformedMessage("snapshot column E.alive must hold bools")
     out = {
-        "g_id": _ints(g_id, _U64, "G.id"), "g_hlc": _ints(g_h, _U64, "G.hlc"),
+        "g_id": _ints(g_id, _U64, "G.id"),
+        "g_hlc": _ints(g_h, _U64, "G.hlc"),
         "g_agent": _ints(g_a, _U32, "G.agent"),
-        "n_id": _ints(n_id, _U64, "N.id"), "n_name": _strs(n_name, "N.name"),
-        "n_type": _strs(n_type, "N.type"), "n_creator": _ints(n_cr, _U32, "N.creator"),
-        "n_hlc": _ints(n_h, _U64, "N.hlc"), "n_agent": _ints(n_a, _U32, "N.agent"),
-        "a_id": _ints(a_id, _U64, "A.id"), "a_name": _names(a_name, reg, "A.name"),
-        "e_from": _ints(e_fr, _U64, "E.from"), "e_to": _ints(e_to, _U64, "E.to"),
-        "e_type": _strs(e_ty, "E.type"), "e_alive": e_al,
-        "e_hlc": _ints(e_h, _U64, "E.hlc"), "e_agent": _ints(e_a, _U32, "E.agent"),
-        "b_from": _ints(b_fr, _U64, "B.from"), "b_to": _ints(b_to, _U64, "B.to"),
-        "b_type": _strs(b_ty, "B.type"), "b_name": _names(b_name, reg, "B.name"),
+        "n_id": _ints(n_id, _U64, "N.id"),
+        "n_name": _strs(n_name, "N.name"),
+        "n_type": _strs(n_type, "N.type"),
+        "n_creator": _ints(n_cr, _U32, "N.creator"),
+        "n_hlc": _ints(n_h, _U64, "N.hlc"),
+        "n_agent": _ints(n_a, _U32, "N.agent"),
+        "a_id": _ints(a_id, _U64, "A.id"),
+        "a_name": _names(a_name, reg, "A.name"),
+        "e_from": _ints(e_fr, _U64, "E.from"),
+        "e_to": _ints(e_to, _U64, "E.to"),
+        "e_type": _strs(e_ty, "E.type"),
+        "e_alive": e_al,
+        "e_hlc": _ints(e_h, _U64, "E.hlc"),
+        "e_agent": _ints(e_a, _U32, "E.agent"),
+        "b_from": _ints(b_fr, _U64, "B.from"),
+        "b_to": _ints(b_to, _U64, "B.to"),
+        "b_type": _strs(b_ty, "B.type"),
+        "b_name": _names(b_name, reg, "B.name"),
     }
-    out["a_attr"] = _attrs(a_tag, a_val, a_ts, _ints(a_h, _U64, "A.hlc"),
-                           _ints(a_a, _U32, "A.agent"), "A")
-    out["b_attr"] = _attrs(b_tag, b_val, b_ts, _ints(b_h, _U64, "B.hlc"),
-                           _ints(b_a, _U32, "B.agent"), "B")
+    out["a_attr"] = _attrs(
+        a_tag, a_val, a_ts, _ints(a_h, _U64, "A.hlc"), _ints(a_a, _U32, "A.agent"), "A"
+    )
+    out["b_attr"] = _attrs(
+        b_tag, b_val, b_ts, _ints(b_h, _U64, "B.hlc"), _ints(b_a, _U32, "B.agent"), "B"
+    )
     return out
 
 
@@ -183,20 +198,31 @@ def ops_from_columns(c: dict[str, list[Any]]) -> list[Op]:
     ]
     ops += [
         new_op(NodeOp, (KIND_N, *row))
-        for row in zip(c["n_id"], c["n_name"], c["n_type"], c["n_creator"], c["n_hlc"],
-                       c["n_agent"], strict=True)
+        for row in zip(
+            c["n_id"],
+            c["n_name"],
+            c["n_type"],
+            c["n_creator"],
+            c["n_hlc"],
+            c["n_agent"],
+            strict=True,
+        )
     ]
-    ops += [new_op(NodeAttrOp, (KIND_A, i, n, a))
-            for i, n, a in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True)]
+    ops += [
+        new_op(NodeAttrOp, (KIND_A, i, n, a))
+        for i, n, a in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True)
+    ]
     ops += [
         new_op(EdgeOp, (KIND_E, (f, t, ty), al, h, a))
-        for f, t, ty, al, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
-                                      c["e_hlc"], c["e_agent"], strict=True)
+        for f, t, ty, al, h, a in zip(
+            c["e_from"], c["e_to"], c["e_type"], c["e_alive"], c["e_hlc"], c["e_agent"], strict=True
+        )
     ]
     ops += [
         new_op(EdgeAttrOp, (KIND_B, (f, t, ty), n, a))
-        for f, t, ty, n, a in zip(c["b_from"], c["b_to"], c["b_type"], c["b_name"], c["b_attr"],
-                                  strict=True)
+        for f, t, ty, n, a in zip(
+            c["b_from"], c["b_to"], c["b_type"], c["b_name"], c["b_attr"], strict=True
+        )
     ]
     return ops
 
@@ -208,9 +234,14 @@ def bulk_load(core: Core, c: dict[str, list[Any]]) -> None:
     if not core.is_empty():
         raise RuntimeError("bulk_load needs an empty replica")
     parked: list[Op] = []
-    top = max(core.max_hlc, _load_graves(core, c), _load_nodes(core, c),
-              _load_node_attrs(core, c, parked), _load_edges(core, c, parked),
-              _load_edge_attrs(core, c, parked))
+    top = max(
+        core.max_hlc,
+        _load_graves(core, c),
+        _load_nodes(core, c),
+        _load_node_attrs(core, c, parked),
+        _load_edges(core, c, parked),
+        _load_edge_attrs(core, c, parked),
+    )
     for key, attrs in core.eattrs.items():
         if key[2] == RT and "rt_translation" in attrs:
             core.rt.pose_changed(key, attrs)
@@ -242,8 +273,9 @@ def _load_graves(core: Core, c: dict[str, list[Any]]) -> int:
 def _load_nodes(core: Core, c: dict[str, list[Any]]) -> int:
     top = 0
     graves, nodes = core.graves, core.nodes
-    for nid, name, typ, cr, h, a in zip(c["n_id"], c["n_name"], c["n_type"], c["n_creator"],
-                                        c["n_hlc"], c["n_agent"], strict=True):
+    for nid, name, typ, cr, h, a in zip(
+        c["n_id"], c["n_name"], c["n_type"], c["n_creator"], c["n_hlc"], c["n_agent"], strict=True
+    ):
         if core.op_refused(new_op(NodeOp, (KIND_N, nid, name, typ, cr, h, a))):
             continue
         if nid in graves:
@@ -280,8 +312,9 @@ def _load_node_attrs(core: Core, c: dict[str, list[Any]], parked: list[Op]) -> i
 def _load_edges(core: Core, c: dict[str, list[Any]], parked: list[Op]) -> int:
     top = 0
     graves, nodes, edges = core.graves, core.nodes, core.edges
-    for fr, to, ty, alive, h, a in zip(c["e_from"], c["e_to"], c["e_type"], c["e_alive"],
-                                       c["e_hlc"], c["e_agent"], strict=True):
+    for fr, to, ty, alive, h, a in zip(
+        c["e_from"], c["e_to"], c["e_type"], c["e_alive"], c["e_hlc"], c["e_agent"], strict=True
+    ):
         if fr in graves or to in graves:
             continue
         key = (fr, to, ty)
@@ -306,8 +339,9 @@ def _load_edges(core: Core, c: dict[str, list[Any]], parked: list[Op]) -> int:
 def _load_edge_attrs(core: Core, c: dict[str, list[Any]], parked: list[Op]) -> int:
     top = 0
     graves, edges, eattrs = core.graves, core.edges, core.eattrs
-    for fr, to, ty, name, at in zip(c["b_from"], c["b_to"], c["b_type"], c["b_name"],
-                                    c["b_attr"], strict=True):
+    for fr, to, ty, name, at in zip(
+        c["b_from"], c["b_to"], c["b_type"], c["b_name"], c["b_attr"], strict=True
+    ):
         if fr in graves or to in graves:
             continue
         key = (fr, to, ty)

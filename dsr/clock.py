@@ -38,8 +38,12 @@ class HybridClock:
     into the future.
     """
 
-    def __init__(self, agent_id: int, wall: WallClock = time.time_ns,
-                 max_drift: float = DEFAULT_MAX_CLOCK_DRIFT_S) -> None:
+    def __init__(
+        self,
+        agent_id: int,
+        wall: WallClock = time.time_ns,
+        max_drift: float = DEFAULT_MAX_CLOCK_DRIFT_S,
+    ) -> None:
         if not max_drift > 0:
             raise DSRError(f"max_clock_drift must be > 0 s, got {max_drift!r}")
         self.agent_id = agent_id

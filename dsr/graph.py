@@ -70,8 +70,13 @@ from dsr.values import ValueType, coerce, infer_type, to_wire
 
 __all__ = ["Graph", "NodeRef", "Subscription"]
 
-_ECHOED = (wire.MsgKind.DELTA, wire.MsgKind.DELTAS, wire.MsgKind.DIGEST, wire.MsgKind.HELLO,
-           wire.MsgKind.HELLO_ACK)
+_ECHOED = (
+    wire.MsgKind.DELTA,
+    wire.MsgKind.DELTAS,
+    wire.MsgKind.DIGEST,
+    wire.MsgKind.HELLO,
+    wire.MsgKind.HELLO_ACK,
+)
 # Updates waiting for a busy transport (coalesced into one message when it gets to them): past
 # this many ops, a writer waits for the transport (backpressure) for at most send_timeout.
 MAX_QUEUED_OPS = MAX_HELD_OPS
@@ -87,8 +92,13 @@ _NO_ATTRS: Mapping[str, Attribute] = MappingProxyType({})
 class Subscription:
     """Returned by :meth:`Graph.subscribe`; call :meth:`cancel` to stop receiving events."""
 
-    def __init__(self, graph: Graph, callback: Callback, kinds: frozenset[EventKind] | None,
-                 per_update: bool = False):
+    def __init__(
+        self,
+        graph: Graph,
+        callback: Callback,
+        kinds: frozenset[EventKind] | None,
+        per_update: bool = False,
+    ):
         self._graph = graph
         self.callback = callback
         self.kinds = kinds
@@ -142,12 +152,19 @@ class Graph:
         self.agent_id = agent_id
         self.name = name
         self.registry = registry.copy() if registry is not None else default_registry()
-        self.clock = HybridClock(agent_id, clock if clock is not None else time.time_ns,
-                                 max_clock_drift)
+        self.clock = HybridClock(
+            agent_id, clock if clock is not None else time.time_ns, max_clock_drift
+        )
         self.max_attr_bytes = max_attr_bytes
-        self._core = Core(agent_id, self.registry, history, max_pending,
-                          max_pending_bytes=max_pending_bytes, max_attr_bytes=max_attr_bytes,
-                          graph_name=name)
+        self._core = Core(
+            agent_id,
+            self.registry,
+            history,
+            max_pending,
+            max_pending_bytes=max_pending_bytes,
+            max_attr_bytes=max_attr_bytes,
+            graph_name=name,
+        )
         self._malformed_log = Refusals()
         self._floor = 0  # deltas stamped before this are stale (set per received batch)
         self._lock = threading.RLock()
@@ -163,10 +180,19 @@ class Graph:
         # the transport's capabilities, found once
         self.caps = Capabilities.of(transport) if transport is not None else None
         self._sync = Sync(
-            agent_id=agent_id, name=name, core=self._core, registry=self.registry,
-            lock=self._lock, caps=self.caps, reply=self._queue_reply, receive=self.receive,
-            snapshot=self._snapshot_locked, reply_bytes_per_s=reply_bytes_per_s,
-            reply_burst_bytes=reply_burst_bytes, now=monotonic, rng=rng,
+            agent_id=agent_id,
+            name=name,
+            core=self._core,
+            registry=self.registry,
+            lock=self._lock,
+            caps=self.caps,
+            reply=self._queue_reply,
+            receive=self.receive,
+            snapshot=self._snapshot_locked,
+            reply_bytes_per_s=reply_bytes_per_s,
+            reply_burst_bytes=reply_burst_bytes,
+            now=monotonic,
+            rng=rng,
         )
         # Deltas wait here while a transport that can coalesce them (LazyPublish) is busy.
         self._lazy: LazyPublish | None = self.caps.lazy if self.caps is not None else None
@@ -260,8 +286,9 @@ class Graph:
         if events:
             self._dispatch(events)
 
-    def _queue_delta(self, ops: list[Op], lazy: Callable[[Callable[[], bytes | None]], None]
-                     ) -> None:
+    def _queue_delta(
+        self, ops: list[Op], lazy: Callable[[Callable[[], bytes | None]], None]
+    ) -> None:
         """Hand one update to the transport. While it is busy, updates gather here and leave
         as one message when it gets to them (one lazy call per gathering)."""
         with self._queued_lock:
@@ -270,12 +297,18 @@ class Graph:
             self._queued_ops += len(ops)
             if not first and self._queued_ops > MAX_QUEUED_OPS:
                 timeout = self._lazy.send_timeout if self._lazy is not None else 1.0
-                if not self._queued_cv.wait_for(lambda: self._queued_ops <= MAX_QUEUED_OPS,
-                                                timeout):
+                if not self._queued_cv.wait_for(
+                    lambda: self._queued_ops <= MAX_QUEUED_OPS, timeout
+                ):
                     n, self._queued, self._queued_ops = self._queued_ops, [], 0
                     self._dropped_queued += n
-                    log.warning("graph %r: the transport took nothing for %.1f s; dropped %d "
-                                "queued ops (anti-entropy repairs them)", self.name, timeout, n)
+                    log.warning(
+                        "graph %r: the transport took nothing for %.1f s; dropped %d "
+                        "queued ops (anti-entropy repairs them)",
+                        self.name,
+                        timeout,
+                        n,
+                    )
                     return
         if first:
             lazy(self._take_deltas)
@@ -292,8 +325,11 @@ class Graph:
     # --- events -------------------------------------------------------------------------------
 
     def subscribe(
-        self, callback: Callback, kinds: set[EventKind] | frozenset[EventKind] | None = None,
-        *, per_update: bool = False,
+        self,
+        callback: Callback,
+        kinds: set[EventKind] | frozenset[EventKind] | None = None,
+        *,
+        per_update: bool = False,
     ) -> Subscription:
         """Call ``callback(event)`` for every visible change (``kinds``: a filter).
 
@@ -344,8 +380,9 @@ class Graph:
             raise NodeNotFound(f"no node with id {ref} in graph {self.name!r}")
         return ref
 
-    def _value(self, name: str, value: Any, vtype: ValueType | int | None,
-               current: Attribute | None) -> Any:
+    def _value(
+        self, name: str, value: Any, vtype: ValueType | int | None, current: Attribute | None
+    ) -> Any:
         """The type and canonical value of a write: the registered type; else the one asked
         for; else the type the element's attribute has now, if the value fits it (an int
         into a float attribute); else the value's own. An unregistered type is the write's
@@ -394,9 +431,14 @@ class Graph:
                 if not isinstance(name, str) or not name or len(name) > 1024:
                     raise AttributeTypeError(
                         f"attribute names are non-empty strings of at most 1024 characters, "
-                        f"got {cut(name)}")
-                vt, v = self._value(name, value, types.get(name) if types else None,
-                                    current.get(name) if current else None)
+                        f"got {cut(name)}"
+                    )
+                vt, v = self._value(
+                    name,
+                    value,
+                    types.get(name) if types else None,
+                    current.get(name) if current else None,
+                )
                 a = new_op(Attribute, (v, vt, ts, agent, hlc))
                 problem = attr_problem(reg, name, a, self.max_attr_bytes)
                 if problem is not None:
@@ -464,8 +506,9 @@ class Graph:
             if name is None or name == "":
                 name = f"{type}_{nid}"
             if not isinstance(name, str) or len(name) > 1024:
-                raise DSRError(f"a node name is a string of at most 1024 characters, got "
-                               f"{cut(name)}")
+                raise DSRError(
+                    f"a node name is a string of at most 1024 characters, got {cut(name)}"
+                )
             if name in core.owner:
                 raise DuplicateName(f"a node named {name!r} already exists (id {core.owner[name]})")
             hlc, _ = self.clock.now()
@@ -515,8 +558,9 @@ class Graph:
         timestamp: int | None = None,
     ) -> None:
         """Write one node attribute (``type`` only matters for a name not yet registered)."""
-        self.update_node(ref, {name: value}, attr_types={name: type} if type else None,
-                         timestamp=timestamp)
+        self.update_node(
+            ref, {name: value}, attr_types={name: type} if type else None, timestamp=timestamp
+        )
 
     def delete_attr(self, ref: NodeRef, name: str) -> bool:
         """Delete a node attribute; False if it was not set."""
@@ -526,8 +570,9 @@ class Graph:
             if old is None or old.value is None:
                 return False
             hlc, _ = self.clock.now()
-            self._commit([NodeAttrOp(KIND_A, nid, name,
-                                    Attribute(None, old.type, hlc, self.agent_id, hlc))])
+            self._commit(
+                [NodeAttrOp(KIND_A, nid, name, Attribute(None, old.type, hlc, self.agent_id, hlc))]
+            )
             return True
 
     def delete_node(self, ref: NodeRef) -> None:
@@ -645,8 +690,9 @@ class Graph:
             if old is None or old.value is None or not self._core.edge_visible(key):
                 return False
             hlc, _ = self.clock.now()
-            self._commit([EdgeAttrOp(KIND_B, key, name,
-                                    Attribute(None, old.type, hlc, self.agent_id, hlc))])
+            self._commit(
+                [EdgeAttrOp(KIND_B, key, name, Attribute(None, old.type, hlc, self.agent_id, hlc))]
+            )
             return True
 
     def _edge(self, key: EdgeKey) -> Edge:
@@ -730,8 +776,9 @@ class Graph:
                     msg = wire.decode(payload, self.registry)
                 except MalformedMessage as exc:
                     self.malformed += 1
-                    self._malformed_log.refuse(self.name, None,
-                                               f"malformed ({_shape(exc)}): {exc}", "a message")
+                    self._malformed_log.refuse(
+                        self.name, None, f"malformed ({_shape(exc)}): {exc}", "a message"
+                    )
                     continue
                 if msg.sender == self.agent_id and msg.kind in _ECHOED:
                     # no transport echoes ours: another process runs with our id (a
@@ -952,12 +999,19 @@ class _RTAccess:
     def delete_edge(self, fr: NodeRef, to: NodeRef, type: str) -> bool:
         return self._g.delete_edge(fr, to, type)
 
-    def insert_or_assign_edge(self, fr: NodeRef, to: NodeRef, type: str,
-                              attrs: Mapping[str, Any] | None = None, *,
-                              attr_types: Mapping[str, ValueType | int] | None = None,
-                              timestamp: int | None = None) -> EdgeKey:
-        return self._g.insert_or_assign_edge(fr, to, type, attrs, attr_types=attr_types,
-                                             timestamp=timestamp)
+    def insert_or_assign_edge(
+        self,
+        fr: NodeRef,
+        to: NodeRef,
+        type: str,
+        attrs: Mapping[str, Any] | None = None,
+        *,
+        attr_types: Mapping[str, ValueType | int] | None = None,
+        timestamp: int | None = None,
+    ) -> EdgeKey:
+        return self._g.insert_or_assign_edge(
+            fr, to, type, attrs, attr_types=attr_types, timestamp=timestamp
+        )
 
 
 _VARIABLE = re.compile(r"[0-9]+|'[^']*'|\"[^\"]*\"|:")

@@ -30,8 +30,9 @@ def agent_node_name(agent_id: int) -> str:
 class Presence:
     """Keeps the agent nodes of ``graph`` in step with the live tokens of its transport."""
 
-    def __init__(self, graph: Graph, agent_name: str, *, grace: float = 0.25,
-                 clock: Any = time.monotonic) -> None:
+    def __init__(
+        self, graph: Graph, agent_name: str, *, grace: float = 0.25, clock: Any = time.monotonic
+    ) -> None:
         self.graph = graph
         self.agent_name = agent_name
         self.grace = grace

@@ -55,10 +55,16 @@ class RTHost(Protocol):
 
     def delete_edge(self, fr: NodeRef, to: NodeRef, type: str) -> bool: ...
 
-    def insert_or_assign_edge(self, fr: NodeRef, to: NodeRef, type: str,
-                              attrs: Mapping[str, Any] | None = None, *,
-                              attr_types: Mapping[str, ValueType | int] | None = None,
-                              timestamp: int | None = None) -> EdgeKey: ...
+    def insert_or_assign_edge(
+        self,
+        fr: NodeRef,
+        to: NodeRef,
+        type: str,
+        attrs: Mapping[str, Any] | None = None,
+        *,
+        attr_types: Mapping[str, ValueType | int] | None = None,
+        timestamp: int | None = None,
+    ) -> EdgeKey: ...
 
 
 class RTAPI:
@@ -105,15 +111,16 @@ class RTAPI:
             plevel = level.value if level is not None and level.value is not None else 0
             cattrs = g.node_attrs(c)
             want = {"parent": p, "level": plevel + 1}
-            stale = {
-                k: v for k, v in want.items()
-                if (a := cattrs.get(k)) is None or a.value != v
-            }
+            stale = {k: v for k, v in want.items() if (a := cattrs.get(k)) is None or a.value != v}
             if stale:
                 g.update_node(c, stale)
             g.insert_or_assign_edge(
-                p, c, RT, {"rt_translation": t, "rt_rotation_euler_xyz": r},
-                attr_types=_POSE_TYPES, timestamp=timestamp,
+                p,
+                c,
+                RT,
+                {"rt_translation": t, "rt_rotation_euler_xyz": r},
+                attr_types=_POSE_TYPES,
+                timestamp=timestamp,
             )
 
     def set_virtual(
@@ -127,10 +134,15 @@ class RTAPI:
     ) -> None:
         """Write a ``virtual_RT`` edge (a pose opinion outside the RT tree)."""
         self._g.insert_or_assign_edge(
-            parent, child, VIRTUAL_RT,
-            {"rt_translation": _vec3(translation, "translation"),
-             "rt_rotation_euler_xyz": _vec3(rotation, "rotation")},
-            attr_types=_POSE_TYPES, timestamp=timestamp,
+            parent,
+            child,
+            VIRTUAL_RT,
+            {
+                "rt_translation": _vec3(translation, "translation"),
+                "rt_rotation_euler_xyz": _vec3(rotation, "rotation"),
+            },
+            attr_types=_POSE_TYPES,
+            timestamp=timestamp,
         )
 
     # --- reading ------------------------------------------------------------------------------
@@ -156,8 +168,13 @@ class RTAPI:
                 p, c = g.resolve(parent), g.resolve(child)
                 attrs = g.edge_attrs((p, c, RT))
                 t, r = attrs.get("rt_translation"), attrs.get("rt_rotation_euler_xyz")
-                if (g.tree.parent_of(c) == p and t is not None and r is not None
-                        and t.value is not None and r.value is not None):
+                if (
+                    g.tree.parent_of(c) == p
+                    and t is not None
+                    and r is not None
+                    and t.value is not None
+                    and r.value is not None
+                ):
                     return t.value.astype(float), r.value.astype(float)
         m = self.edge_matrix(parent, child, timestamp)
         pose = pose_from_matrix(m)

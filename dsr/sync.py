@@ -45,8 +45,14 @@ from dsr.errors import DSRError, JoinTimeout
 from dsr.registry import Registry
 from dsr.transport import Capabilities
 
-__all__ = ["ASK_WINDOW_S", "HELLO_EVERY_S", "JOIN_FIRST_TRY_S", "MAX_HELD_OPS", "ByteBudget",
-           "Sync"]
+__all__ = [
+    "ASK_WINDOW_S",
+    "HELLO_EVERY_S",
+    "JOIN_FIRST_TRY_S",
+    "MAX_HELD_OPS",
+    "ByteBudget",
+    "Sync",
+]
 
 log = logging.getLogger("dsr.graph")
 
@@ -156,8 +162,12 @@ class Sync:
         if self.caps is None:
             return
         with self._lock:
-            payload = wire.encode(wire.MsgKind.DIGEST, self.agent_id, self._registry,
-                                  wire.encode_digest(self._core.buckets))
+            payload = wire.encode(
+                wire.MsgKind.DIGEST,
+                self.agent_id,
+                self._registry,
+                wire.encode_digest(self._core.buckets),
+            )
         t = self.caps.transport
         if peer is None:
             self._asked_all = self.now()
@@ -194,9 +204,15 @@ class Sync:
             self._reply(sender, self._snapshot)
             return
         diff = [b for b in range(len(mine)) if mine[b] != digest[b]]
-        if diff and self._reply(sender, lambda: wire.encode(
-                wire.MsgKind.SYNC, self.agent_id, self._registry,
-                [wire.encode_ops(self.entries(set(diff)), self._registry), diff])):
+        if diff and self._reply(
+            sender,
+            lambda: wire.encode(
+                wire.MsgKind.SYNC,
+                self.agent_id,
+                self._registry,
+                [wire.encode_ops(self.entries(set(diff)), self._registry), diff],
+            ),
+        ):
             self.asked[sender] = self.now()  # the diff asks for its entries
 
     def on_sync_request(self, sender: int, request: list[int], network: bool) -> None:
@@ -205,9 +221,15 @@ class Sync:
             self._core.refuse("unsolicited: a sync request answering no digest of ours")
             return
         buckets = set(request)
-        self._reply(sender, lambda: wire.encode(
-            wire.MsgKind.SYNC, self.agent_id, self._registry,
-            [wire.encode_ops(self.entries(buckets), self._registry), None]))
+        self._reply(
+            sender,
+            lambda: wire.encode(
+                wire.MsgKind.SYNC,
+                self.agent_id,
+                self._registry,
+                [wire.encode_ops(self.entries(buckets), self._registry), None],
+            ),
+        )
 
     def _reply(self, peer: int, make: Callable[[], bytes]) -> bool:
         """Queue an anti-entropy reply to ``peer``: only to a live peer, and within its byte
@@ -231,8 +253,9 @@ class Sync:
         if budget is None:
             if len(self._budgets) > 1024:
                 self._budgets.clear()
-            budget = self._budgets[peer] = ByteBudget(self.reply_bytes_per_s,
-                                                      self.reply_burst_bytes, self.now)
+            budget = self._budgets[peer] = ByteBudget(
+                self.reply_bytes_per_s, self.reply_burst_bytes, self.now
+            )
         return budget
 
     def entries(self, buckets: set[int]) -> list[Op]:
@@ -259,8 +282,7 @@ class Sync:
     @property
     def ready(self) -> bool:
         """Joined: it knows the graph and reached the replicas it lists, or stands alone."""
-        return not self.joining and (self.settled or self.caps is None
-                                     or not self._core.is_empty())
+        return not self.joining and (self.settled or self.caps is None or not self._core.is_empty())
 
     def join(self, timeout: float) -> int:
         """Bootstrap from a live replica (see :meth:`dsr.graph.Graph.join`)."""
@@ -355,8 +377,11 @@ class Sync:
             dropped = self._held.pop(0)
             self._held_ops -= len(dropped)
             if not self.dropped_held:
-                log.warning("graph %r: over %d ops written while joining; the oldest leave "
-                            "by anti-entropy", self.name, MAX_HELD_OPS)
+                log.warning(
+                    "graph %r: over %d ops written while joining; the oldest leave by anti-entropy",
+                    self.name,
+                    MAX_HELD_OPS,
+                )
             self.dropped_held += len(dropped)
 
     def _reach(self, deadline: float) -> None:
@@ -375,8 +400,12 @@ class Sync:
             left = deadline - self.now()
             if left <= 0:
                 self.unreached = frozenset(missing)
-                log.warning("graph %r: agents %s did not answer within the join timeout; "
-                            "writes reach them by anti-entropy", self.name, sorted(missing))
+                log.warning(
+                    "graph %r: agents %s did not answer within the join timeout; "
+                    "writes reach them by anti-entropy",
+                    self.name,
+                    sorted(missing),
+                )
                 return
             t.publish(hello)
             with self._reach_cv:
@@ -391,7 +420,7 @@ class Sync:
             return
         t = self.caps.transport
         for i in range(0, len(held), 1000):
-            t.publish(wire.encode_deltas(held[i:i + 1000], self.agent_id, self._registry))
+            t.publish(wire.encode_deltas(held[i : i + 1000], self.agent_id, self._registry))
 
     # --- snapshots for joiners ---------------------------------------------------------------
 

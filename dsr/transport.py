@@ -130,8 +130,9 @@ class Capabilities:
         """The capabilities of ``transport``; DSRError naming what a transport lacks."""
         if not isinstance(transport, Transport):
             missing = [m for m in _CORE if m not in dir(transport)]
-            raise DSRError(f"{type(transport).__name__} is not a Transport: it lacks "
-                           f"{', '.join(missing)}")
+            raise DSRError(
+                f"{type(transport).__name__} is not a Transport: it lacks {', '.join(missing)}"
+            )
         return cls(
             transport,
             lazy=transport if isinstance(transport, LazyPublish) else None,

@@ -300,8 +300,10 @@ def from_json(tag: ValueType, raw: Any, what: str) -> Any:
             raw = [int(x) for x in raw]
         except (TypeError, ValueError):
             raise AttributeTypeError(f"{what}: not a list of uint64") from None
-    elif tag in (ValueType.FLOAT, ValueType.DOUBLE) and isinstance(raw, int) and not isinstance(
-        raw, bool
+    elif (
+        tag in (ValueType.FLOAT, ValueType.DOUBLE)
+        and isinstance(raw, int)
+        and not isinstance(raw, bool)
     ):
         raw = float(raw)
     elif tag in (ValueType.INT, ValueType.UINT) and isinstance(raw, float) and raw.is_integer():

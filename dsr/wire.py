@@ -40,7 +40,13 @@ from dsr.registry import Registry
 from dsr.values import to_wire
 
 __all__ = [
-    "VERSION", "Message", "MsgKind", "decode", "encode", "encode_deltas", "encode_ops",
+    "VERSION",
+    "Message",
+    "MsgKind",
+    "decode",
+    "encode",
+    "encode_deltas",
+    "encode_ops",
     "wire_attribute",
 ]
 
@@ -169,13 +175,15 @@ def _attrs(
             name = codes[attr]
         else:
             name = name_field(attr, "attribute name")
-        out.append(new_op(cls, (kind, elem, name,
-                                wire_attribute(tag, raw, ts, hlc, agent, name))))
+        out.append(new_op(cls, (kind, elem, name, wire_attribute(tag, raw, ts, hlc, agent, name))))
 
 
 def _edge_key(raw: list[Any]) -> tuple[int, int, str]:
-    return (u64_field(raw[1], "edge from"), u64_field(raw[2], "edge to"),
-            name_field(raw[3], "edge type"))
+    return (
+        u64_field(raw[1], "edge from"),
+        u64_field(raw[2], "edge to"),
+        name_field(raw[3], "edge type"),
+    )
 
 
 def _ops(body: Any, reg: Registry) -> list[Op]:
@@ -196,24 +204,39 @@ def _ops(body: Any, reg: Registry) -> list[Op]:
             hlc = u64_field(raw[4], "hlc")
             _attrs(raw[6], hlc, agent_field(raw[5]), reg, KIND_B, key, out)
         elif kind == KIND_N and n == 7:
-            out.append(new_op(NodeOp, (
-                KIND_N,
-                u64_field(raw[1], "node id"),
-                name_field(raw[2], "node name"),
-                name_field(raw[3], "node type"),
-                agent_field(raw[4]),
-                u64_field(raw[5], "hlc"),
-                agent_field(raw[6]),
-            )))
+            out.append(
+                new_op(
+                    NodeOp,
+                    (
+                        KIND_N,
+                        u64_field(raw[1], "node id"),
+                        name_field(raw[2], "node name"),
+                        name_field(raw[3], "node type"),
+                        agent_field(raw[4]),
+                        u64_field(raw[5], "hlc"),
+                        agent_field(raw[6]),
+                    ),
+                )
+            )
         elif kind == KIND_G and n == 4:
-            out.append(new_op(GraveOp, (KIND_G, u64_field(raw[1], "node id"),
-                                        u64_field(raw[2], "hlc"), agent_field(raw[3]))))
+            out.append(
+                new_op(
+                    GraveOp,
+                    (
+                        KIND_G,
+                        u64_field(raw[1], "node id"),
+                        u64_field(raw[2], "hlc"),
+                        agent_field(raw[3]),
+                    ),
+                )
+            )
         elif kind == KIND_E and n == 7:
             key = _edge_key(raw)
             if type(raw[4]) is not bool:
                 raise MalformedMessage("edge liveness must be a bool")
-            out.append(new_op(EdgeOp, (KIND_E, key, raw[4], u64_field(raw[5], "hlc"),
-                                       agent_field(raw[6]))))
+            out.append(
+                new_op(EdgeOp, (KIND_E, key, raw[4], u64_field(raw[5], "hlc"), agent_field(raw[6])))
+            )
         else:
             raise MalformedMessage(f"unknown operation kind {cut(kind)} with {n} fields")
     return out
@@ -232,7 +255,8 @@ def _unpack(payload: bytes) -> Any:
         raise MalformedMessage("not a message: a string that is not UTF-8") from None
     except Exception as exc:  # noqa: BLE001 - msgpack raises several unrelated types
         raise MalformedMessage(
-            f"not msgpack: {type(exc).__name__}: {str(exc)[:200] or 'no detail'}") from None
+            f"not msgpack: {type(exc).__name__}: {str(exc)[:200] or 'no detail'}"
+        ) from None
 
 
 def decode(payload: bytes, reg: Registry) -> Message:
@@ -300,8 +324,12 @@ def _sync(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
 
 
 _BODIES: dict[MsgKind, Callable[[MsgKind, int, Any, Registry], Message]] = {
-    MsgKind.DELTA: _delta, MsgKind.DELTAS: _deltas, MsgKind.DIGEST: _digest,
-    MsgKind.HELLO: _hello, MsgKind.HELLO_ACK: _hello, MsgKind.SNAPSHOT: _snapshot,
+    MsgKind.DELTA: _delta,
+    MsgKind.DELTAS: _deltas,
+    MsgKind.DIGEST: _digest,
+    MsgKind.HELLO: _hello,
+    MsgKind.HELLO_ACK: _hello,
+    MsgKind.SNAPSHOT: _snapshot,
     MsgKind.SYNC: _sync,
 }
 

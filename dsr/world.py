@@ -79,8 +79,9 @@ def parse_world(doc: Any) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]: 
             raise MalformedWorld(f"{where}: 'name' and 'type' must be strings")
         where = f"node {sym['name']!r} ({nid})"
         values, types = _attrs(sym.get("attribute", {}), where)
-        nodes.append({"id": nid, "name": sym["name"], "type": sym["type"],
-                      "attrs": values, "types": types})
+        nodes.append(
+            {"id": nid, "name": sym["name"], "type": sym["type"], "attrs": values, "types": types}
+        )
         links = sym.get("links", [])
         if not isinstance(links, list):
             raise MalformedWorld(f"{where}: 'links' must be a list")
@@ -91,8 +92,15 @@ def parse_world(doc: Any) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]: 
             evals, etypes = _attrs(link.get("linkAttribute", {}), ew)
             if not isinstance(link["label"], str):
                 raise MalformedWorld(f"{ew}: 'label' must be a string")
-            edges.append({"src": _id(link["src"], ew), "dst": _id(link["dst"], ew),
-                          "type": link["label"], "attrs": evals, "types": etypes})
+            edges.append(
+                {
+                    "src": _id(link["src"], ew),
+                    "dst": _id(link["dst"], ew),
+                    "type": link["label"],
+                    "attrs": evals,
+                    "types": etypes,
+                }
+            )
     for e in edges:
         for end in ("src", "dst"):
             if e[end] not in seen:
@@ -109,16 +117,16 @@ def _check_types(graph: Graph, kinds: Iterable[str], what: str, register: bool) 
         return
     if not register:
         raise MalformedWorld(
-            f"unknown {what} types {unknown}: register them first or load with "
-            "register_types=True"
+            f"unknown {what} types {unknown}: register them first or load with register_types=True"
         )
     for t in unknown:
         log.info("registering %s type %r from the world file", what, t)
         known.add(t)
 
 
-def _adopt_foreign_ids(graph: Graph, nodes: list[dict[str, Any]],
-                       edges: list[dict[str, Any]]) -> None:
+def _adopt_foreign_ids(
+    graph: Graph, nodes: list[dict[str, Any]], edges: list[dict[str, Any]]
+) -> None:
     """Give the nodes whose id names another agent (a graph dumped while agents ran) fresh
     ids of this agent, edges and ``parent`` references following: a node id's high 32 bits
     are its creator's, and replicas refuse a record that claims otherwise."""
@@ -132,8 +140,9 @@ def _adopt_foreign_ids(graph: Graph, nodes: list[dict[str, Any]],
             avoid = []  # (noted once)
     if not new:
         return
-    log.info("world file: %d nodes created by other agents get ids of agent %d",
-             len(new), graph.agent_id)
+    log.info(
+        "world file: %d nodes created by other agents get ids of agent %d", len(new), graph.agent_id
+    )
     for n in nodes:
         n["id"] = new.get(n["id"], n["id"])
         parent = n["attrs"].get("parent")
@@ -144,8 +153,9 @@ def _adopt_foreign_ids(graph: Graph, nodes: list[dict[str, Any]],
         e["dst"] = new.get(e["dst"], e["dst"])
 
 
-def load_world(graph: Graph, source: str | Path | dict[str, Any], *,
-               register_types: bool = False) -> int:
+def load_world(
+    graph: Graph, source: str | Path | dict[str, Any], *, register_types: bool = False
+) -> int:
     """Insert a world (a path or a parsed document) into ``graph``, keeping its ids.
 
     Returns the number of nodes inserted. Raises MalformedWorld for a bad file, and DSRError if
@@ -176,13 +186,15 @@ def load_world(graph: Graph, source: str | Path | dict[str, Any], *,
     with graph.batch():
         for n in nodes:
             try:
-                graph.insert_node(n["type"], n["name"], n["attrs"], id=n["id"],
-                                  attr_types=n["types"])
+                graph.insert_node(
+                    n["type"], n["name"], n["attrs"], id=n["id"], attr_types=n["types"]
+                )
             except DSRError as exc:
                 raise DSRError(f"cannot load node {n['name']!r} ({n['id']}): {exc}") from None
         for e in edges:
-            graph.insert_or_assign_edge(e["src"], e["dst"], e["type"], e["attrs"],
-                                        attr_types=e["types"])
+            graph.insert_or_assign_edge(
+                e["src"], e["dst"], e["type"], e["attrs"], attr_types=e["types"]
+            )
     return len(nodes)
 
 
@@ -207,8 +219,12 @@ def dump_world(graph: Graph, skip_attrs: Iterable[str] = ()) -> dict[str, Any]:
             "attribute": _attr_json(n.attrs, skip),
             "id": str(n.id),
             "links": [
-                {"dst": str(e.destination), "label": e.type,
-                 "linkAttribute": _attr_json(e.attrs, skip), "src": str(e.origin)}
+                {
+                    "dst": str(e.destination),
+                    "label": e.type,
+                    "linkAttribute": _attr_json(e.attrs, skip),
+                    "src": str(e.origin),
+                }
                 for e in by_src.get(n.id, [])
             ],
             "name": n.name,

@@ -15,7 +15,6 @@ from dsr.rtmath import Array
 __all__ = ["D415_640", "D415_1280", "Intrinsics", "deproject"]
 
 
-
 @dataclass(frozen=True)
 class Intrinsics:
     """A pinhole camera: pixels, focal lengths and principal point (px), clip planes (m)."""

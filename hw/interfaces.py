@@ -16,7 +16,6 @@ from hw.camera import Intrinsics
 __all__ = ["ArmDriver", "RGBDSource"]
 
 
-
 @runtime_checkable
 class ArmDriver(Protocol):
     """An arm whose tool pose is read and which moves towards a target tool pose."""

@@ -25,7 +25,6 @@ from hw import HardwareUnavailable
 __all__ = ["KinovaArm", "feedback_angles", "tool_pose_from_feedback"]
 
 
-
 def _kortex() -> dict[str, Any]:
     for name in ("MutableMapping", "MutableSequence", "Mapping", "Sequence"):
         if not hasattr(collections, name):  # the shim Kinova's examples use on Python >= 3.10
@@ -40,17 +39,27 @@ def _kortex() -> dict[str, Any]:
     except ImportError as exc:
         raise HardwareUnavailable(
             "the Kinova arm needs kortex_api, which is not on PyPI: install the wheel Kinova "
-            f"ships (pip install kortex_api-2.6.0.post3-py3-none-any.whl): {exc}") from None
-    return {"BaseClient": BaseClient, "BaseCyclicClient": BaseCyclicClient,
-            "SessionManager": SessionManager, "Session_pb2": Session_pb2, "Base_pb2": Base_pb2,
-            "RouterClient": RouterClient, "TCPTransport": TCPTransport}
+            f"ships (pip install kortex_api-2.6.0.post3-py3-none-any.whl): {exc}"
+        ) from None
+    return {
+        "BaseClient": BaseClient,
+        "BaseCyclicClient": BaseCyclicClient,
+        "SessionManager": SessionManager,
+        "Session_pb2": Session_pb2,
+        "Base_pb2": Base_pb2,
+        "RouterClient": RouterClient,
+        "TCPTransport": TCPTransport,
+    }
 
 
 def tool_pose_from_feedback(base: Any) -> Array:
     """A 4x4 (mm) from a feedback's ``base.tool_pose_{x,y,z}`` (m), ``theta_{x,y,z}`` (deg)."""
     m = np.eye(4)
-    m[:3, :3] = Rotation.from_euler("xyz", [base.tool_pose_theta_x, base.tool_pose_theta_y,
-                                            base.tool_pose_theta_z], degrees=True).as_matrix()
+    m[:3, :3] = Rotation.from_euler(
+        "xyz",
+        [base.tool_pose_theta_x, base.tool_pose_theta_y, base.tool_pose_theta_z],
+        degrees=True,
+    ).as_matrix()
     m[:3, 3] = np.array([base.tool_pose_x, base.tool_pose_y, base.tool_pose_z]) * 1000.0
     return m
 
@@ -69,8 +78,9 @@ class KinovaArm:
 
     PORT = 10000
 
-    def __init__(self, ip: str = "192.168.1.10", username: str = "admin",
-                 password: str = "admin") -> None:
+    def __init__(
+        self, ip: str = "192.168.1.10", username: str = "admin", password: str = "admin"
+    ) -> None:
         self.ip, self.username, self.password = ip, username, password
         self._k: dict[str, Any] | None = None
         self._goal: tuple[float, ...] | None = None

@@ -22,14 +22,14 @@ from hw.camera import Intrinsics
 __all__ = ["RealSenseCamera"]
 
 
-
 def _rs() -> Any:
     try:
         import pyrealsense2 as rs
     except ImportError as exc:
         raise HardwareUnavailable(
             "the RealSense camera needs pyrealsense2: pip install -e '.[realsense]' (and the "
-            f"Debian package libusb-1.0-0): {exc}") from None
+            f"Debian package libusb-1.0-0): {exc}"
+        ) from None
     return rs
 
 
@@ -38,8 +38,15 @@ class RealSenseCamera:
     :class:`~hw.interfaces.RGBDSource`. ``device``: an ``rs.device`` to use instead of the
     connected camera of serial ``serial``."""
 
-    def __init__(self, serial: str | None = None, width: int = 640, height: int = 480,
-                 fps: int = 30, *, device: Any = None) -> None:
+    def __init__(
+        self,
+        serial: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        fps: int = 30,
+        *,
+        device: Any = None,
+    ) -> None:
         self.serial = serial
         self.width, self.height, self.fps = width, height, fps
         self._device = device
@@ -68,7 +75,8 @@ class RealSenseCamera:
                     return sensor, p
         raise HardwareUnavailable(
             f"the RealSense camera has no {stream} stream {self.width}x{self.height} {fmt} at "
-            f"{self.fps} Hz")
+            f"{self.fps} Hz"
+        )
 
     def start(self) -> None:
         rs = self.rs = _rs()
@@ -94,8 +102,14 @@ class RealSenseCamera:
     def camera_attrs(self) -> dict[str, float]:
         """The intrinsics as the CORTEX camera node's attributes."""
         i = self.intrinsics
-        return {"cam_rgb_width": i.width, "cam_rgb_height": i.height, "cam_rgb_focalx": i.fx,
-                "cam_rgb_focaly": i.fy, "cam_rgb_cx": i.cx, "cam_rgb_cy": i.cy}
+        return {
+            "cam_rgb_width": i.width,
+            "cam_rgb_height": i.height,
+            "cam_rgb_focalx": i.fx,
+            "cam_rgb_focaly": i.fy,
+            "cam_rgb_cx": i.cx,
+            "cam_rgb_cy": i.cy,
+        }
 
     def frame(self, timeout_ms: int = 1000) -> tuple[Array, Array] | None:
         """(rgb uint8 (h, w, 3), depth uint16 mm) aligned to colour, or None on a timeout."""
@@ -107,8 +121,10 @@ class RealSenseCamera:
         if not color or not depth:
             return None
         d = np.asanyarray(depth.get_data()).astype(np.float32) * (self.depth_scale * 1000.0)
-        return (np.asanyarray(color.get_data()).copy(),
-                np.clip(np.rint(d), 0, 65535).astype(np.uint16))
+        return (
+            np.asanyarray(color.get_data()).copy(),
+            np.clip(np.rint(d), 0, 65535).astype(np.uint16),
+        )
 
     def close(self) -> None:
         for sensor in self._open:

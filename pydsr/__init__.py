@@ -41,14 +41,19 @@ def _to_native_attrs(attrs: Any, registry: dsr.Registry) -> tuple[dict[str, Any]
     return values, types
 
 
-def _changed(attrs: Any, current: Any, registry: dsr.Registry
-             ) -> tuple[dict[str, Any], dict[str, Any]]:
+def _changed(
+    attrs: Any, current: Any, registry: dsr.Registry
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """The values (and types of unregistered names) of ``attrs`` that differ from ``current``:
     an update writes only those, so readers see the attributes really written."""
     values, types = _to_native_attrs(attrs, registry)
-    changed = {k: v for k, v in values.items()
-               if k not in current or not _same(current[k].value, v)
-               or (k in types and int(current[k].type) != int(types[k]))}
+    changed = {
+        k: v
+        for k, v in values.items()
+        if k not in current
+        or not _same(current[k].value, v)
+        or (k in types and int(current[k].type) != int(types[k]))
+    }
     return changed, {k: t for k, t in types.items() if k in changed}
 
 
@@ -109,8 +114,11 @@ class DSRGraph:
 
             transport = ZenohTransport(_net.session(), name)
         self.graph = dsr.Graph(agent_id, name, transport=transport)
-        timeout = (float(os.environ.get("CORTEX_JOIN_TIMEOUT", "5"))
-                   if join_timeout is None else join_timeout)
+        timeout = (
+            float(os.environ.get("CORTEX_JOIN_TIMEOUT", "5"))
+            if join_timeout is None
+            else join_timeout
+        )
         try:
             if dsr_input_file:
                 self._join_or_seed(dsr_input_file, timeout)
@@ -132,13 +140,20 @@ class DSRGraph:
         g = self.graph
         caps = g.caps
         if caps is not None:
-            peers = (caps.snapshots.discover_peers(min(timeout, DISCOVERY_TIMEOUT_S))
-                     if caps.snapshots is not None else caps.transport.peers())
+            peers = (
+                caps.snapshots.discover_peers(min(timeout, DISCOVERY_TIMEOUT_S))
+                if caps.snapshots is not None
+                else caps.transport.peers()
+            )
             if peers:
                 try:
                     g.join(timeout=timeout)
-                    log.info("graph %r is live (agents %s): joined it; %s not loaded",
-                             g.name, sorted(peers), path)
+                    log.info(
+                        "graph %r is live (agents %s): joined it; %s not loaded",
+                        g.name,
+                        sorted(peers),
+                        path,
+                    )
                     return
                 except dsr.JoinTimeout:
                     pass  # only joiners around (agents started together): seed
@@ -252,8 +267,7 @@ class DSRGraph:
     def insert_or_assign_edge(self, edge: Edge) -> bool:
         """Insert the edge, or write the attributes of the copy that changed."""
         current = self.graph.find_edge(edge.origin, edge.destination, edge.type)
-        values, types = _changed(edge.attrs, current.attrs if current else {},
-                                 self.graph.registry)
+        values, types = _changed(edge.attrs, current.attrs if current else {}, self.graph.registry)
         try:
             self.graph.insert_or_assign_edge(
                 edge.origin, edge.destination, edge.type, values, attr_types=types

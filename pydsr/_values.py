@@ -76,15 +76,17 @@ class Attribute:
         return self._agent_id
 
     def __repr__(self) -> str:
-        return (f"<Attribute value={self._value!r} timestamp={self._timestamp} "
-                f"agent={self._agent_id}>")
+        return (
+            f"<Attribute value={self._value!r} timestamp={self._timestamp} agent={self._agent_id}>"
+        )
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Attribute):
             return NotImplemented
         a, b = self._value, other._value
         same = (
-            np.array_equal(a, b) if isinstance(a, np.ndarray) or isinstance(b, np.ndarray)
+            np.array_equal(a, b)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray)
             else a == b
         )
         return bool(same) and self._type == other._type

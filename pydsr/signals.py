@@ -15,6 +15,7 @@ class SignalSource(Protocol):
     graph: Graph
     per_update_signals: bool
 
+
 __all__ = [
     "DELETE_EDGE",
     "DELETE_NODE",
@@ -56,5 +57,4 @@ def connect(g: SignalSource, signal: EventKind, callback: Callable[..., Any]) ->
     ``DSRGraph(per_update_signals=...)`` for the cost and how to turn it off)."""
     if not isinstance(signal, EventKind):
         raise TypeError(f"unknown signal {signal!r}")
-    g.graph.subscribe(lambda ev: callback(*_args(ev)), {signal},
-                      per_update=g.per_update_signals)
+    g.graph.subscribe(lambda ev: callback(*_args(ev)), {signal}, per_update=g.per_update_signals)

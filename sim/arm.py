@@ -12,7 +12,6 @@ from dsr.rtmath import Array
 __all__ = ["SimulatedGen3"]
 
 
-
 class SimulatedGen3:
     """Starts at the tool pose ``initial`` (4x4, mm); kinematics only."""
 

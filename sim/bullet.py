@@ -54,8 +54,9 @@ class BulletWorld:
         self.cid = self.p.connect(self.p.DIRECT)
         self.p.setGravity(0, 0, gravity, physicsClientId=self.cid)
         self.p.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=self.cid)
-        self.p.setPhysicsEngineParameter(numSolverIterations=solver_iterations,
-                                         physicsClientId=self.cid)
+        self.p.setPhysicsEngineParameter(
+            numSolverIterations=solver_iterations, physicsClientId=self.cid
+        )
         self.time = 0.0
         self.steps = 0
         self._mass: dict[int, float] = {}
@@ -75,35 +76,63 @@ class BulletWorld:
     def _shape(self, model: Model) -> int:
         p, c = self.p, self.cid
         if model.shape == "sphere":
-            return int(p.createCollisionShape(p.GEOM_SPHERE, radius=model.radius,
-                                              physicsClientId=c))
+            return int(
+                p.createCollisionShape(p.GEOM_SPHERE, radius=model.radius, physicsClientId=c)
+            )
         sx, sy, sz = (s / 2 for s in model.size)
         if model.shape == "box":
-            return int(p.createCollisionShape(p.GEOM_BOX, halfExtents=[sx, sy, sz],
-                                              collisionFramePosition=list(model.origin),
-                                              physicsClientId=c))
+            return int(
+                p.createCollisionShape(
+                    p.GEOM_BOX,
+                    halfExtents=[sx, sy, sz],
+                    collisionFramePosition=list(model.origin),
+                    physicsClientId=c,
+                )
+            )
         w = model.wall / 2  # an inverted open box: top plate and four walls, open below
         halves = [[sx, sy, w], [w, sy, sz], [w, sy, sz], [sx, w, sz], [sx, w, sz]]
-        offsets = [[0, 0, sz - w], [sx - w, 0, 0], [-(sx - w), 0, 0], [0, sy - w, 0],
-                   [0, -(sy - w), 0]]
-        return int(p.createCollisionShapeArray(
-            [p.GEOM_BOX] * 5, halfExtents=halves, collisionFramePositions=offsets,
-            physicsClientId=c))
+        offsets = [
+            [0, 0, sz - w],
+            [sx - w, 0, 0],
+            [-(sx - w), 0, 0],
+            [0, sy - w, 0],
+            [0, -(sy - w), 0],
+        ]
+        return int(
+            p.createCollisionShapeArray(
+                [p.GEOM_BOX] * 5,
+                halfExtents=halves,
+                collisionFramePositions=offsets,
+                physicsClientId=c,
+            )
+        )
 
     def add(self, model: Model, pose_mm: Array, visual: int = -1) -> int:
         """A body of ``model`` at ``pose_mm``; ``visual`` is a visual shape for the renderer
         (without one, the renderer draws the collision shape)."""
         p, c = self.p, self.cid
         pos, quat = matrix_to_bullet(pose_mm)
-        body = int(p.createMultiBody(baseMass=model.mass,
-                                     baseCollisionShapeIndex=self._shape(model),
-                                     baseVisualShapeIndex=visual,
-                                     basePosition=pos, baseOrientation=quat, physicsClientId=c))
-        p.changeDynamics(body, -1, lateralFriction=model.friction,
-                         restitution=model.restitution, physicsClientId=c)
+        body = int(
+            p.createMultiBody(
+                baseMass=model.mass,
+                baseCollisionShapeIndex=self._shape(model),
+                baseVisualShapeIndex=visual,
+                basePosition=pos,
+                baseOrientation=quat,
+                physicsClientId=c,
+            )
+        )
+        p.changeDynamics(
+            body,
+            -1,
+            lateralFriction=model.friction,
+            restitution=model.restitution,
+            physicsClientId=c,
+        )
         if model.mass > 0:  # bodies at rest sleep (cost nothing) until something touches them
-            p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING,
-                             physicsClientId=c)
+            p.changeDynamics(
+                body, -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING, physicsClientId=c
+            )
         if model.ghost:
             p.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=c)
         self._mass[body] = model.mass
@@ -125,12 +154,25 @@ class BulletWorld:
         """A fixed constraint that holds ``body`` at ``pose_mm`` (a hand); returns its id."""
         p, c = self.p, self.cid
         pos, quat = matrix_to_bullet(pose_mm)
-        cid = int(p.createConstraint(body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
-                                     childFrameOrientation=quat, physicsClientId=c))
+        cid = int(
+            p.createConstraint(
+                body,
+                -1,
+                -1,
+                -1,
+                p.JOINT_FIXED,
+                [0, 0, 0],
+                [0, 0, 0],
+                pos,
+                childFrameOrientation=quat,
+                physicsClientId=c,
+            )
+        )
         p.changeConstraint(cid, pos, quat, maxForce=max_force, physicsClientId=c)
         # a sleeping body ignores its constraint's new targets: a held body never sleeps
-        p.changeDynamics(body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING,
-                         physicsClientId=c)
+        p.changeDynamics(
+            body, -1, activationState=p.ACTIVATION_STATE_DISABLE_SLEEPING, physicsClientId=c
+        )
         goal = np.asarray(pose_mm, dtype=float)
         self._held[cid] = (goal, goal, max_force)
         self._held_body[cid] = body
@@ -182,8 +224,9 @@ class BulletWorld:
             self.p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.cid)
             # awake, or a body put down at rest (into the table, by noisy fingers) never
             # gets its contacts resolved
-            self.p.changeDynamics(body, -1, activationState=self.p.ACTIVATION_STATE_WAKE_UP,
-                                  physicsClientId=self.cid)
+            self.p.changeDynamics(
+                body, -1, activationState=self.p.ACTIVATION_STATE_WAKE_UP, physicsClientId=self.cid
+            )
 
     def overlapping(self, a: int, b: int) -> bool:
         return bool(self.p.getClosestPoints(a, b, 0.0, physicsClientId=self.cid))
@@ -202,8 +245,9 @@ class BulletWorld:
         p, c = self.p, self.cid
         for k in range(n):
             for cid, pos, quats, force in plan:
-                p.changeConstraint(cid, pos[k].tolist(), quats[k].tolist(), maxForce=force,
-                                   physicsClientId=c)
+                p.changeConstraint(
+                    cid, pos[k].tolist(), quats[k].tolist(), maxForce=force, physicsClientId=c
+                )
             p.stepSimulation(physicsClientId=c)
         for cid, (_, b, force) in self._held.items():
             self._held[cid] = (b, b, force)

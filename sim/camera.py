@@ -28,12 +28,14 @@ def gl_projection(intr: Intrinsics) -> list[float]:
     # measured: TinyRenderer's flipped rows land one pixel low against OpenCV's convention
     # (columns are exact); with this shift a point renders at K @ X (tests/unit/test_camera)
     cx, cy = intr.cx, intr.cy + 1.0
-    m = np.array([
-        [2 * intr.fx / w, 0.0, (w - 2 * cx) / w, 0.0],
-        [0.0, 2 * intr.fy / h, (2 * cy - h) / h, 0.0],
-        [0.0, 0.0, (n + f) / (n - f), 2 * n * f / (n - f)],
-        [0.0, 0.0, -1.0, 0.0],
-    ])
+    m = np.array(
+        [
+            [2 * intr.fx / w, 0.0, (w - 2 * cx) / w, 0.0],
+            [0.0, 2 * intr.fy / h, (2 * cy - h) / h, 0.0],
+            [0.0, 0.0, (n + f) / (n - f), 2 * n * f / (n - f)],
+            [0.0, 0.0, -1.0, 0.0],
+        ]
+    )
     return [float(v) for v in m.T.flatten()]
 
 
@@ -68,9 +70,15 @@ class RGBD:
 def render(p: Any, cid: int, world_cam_mm: Array, intr: Intrinsics = D415_640) -> RGBD:
     """Render client ``cid`` of the PyBullet module ``p`` from a camera pose (mm)."""
     _, _, rgba, zbuf, _ = p.getCameraImage(
-        intr.width, intr.height, viewMatrix=view_matrix(world_cam_mm),
-        projectionMatrix=gl_projection(intr), renderer=p.ER_TINY_RENDERER,
-        shadow=0, flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=cid)
+        intr.width,
+        intr.height,
+        viewMatrix=view_matrix(world_cam_mm),
+        projectionMatrix=gl_projection(intr),
+        renderer=p.ER_TINY_RENDERER,
+        shadow=0,
+        flags=p.ER_NO_SEGMENTATION_MASK,
+        physicsClientId=cid,
+    )
     rgb = np.reshape(np.asarray(rgba, dtype=np.uint8), (intr.height, intr.width, 4))[..., :3]
     z = np.reshape(np.asarray(zbuf, dtype=np.float64), (intr.height, intr.width))
     depth = linear_depth(intr, z)

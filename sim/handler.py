@@ -121,8 +121,12 @@ class SimulationHandler:
         if isinstance(name, str):
             m = self.models.get(name)
             if m is None:
-                self._warn(node.id, "model", f"node {node.name!r}: unknown object model {name!r}"
-                           f"; known: {sorted(self.models)}")
+                self._warn(
+                    node.id,
+                    "model",
+                    f"node {node.name!r}: unknown object model {name!r}"
+                    f"; known: {sorted(self.models)}",
+                )
             return m
         return self.models.get(node.type)
 
@@ -149,8 +153,12 @@ class SimulationHandler:
                     # under physics alone, hidden under a box or falling off the table.
                     seen.add(node.id)
                     continue
-                self._warn(node.id, "pose", f"node {node.name!r} ({node.type}) has no RT path "
-                           f"to {self.root!r}: it has no pose to simulate")
+                self._warn(
+                    node.id,
+                    "pose",
+                    f"node {node.name!r} ({node.type}) has no RT path "
+                    f"to {self.root!r}: it has no pose to simulate",
+                )
                 continue
             self.warnings.pop((node.id, "pose"), None)
             seen.add(node.id)
@@ -180,8 +188,9 @@ class SimulationHandler:
         object seen again with noise, so the simulator's pose moves only ``perception_gain``
         of the way - the belief averages successive views instead of jittering with each."""
         now = self.world.pose(b.body)
-        if self.perception_gain >= 1.0 or _changed(perceived, now, self.perception_gate_mm,
-                                                   _GATE_RAD):
+        if self.perception_gain >= 1.0 or _changed(
+            perceived, now, self.perception_gate_mm, _GATE_RAD
+        ):
             return perceived
         out = perceived.copy()
         out[:3, 3] = now[:3, 3] + self.perception_gain * (perceived[:3, 3] - now[:3, 3])
@@ -241,8 +250,11 @@ class SimulationHandler:
                 for t, c in zip(tips, contacts, strict=True):
                     if c:
                         self._last_touch[(t.node, b.node)] = self.ticks
-                recent = [self.ticks - self._last_touch.get((t.node, b.node), -10**9)
-                          < self.onset_window for t in tips]
+                recent = [
+                    self.ticks - self._last_touch.get((t.node, b.node), -(10**9))
+                    < self.onset_window
+                    for t in tips
+                ]
                 held = self.grasps.get(b.node)
                 if held is not None and held.hand == hand and any(contacts):
                     touched.add(b.node)

@@ -26,7 +26,6 @@ from sim.tags import cache_dir
 __all__ = ["KinovaGen3", "dh_forward", "gen3_urdf", "load_kinematics"]
 
 
-
 def load_kinematics() -> dict[str, Any]:
     text = resources.files("sim").joinpath("data/kinova_gen3.json").read_text()
     data: dict[str, Any] = json.loads(text)
@@ -55,8 +54,7 @@ def dh_forward(q: Any, kin: dict[str, Any] | None = None) -> Array:
 
 def _origin(m: Array) -> str:
     rpy = Rotation.from_matrix(m[:3, :3]).as_euler("xyz")
-    return ('<origin xyz="{:.6f} {:.6f} {:.6f}" rpy="{:.6f} {:.6f} {:.6f}"/>'
-            .format(*m[:3, 3], *rpy))
+    return '<origin xyz="{:.6f} {:.6f} {:.6f}" rpy="{:.6f} {:.6f} {:.6f}"/>'.format(*m[:3, 3], *rpy)
 
 
 def gen3_urdf() -> Path:
@@ -64,10 +62,13 @@ def gen3_urdf() -> Path:
     kin = load_kinematics()
     rows = kin["dh"]
     r = kin["link_radius"]
-    parts = ['<?xml version="1.0"?>', '<robot name="kinova_gen3">',
-             '<link name="base_link"><inertial><mass value="1.7"/>'
-             '<inertia ixx="0.005" iyy="0.005" izz="0.003" ixy="0" ixz="0" iyz="0"/>'
-             '</inertial></link>']
+    parts = [
+        '<?xml version="1.0"?>',
+        '<robot name="kinova_gen3">',
+        '<link name="base_link"><inertial><mass value="1.7"/>'
+        '<inertia ixx="0.005" iyy="0.005" izz="0.003" ixy="0" ixz="0" iyz="0"/>'
+        "</inertial></link>",
+    ]
     fixed = _dh(kin["base_alpha"], 0.0, 0.0)  # from the previous link to this joint's frame
     for i, row in enumerate(rows):
         child = f"link_{i + 1}"
@@ -76,27 +77,39 @@ def gen3_urdf() -> Path:
         seg = _dh(row["alpha"], row["a"], row["d"])
         length = max(float(np.linalg.norm(seg[:3, 3])), 0.02)
         mid = seg[:3, 3] / 2
-        geom = (f'<origin xyz="{mid[0]:.6f} {mid[1]:.6f} {mid[2]:.6f}"/>'
-                f'<geometry><cylinder radius="{r}" length="{length:.6f}"/></geometry>')
+        geom = (
+            f'<origin xyz="{mid[0]:.6f} {mid[1]:.6f} {mid[2]:.6f}"/>'
+            f'<geometry><cylinder radius="{r}" length="{length:.6f}"/></geometry>'
+        )
         mass = kin["link_mass"][i]
         parts.append(
             f'<link name="{child}"><inertial><mass value="{mass}"/>'
             f'<inertia ixx="0.004" iyy="0.004" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial>'
-            f'<visual>{geom}</visual><collision>{geom}</collision></link>')
+            f"<visual>{geom}</visual><collision>{geom}</collision></link>"
+        )
         lim = kin["limits"][i]
         kind = "continuous" if lim is None else "revolute"
-        limit = ('<limit effort="39" velocity="1.39"/>' if lim is None else
-                 f'<limit lower="{lim[0]}" upper="{lim[1]}" effort="39" velocity="1.39"/>')
+        limit = (
+            '<limit effort="39" velocity="1.39"/>'
+            if lim is None
+            else f'<limit lower="{lim[0]}" upper="{lim[1]}" effort="39" velocity="1.39"/>'
+        )
         parent = "base_link" if i == 0 else f"link_{i}"
-        parts.append(f'<joint name="joint_{i + 1}" type="{kind}"><parent link="{parent}"/>'
-                     f'<child link="{child}"/>{_origin(origin)}<axis xyz="0 0 1"/>{limit}'
-                     '</joint>')
+        parts.append(
+            f'<joint name="joint_{i + 1}" type="{kind}"><parent link="{parent}"/>'
+            f'<child link="{child}"/>{_origin(origin)}<axis xyz="0 0 1"/>{limit}'
+            "</joint>"
+        )
         fixed = seg
-    parts.append('<link name="tool_frame"><inertial><mass value="0.01"/>'
-                 '<inertia ixx="1e-6" iyy="1e-6" izz="1e-6" ixy="0" ixz="0" iyz="0"/>'
-                 '</inertial></link>')
-    parts.append('<joint name="tool" type="fixed"><parent link="link_7"/>'
-                 f'<child link="tool_frame"/>{_origin(fixed)}</joint>')
+    parts.append(
+        '<link name="tool_frame"><inertial><mass value="0.01"/>'
+        '<inertia ixx="1e-6" iyy="1e-6" izz="1e-6" ixy="0" ixz="0" iyz="0"/>'
+        "</inertial></link>"
+    )
+    parts.append(
+        '<joint name="tool" type="fixed"><parent link="link_7"/>'
+        f'<child link="tool_frame"/>{_origin(fixed)}</joint>'
+    )
     parts.append("</robot>")
     path = cache_dir("robots") / "kinova_gen3.urdf"
     text = "\n".join(parts) + "\n"
@@ -117,8 +130,11 @@ class KinovaGen3:
         self.cid = p.connect(p.DIRECT)
         self.body = p.loadURDF(str(gen3_urdf()), useFixedBase=True, physicsClientId=self.cid)
         n = p.getNumJoints(self.body, physicsClientId=self.cid)
-        self.joints = [j for j in range(n) if p.getJointInfo(
-            self.body, j, physicsClientId=self.cid)[2] == p.JOINT_REVOLUTE]
+        self.joints = [
+            j
+            for j in range(n)
+            if p.getJointInfo(self.body, j, physicsClientId=self.cid)[2] == p.JOINT_REVOLUTE
+        ]
         self.tool_link = n - 1
         info = [p.getJointInfo(self.body, j, physicsClientId=self.cid) for j in self.joints]
         self.lower = [i[8] if i[8] < i[9] else -2 * math.pi for i in info]
@@ -129,19 +145,27 @@ class KinovaGen3:
             self.p.resetJointState(self.body, j, float(qi), physicsClientId=self.cid)
 
     def joints_now(self) -> Array:
-        return np.array([self.p.getJointState(self.body, j, physicsClientId=self.cid)[0]
-                         for j in self.joints])
+        return np.array(
+            [self.p.getJointState(self.body, j, physicsClientId=self.cid)[0] for j in self.joints]
+        )
 
     def tool_pose(self, q: Any | None = None) -> Array:
         """The tool flange pose from the arm base (4x4, mm), at ``q`` or at the current joints."""
         if q is not None:
             self.set_joints(q)
-        st = self.p.getLinkState(self.body, self.tool_link, computeForwardKinematics=True,
-                                 physicsClientId=self.cid)
+        st = self.p.getLinkState(
+            self.body, self.tool_link, computeForwardKinematics=True, physicsClientId=self.cid
+        )
         return matrix_from_bullet(st[4], st[5])
 
-    def ik(self, target_mm: Array, tol_mm: float = 0.1, tol_rad: float = 1e-3,
-           rounds: int = 20, restarts: int = 8) -> Array:
+    def ik(
+        self,
+        target_mm: Array,
+        tol_mm: float = 0.1,
+        tol_rad: float = 1e-3,
+        rounds: int = 20,
+        restarts: int = 8,
+    ) -> Array:
         """Joint angles that put the tool at ``target_mm``; ValueError if unreachable.
 
         Damped least squares can stall in a poor configuration: after ``rounds`` refinements
@@ -155,26 +179,36 @@ class KinovaGen3:
             if dt <= tol_mm and dr <= tol_rad:
                 return q
             best = min(best, (dt, dr))
-        raise ValueError(f"tool pose out of reach: {best[0]:.1f} mm / "
-                         f"{math.degrees(best[1]):.2f} deg off")
+        raise ValueError(
+            f"tool pose out of reach: {best[0]:.1f} mm / {math.degrees(best[1]):.2f} deg off"
+        )
 
-    def _ik_from_here(self, target_mm: Array, rounds: int, tol_mm: float,
-                      tol_rad: float) -> tuple[Array, float, float]:
+    def _ik_from_here(
+        self, target_mm: Array, rounds: int, tol_mm: float, tol_rad: float
+    ) -> tuple[Array, float, float]:
         pos, quat = matrix_to_bullet(target_mm)
         dt = dr = math.inf
         q: Any = self.joints_now()
         for _ in range(rounds):
             q = self.p.calculateInverseKinematics(
-                self.body, self.tool_link, pos, quat, lowerLimits=self.lower,
-                upperLimits=self.upper, jointRanges=[u - lo for lo, u in
-                                                     zip(self.lower, self.upper, strict=True)],
-                restPoses=list(self.joints_now()), maxNumIterations=200,
-                residualThreshold=1e-6, physicsClientId=self.cid)
+                self.body,
+                self.tool_link,
+                pos,
+                quat,
+                lowerLimits=self.lower,
+                upperLimits=self.upper,
+                jointRanges=[u - lo for lo, u in zip(self.lower, self.upper, strict=True)],
+                restPoses=list(self.joints_now()),
+                maxNumIterations=200,
+                residualThreshold=1e-6,
+                physicsClientId=self.cid,
+            )
             self.set_joints(q)
             got = self.tool_pose()
             dt = float(np.linalg.norm(got[:3, 3] - target_mm[:3, 3]))
-            dr = float(np.linalg.norm(Rotation.from_matrix(
-                got[:3, :3].T @ target_mm[:3, :3]).as_rotvec()))
+            dr = float(
+                np.linalg.norm(Rotation.from_matrix(got[:3, :3].T @ target_mm[:3, :3]).as_rotvec())
+            )
             if dt <= tol_mm and dr <= tol_rad:
                 break
         return np.asarray(q, float), dt, dr

@@ -24,8 +24,9 @@ def scene_centre() -> Array:
     return np.array([cam[0, 3], cam[1, 3], 0.0])
 
 
-def random_layout(rng: np.random.Generator, n: int,
-                  area: tuple[float, float] = (200.0, 140.0)) -> list[Array]:
+def random_layout(
+    rng: np.random.Generator, n: int, area: tuple[float, float] = (200.0, 140.0)
+) -> list[Array]:
     """``n`` cube poses (mm) on the table, at random in ``area`` under the top-view camera,
     centres at least 60 mm apart, random yaw."""
     c = scene_centre()

@@ -20,7 +20,6 @@ from sim.camera import RGBD
 __all__ = ["D415Noise"]
 
 
-
 @dataclass(frozen=True)
 class D415Noise:
     blur_px: float = 0.8
@@ -46,8 +45,11 @@ class D415Noise:
         return replace(self, depth_scale=1.0 + float(rng.uniform(-bias, bias)))
 
     def apply(self, frame: RGBD, rng: np.random.Generator) -> RGBD:
-        return RGBD(self.colour(frame.rgb, rng), self.depth(frame.depth, frame.intrinsics.fx, rng),
-                    frame.intrinsics)
+        return RGBD(
+            self.colour(frame.rgb, rng),
+            self.depth(frame.depth, frame.intrinsics.fx, rng),
+            frame.intrinsics,
+        )
 
     def colour(self, rgb: Array, rng: np.random.Generator) -> Array:
         img = rgb.astype(np.float32)

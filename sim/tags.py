@@ -24,8 +24,9 @@ __all__ = ["cache_dir", "tag_face_image", "tagged_box_obj", "tagged_cube_obj"]
 _FACE_PX = 320
 
 
-def tag_face_image(tag_id: int, family: str = "36h11", size_mm: float = 40.0,
-                   black_mm: float = 30.0) -> Array:
+def tag_face_image(
+    tag_id: int, family: str = "36h11", size_mm: float = 40.0, black_mm: float = 30.0
+) -> Array:
     """A square grey image of one cube face: the tag's black square centred on white."""
     if not 0 < black_mm < size_mm:
         raise ValueError("the tag's black square must be smaller than the face")
@@ -37,7 +38,7 @@ def tag_face_image(tag_id: int, family: str = "36h11", size_mm: float = 40.0,
     tag = opencv().aruco.generateImageMarker(d, tag_id, black_px, borderBits=1)
     face = np.full((_FACE_PX, _FACE_PX), 255, np.uint8)
     o = (_FACE_PX - black_px) // 2
-    face[o:o + black_px, o:o + black_px] = tag
+    face[o : o + black_px, o : o + black_px] = tag
     return face
 
 
@@ -51,8 +52,14 @@ def _obj_text(half: tuple[float, float, float], mtl: str) -> str:
         "+y": [(-1, 1, 1), (1, 1, 1), (1, 1, -1), (-1, 1, -1)],
         "-y": [(1, -1, 1), (-1, -1, 1), (-1, -1, -1), (1, -1, -1)],
     }
-    normals = {"+z": (0, 0, 1), "-z": (0, 0, -1), "+x": (1, 0, 0), "-x": (-1, 0, 0),
-               "+y": (0, 1, 0), "-y": (0, -1, 0)}
+    normals = {
+        "+z": (0, 0, 1),
+        "-z": (0, 0, -1),
+        "+x": (1, 0, 0),
+        "-x": (-1, 0, 0),
+        "+y": (0, 1, 0),
+        "-y": (0, -1, 0),
+    }
     # the top face: image top-left (row 0, col 0) at (-x, +y), so the tag's x axis is the cube's
     top_uv = [(0.0, 1.0), (0.0, 0.0), (0.5, 0.0), (0.5, 1.0)]
     white_uv = [(0.6, 0.9), (0.6, 0.1), (0.9, 0.1), (0.9, 0.9)]
@@ -61,8 +68,9 @@ def _obj_text(half: tuple[float, float, float], mtl: str) -> str:
     fs: list[str] = []
     for k, (name, corners) in enumerate(faces.items()):
         for c in corners:
-            lines.append("v {:.6f} {:.6f} {:.6f}".format(*(h * s for h, s in zip(half, c,
-                                                                               strict=True))))
+            lines.append(
+                "v {:.6f} {:.6f} {:.6f}".format(*(h * s for h, s in zip(half, c, strict=True)))
+            )
         for uv in top_uv if name == "+z" else white_uv:
             vts.append("vt {:.4f} {:.4f}".format(*uv))
         lines.append("vn {} {} {}".format(*normals[name]))
@@ -75,8 +83,9 @@ def _obj_text(half: tuple[float, float, float], mtl: str) -> str:
 
 def cache_dir(what: str) -> Path:
     """A directory for generated assets (``$CORTEX_CACHE`` or a per-user temp directory)."""
-    root = os.environ.get("CORTEX_CACHE") or os.path.join(tempfile.gettempdir(),
-                                                          f"cortex-{os.getuid()}")
+    root = os.environ.get("CORTEX_CACHE") or os.path.join(
+        tempfile.gettempdir(), f"cortex-{os.getuid()}"
+    )
     path = Path(root) / what
     path.mkdir(parents=True, exist_ok=True)
     return path
@@ -90,14 +99,16 @@ def _write_once(path: Path, data: bytes) -> None:
     os.replace(tmp, path)  # atomic: concurrent writers of the same file agree
 
 
-def tagged_cube_obj(tag_id: int, family: str = "36h11", size_mm: float = 40.0,
-                    black_mm: float = 30.0) -> Path:
+def tagged_cube_obj(
+    tag_id: int, family: str = "36h11", size_mm: float = 40.0, black_mm: float = 30.0
+) -> Path:
     """The path of an OBJ (with its MTL and PNG) of a cube with this tag on its top face."""
     return tagged_box_obj(tag_id, (size_mm, size_mm, size_mm), family, black_mm)
 
 
-def tagged_box_obj(tag_id: int, size_mm: tuple[float, float, float], family: str = "36h11",
-                   black_mm: float = 30.0) -> Path:
+def tagged_box_obj(
+    tag_id: int, size_mm: tuple[float, float, float], family: str = "36h11", black_mm: float = 30.0
+) -> Path:
     """The same for a closed box of ``size_mm`` (x, y, z), centred on its origin, whose square
     top face carries the tag (the visual of an inverted open box seen from above)."""
     cv2 = opencv()

@@ -28,8 +28,13 @@ TABLE_RGBA = (0.52, 0.43, 0.34, 1.0)
 class TruthWorld:
     """The truth: bodies with visuals, a friction of its own, a camera to render from."""
 
-    def __init__(self, friction: float = 0.5, models: dict[str, Model] | None = None,
-                 tag_family: str = "36h11", black_mm: float = 30.0) -> None:
+    def __init__(
+        self,
+        friction: float = 0.5,
+        models: dict[str, Model] | None = None,
+        tag_family: str = "36h11",
+        black_mm: float = 30.0,
+    ) -> None:
         if friction <= 0:
             raise ValueError("friction must be > 0")
         self.models = models or load_models()
@@ -41,8 +46,13 @@ class TruthWorld:
         p, c = self.world.p, self.world.cid
         tm = self.models["table"]
         half = [s / 2 for s in tm.size]
-        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=list(TABLE_RGBA),
-                                  visualFramePosition=list(tm.origin), physicsClientId=c)
+        vis = p.createVisualShape(
+            p.GEOM_BOX,
+            halfExtents=half,
+            rgbaColor=list(TABLE_RGBA),
+            visualFramePosition=list(tm.origin),
+            physicsClientId=c,
+        )
         self.table = self.add(tm, np.eye(4), visual=vis)
 
     @property
@@ -62,8 +72,7 @@ class TruthWorld:
         """A cube with AprilTag ``tag_id`` on its top face."""
         return self.add_tagged("cube", tag_id, pose_mm, self.black_mm)
 
-    def add_tagged(self, model_name: str, tag_id: int, pose_mm: Array,
-                   black_mm: float) -> int:
+    def add_tagged(self, model_name: str, tag_id: int, pose_mm: Array, black_mm: float) -> int:
         """A body of a box-like model whose top face carries AprilTag ``tag_id``."""
         p, c = self.p, self.cid
         model = self.models[model_name]
@@ -73,10 +82,12 @@ class TruthWorld:
         body = self.add(model, pose_mm, visual=vis)
         tex = self._textures.get(tag_id)
         if tex is None:
-            tex = self._textures[tag_id] = int(p.loadTexture(str(obj.with_suffix(".png")),
-                                                             physicsClientId=c))
-        p.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1],
-                            physicsClientId=c)
+            tex = self._textures[tag_id] = int(
+                p.loadTexture(str(obj.with_suffix(".png")), physicsClientId=c)
+            )
+        p.changeVisualShape(
+            body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c
+        )
         return body
 
     def settle(self, seconds: float = 1.0) -> None:
@@ -85,9 +96,13 @@ class TruthWorld:
     def pose(self, body: int) -> Array:
         return self.world.pose(body)
 
-    def render(self, world_cam_mm: Array, intr: Intrinsics = D415_640,
-               noise: D415Noise | None = None,
-               rng: np.random.Generator | None = None) -> RGBD:
+    def render(
+        self,
+        world_cam_mm: Array,
+        intr: Intrinsics = D415_640,
+        noise: D415Noise | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> RGBD:
         """An RGB-D frame from a camera pose (mm, OpenCV convention), with noise if given."""
         frame = render(self.p, self.cid, world_cam_mm, intr)
         if noise is None:

@@ -25,8 +25,15 @@ MAX_CUBES = 16
 
 
 class SimulatedWristCamera:
-    def __init__(self, intrinsics: Intrinsics, pose: Callable[[], Array], *, cubes: int = 4,
-                 seed: int = 0, truth_out: str | None = None) -> None:
+    def __init__(
+        self,
+        intrinsics: Intrinsics,
+        pose: Callable[[], Array],
+        *,
+        cubes: int = 4,
+        seed: int = 0,
+        truth_out: str | None = None,
+    ) -> None:
         if not 0 <= cubes <= MAX_CUBES:
             raise ValueError(f"cubes must be 0..{MAX_CUBES}")
         self._intrinsics = intrinsics
@@ -47,13 +54,20 @@ class SimulatedWristCamera:
 
         self.truth = TruthWorld(friction=float(self.rng.uniform(0.45, 0.65)))
         self.noise = D415Noise().trial(self.rng)
-        self.bodies = [self.truth.add_cube(i, pose)
-                       for i, pose in enumerate(random_layout(self.rng, self.cubes))]
+        self.bodies = [
+            self.truth.add_cube(i, pose)
+            for i, pose in enumerate(random_layout(self.rng, self.cubes))
+        ]
         self.truth.settle(1.0)
         if self.truth_out:
-            Path(self.truth_out).write_text(json.dumps(
-                {f"cube_{i}": self.truth.pose(b).round(3).tolist()
-                 for i, b in enumerate(self.bodies)}))
+            Path(self.truth_out).write_text(
+                json.dumps(
+                    {
+                        f"cube_{i}": self.truth.pose(b).round(3).tolist()
+                        for i, b in enumerate(self.bodies)
+                    }
+                )
+            )
 
     def frame(self) -> tuple[Array, Array]:
         f = self.truth.render(self.pose(), self._intrinsics, self.noise, self.rng)

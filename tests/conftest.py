@@ -10,8 +10,11 @@ from dsr.testing import FakeClock, converge
 
 __all__ = ["SHARED_WORLD", "FakeClock", "converge"]
 
-SHARED_WORLD = Path(__file__).resolve().parents[2] / "shared" / "worlds" / (
-    "autonomyLab_objects.simscene.json"
+SHARED_WORLD = (
+    Path(__file__).resolve().parents[2]
+    / "shared"
+    / "worlds"
+    / ("autonomyLab_objects.simscene.json")
 )
 
 

@@ -40,8 +40,14 @@ from sim.layouts import HAND_EYE, TOP_TOOL, random_layout, scene_centre
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
-__all__ = ["CalibrationParams", "CalibrationTrial", "calibration_views", "cost", "run_trial",
-           "summarize"]
+__all__ = [
+    "CalibrationParams",
+    "CalibrationTrial",
+    "calibration_views",
+    "cost",
+    "run_trial",
+    "summarize",
+]
 
 C0 = np.array([22.9, 72.57, -145.05, -0.053, -0.006, 0.0])
 X_TRUE = np.array([17.0, 107.0, -150.0, 0.0, 0.0, 0.0])
@@ -67,11 +73,14 @@ class CalibrationParams:
     def __post_init__(self) -> None:
         if not 1 <= self.n_cubes <= 8:
             raise ValueError("n_cubes must be 1..8")
-        for name, allowed in (("views", ("top", "four")), ("cost", ("paper", "translation")),
-                              ("resolution", tuple(RESOLUTIONS)),
-                              ("corruption", ("C0", "C1", "C2")),
-                              ("noise", ("image", "parametric")),
-                              ("control", ("none", "unsystematic", "coordinated"))):
+        for name, allowed in (
+            ("views", ("top", "four")),
+            ("cost", ("paper", "translation")),
+            ("resolution", tuple(RESOLUTIONS)),
+            ("corruption", ("C0", "C1", "C2")),
+            ("noise", ("image", "parametric")),
+            ("control", ("none", "unsystematic", "coordinated")),
+        ):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}")
         if self.maxfev < 10 or self.heldout_layouts < 0:
@@ -113,8 +122,9 @@ def calibration_views(which: str) -> list[Array]:
     views = [TOP_TOOL]
     for az in (math.pi / 2, math.pi, 3 * math.pi / 2):  # (none reaching over the scene)
         tilt, r = math.radians(28.0), 620.0
-        eye = target + r * np.array([math.sin(tilt) * math.cos(az),
-                                     math.sin(tilt) * math.sin(az), math.cos(tilt)])
+        eye = target + r * np.array(
+            [math.sin(tilt) * math.cos(az), math.sin(tilt) * math.sin(az), math.cos(tilt)]
+        )
         views.append(look_at(eye, target) @ invert(HAND_EYE))
     return views
 
@@ -170,15 +180,17 @@ class _Scene:
     def look(self, world_cam: Array) -> dict[int, Array]:
         """Cube poses in the camera frame, from the image pipeline or parametric noise (b)."""
         if self.estimator is not None:
-            return observe(self.truth, world_cam, self.intr, self.estimator, self.noise,
-                           self.rng)
+            return observe(self.truth, world_cam, self.intr, self.estimator, self.noise, self.rng)
         out = {}
         inv = invert(world_cam)
         for i, t in self.truth_poses().items():
             m = t.copy()
             m[:3, 3] += self.rng.normal(0, 1.5, 3)
-            rot = Rotation.from_euler("xyz", [self.rng.normal(0, 0.5), self.rng.normal(0, 0.5),
-                                              self.rng.normal(0, 1.0)], degrees=True)
+            rot = Rotation.from_euler(
+                "xyz",
+                [self.rng.normal(0, 0.5), self.rng.normal(0, 0.5), self.rng.normal(0, 1.0)],
+                degrees=True,
+            )
             m[:3, :3] = rot.as_matrix() @ m[:3, :3]
             out[i] = inv @ m
         return out
@@ -245,7 +257,7 @@ def run_trial(seed: int, p: CalibrationParams | None = None) -> CalibrationTrial
         if p.control != "none":  # the world changes behind the belief's back
             moved = scene.truth_poses()
             shift = np.array([30.0, 0.0, 0.0])
-            for i in ([0] if p.control == "unsystematic" else list(moved)):
+            for i in [0] if p.control == "unsystematic" else list(moved):
                 moved[i][:3, 3] += shift
             scene.place(list(moved.values()))
         tools, obs, bel, tags = [], [], [], []
@@ -283,23 +295,43 @@ def run_trial(seed: int, p: CalibrationParams | None = None) -> CalibrationTrial
         # surprises: cubes more than 10 mm from the belief through the X in use
         x_use = x_end if accepted else x0
         use = _x_matrix(x_use)
-        surprises = [f"cube_{tag}" for tag, tool, m, b in zip(tags, t_arr, o_arr, b_arr,
-                                                              strict=True)
-                     if np.linalg.norm((tool @ use @ m)[:3, 3] - b[:3, 3]) > SURPRISE_MM]
+        surprises = [
+            f"cube_{tag}"
+            for tag, tool, m, b in zip(tags, t_arr, o_arr, b_arr, strict=True)
+            if np.linalg.norm((tool @ use @ m)[:3, 3] - b[:3, 3]) > SURPRISE_MM
+        ]
         heldout = _heldout(scene, rng, p, x_end) if p.heldout_layouts else None
     finally:
         scene.close()
     e_mm, e_deg = _error(x_end)
     s_mm, s_deg = _error(x0)
     return CalibrationTrial(
-        seed, asdict(p), x0.round(4).tolist(), len(obs), round(start, 4), round(end, 4),
-        round(c_true, 4), x_end.round(4).tolist(), round(e_mm, 3), round(e_deg, 4),
-        round(s_mm, 3), round(s_deg, 4), int(res.nfev), round(seconds, 3), triggered, accepted,
-        c_true > TRIGGER, heldout, sorted(set(surprises)), [round(c, 4) for c in curve])
+        seed,
+        asdict(p),
+        x0.round(4).tolist(),
+        len(obs),
+        round(start, 4),
+        round(end, 4),
+        round(c_true, 4),
+        x_end.round(4).tolist(),
+        round(e_mm, 3),
+        round(e_deg, 4),
+        round(s_mm, 3),
+        round(s_deg, 4),
+        int(res.nfev),
+        round(seconds, 3),
+        triggered,
+        accepted,
+        c_true > TRIGGER,
+        heldout,
+        sorted(set(surprises)),
+        [round(c, 4) for c in curve],
+    )
 
 
-def _heldout(scene: _Scene, rng: np.random.Generator, p: CalibrationParams,
-             x: Array) -> float | None:
+def _heldout(
+    scene: _Scene, rng: np.random.Generator, p: CalibrationParams, x: Array
+) -> float | None:
     """Mean world-position error of new layouts seen from the 4 views through ``x``."""
     errs = []
     x_true, x_rec = _x_matrix(X_TRUE), _x_matrix(x)
@@ -335,8 +367,9 @@ def summarize(trials: list[CalibrationTrial]) -> dict[str, Any]:
     }
     checks: dict[str, bool] = {"optimisation <= 10 s": s["seconds_max"] <= 10.0}
     if p["control"] == "none" and p["views"] == "four":
-        checks["median <= 5 mm and 0.5 deg"] = (s["error_median_mm"] <= 5.0
-                                                 and s["error_median_deg"] <= 0.5)
+        checks["median <= 5 mm and 0.5 deg"] = (
+            s["error_median_mm"] <= 5.0 and s["error_median_deg"] <= 0.5
+        )
         checks[">= 90 % under 10 mm and 1 deg"] = s["under_10mm_1deg"] >= 0.9 * len(trials)
         if held:
             checks["held-out <= 5 mm median"] = s["heldout_median_mm"] <= 5.0
@@ -344,6 +377,7 @@ def summarize(trials: list[CalibrationTrial]) -> dict[str, Any]:
         checks["no false triggers"] = s["false_triggers"] == 0
     if p["control"] == "unsystematic":
         checks["moved cube flagged, no accepted recalibration"] = all(
-            "cube_0" in t.surprises and not t.accepted for t in trials)
+            "cube_0" in t.surprises and not t.accepted for t in trials
+        )
     s["pass"] = checks
     return s

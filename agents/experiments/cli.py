@@ -22,12 +22,20 @@ def add_parser(sub: Any) -> None:
     per.add_argument("--first-seed", type=int, default=0)
     per.add_argument("--out", type=Path, default=Path("out/perception"))
     per.add_argument("--no-plots", action="store_true")
-    per.add_argument("--noise", choices=["image", "parametric"], default="image",
-                     help="rendered frames + tag estimator, or the pose-level noise model (b)")
+    per.add_argument(
+        "--noise",
+        choices=["image", "parametric"],
+        default="image",
+        help="rendered frames + tag estimator, or the pose-level noise model (b)",
+    )
     for f in fields(PerceptionParams):
         if isinstance(f.default, float):
-            per.add_argument(f"--{f.name.replace('_', '-')}", type=float, default=f.default,
-                             help=f"(default {f.default})")
+            per.add_argument(
+                f"--{f.name.replace('_', '-')}",
+                type=float,
+                default=f.default,
+                help=f"(default {f.default})",
+            )
     per.set_defaults(func=run_perception)
 
     gr = exsub.add_parser("grasp", help="G: grasp detection by fingertip spheres")
@@ -39,8 +47,12 @@ def add_parser(sub: Any) -> None:
     for f in fields(GraspParams):
         kind = type(f.default)
         if kind in (int, float):
-            gr.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=f.default,
-                            help=f"(default {f.default})")
+            gr.add_argument(
+                f"--{f.name.replace('_', '-')}",
+                type=kind,
+                default=f.default,
+                help=f"(default {f.default})",
+            )
     gr.set_defaults(func=run_grasp)
 
     ca = exsub.add_parser("calibration", help="E2: recover a corrupted hand-eye transform")
@@ -54,8 +66,12 @@ def add_parser(sub: Any) -> None:
     ca.add_argument("--noise", choices=["image", "parametric"], default="image")
     ca.add_argument("--n-cubes", type=int, default=4)
     ca.add_argument("--heldout-layouts", type=int, default=1)
-    ca.add_argument("--control", choices=["none", "unsystematic", "coordinated"],
-                    default="none", help="scene-change controls of the paper's Fig. 4")
+    ca.add_argument(
+        "--control",
+        choices=["none", "unsystematic", "coordinated"],
+        default="none",
+        help="scene-change controls of the paper's Fig. 4",
+    )
     ca.add_argument("--out", type=Path, default=Path("out/calibration"))
     ca.add_argument("--no-plots", action="store_true")
     ca.set_defaults(func=run_calibration)
@@ -68,12 +84,21 @@ def add_parser(sub: Any) -> None:
     oc.add_argument("--box", choices=["box", "cup"], default="box")
     oc.add_argument("--swaps", type=int, default=1)
     oc.add_argument("--push-past", type=float, default=120.0)
-    oc.add_argument("--noise", choices=["image", "parametric"], default="image",
-                    help="rendered frames + tag estimator, or the truth with --sigma noise")
-    oc.add_argument("--ending", choices=["push", "lift"], default="push",
-                    help="push box A over the table edge, or lift it: the cube reappears")
-    oc.add_argument("--control", action="store_true",
-                    help="also run the control: the cube secretly removed")
+    oc.add_argument(
+        "--noise",
+        choices=["image", "parametric"],
+        default="image",
+        help="rendered frames + tag estimator, or the truth with --sigma noise",
+    )
+    oc.add_argument(
+        "--ending",
+        choices=["push", "lift"],
+        default="push",
+        help="push box A over the table edge, or lift it: the cube reappears",
+    )
+    oc.add_argument(
+        "--control", action="store_true", help="also run the control: the cube secretly removed"
+    )
     oc.add_argument("--out", type=Path, default=Path("out/occlusion"))
     oc.add_argument("--no-plots", action="store_true")
     oc.set_defaults(func=run_occlusion)
@@ -89,8 +114,9 @@ def _seeds(args: argparse.Namespace, count: int, what: str, flag: str) -> range:
     return range(args.first_seed, args.first_seed + count)
 
 
-def _cell(fn: Callable[..., Any], before: tuple[Any, ...], after: tuple[Any, ...] = ()
-          ) -> Callable[[int], Any]:
+def _cell(
+    fn: Callable[..., Any], before: tuple[Any, ...], after: tuple[Any, ...] = ()
+) -> Callable[[int], Any]:
     """A trial of one cell as a function of the seed: ``fn(*before, seed, *after)``."""
     return lambda seed: fn(*before, seed, *after)
 
@@ -123,14 +149,29 @@ def run_perception(args: argparse.Namespace) -> int:
 
         return perception_plots(trials, out)
 
-    return run_experiment(Experiment(
-        "perception", "E1 perception (settling)",
-        {scene: _cell(run_trial, (scene,), (params,)) for scene in scenes},
-        seeds, lambda trials: {c: summarize(ts) for c, ts in trials.items()},
-        ["settled_fraction", "dz_after_median_mm", "tilt_after_median_deg",
-         "lateral_after_p95_mm", "max_penetration_mm", "settle_max_s", "explosions"],
-        document=lambda rows: {"params": kw, "cells": rows}, row={"params": kw}, plots=plots,
-    ), args.out, plots=not args.no_plots)
+    return run_experiment(
+        Experiment(
+            "perception",
+            "E1 perception (settling)",
+            {scene: _cell(run_trial, (scene,), (params,)) for scene in scenes},
+            seeds,
+            lambda trials: {c: summarize(ts) for c, ts in trials.items()},
+            [
+                "settled_fraction",
+                "dz_after_median_mm",
+                "tilt_after_median_deg",
+                "lateral_after_p95_mm",
+                "max_penetration_mm",
+                "settle_max_s",
+                "explosions",
+            ],
+            document=lambda rows: {"params": kw, "cells": rows},
+            row={"params": kw},
+            plots=plots,
+        ),
+        args.out,
+        plots=not args.no_plots,
+    )
 
 
 def run_grasp(args: argparse.Namespace) -> int:
@@ -146,16 +187,29 @@ def run_grasp(args: argparse.Namespace) -> int:
 
         return [grasp_plots(_all(trials), out)]
 
-    return run_experiment(Experiment(
-        "grasp", "G grasp detection",
-        {kind: _cell(run_trial, (kind,), (params,)) for kind in kinds},
-        seeds, lambda trials: {"all": summarize(_all(trials),
-                                                params)},
-        ["onset_within_0.2s", "release_latency_max_s", "losses", "carried_error_median_mm",
-         "placed_error_median_mm", "placed_error_max_mm", "false_grasps"],
-        document=lambda rows: {"params": kw, "summary": rows["all"]}, row={"params": kw},
-        plots=plots,
-    ), args.out, plots=not args.no_plots)
+    return run_experiment(
+        Experiment(
+            "grasp",
+            "G grasp detection",
+            {kind: _cell(run_trial, (kind,), (params,)) for kind in kinds},
+            seeds,
+            lambda trials: {"all": summarize(_all(trials), params)},
+            [
+                "onset_within_0.2s",
+                "release_latency_max_s",
+                "losses",
+                "carried_error_median_mm",
+                "placed_error_median_mm",
+                "placed_error_max_mm",
+                "false_grasps",
+            ],
+            document=lambda rows: {"params": kw, "summary": rows["all"]},
+            row={"params": kw},
+            plots=plots,
+        ),
+        args.out,
+        plots=not args.no_plots,
+    )
 
 
 def run_calibration(args: argparse.Namespace) -> int:
@@ -166,11 +220,21 @@ def run_calibration(args: argparse.Namespace) -> int:
     views = ["top", "four"] if args.views == "both" else [args.views]
     costs = ["paper", "translation"] if args.cost == "both" else [args.cost]
     try:
-        cells = {f"{v}/{c}": CalibrationParams(
-            n_cubes=args.n_cubes, views=v, cost=c, resolution=args.resolution,
-            maxfev=args.maxfev, corruption=args.corruption, noise=args.noise,
-            heldout_layouts=args.heldout_layouts, control=args.control)
-            for v in views for c in costs}
+        cells = {
+            f"{v}/{c}": CalibrationParams(
+                n_cubes=args.n_cubes,
+                views=v,
+                cost=c,
+                resolution=args.resolution,
+                maxfev=args.maxfev,
+                corruption=args.corruption,
+                noise=args.noise,
+                heldout_layouts=args.heldout_layouts,
+                control=args.control,
+            )
+            for v in views
+            for c in costs
+        }
     except ValueError as exc:
         raise _fail("calibration", exc) from None
 
@@ -182,20 +246,36 @@ def run_calibration(args: argparse.Namespace) -> int:
     def notes(rows: dict[str, dict[str, Any]]) -> list[str]:
         if "top/paper" not in rows:
             return []
-        return ["top view only: the paper's setting, reported and not gated - one view leaves "
-                "a sideways camera shift traded against tilt, so the cost falls below its "
-                "value at the true X while the camera is still off"]
+        return [
+            "top view only: the paper's setting, reported and not gated - one view leaves "
+            "a sideways camera shift traded against tilt, so the cost falls below its "
+            "value at the true X while the camera is still off"
+        ]
 
-    return run_experiment(Experiment(
-        "calibration",
-        f"E2 self-calibration ({args.corruption}, {args.noise}, {args.resolution}, "
-        f"maxfev {args.maxfev}, control {args.control})",
-        {name: _cell(run_trial, (), (p,)) for name, p in cells.items()},
-        seeds, lambda trials: {c: summarize(ts) for c, ts in trials.items()},
-        ["error_median_mm", "error_median_deg", "under_10mm_1deg", "heldout_median_mm",
-         "cost_end_median", "cost_true_median", "seconds_max"],
-        files=lambda cell: f"{cell.replace('/', '_')}.jsonl", plots=plots, notes=notes,
-    ), args.out, plots=not args.no_plots)
+    return run_experiment(
+        Experiment(
+            "calibration",
+            f"E2 self-calibration ({args.corruption}, {args.noise}, {args.resolution}, "
+            f"maxfev {args.maxfev}, control {args.control})",
+            {name: _cell(run_trial, (), (p,)) for name, p in cells.items()},
+            seeds,
+            lambda trials: {c: summarize(ts) for c, ts in trials.items()},
+            [
+                "error_median_mm",
+                "error_median_deg",
+                "under_10mm_1deg",
+                "heldout_median_mm",
+                "cost_end_median",
+                "cost_true_median",
+                "seconds_max",
+            ],
+            files=lambda cell: f"{cell.replace('/', '_')}.jsonl",
+            plots=plots,
+            notes=notes,
+        ),
+        args.out,
+        plots=not args.no_plots,
+    )
 
 
 def run_occlusion(args: argparse.Namespace) -> int:
@@ -204,9 +284,15 @@ def run_occlusion(args: argparse.Namespace) -> int:
 
     seeds = _seeds(args, args.trials, "occlusion", "trials")
     try:
-        base = OcclusionParams(speed=args.speed, sigma=args.sigma, box=args.box,
-                               swaps=args.swaps, push_past=args.push_past, ending=args.ending,
-                               noise=args.noise)
+        base = OcclusionParams(
+            speed=args.speed,
+            sigma=args.sigma,
+            box=args.box,
+            swaps=args.swaps,
+            push_past=args.push_past,
+            ending=args.ending,
+            noise=args.noise,
+        )
         control = OcclusionParams(**{**base.__dict__, "remove_cube": True})
     except ValueError as exc:
         raise _fail("occlusion", exc) from None
@@ -220,11 +306,26 @@ def run_occlusion(args: argparse.Namespace) -> int:
 
         return [occlusion_plots(_all(trials), out)]
 
-    return run_experiment(Experiment(
-        "occlusion", "E3 occlusion", cells, seeds,
-        lambda trials: {row: summarize(_all(trials))},
-        ["identity", "falls_detected", "fall_latency_ticks_max", "false_falls",
-         "hidden_error_median_mm", "reappear_error_median_mm", "surprise_rate_control"],
-        document=lambda rows: {"summary": rows[row]}, files=lambda cell: "trials.jsonl",
-        plots=plots,
-    ), args.out, plots=not args.no_plots)
+    return run_experiment(
+        Experiment(
+            "occlusion",
+            "E3 occlusion",
+            cells,
+            seeds,
+            lambda trials: {row: summarize(_all(trials))},
+            [
+                "identity",
+                "falls_detected",
+                "fall_latency_ticks_max",
+                "false_falls",
+                "hidden_error_median_mm",
+                "reappear_error_median_mm",
+                "surprise_rate_control",
+            ],
+            document=lambda rows: {"summary": rows[row]},
+            files=lambda cell: "trials.jsonl",
+            plots=plots,
+        ),
+        args.out,
+        plots=not args.no_plots,
+    )

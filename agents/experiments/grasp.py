@@ -38,12 +38,25 @@ def _script(kind: str, p: GraspParams) -> list[tuple[float, float, float, float,
     open_gap = HALF + 40.0
     pinch = HALF + (p.miss if kind == "near_miss" else p.pad)
     if kind == "touch_and_go":
-        return [(1.5, open_gap, 150, 0, 0), (0.3, pinch, 0, 0, 0), (0.2, pinch, 0, 0, 1),
-                (0.3, open_gap, 0, 0, 0), (0.8, open_gap, 150, 0, 0), (1.0, open_gap, 150, 0, 0)]
+        return [
+            (1.5, open_gap, 150, 0, 0),
+            (0.3, pinch, 0, 0, 0),
+            (0.2, pinch, 0, 0, 1),
+            (0.3, open_gap, 0, 0, 0),
+            (0.8, open_gap, 150, 0, 0),
+            (1.0, open_gap, 150, 0, 0),
+        ]
     hold = 0.0 if kind == "near_miss" else 1.0
-    return [(1.5, open_gap, 150, 0, 0), (0.3, pinch, 0, 0, 0), (1.0, pinch, 100, 0, hold),
-            (1.5, pinch, 100, 200, hold), (1.0, pinch, 0, 200, hold), (0.3, open_gap, 0, 200, 0),
-            (0.8, open_gap, 150, 200, 0), (1.0, open_gap, 150, 200, 0)]
+    return [
+        (1.5, open_gap, 150, 0, 0),
+        (0.3, pinch, 0, 0, 0),
+        (1.0, pinch, 100, 0, hold),
+        (1.5, pinch, 100, 200, hold),
+        (1.0, pinch, 0, 200, hold),
+        (0.3, open_gap, 0, 200, 0),
+        (0.8, open_gap, 150, 200, 0),
+        (1.0, open_gap, 150, 200, 0),
+    ]
 
 
 def _timeline(kind: str, p: GraspParams) -> list[dict[str, float]]:
@@ -55,8 +68,14 @@ def _timeline(kind: str, p: GraspParams) -> list[dict[str, float]]:
         g0, l0, c0 = gap, lift, carry
         for k in range(1, n + 1):
             f = 0.5 - 0.5 * math.cos(math.pi * k / n)  # smooth speed profile
-            out.append({"gap": g0 + (g1 - g0) * f, "lift": l0 + (l1 - l0) * f,
-                        "carry": c0 + (c1 - c0) * f, "hold": hold})
+            out.append(
+                {
+                    "gap": g0 + (g1 - g0) * f,
+                    "lift": l0 + (l1 - l0) * f,
+                    "carry": c0 + (c1 - c0) * f,
+                    "hold": hold,
+                }
+            )
         gap, lift, carry = g1, l1, c1
     return out
 
@@ -96,8 +115,13 @@ def run_trial(kind: str, seed: int, p: GraspParams | None = None) -> GraspTrial:
     tips = [g.insert_node("fingertip", n) for n in ("thumb_tip", "index_tip")]
     models = load_models()
     models["fingertip"] = replace(models["fingertip"], radius=p.radius / 1000.0)
-    h = SimulationHandler(g, models=models, tick_s=p.tick_s, release_ticks=p.release_ticks,
-                          onset_window=p.onset_window)
+    h = SimulationHandler(
+        g,
+        models=models,
+        tick_s=p.tick_s,
+        release_ticks=p.release_ticks,
+        onset_window=p.onset_window,
+    )
     est: list[np.ndarray | None] = [None, None]
     timeline = _timeline(kind, p)
     holding: list[bool] = []
@@ -146,9 +170,15 @@ def run_trial(kind: str, seed: int, p: GraspParams | None = None) -> GraspTrial:
     carried = [float(np.linalg.norm(belief_cube[i] - truth_cube[i])) for i in hold_ticks]
     final_truth = truth_cube[-1]
     return GraspTrial(
-        kind, seed, truth_onset, truth_release, onset, release,
+        kind,
+        seed,
+        truth_onset,
+        truth_release,
+        onset,
+        release,
         hold_fraction=(float(np.mean([holding[i] for i in hold_ticks])) if hold_ticks else None),
-        losses=losses, grasped_ever=onset is not None,
+        losses=losses,
+        grasped_ever=onset is not None,
         carried_error_median_mm=float(np.median(carried)) if carried else None,
         placed_error_mm=float(np.linalg.norm(final_belief[:2] - final_truth[:2])),
     )
@@ -164,10 +194,16 @@ def summarize(trials: list[GraspTrial], p: GraspParams | None = None) -> dict[st
     release_bound = p.release_ticks * p.tick_s + 0.3
     checks: dict[str, bool] = {}
     if grasps:
-        on = [t.onset_s - t.truth_onset_s for t in grasps
-              if t.onset_s is not None and t.truth_onset_s is not None]
-        rel = [t.release_s - t.truth_release_s for t in grasps
-               if t.release_s is not None and t.truth_release_s is not None]
+        on = [
+            t.onset_s - t.truth_onset_s
+            for t in grasps
+            if t.onset_s is not None and t.truth_onset_s is not None
+        ]
+        rel = [
+            t.release_s - t.truth_release_s
+            for t in grasps
+            if t.release_s is not None and t.truth_release_s is not None
+        ]
         s["onset_within_0.2s"] = sum(abs(x) <= 0.2 for x in on) / len(grasps)
         s["onset_latency_median_s"] = float(np.median(on)) if on else None
         s["release_latency_max_s"] = max(rel) if rel else None

@@ -36,8 +36,14 @@ def look_at(eye: Array, target: Array, up_hint: Array | None = None) -> Array:
     return m
 
 
-def observe(truth: TruthWorld, world_cam: Array, intr: Intrinsics, estimator: Any,
-            noise: D415Noise | None, rng: np.random.Generator) -> dict[int, Array]:
+def observe(
+    truth: TruthWorld,
+    world_cam: Array,
+    intr: Intrinsics,
+    estimator: Any,
+    noise: D415Noise | None,
+    rng: np.random.Generator,
+) -> dict[int, Array]:
     """Render one frame and estimate every visible cube: tag id -> pose in the camera frame."""
     frame = truth.render(world_cam, intr, noise, rng)
     return {o.tag_id: o.pose for o in estimator.estimate(frame.rgb, frame.depth)}

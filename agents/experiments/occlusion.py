@@ -37,8 +37,9 @@ EDGE = 700.0
 BOX_TAGS = (10, 11)  # the tags on the tops of box A and box B (the cube carries tag 0)
 BOX_TAG_FRACTION = 0.7  # the black square's share of a box's top
 # the wrist camera during E3: 780 mm above the table, the image's long side along the push
-E3_CAMERA = look_at(np.array([520.0, 10.0, 780.0]), np.array([520.0, 10.0, 0.0]),
-                    np.array([0.0, -1.0, 0.0]))
+E3_CAMERA = look_at(
+    np.array([520.0, 10.0, 780.0]), np.array([520.0, 10.0, 0.0]), np.array([0.0, -1.0, 0.0])
+)
 
 
 @dataclass(frozen=True)
@@ -83,8 +84,9 @@ class OcclusionTrial:
         return asdict(self)
 
 
-def _path(points: list[tuple[float, float, float]], speed: float, dt: float,
-          smooth: bool = True) -> list[Array]:
+def _path(
+    points: list[tuple[float, float, float]], speed: float, dt: float, smooth: bool = True
+) -> list[Array]:
     """Waypoints (mm) walked at ``speed``, with a smooth speed profile on each leg, or at a
     constant speed (a push: the box's trailing wall keeps the hidden cube against it)."""
     out = []
@@ -113,17 +115,24 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
     xc, ya, yb = 450.0 + rng.uniform(-10, 10), 0.0, 2.6 * half
     y0 = ya - 2.3 * half  # where box A waits before it is put over the cube
     script_a: list[Array] = [np.array([xc, y0, zb])] * round(1.0 / p.tick_s)
-    script_a += _path([(xc, y0, zb), (xc, y0, zb + 80),
-                       (xc, ya, zb + 80), (xc, ya, zb)], p.speed, p.tick_s)
+    script_a += _path(
+        [(xc, y0, zb), (xc, y0, zb + 80), (xc, ya, zb + 80), (xc, ya, zb)], p.speed, p.tick_s
+    )
     script_b: list[Array] = [np.array([xc, yb, zb])] * len(script_a)
     swap_ends: list[int] = []
     pos_a, pos_b = np.array([xc, ya, zb]), np.array([xc, yb, zb])
     detour = 2 * half + 40.0  # A passes on one side, B on the other
     for _ in range(p.swaps):
-        pa = _path([tuple(pos_a), (xc - detour, pos_a[1], zb), (xc - detour, pos_b[1], zb),
-                    tuple(pos_b)], p.speed, p.tick_s)
-        pb = _path([tuple(pos_b), (xc + detour, pos_b[1], zb), (xc + detour, pos_a[1], zb),
-                    tuple(pos_a)], p.speed, p.tick_s)
+        pa = _path(
+            [tuple(pos_a), (xc - detour, pos_a[1], zb), (xc - detour, pos_b[1], zb), tuple(pos_b)],
+            p.speed,
+            p.tick_s,
+        )
+        pb = _path(
+            [tuple(pos_b), (xc + detour, pos_b[1], zb), (xc + detour, pos_a[1], zb), tuple(pos_a)],
+            p.speed,
+            p.tick_s,
+        )
         legs = max(len(pa), len(pb))
         script_a += pa + [pa[-1]] * (legs - len(pa))
         script_b += pb + [pb[-1]] * (legs - len(pb))
@@ -133,8 +142,9 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
         up = (pos_a[0], pos_a[1], zb + 100)
         push = _path([tuple(pos_a), up, (up[0], up[1] - 2.3 * half, up[2])], p.speed, p.tick_s)
     else:
-        push = _path([tuple(pos_a), (EDGE + p.push_past, pos_a[1], zb)], p.speed, p.tick_s,
-                     smooth=False)
+        push = _path(
+            [tuple(pos_a), (EDGE + p.push_past, pos_a[1], zb)], p.speed, p.tick_s, smooth=False
+        )
     script_a += push + [push[-1]] * round(1.0 / p.tick_s)
     script_b += [script_b[-1]] * (len(script_a) - len(script_b))
     # --- truth world ---
@@ -171,9 +181,14 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
         from agents.perception.tags import CubeTagEstimator
 
         estimator = CubeTagEstimator(
-            D415_640, objects={t: (box_black, height / 2) for t in BOX_TAGS})
-        scene = SceneEstimator(g, "camera", p.hysteresis, objects={
-            BOX_TAGS[0]: ("box_a", p.box), BOX_TAGS[1]: ("box_b", p.box)})
+            D415_640, objects={t: (box_black, height / 2) for t in BOX_TAGS}
+        )
+        scene = SceneEstimator(
+            g,
+            "camera",
+            p.hysteresis,
+            objects={BOX_TAGS[0]: ("box_a", p.box), BOX_TAGS[1]: ("box_b", p.box)},
+        )
     unseen = 0
     prediction: Array | None = None
     res = OcclusionTrial(seed, asdict(p))
@@ -187,8 +202,7 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
 
     try:
         for tick in range(len(script_a)):
-            for (_, con), target in zip(t_boxes, (script_a[tick], script_b[tick]),
-                                        strict=True):
+            for (_, con), target in zip(t_boxes, (script_a[tick], script_b[tick]), strict=True):
                 truth.move_held(con, make_rt(target, [0, 0, 0]))
             if p.remove_cube and not removed and tick == swap_ends[-1] if swap_ends else False:
                 truth.remove(t_cube)
@@ -205,14 +219,22 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
                     perceive(box_name, m)
                 seen_now = cube_truth is not None and not any(
                     _inside(cube_truth[:3, 3], m[:3, 3], half) and m[2, 3] - height / 2 < 40
-                    for m in boxes_truth)
+                    for m in boxes_truth
+                )
                 if seen_now and cube_truth is not None:
                     perceive(cube, cube_truth)
                 elif unseen + 1 == p.hysteresis and g.rt.parent_of(cube) is not None:
                     g.delete_edge(g.rt.parent_of(cube) or 0, cube, "RT")
-            if seen_now and unseen >= p.hysteresis and prediction is not None and swap_ends \
-                    and tick > swap_ends[-1] and res.reappear_error_mm is None \
-                    and cube_truth is not None and p.ending == "lift":  # where it was expected?
+            if (
+                seen_now
+                and unseen >= p.hysteresis
+                and prediction is not None
+                and swap_ends
+                and tick > swap_ends[-1]
+                and res.reappear_error_mm is None
+                and cube_truth is not None
+                and p.ending == "lift"
+            ):  # where it was expected?
                 res.reappear_error_mm = float(np.linalg.norm(prediction[:2] - cube_truth[:2, 3]))
             unseen = 0 if seen_now else unseen + 1
             h.tick()
@@ -220,27 +242,30 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
             belief = np.asarray(e["rt_translation"], float) if e else None
             prediction = belief  # what the belief expects, before the next perception
             res.track.setdefault("truth", []).append(
-                [] if cube_truth is None else cube_truth[:3, 3].round(1).tolist())
+                [] if cube_truth is None else cube_truth[:3, 3].round(1).tolist()
+            )
             res.track.setdefault("belief", []).append(
-                [] if belief is None else belief.round(1).tolist())
+                [] if belief is None else belief.round(1).tolist()
+            )
             if cube_truth is not None and res.truth_fall_tick is None and cube_truth[2, 3] < -50:
                 res.truth_fall_tick = tick
             if belief is not None and res.belief_fall_tick is None and belief[2] < -50:
                 res.belief_fall_tick = tick
             if tick in swap_ends and belief is not None and cube_truth is not None:
+
                 def which(c: Array, boxes: list[Array]) -> int:
-                    return next((i for i, m in enumerate(boxes)
-                                 if _inside(c, m[:3, 3], half)), -1)
+                    return next((i for i, m in enumerate(boxes) if _inside(c, m[:3, 3], half)), -1)
 
                 bel_boxes = [h.body_pose(b) for b in names]
-                res.identity.append(which(belief, bel_boxes) == which(cube_truth[:3, 3],
-                                                                      boxes_truth))
-                res.hidden_error_mm.append(float(np.linalg.norm(belief[:2]
-                                                                - cube_truth[:2, 3])))
+                res.identity.append(
+                    which(belief, bel_boxes) == which(cube_truth[:3, 3], boxes_truth)
+                )
+                res.hidden_error_mm.append(float(np.linalg.norm(belief[:2] - cube_truth[:2, 3])))
             if removed and belief is not None:  # the expectation: visible, but nothing seen
                 bel_boxes = [h.body_pose(b) for b in names]
-                expect_visible = not any(_inside(belief, m[:3, 3], half)
-                                         and m[2, 3] - height / 2 < 40 for m in bel_boxes)
+                expect_visible = not any(
+                    _inside(belief, m[:3, 3], half) and m[2, 3] - height / 2 < 40 for m in bel_boxes
+                )
                 if expect_visible and unseen >= p.hysteresis:
                     res.surprise = True
     finally:
@@ -258,20 +283,28 @@ def summarize(trials: list[OcclusionTrial]) -> dict[str, Any]:
     lifted = [t for t in normal if t.params.get("ending") == "lift"]
     reappear = [t.reappear_error_mm for t in lifted if t.reappear_error_mm is not None]
     ident = [x for t in normal for x in t.identity]
-    lat = [t.belief_fall_tick - t.truth_fall_tick for t in pushed
-           if t.belief_fall_tick is not None and t.truth_fall_tick is not None]
+    lat = [
+        t.belief_fall_tick - t.truth_fall_tick
+        for t in pushed
+        if t.belief_fall_tick is not None and t.truth_fall_tick is not None
+    ]
     s: dict[str, Any] = {
         "trials": len(trials),
         "identity": float(np.mean(ident)) if ident else None,
-        "falls_detected": (sum(t.belief_fall_tick is not None and t.truth_fall_tick is not None
-                               for t in pushed) / len(pushed)) if pushed else None,
+        "falls_detected": (
+            sum(t.belief_fall_tick is not None and t.truth_fall_tick is not None for t in pushed)
+            / len(pushed)
+        )
+        if pushed
+        else None,
         "fall_latency_ticks_max": max(map(abs, lat)) if lat else None,
         "false_falls": sum(t.false_fall for t in normal),
-        "hidden_error_median_mm": float(np.median([e for t in normal
-                                                   for e in t.hidden_error_mm]))
-        if normal and any(t.hidden_error_mm for t in normal) else None,
+        "hidden_error_median_mm": float(np.median([e for t in normal for e in t.hidden_error_mm]))
+        if normal and any(t.hidden_error_mm for t in normal)
+        else None,
         "surprise_rate_control": (sum(t.surprise for t in control) / len(control))
-        if control else None,
+        if control
+        else None,
         "reappear_error_median_mm": float(np.median(reappear)) if reappear else None,
         "reappeared": f"{len(reappear)}/{len(lifted)}" if lifted else None,
     }
@@ -282,12 +315,14 @@ def summarize(trials: list[OcclusionTrial]) -> dict[str, Any]:
         checks[f"identity >= {need:.0%}"] = s["identity"] >= need
     if pushed:
         checks["falls detected 100 % within 3 ticks"] = (
-            s["falls_detected"] == 1.0 and (s["fall_latency_ticks_max"] or 0) <= 3)
+            s["falls_detected"] == 1.0 and (s["fall_latency_ticks_max"] or 0) <= 3
+        )
     if normal:
         checks["0 false falls"] = s["false_falls"] == 0
     if lifted and all(t.params["box"] == "cup" for t in lifted):
         checks["tight cup: reappears within 15 mm (median)"] = (
-            len(reappear) == len(lifted) and float(np.median(reappear)) <= 15.0)
+            len(reappear) == len(lifted) and float(np.median(reappear)) <= 15.0
+        )
     if control:
         checks["the control raises a surprise"] = s["surprise_rate_control"] == 1.0
     s["pass"] = checks

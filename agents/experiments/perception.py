@@ -95,14 +95,18 @@ def _layout_at_origin(scene: str, rng: np.random.Generator, p: PerceptionParams)
         return [_pose(x + d[0], y + d[1], z, yaw), _pose(x - d[0], y - d[1], z, yaw), *others]
     if scene == "tower":
         x, y, yaw = rng.uniform(-40, 40), rng.uniform(-30, 30), rng.uniform(-math.pi, math.pi)
-        return [_pose(x, y, z, yaw), _pose(x, y, 3 * z + 0.05, yaw),
-                _pose(-80, 50, z, rng.uniform(-1, 1)), _pose(80, -50, z, rng.uniform(-1, 1))]
+        return [
+            _pose(x, y, z, yaw),
+            _pose(x, y, 3 * z + 0.05, yaw),
+            _pose(-80, 50, z, rng.uniform(-1, 1)),
+            _pose(80, -50, z, rng.uniform(-1, 1)),
+        ]
     raise ValueError(f"unknown scene {scene!r}; scenes: {', '.join(SCENES)}")
 
 
-def _truth_and_seen(poses: list[Array], scene: str, friction: float,
-                    rng: np.random.Generator, p: PerceptionParams
-                    ) -> tuple[list[Array], list[Array | None]]:
+def _truth_and_seen(
+    poses: list[Array], scene: str, friction: float, rng: np.random.Generator, p: PerceptionParams
+) -> tuple[list[Array], list[Array | None]]:
     """Settle the layout in a ground-truth world of its own; with the image pipeline, also
     look at it (cube poses in the world, through the true camera; None: not seen)."""
     truth = TruthWorld(friction=friction)
@@ -140,18 +144,23 @@ def _pose_noise(t: Array, rng: np.random.Generator, p: PerceptionParams) -> Arra
     """Noise model (b), at the pose level."""
     m = t.copy()
     m[:3, 3] += rng.normal(0, p.pos_sigma, 3)
-    tilt_deg = (rng.uniform(*p.outlier_tilt_deg) if rng.random() < p.outlier_rate
-                else abs(rng.normal(0, p.tilt_sigma_deg)))
+    tilt_deg = (
+        rng.uniform(*p.outlier_tilt_deg)
+        if rng.random() < p.outlier_rate
+        else abs(rng.normal(0, p.tilt_sigma_deg))
+    )
     axis_angle = rng.uniform(0, 2 * math.pi)
-    tilt = Rotation.from_rotvec(np.radians(tilt_deg) * np.array(
-        [math.cos(axis_angle), math.sin(axis_angle), 0.0]))
+    tilt = Rotation.from_rotvec(
+        np.radians(tilt_deg) * np.array([math.cos(axis_angle), math.sin(axis_angle), 0.0])
+    )
     yaw = Rotation.from_euler("z", rng.normal(0, p.yaw_sigma_deg), degrees=True)
     m[:3, :3] = (tilt * yaw).as_matrix() @ m[:3, :3]
     return m
 
 
-def _systematic(seen: list[Array], truth: list[Array], scene: str, rng: np.random.Generator,
-                p: PerceptionParams) -> list[Array]:
+def _systematic(
+    seen: list[Array], truth: list[Array], scene: str, rng: np.random.Generator, p: PerceptionParams
+) -> list[Array]:
     """The paper's systematic failures on top of the perception noise."""
     out = []
     for i, m in enumerate(seen):
@@ -173,8 +182,12 @@ def _systematic(seen: list[Array], truth: list[Array], scene: str, rng: np.rando
 def _errors(est: Array, truth: Array) -> dict[str, float]:
     d = est[:3, 3] - truth[:3, 3]
     tilt = math.degrees(math.acos(min(1.0, float(np.max(np.abs(est[2, :3]))))))
-    return {"dz_mm": abs(float(d[2])), "tilt_deg": tilt,
-            "lateral_mm": float(np.linalg.norm(d[:2])), "err3d_mm": float(np.linalg.norm(d))}
+    return {
+        "dz_mm": abs(float(d[2])),
+        "tilt_deg": tilt,
+        "lateral_mm": float(np.linalg.norm(d[:2])),
+        "err3d_mm": float(np.linalg.norm(d)),
+    }
 
 
 def run_trial(scene: str, seed: int, p: PerceptionParams | None = None) -> TrialResult:
@@ -222,22 +235,32 @@ def run_trial(scene: str, seed: int, p: PerceptionParams | None = None) -> Trial
         table = next(b.body for b in h.bodies.values() if b.model.name == "table")
         pen = 0.0
         for i, body_a in enumerate(bodies):
-            for body_b in [*bodies[i + 1:], table]:
+            for body_b in [*bodies[i + 1 :], table]:
                 d = h.world.min_distance_mm(body_a, body_b)
                 if d is not None:
                     pen = max(pen, -d)
     finally:
         h.close()
-    res = TrialResult(scene, seed, round(settle, 4), calm, missed=missed,
-                      exploded=any(float(np.linalg.norm(a[:3, 3] - q[:3, 3])) > 40
-                                   for a, q in zip(after, perceived, strict=True)),
-                      tower_collapsed=scene == "tower" and float(after[1][2, 3]) < 50.0,
-                      max_penetration_mm=round(pen, 4))
+    res = TrialResult(
+        scene,
+        seed,
+        round(settle, 4),
+        calm,
+        missed=missed,
+        exploded=any(
+            float(np.linalg.norm(a[:3, 3] - q[:3, 3])) > 40
+            for a, q in zip(after, perceived, strict=True)
+        ),
+        tower_collapsed=scene == "tower" and float(after[1][2, 3]) < 50.0,
+        max_penetration_mm=round(pen, 4),
+    )
     for name, t, q, a in zip(names, truth, perceived, after, strict=True):
         res.cubes.append(CubeResult(name, _errors(q, t), _errors(a, t)))
-    res.poses = {"truth": [m.round(3).tolist() for m in truth],
-                 "perceived": [m.round(3).tolist() for m in perceived],
-                 "settled": [m.round(3).tolist() for m in after]}
+    res.poses = {
+        "truth": [m.round(3).tolist() for m in truth],
+        "perceived": [m.round(3).tolist() for m in perceived],
+        "settled": [m.round(3).tolist() for m in after],
+    }
     return res
 
 
@@ -267,8 +290,8 @@ def summarize(trials: list[TrialResult]) -> dict[str, Any]:
     s["pass"] = {
         "settled >= 99 %": s["settled_fraction"] >= 0.99,
         "penetration <= 1 mm": s["max_penetration_mm"] <= 1.0,
-        "lateral median after <= before + 3 mm":
-            s["lateral_after_median_mm"] <= s["lateral_before_median_mm"] + 3.0,
+        "lateral median after <= before + 3 mm": s["lateral_after_median_mm"]
+        <= s["lateral_before_median_mm"] + 3.0,
         "lateral p95 after <= 12 mm": s["lateral_after_p95_mm"] <= 12.0,
         "settle <= 1 s": s["settle_max_s"] <= 1.0,
         "0 explosions": s["explosions"] == 0,

@@ -28,13 +28,17 @@ def perception_plots(trials_by_scene: dict[str, list[Any]], out: Path) -> list[P
         trials = trials_by_scene[scene]
         cubes = [c for t in trials for c in t.cubes]
         ax = axes[0][j]
-        ax.boxplot([[c.before["dz_mm"] for c in cubes], [c.after["dz_mm"] for c in cubes]],
-                   tick_labels=["perceived", "settled"])
+        ax.boxplot(
+            [[c.before["dz_mm"] for c in cubes], [c.after["dz_mm"] for c in cubes]],
+            tick_labels=["perceived", "settled"],
+        )
         ax.set_title(f"{scene}: |dz| (mm)")
         ax.set_yscale("symlog", linthresh=0.1)
         ax = axes[1][j]
-        ax.boxplot([[c.before["tilt_deg"] for c in cubes], [c.after["tilt_deg"] for c in cubes]],
-                   tick_labels=["perceived", "settled"])
+        ax.boxplot(
+            [[c.before["tilt_deg"] for c in cubes], [c.after["tilt_deg"] for c in cubes]],
+            tick_labels=["perceived", "settled"],
+        )
         ax.set_title(f"{scene}: tilt (deg)")
     fig.suptitle("E1: perceived cubes before and after settling in the simulator")
     paths.append(_save(plt, fig, out / "perception_errors.png"))
@@ -60,15 +64,18 @@ def _side_views(plt: Any, trials_by_scene: dict[str, list[Any]], out: Path) -> P
 
     scenes = list(trials_by_scene)
     fig, axes = plt.subplots(1, len(scenes), figsize=(5 * len(scenes), 3.6), squeeze=False)
-    styles = {"truth": dict(fc="0.85", ec="0.4", lw=1),
-              "perceived": dict(fc="none", ec="tab:red", lw=1.5, ls="--"),
-              "settled": dict(fc="none", ec="tab:blue", lw=1.5)}
+    styles = {
+        "truth": dict(fc="0.85", ec="0.4", lw=1),
+        "perceived": dict(fc="none", ec="tab:red", lw=1.5, ls="--"),
+        "settled": dict(fc="none", ec="tab:blue", lw=1.5),
+    }
     for ax, scene in zip(axes[0], scenes, strict=True):
         t = trials_by_scene[scene][0]
         for kind, style in styles.items():
             for i, m in enumerate(t.poses[kind]):
-                ax.add_patch(Polygon(_silhouette(m), closed=True,
-                                     label=kind if i == 0 else None, **style))
+                ax.add_patch(
+                    Polygon(_silhouette(m), closed=True, label=kind if i == 0 else None, **style)
+                )
         ax.axhline(0, color="k", lw=1)
         cx = float(np.mean([m[0][3] for m in t.poses["truth"]]))
         ax.set_xlim(cx - 160, cx + 160)
@@ -95,9 +102,13 @@ def grasp_plots(trials: list[Any], out: Path) -> Path:
     axes[0].set_title("grasp onset latency (s)")
     axes[1].hist(rel, bins=15, color="tab:orange")
     axes[1].set_title("release latency (s)")
-    axes[2].boxplot([[t.carried_error_median_mm for t in grasps if t.carried_error_median_mm],
-                     [t.placed_error_mm for t in grasps]],
-                    tick_labels=["carried (median)", "placed"])
+    axes[2].boxplot(
+        [
+            [t.carried_error_median_mm for t in grasps if t.carried_error_median_mm],
+            [t.placed_error_mm for t in grasps],
+        ],
+        tick_labels=["carried (median)", "placed"],
+    )
     axes[2].set_title("belief error of the cube (mm)")
     return _save(plt, fig, out / "grasp.png")
 
@@ -123,8 +134,13 @@ def calibration_plots(cells: dict[str, list[Any]], out: Path) -> list[Path]:
         x = np.arange(1, n + 1)
         row[0].fill_between(x, q1, q3, alpha=0.3, color="tab:blue", label="IQR")
         row[0].plot(x, med, color="tab:blue", label="median")
-        row[0].axhline(float(np.median([t.cost_true for t in trials])), color="k", ls="--",
-                       lw=1, label="cost at the true X (median)")
+        row[0].axhline(
+            float(np.median([t.cost_true for t in trials])),
+            color="k",
+            ls="--",
+            lw=1,
+            label="cost at the true X (median)",
+        )
         row[0].set_yscale("log")
         row[0].set_xlabel("function evaluations")
         row[0].set_ylabel("cost (best so far)")
@@ -163,13 +179,16 @@ def occlusion_plots(trials: list[Any], out: Path) -> Path:
     fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
     t = trials[0]
     dt = t.params["tick_s"]
-    for key, style in (("truth", dict(color="k", lw=1.5)), ("belief", dict(color="tab:blue",
-                                                                            ls="--"))):
+    for key, style in (
+        ("truth", dict(color="k", lw=1.5)),
+        ("belief", dict(color="tab:blue", ls="--")),
+    ):
         pts = [(i * dt, v) for i, v in enumerate(t.track.get(key, [])) if v]
         if pts:
             axes[0].plot([a for a, _ in pts], [v[0] for _, v in pts], label=f"{key} x", **style)
-            axes[0].plot([a for a, _ in pts], [v[2] for _, v in pts], label=f"{key} z",
-                         alpha=0.6, **style)
+            axes[0].plot(
+                [a for a, _ in pts], [v[2] for _, v in pts], label=f"{key} z", alpha=0.6, **style
+            )
     for k in t.swap_ends:
         axes[0].axvline(k * dt, color="tab:green", lw=0.8)
     axes[0].set_ylim(-300, 1000)
@@ -177,8 +196,11 @@ def occlusion_plots(trials: list[Any], out: Path) -> Path:
     axes[0].set_ylabel("mm")
     axes[0].set_title(f"seed {t.seed}: the hidden cube, truth vs belief")
     axes[0].legend(fontsize=7)
-    lat = [x.belief_fall_tick - x.truth_fall_tick for x in trials
-           if x.belief_fall_tick is not None and x.truth_fall_tick is not None]
+    lat = [
+        x.belief_fall_tick - x.truth_fall_tick
+        for x in trials
+        if x.belief_fall_tick is not None and x.truth_fall_tick is not None
+    ]
     axes[1].hist(lat, bins=range(-5, 7), color="tab:orange", align="left")
     axes[1].set_title("fall detected: belief - truth (ticks of 50 ms)")
     errs = [e for x in trials for e in x.hidden_error_mm]

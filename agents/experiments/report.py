@@ -36,8 +36,11 @@ def write_summary(path: Path, summary: dict[str, Any]) -> None:
 def print_table(title: str, cells: dict[str, dict[str, Any]], keys: list[str]) -> None:
     print(f"\n{title}")
     widths = [max(len(k) + 2, 10) for k in keys]
-    print(f"{'cell':<12}" + "".join(f"{k:>{w}}" for k, w in zip(keys, widths, strict=True))
-          + "   pass")
+    print(
+        f"{'cell':<12}"
+        + "".join(f"{k:>{w}}" for k, w in zip(keys, widths, strict=True))
+        + "   pass"
+    )
     for cell, s in cells.items():
         vals = "".join(
             f"{s[k]:>{w}.3f}" if isinstance(s[k], float) else f"{s[k]!s:>{w}}"

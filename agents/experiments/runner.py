@@ -48,8 +48,7 @@ class Experiment:
     seeds: Sequence[int]
     summarize: Callable[[Trials], dict[str, dict[str, Any]]]
     keys: Sequence[str]
-    document: Callable[[dict[str, dict[str, Any]]], dict[str, Any]] = (
-        lambda rows: {"cells": rows})
+    document: Callable[[dict[str, dict[str, Any]]], dict[str, Any]] = lambda rows: {"cells": rows}
     files: Callable[[str], str] = lambda cell: f"{cell}.jsonl"
     row: Mapping[str, Any] = field(default_factory=dict)
     plots: Callable[[Trials, Path], Sequence[Path]] | None = None
@@ -75,7 +74,8 @@ def run_experiment(ex: Experiment, out: Path, *, plots: bool = True) -> int:
     by_file: dict[str, list[dict[str, Any]]] = {}
     for cell, batch in trials.items():
         by_file.setdefault(ex.files(cell), []).extend(
-            {**t.to_json(), **ex.row, "versions": env} for t in batch)
+            {**t.to_json(), **ex.row, "versions": env} for t in batch
+        )
     for name, rows in by_file.items():
         write_jsonl(out / name, rows)
     summary = ex.summarize(trials)

@@ -27,8 +27,14 @@ LANDMARKS = (4, 8)  # MediaPipe: THUMB_TIP, INDEX_FINGER_TIP
 class FingertipWriter:
     """Keeps the hand and fingertip nodes of one hand under the camera, smoothed."""
 
-    def __init__(self, g: Graph, camera: str = "camera", hand: str = "right_hand",
-                 ema: float = 0.6, hysteresis: int = 3) -> None:
+    def __init__(
+        self,
+        g: Graph,
+        camera: str = "camera",
+        hand: str = "right_hand",
+        ema: float = 0.6,
+        hysteresis: int = 3,
+    ) -> None:
         if not 0 < ema <= 1 or hysteresis < 1:
             raise ValueError("need 0 < ema <= 1 and hysteresis >= 1")
         self.g, self.camera, self.hand = g, camera, hand
@@ -55,8 +61,11 @@ class FingertipWriter:
                 g.rt.insert_or_assign(self.camera, self.hand, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
             for i, (name, p) in enumerate(zip(TIPS, tips, strict=True)):
                 prev = self.smoothed[i]
-                s = np.asarray(p, float) if prev is None else self.ema * np.asarray(
-                    p, float) + (1 - self.ema) * prev
+                s = (
+                    np.asarray(p, float)
+                    if prev is None
+                    else self.ema * np.asarray(p, float) + (1 - self.ema) * prev
+                )
                 self.smoothed[i] = s
                 if not g.has_node(name):
                     g.insert_node("fingertip", name)
@@ -66,8 +75,14 @@ class FingertipWriter:
 class ScriptedPinch:
     """A headless hand: approach a cube, pinch it, lift 10 cm, put it back, open, retract."""
 
-    def __init__(self, rng: np.random.Generator, sigma_mm: float = 8.0, dropout: float = 0.05,
-                 rate_hz: float = 20.0, pad_mm: float = 10.0) -> None:
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        sigma_mm: float = 8.0,
+        dropout: float = 0.05,
+        rate_hz: float = 20.0,
+        pad_mm: float = 10.0,
+    ) -> None:
         self.rng, self.sigma, self.dropout = rng, sigma_mm, dropout
         self.dt = 1.0 / rate_hz
         self.pad = pad_mm
@@ -82,9 +97,16 @@ class ScriptedPinch:
             self.anchor = np.asarray(world_cube, float).copy()
         world_cube = self.anchor
         # (phase end s, half gap beyond the cube centre mm, lift mm)
-        phases = [(1.5, 60.0, 150.0), (2.0, 60.0, 0.0), (2.5, 20.0 + self.pad, 0.0),
-                  (4.0, 20.0 + self.pad, 100.0), (5.5, 20.0 + self.pad, 0.0),
-                  (6.0, 60.0, 0.0), (7.5, 60.0, 150.0), (9.0, 60.0, 150.0)]
+        phases = [
+            (1.5, 60.0, 150.0),
+            (2.0, 60.0, 0.0),
+            (2.5, 20.0 + self.pad, 0.0),
+            (4.0, 20.0 + self.pad, 100.0),
+            (5.5, 20.0 + self.pad, 0.0),
+            (6.0, 60.0, 0.0),
+            (7.5, 60.0, 150.0),
+            (9.0, 60.0, 150.0),
+        ]
         start, gap0, lift0 = 0.0, 60.0, 150.0
         gap, lift = gap0, lift0
         for end, g1, l1 in phases:
@@ -112,8 +134,10 @@ class MediaPipeHands:
         try:
             import mediapipe as mp
         except ImportError:
-            raise ImportError("the MediaPipe hand detector needs the 'hands' extra: see the "
-                              "README (Optional extras)") from None
+            raise ImportError(
+                "the MediaPipe hand detector needs the 'hands' extra: see the "
+                "README (Optional extras)"
+            ) from None
         self.intr = intrinsics
         self.hands = mp.solutions.hands.Hands(static_image_mode=False, max_num_hands=1)
 
@@ -127,7 +151,7 @@ class MediaPipeHands:
         for k in LANDMARKS:
             u, v = lm[k].x * w, lm[k].y * h
             iu, iv = round(u), round(v)
-            patch = depth_m[max(iv - 2, 0):iv + 3, max(iu - 2, 0):iu + 3]
+            patch = depth_m[max(iv - 2, 0) : iv + 3, max(iu - 2, 0) : iu + 3]
             valid = patch[patch > 0]
             if valid.size == 0:
                 return None

@@ -20,23 +20,32 @@ from hw.camera import Intrinsics
 __all__ = ["SceneEstimator", "camera_intrinsics", "depth_metres", "parse_objects"]
 
 
-
 def camera_intrinsics(g: Graph, camera: str) -> Intrinsics:
     """The pinhole model of a camera node, from its CORTEX attributes."""
     w = int(g.get_attr(camera, "cam_rgb_width", 640))
     h = int(g.get_attr(camera, "cam_rgb_height", 480))
-    return Intrinsics(w, h, float(g.get_attr(camera, "cam_rgb_focalx", 615)),
-                      float(g.get_attr(camera, "cam_rgb_focaly", 615)),
-                      float(g.get_attr(camera, "cam_rgb_cx", (w - 1) / 2)),
-                      float(g.get_attr(camera, "cam_rgb_cy", (h - 1) / 2)))
+    return Intrinsics(
+        w,
+        h,
+        float(g.get_attr(camera, "cam_rgb_focalx", 615)),
+        float(g.get_attr(camera, "cam_rgb_focaly", 615)),
+        float(g.get_attr(camera, "cam_rgb_cx", (w - 1) / 2)),
+        float(g.get_attr(camera, "cam_rgb_cy", (h - 1) / 2)),
+    )
 
 
 class SceneEstimator:
     """Writes cube observations into the graph under the camera, with hysteresis."""
 
-    def __init__(self, g: Graph, camera: str = "camera", hysteresis: int = 3,
-                 node_type: str = "cube", optical_offset_mm: float = 0.0,
-                 objects: Mapping[int, tuple[str, str]] | None = None) -> None:
+    def __init__(
+        self,
+        g: Graph,
+        camera: str = "camera",
+        hysteresis: int = 3,
+        node_type: str = "cube",
+        optical_offset_mm: float = 0.0,
+        objects: Mapping[int, tuple[str, str]] | None = None,
+    ) -> None:
         """``objects``: per tag id, the (node name, node type) of a tagged thing that is not a
         cube (default: ``cube_<id>`` of type ``node_type``)."""
         if hysteresis < 1:
@@ -83,8 +92,9 @@ class SceneEstimator:
 def parse_objects(table: Any) -> tuple[dict[int, tuple[float, float]], dict[int, tuple[str, str]]]:
     """``params.objects`` -> the estimator's and the scene's per-tag tables."""
     if not isinstance(table, dict):
-        raise ValueError("params.objects must be a table of tag id -> {name, type, black_mm, "
-                         "depth_mm}")
+        raise ValueError(
+            "params.objects must be a table of tag id -> {name, type, black_mm, depth_mm}"
+        )
     shapes, names = {}, {}
     for key, spec in table.items():
         try:
@@ -92,8 +102,9 @@ def parse_objects(table: Any) -> tuple[dict[int, tuple[float, float]], dict[int,
             shapes[tag] = (float(spec["black_mm"]), float(spec["depth_mm"]))
             names[tag] = (str(spec["name"]), str(spec["type"]))
         except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"params.objects.{key}: needs name, type, black_mm and depth_mm "
-                             f"({exc})") from None
+            raise ValueError(
+                f"params.objects.{key}: needs name, type, black_mm and depth_mm ({exc})"
+            ) from None
     return shapes, names
 
 

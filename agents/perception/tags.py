@@ -24,7 +24,6 @@ from hw.markers import tag_dictionary
 __all__ = ["CubeTagEstimator", "TagObservation"]
 
 
-
 @dataclass(frozen=True)
 class TagObservation:
     tag_id: int
@@ -52,10 +51,17 @@ def _diagonal_centre(c: Array) -> Array:
 class CubeTagEstimator:
     """Detects tagged cubes in a frame and estimates each cube's pose in the camera frame."""
 
-    def __init__(self, intrinsics: Intrinsics, *, family: str = "36h11", cube_mm: float = 40.0,
-                 black_mm: float = 30.0, min_depth_pixels: int = 30,
-                 refine: str = "apriltag",
-                 objects: Mapping[int, tuple[float, float]] | None = None) -> None:
+    def __init__(
+        self,
+        intrinsics: Intrinsics,
+        *,
+        family: str = "36h11",
+        cube_mm: float = 40.0,
+        black_mm: float = 30.0,
+        min_depth_pixels: int = 30,
+        refine: str = "apriltag",
+        objects: Mapping[int, tuple[float, float]] | None = None,
+    ) -> None:
         """``objects``: per tag id, (black square mm, depth of the object's centre behind the
         tag mm) for tags on other things than cubes (the top of a box); others are cubes."""
         import cv2
@@ -67,9 +73,11 @@ class CubeTagEstimator:
         self.black_mm = black_mm
         self.min_depth_pixels = min_depth_pixels
         params = cv2.aruco.DetectorParameters()
-        methods = {"apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
-                   "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
-                   "none": cv2.aruco.CORNER_REFINE_NONE}
+        methods = {
+            "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+            "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+            "none": cv2.aruco.CORNER_REFINE_NONE,
+        }
         if refine not in methods:
             raise ValueError(f"refine must be one of {', '.join(methods)}")
         self._cv2 = cv2
@@ -97,8 +105,10 @@ class CubeTagEstimator:
         corners, ids, _ = self._detector.detectMarkers(gray)
         if ids is None:
             return []
-        found = [(int(i), np.asarray(c, np.float64).reshape(4, 2))
-                 for i, c in zip(ids.ravel(), corners, strict=True)]
+        found = [
+            (int(i), np.asarray(c, np.float64).reshape(4, 2))
+            for i, c in zip(ids.ravel(), corners, strict=True)
+        ]
         if self._refiner is None:
             return found
         return [(i, self._refine(self._refiner, gray, i, c)) for i, c in found]
@@ -136,8 +146,9 @@ class CubeTagEstimator:
 
     # --- pose -------------------------------------------------------------------------------
 
-    def _from_depth(self, corners: Array, depth_m: Array,
-                    behind: float) -> tuple[Array | None, int]:
+    def _from_depth(
+        self, corners: Array, depth_m: Array, behind: float
+    ) -> tuple[Array | None, int]:
         cv2 = self._cv2
         h, w = depth_m.shape
         lo = np.floor(corners.min(axis=0)).astype(int)
@@ -161,8 +172,9 @@ class CubeTagEstimator:
             normal = -normal
 
         def on_plane(px: Array) -> Array:
-            ray = np.array([(px[0] - self.intr.cx) / self.intr.fx,
-                            (px[1] - self.intr.cy) / self.intr.fy, 1.0])
+            ray = np.array(
+                [(px[0] - self.intr.cx) / self.intr.fx, (px[1] - self.intr.cy) / self.intr.fy, 1.0]
+            )
             return ray * (float(normal @ c) / float(normal @ ray))
 
         centre3 = on_plane(_diagonal_centre(corners))
@@ -177,8 +189,9 @@ class CubeTagEstimator:
         cv2 = self._cv2
         h = black / 2
         obj = np.array([[-h, h, 0], [h, h, 0], [h, -h, 0], [-h, -h, 0]], np.float64)
-        ok, rvec, tvec = cv2.solvePnP(obj, corners, self.intr.K, None,
-                                      flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        ok, rvec, tvec = cv2.solvePnP(
+            obj, corners, self.intr.K, None, flags=cv2.SOLVEPNP_IPPE_SQUARE
+        )
         if not ok:
             raise ValueError("solvePnP failed on a detected tag")
         rot = cv2.Rodrigues(rvec)[0]

@@ -12,5 +12,12 @@ from dsr.testing.clock import FakeClock, FakeMonotonic
 from dsr.testing.hub import Faults, Hub, HubTransport, ScheduledHubTransport
 from dsr.testing.sync import converge
 
-__all__ = ["FakeClock", "FakeMonotonic", "Faults", "Hub", "HubTransport", "ScheduledHubTransport",
-           "converge"]
+__all__ = [
+    "FakeClock",
+    "FakeMonotonic",
+    "Faults",
+    "Hub",
+    "HubTransport",
+    "ScheduledHubTransport",
+    "converge",
+]

@@ -61,8 +61,9 @@ class Network(ABC):
         """Publish ``payload`` as a foreign process of agent ``key_tail`` would."""
 
     @abstractmethod
-    def until(self, pred: Callable[[], bool], what: str = "condition",
-              timeout: float = 10.0) -> None:
+    def until(
+        self, pred: Callable[[], bool], what: str = "condition", timeout: float = 10.0
+    ) -> None:
         """Wait until ``pred()``; AssertionError naming ``what`` if it stays false."""
 
     def join(self, g: Graph) -> None:
@@ -101,8 +102,9 @@ class HubNetwork(Network):
         for g in self.graphs:
             g.receive(payload)
 
-    def until(self, pred: Callable[[], bool], what: str = "condition",
-              timeout: float = 10.0) -> None:
+    def until(
+        self, pred: Callable[[], bool], what: str = "condition", timeout: float = 10.0
+    ) -> None:
         for _ in range(50):
             if pred():
                 return
@@ -180,8 +182,13 @@ def malformed_messages_are_rejected_and_nobody_diverges(net: Network) -> None:
     a, b = net.replica(1), net.replica(2)
     a.insert_node("object", "o")
     net.until(lambda: same(a, b) and b.has_node("o"), "synced")
-    junk = [b"\x00\xc1garbage", b"\x00" + msgpack.packb([VERSION, 0, 99, 0, [[3, 1]]]),
-            b"\x00" * 100, b"\x01not a batch", b"\x07unknown frame"]
+    junk = [
+        b"\x00\xc1garbage",
+        b"\x00" + msgpack.packb([VERSION, 0, 99, 0, [[3, 1]]]),
+        b"\x00" * 100,
+        b"\x01not a batch",
+        b"\x07unknown frame",
+    ]
     if not net.framed:
         junk = [j[1:] for j in junk[:3]]  # (a transport without framing gets the messages)
 
@@ -292,8 +299,7 @@ def anti_entropy_during_a_burst_skips_no_value(net: Network) -> None:
     try:
         for i in range(n):
             a.set_attr("o", "pos_z", i)
-        net.until(lambda: bool(carried) and carried[-1] == n - 1, "the last value at b",
-                  timeout=60)
+        net.until(lambda: bool(carried) and carried[-1] == n - 1, "the last value at b", timeout=60)
     finally:
         stop.set()
         asker.join(timeout=10)

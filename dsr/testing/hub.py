@@ -47,8 +47,14 @@ class Faults:
 class Hub:
     """An in-process network for replicas, deterministic under ``seed``."""
 
-    def __init__(self, seed: int = 0, faults: Faults | None = None, *,
-                 coalesce: bool = False, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        seed: int = 0,
+        faults: Faults | None = None,
+        *,
+        coalesce: bool = False,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.faults = faults or Faults()
         self.coalesce = coalesce
         self.clock = clock

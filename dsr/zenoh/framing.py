@@ -46,13 +46,14 @@ def message_sender(b: bytes, at: int = 0) -> int | None:
     width = {0xCC: 1, 0xCD: 2, 0xCE: 4}.get(tag)
     if width is None or len(b) < i + width:
         return None
-    return int.from_bytes(b[i:i + width], "big")
+    return int.from_bytes(b[i : i + width], "big")
 
 
 def _wrong_sender(sender: int | None, publisher: int) -> FrameRejected:
     if sender is None:
-        return FrameRejected("header", "a frame that is not a graph message (no [version, "
-                             "kind, sender, ...] header)")
+        return FrameRejected(
+            "header", "a frame that is not a graph message (no [version, kind, sender, ...] header)"
+        )
     return FrameRejected("sender", f"a message of agent {sender} on agent {publisher}'s key")
 
 

@@ -84,6 +84,6 @@ class GraphKeys:
 def last_agent(key: str) -> int | None:
     """The agent id a key ends with (its publisher or token owner); None if it names none."""
     try:
-        return int(key[key.rindex("/") + 1:])
+        return int(key[key.rindex("/") + 1 :])
     except ValueError:
         return None

@@ -38,8 +38,15 @@ INLINE_BURST = 4.0
 class Sender:
     """Puts payloads with ``put(key, sample_bytes)``: inline or on its own thread."""
 
-    def __init__(self, put: Callable[[str, bytes], None], *, name: str, queue_size: int,
-                 send_timeout: float, max_message_bytes: int) -> None:
+    def __init__(
+        self,
+        put: Callable[[str, bytes], None],
+        *,
+        name: str,
+        queue_size: int,
+        send_timeout: float,
+        max_message_bytes: int,
+    ) -> None:
         self._put = put
         self.name = name
         self.send_timeout = send_timeout
@@ -99,8 +106,11 @@ class Sender:
             self._queue.put((key, payload), timeout=self.send_timeout)
         except queue.Full:
             self.dropped += 1
-            log.warning("%s: outbound queue full for %.1f s; dropped a message", self.name,
-                        self.send_timeout)
+            log.warning(
+                "%s: outbound queue full for %.1f s; dropped a message",
+                self.name,
+                self.send_timeout,
+            )
 
     def _loop(self) -> None:
         while True:

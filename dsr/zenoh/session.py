@@ -86,8 +86,16 @@ class ZenohSettings:
     @classmethod
     def from_mapping(cls, m: Mapping[str, Any]) -> ZenohSettings:
         """From a config section: mode, listen, connect, rendezvous, multicast, config_file."""
-        known = {"mode", "listen", "connect", "rendezvous", "rendezvous_ports",
-                 "handshake_timeout_ms", "multicast", "config_file"}
+        known = {
+            "mode",
+            "listen",
+            "connect",
+            "rendezvous",
+            "rendezvous_ports",
+            "handshake_timeout_ms",
+            "multicast",
+            "config_file",
+        }
         unknown = set(m) - known - {"extra"}
         if unknown:
             raise ZenohSetupError(
@@ -126,9 +134,15 @@ def env_layer(env: Mapping[str, str]) -> dict[str, Any]:
     ``_RENDEZVOUS`` (empty: off), ``_RENDEZVOUS_PORTS``, ``_MULTICAST`` and ``_CONFIG``, as a
     config section."""
     out: dict[str, Any] = {}
-    for var, key in (("MODE", "mode"), ("LISTEN", "listen"), ("CONNECT", "connect"),
-                     ("RENDEZVOUS", "rendezvous"), ("RENDEZVOUS_PORTS", "rendezvous_ports"),
-                     ("MULTICAST", "multicast"), ("CONFIG", "config_file")):
+    for var, key in (
+        ("MODE", "mode"),
+        ("LISTEN", "listen"),
+        ("CONNECT", "connect"),
+        ("RENDEZVOUS", "rendezvous"),
+        ("RENDEZVOUS_PORTS", "rendezvous_ports"),
+        ("MULTICAST", "multicast"),
+        ("CONFIG", "config_file"),
+    ):
         v = env.get(f"CORTEX_ZENOH_{var}")
         if v is not None:
             out[key] = v
@@ -141,7 +155,8 @@ def _ring(rendezvous: str, n: int) -> list[str]:
         first = int(port)
     except ValueError:
         raise ZenohSetupError(
-            f"a rendezvous endpoint looks like tcp/HOST:PORT, got {rendezvous!r}") from None
+            f"a rendezvous endpoint looks like tcp/HOST:PORT, got {rendezvous!r}"
+        ) from None
     if not 0 < first <= 65536 - n:
         raise ZenohSetupError(f"rendezvous port {first} leaves no room for {n} ports")
     return [f"{head}:{first + i}" for i in range(n)]

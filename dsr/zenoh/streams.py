@@ -116,8 +116,9 @@ class StreamWriter:
         self.seq = 0
         self.meta_every = meta_every
         self._last_meta = 0.0
-        graph.update_node(self.node, {"stream_key": self.key, "stream_encoding": encoding,
-                                      **(meta or {})})
+        graph.update_node(
+            self.node, {"stream_key": self.key, "stream_encoding": encoding, **(meta or {})}
+        )
 
     def publish(self, arrays: Mapping[str, Array], timestamp_ns: int | None = None) -> int:
         """Send one frame; returns its sequence number."""
@@ -127,8 +128,9 @@ class StreamWriter:
         now = time.monotonic()
         if now - self._last_meta >= self.meta_every:
             self._last_meta = now
-            self.graph.update_node(self.node, {"stream_last_timestamp": ts,
-                                               "stream_frame_count": self.seq})
+            self.graph.update_node(
+                self.node, {"stream_last_timestamp": ts, "stream_frame_count": self.seq}
+            )
         return self.seq
 
     def close(self) -> None:

@@ -67,8 +67,9 @@ class ZenohNetwork(Network):
         wait_until(lambda: len(list(s.info.peers_zid())) >= len(self.graphs), 10, "mesh")
         s.put(f"{GraphKeys(graph).base}/all/{key_tail}", payload)
 
-    def until(self, pred: Callable[[], bool], what: str = "condition",
-              timeout: float = 10.0) -> None:
+    def until(
+        self, pred: Callable[[], bool], what: str = "condition", timeout: float = 10.0
+    ) -> None:
         wait_until(pred, timeout, what)
 
     def rejected(self, g: Graph) -> int:

@@ -104,8 +104,13 @@ class ZenohTransport:
         self.max_message_bytes = max_message_bytes
         self._ring_size = inbox_size
         self._owner = OwnerLoop(f"graph {graph!r}", time.monotonic, inbox_size)
-        self._sender = Sender(self._put, name=f"dsr-send-{graph}", queue_size=outbox_size,
-                              send_timeout=send_timeout, max_message_bytes=max_message_bytes)
+        self._sender = Sender(
+            self._put,
+            name=f"dsr-send-{graph}",
+            queue_size=outbox_size,
+            send_timeout=send_timeout,
+            max_message_bytes=max_message_bytes,
+        )
         self._agent: int | None = None
         self._handler: Handler | None = None
         self._batch_handler: BatchHandler | None = None
@@ -155,8 +160,9 @@ class ZenohTransport:
         )
         self._decl.append(s.declare_queryable(k.snapshot(agent_id), self._on_query))
         # our broadcasts skip this session (see _put for the other replicas on it)
-        self._pub_all = s.declare_publisher(self._own_key,
-                                            allowed_destination=zenoh.Locality.REMOTE)
+        self._pub_all = s.declare_publisher(
+            self._own_key, allowed_destination=zenoh.Locality.REMOTE
+        )
         self._decl.append(self._pub_all)
         self._group = _join_group(self)
         if self.presence:
@@ -165,8 +171,9 @@ class ZenohTransport:
         self._sender.name = f"graph {self.graph!r}"
         self._sender.start()
         for target, name in ((self._dispatch_loop, "dispatch"), (self._tick_loop, "tick")):
-            t = threading.Thread(target=target, name=f"dsr-{name}-{self.graph}-{agent_id}",
-                                 daemon=True)
+            t = threading.Thread(
+                target=target, name=f"dsr-{name}-{self.graph}-{agent_id}", daemon=True
+            )
             t.start()
             self._threads.append(t)
 
@@ -325,8 +332,7 @@ class ZenohTransport:
                 sample = data.recv()
             except Exception:  # noqa: BLE001 - the channel closed with the session
                 if not self._closed.is_set():
-                    log.warning("graph %r: the Zenoh session closed under the replica",
-                                self.graph)
+                    log.warning("graph %r: the Zenoh session closed under the replica", self.graph)
                 return
             if self._closed.is_set():
                 return

@@ -24,15 +24,35 @@ class AgentProc:
     """``cortex agent run`` in a child process; its stdout lines are read on a thread."""
 
     def __init__(self, kind: str, agent_id: int, graph: str, port: int, *sets: str) -> None:
-        env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
-               "PYTHONUNBUFFERED": "1"}
-        cmd = [sys.executable, "-m", "agents.cli", "agent", "run", kind, "--id", str(agent_id),
-               "--graph", graph]
+        env = {
+            **os.environ,
+            "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
+            "PYTHONUNBUFFERED": "1",
+        }
+        cmd = [
+            sys.executable,
+            "-m",
+            "agents.cli",
+            "agent",
+            "run",
+            kind,
+            "--id",
+            str(agent_id),
+            "--graph",
+            graph,
+        ]
         for s in sets:
             cmd += ["--set", s]
         self.agent_id = agent_id
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            cmd,
+            cwd=ROOT,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         self.lines: queue.Queue[str] = queue.Queue()
         self.stderr: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
@@ -82,12 +102,19 @@ class AgentProc:
 class Observer:
     """An in-process replica (no presence token) plus direct reads of agents' replicas."""
 
-    def __init__(self, graph: str, port: int, max_message_bytes: int = 64 << 20,
-                 anti_entropy_s: float | None = 0.2, presence: bool = False,
-                 settings: ZenohSettings | None = None) -> None:
+    def __init__(
+        self,
+        graph: str,
+        port: int,
+        max_message_bytes: int = 64 << 20,
+        anti_entropy_s: float | None = 0.2,
+        presence: bool = False,
+        settings: ZenohSettings | None = None,
+    ) -> None:
         self.session = open_session(settings or loopback_settings(port))
-        self.transport = ZenohTransport(self.session, graph, presence=presence,
-                                        max_message_bytes=max_message_bytes)
+        self.transport = ZenohTransport(
+            self.session, graph, presence=presence, max_message_bytes=max_message_bytes
+        )
         self.graph = Graph(2**31 + 7, graph, transport=self.transport)
         if anti_entropy_s is not None:
             self.graph.start_anti_entropy(anti_entropy_s)

@@ -17,7 +17,11 @@ ROOT = Path(__file__).resolve().parents[2]
 def cortex(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "agents.cli", *args],
-        cwd=ROOT, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
     )
 
 
@@ -74,7 +78,10 @@ def test_sim_benchmark_script_runs(tmp_path: Path) -> None:
     out = tmp_path / "s.json"
     res = subprocess.run(
         [sys.executable, "benchmarks/bench_sim.py", "--quick", "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert res.returncode == 0, res.stderr
     figures = {f["figure"]: f for f in json.loads(out.read_text())["figures"]}
@@ -85,26 +92,41 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
     out = tmp_path / "b.json"
     res = subprocess.run(
         [sys.executable, "benchmarks/bench_dsr_core.py", "--quick", "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert res.returncode == 0, res.stderr
     figures = {f["figure"]: f for f in json.loads(out.read_text())["figures"]}
     assert figures["bytes per delta: one float attribute"]["value"] > 0
 
 
-@pytest.mark.parametrize(("script", "figure"), [
-    ("bench_vision.py", "640x480/top: detection rate (20 cubes)"),
-    ("bench_calibration.py", "E2 four/paper: trials under 10 mm and 1 deg"),
-    ("bench_zenoh.py --only throughput", "sustained updates/s, 1 writer -> 3 readers (median)"),
-    ("bench_zenoh.py --only stages", "1 kHz write at the reader: arrival -> change event (p50)"),
-    ("bench_zenoh.py --only latency",
-     "run 1: floor (msgpack delta, ring channel) p50 / p99 / p99.9"),
-    ("bench_pydsr.py --only signals", "distinct values a pydsr handler reads, 5,000 flat-out "
-     "writes"),
-    ("bench_pydsr.py --only restart",
-     "restarted pydsr writer (file, 1 kHz): its first new write seen after (max)"),
-    ("bench_pydsr.py --only rss", "idle RSS: idle"),
-])
+@pytest.mark.parametrize(
+    ("script", "figure"),
+    [
+        ("bench_vision.py", "640x480/top: detection rate (20 cubes)"),
+        ("bench_calibration.py", "E2 four/paper: trials under 10 mm and 1 deg"),
+        ("bench_zenoh.py --only throughput", "sustained updates/s, 1 writer -> 3 readers (median)"),
+        (
+            "bench_zenoh.py --only stages",
+            "1 kHz write at the reader: arrival -> change event (p50)",
+        ),
+        (
+            "bench_zenoh.py --only latency",
+            "run 1: floor (msgpack delta, ring channel) p50 / p99 / p99.9",
+        ),
+        (
+            "bench_pydsr.py --only signals",
+            "distinct values a pydsr handler reads, 5,000 flat-out writes",
+        ),
+        (
+            "bench_pydsr.py --only restart",
+            "restarted pydsr writer (file, 1 kHz): its first new write seen after (max)",
+        ),
+        ("bench_pydsr.py --only rss", "idle RSS: idle"),
+    ],
+)
 def test_vision_calibration_and_throughput_benchmark_scripts_run(
     tmp_path: Path, script: str, figure: str
 ) -> None:
@@ -112,7 +134,11 @@ def test_vision_calibration_and_throughput_benchmark_scripts_run(
     name, *extra = script.split()
     res = subprocess.run(
         [sys.executable, f"benchmarks/{name}", *extra, "--quick", "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        stdin=subprocess.DEVNULL,
     )
     assert res.returncode == 0, res.stderr
     figures = {f["figure"]: f for f in json.loads(out.read_text())["figures"]}

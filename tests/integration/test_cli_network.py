@@ -20,8 +20,9 @@ pytestmark = pytest.mark.slow
 @pytest.fixture
 def lab() -> Iterator[tuple[int, AgentProc]]:
     port = free_port()
-    a = AgentProc("heartbeat", 1, "lab", port, "join_timeout=0.5", "seed_world=kinova_table",
-                  "rate_hz=5")
+    a = AgentProc(
+        "heartbeat", 1, "lab", port, "join_timeout=0.5", "seed_world=kinova_table", "rate_hz=5"
+    )
     a.wait_ready()
     yield port, a
     a.stop()
@@ -29,9 +30,15 @@ def lab() -> Iterator[tuple[int, AgentProc]]:
 
 def cortex(port: int, *args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
-    return subprocess.run([sys.executable, "-m", "agents.cli", *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "agents.cli", *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def test_graph_show_dump_and_agents(lab: tuple[int, AgentProc]) -> None:
@@ -52,17 +59,40 @@ def test_graph_set_and_watch(lab: tuple[int, AgentProc]) -> None:
     port, _ = lab
     env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
     watcher = subprocess.Popen(
-        [sys.executable, "-m", "agents.cli", "graph", "watch", "--graph", "lab", "--json",
-         "--count", "50", "--seconds", "30"],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        stdin=subprocess.DEVNULL)
+        [
+            sys.executable,
+            "-m",
+            "agents.cli",
+            "graph",
+            "watch",
+            "--graph",
+            "lab",
+            "--json",
+            "--count",
+            "50",
+            "--seconds",
+            "30",
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        stdin=subprocess.DEVNULL,
+    )
     try:
         res = cortex(port, "graph", "set", "gripper", "color", "orange", "--graph", "lab")
         assert res.returncode == 0, res.stderr
         obs = Observer("lab", port)
         try:
-            wait_until(lambda: (g := obs.replica_of(1)) is not None
-                       and g.get_node("gripper").get("color") == "orange", 10, "the set value")
+            wait_until(
+                lambda: (
+                    (g := obs.replica_of(1)) is not None
+                    and g.get_node("gripper").get("color") == "orange"
+                ),
+                10,
+                "the set value",
+            )
         finally:
             obs.close()
         out, _ = watcher.communicate(timeout=60)
@@ -70,8 +100,10 @@ def test_graph_set_and_watch(lab: tuple[int, AgentProc]) -> None:
         if watcher.poll() is None:
             watcher.kill()
     events = [json.loads(line) for line in out.splitlines() if line.strip()]
-    assert any(e["kind"] == "update_node_attr" and e.get("name") == "heartbeat_1"
-               and e["agent_id"] == 1 for e in events)
+    assert any(
+        e["kind"] == "update_node_attr" and e.get("name") == "heartbeat_1" and e["agent_id"] == 1
+        for e in events
+    )
     bad = cortex(port, "graph", "set", "gripper", "pos_x", "not-a-number", "--graph", "lab")
     assert bad.returncode == 2 and "pos_x" in bad.stderr
 
@@ -81,18 +113,28 @@ def test_graph_load_seeds_a_new_graph(tmp_path: Path) -> None:
     keeper = AgentProc("idle", 1, "fresh", port, "join_timeout=0.3")
     keeper.wait_ready()
     try:
-        res = cortex(port, "graph", "load", "kinova_table", "--graph", "fresh", "--timeout",
-                     "1")
+        res = cortex(port, "graph", "load", "kinova_table", "--graph", "fresh", "--timeout", "1")
         assert res.returncode == 2 and "does not exist" in res.stderr  # a name is not a path
         from dsr.world import packaged_worlds
 
-        res = cortex(port, "graph", "load", str(packaged_worlds()["kinova_table"]),
-                     "--graph", "fresh", "--timeout", "1")
+        res = cortex(
+            port,
+            "graph",
+            "load",
+            str(packaged_worlds()["kinova_table"]),
+            "--graph",
+            "fresh",
+            "--timeout",
+            "1",
+        )
         assert res.returncode == 0, res.stderr
         obs = Observer("fresh", port)
         try:
-            wait_until(lambda: (g := obs.replica_of(1)) is not None and g.has_node("camera"),
-                       10, "the loaded world at the keeper")
+            wait_until(
+                lambda: (g := obs.replica_of(1)) is not None and g.has_node("camera"),
+                10,
+                "the loaded world at the keeper",
+            )
         finally:
             obs.close()
     finally:
@@ -109,23 +151,44 @@ def test_router_runs_from_the_wheel_and_clients_meet_through_it() -> None:
     env = {**os.environ}
     router = subprocess.Popen(
         [sys.executable, "-m", "agents.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        stdin=subprocess.DEVNULL)
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        stdin=subprocess.DEVNULL,
+    )
     try:
         assert router.stdout is not None
         ready = json.loads(router.stdout.readline())
         assert ready["event"] == "ready"
-        client = ["zenoh.mode=client", f'zenoh.connect=["tcp/127.0.0.1:{port}"]',
-                  "zenoh.rendezvous=\"\""]
+        client = [
+            "zenoh.mode=client",
+            f'zenoh.connect=["tcp/127.0.0.1:{port}"]',
+            'zenoh.rendezvous=""',
+        ]
         a = AgentProc("heartbeat", 1, "routed", free_port(), "join_timeout=0.3", *client)
         b = AgentProc("idle", 2, "routed", free_port(), "join_timeout=5", *client)
         try:
             a.wait_ready()
             b.wait_ready()
             res = subprocess.run(
-                [sys.executable, "-m", "agents.cli", "graph", "show", "--graph", "routed",
-                 *[arg for c in client for arg in ("--set", c)]],
-                cwd=ROOT, capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+                [
+                    sys.executable,
+                    "-m",
+                    "agents.cli",
+                    "graph",
+                    "show",
+                    "--graph",
+                    "routed",
+                    *[arg for c in client for arg in ("--set", c)],
+                ],
+                cwd=ROOT,
+                capture_output=True,
+                text=True,
+                timeout=60,
+                stdin=subprocess.DEVNULL,
+            )
             assert res.returncode == 0, res.stderr
             assert "heartbeat_1" in res.stdout and "agent_2" in res.stdout
         finally:
@@ -138,17 +201,39 @@ def test_router_runs_from_the_wheel_and_clients_meet_through_it() -> None:
 
 def test_missions_from_the_command_line_reach_the_mission_manager() -> None:
     port = free_port()
-    keeper = AgentProc("mission-manager", 1, "lab", port, "join_timeout=0.5",
-                       "seed_world=kinova_table", "rate_hz=20")
+    keeper = AgentProc(
+        "mission-manager",
+        1,
+        "lab",
+        port,
+        "join_timeout=0.5",
+        "seed_world=kinova_table",
+        "rate_hz=20",
+    )
     try:
         keeper.wait_ready()
         env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
 
         def mission(*args: str) -> subprocess.CompletedProcess[str]:
             return subprocess.run(
-                [sys.executable, "-m", "agents.cli", "mission", *args, "--graph", "lab",
-                 "--timeout", "10"], cwd=ROOT, env=env, capture_output=True, text=True,
-                timeout=60, stdin=subprocess.DEVNULL)
+                [
+                    sys.executable,
+                    "-m",
+                    "agents.cli",
+                    "mission",
+                    *args,
+                    "--graph",
+                    "lab",
+                    "--timeout",
+                    "10",
+                ],
+                cwd=ROOT,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=60,
+                stdin=subprocess.DEVNULL,
+            )
 
         res = mission("set", "watch", "table")
         assert res.returncode == 0 and res.stdout.strip() == "active: watch table", res.stderr

@@ -14,7 +14,8 @@ from tests.netutil import free_port, loopback_settings
 
 needs_device = pytest.mark.skipif(
     not (os.path.exists(DEVICE) and os.access(DEVICE, os.W_OK)),
-    reason=f"{DEVICE} is missing or not writable here (needs Linux and root)")
+    reason=f"{DEVICE} is missing or not writable here (needs Linux and root)",
+)
 
 
 @needs_device
@@ -23,8 +24,11 @@ def test_an_agent_holds_its_cpu_latency_request_until_it_stops() -> None:
     bound = min(before, 7) if before > 0 else 0
     session = open_session(loopback_settings(free_port()))
     try:
-        cfg = load_config(None, ["graph=pmqos", "agent.id=41", "join_timeout=0.05",
-                                 f"cpu_latency_us={bound}"], env={})
+        cfg = load_config(
+            None,
+            ["graph=pmqos", "agent.id=41", "join_timeout=0.05", f"cpu_latency_us={bound}"],
+            env={},
+        )
         agent = IdleAgent(cfg, session=session)
         agent.start()
         assert agent.cpu_latency is not None and agent.cpu_latency.held

@@ -23,8 +23,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_four_views_recover_the_hand_eye_transform_from_rendered_images() -> None:
-    trials = [run_trial(seed, CalibrationParams(views="four", heldout_layouts=1))
-              for seed in range(10)]
+    trials = [
+        run_trial(seed, CalibrationParams(views="four", heldout_layouts=1)) for seed in range(10)
+    ]
     s = summarize(trials)
     assert all(s["pass"].values()), {k: v for k, v in s.items() if k != "pass"}
     assert trials[0].corruption == pytest.approx([22.9, 72.57, -145.05, -0.053, -0.006, 0.0])
@@ -34,19 +35,21 @@ def test_four_views_recover_the_hand_eye_transform_from_rendered_images() -> Non
 
 
 def test_the_top_view_alone_is_ill_conditioned_and_says_so() -> None:
-    trials = [run_trial(seed, CalibrationParams(views="top", heldout_layouts=0))
-              for seed in range(1, 4)]
+    trials = [
+        run_trial(seed, CalibrationParams(views="top", heldout_layouts=0)) for seed in range(1, 4)
+    ]
     for t in trials:
         # the cost ends at or below its value at the true X while the camera is still off
         assert t.cost_end <= t.cost_true * 1.5
-        assert t.curve[-1] == pytest.approx(t.cost_end) and t.curve == sorted(t.curve,
-                                                                            reverse=True)
+        assert t.curve[-1] == pytest.approx(t.cost_end) and t.curve == sorted(t.curve, reverse=True)
     assert "median <= 5 mm and 0.5 deg" not in summarize(trials)["pass"]  # reported, not gated
 
 
 def test_a_cube_moved_behind_the_beliefs_back_is_a_surprise_not_a_recalibration() -> None:
-    trials = [run_trial(seed, CalibrationParams(control="unsystematic", heldout_layouts=0))
-              for seed in range(3)]
+    trials = [
+        run_trial(seed, CalibrationParams(control="unsystematic", heldout_layouts=0))
+        for seed in range(3)
+    ]
     s = summarize(trials)
     assert all(s["pass"].values()), s
     assert not any(t.triggered for t in trials)
@@ -77,20 +80,56 @@ def test_the_cost_is_zero_at_a_perfect_match_and_parameters_are_checked() -> Non
 
 def test_the_command_writes_jsonl_summary_and_plots(tmp_path: Path) -> None:
     res = subprocess.run(
-        [sys.executable, "-m", "agents.cli", "experiment", "calibration", "--trials", "2",
-         "--noise", "parametric", "--cost", "both", "--out", str(tmp_path)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+        [
+            sys.executable,
+            "-m",
+            "agents.cli",
+            "experiment",
+            "calibration",
+            "--trials",
+            "2",
+            "--noise",
+            "parametric",
+            "--cost",
+            "both",
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
     assert res.returncode in (0, 1), res.stderr
     assert "top/translation" in res.stdout and "four/paper" in res.stdout
     rows = (tmp_path / "four_paper.jsonl").read_text().splitlines()
     assert len(rows) == 2 and len(json.loads(rows[0])["curve"]) > 10
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert set(summary["cells"]) == {"top/paper", "top/translation", "four/paper",
-                                     "four/translation"}
+    assert set(summary["cells"]) == {
+        "top/paper",
+        "top/translation",
+        "four/paper",
+        "four/translation",
+    }
     for png in ("calibration_cost.png", "calibration_recovered.png"):
         assert (tmp_path / png).stat().st_size > 1000
     bad = subprocess.run(
-        [sys.executable, "-m", "agents.cli", "experiment", "calibration", "--n-cubes", "0",
-         "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=120,
-        stdin=subprocess.DEVNULL)
+        [
+            sys.executable,
+            "-m",
+            "agents.cli",
+            "experiment",
+            "calibration",
+            "--n-cubes",
+            "0",
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+    )
     assert bad.returncode != 0 and "n_cubes" in bad.stderr

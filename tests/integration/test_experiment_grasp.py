@@ -16,9 +16,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_ci_subset_passes_the_thresholds_at_8mm_noise() -> None:
     p = GraspParams(sigma=8.0, radius=15.0, miss=25.0)
-    trials = ([run_trial("grasp", s, p) for s in range(20)]
-              + [run_trial("near_miss", s, p) for s in range(20)]
-              + [run_trial("touch_and_go", s, p) for s in range(5)])
+    trials = (
+        [run_trial("grasp", s, p) for s in range(20)]
+        + [run_trial("near_miss", s, p) for s in range(20)]
+        + [run_trial("touch_and_go", s, p) for s in range(5)]
+    )
     s = summarize(trials, p)
     assert all(s["pass"].values()), s
     assert s["losses"] == 0 and s["false_grasps"] == 0.0
@@ -38,9 +40,25 @@ def test_bad_parameters_are_refused() -> None:
 
 def test_the_command_writes_results(tmp_path: Path) -> None:
     res = subprocess.run(
-        [sys.executable, "-m", "agents.cli", "experiment", "grasp", "--trials", "2",
-         "--out", str(tmp_path), "--radius", "16"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+        [
+            sys.executable,
+            "-m",
+            "agents.cli",
+            "experiment",
+            "grasp",
+            "--trials",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--radius",
+            "16",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
     assert res.returncode in (0, 1), res.stderr  # 1: a threshold failed on 2 trials
     first = json.loads((tmp_path / "grasp.jsonl").read_text().splitlines()[0])
     assert first["params"]["radius"] == 16 and first["kind"] == "grasp"

@@ -14,12 +14,15 @@ from agents.experiments.occlusion import OcclusionParams, run_trial, summarize
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.parametrize(("swaps", "speed", "box"), [(1, 150.0, "box"), (2, 150.0, "box"),
-                                                     (2, 300.0, "box"), (1, 300.0, "cup")])
-def test_ci_subset_containment_fall_and_no_false_fall(swaps: int, speed: float,
-                                                      box: str) -> None:
-    trials = [run_trial(s, OcclusionParams(swaps=swaps, speed=speed, box=box,
-                                           noise="parametric")) for s in range(5)]
+@pytest.mark.parametrize(
+    ("swaps", "speed", "box"),
+    [(1, 150.0, "box"), (2, 150.0, "box"), (2, 300.0, "box"), (1, 300.0, "cup")],
+)
+def test_ci_subset_containment_fall_and_no_false_fall(swaps: int, speed: float, box: str) -> None:
+    trials = [
+        run_trial(s, OcclusionParams(swaps=swaps, speed=speed, box=box, noise="parametric"))
+        for s in range(5)
+    ]
     s = summarize(trials)
     assert all(s["pass"].values()), s
     assert s["falls_detected"] == 1.0 and s["fall_latency_ticks_max"] <= 3
@@ -54,22 +57,54 @@ def test_the_tight_cup_lifted_shows_the_cube_where_the_belief_predicted_it() -> 
 
 def test_the_secret_removal_raises_a_surprise() -> None:
     p = OcclusionParams(swaps=1, remove_cube=True, noise="parametric")
-    trials = [run_trial(s, p) for s in range(2)] + [run_trial(0, OcclusionParams(
-        swaps=1, remove_cube=True, noise="image"))]
+    trials = [run_trial(s, p) for s in range(2)] + [
+        run_trial(0, OcclusionParams(swaps=1, remove_cube=True, noise="image"))
+    ]
     assert summarize(trials)["surprise_rate_control"] == 1.0
 
 
 def test_the_command_writes_results(tmp_path: Path) -> None:
     res = subprocess.run(
-        [sys.executable, "-m", "agents.cli", "experiment", "occlusion", "--trials", "1",
-         "--control", "--noise", "parametric", "--out", str(tmp_path)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+        [
+            sys.executable,
+            "-m",
+            "agents.cli",
+            "experiment",
+            "occlusion",
+            "--trials",
+            "1",
+            "--control",
+            "--noise",
+            "parametric",
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
     assert res.returncode == 0, res.stdout + res.stderr
     rows = [json.loads(x) for x in (tmp_path / "trials.jsonl").read_text().splitlines()]
     assert len(rows) == 2 and rows[1]["params"]["remove_cube"]
     assert len(rows[0]["track"]["truth"]) > 100
     assert (tmp_path / "occlusion.png").stat().st_size > 1000
     bad = subprocess.run(
-        [sys.executable, "-m", "agents.cli", "experiment", "occlusion", "--speed", "-1",
-         "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+        [
+            sys.executable,
+            "-m",
+            "agents.cli",
+            "experiment",
+            "occlusion",
+            "--speed",
+            "-1",
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert bad.returncode != 0 and "speed" in bad.stderr

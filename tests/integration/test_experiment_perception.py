@@ -48,9 +48,25 @@ def test_bad_parameters_are_refused() -> None:
 
 def test_the_command_writes_jsonl_summary_and_plots(tmp_path: Path) -> None:
     res = subprocess.run(
-        [sys.executable, "-m", "agents.cli", "experiment", "perception", "--seeds", "2",
-         "--out", str(tmp_path), "--hover-max", "20"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+        [
+            sys.executable,
+            "-m",
+            "agents.cli",
+            "experiment",
+            "perception",
+            "--seeds",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--hover-max",
+            "20",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
     assert res.returncode == 0, res.stderr
     lines = (tmp_path / "touching.jsonl").read_text().splitlines()
     assert len(lines) == 2
@@ -62,7 +78,23 @@ def test_the_command_writes_jsonl_summary_and_plots(tmp_path: Path) -> None:
     assert (tmp_path / "perception_errors.png").stat().st_size > 1000
     assert (tmp_path / "perception_scenes.png").stat().st_size > 1000
     bad = subprocess.run(
-        [sys.executable, "-m", "agents.cli", "experiment", "perception", "--seeds", "1",
-         "--hover-min", "40", "--out", str(tmp_path)],
-        cwd=ROOT, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+        [
+            sys.executable,
+            "-m",
+            "agents.cli",
+            "experiment",
+            "perception",
+            "--seeds",
+            "1",
+            "--hover-min",
+            "40",
+            "--out",
+            str(tmp_path),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+    )
     assert bad.returncode != 0 and "hover" in bad.stderr

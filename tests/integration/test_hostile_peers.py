@@ -37,9 +37,15 @@ def start(procs: list[AgentProc], kind: str, aid: int, port: int, *sets: str) ->
 
 def cortex(port: int, *args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
-    return subprocess.run([sys.executable, "-m", "agents.cli", *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "agents.cli", *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def at(value: Any, vtype: ValueType, hlc: int) -> Attribute:
@@ -62,12 +68,30 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
         now = time.time_ns()
         attacks: list[list[Op]] = [
             [NodeAttrOp(KIND_A, gid, "color", at("end", ValueType.STRING, (1 << 64) - 1))],
-            [NodeAttrOp(KIND_A, gid, "color",
-                        at("later", ValueType.STRING, now + 10 * 365 * 86400 * 10**9))],
-            [EdgeAttrOp(KIND_B, pose_key, "rt_translation",
-              at(np.array([np.nan, 0, 0], np.float32), ValueType.FLOAT_VEC, now))],
-            [EdgeAttrOp(KIND_B, pose_key, "rt_rotation_euler_xyz",
-              at(np.zeros(100, np.float32), ValueType.FLOAT_VEC, now))],
+            [
+                NodeAttrOp(
+                    KIND_A,
+                    gid,
+                    "color",
+                    at("later", ValueType.STRING, now + 10 * 365 * 86400 * 10**9),
+                )
+            ],
+            [
+                EdgeAttrOp(
+                    KIND_B,
+                    pose_key,
+                    "rt_translation",
+                    at(np.array([np.nan, 0, 0], np.float32), ValueType.FLOAT_VEC, now),
+                )
+            ],
+            [
+                EdgeAttrOp(
+                    KIND_B,
+                    pose_key,
+                    "rt_rotation_euler_xyz",
+                    at(np.zeros(100, np.float32), ValueType.FLOAT_VEC, now),
+                )
+            ],
             [NodeOp(KIND_N, EVIL << 32 | 1, "ship", "spaceship", EVIL, now, EVIL)],
             [NodeOp(KIND_N, cam, "not_a_camera", "rgbd", EVIL, now, EVIL)],
             [NodeOp(KIND_N, EVIL << 32 | 2, "gripper", "transform", EVIL, 1, EVIL)],
@@ -80,9 +104,15 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
         zero = wire.encode(wire.MsgKind.DIGEST, 999, REG, wire.encode_digest([0] * 256))
         frames.append(("cortex/lab/all/999", b"\x00" + zero))
         # a 1 MB node name and a message nested 100,000 levels deep
-        huge = msgpack.packb([wire.VERSION, 0, EVIL, REG.codebook_id,
-                              [[KIND_N, EVIL << 32 | 3, "n" * (1 << 20), "object", EVIL, now,
-                                EVIL]]])
+        huge = msgpack.packb(
+            [
+                wire.VERSION,
+                0,
+                EVIL,
+                REG.codebook_id,
+                [[KIND_N, EVIL << 32 | 3, "n" * (1 << 20), "object", EVIL, now, EVIL]],
+            ]
+        )
         frames += [(mine, b"\x00" + huge), (mine, b"\x00" + b"\x91" * 100_000 + b"\x00")]
         # a write in agent 1's name, put on the outside peer's own key
         as_one = Attribute("forged", ValueType.STRING, now, 1, now)
@@ -92,8 +122,11 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
         def refused(p: AgentProc) -> int:
             return sum("refused" in line for line in p.stderr)
 
-        marks = ("not a live peer", "not a graph message",
-                 "a message of agent 1 on agent 666's key")
+        marks = (
+            "not a live peer",
+            "not a graph message",
+            "a message of agent 1 on agent 666's key",
+        )
 
         def all_seen(p: AgentProc) -> bool:  # every frame was handled (they come in order)
             return refused(p) >= 9 and all(any(m in ln for ln in p.stderr) for m in marks)
@@ -117,8 +150,11 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
 
         def healthy(aid: int) -> bool:
             r = obs.replica_of(aid)
-            return (r is not None and r.get_node("gripper").get("color") == "after"
-                    and r.has_node("agent_3"))
+            return (
+                r is not None
+                and r.get_node("gripper").get("color") == "after"
+                and r.has_node("agent_3")
+            )
 
         for aid in (1, 2, 3):
             wait_until(functools.partial(healthy, aid), 20, f"agent {aid}'s replica")
@@ -180,11 +216,20 @@ def test_thousands_of_pydsr_writebacks_reach_every_replica(procs: list[AgentProc
     start(procs, "heartbeat", 1, port, "seed_world=kinova_table", "rate_hz=5")
     start(procs, "idle", 2, port)
     per_node = 200  # 10 nodes x 200 write-backs = 2,000 attributes
-    env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
-           "PYTHONUNBUFFERED": "1"}
-    writer = subprocess.Popen([sys.executable, "-c", PYDSR_WRITER, str(per_node)], cwd=ROOT,
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True, stdin=subprocess.DEVNULL)
+    env = {
+        **os.environ,
+        "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
+        "PYTHONUNBUFFERED": "1",
+    }
+    writer = subprocess.Popen(
+        [sys.executable, "-c", PYDSR_WRITER, str(per_node)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        stdin=subprocess.DEVNULL,
+    )
     obs = Observer("lab", port)
     try:
         assert writer.stdout is not None

@@ -50,30 +50,82 @@ def hosts() -> Iterator[tuple[str, str]]:
 def _cortex(ns: str, env: dict[str, str], *args: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
         ["ip", "netns", "exec", ns, sys.executable, "-m", "agents.cli", *args],
-        cwd=ROOT, env={**os.environ, **env}, stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        cwd=ROOT,
+        env={**os.environ, **env},
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_agents_on_two_hosts_meet_through_configured_endpoints(hosts: tuple[str, str]) -> None:
     ns_a, ns_b = hosts
     listen = {"CORTEX_ZENOH_LISTEN": f"tcp/{SUBNET}.1:7447", "CORTEX_ZENOH_RENDEZVOUS": ""}
-    connect = {"CORTEX_ZENOH_LISTEN": f"tcp/{SUBNET}.2:7447",
-               "CORTEX_ZENOH_CONNECT": f"tcp/{SUBNET}.1:7447", "CORTEX_ZENOH_RENDEZVOUS": ""}
-    a = _cortex(ns_a, listen, "agent", "run", "heartbeat", "--id", "1", "--graph", "two_hosts",
-                "--set", "join_timeout=0.3", "--set", "seed_world=kinova_table")
+    connect = {
+        "CORTEX_ZENOH_LISTEN": f"tcp/{SUBNET}.2:7447",
+        "CORTEX_ZENOH_CONNECT": f"tcp/{SUBNET}.1:7447",
+        "CORTEX_ZENOH_RENDEZVOUS": "",
+    }
+    a = _cortex(
+        ns_a,
+        listen,
+        "agent",
+        "run",
+        "heartbeat",
+        "--id",
+        "1",
+        "--graph",
+        "two_hosts",
+        "--set",
+        "join_timeout=0.3",
+        "--set",
+        "seed_world=kinova_table",
+    )
     b = None
     try:
         assert a.stdout is not None
         assert json.loads(a.stdout.readline())["event"] == "ready"
-        b = _cortex(ns_b, connect, "agent", "run", "idle", "--id", "2", "--graph", "two_hosts",
-                    "--set", "join_timeout=10", "--set", "alone=fail")
+        b = _cortex(
+            ns_b,
+            connect,
+            "agent",
+            "run",
+            "idle",
+            "--id",
+            "2",
+            "--graph",
+            "two_hosts",
+            "--set",
+            "join_timeout=10",
+            "--set",
+            "alone=fail",
+        )
         assert b.stdout is not None
         assert json.loads(b.stdout.readline())["event"] == "ready"
         show = subprocess.run(
-            ["ip", "netns", "exec", ns_b, sys.executable, "-m", "agents.cli", "agents",
-             "--graph", "two_hosts", "--json", "--timeout", "10"],
-            cwd=ROOT, env={**os.environ, **{**connect, "CORTEX_ZENOH_LISTEN": ""}},
-            capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+            [
+                "ip",
+                "netns",
+                "exec",
+                ns_b,
+                sys.executable,
+                "-m",
+                "agents.cli",
+                "agents",
+                "--graph",
+                "two_hosts",
+                "--json",
+                "--timeout",
+                "10",
+            ],
+            cwd=ROOT,
+            env={**os.environ, **{**connect, "CORTEX_ZENOH_LISTEN": ""}},
+            capture_output=True,
+            text=True,
+            timeout=60,
+            stdin=subprocess.DEVNULL,
+        )
         assert show.returncode == 0, show.stderr
         rows = json.loads(show.stdout)
         assert {(r["agent_id"], r["alive"]) for r in rows} == {(1, True), (2, True)}

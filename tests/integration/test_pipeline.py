@@ -29,13 +29,23 @@ def _start(procs: list[AgentProc], port: int, specs: list[tuple[Any, ...]]) -> O
 
 
 def test_rendered_tags_become_cubes_in_the_graph_and_in_the_simulation(
-        procs: list[AgentProc], tmp_path: Path) -> None:
+    procs: list[AgentProc], tmp_path: Path
+) -> None:
     port = free_port()
     truth_file = tmp_path / "truth.json"
-    specs = [("arm-controller", 1, "seed_world=kinova_table", "rate_hz=5", "params.cubes=3",
-              "params.seed=4", f"params.truth_out={truth_file}"),
-             ("scene-estimator", 2, "rate_hz=10"),
-             ("simulation-handler", 3)]
+    specs = [
+        (
+            "arm-controller",
+            1,
+            "seed_world=kinova_table",
+            "rate_hz=5",
+            "params.cubes=3",
+            "params.seed=4",
+            f"params.truth_out={truth_file}",
+        ),
+        ("scene-estimator", 2, "rate_hz=10"),
+        ("simulation-handler", 3),
+    ]
     obs = _start(procs, port, specs)
     try:
         g = obs.graph
@@ -75,23 +85,36 @@ def test_rendered_tags_become_cubes_in_the_graph_and_in_the_simulation(
         obs.close()
 
 
-def test_a_scripted_hand_grasps_a_perceived_cube_across_processes(
-        procs: list[AgentProc]) -> None:
+def test_a_scripted_hand_grasps_a_perceived_cube_across_processes(procs: list[AgentProc]) -> None:
     port = free_port()
-    specs = [("arm-controller", 1, "seed_world=kinova_table", "rate_hz=5", "params.cubes=1",
-              "params.seed=2"),
-             ("scene-estimator", 2, "rate_hz=10"),
-             ("simulation-handler", 3),
-             ("hand-detector", 4, "params.target=cube_0", "params.seed=1")]
+    specs = [
+        (
+            "arm-controller",
+            1,
+            "seed_world=kinova_table",
+            "rate_hz=5",
+            "params.cubes=1",
+            "params.seed=2",
+        ),
+        ("scene-estimator", 2, "rate_hz=10"),
+        ("simulation-handler", 3),
+        ("hand-detector", 4, "params.target=cube_0", "params.seed=1"),
+    ]
     obs = _start(procs, port, specs)
     try:
         g = obs.graph
         g.join(timeout=10)
-        wait_until(lambda: g.find_edge("right_hand", "cube_0", "grasping") is not None, 60,
-                   "the hand grasping the cube")
+        wait_until(
+            lambda: g.find_edge("right_hand", "cube_0", "grasping") is not None,
+            60,
+            "the hand grasping the cube",
+        )
         assert g.rt.parent_of("thumb_tip") == g.id_of("right_hand")
         assert g.rt.parent_of("right_hand") == g.id_of("camera")
-        wait_until(lambda: g.find_edge("right_hand", "cube_0", "grasping") is None, 30,
-                   "the grasp released")
+        wait_until(
+            lambda: g.find_edge("right_hand", "cube_0", "grasping") is None,
+            30,
+            "the grasp released",
+        )
     finally:
         obs.close()

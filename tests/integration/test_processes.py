@@ -19,8 +19,9 @@ def port() -> int:
     return free_port()
 
 
-def start(procs: list[AgentProc], kind: str, aid: int, graph: str, port: int,
-          *sets: str) -> AgentProc:
+def start(
+    procs: list[AgentProc], kind: str, aid: int, graph: str, port: int, *sets: str
+) -> AgentProc:
     p = AgentProc(kind, aid, graph, port, "join_timeout=0.5", *sets)
     procs.append(p)
     p.wait_ready()
@@ -35,6 +36,7 @@ def test_three_processes_share_writes_and_a_late_joiner_gets_the_graph_from_a_pe
     start(procs, "heartbeat", 3, "lab", port, "rate_hz=20")
     obs = Observer("lab", port)
     try:
+
         def seen_everywhere() -> bool:
             for other in (2, 3):
                 g = obs.replica_of(other)
@@ -48,8 +50,11 @@ def test_three_processes_share_writes_and_a_late_joiner_gets_the_graph_from_a_pe
         wait_until(seen_everywhere, 20, "agent 1's writes in agents 2 and 3")
         assert a.stop() == 0  # the agent that loaded the world leaves
         late = start(procs, "idle", 4, "lab", port)
-        wait_until(lambda: (g := obs.replica_of(4)) is not None and g.has_node("camera"),
-                   20, "the late joiner's graph")
+        wait_until(
+            lambda: (g := obs.replica_of(4)) is not None and g.has_node("camera"),
+            20,
+            "the late joiner's graph",
+        )
         g4 = obs.replica_of(4)
         assert g4 is not None and g4.has_node("heartbeat_2") and g4.has_node("gripper")
         assert not g4.has_node("agent_1")  # a graceful stop removes the agent's node
@@ -75,8 +80,7 @@ def test_kill9_is_noticed_and_a_restart_catches_up_and_writes_at_once(
         assert g.has_node("heartbeat_3")  # nodes the agent created stay
         last = g.get_attr("heartbeat_3", "heartbeat")
         t_restart = time.time_ns()
-        restarted = AgentProc("heartbeat", 3, "lab", port, "join_timeout=5", "rate_hz=50",
-                              beats)
+        restarted = AgentProc("heartbeat", 3, "lab", port, "join_timeout=5", "rate_hz=50", beats)
         procs.append(restarted)
         restarted.wait_ready()
 
@@ -107,8 +111,11 @@ def test_a_joiner_waits_for_its_first_peer_and_fails_clearly_when_alone(
     assert seed.proc.poll() is None
     obs = Observer("lab", port)
     try:
-        wait_until(lambda: (g := obs.replica_of(5)) is not None and g.has_node("camera"),
-                   20, "the early joiner synced")
+        wait_until(
+            lambda: (g := obs.replica_of(5)) is not None and g.has_node("camera"),
+            20,
+            "the early joiner synced",
+        )
     finally:
         obs.close()
     lonely = AgentProc("idle", 6, "nobody_here", port, "join_timeout=0.3", "alone=fail")
@@ -121,8 +128,16 @@ def test_a_joiner_waits_for_its_first_peer_and_fails_clearly_when_alone(
 def test_malformed_and_oversized_messages_harm_no_process(
     port: int, procs: list[AgentProc]
 ) -> None:
-    a = start(procs, "heartbeat", 1, "lab", port, "seed_world=kinova_table", "rate_hz=20",
-              "max_message_mb=1")
+    a = start(
+        procs,
+        "heartbeat",
+        1,
+        "lab",
+        port,
+        "seed_world=kinova_table",
+        "rate_hz=20",
+        "max_message_mb=1",
+    )
     b = start(procs, "heartbeat", 2, "lab", port, "rate_hz=20", "max_message_mb=1")
     obs = Observer("lab", port, max_message_bytes=1 << 20)
     try:
@@ -131,9 +146,9 @@ def test_malformed_and_oversized_messages_harm_no_process(
         forger = Graph(999, max_attr_bytes=4 << 20)
         forger.insert_node("object", "huge", {"cam_rgb": b"\x01" * (2 << 20)})
         oversized = b"\x00" + forger.snapshot()
+
         def logged() -> int:
-            return sum("rejected" in line or "refused" in line
-                       for p in (a, b) for line in p.stderr)
+            return sum("rejected" in line or "refused" in line for p in (a, b) for line in p.stderr)
 
         def oversize_refused() -> bool:
             return any("limit 1048576" in line for line in a.stderr)
@@ -156,9 +171,12 @@ def test_malformed_and_oversized_messages_harm_no_process(
 
         def converged() -> bool:
             r1, r2 = obs.replica_of(1), obs.replica_of(2)
-            return (r1 is not None and r2 is not None
-                    and r2.get_node("heartbeat_1").get("color") == "after-junk"
-                    and r1.get_node("heartbeat_1").get("color") == "after-junk")
+            return (
+                r1 is not None
+                and r2 is not None
+                and r2.get_node("heartbeat_1").get("color") == "after-junk"
+                and r1.get_node("heartbeat_1").get("color") == "after-junk"
+            )
 
         wait_until(converged, 20, "a later write everywhere")
         for aid in (1, 2):
@@ -226,8 +244,14 @@ def test_a_script_that_forgets_to_close_its_graph_still_exits(port: int) -> None
         "print('done', flush=True)\n"
     )
     root = Path(__file__).resolve().parents[2]
-    out = subprocess.run([sys.executable, "-c", script], cwd=root, capture_output=True,
-                         text=True, timeout=30, stdin=subprocess.DEVNULL)
+    out = subprocess.run(
+        [sys.executable, "-c", script],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        stdin=subprocess.DEVNULL,
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "done"
 
@@ -261,8 +285,7 @@ def test_a_restarted_agent_delivers_every_write_without_anti_entropy(
         assert keeper is not None
         c0 = keeper.get_attr("heartbeat_3", "heartbeat")  # what the restarted agent joins with
         t_restart = time.time_ns()
-        restarted = AgentProc("heartbeat", 3, "lab", port, "join_timeout=5", "rate_hz=1000",
-                              quiet)
+        restarted = AgentProc("heartbeat", 3, "lab", port, "join_timeout=5", "rate_hz=1000", quiet)
         procs.append(restarted)
         restarted.wait_ready()
         wait_until(lambda: sum(ts > t_restart for _, ts in seen) >= 500, 20, "new writes")
@@ -275,26 +298,44 @@ def test_a_restarted_agent_delivers_every_write_without_anti_entropy(
 
 
 def test_a_restarted_agent_reaching_peers_through_gossip_loses_no_write(
-    procs: list[AgentProc]
+    procs: list[AgentProc],
 ) -> None:
     """The same restart where the new process knows one peer (the keeper) and meets the
     observer only through Zenoh's gossip: it is ready once the observer answers too."""
     keeper_port, obs_port = free_port(), free_port()
 
     def net(listen: int) -> list[str]:
-        return ["zenoh.rendezvous=", f"zenoh.listen=tcp/127.0.0.1:{listen}",
-                f"zenoh.connect=tcp/127.0.0.1:{keeper_port}"]
+        return [
+            "zenoh.rendezvous=",
+            f"zenoh.listen=tcp/127.0.0.1:{listen}",
+            f"zenoh.connect=tcp/127.0.0.1:{keeper_port}",
+        ]
 
     quiet = "anti_entropy_s=3600"
-    keeper = AgentProc("idle", 1, "gossip", 0, "seed_world=kinova_table", quiet,
-                       "zenoh.rendezvous=", f"zenoh.listen=tcp/127.0.0.1:{keeper_port}",
-                       "join_timeout=0.5")
+    keeper = AgentProc(
+        "idle",
+        1,
+        "gossip",
+        0,
+        "seed_world=kinova_table",
+        quiet,
+        "zenoh.rendezvous=",
+        f"zenoh.listen=tcp/127.0.0.1:{keeper_port}",
+        "join_timeout=0.5",
+    )
     procs.append(keeper)
     keeper.wait_ready()
-    obs = Observer("gossip", 0, anti_entropy_s=None, presence=True,
-                   settings=ZenohSettings(rendezvous=None,
-                                          listen=(f"tcp/127.0.0.1:{obs_port}",),
-                                          connect=(f"tcp/127.0.0.1:{keeper_port}",)))
+    obs = Observer(
+        "gossip",
+        0,
+        anti_entropy_s=None,
+        presence=True,
+        settings=ZenohSettings(
+            rendezvous=None,
+            listen=(f"tcp/127.0.0.1:{obs_port}",),
+            connect=(f"tcp/127.0.0.1:{keeper_port}",),
+        ),
+    )
     seen: list[tuple[int, int]] = []
     try:
         g = obs.graph
@@ -307,8 +348,9 @@ def test_a_restarted_agent_reaching_peers_through_gossip_loses_no_write(
                     seen.append((v, ev.values[ev.attrs.index("heartbeat")].timestamp))
 
         g.subscribe(on, {EventKind.UPDATE_NODE_ATTR})
-        victim = AgentProc("heartbeat", 3, "gossip", 0, "rate_hz=1000", quiet,
-                           "join_timeout=5", *net(free_port()))
+        victim = AgentProc(
+            "heartbeat", 3, "gossip", 0, "rate_hz=1000", quiet, "join_timeout=5", *net(free_port())
+        )
         procs.append(victim)
         victim.wait_ready()
         wait_until(lambda: len(seen) >= 200, 20, "the first process's writes")
@@ -318,14 +360,16 @@ def test_a_restarted_agent_reaching_peers_through_gossip_loses_no_write(
         assert keeper_replica is not None
         c0 = keeper_replica.get_attr("heartbeat_3", "heartbeat")
         t_restart = time.time_ns()
-        restarted = AgentProc("heartbeat", 3, "gossip", 0, "rate_hz=1000", quiet,
-                              "join_timeout=5", *net(free_port()))
+        restarted = AgentProc(
+            "heartbeat", 3, "gossip", 0, "rate_hz=1000", quiet, "join_timeout=5", *net(free_port())
+        )
         procs.append(restarted)
         restarted.wait_ready()
         wait_until(lambda: sum(ts > t_restart for _, ts in seen) >= 500, 20, "new writes")
         new = [v for v, ts in seen if ts > t_restart]
-        assert new[0] == c0 + 1, f"the first {new[0] - c0 - 1} writes after the restart " \
-                                 "did not arrive"
+        assert new[0] == c0 + 1, (
+            f"the first {new[0] - c0 - 1} writes after the restart did not arrive"
+        )
         assert new == list(range(c0 + 1, c0 + 1 + len(new)))
     finally:
         obs.close()

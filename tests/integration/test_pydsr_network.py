@@ -61,8 +61,11 @@ def test_a_restarted_seeding_agent_leaves_the_live_graphs_newer_values_in_place(
         assert cam.attrs["cam_depth_height"].value == 480  # the file's
         cam.attrs["cam_depth_height"] = Attribute(720, 12)  # newer than the file
         assert other.update_node(cam)
-        wait_until(lambda: first.get_node("camera").attrs["cam_depth_height"].value == 720, 10,
-                   "the new value at the seeder")
+        wait_until(
+            lambda: first.get_node("camera").attrs["cam_depth_height"].value == 720,
+            10,
+            "the new value at the seeder",
+        )
         first.close()  # the seeding agent goes, and comes back with its file
         again = DSRGraph(0, "reseed", 11, world)
         try:
@@ -98,14 +101,23 @@ def test_a_pydsr_writer_restarted_with_its_file_loses_no_write_at_1khz() -> None
     write left for it would be a gap in the counter."""
     port = free_port()
     _net.configure(loopback_settings(port))
-    env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
-           "PYTHONUNBUFFERED": "1"}
+    env = {
+        **os.environ,
+        "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
+        "PYTHONUNBUFFERED": "1",
+    }
     world = str(packaged_worlds()["kinova_table"])
 
     def writer() -> tuple[subprocess.Popen[str], int]:
-        p = subprocess.Popen([sys.executable, "-c", WRITER, world], cwd=ROOT, env=env,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             stdin=subprocess.DEVNULL)
+        p = subprocess.Popen(
+            [sys.executable, "-c", WRITER, world],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            stdin=subprocess.DEVNULL,
+        )
         assert p.stdout is not None
         line = p.stdout.readline()
         assert line.strip(), p.stderr.read() if p.stderr else ""
@@ -118,8 +130,10 @@ def test_a_pydsr_writer_restarted_with_its_file_loses_no_write_at_1khz() -> None
     procs = [first]
     try:
         reader.join(timeout=10)
-        reader.subscribe(lambda ev: seen.append(v) if (v := ev.value_of("heartbeat")) else None,
-                         {EventKind.UPDATE_NODE_ATTR})
+        reader.subscribe(
+            lambda ev: seen.append(v) if (v := ev.value_of("heartbeat")) else None,
+            {EventKind.UPDATE_NODE_ATTR},
+        )
         wait_until(lambda: len(seen) >= 200, 20, "the first writer's counter")
         first.kill()
         first.wait(timeout=10)
@@ -157,16 +171,26 @@ def test_a_pydsr_handler_reads_every_value_of_a_flat_out_writer() -> None:
     value written, in order, although the writer's updates travel coalesced."""
     port = free_port()
     _net.configure(loopback_settings(port))
-    env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
-           "PYTHONUNBUFFERED": "1"}
+    env = {
+        **os.environ,
+        "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
+        "PYTHONUNBUFFERED": "1",
+    }
     n = 20_000
-    writer = subprocess.Popen([sys.executable, "-c", FLOOD, str(packaged_worlds()["kinova_table"]),
-                               str(n)], cwd=ROOT, env=env, stdin=subprocess.PIPE,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    writer = subprocess.Popen(
+        [sys.executable, "-c", FLOOD, str(packaged_worlds()["kinova_table"]), str(n)],
+        cwd=ROOT,
+        env=env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert writer.stdout is not None and writer.stdin is not None
     try:
-        assert writer.stdout.readline().strip() == "ready", writer.stderr.read() if \
-            writer.stderr else ""
+        assert writer.stdout.readline().strip() == "ready", (
+            writer.stderr.read() if writer.stderr else ""
+        )
         reader = DSRGraph(0, "flood", 41)
         read: list[int] = []
 

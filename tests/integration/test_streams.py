@@ -31,10 +31,19 @@ def test_rgbd_stream_between_two_sessions_with_metadata_in_the_graph() -> None:
         ga = Graph(1, "cam", transport=ZenohTransport(sa, "cam"))
         gb = Graph(2, "cam", transport=ZenohTransport(sb, "cam"))
         cam = ga.insert_node("rgbd", "camera")
-        w = StreamWriter(sa, ga, cam, "rgbd", meta={"stream_width": 640, "stream_height": 480,
-                                                   "stream_fx": 615.0}, meta_every=0.0)
-        wait_until(lambda: (n := gb.find_node("camera")) is not None
-                   and n.get("stream_key") == w.key, 10, "metadata")
+        w = StreamWriter(
+            sa,
+            ga,
+            cam,
+            "rgbd",
+            meta={"stream_width": 640, "stream_height": 480, "stream_fx": 615.0},
+            meta_every=0.0,
+        )
+        wait_until(
+            lambda: (n := gb.find_node("camera")) is not None and n.get("stream_key") == w.key,
+            10,
+            "metadata",
+        )
         r = StreamReader.of_node(sb, gb, "camera")
         rgb = np.full((480, 640, 3), 7, dtype=np.uint8)
         depth = np.full((480, 640), 650, dtype=np.uint16)
@@ -79,6 +88,7 @@ def test_a_replica_far_behind_does_not_stall_its_session_and_catches_up() -> Non
         gb.start_anti_entropy(0.2)
         ga.insert_node("object", "o")
         wait_until(lambda: gb.has_node("o"), 10, "o at b")
+
         def busy() -> None:
             release.wait(20)
 
@@ -98,8 +108,7 @@ def test_a_replica_far_behind_does_not_stall_its_session_and_catches_up() -> Non
 
         wait_until(got, 10, "a frame while the replica is busy")
         release.set()
-        wait_until(lambda: gb.get_attr("o", "pos_x", None) == 199.0, 15,
-                   "b caught up")
+        wait_until(lambda: gb.get_attr("o", "pos_x", None) == 199.0, 15, "b caught up")
         wait_until(lambda: ga.state_digest() == gb.state_digest(), 15, "converged")
         w.close()
         r.close()

@@ -31,14 +31,28 @@ def test_replicas_on_one_session_see_each_other_and_a_remote_one() -> None:
         for i in range(50):
             a.set_attr("from_a", "pos_x", float(i))
         c.insert_node("object", "from_c")
-        wait_until(lambda: b.get_attr("from_a", "pos_x", None) == 49.0
-                   and a.has_node("from_c") and b.has_node("from_c"), 10, "writes everywhere")
+        wait_until(
+            lambda: (
+                b.get_attr("from_a", "pos_x", None) == 49.0
+                and a.has_node("from_c")
+                and b.has_node("from_c")
+            ),
+            10,
+            "writes everywhere",
+        )
         assert {e.agent_id for e in seen_by_b} == {1}
         b.set_attr("from_c", "pos_y", 2.0)
-        wait_until(lambda: a.get_attr("from_c", "pos_y", None) == 2.0
-                   and c.get_attr("from_c", "pos_y", None) == 2.0, 10, "b's write")
-        wait_until(lambda: a.state_digest() == b.state_digest() == c.state_digest(), 10,
-                   "converged")
+        wait_until(
+            lambda: (
+                a.get_attr("from_c", "pos_y", None) == 2.0
+                and c.get_attr("from_c", "pos_y", None) == 2.0
+            ),
+            10,
+            "b's write",
+        )
+        wait_until(
+            lambda: a.state_digest() == b.state_digest() == c.state_digest(), 10, "converged"
+        )
         # closing one of the two leaves the other on the session working
         a.close()
         graphs.remove(a)
@@ -62,10 +76,13 @@ def test_a_replicas_broadcasts_do_not_come_back_to_its_session() -> None:
             if sample.payload.to_bytes():  # (empty samples are the replica's wake-ups)
                 with lock:
                     got[where].append(str(sample.key_expr))
+
         return on
 
-    subs = [mine.declare_subscriber("cortex/echo/all/*", listener("mine")),
-            other.declare_subscriber("cortex/echo/all/*", listener("other"))]
+    subs = [
+        mine.declare_subscriber("cortex/echo/all/*", listener("mine")),
+        other.declare_subscriber("cortex/echo/all/*", listener("other")),
+    ]
     t = ZenohTransport(mine, "echo", presence=False)
     g = Graph(1, "echo", transport=t)
     try:
@@ -73,8 +90,13 @@ def test_a_replicas_broadcasts_do_not_come_back_to_its_session() -> None:
         node = g.insert_node("object", "o")
         for i in range(20):
             g.set_attr(node, "pos_x", float(i))
-        wait_until(lambda: len(got["other"]) >= 1 and got["other"][-1] == "cortex/echo/all/1"
-                   and not t.sending, 10, "the remote session")
+        wait_until(
+            lambda: (
+                len(got["other"]) >= 1 and got["other"][-1] == "cortex/echo/all/1" and not t.sending
+            ),
+            10,
+            "the remote session",
+        )
         assert got["mine"] == []
     finally:
         g.close()

@@ -41,8 +41,13 @@ def attr_value(name: str) -> st.SearchStrategy[object]:
         "level_hint": st.integers(-5, 5),
         "blob": st.binary(max_size=8),
         # one unregistered name written with several types: the larger stamp wins, type and all
-        "note": st.one_of(st.integers(-5, 5), st.text(max_size=3), st.booleans(),
-                          st.floats(-1.0, 1.0, width=32), st.binary(max_size=3)),
+        "note": st.one_of(
+            st.integers(-5, 5),
+            st.text(max_size=3),
+            st.booleans(),
+            st.floats(-1.0, 1.0, width=32),
+            st.binary(max_size=3),
+        ),
     }[name]
 
 
@@ -55,10 +60,14 @@ class Replicas(RuleBasedStateMachine):
         delay=st.integers(0, 3),
         coalesce=st.booleans(),
     )
-    def setup(self, seed: int, drop: float, dup: float, reorder: bool, delay: int,
-              coalesce: bool) -> None:
-        self.hub = Hub(seed, Faults(drop=drop, duplicate=dup, reorder=reorder, max_delay=delay),
-                       coalesce=coalesce)
+    def setup(
+        self, seed: int, drop: float, dup: float, reorder: bool, delay: int, coalesce: bool
+    ) -> None:
+        self.hub = Hub(
+            seed,
+            Faults(drop=drop, duplicate=dup, reorder=reorder, max_delay=delay),
+            coalesce=coalesce,
+        )
         tick = [1_000_000]
 
         def clock() -> int:  # a shared fake wall clock that jumps around a little
@@ -66,8 +75,9 @@ class Replicas(RuleBasedStateMachine):
             return tick[0]
 
         self.clock = clock
-        self.graphs = [Graph(i + 1, transport=self.hub.transport(), clock=clock)
-                       for i in range(N_REPLICAS)]
+        self.graphs = [
+            Graph(i + 1, transport=self.hub.transport(), clock=clock) for i in range(N_REPLICAS)
+        ]
         self.graphs[0].insert_node("root", "root", {"level": 0})
         self.forger = HubTransport(self.hub)  # an outside peer: what it sends is refused
         self.forger.open(77, lambda _payload: None)
@@ -76,8 +86,11 @@ class Replicas(RuleBasedStateMachine):
     def _ids(self, g: Graph) -> list[int]:
         return [n.id for n in g.nodes()]
 
-    @rule(r=st.integers(0, N_REPLICAS - 1), name=st.sampled_from(NAMES),
-          typ=st.sampled_from(["object", "cube", "transform"]))
+    @rule(
+        r=st.integers(0, N_REPLICAS - 1),
+        name=st.sampled_from(NAMES),
+        typ=st.sampled_from(["object", "cube", "transform"]),
+    )
     def insert_node(self, r: int, name: str, typ: str) -> None:
         with contextlib.suppress(DuplicateName):
             self.graphs[r].insert_node(typ, name)
@@ -130,9 +143,13 @@ class Replicas(RuleBasedStateMachine):
             e = data.draw(st.sampled_from(edges))
             g.delete_edge(e.origin, e.destination, e.type)
 
-    @rule(r=st.integers(0, N_REPLICAS - 1), data=st.data(),
-          what=st.sampled_from(["node type", "edge type", "pose", "registered type",
-                                "rename", "root grave", "future"]))
+    @rule(
+        r=st.integers(0, N_REPLICAS - 1),
+        data=st.data(),
+        what=st.sampled_from(
+            ["node type", "edge type", "pose", "registered type", "rename", "root grave", "future"]
+        ),
+    )
     def forge(self, r: int, data: st.DataObject, what: str) -> None:
         """An outside peer sends an entry every replica must refuse, whatever it holds."""
         g = self.graphs[r]
@@ -144,15 +161,20 @@ class Replicas(RuleBasedStateMachine):
         forged: dict[str, Op] = {
             "node type": NodeOp(KIND_N, other, f"x{other & 63}", "spaceship", 77, t, 77),
             "edge type": EdgeOp(KIND_E, (a, b, "docked_at"), True, t, 77),
-            "pose": EdgeAttrOp(KIND_B, (a, b, "RT"), "rt_translation",
-                     Attribute(np.array([np.nan, 0, 0], np.float32), ValueType.FLOAT_VEC, t,
-                               77, t)),
-            "registered type": NodeAttrOp(KIND_A, a, "pos_x",
-                                Attribute("text", ValueType.STRING, t, 77, t)),
+            "pose": EdgeAttrOp(
+                KIND_B,
+                (a, b, "RT"),
+                "rt_translation",
+                Attribute(np.array([np.nan, 0, 0], np.float32), ValueType.FLOAT_VEC, t, 77, t),
+            ),
+            "registered type": NodeAttrOp(
+                KIND_A, a, "pos_x", Attribute("text", ValueType.STRING, t, 77, t)
+            ),
             "rename": NodeOp(KIND_N, a, "renamed", "object", 77, t, 77),
             "root grave": GraveOp(KIND_G, g.id_of("root") or a, t, 77),
-            "future": NodeAttrOp(KIND_A, a, "color",
-                       Attribute("late", ValueType.STRING, t + 10**15, 77, t + 10**15)),
+            "future": NodeAttrOp(
+                KIND_A, a, "color", Attribute("late", ValueType.STRING, t + 10**15, 77, t + 10**15)
+            ),
         }
         self.forger.publish(wire.encode_deltas([[forged[what]]], 77, g.registry))
 
@@ -206,7 +228,9 @@ class Replicas(RuleBasedStateMachine):
 
 
 Replicas.TestCase.settings = settings(
-    max_examples=200, stateful_step_count=80, deadline=None,
+    max_examples=200,
+    stateful_step_count=80,
+    deadline=None,
     suppress_health_check=[HealthCheck.too_slow],
 )
 TestConvergence = Replicas.TestCase

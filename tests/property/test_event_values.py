@@ -17,8 +17,11 @@ EDGE = ("n0", "n1", "in")
 ATTRS = ("pos_x", "pos_y")  # registered floats
 
 # one update: a list of (target, attribute, value or None to delete); several = a batch
-write = st.tuples(st.sampled_from(["n0", "n1", "edge"]), st.sampled_from(ATTRS),
-                  st.one_of(st.none(), st.integers(-1000, 1000).map(float)))
+write = st.tuples(
+    st.sampled_from(["n0", "n1", "edge"]),
+    st.sampled_from(ATTRS),
+    st.one_of(st.none(), st.integers(-1000, 1000).map(float)),
+)
 updates = st.lists(st.lists(write, min_size=1, max_size=3), min_size=1, max_size=40)
 
 
@@ -55,7 +58,8 @@ def _changes(ev: ChangeEvent, g: Graph) -> list[tuple[Any, str, Any, int]]:
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(updates)
 def test_every_written_value_reaches_a_subscriber_in_order_when_updates_coalesce(
-        plan: list[list[tuple[str, str, float | None]]]) -> None:
+    plan: list[list[tuple[str, str, float | None]]],
+) -> None:
     hub = Hub(seed=3, coalesce=True)  # each pump carries everything written since as one message
     a, b = _pair(hub)
     kinds = {EventKind.UPDATE_NODE_ATTR, EventKind.UPDATE_EDGE_ATTR}
@@ -73,8 +77,14 @@ def test_every_written_value_reaches_a_subscriber_in_order_when_updates_coalesce
                 attr = e.attrs.get(name) if e is not None else None
             else:
                 attr = b.get_node(where).attrs.get(name)
-            read.append((where, name, None if attr is None else attr.value,
-                         None if attr is None else attr.hlc))
+            read.append(
+                (
+                    where,
+                    name,
+                    None if attr is None else attr.value,
+                    None if attr is None else attr.hlc,
+                )
+            )
 
     b.subscribe(reads, kinds, per_update=True)
     for u, update in enumerate(plan):
@@ -86,8 +96,11 @@ def test_every_written_value_reaches_a_subscriber_in_order_when_updates_coalesce
     # absent): the last write of that attribute up to the end of that update
     expected = []
     for i, (where, name, _, _) in enumerate(written):
-        last = max(j for j in range(len(written)) if update_of[j] <= update_of[i]
-                   and written[j][:2] == (where, name))
+        last = max(
+            j
+            for j in range(len(written))
+            if update_of[j] <= update_of[i] and written[j][:2] == (where, name)
+        )
         _, _, v, h = written[last]
         expected.append((where, name, v, h) if v is not None else (where, name, None, None))
     assert read == expected
@@ -111,7 +124,9 @@ def test_events_of_appearing_elements_carry_their_attributes() -> None:
     assert cup is not None and table is not None
     node_ev = by[(EventKind.UPDATE_NODE, cup, None)]
     assert {n: a.value for n, a in zip(node_ev.attrs, node_ev.values, strict=True)} == {
-        "pos_x": 1.0, "pos_y": 2.0}
+        "pos_x": 1.0,
+        "pos_y": 2.0,
+    }
     assert by[(EventKind.UPDATE_EDGE, None, (table, cup, "in"))].value_of("pos_x") == 3.0
     rt_ev = by[(EventKind.UPDATE_EDGE, None, (table, cup, "RT"))]
     assert list(rt_ev.value_of("rt_translation")) == [1.0, 2.0, 3.0]

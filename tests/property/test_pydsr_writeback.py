@@ -144,5 +144,9 @@ class WriteBack(RuleBasedStateMachine):
 
 
 TestWriteBack = WriteBack.TestCase
-TestWriteBack.settings = settings(max_examples=40, stateful_step_count=25, deadline=None,
-                                  suppress_health_check=[HealthCheck.too_slow])
+TestWriteBack.settings = settings(
+    max_examples=40,
+    stateful_step_count=25,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)

@@ -18,8 +18,9 @@ from tests.conftest import converge
 def run_workload(seed: int, n_ops: int, n_replicas: int = 5) -> list[Graph]:
     rng = random.Random(seed)
     # odd seeds coalesce deltas as a loaded Zenoh transport does
-    hub = Hub(seed, Faults(drop=0.2, duplicate=0.1, reorder=True, max_delay=4),
-              coalesce=seed % 2 == 1)
+    hub = Hub(
+        seed, Faults(drop=0.2, duplicate=0.1, reorder=True, max_delay=4), coalesce=seed % 2 == 1
+    )
     graphs = [Graph(i + 1, transport=hub.transport()) for i in range(n_replicas)]
     graphs[0].insert_node("root", "root", {"level": 0})
     hub.run_until_quiet()
@@ -29,8 +30,11 @@ def run_workload(seed: int, n_ops: int, n_replicas: int = 5) -> list[Graph]:
         op = rng.random()
         try:
             if op < 0.15 or len(ids) < 3:
-                g.insert_node(rng.choice(["object", "cube"]), f"n{rng.randrange(60)}",
-                              {"pos_x": rng.uniform(-1, 1)})
+                g.insert_node(
+                    rng.choice(["object", "cube"]),
+                    f"n{rng.randrange(60)}",
+                    {"pos_x": rng.uniform(-1, 1)},
+                )
             elif op < 0.55:
                 g.set_attr(rng.choice(ids), rng.choice(["pos_x", "pos_y"]), rng.uniform(-9, 9))
             elif op < 0.62:

@@ -27,30 +27,49 @@ from tests.conftest import FakeClock
 REG = default_registry()
 EXAMPLES = int(os.environ.get("CORTEX_FUZZ_EXAMPLES", "150"))
 NOW = time.time_ns()
-FUZZ = settings(max_examples=EXAMPLES, deadline=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+FUZZ = settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
 # --- the parts of a message ---------------------------------------------------------------
 
 # few agents and ids, so that entries often name each other and apply (not only refusals)
 agents = st.one_of(st.sampled_from([1, 7, 77]), st.sampled_from([0, 2, (1 << 32) - 1]))
-ids = st.one_of(st.sampled_from([1, 100, 101, (1 << 32) | 1, (7 << 32) | 2, (77 << 32) | 5]),
-                st.integers(0, (1 << 64) - 1))
-stamps = st.one_of(st.integers(NOW - 10**9, NOW + 10**9),
-                   st.sampled_from([0, 1, NOW - 10**12, NOW + 10**12, (1 << 64) - 1]))
-names = st.one_of(st.sampled_from(["root", "cube", "gripper", "camera", ""]),
-                  st.text(max_size=8), st.just("n" * 2000))
+ids = st.one_of(
+    st.sampled_from([1, 100, 101, (1 << 32) | 1, (7 << 32) | 2, (77 << 32) | 5]),
+    st.integers(0, (1 << 64) - 1),
+)
+stamps = st.one_of(
+    st.integers(NOW - 10**9, NOW + 10**9),
+    st.sampled_from([0, 1, NOW - 10**12, NOW + 10**12, (1 << 64) - 1]),
+)
+names = st.one_of(
+    st.sampled_from(["root", "cube", "gripper", "camera", ""]),
+    st.text(max_size=8),
+    st.just("n" * 2000),
+)
 node_types = st.sampled_from(["root", "object", "transform", "rgbd", "spaceship", ""])
 edge_types = st.sampled_from(["RT", "in", "virtual_RT", "docked_at"])
-attr_names = st.one_of(st.integers(0, len(REG.code_names) + 3),
-                       st.sampled_from(["note", "rt_translation", "pos_x", "parent", "x" * 2000]))
-raw_values = st.one_of(st.none(), st.integers(-(2**63), 2**64 - 1), st.text(max_size=6),
-                       st.binary(max_size=16), st.booleans(),
-                       st.floats(allow_nan=True, allow_infinity=True),
-                       st.sampled_from([b"\x00\x00\xc0\x7f" * 3, b"\x00" * 12, b"\x00" * 400]))
-quads = st.lists(st.tuples(attr_names, st.integers(-1, 15), raw_values,
-                           st.one_of(st.none(), stamps)), min_size=1, max_size=3).map(
-    lambda qs: [x for q in qs for x in q])
+attr_names = st.one_of(
+    st.integers(0, len(REG.code_names) + 3),
+    st.sampled_from(["note", "rt_translation", "pos_x", "parent", "x" * 2000]),
+)
+raw_values = st.one_of(
+    st.none(),
+    st.integers(-(2**63), 2**64 - 1),
+    st.text(max_size=6),
+    st.binary(max_size=16),
+    st.booleans(),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([b"\x00\x00\xc0\x7f" * 3, b"\x00" * 12, b"\x00" * 400]),
+)
+quads = st.lists(
+    st.tuples(attr_names, st.integers(-1, 15), raw_values, st.one_of(st.none(), stamps)),
+    min_size=1,
+    max_size=3,
+).map(lambda qs: [x for q in qs for x in q])
 
 
 def entry() -> st.SearchStrategy[list[Any]]:
@@ -77,18 +96,26 @@ def messages(draw: st.DrawFn) -> bytes:
     elif kind == wire.MsgKind.DELTAS:
         body = draw(st.lists(bodies, min_size=1, max_size=3))
     elif kind == wire.MsgKind.DIGEST:
-        body = draw(st.one_of(st.just(bytes(8 * N_BUCKETS)), st.binary(min_size=8 * N_BUCKETS,
-                                                                       max_size=8 * N_BUCKETS)))
+        body = draw(
+            st.one_of(
+                st.just(bytes(8 * N_BUCKETS)),
+                st.binary(min_size=8 * N_BUCKETS, max_size=8 * N_BUCKETS),
+            )
+        )
     elif kind == wire.MsgKind.SYNC:
         req = draw(st.one_of(st.none(), st.lists(st.integers(0, N_BUCKETS - 1), max_size=4)))
         body = [draw(bodies), req]
     elif kind in (wire.MsgKind.HELLO, wire.MsgKind.HELLO_ACK):  # a nonce, or not
-        body = draw(st.one_of(st.integers(0, 2**63 - 1), st.integers(-(2**63), 2**64 - 1),
-                              st.text(max_size=3)))
+        body = draw(
+            st.one_of(
+                st.integers(0, 2**63 - 1), st.integers(-(2**63), 2**64 - 1), st.text(max_size=3)
+            )
+        )
     else:
         body = draw(snapshot_bodies())
-    return bytes(msgpack.packb([wire.VERSION, int(kind), sender, REG.codebook_id, body],
-                               use_bin_type=True))
+    return bytes(
+        msgpack.packb([wire.VERSION, int(kind), sender, REG.codebook_id, body], use_bin_type=True)
+    )
 
 
 @st.composite
@@ -96,13 +123,37 @@ def snapshot_bodies(draw: st.DrawFn) -> list[list[Any]]:
     """The columns of a snapshot, built from drawn entries (sometimes of unequal length)."""
     g = draw(st.lists(st.tuples(ids, stamps, agents), max_size=3))
     n = draw(st.lists(st.tuples(ids, names, node_types, agents, stamps, agents), max_size=4))
-    a = draw(st.lists(st.tuples(ids, attr_names, st.integers(0, 13), raw_values,
-                                st.one_of(st.none(), stamps), stamps, agents), max_size=4))
-    e = draw(st.lists(st.tuples(ids, ids, edge_types, st.booleans(), stamps, agents),
-                      max_size=3))
-    b = draw(st.lists(st.tuples(ids, ids, edge_types, attr_names, st.integers(0, 13),
-                                raw_values, st.one_of(st.none(), stamps), stamps, agents),
-                      max_size=3))
+    a = draw(
+        st.lists(
+            st.tuples(
+                ids,
+                attr_names,
+                st.integers(0, 13),
+                raw_values,
+                st.one_of(st.none(), stamps),
+                stamps,
+                agents,
+            ),
+            max_size=4,
+        )
+    )
+    e = draw(st.lists(st.tuples(ids, ids, edge_types, st.booleans(), stamps, agents), max_size=3))
+    b = draw(
+        st.lists(
+            st.tuples(
+                ids,
+                ids,
+                edge_types,
+                attr_names,
+                st.integers(0, 13),
+                raw_values,
+                st.one_of(st.none(), stamps),
+                stamps,
+                agents,
+            ),
+            max_size=3,
+        )
+    )
     cols: list[list[Any]] = []
     for rows, width in ((g, 3), (n, 6), (a, 7), (e, 6), (b, 9)):
         cols += [[r[i] for r in rows] for i in range(width)]
@@ -150,12 +201,15 @@ def _seeded(agent: int) -> Graph:
 @FUZZ
 @given(st.binary(max_size=256) | messages() | mutated())
 def test_decoding_either_gives_a_message_or_says_why(payload: bytes) -> None:
+    reason = ""
     try:
         msg = wire.decode(payload, REG)
     except MalformedMessage as exc:
-        assert str(exc)
-        return
-    assert isinstance(msg, wire.Message)
+        reason = str(exc) or "(no reason)"
+    if reason:
+        assert reason != "(no reason)", "a refusal must say why"
+    else:
+        assert isinstance(msg, wire.Message)
 
 
 @FUZZ

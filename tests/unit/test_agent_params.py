@@ -60,7 +60,7 @@ def test_values_convert_where_the_meaning_is_plain() -> None:
 
 def test_a_file_with_an_unknown_key_is_refused(tmp_path: Path) -> None:
     f = tmp_path / "arm.toml"
-    f.write_text('[agent]\nid = 2\n[params]\ncamera_evry = 3\n')
+    f.write_text("[agent]\nid = 2\n[params]\ncamera_evry = 3\n")
     with pytest.raises(ConfigError, match=r"'camera_evry'.*camera_every"):
         AGENTS["arm-controller"](load_config(f, env={}))
 
@@ -71,8 +71,11 @@ def test_the_shipped_pipeline_configs_give_valid_params() -> None:
         cfg = load_config(path, env={})
         agent = AGENTS[kinds.get(path.stem, path.stem)](cfg)
         assert agent.params is not None, path
-    arm = AGENTS["arm-controller"](load_config(DEPLOY / "pipeline" / "arm-controller.toml",
-                                               env={}))
+    arm = AGENTS["arm-controller"](load_config(DEPLOY / "pipeline" / "arm-controller.toml", env={}))
     p = arm.params
-    assert (p.driver, p.wrist_camera, p.camera, p.camera_every) == ("kinova", "realsense",
-                                                                    "camera", 3)
+    assert (p.driver, p.wrist_camera, p.camera, p.camera_every) == (
+        "kinova",
+        "realsense",
+        "camera",
+        3,
+    )

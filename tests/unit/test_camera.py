@@ -24,8 +24,9 @@ def client() -> Any:
 
 
 def _sphere(cid: int, pos_m: list[float], r: float = 0.006) -> int:
-    vis = pb.createVisualShape(pb.GEOM_SPHERE, radius=r, rgbaColor=[1, 0, 0, 1],
-                               physicsClientId=cid)
+    vis = pb.createVisualShape(
+        pb.GEOM_SPHERE, radius=r, rgbaColor=[1, 0, 0, 1], physicsClientId=cid
+    )
     return int(pb.createMultiBody(0, -1, vis, basePosition=pos_m, physicsClientId=cid))
 
 
@@ -36,7 +37,8 @@ CAM = make_rt([437.0, -3.0, 650.0], [0.0, math.pi, math.pi / 2])
 @pytest.mark.parametrize("intr", [D415_640, D415_1280], ids=["640x480", "1280x720"])
 @pytest.mark.parametrize("offset", [(0.0, 0.0), (90.0, -60.0), (-150.0, 110.0)])
 def test_a_point_renders_where_the_pinhole_model_projects_it(
-        client: int, intr: Intrinsics, offset: tuple[float, float]) -> None:
+    client: int, intr: Intrinsics, offset: tuple[float, float]
+) -> None:
     p_world = np.array([437.0 + offset[0], -3.0 + offset[1], 50.0])
     _sphere(client, list(p_world / 1000.0))
     frame = render(pb, client, CAM, intr)

@@ -10,19 +10,29 @@ from dsr.zenoh.session import ZenohSettings, ZenohSetupError
 
 def test_layers_defaults_file_env_flags(tmp_path: Path) -> None:
     f = tmp_path / "agent.toml"
-    f.write_text('graph = "from_file"\nrate_hz = 5\n[agent]\nid = 3\n[zenoh]\nmode = "peer"\n'
-                 'connect = ["tcp/10.0.0.1:7447"]\n')
+    f.write_text(
+        'graph = "from_file"\nrate_hz = 5\n[agent]\nid = 3\n[zenoh]\nmode = "peer"\n'
+        'connect = ["tcp/10.0.0.1:7447"]\n'
+    )
     assert load_config(env={})["graph"] == "world"
     cfg = load_config(f, env={})
     assert (cfg["graph"], cfg["rate_hz"], cfg["agent"]["id"]) == ("from_file", 5, 3)
-    env = {"CORTEX_GRAPH": "from_env", "CORTEX_AGENT_ID": "4",
-           "CORTEX_ZENOH_CONNECT": "tcp/10.0.0.2:7447,tcp/10.0.0.3:7447"}
+    env = {
+        "CORTEX_GRAPH": "from_env",
+        "CORTEX_AGENT_ID": "4",
+        "CORTEX_ZENOH_CONNECT": "tcp/10.0.0.2:7447,tcp/10.0.0.3:7447",
+    }
     cfg = load_config(f, env=env)
     assert cfg["graph"] == "from_env" and cfg["agent"]["id"] == 4
     assert ZenohSettings.from_mapping(cfg["zenoh"]).connect == (
-        "tcp/10.0.0.2:7447", "tcp/10.0.0.3:7447")
-    cfg = load_config(f, ["graph=flag", "agent.id=5", 'zenoh.connect=["tcp/10.0.0.9:1"]',
-                          "params.node=cube"], env=env)
+        "tcp/10.0.0.2:7447",
+        "tcp/10.0.0.3:7447",
+    )
+    cfg = load_config(
+        f,
+        ["graph=flag", "agent.id=5", 'zenoh.connect=["tcp/10.0.0.9:1"]', "params.node=cube"],
+        env=env,
+    )
     assert cfg["graph"] == "flag" and cfg["agent"]["id"] == 5 and cfg["params"]["node"] == "cube"
     assert ZenohSettings.from_mapping(cfg["zenoh"]).connect == ("tcp/10.0.0.9:1",)
 
@@ -73,8 +83,13 @@ def test_zenoh_settings_are_validated() -> None:
         ZenohSettings(connect=("localhost",))
     with pytest.raises(ZenohSetupError, match="unknown zenoh settings"):
         ZenohSettings.from_mapping({"mod": "peer"})
-    s = ZenohSettings().with_env({"CORTEX_ZENOH_RENDEZVOUS": "", "CORTEX_ZENOH_MODE": "client",
-                                  "CORTEX_ZENOH_MULTICAST": "off"})
+    s = ZenohSettings().with_env(
+        {
+            "CORTEX_ZENOH_RENDEZVOUS": "",
+            "CORTEX_ZENOH_MODE": "client",
+            "CORTEX_ZENOH_MULTICAST": "off",
+        }
+    )
     assert s.rendezvous is None and s.mode == "client" and s.multicast is False
 
 

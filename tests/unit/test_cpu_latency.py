@@ -12,8 +12,7 @@ from agents.cpu_latency import CpuLatencyRequest, current_cpu_latency_us, reques
 from dsr import DSRError
 
 
-def test_the_bound_is_written_as_the_kernel_reads_it_and_held_until_closed(
-        tmp_path: Path) -> None:
+def test_the_bound_is_written_as_the_kernel_reads_it_and_held_until_closed(tmp_path: Path) -> None:
     dev = tmp_path / "cpu_dma_latency"
     dev.write_bytes(b"")
     with CpuLatencyRequest(250, dev) as req:
@@ -34,7 +33,8 @@ def test_a_bad_bound_is_refused(tmp_path: Path, bad: object) -> None:
 
 
 def test_without_the_device_the_process_runs_on_and_says_why(
-        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     with caplog.at_level(logging.WARNING, "agents.cpu_latency"):
         assert request_cpu_latency(0, tmp_path / "absent") is None
     assert "cannot hold a CPU latency request" in caplog.text and "absent" in caplog.text

@@ -20,11 +20,35 @@ from dsr import (
 )
 
 EXPECTED_API = {
-    "RT", "RTAPI", "RTCycle", "VIRTUAL_RT", "Attribute", "AttributeTypeError", "ChangeEvent",
-    "DSRError", "DuplicateName", "Edge", "EdgeKey", "EdgeNotFound", "EventKind", "Faults",
-    "Graph", "Hub", "HubTransport", "JoinTimeout", "MalformedMessage", "MalformedWorld", "Node",
-    "NodeNotFound", "Registry", "RenameRefused", "Subscription", "Transport", "UnknownType",
-    "ValueType", "default_registry",
+    "RT",
+    "RTAPI",
+    "RTCycle",
+    "VIRTUAL_RT",
+    "Attribute",
+    "AttributeTypeError",
+    "ChangeEvent",
+    "DSRError",
+    "DuplicateName",
+    "Edge",
+    "EdgeKey",
+    "EdgeNotFound",
+    "EventKind",
+    "Faults",
+    "Graph",
+    "Hub",
+    "HubTransport",
+    "JoinTimeout",
+    "MalformedMessage",
+    "MalformedWorld",
+    "Node",
+    "NodeNotFound",
+    "Registry",
+    "RenameRefused",
+    "Subscription",
+    "Transport",
+    "UnknownType",
+    "ValueType",
+    "default_registry",
 }
 
 
@@ -154,8 +178,12 @@ def test_events_fire_with_agent_ids_and_survive_failing_callbacks() -> None:
     g.delete_node(b)
     kinds = [e.kind for e in seen]
     assert kinds == [
-        EventKind.UPDATE_NODE, EventKind.UPDATE_NODE, EventKind.UPDATE_NODE_ATTR,
-        EventKind.UPDATE_EDGE, EventKind.DELETE_EDGE, EventKind.DELETE_NODE,
+        EventKind.UPDATE_NODE,
+        EventKind.UPDATE_NODE,
+        EventKind.UPDATE_NODE_ATTR,
+        EventKind.UPDATE_EDGE,
+        EventKind.DELETE_EDGE,
+        EventKind.DELETE_NODE,
     ]
     assert seen[2].attrs == ("pos_x", "pos_y")
     assert all(e.agent_id == 9 and e.local for e in seen)
@@ -164,7 +192,10 @@ def test_events_fire_with_agent_ids_and_survive_failing_callbacks() -> None:
 
 def test_callbacks_may_write_the_graph() -> None:
     g = Graph(1)
-    g.subscribe(lambda ev: g.set_attr(ev.node, "color", "seen")
-                if ev.kind is EventKind.UPDATE_NODE else None)
+    g.subscribe(
+        lambda ev: (
+            g.set_attr(ev.node, "color", "seen") if ev.kind is EventKind.UPDATE_NODE else None
+        )
+    )
     g.insert_node("object", "a")
     assert g.get_attr("a", "color") == "seen"

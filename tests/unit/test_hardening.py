@@ -195,12 +195,15 @@ def test_a_registered_attribute_of_another_type_is_refused_on_every_path(lab: An
 # --- 3. the same validation for remote entries --------------------------------------------------
 
 
-@pytest.mark.parametrize(("name", "value"), [
-    ("rt_translation", [np.nan, 0.0, 0.0]),
-    ("rt_translation", [np.inf, 0.0, 0.0]),
-    ("rt_translation", [1.0]),
-    ("rt_rotation_euler_xyz", [0.1] * 100),
-])
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [
+        ("rt_translation", [np.nan, 0.0, 0.0]),
+        ("rt_translation", [np.inf, 0.0, 0.0]),
+        ("rt_translation", [1.0]),
+        ("rt_rotation_euler_xyz", [0.1] * 100),
+    ],
+)
 def test_bad_poses_from_a_peer_are_refused(lab: Any, name: str, value: list[float]) -> None:
     hub, a, b, bad = lab
     key = (a.id_of("root"), a.id_of("gripper"), "RT")
@@ -218,12 +221,16 @@ def test_unknown_types_and_rewritten_records_are_refused(lab: Any) -> None:
     hub, a, b, bad = lab
     t = now()
     gid, root = a.id_of("gripper"), a.id_of("root")
-    bad.delta([
-        NodeOp(KIND_N, 66 << 32 | 1, "ship", "spaceship", 66, t, 66),
-        EdgeOp(KIND_E, (root, gid, "docked_at"), True, t, 66),
-        NodeOp(KIND_N, gid, "renamed", "transform", 66, t + 1, 66),  # reuses the gripper's id
-        NodeOp(KIND_N, 66 << 32 | 2, "imposter", "object", 1, t, 66),  # creator is not the writer
-    ])
+    bad.delta(
+        [
+            NodeOp(KIND_N, 66 << 32 | 1, "ship", "spaceship", 66, t, 66),
+            EdgeOp(KIND_E, (root, gid, "docked_at"), True, t, 66),
+            NodeOp(KIND_N, gid, "renamed", "transform", 66, t + 1, 66),  # reuses the gripper's id
+            NodeOp(
+                KIND_N, 66 << 32 | 2, "imposter", "object", 1, t, 66
+            ),  # creator is not the writer
+        ]
+    )
     hub.run_until_quiet()
     for g in (a, b):
         assert g.name_of(gid) == "gripper" and not g.has_node("ship")
@@ -274,7 +281,8 @@ def test_the_root_cannot_be_deleted(lab: Any) -> None:
 
 
 def test_refusals_are_logged_once_per_sender_and_reason_with_names_cut(
-    lab: Any, caplog: pytest.LogCaptureFixture,
+    lab: Any,
+    caplog: pytest.LogCaptureFixture,
 ) -> None:
     hub, _a, b, bad = lab
     t = now()
@@ -300,8 +308,13 @@ def test_attributes_over_the_size_bound_are_refused_with_a_pointer_to_streams(la
     small.insert_node("object", "o")
     with pytest.raises(DSRError, match="1000"):
         small.set_attr("o", "s", "y" * 1001)
-    bad.delta([NodeAttrOp(KIND_A, a.id_of("gripper"), "blob",
-                attr(b"\0" * (2 << 20), ValueType.BYTES, now()))])
+    bad.delta(
+        [
+            NodeAttrOp(
+                KIND_A, a.id_of("gripper"), "blob", attr(b"\0" * (2 << 20), ValueType.BYTES, now())
+            )
+        ]
+    )
     hub.run_until_quiet()
     assert "blob" not in b.get_node("gripper").attrs
 
@@ -311,20 +324,35 @@ def test_the_pending_buffer_is_bounded_in_bytes() -> None:
     g = Graph(1, transport=hub.transport(), max_pending_bytes=3 << 20)
     bad = Forger(hub)
     for i in range(8):  # 0.9 MB each, for nodes that never arrive
-        bad.delta([NodeAttrOp(KIND_A, 66 << 32 | (500 + i), "blob",
-                    attr(b"\0" * 900_000, ValueType.BYTES, now()))])
+        bad.delta(
+            [
+                NodeAttrOp(
+                    KIND_A,
+                    66 << 32 | (500 + i),
+                    "blob",
+                    attr(b"\0" * 900_000, ValueType.BYTES, now()),
+                )
+            ]
+        )
     hub.run_until_quiet()
     s = g.stats()
     assert g._core.pending_bytes <= 3 << 20 and s["pending"] <= 3
     assert s["pending_evicted"] >= 5
 
 
-@pytest.mark.parametrize(("payload", "reason"), [
-    (b"\x91" * 100_000 + b"\x00", "nested too deeply"),
-    (b"\xc1", "no detail|unpack|Unpack"),
-    (msgpack.packb([1, 0, 1, REG.codebook_id, [[KIND_N, 1, "n" * 10**6, "object", 1, 1, 1]]]),
-     "at most 1024"),
-])
+@pytest.mark.parametrize(
+    ("payload", "reason"),
+    [
+        (b"\x91" * 100_000 + b"\x00", "nested too deeply"),
+        (b"\xc1", "no detail|unpack|Unpack"),
+        (
+            msgpack.packb(
+                [1, 0, 1, REG.codebook_id, [[KIND_N, 1, "n" * 10**6, "object", 1, 1, 1]]]
+            ),
+            "at most 1024",
+        ),
+    ],
+)
 def test_every_decoder_refusal_says_why(payload: bytes, reason: str) -> None:
     with pytest.raises(MalformedMessage, match=reason) as exc:
         wire.decode(payload, REG)
@@ -333,8 +361,7 @@ def test_every_decoder_refusal_says_why(payload: bytes, reason: str) -> None:
 
 def test_a_huge_name_is_not_copied_into_the_log(caplog: pytest.LogCaptureFixture) -> None:
     g = Graph(1)
-    msg = msgpack.packb([1, 0, 1, REG.codebook_id,
-                         [[KIND_N, 1, "n" * 10**6, "object", 1, 1, 1]]])
+    msg = msgpack.packb([1, 0, 1, REG.codebook_id, [[KIND_N, 1, "n" * 10**6, "object", 1, 1, 1]]])
     with caplog.at_level(logging.WARNING):
         g.receive(msg)
         g.receive(msg)

@@ -23,7 +23,8 @@ def test_without_kortex_the_arm_says_how_to_install_it(monkeypatch: pytest.Monke
 
 
 def test_without_pyrealsense2_the_camera_says_how_to_install_it(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     monkeypatch.setitem(sys.modules, "pyrealsense2", None)
     from hw.realsense import RealSenseCamera
 
@@ -33,11 +34,13 @@ def test_without_pyrealsense2_the_camera_says_how_to_install_it(
 
 
 def test_no_connected_camera_is_an_error_before_the_pipeline_blocks(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     fake: Any = types.SimpleNamespace(
         context=lambda: types.SimpleNamespace(query_devices=lambda: []),
         camera_info=types.SimpleNamespace(serial_number=1),
-        syncer=lambda: pytest.fail("no sensor may start without a device"))
+        syncer=lambda: pytest.fail("no sensor may start without a device"),
+    )
     monkeypatch.setitem(sys.modules, "pyrealsense2", fake)
     from hw.realsense import RealSenseCamera
 
@@ -48,9 +51,14 @@ def test_no_connected_camera_is_an_error_before_the_pipeline_blocks(
 def test_the_tool_pose_of_the_feedback_in_graph_units() -> None:
     from hw.kinova import tool_pose_from_feedback
 
-    base = types.SimpleNamespace(tool_pose_x=0.33, tool_pose_y=-0.02, tool_pose_z=0.5,
-                                 tool_pose_theta_x=180.0, tool_pose_theta_y=0.0,
-                                 tool_pose_theta_z=90.0)
+    base = types.SimpleNamespace(
+        tool_pose_x=0.33,
+        tool_pose_y=-0.02,
+        tool_pose_z=0.5,
+        tool_pose_theta_x=180.0,
+        tool_pose_theta_y=0.0,
+        tool_pose_theta_z=90.0,
+    )
     m = tool_pose_from_feedback(base)
     np.testing.assert_allclose(m[:3, 3], [330.0, -20.0, 500.0])
     # extrinsic xyz: Rz(90) @ Rx(180): the tool's z axis points down

@@ -33,8 +33,7 @@ def test_the_urdf_has_the_published_kinematics(arm: KinovaGen3) -> None:
         fk[:3, 3] *= 1000.0
         np.testing.assert_allclose(arm.tool_pose(q), fk, atol=1e-3)
     # the zero pose stands straight up: 1187.3 mm high (0.2848 + 0.4208 + 0.3143 + 0.1674 m)
-    np.testing.assert_allclose(arm.tool_pose(np.zeros(7))[:3, 3], [0.0, -24.6, 1187.3],
-                               atol=0.05)
+    np.testing.assert_allclose(arm.tool_pose(np.zeros(7))[:3, 3], [0.0, -24.6, 1187.3], atol=0.05)
 
 
 def test_ik_reaches_the_worlds_gripper_pose_and_the_calibration_views(arm: KinovaGen3) -> None:

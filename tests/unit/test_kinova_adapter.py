@@ -22,8 +22,13 @@ class Kortex:
         self.calls: list[tuple[Any, ...]] = []
         self.actions: list[Any] = []
         self.feedback = types.SimpleNamespace(
-            tool_pose_x=0.33, tool_pose_y=-0.02, tool_pose_z=0.5, tool_pose_theta_x=180.0,
-            tool_pose_theta_y=0.0, tool_pose_theta_z=90.0)
+            tool_pose_x=0.33,
+            tool_pose_y=-0.02,
+            tool_pose_z=0.5,
+            tool_pose_theta_x=180.0,
+            tool_pose_theta_y=0.0,
+            tool_pose_theta_z=90.0,
+        )
 
 
 def _fake_modules(k: Kortex) -> dict[str, types.ModuleType]:
@@ -67,11 +72,14 @@ def _fake_modules(k: Kortex) -> dict[str, types.ModuleType]:
             return types.SimpleNamespace(base=k.feedback)
 
     def action() -> Any:
-        pose = types.SimpleNamespace(x=0.0, y=0.0, z=0.0, theta_x=0.0, theta_y=0.0,
-                                     theta_z=0.0)
+        pose = types.SimpleNamespace(x=0.0, y=0.0, z=0.0, theta_x=0.0, theta_y=0.0, theta_z=0.0)
         speed = types.SimpleNamespace(translation=0.0, orientation=0.0)
-        return types.SimpleNamespace(name="", reach_pose=types.SimpleNamespace(
-            target_pose=pose, constraint=types.SimpleNamespace(speed=speed)))
+        return types.SimpleNamespace(
+            name="",
+            reach_pose=types.SimpleNamespace(
+                target_pose=pose, constraint=types.SimpleNamespace(speed=speed)
+            ),
+        )
 
     def module(name: str, **attrs: Any) -> types.ModuleType:
         m = types.ModuleType(name)
@@ -84,12 +92,15 @@ def _fake_modules(k: Kortex) -> dict[str, types.ModuleType]:
         "kortex_api.autogen.client_stubs": module("kortex_api.autogen.client_stubs"),
         "kortex_api.autogen.client_stubs.BaseClientRpc": module("b", BaseClient=BaseClient),
         "kortex_api.autogen.client_stubs.BaseCyclicClientRpc": module(
-            "c", BaseCyclicClient=BaseCyclicClient),
+            "c", BaseCyclicClient=BaseCyclicClient
+        ),
         "kortex_api.autogen.client_stubs.SessionManagerClientRpc": module(
-            "s", SessionManager=SessionManager),
+            "s", SessionManager=SessionManager
+        ),
         "kortex_api.autogen.messages": module("kortex_api.autogen.messages"),
         "kortex_api.autogen.messages.Session_pb2": module(
-            "p", CreateSessionInfo=lambda: types.SimpleNamespace()),
+            "p", CreateSessionInfo=lambda: types.SimpleNamespace()
+        ),
         "kortex_api.autogen.messages.Base_pb2": module("a", Action=action),
         "kortex_api.RouterClient": module("r", RouterClient=RouterClient),
         "kortex_api.TCPTransport": module("t", TCPTransport=TCPTransport),
@@ -122,8 +133,7 @@ def test_the_tool_pose_comes_from_the_cyclic_feedback(kortex: Kortex) -> None:
     np.testing.assert_allclose(arm.tool_pose()[:3, 3], [330.0, -20.0, 500.0])
 
 
-def test_a_target_goes_once_as_a_reach_pose_action_in_metres_and_degrees(
-        kortex: Kortex) -> None:
+def test_a_target_goes_once_as_a_reach_pose_action_in_metres_and_degrees(kortex: Kortex) -> None:
     arm = KinovaArm()
     arm.start()
     goal = make_rt([300.0, 50.0, 400.0], [np.pi, 0.2, np.pi / 2])
@@ -134,9 +144,16 @@ def test_a_target_goes_once_as_a_reach_pose_action_in_metres_and_degrees(
     p = a.reach_pose.target_pose
     np.testing.assert_allclose([p.x, p.y, p.z], [0.3, 0.05, 0.4])
     assert a.reach_pose.constraint.speed.translation == pytest.approx(0.08)
-    back = tool_pose_from_feedback(types.SimpleNamespace(
-        tool_pose_x=p.x, tool_pose_y=p.y, tool_pose_z=p.z, tool_pose_theta_x=p.theta_x,
-        tool_pose_theta_y=p.theta_y, tool_pose_theta_z=p.theta_z))
+    back = tool_pose_from_feedback(
+        types.SimpleNamespace(
+            tool_pose_x=p.x,
+            tool_pose_y=p.y,
+            tool_pose_z=p.z,
+            tool_pose_theta_x=p.theta_x,
+            tool_pose_theta_y=p.theta_y,
+            tool_pose_theta_z=p.theta_z,
+        )
+    )
     np.testing.assert_allclose(back, goal, atol=1e-9)
     arm.move_towards(make_rt([310.0, 50.0, 400.0], [np.pi, 0.2, np.pi / 2]), 80.0, 0.1)
     assert len(kortex.actions) == 2
@@ -147,7 +164,14 @@ def test_feedback_angles_invert_the_feedback_conversion() -> None:
     for _ in range(20):
         m = make_rt(rng.uniform(-500, 500, 3), rng.uniform(-3, 3, 3))
         pos, deg = feedback_angles(m)
-        back = tool_pose_from_feedback(types.SimpleNamespace(
-            tool_pose_x=pos[0], tool_pose_y=pos[1], tool_pose_z=pos[2],
-            tool_pose_theta_x=deg[0], tool_pose_theta_y=deg[1], tool_pose_theta_z=deg[2]))
+        back = tool_pose_from_feedback(
+            types.SimpleNamespace(
+                tool_pose_x=pos[0],
+                tool_pose_y=pos[1],
+                tool_pose_z=pos[2],
+                tool_pose_theta_x=deg[0],
+                tool_pose_theta_y=deg[1],
+                tool_pose_theta_z=deg[2],
+            )
+        )
         np.testing.assert_allclose(back, m, atol=1e-9)

@@ -60,7 +60,8 @@ def test_a_module_imports_nothing_above_its_floor(path: Path) -> None:
         if owner is not None and not rel.startswith(owner):
             wrong.append(f"{rel}:{line} imports {name}, which only {owner} may import")
         if rel.startswith("agents/perception/") and (
-                top == "sim" or (top == "agents" and not name.startswith("agents.perception"))):
+            top == "sim" or (top == "agents" and not name.startswith("agents.perception"))
+        ):
             wrong.append(f"{rel}:{line}: perception is a library under the agents: {name}")
     assert not wrong, "\n".join(wrong)
 
@@ -102,7 +103,7 @@ def test_no_module_imports_itself_through_others() -> None:
         state[m] = 1
         for n in sorted(graph[m]):
             if state.get(n) == 1:
-                cycles.append([*path[path.index(n):], n] if n in path else [m, n])
+                cycles.append([*path[path.index(n) :], n] if n in path else [m, n])
             elif n not in state:
                 visit(n, [*path, n])
         state[m] = 2

@@ -33,8 +33,7 @@ class Scripted:
         self.published.append(msg)
         if msg.kind == wire.MsgKind.HELLO and self.handler is not None:
             for peer in sorted(self.answering):
-                self.handler(wire.encode(wire.MsgKind.HELLO_ACK, peer, self.registry,
-                                         msg.nonce))
+                self.handler(wire.encode(wire.MsgKind.HELLO_ACK, peer, self.registry, msg.nonce))
 
     def send(self, peer: int, payload: bytes) -> None:
         pass

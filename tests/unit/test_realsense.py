@@ -16,8 +16,10 @@ import pytest
 if os.environ.get("CI"):
     import pyrealsense2 as rs
 else:
-    rs = pytest.importorskip("pyrealsense2", reason="the optional 'realsense' extra is not "
-                             "installed (and Debian's libusb-1.0-0)")
+    rs = pytest.importorskip(
+        "pyrealsense2",
+        reason="the optional 'realsense' extra is not installed (and Debian's libusb-1.0-0)",
+    )
 
 from hw import HardwareUnavailable
 from hw.camera import Intrinsics
@@ -39,7 +41,15 @@ def _intr(fx: float, fy: float, ppx: float, ppy: float) -> Any:
 def _stream(kind: Any, uid: int, fmt: Any, bpp: int, intr: Any) -> Any:
     vs = rs.video_stream()
     vs.type, vs.index, vs.uid, vs.width, vs.height, vs.fps, vs.bpp, vs.fmt = (
-        kind, 0, uid, W, H, FPS, bpp, fmt)
+        kind,
+        0,
+        uid,
+        W,
+        H,
+        FPS,
+        bpp,
+        fmt,
+    )
     vs.intrinsics = intr
     return vs
 
@@ -53,9 +63,11 @@ class FakeD415:
         self.depth_sensor = sd.add_sensor("Stereo Module")
         self.color_sensor = sd.add_sensor("RGB Camera")
         self.depth_profile = self.depth_sensor.add_video_stream(
-            _stream(rs.stream.depth, 0, rs.format.z16, 2, _intr(600.0, 600.0, 320.0, 240.0)))
+            _stream(rs.stream.depth, 0, rs.format.z16, 2, _intr(600.0, 600.0, 320.0, 240.0))
+        )
         self.color_profile = self.color_sensor.add_video_stream(
-            _stream(rs.stream.color, 1, rs.format.rgb8, 3, _intr(*COLOR)))
+            _stream(rs.stream.color, 1, rs.format.rgb8, 3, _intr(*COLOR))
+        )
         self.depth_sensor.add_read_only_option(rs.option.depth_units, depth_units)
         ext = rs.extrinsics()
         ext.rotation, ext.translation = [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0], [0.0, 0.0, 0.0]
@@ -113,7 +125,8 @@ def camera(scene: tuple[np.ndarray, np.ndarray]) -> Iterator[tuple[RealSenseCame
 
 
 def test_the_adapter_is_an_rgbd_source_and_reads_the_colour_intrinsics(
-        camera: tuple[RealSenseCamera, Any]) -> None:
+    camera: tuple[RealSenseCamera, Any],
+) -> None:
     cam, _ = camera
     assert isinstance(cam, RGBDSource)
     assert cam.intrinsics == Intrinsics(W, H, *COLOR)
@@ -122,7 +135,8 @@ def test_the_adapter_is_an_rgbd_source_and_reads_the_colour_intrinsics(
 
 
 def test_frames_come_aligned_with_depth_in_millimetres(
-        camera: tuple[RealSenseCamera, Any], scene: tuple[np.ndarray, np.ndarray]) -> None:
+    camera: tuple[RealSenseCamera, Any], scene: tuple[np.ndarray, np.ndarray]
+) -> None:
     cam, _ = camera
     frame = None
     for _ in range(50):  # bounded: the feeder sends 30 framesets a second
@@ -141,8 +155,7 @@ def test_frames_come_aligned_with_depth_in_millimetres(
     assert np.count_nonzero(depth == 800) > 0.5 * 100 * 100
 
 
-def test_a_stream_the_device_lacks_is_a_clear_error(scene: tuple[np.ndarray, np.ndarray]
-                                                    ) -> None:
+def test_a_stream_the_device_lacks_is_a_clear_error(scene: tuple[np.ndarray, np.ndarray]) -> None:
     with FakeD415(DEPTH_UNITS, *scene) as dev:
         cam = RealSenseCamera(device=dev.device, width=1280, height=720)
         with pytest.raises(HardwareUnavailable, match="1280x720"):

@@ -261,8 +261,11 @@ def test_events_for_remote_changes(hub: Hub) -> None:
     a.delete_node(m)
     hub.run_until_quiet()
     assert kinds == [
-        EventKind.UPDATE_NODE, EventKind.UPDATE_NODE, EventKind.UPDATE_EDGE,
-        EventKind.DELETE_EDGE, EventKind.DELETE_NODE,
+        EventKind.UPDATE_NODE,
+        EventKind.UPDATE_NODE,
+        EventKind.UPDATE_EDGE,
+        EventKind.DELETE_EDGE,
+        EventKind.DELETE_NODE,
     ]
 
 
@@ -277,9 +280,11 @@ class _Lazy:
     def open(self, agent_id: int, handler: Any) -> None: ...
     def publish(self, payload: bytes) -> None:
         self.out.append(payload)
+
     def send(self, peer: int, payload: bytes) -> None: ...
     def peers(self) -> frozenset[int]:
         return frozenset()
+
     def close(self) -> None: ...
     def publish_lazy(self, producer: Any) -> None:
         assert self.producer is None, "one lazy call per gathering"

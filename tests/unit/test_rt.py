@@ -41,8 +41,11 @@ def test_parent_and_level_are_kept() -> None:
 
 def test_transforms_between_any_two_frames() -> None:
     g = _arm()
-    expected = (make_rt([100, 0, 0], [0, 0, np.pi / 2]) @ make_rt([0, 0, 500], [np.pi, 0, 0])
-                @ make_rt([17, 107, -150], [0, 0, 0]))
+    expected = (
+        make_rt([100, 0, 0], [0, 0, np.pi / 2])
+        @ make_rt([0, 0, 500], [np.pi, 0, 0])
+        @ make_rt([17, 107, -150], [0, 0, 0])
+    )
     assert np.allclose(g.rt.transform("world", "camera"), expected, atol=1e-3)
     assert np.allclose(g.rt.transform("camera", "world"), invert(expected), atol=1e-3)
     assert np.allclose(g.rt.transform("base", "base"), np.eye(4))

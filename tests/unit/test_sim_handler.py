@@ -64,7 +64,8 @@ def test_moved_and_deleted_nodes_move_and_leave_the_simulation(
 
 
 def test_bad_models_and_poseless_cubes_are_reported_and_the_handler_keeps_going(
-    scene: tuple[Graph, SimulationHandler], caplog: pytest.LogCaptureFixture,
+    scene: tuple[Graph, SimulationHandler],
+    caplog: pytest.LogCaptureFixture,
 ) -> None:
     g, h = scene
     with caplog.at_level(logging.WARNING):
@@ -160,7 +161,8 @@ def test_a_single_touch_is_no_grasp(scene: tuple[Graph, SimulationHandler]) -> N
 
 @pytest.mark.parametrize(("window", "grasped"), [(1, False), (3, True)])
 def test_a_pinch_is_every_fingertip_touching_within_the_onset_window(
-        window: int, grasped: bool) -> None:
+    window: int, grasped: bool
+) -> None:
     """Noisy fingertips flicker: thumb and index touching on alternate ticks is a pinch when
     the window spans them, never with a window of one tick; one finger alone never is."""
     g = Graph(1, "w")
@@ -186,8 +188,9 @@ def test_a_pinch_is_every_fingertip_touching_within_the_onset_window(
         SimulationHandler(g, onset_window=0)
 
 
-def _slide(g: Graph, h: SimulationHandler, node: str, x0: float, x1: float, z: float,
-           speed: float) -> None:
+def _slide(
+    g: Graph, h: SimulationHandler, node: str, x0: float, x1: float, z: float, speed: float
+) -> None:
     """A hand slides a box along x at ``speed`` mm/s (its perceived pose, tick by tick)."""
     steps = max(1, round(abs(x1 - x0) / (speed * h.tick_s)))
     for k in range(1, steps + 1):
@@ -235,7 +238,8 @@ def test_a_box_pushed_over_the_edge_drops_the_hidden_cube(
 
 
 def test_a_held_body_moves_smoothly_towards_each_new_target_and_never_sleeps(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     """A hand moves continuously: the held target sweeps over the tick's sub-steps instead of
     jumping once per tick, and a held body at rest still follows a new target."""
     from sim.bullet import BulletWorld

@@ -38,8 +38,9 @@ def scene() -> Any:
     c = scene_centre()
     bodies = {}
     for tag, (dx, dy) in enumerate([(-80, -50), (70, -40), (-60, 60), (90, 55)]):
-        bodies[tag] = tw.add_cube(tag, make_rt([c[0] + dx, c[1] + dy, 20.5],
-                                               [0, 0, rng.uniform(-math.pi, math.pi)]))
+        bodies[tag] = tw.add_cube(
+            tag, make_rt([c[0] + dx, c[1] + dy, 20.5], [0, 0, rng.uniform(-math.pi, math.pi)])
+        )
     tw.settle(0.5)
     yield tw, bodies
     tw.close()
@@ -48,8 +49,11 @@ def scene() -> Any:
 @pytest.mark.parametrize("view", ["top", "oblique"])
 def test_rendered_tags_give_the_cube_poses(scene: Any, view: str) -> None:
     tw, bodies = scene
-    cam = CAM if view == "top" else look_at(scene_centre() + [250.0, 150.0, 520.0],
-                                            scene_centre() + [0.0, 0.0, 20.0])
+    cam = (
+        CAM
+        if view == "top"
+        else look_at(scene_centre() + [250.0, 150.0, 520.0], scene_centre() + [0.0, 0.0, 20.0])
+    )
     rng = np.random.default_rng(3)
     frame = tw.render(cam, D415_640, D415Noise(), rng)  # depth-scale bias 0 here
     obs = CubeTagEstimator(D415_640).estimate(frame.rgb, frame.depth)
@@ -95,8 +99,7 @@ def test_tag_images_and_meshes() -> None:
 
 
 def _obs(tag: int, x: float) -> TagObservation:
-    return TagObservation(tag, np.zeros((4, 2)), make_rt([x, 0.0, 600.0], [0, 0, 0]), "depth",
-                          500)
+    return TagObservation(tag, np.zeros((4, 2)), make_rt([x, 0.0, 600.0], [0, 0, 0]), "depth", 500)
 
 
 def test_the_scene_estimator_keeps_cubes_under_the_camera_with_hysteresis() -> None:
@@ -107,8 +110,9 @@ def test_the_scene_estimator_keeps_cubes_under_the_camera_with_hysteresis() -> N
     s.update([_obs(0, 10.0), _obs(1, -40.0)])
     cam = g.id_of("camera")
     assert g.rt.parent_of("cube_0") == cam and g.rt.parent_of("cube_1") == cam
-    np.testing.assert_allclose(g.get_edge("camera", "cube_1", "RT")["rt_translation"],
-                               [-40.0, 0.0, 600.0])
+    np.testing.assert_allclose(
+        g.get_edge("camera", "cube_1", "RT")["rt_translation"], [-40.0, 0.0, 600.0]
+    )
     for _ in range(2):
         s.update([_obs(0, 11.0)])
     assert g.find_edge("camera", "cube_1", "RT") is not None  # 2 misses: still there
@@ -126,8 +130,9 @@ def test_the_scene_estimator_keeps_cubes_under_the_camera_with_hysteresis() -> N
 def test_the_agent_reads_tagged_objects_from_its_params() -> None:
     from agents.perception.scene import parse_objects as _objects
 
-    shapes, names = _objects({"10": {"name": "box_a", "type": "box", "black_mm": 101.5,
-                                     "depth_mm": 70}})
+    shapes, names = _objects(
+        {"10": {"name": "box_a", "type": "box", "black_mm": 101.5, "depth_mm": 70}}
+    )
     assert shapes == {10: (101.5, 70.0)} and names == {10: ("box_a", "box")}
     with pytest.raises(ValueError, match=r"objects\.11"):
         _objects({"11": {"name": "box_b"}})

@@ -56,14 +56,51 @@ def test_the_cortex_world_loads_and_round_trips(tmp_path: Path) -> None:
         ({"nope": 1}, "DSRModel"),
         ({"DSRModel": {"symbols": {"1": {"id": "x", "name": "a", "type": "world"}}}}, "integer"),
         ({"DSRModel": {"symbols": {"1": {"id": "1", "name": "a", "type": "ufo"}}}}, "ufo"),
-        ({"DSRModel": {"symbols": {"1": {"id": "1", "name": "a", "type": "world",
-                                          "attribute": {"level": {"type": 99, "value": 1}}}}}},
-         "type tag"),
-        ({"DSRModel": {"symbols": {"1": {"id": "1", "name": "a", "type": "world",
-                                          "attribute": {"level": {"type": 0, "value": "x"}}}}}},
-         "level"),
-        ({"DSRModel": {"symbols": {"1": {"id": "1", "name": "a", "type": "world", "links": [
-            {"src": "1", "dst": "2", "label": "RT"}]}}}}, "not a symbol"),
+        (
+            {
+                "DSRModel": {
+                    "symbols": {
+                        "1": {
+                            "id": "1",
+                            "name": "a",
+                            "type": "world",
+                            "attribute": {"level": {"type": 99, "value": 1}},
+                        }
+                    }
+                }
+            },
+            "type tag",
+        ),
+        (
+            {
+                "DSRModel": {
+                    "symbols": {
+                        "1": {
+                            "id": "1",
+                            "name": "a",
+                            "type": "world",
+                            "attribute": {"level": {"type": 0, "value": "x"}},
+                        }
+                    }
+                }
+            },
+            "level",
+        ),
+        (
+            {
+                "DSRModel": {
+                    "symbols": {
+                        "1": {
+                            "id": "1",
+                            "name": "a",
+                            "type": "world",
+                            "links": [{"src": "1", "dst": "2", "label": "RT"}],
+                        }
+                    }
+                }
+            },
+            "not a symbol",
+        ),
     ],
 )
 def test_malformed_worlds_give_clear_errors(doc: dict[str, object], match: str) -> None:
