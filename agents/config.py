@@ -22,8 +22,10 @@ Keys (dotted in ``--set``)::
     params.*                     the agent kind's own settings
 
 Environment: ``CORTEX_GRAPH``, ``CORTEX_AGENT_ID``, ``CORTEX_AGENT_NAME``,
-``CORTEX_CPU_LATENCY_US`` and the
-``CORTEX_ZENOH_*`` variables of :mod:`dsr.zenoh.session`.
+``CORTEX_CPU_LATENCY_US`` and the ``CORTEX_ZENOH_*`` variables of :mod:`dsr.zenoh.session`.
+An unknown key - at the top, under ``agent``, under ``zenoh``, under ``params`` (checked by
+the agent kind, :mod:`agents.params`) - or an unknown ``CORTEX_*`` variable is an error that
+names it and the known ones.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from dsr.errors import DSRError
-from dsr.zenoh.session import env_layer
+from dsr.zenoh.session import ENV_VARIABLES, env_layer
 
 __all__ = ["ConfigError", "load_config", "parse_set"]
 
@@ -97,7 +99,26 @@ def _env_int(env: Mapping[str, str], var: str) -> int:
         raise ConfigError(f"{var}={env[var]!r} is not an int") from None
 
 
+# every CORTEX_* variable the project reads (the agents', pydsr's, the asset cache's, the
+# fuzz tests'); another one is a typo, named as an error
+KNOWN_ENV = ENV_VARIABLES | {
+    "CORTEX_GRAPH",
+    "CORTEX_AGENT_ID",
+    "CORTEX_AGENT_NAME",
+    "CORTEX_CPU_LATENCY_US",
+    "CORTEX_JOIN_TIMEOUT",
+    "CORTEX_CACHE",
+    "CORTEX_FUZZ_EXAMPLES",
+}
+AGENT_KEYS = ("id", "name")
+
+
 def _env_layer(env: Mapping[str, str]) -> dict[str, Any]:
+    unknown = sorted(k for k in env if k.startswith("CORTEX_") and k not in KNOWN_ENV)
+    if unknown:
+        raise ConfigError(
+            f"unknown environment variable {unknown[0]}; known: {', '.join(sorted(KNOWN_ENV))}"
+        )
     out: dict[str, Any] = {}
     if "CORTEX_GRAPH" in env:
         out["graph"] = env["CORTEX_GRAPH"]
@@ -124,28 +145,47 @@ def load_config(
     """The merged configuration; raises ConfigError naming the bad layer and key."""
     cfg = copy.deepcopy(DEFAULTS)
     if file:
-        path = Path(file)
-        try:
-            layer = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError(f"config file {path} does not exist") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"config file {path}: {exc}") from None
-        _merge(cfg, layer, str(path))
+        _merge(cfg, _file_layer(Path(file)), str(file))
     _merge(cfg, _env_layer(os.environ if env is None else env), "environment")
     for item in sets:
-        path_, value = parse_set(item)
-        node = cfg
-        for p in path_[:-1]:
-            nxt = node.setdefault(p, {})
-            if not isinstance(nxt, dict):
-                raise ConfigError(f"--set {item!r}: {p!r} is a value, not a section")
-            node = nxt
-        node[path_[-1]] = value
+        _apply_set(cfg, item)
+    _validate(cfg)
+    return cfg
+
+
+def _file_layer(path: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path}: {exc}") from None
+
+
+def _apply_set(cfg: dict[str, Any], item: str) -> None:
+    path, value = parse_set(item)
+    node = cfg
+    for p in path[:-1]:
+        nxt = node.setdefault(p, {})
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"--set {item!r}: {p!r} is a value, not a section")
+        node = nxt
+    node[path[-1]] = value
+
+
+def _validate(cfg: dict[str, Any]) -> None:
     unknown = set(cfg) - set(DEFAULTS)
     if unknown:
         raise ConfigError(
             f"unknown configuration keys {sorted(unknown)}; known: {sorted(DEFAULTS)}"
+        )
+    if not isinstance(cfg["agent"], dict):
+        raise ConfigError(f"agent must be a section (agent.id, agent.name), got {cfg['agent']!r}")
+    unknown_agent = sorted(set(cfg["agent"]) - set(AGENT_KEYS))
+    if unknown_agent:
+        raise ConfigError(
+            f"unknown key agent.{unknown_agent[0]}; known: "
+            f"{', '.join(f'agent.{k}' for k in AGENT_KEYS)}"
         )
     if cfg["alone"] not in ("create", "fail"):
         raise ConfigError(f"alone must be 'create' or 'fail', got {cfg['alone']!r}")
@@ -171,4 +211,3 @@ def load_config(
         isinstance(aid, bool) or not isinstance(aid, int) or not 0 <= aid < 2**32
     ):
         raise ConfigError(f"agent.id must be an int in [0, 2**32), got {aid!r}")
-    return cfg

@@ -29,6 +29,7 @@ from dsr.errors import DSRError
 
 __all__ = [
     "DEFAULT_RENDEZVOUS",
+    "ENV_VARIABLES",
     "ZenohSettings",
     "ZenohSetupError",
     "close_before_exit",
@@ -129,10 +130,26 @@ class ZenohSettings:
         return replace(self, **{k: getattr(merged, k) for k in layer})
 
 
+ENV_VARIABLES = frozenset(
+    f"CORTEX_ZENOH_{v}"
+    for v in (
+        "MODE",
+        "LISTEN",
+        "CONNECT",
+        "RENDEZVOUS",
+        "RENDEZVOUS_PORTS",
+        "MULTICAST",
+        "CONFIG",
+        "HANDSHAKE_TIMEOUT_MS",
+    )
+)
+"""The environment variables :func:`env_layer` reads."""
+
+
 def env_layer(env: Mapping[str, str]) -> dict[str, Any]:
     """Settings from ``CORTEX_ZENOH_MODE``, ``_LISTEN``, ``_CONNECT`` (comma-separated),
-    ``_RENDEZVOUS`` (empty: off), ``_RENDEZVOUS_PORTS``, ``_MULTICAST`` and ``_CONFIG``, as a
-    config section."""
+    ``_RENDEZVOUS`` (empty: off), ``_RENDEZVOUS_PORTS``, ``_MULTICAST``, ``_CONFIG`` and
+    ``_HANDSHAKE_TIMEOUT_MS``, as a config section (:data:`ENV_VARIABLES`)."""
     out: dict[str, Any] = {}
     for var, key in (
         ("MODE", "mode"),
@@ -142,6 +159,7 @@ def env_layer(env: Mapping[str, str]) -> dict[str, Any]:
         ("RENDEZVOUS_PORTS", "rendezvous_ports"),
         ("MULTICAST", "multicast"),
         ("CONFIG", "config_file"),
+        ("HANDSHAKE_TIMEOUT_MS", "handshake_timeout_ms"),
     ):
         v = env.get(f"CORTEX_ZENOH_{var}")
         if v is not None:

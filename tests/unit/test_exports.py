@@ -210,6 +210,7 @@ EXPORTS: dict[str, list[str]] = {
     "dsr.zenoh.sender": ["INLINE_BURST", "INLINE_RATE_HZ", "MAX_BATCH_BYTES", "Producer", "Sender"],
     "dsr.zenoh.session": [
         "DEFAULT_RENDEZVOUS",
+        "ENV_VARIABLES",
         "ZenohSettings",
         "ZenohSetupError",
         "close_before_exit",

@@ -1,0 +1,65 @@
+"""The Zenoh sample framing and key layout, as pure functions over bytes and strings."""
+
+from __future__ import annotations
+
+import msgpack
+import pytest
+
+from dsr import DSRError, default_registry, wire
+from dsr.zenoh.framing import BATCH, SINGLE, FrameRejected, frame, message_sender, unframe
+from dsr.zenoh.keys import GraphKeys, check_graph_name, last_agent
+
+REG = default_registry()
+
+
+def _msg(sender: int) -> bytes:
+    return wire.encode(wire.MsgKind.HELLO, sender, REG, 7)
+
+
+@pytest.mark.parametrize("sender", [0, 1, 127, 128, 255, 256, 65535, 65536, 2**32 - 1])
+def test_the_sender_is_read_without_decoding(sender: int) -> None:
+    m = _msg(sender)
+    assert message_sender(m) == sender
+    assert message_sender(b"\x00" + m, 1) == sender
+    assert wire.decode(m, REG).sender == sender
+
+
+def test_one_message_and_a_batch_round_trip() -> None:
+    one = frame([_msg(5)])
+    assert one[:1] == SINGLE and unframe(one, 5) == (False, [_msg(5)])
+    many = frame([_msg(5), _msg(5), _msg(5)])
+    assert many[:1] == BATCH and unframe(many, 5) == (True, [_msg(5)] * 3)
+
+
+@pytest.mark.parametrize(
+    ("raw", "reason"),
+    [
+        (frame([_msg(6)]), "sender"),  # a message of agent 6 on agent 5's key
+        (frame([_msg(5), _msg(6)]), "sender"),  # one forged message in a batch
+        (SINGLE + b"\x93\x01\x02", "header"),  # not a graph message
+        (BATCH + b"\xc1", "batch"),  # not msgpack
+        (BATCH + msgpack.packb([1, 2]), "batch"),  # not a list of payloads
+        (b"\x07" + _msg(5), "frame"),  # an unknown tag
+    ],
+)
+def test_what_is_not_the_publishers_own_is_rejected_with_its_reason(
+    raw: bytes, reason: str
+) -> None:
+    with pytest.raises(FrameRejected) as err:
+        unframe(raw, 5)
+    assert err.value.reason == reason and err.value.what
+
+
+def test_the_key_layout_is_written_once() -> None:
+    k = GraphKeys("lab")
+    assert k.all(3) == "cortex/lab/all/3" and k.all_any == "cortex/lab/all/*"
+    assert k.to(2, 3) == "cortex/lab/to/2/3" and k.to_me(2) == "cortex/lab/to/2/*"
+    assert k.alive(3) == "cortex/lab/alive/3" and k.snapshot(3) == "cortex/lab/snapshot/3"
+    assert k.stream("camera", "rgbd") == "cortex/lab/stream/camera/rgbd"
+    assert GraphKeys("lab", prefix="site1").all(3) == "site1/lab/all/3"
+    assert last_agent(k.to(2, 3)) == 3 and last_agent(k.wake(3)) is None
+    with pytest.raises(DSRError, match="node name 'a/b'"):
+        k.stream("a/b", "rgbd")
+    for bad in ("", "a/b", "x" * 65, "a*"):
+        with pytest.raises(DSRError, match="it is a Zenoh key"):
+            check_graph_name(bad)
