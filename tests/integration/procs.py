@@ -20,6 +20,22 @@ from tests.netutil import loopback_settings
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def reap(p: subprocess.Popen[Any], *, kill: bool = True) -> int:
+    """Stop ``p`` (SIGKILL, or SIGTERM with ``kill=False``) if it still runs, wait for it and
+    close its pipes; its exit status."""
+    if p.poll() is None:
+        (p.kill if kill else p.terminate)()
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=10)
+    for stream in (p.stdin, p.stdout, p.stderr):
+        if stream is not None:
+            stream.close()
+    return int(p.returncode)
+
+
 class AgentProc:
     """``cortex agent run`` in a child process; its stdout lines are read on a thread."""
 
@@ -55,8 +71,12 @@ class AgentProc:
         )
         self.lines: queue.Queue[str] = queue.Queue()
         self.stderr: list[str] = []
-        threading.Thread(target=self._read, daemon=True).start()
-        threading.Thread(target=self._read_err, daemon=True).start()
+        self._readers = [
+            threading.Thread(target=self._read, daemon=True),
+            threading.Thread(target=self._read_err, daemon=True),
+        ]
+        for t in self._readers:
+            t.start()
 
     def _read(self) -> None:
         assert self.proc.stdout is not None
@@ -87,6 +107,7 @@ class AgentProc:
     def kill9(self) -> None:
         self.proc.send_signal(signal.SIGKILL)
         self.proc.wait(timeout=10)
+        self._close()
 
     def stop(self) -> int:
         if self.proc.poll() is None:
@@ -96,7 +117,14 @@ class AgentProc:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=10)
+        self._close()
         return int(self.proc.returncode)
+
+    def _close(self) -> None:
+        """Close the pipes once the readers saw their end (the process is gone)."""
+        for t in self._readers:
+            t.join(timeout=5)
+        reap(self.proc)
 
 
 class Observer:

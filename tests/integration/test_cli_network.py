@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.integration.procs import ROOT, AgentProc, Observer
+from tests.integration.procs import ROOT, AgentProc, Observer, reap
 from tests.netutil import free_port, wait_until
 
 pytestmark = pytest.mark.slow
@@ -97,8 +97,7 @@ def test_graph_set_and_watch(lab: tuple[int, AgentProc]) -> None:
             obs.close()
         out, _ = watcher.communicate(timeout=60)
     finally:
-        if watcher.poll() is None:
-            watcher.kill()
+        reap(watcher)
     events = [json.loads(line) for line in out.splitlines() if line.strip()]
     assert any(
         e["kind"] == "update_node_attr" and e.get("name") == "heartbeat_1" and e["agent_id"] == 1
@@ -195,8 +194,7 @@ def test_router_runs_from_the_wheel_and_clients_meet_through_it() -> None:
             a.stop()
             b.stop()
     finally:
-        router.terminate()
-        router.wait(timeout=10)
+        reap(router, kill=False)
 
 
 def test_missions_from_the_command_line_reach_the_mission_manager() -> None:

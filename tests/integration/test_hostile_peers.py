@@ -20,7 +20,7 @@ from dsr._ops import KIND_A, KIND_B, KIND_G, KIND_N, EdgeAttrOp, GraveOp, NodeAt
 from dsr.model import Attribute
 from dsr.registry import default_registry
 from dsr.zenoh.session import open_session
-from tests.integration.procs import ROOT, AgentProc, Observer
+from tests.integration.procs import ROOT, AgentProc, Observer, reap
 from tests.netutil import free_port, loopback_settings, wait_until
 
 pytestmark = pytest.mark.slow
@@ -250,6 +250,5 @@ def test_thousands_of_pydsr_writebacks_reach_every_replica(procs: list[AgentProc
         for aid in (1, 2, 40):
             wait_until(functools.partial(complete, aid), 30, f"every attribute on agent {aid}")
     finally:
-        writer.terminate()
-        writer.wait(timeout=10)
+        reap(writer, kill=False)
         obs.close()

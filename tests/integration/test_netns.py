@@ -12,7 +12,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from tests.integration.procs import ROOT
+from tests.integration.procs import ROOT, reap
 
 pytestmark = pytest.mark.slow
 
@@ -132,5 +132,4 @@ def test_agents_on_two_hosts_meet_through_configured_endpoints(hosts: tuple[str,
     finally:
         for p in (a, b):
             if p is not None:
-                p.terminate()
-                p.wait(timeout=10)
+                reap(p, kill=False)

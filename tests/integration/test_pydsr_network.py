@@ -13,7 +13,7 @@ from dsr import EventKind, Graph, JoinTimeout
 from dsr.world import packaged_worlds
 from dsr.zenoh.transport import ZenohTransport
 from pydsr import Attribute, DSRGraph, Node, _net, signals
-from tests.integration.procs import ROOT
+from tests.integration.procs import ROOT, reap
 from tests.netutil import free_port, loopback_settings, wait_until
 
 
@@ -135,8 +135,7 @@ def test_a_pydsr_writer_restarted_with_its_file_loses_no_write_at_1khz() -> None
             {EventKind.UPDATE_NODE_ATTR},
         )
         wait_until(lambda: len(seen) >= 200, 20, "the first writer's counter")
-        first.kill()
-        first.wait(timeout=10)
+        reap(first)
         second, c0 = writer()
         procs.append(second)
         assert c0 >= 200  # it joined the live graph: the file would have said nothing
@@ -145,8 +144,7 @@ def test_a_pydsr_writer_restarted_with_its_file_loses_no_write_at_1khz() -> None
         assert new[:500] == list(range(c0 + 1, c0 + 501)), "writes after the restart lost"
     finally:
         for p in procs:
-            p.kill()
-            p.wait(timeout=10)
+            reap(p)
         reader.close()
 
 
@@ -207,5 +205,4 @@ def test_a_pydsr_handler_reads_every_value_of_a_flat_out_writer() -> None:
         assert read == list(range(1, n + 1))
         reader.close()
     finally:
-        writer.kill()
-        writer.wait(timeout=10)
+        reap(writer)

@@ -84,7 +84,7 @@ def test_the_shipped_pipeline_configs_give_valid_params() -> None:
 def test_unknown_agent_keys_and_environment_variables_are_named() -> None:
     with pytest.raises(ConfigError, match=r"unknown key agent.nme; known: agent.id, agent.name"):
         load_config(None, ["agent.nme=arm"], env={})
-    with pytest.raises(ConfigError, match="CORTEX_AGENT_NMAE; known: .*CORTEX_AGENT_NAME"):
+    with pytest.raises(ConfigError, match=r"CORTEX_AGENT_NMAE; known: .*CORTEX_AGENT_NAME"):
         load_config(None, env={"CORTEX_AGENT_NMAE": "arm"})
     with pytest.raises(ConfigError, match=r"unknown configuration keys \['cpu_latency'\]"):
         load_config(None, ["cpu_latency=0"], env={})
