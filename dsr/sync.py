@@ -148,10 +148,6 @@ class Sync:
         self._reach_cv = threading.Condition(lock)
         self.unreached: frozenset[int] = frozenset()  # peers the last join could not reach
 
-    @property
-    def transport(self) -> object | None:
-        return self.caps.transport if self.caps is not None else None
-
     def peers(self) -> frozenset[int]:
         return self.caps.transport.peers() if self.caps is not None else frozenset()
 

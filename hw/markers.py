@@ -14,7 +14,8 @@ FAMILIES = {"36h11": "DICT_APRILTAG_36h11", "16h5": "DICT_APRILTAG_16h5"}
 
 
 def opencv() -> Any:
-    """The ``cv2`` module (OpenCV with the contrib ArUco module), or a clear ImportError."""
+    """The ``cv2`` module (OpenCV with the contrib ArUco module), or a clear ImportError: the
+    one place the project imports OpenCV (the renderer and the detector both get it here)."""
     try:
         import cv2
     except ImportError:

@@ -19,7 +19,7 @@ import numpy as np
 
 from dsr.rtmath import Array
 from hw.camera import Intrinsics, deproject
-from hw.markers import tag_dictionary
+from hw.markers import opencv, tag_dictionary
 
 __all__ = ["CubeTagEstimator", "TagObservation"]
 
@@ -64,7 +64,7 @@ class CubeTagEstimator:
     ) -> None:
         """``objects``: per tag id, (black square mm, depth of the object's centre behind the
         tag mm) for tags on other things than cubes (the top of a box); others are cubes."""
-        import cv2
+        cv2 = opencv()
 
         if not 0 < black_mm < cube_mm:
             raise ValueError("the tag's black square must be smaller than the cube face")

@@ -24,6 +24,7 @@ FORBIDDEN = {
 OWNERS = {
     "zenoh": "dsr/zenoh/",
     "pybullet": "sim/bullet.py",
+    "cv2": "hw/markers.py",
 }
 
 
