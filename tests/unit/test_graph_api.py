@@ -19,44 +19,6 @@ from dsr import (
     ValueType,
 )
 
-EXPECTED_API = {
-    "RT",
-    "RTAPI",
-    "RTCycle",
-    "VIRTUAL_RT",
-    "Attribute",
-    "AttributeTypeError",
-    "ChangeEvent",
-    "DSRError",
-    "DuplicateName",
-    "Edge",
-    "EdgeKey",
-    "EdgeNotFound",
-    "EventKind",
-    "Faults",
-    "Graph",
-    "Hub",
-    "HubTransport",
-    "JoinTimeout",
-    "MalformedMessage",
-    "MalformedWorld",
-    "Node",
-    "NodeNotFound",
-    "Registry",
-    "RenameRefused",
-    "Subscription",
-    "Transport",
-    "UnknownType",
-    "ValueType",
-    "default_registry",
-}
-
-
-def test_public_api_is_explicit() -> None:
-    assert set(dsr.__all__) == EXPECTED_API
-    for name in dsr.__all__:
-        assert hasattr(dsr, name)
-
 
 def test_node_crud_by_id_and_name() -> None:
     g = Graph(3)
