@@ -38,7 +38,6 @@ from dsr._ops import (
     NodeOp,
     Op,
     new_op,
-    stamp_of,
 )
 from dsr._rttree import RTTree
 from dsr._snapshot import bulk_load, encode_columns, ops_from_columns
@@ -832,14 +831,19 @@ class Graph:
         core = self._core
         floor = self._floor
         core.event_mark = len(core.events)  # one event per element per update
-        for op in ops:
-            hlc, writer = stamp_of(op)
+        o: Any  # (dsr._ops.stamp_of, inline: every remote write comes here)
+        for o in ops:
+            if o[0] in (KIND_A, KIND_B):
+                a = o[3]
+                hlc, writer = a.hlc, a.agent_id
+            else:
+                hlc, writer = o[-2], o[-1]
             if writer != sender or hlc < floor:
                 core.refuse(_delta_problem(writer, hlc, sender, floor))
                 continue
-            if op.kind == KIND_N:
-                self._note_id(op.id)  # type: ignore[union-attr]  # (a NodeOp)
-            core.merge(op)
+            if o[0] == KIND_N:
+                self._note_id(o[1])
+            core.merge(o)
         core.end_update()
 
     def _apply_remote(self, msg: wire.Message, network: bool) -> None:

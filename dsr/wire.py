@@ -12,7 +12,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Iterable
 from enum import IntEnum
-from typing import Any, cast
+from typing import Any
 
 import msgpack
 
@@ -35,7 +35,7 @@ from dsr._ops import (
 )
 from dsr._snapshot import decode_columns
 from dsr.errors import MalformedMessage
-from dsr.model import Attribute, EdgeKey
+from dsr.model import Attribute
 from dsr.registry import Registry
 from dsr.values import to_wire
 
@@ -106,10 +106,11 @@ def encode_ops(ops: Iterable[Op], reg: Registry) -> list[Any]:
     out: list[Any] = []
     last_group: list[Any] | None = None
     last_sig: tuple[Any, ...] | None = None
-    for op in ops:
-        kind = op[0]
+    o: Any  # (by its kind, the fields are unpacked by position: the writer's hot path)
+    for o in ops:
+        kind = o[0]
         if kind in (KIND_A, KIND_B):
-            _, elem, name, a = cast(NodeAttrOp | EdgeAttrOp, op)
+            _, elem, name, a = o
             sig = (kind, elem, a.hlc, a.agent_id)
             if sig == last_sig and last_group is not None:
                 last_group.extend(_attr_quad(name, a, reg))
@@ -119,16 +120,16 @@ def encode_ops(ops: Iterable[Op], reg: Registry) -> list[Any]:
             if kind == KIND_A:
                 entry = [KIND_A, elem, a.hlc, a.agent_id, quads]
             else:
-                fr, to, ty = cast(EdgeKey, elem)
+                fr, to, ty = elem
                 entry = [KIND_B, fr, to, ty, a.hlc, a.agent_id, quads]
             out.append(entry)
             last_group, last_sig = quads, sig
             continue
         last_group = last_sig = None
         if kind in (KIND_N, KIND_G):
-            out.append(list(op))
+            out.append(list(o))
         elif kind == KIND_E:
-            _, (fr, to, ty), alive, hlc, agent = cast(EdgeOp, op)
+            _, (fr, to, ty), alive, hlc, agent = o
             out.append([KIND_E, fr, to, ty, alive, hlc, agent])
     return out
 
