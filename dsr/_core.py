@@ -381,15 +381,16 @@ class Core:
                     self.refuse(problem)
                     return
         self._origin_local = local
+        o: Any = op  # (attribute ops by position: the hot path of every replica)
         if kind == KIND_A:
-            a = op.attr  # type: ignore[union-attr]  # (the kind says which op it is)
+            a = o[3]
             self._origin_agent = a.agent_id
-            self._merge_nattr(op.id, op.name, a, op)  # type: ignore[union-attr]
+            self._merge_nattr(o[1], o[2], a, op)
             hlc = a.hlc
         elif kind == KIND_B:
-            a = op.attr  # type: ignore[union-attr]
+            a = o[3]
             self._origin_agent = a.agent_id
-            self._merge_eattr(op.key, op.name, a, op)  # type: ignore[union-attr]
+            self._merge_eattr(o[1], o[2], a, op)
             hlc = a.hlc
         elif kind == KIND_E:
             e: EdgeOp = op  # type: ignore[assignment]
