@@ -82,9 +82,12 @@ class OwnerLoop:
     def drain(self, handle: Callable[[str, Any], None]) -> None:
         """Run everything queued: calls and peer changes here, other kinds by ``handle``.
         A failing item is logged; the others still run."""
-        while True:
+        inbox = self._inbox
+        # (most calls find nothing: the queue's deque read without its lock says so cheaply;
+        # an item posted meanwhile wakes the owner again)
+        while inbox.queue:
             try:
-                kind, item = self._inbox.get_nowait()
+                kind, item = inbox.get_nowait()
             except queue.Empty:
                 return
             try:

@@ -33,7 +33,7 @@ from dsr._admit import Refusals
 from dsr.errors import DSRError
 from dsr.owner import OwnerLoop
 from dsr.transport import BatchHandler, Handler
-from dsr.zenoh.framing import FrameRejected, unframe
+from dsr.zenoh.framing import SINGLE, FrameRejected, message_sender, unframe
 from dsr.zenoh.keys import DEFAULT_PREFIX, GraphKeys, last_agent
 from dsr.zenoh.sender import Producer, Sender
 from dsr.zenoh.session import close_before_exit
@@ -368,9 +368,13 @@ class ZenohTransport:
         if len(raw) > self.max_message_bytes:
             self._reject("size", f"a message of {len(raw)} bytes (limit {self.max_message_bytes})")
             return
-        publisher = last_agent(key)  # the key says who published: .../all/A or .../to/ME/A
-        if publisher is None:
+        try:  # the key says who published: .../all/A or .../to/ME/A (keys.last_agent, inline)
+            publisher = int(key[key.rindex("/") + 1 :])
+        except ValueError:
             self._reject("key", f"a message on key {key[:80]!r}, which names no agent")
+            return
+        if raw[:1] == SINGLE and message_sender(raw, 1) == publisher:
+            handler(raw[1:])  # the hot path: one message of its publisher (framing, inline)
             return
         try:
             batch, parts = unframe(raw, publisher)

@@ -3,7 +3,9 @@ anti-entropy run deterministically, without threads or sleeps."""
 
 from __future__ import annotations
 
-from dsr import Faults, Graph, Hub
+import random
+
+from dsr import Faults, Graph, Hub, wire
 from dsr.presence import Presence
 from dsr.testing import FakeMonotonic, ScheduledHubTransport
 
@@ -59,3 +61,52 @@ def test_presence_removes_a_gone_agent_after_the_grace_on_the_hub_clock() -> Non
         hub.pump()
     for g in graphs[:2]:
         assert {n.name for n in g.nodes("agent")} == {"agent_1", "agent_2"}
+
+
+def test_the_sync_protocol_runs_on_the_injected_clock_and_random_source() -> None:
+    """A reply budget refills only as the injected clock moves; the anti-entropy peer is the
+    seeded random source's choice, the same in every run."""
+    clock = FakeMonotonic()
+
+    def picks(seed: int) -> list[int]:
+        hub = Hub(seed=0, clock=clock)
+        a = Graph(
+            1, transport=hub.transport(scheduled=True), monotonic=clock, rng=random.Random(seed)
+        )
+        others = [Graph(i, transport=hub.transport()) for i in (2, 3, 4, 5)]
+        asked: list[int] = []
+        a.transport.send = lambda peer, payload: asked.append(peer)  # type: ignore[method-assign]
+        a.start_anti_entropy(1.0)
+        for _ in range(8):
+            clock.advance(1.0)
+            hub.pump()
+        for g in (a, *others):
+            g.close()
+        return asked
+
+    assert picks(7) == picks(7) and len(picks(7)) == 8
+    assert len({tuple(picks(s)) for s in range(5)}) > 1
+
+    hub = Hub(clock=clock)
+    a = Graph(
+        1, transport=hub.transport(), monotonic=clock, reply_bytes_per_s=1000.0, reply_burst_bytes=1
+    )
+    a.insert_node("root", "root")
+    for i in range(50):
+        a.insert_node("object", f"o{i}")
+    empty = hub.transport()  # a live peer that keeps asking as an empty replica would
+    empty.open(9, lambda payload: None)
+    ask = wire.encode(wire.MsgKind.DIGEST, 9, a.registry, wire.encode_digest([0] * 256))
+
+    def asks(n: int) -> int:
+        before = a.replies_refused
+        for _ in range(n):
+            empty.publish(ask)
+            hub.run_until_quiet()
+        return a.replies_refused - before
+
+    assert asks(3) == 2  # one snapshot goes; the budget is spent
+    clock.advance(1.0)  # ~1 kB back: still overdrawn by the snapshot
+    assert asks(1) == 1
+    clock.advance(60.0)  # the budget refills on the injected clock only
+    assert asks(2) == 1
