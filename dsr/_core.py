@@ -59,10 +59,8 @@ from dsr._ops import (
     KIND_B,
     KIND_E,
     KIND_N,
-    EdgeAttrOp,
     EdgeOp,
     GraveOp,
-    NodeAttrOp,
     NodeOp,
     Op,
     new_op,
@@ -305,24 +303,23 @@ class Core:
     def problem(self, op: Op, local: bool = False) -> str | None:
         """Why this replica does not accept ``op`` (None: it does); see :mod:`dsr._admit`.
         ``local``: an op of this replica's own, whose stamp is its own clock's."""
-        kind = op.kind
+        o: Any = op  # (fields by position: also the bulk loader's plain tuples)
+        kind = o[0]
         if kind in (KIND_A, KIND_B):
-            at: NodeAttrOp | EdgeAttrOp = op  # type: ignore[assignment]  # (by its kind)
-            a = at.attr
+            a = o[3]
             if a.hlc > self.horizon and not local:
                 return self._future(a.hlc)
-            return attr_problem(self.registry, at.name, a, self.max_attr_bytes)
-        rec_op: NodeOp | GraveOp | EdgeOp = op  # type: ignore[assignment]
-        if rec_op.hlc > self.horizon and not local:
-            return self._future(rec_op.hlc)
+            return attr_problem(self.registry, o[2], a, self.max_attr_bytes)
+        if o[-2] > self.horizon and not local:
+            return self._future(o[-2])
         if kind == KIND_E:
-            fr, to, ty = op.key  # type: ignore[union-attr]
+            fr, to, ty = o[1]
             if ty not in self.registry.edge_types:
                 return f"edge type: unknown edge type {cut(ty)}"
             if ty == RT and fr == to:
                 return f"edge type: an RT edge from node {fr} to itself"
         elif kind == KIND_N:
-            _, nid, name, typ, creator, hlc, agent = op  # type: ignore[misc]
+            _, nid, name, typ, creator, hlc, agent = o
             if typ not in self.registry.node_types:
                 return f"node type: unknown node type {cut(typ)} (node {cut(name)})"
             if creator != agent:
@@ -345,7 +342,7 @@ class Core:
                     f"by agent {creator}) is refused"
                 )
         else:
-            rec = self.nodes.get(op.id)  # type: ignore[union-attr]
+            rec = self.nodes.get(o[1])
             if rec is not None and rec.type == ROOT_TYPE:
                 return f"root: the root node {cut(rec.name)} cannot be deleted"
         return None

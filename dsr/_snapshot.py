@@ -262,7 +262,8 @@ def _load_graves(core: Core, c: dict[str, list[Any]]) -> int:
     graves = core.graves
     for nid, h, a in zip(c["g_id"], c["g_hlc"], c["g_agent"], strict=True):
         st = (h, a)
-        if core.op_refused(new_op(GraveOp, (KIND_G, nid, h, a))):
+        entry: Any = (KIND_G, nid, h, a)  # (checked by position: no named tuple needed)
+        if core.op_refused(entry):
             continue
         top = max(top, h)
         if graves.get(nid, st) <= st:
@@ -276,7 +277,8 @@ def _load_nodes(core: Core, c: dict[str, list[Any]]) -> int:
     for nid, name, typ, cr, h, a in zip(
         c["n_id"], c["n_name"], c["n_type"], c["n_creator"], c["n_hlc"], c["n_agent"], strict=True
     ):
-        if core.op_refused(new_op(NodeOp, (KIND_N, nid, name, typ, cr, h, a))):
+        entry: Any = (KIND_N, nid, name, typ, cr, h, a)  # (checked by position)
+        if core.op_refused(entry):
             continue
         if nid in graves:
             if typ != ROOT_TYPE:
@@ -300,9 +302,9 @@ def _load_node_attrs(core: Core, c: dict[str, list[Any]], parked: list[Op]) -> i
     for nid, name, at in zip(c["a_id"], c["a_name"], c["a_attr"], strict=True):
         if nid in graves:
             continue
-        op = new_op(NodeAttrOp, (KIND_A, nid, name, at))
+        op: Any = (KIND_A, nid, name, at)  # (checked by position; typed if parked)
         if nid not in nodes:
-            parked.append(op)
+            parked.append(new_op(NodeAttrOp, op))
         elif not core.op_refused(op):
             top = max(top, at.hlc)
             keep_newer(nattrs, nid, name, at)
@@ -318,9 +320,9 @@ def _load_edges(core: Core, c: dict[str, list[Any]], parked: list[Op]) -> int:
         if fr in graves or to in graves:
             continue
         key = (fr, to, ty)
-        op = new_op(EdgeOp, (KIND_E, key, alive, h, a))
+        op: Any = (KIND_E, key, alive, h, a)
         if fr not in nodes or to not in nodes:
-            parked.append(op)
+            parked.append(new_op(EdgeOp, op))
             continue
         if core.op_refused(op):
             continue
@@ -345,10 +347,10 @@ def _load_edge_attrs(core: Core, c: dict[str, list[Any]], parked: list[Op]) -> i
         if fr in graves or to in graves:
             continue
         key = (fr, to, ty)
-        op = new_op(EdgeAttrOp, (KIND_B, key, name, at))
+        op: Any = (KIND_B, key, name, at)
         owner = edges.get(key)
         if owner is None:
-            parked.append(op)
+            parked.append(new_op(EdgeAttrOp, op))
         elif (at.hlc, at.agent_id) >= (owner.hlc, owner.agent) and not core.op_refused(op):
             top = max(top, at.hlc)
             keep_newer(eattrs, key, name, at)
