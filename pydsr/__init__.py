@@ -2,7 +2,9 @@
 
 It keeps pydsr's signatures and quirks (``Edge(to, from, ...)``, ``inner_api.transform``'s first
 positional argument being the destination frame, methods working on copies, None or False
-instead of exceptions). New code should use :mod:`dsr` directly.
+instead of exceptions). New code should use :mod:`dsr` directly. It sits on :mod:`dsr` alone
+(Zenoh through :mod:`dsr.zenoh`) and imports nothing of :mod:`hw`, :mod:`sim` or
+:mod:`agents`.
 """
 
 from __future__ import annotations
