@@ -6,7 +6,6 @@ import argparse
 import json
 import platform
 import resource
-import socket
 import subprocess
 import sys
 import threading
@@ -101,19 +100,6 @@ class Child:
                 self.p.wait(timeout=5)
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def emit(obj: dict[str, Any]) -> None:
     """One JSON line to the parent process (a child role's output)."""
     print(json.dumps(obj), flush=True)
-
-
-def loopback(port: int) -> Any:
-    """Zenoh settings meeting at our own rendezvous port on loopback (multicast off)."""
-    from dsr.zenoh.session import ZenohSettings
-
-    return ZenohSettings(rendezvous=f"tcp/127.0.0.1:{port}")

@@ -33,7 +33,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import Child, bench_args, emit, free_port, loopback, report
+from benchmarks._common import Child, bench_args, emit, report
+from dsr.zenoh.testing import free_port
+from dsr.zenoh.testing import loopback_settings as loopback
 
 HERE = Path(__file__).resolve()
 ATTR = "heartbeat"  # a registered uint64

@@ -27,11 +27,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import msgpack
 import numpy as np
 
-from benchmarks._common import Child, bench_args, emit, free_port, loopback, report
+from benchmarks._common import Child, bench_args, emit, report
 from dsr import ChangeEvent, EventKind, Graph, wire
 from dsr._ops import KIND_A
 from dsr.values import ValueType
 from dsr.zenoh.session import open_session
+from dsr.zenoh.testing import free_port
+from dsr.zenoh.testing import loopback_settings as loopback
 from dsr.zenoh.transport import ZenohTransport
 
 HERE = Path(__file__).resolve()

@@ -36,7 +36,6 @@ __all__ = [
     "NodeOp",
     "Op",
     "new_op",
-    "stamp_of",
 ]
 
 KIND_N, KIND_G, KIND_E, KIND_A, KIND_B = range(5)
@@ -93,11 +92,3 @@ class EdgeAttrOp(NamedTuple):
 
 
 Op: TypeAlias = NodeOp | GraveOp | EdgeOp | NodeAttrOp | EdgeAttrOp
-
-
-def stamp_of(op: Op) -> tuple[int, int]:
-    """The ``(hlc, agent)`` an op is stamped with."""
-    if op.kind in (KIND_A, KIND_B):
-        a: Attribute = op.attr  # type: ignore[union-attr]  # (by its kind)
-        return a.hlc, a.agent_id
-    return op.hlc, op.agent  # type: ignore[union-attr]

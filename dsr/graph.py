@@ -200,8 +200,8 @@ class Graph:
         self._queued_lock = threading.Lock()
         self._queued_cv = threading.Condition(self._queued_lock)  # waits for the transport
         self._dropped_queued = 0
-        if transport is not None and self.caps is not None:
-            transport.open(agent_id, self._from_network)
+        if self.caps is not None:
+            self.caps.transport.open(agent_id, self._from_network)
             if self.caps.batch is not None:
                 self.caps.batch.set_batch_handler(self._many_from_network)
             if self.caps.snapshots is not None:
@@ -831,7 +831,7 @@ class Graph:
         core = self._core
         floor = self._floor
         core.event_mark = len(core.events)  # one event per element per update
-        o: Any  # (dsr._ops.stamp_of, inline: every remote write comes here)
+        o: Any  # (an op's stamp read by position: every remote write comes here)
         for o in ops:
             if o[0] in (KIND_A, KIND_B):
                 a = o[3]

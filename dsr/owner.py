@@ -59,6 +59,11 @@ class OwnerLoop:
     def has_ticks(self) -> bool:
         return bool(self._ticks)
 
+    @property
+    def pending(self) -> bool:
+        """Whether calls or peer changes wait for :meth:`drain`."""
+        return bool(self._inbox.queue)
+
     # --- what the transport's receiving side posts -----------------------------------------
 
     def post(self, kind: str, item: Any) -> bool:

@@ -57,8 +57,8 @@ class Network(ABC):
         """A new replica of ``graph`` on this network (tracked for :meth:`close`)."""
 
     @abstractmethod
-    def raw_publish(self, key_tail: str, payload: bytes, graph: str = "conformance") -> None:
-        """Publish ``payload`` as a foreign process of agent ``key_tail`` would."""
+    def raw_publish(self, publisher: int, payload: bytes, graph: str = "conformance") -> None:
+        """Publish ``payload`` as a foreign process of agent ``publisher`` would."""
 
     @abstractmethod
     def until(
@@ -98,7 +98,7 @@ class HubNetwork(Network):
         self.graphs.append(g)
         return g
 
-    def raw_publish(self, key_tail: str, payload: bytes, graph: str = "conformance") -> None:
+    def raw_publish(self, publisher: int, payload: bytes, graph: str = "conformance") -> None:
         for g in self.graphs:
             g.receive(payload)
 
@@ -200,7 +200,7 @@ def malformed_messages_are_rejected_and_nobody_diverges(net: Network) -> None:
     for _ in range(20):
         before = rejected(b)
         for j in junk:
-            net.raw_publish("99", j)
+            net.raw_publish(99, j)
 
         def seen(before: int = before) -> bool:
             return rejected(b) - before >= len(junk)

@@ -166,10 +166,15 @@ class Hub:
         return n
 
     def run_until_quiet(self, max_rounds: int = 10_000) -> int:
-        """Pump until nothing is in flight; raises RuntimeError if that takes too long."""
+        """Pump until nothing is in flight, owner-loop work included (ticks wait for the
+        clock); raises RuntimeError if that takes too long."""
         total = 0
         for _ in range(max_rounds):
-            if not self._queue and not self._producers:
+            if (
+                not self._queue
+                and not self._producers
+                and not any(m.owner_pending() for m in list(self._members.values()))
+            ):
                 return total
             total += self.pump()
         raise RuntimeError(f"hub still has {len(self._queue)} messages after {max_rounds} rounds")
@@ -204,6 +209,10 @@ class HubTransport:
 
     def run_owner(self) -> None:
         """The hub's pump round ended (a scheduled transport runs its owner loop)."""
+
+    def owner_pending(self) -> bool:
+        """Whether owner-loop work waits for the next pump (a scheduled transport's)."""
+        return False
 
     def _me(self) -> int:
         if self._agent is None:
@@ -256,6 +265,9 @@ class ScheduledHubTransport(HubTransport):
 
     def peers_changed(self) -> None:
         self._owner.peers_changed()
+
+    def owner_pending(self) -> bool:
+        return self.is_open and self._owner.pending
 
     def run_owner(self) -> None:
         if self.is_open:

@@ -36,7 +36,8 @@ INLINE_BURST = 4.0
 
 
 class Sender:
-    """Puts payloads with ``put(key, sample_bytes)``: inline or on its own thread."""
+    """Puts payloads with ``put(key, sample_bytes)``: inline or on its own thread (``name``
+    says whose, in logs and in the thread's name)."""
 
     def __init__(
         self,
@@ -57,7 +58,7 @@ class Sender:
         self._tokens_at = 0.0
         self._closed = False
         self.dropped = 0
-        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread = threading.Thread(target=self._loop, name=f"dsr-send {name}", daemon=True)
 
     def start(self) -> None:
         self._thread.start()

@@ -59,13 +59,13 @@ class ZenohNetwork(Network):
         self.graphs.append(g)
         return g
 
-    def raw_publish(self, key_tail: str, payload: bytes, graph: str = "conformance") -> None:
+    def raw_publish(self, publisher: int, payload: bytes, graph: str = "conformance") -> None:
         if self._raw is None:  # from a session of its own, like a foreign process
             self._raw = open_session(loopback_settings(self.port))
             self.sessions.append(self._raw)
         s = self._raw
         wait_until(lambda: len(list(s.info.peers_zid())) >= len(self.graphs), 10, "mesh")
-        s.put(f"{GraphKeys(graph).base}/all/{key_tail}", payload)
+        s.put(GraphKeys(graph).all(publisher), payload)
 
     def until(
         self, pred: Callable[[], bool], what: str = "condition", timeout: float = 10.0

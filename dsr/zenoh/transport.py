@@ -62,7 +62,7 @@ _groups_lock = threading.Lock()
 
 def _join_group(t: ZenohTransport) -> _SessionGraph:
     with _groups_lock:
-        key = (id(t.session), t.base)
+        key = (id(t.session), t.keys.base)
         group = _groups.get(key)
         if group is None or group.session is not t.session:
             group = _groups[key] = _SessionGraph(t.session)
@@ -73,7 +73,7 @@ def _join_group(t: ZenohTransport) -> _SessionGraph:
 def _leave_group(t: ZenohTransport, group: _SessionGraph) -> None:
     with _groups_lock:
         group.members = tuple(m for m in group.members if m is not t)
-        key = (id(t.session), t.base)
+        key = (id(t.session), t.keys.base)
         if not group.members and _groups.get(key) is group:
             del _groups[key]
 
@@ -98,7 +98,6 @@ class ZenohTransport:
         self.session = session
         self.keys = GraphKeys(graph, prefix)
         self.graph = graph
-        self.base = self.keys.base
         self.presence = presence
         self.send_timeout = send_timeout
         self.max_message_bytes = max_message_bytes
@@ -106,7 +105,7 @@ class ZenohTransport:
         self._owner = OwnerLoop(f"graph {graph!r}", time.monotonic, inbox_size)
         self._sender = Sender(
             self._put,
-            name=f"dsr-send-{graph}",
+            name=f"graph {graph!r}",
             queue_size=outbox_size,
             send_timeout=send_timeout,
             max_message_bytes=max_message_bytes,
@@ -168,7 +167,6 @@ class ZenohTransport:
         if self.presence:
             self._decl.append(s.liveliness().declare_token(k.alive(agent_id)))
         close_before_exit(self)
-        self._sender.name = f"graph {self.graph!r}"
         self._sender.start()
         for target, name in ((self._dispatch_loop, "dispatch"), (self._tick_loop, "tick")):
             t = threading.Thread(

@@ -14,8 +14,8 @@ from typing import Any
 
 from dsr import Graph
 from dsr.zenoh.session import ZenohSettings, open_session
+from dsr.zenoh.testing import loopback_settings
 from dsr.zenoh.transport import ZenohTransport
-from tests.netutil import loopback_settings
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from dsr.zenoh.testing import free_port, wait_until
 from tests.integration.procs import ROOT, AgentProc, Observer, reap
-from tests.netutil import free_port, wait_until
 
 pytestmark = pytest.mark.slow
 

@@ -10,7 +10,7 @@ from agents.builtin import IdleAgent
 from agents.config import load_config
 from agents.cpu_latency import DEVICE, current_cpu_latency_us
 from dsr.zenoh.session import open_session
-from tests.netutil import free_port, loopback_settings
+from dsr.zenoh.testing import free_port, loopback_settings
 
 needs_device = pytest.mark.skipif(
     not (os.path.exists(DEVICE) and os.access(DEVICE, os.W_OK)),

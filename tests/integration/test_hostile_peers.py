@@ -20,8 +20,8 @@ from dsr._ops import KIND_A, KIND_B, KIND_G, KIND_N, EdgeAttrOp, GraveOp, NodeAt
 from dsr.model import Attribute
 from dsr.registry import default_registry
 from dsr.zenoh.session import open_session
+from dsr.zenoh.testing import free_port, loopback_settings, wait_until
 from tests.integration.procs import ROOT, AgentProc, Observer, reap
-from tests.netutil import free_port, loopback_settings, wait_until
 
 pytestmark = pytest.mark.slow
 REG = default_registry()

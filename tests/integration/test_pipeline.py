@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from dsr.zenoh.testing import free_port, wait_until
 from tests.integration.procs import AgentProc, Observer
-from tests.netutil import free_port, wait_until
 
 pytest.importorskip("cv2")
 pytestmark = pytest.mark.slow

@@ -8,8 +8,8 @@ import pytest
 
 from dsr import ChangeEvent, EventKind, Graph
 from dsr.zenoh.session import ZenohSettings
+from dsr.zenoh.testing import free_port, wait_until
 from tests.integration.procs import AgentProc, Observer
-from tests.netutil import free_port, wait_until
 
 pytestmark = pytest.mark.slow
 

@@ -11,10 +11,10 @@ import pytest
 
 from dsr import EventKind, Graph, JoinTimeout
 from dsr.world import packaged_worlds
+from dsr.zenoh.testing import free_port, loopback_settings, wait_until
 from dsr.zenoh.transport import ZenohTransport
 from pydsr import Attribute, DSRGraph, Node, _net, signals
 from tests.integration.procs import ROOT, reap
-from tests.netutil import free_port, loopback_settings, wait_until
 
 
 @pytest.fixture(autouse=True)

@@ -6,8 +6,8 @@ import pytest
 from dsr import DSRError, Graph
 from dsr.zenoh.session import open_session
 from dsr.zenoh.streams import StreamReader, StreamWriter, decode_frame, encode_frame
+from dsr.zenoh.testing import free_port, loopback_settings, wait_until
 from dsr.zenoh.transport import ZenohTransport
-from tests.netutil import free_port, loopback_settings, wait_until
 
 
 def test_frame_round_trip_is_exact_and_zero_copy() -> None:

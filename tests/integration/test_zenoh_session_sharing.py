@@ -11,8 +11,8 @@ from typing import Any
 
 from dsr import EventKind, Graph
 from dsr.zenoh.session import open_session
+from dsr.zenoh.testing import free_port, loopback_settings, wait_until
 from dsr.zenoh.transport import ZenohTransport
-from tests.netutil import free_port, loopback_settings, wait_until
 
 
 def test_replicas_on_one_session_see_each_other_and_a_remote_one() -> None:

@@ -54,7 +54,7 @@ def test_presence_removes_a_gone_agent_after_the_grace_on_the_hub_clock() -> Non
     hub.run_until_quiet()
     assert {n.name for n in graphs[0].nodes("agent")} == {"agent_1", "agent_2", "agent_3"}
     graphs[2].close()  # agent 3 crashes: its token is gone
-    hub.pump()  # the others' watchers see it go (at t = 0)
+    hub.run_until_quiet()  # the others' watchers see it go (at t = 0)
     assert graphs[0].has_node("agent_3")  # within the grace
     clock.advance(0.6)
     for _ in range(5):
