@@ -321,6 +321,10 @@ def build_parser() -> argparse.ArgumentParser:
     router.add_argument("--zenoh-config", help="a Zenoh JSON5 config file")
     router.set_defaults(func=cmd_router)
 
+    from agents.consistency.cli import add_parser as add_bench
+
+    add_bench(sub)
+
     try:
         from agents.experiments.cli import add_parser as add_experiments
     except ImportError:  # the sim extra is not installed

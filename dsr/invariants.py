@@ -3,15 +3,25 @@
 ``violations(graph)`` returns a list of sentences, empty when the replica is sound:
 no dangling edges (invariant 3), the RT tree is a tree with one parent per child and made of RT
 edges only (invariant 5), and the anti-entropy digest matches the stored entries.
+``registers(graph)`` lists the stored registers with their stamps, for checkers that compare
+what replicas hold with what was written.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 from dsr._core import Core
+from dsr.clock import Stamp
 from dsr.graph import Graph
 from dsr.model import RT
 
-__all__ = ["violations"]
+__all__ = ["Register", "registers", "violations"]
+
+Register = tuple[Any, ...]
+"""A register's key: ``("N", id)`` a node record, ``("G", id)`` a grave, ``("E", from, to,
+type)`` an edge record, ``("A", id, name)`` a node attribute, ``("B", from, to, type, name)``
+an edge attribute (a deleted attribute stays a register, with value None)."""
 
 
 def violations(graph: Graph) -> list[str]:
@@ -19,6 +29,26 @@ def violations(graph: Graph) -> list[str]:
     core = graph._core  # noqa: SLF001 - the checker reads the replica's stored state
     with graph._lock:  # noqa: SLF001
         return [*_stored(core), *_tree(core), *_digest(core)]
+
+
+def registers(graph: Graph) -> dict[Register, Stamp]:
+    """Every register the replica stores, with its stamp ``(hlc, agent)``."""
+    core = graph._core  # noqa: SLF001 - the checker reads the replica's stored state
+    out: dict[Register, Stamp] = {}
+    with graph._lock:  # noqa: SLF001
+        for nid, rec in core.nodes.items():
+            out[("N", nid)] = (rec.hlc, rec.agent)
+        for nid, stamp in core.graves.items():
+            out[("G", nid)] = stamp
+        for key, erec in core.edges.items():
+            out[("E", *key)] = (erec.hlc, erec.agent)
+        for nid, attrs in core.nattrs.items():
+            for name, a in attrs.items():
+                out[("A", nid, name)] = (a.hlc, a.agent_id)
+        for key, attrs in core.eattrs.items():
+            for name, a in attrs.items():
+                out[("B", *key, name)] = (a.hlc, a.agent_id)
+    return out
 
 
 def _stored(core: Core) -> list[str]:

@@ -173,17 +173,29 @@ class Sync:
             t.send(peer, payload)
 
     def start_anti_entropy(self, every: float) -> None:
-        """Offer the digest to one random live peer every ``every`` s (on the scheduler)."""
+        """Offer the digest to one random live peer every ``every`` s (on the scheduler), and
+        at once to every peer that appears (a restarted replica, the far side of a healed
+        partition): what either side missed meanwhile is exchanged without waiting for the
+        random pick to fall on it."""
         scheduler = self.caps.scheduler if self.caps is not None else None
         if scheduler is None:
             raise DSRError("this transport has no periodic tick; call anti_entropy() yourself")
+        known = set(self.peers())
 
         def tick() -> None:
             peers = sorted(self.peers())
             if peers:
                 self.anti_entropy(self.rng.choice(peers))
 
+        def appeared() -> None:
+            now = set(self.peers())
+            for peer in sorted(now - known):
+                self.anti_entropy(peer)
+            known.clear()
+            known.update(now)
+
         scheduler.add_tick(every, tick)
+        scheduler.watch_peers(appeared)
 
     def was_asked(self, peer: int) -> bool:
         """Whether we asked ``peer`` (or everyone) for entries within ASK_WINDOW_S."""

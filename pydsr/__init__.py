@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 import dsr
+from dsr.clock import DEFAULT_MAX_CLOCK_DRIFT_S
 from dsr.errors import DSRError
 from dsr.presence import Presence
 from dsr.rtmath import Array, euler_from_matrix
@@ -82,7 +83,9 @@ class DSRGraph:
     graph and every peer has answered it (``dsr.Graph.join``), so no write of the agent is
     left for anti-entropy. ``root`` and ``all_same_host`` are accepted and ignored, as in
     CORTEX. Extensions: ``transport`` (None: the process's shared Zenoh session; pass
-    ``local=True`` for a graph that talks to nobody), ``per_update_signals`` and ``close()``.
+    ``local=True`` for a graph that talks to nobody), ``per_update_signals``, the replica's
+    ``clock`` (wall time in ns) and ``max_clock_drift`` (s; see :class:`dsr.Graph`), and
+    ``close()``.
 
     Signals behave as in CORTEX: a handler that reads the graph (``get_node`` in an
     ``UPDATE_NODE_ATTR`` handler, say) sees it as that signal's update left it, also when
@@ -105,6 +108,8 @@ class DSRGraph:
         local: bool = False,
         join_timeout: float | None = None,
         per_update_signals: bool = True,
+        clock: Callable[[], int] | None = None,
+        max_clock_drift: float = DEFAULT_MAX_CLOCK_DRIFT_S,
     ) -> None:
         self.agent_id = agent_id
         self.per_update_signals = per_update_signals
@@ -115,7 +120,9 @@ class DSRGraph:
             from pydsr import _net
 
             transport = ZenohTransport(_net.session(), name)
-        self.graph = dsr.Graph(agent_id, name, transport=transport)
+        self.graph = dsr.Graph(
+            agent_id, name, transport=transport, clock=clock, max_clock_drift=max_clock_drift
+        )
         timeout = (
             float(os.environ.get("CORTEX_JOIN_TIMEOUT", "5"))
             if join_timeout is None

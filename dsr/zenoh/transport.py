@@ -123,6 +123,9 @@ class ZenohTransport:
         self._closed = threading.Event()
         self.malformed = 0
         self._rejections = Refusals()
+        # payload bytes put and received (Zenoh's and TCP's own headers not counted)
+        self.bytes_out = 0
+        self.bytes_in = 0
 
     @property
     def dropped_in(self) -> int:
@@ -273,7 +276,9 @@ class ZenohTransport:
             replies = self.session.get(self.keys.snapshot(peer), timeout=timeout)
             for reply in replies:
                 if reply.ok is not None:
-                    return bytes(reply.ok.payload.to_bytes())
+                    blob = bytes(reply.ok.payload.to_bytes())
+                    self.bytes_in += len(blob)
+                    return blob
         except Exception as exc:  # noqa: BLE001 - zenoh's ZError, a closed session
             log.warning("snapshot query to agent %s failed: %s", peer, exc)
         return None
@@ -363,6 +368,7 @@ class ZenohTransport:
         handler = self._handler
         if handler is None or not raw:
             return
+        self.bytes_in += len(raw)
         if len(raw) > self.max_message_bytes:
             self._reject("size", f"a message of {len(raw)} bytes (limit {self.max_message_bytes})")
             return
@@ -399,11 +405,13 @@ class ZenohTransport:
             if blob is None:
                 query.reply_err(b"not ready")
             else:
+                self.bytes_out += len(blob)
                 query.reply(self.keys.snapshot(self._me()), blob)
         finally:
             query.drop()
 
     def _put(self, key: str, frame: bytes) -> None:
+        self.bytes_out += len(frame)
         try:
             if key == self._own_key:
                 self._pub_all.put(frame)

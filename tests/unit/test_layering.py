@@ -20,6 +20,9 @@ FORBIDDEN = {
     "pydsr": {"hw", "sim", "agents"},
     "agents": {"pydsr"},
 }
+# where a forbidden import is the point: the consistency benchmark writes through pydsr as
+# ported CORTEX agents do (--api pydsr), since a loss can hide in that layer too
+ALLOWED = {("agents/consistency/", "pydsr")}
 # third-party modules only one place may import
 OWNERS = {
     "zenoh": "dsr/zenoh/",
@@ -55,7 +58,9 @@ def test_a_module_imports_nothing_above_its_floor(path: Path) -> None:
     wrong = []
     for line, name in _imports(path):
         top = name.split(".", 1)[0]
-        if top in FORBIDDEN[pkg]:
+        if top in FORBIDDEN[pkg] and not any(
+            rel.startswith(where) and top == what for where, what in ALLOWED
+        ):
             wrong.append(f"{rel}:{line} imports {name}")
         owner = OWNERS.get(top)
         if owner is not None and not rel.startswith(owner):

@@ -1,0 +1,125 @@
+"""``cortex bench consistency``: the command line of the consistency benchmark."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from agents.consistency.bugs import BUGS
+from agents.consistency.faults import PRESETS
+from agents.consistency.workload import MIX_PRESETS
+
+__all__ = ["add_parser", "main"]
+
+QUICK = {"replicas": 3, "duration": 8.0, "rate": 150.0, "faults": "quick", "settle_timeout": 20.0}
+
+
+def add_parser(sub: Any) -> None:
+    bench = sub.add_parser("bench", help="benchmarks users run to trust the system")
+    which = bench.add_subparsers(dest="bench", required=True)
+    p = which.add_parser(
+        "consistency",
+        help="N replica processes, a workload, network faults, and a checker's verdict",
+        description="Run N replicas as processes (each on a network namespace host of its "
+        "own when root, else on loopback), a seeded workload, a fault schedule; then check "
+        "every acknowledged write against every replica. Exit 0: consistent.",
+    )
+    p.add_argument("--replicas", type=int, help="2..8 (default 4)")
+    p.add_argument("--mix", help=f"a preset ({', '.join(MIX_PRESETS)}) or op=weight,...")
+    p.add_argument("--rate", type=float, help="ops/s per replica (default 250)")
+    p.add_argument("--duration", type=float, help="seconds of workload (default 20)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--api",
+        choices=["native", "pydsr"],
+        default="native",
+        help="write through dsr.Graph or pydsr's copy-edit-writeback",
+    )
+    p.add_argument(
+        "--faults",
+        help=f"a preset ({', '.join(PRESETS)}), a TOML file or "
+        "'at T KIND REPLICAS [VALUE] [for D]; ...' (default none)",
+    )
+    p.add_argument("--hosts", choices=["auto", "netns", "loopback"], default="auto")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="a short run of every fault the hosts allow (under a minute)",
+    )
+    p.add_argument(
+        "--plant",
+        action="append",
+        default=[],
+        metavar="REPLICA=BUG",
+        help=f"a bug in one replica, to see the checker catch it ({', '.join(BUGS)})",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="the JSON (plots beside it); default benchmarks/results/consistency.json",
+    )
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.set_defaults(func=main)
+
+
+def _config(args: argparse.Namespace) -> Any:
+    from agents.consistency.run import BenchConfig
+
+    kw: dict[str, Any] = dict(QUICK) if args.quick else {}
+    for name in ("replicas", "mix", "rate", "duration", "faults"):
+        v = getattr(args, name)
+        if v is not None:
+            kw[name] = v
+    plant = {}
+    for item in args.plant:
+        r, eq, bug = item.partition("=")
+        if not eq or not r.isdigit() or bug not in BUGS:
+            raise SystemExit(f"cortex bench consistency: --plant REPLICA=BUG ({', '.join(BUGS)})")
+        plant[int(r)] = bug
+    return BenchConfig(seed=args.seed, api=args.api, hosts=args.hosts, plant=plant, **kw)
+
+
+def main(args: argparse.Namespace) -> int:
+    from agents.consistency.report import LiveView, plot, table, write_json
+    from agents.consistency.run import run
+
+    cfg = _config(args)
+    try:
+        cfg.validate()
+    except ValueError as exc:
+        raise SystemExit(f"cortex bench consistency: {exc}") from None
+    out = args.out or Path("benchmarks/results/consistency.json")
+    view = LiveView(cfg.duration, enabled=not args.json)
+    try:
+        result = run(cfg, view).to_json()
+    except ValueError as exc:  # a bad schedule or mix
+        raise SystemExit(f"cortex bench consistency: {exc}") from None
+    except KeyboardInterrupt:
+        print(
+            "cortex bench consistency: interrupted; every process and namespace removed",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        view.close()
+    write_json(result, out)
+    plots = [] if args.no_plots else plot(result, out)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "consistent": result["consistent"],
+                    "figures": result["figures"],
+                    "counts": result["verdict"]["counts"],
+                }
+            )
+        )
+    else:
+        table(result)
+        print(f"written {out}" + "".join(f"\n        {p}" for p in plots))
+    sys.stdout.flush()
+    return 0 if result["consistent"] else 1

@@ -1,0 +1,284 @@
+"""Where the benchmark's replicas run: each on a host of its own, or all on loopback.
+
+:class:`NetnsHosts` (root on Linux, iproute2 and nftables): one network namespace per replica,
+each joined by a veth pair to a bridge in a switch namespace of the run's own, so that every
+fault is a real network fault: a partition or packet loss is an nftables rule in the host's
+namespace (``numgen random`` drops: this kernel has no netem), a bandwidth limit a tbf qdisc on
+both ends of the host's link. Everything the run creates is named after its process id
+(``cxb<pid>...``) and removed by :meth:`NetnsHosts.close`; what a run killed with SIGKILL left
+behind is swept by the next run (its pid is dead).
+
+:class:`LoopbackHosts`: every replica on 127.0.0.1 with a port of its own; the faults that
+need namespaces are refused with :class:`Unsupported` (the schedule reports them skipped).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+from collections.abc import Sequence
+
+from dsr.zenoh.testing import free_port
+
+__all__ = [
+    "Hosts",
+    "LoopbackHosts",
+    "NetnsHosts",
+    "Unsupported",
+    "leftovers",
+    "netns_available",
+    "sweep",
+]
+
+SUBNET = "10.231.0"
+PORT = 7447
+_PREFIX = "cxb"
+
+
+class Unsupported(Exception):
+    """A fault this topology cannot make (namespaces are needed)."""
+
+
+def _run(argv: Sequence[str], stdin: str | None = None) -> str:
+    p = subprocess.run(
+        list(argv), input=stdin, capture_output=True, text=True, timeout=20, check=False
+    )
+    if p.returncode != 0:
+        raise RuntimeError(f"{' '.join(argv)} failed ({p.returncode}): {p.stderr.strip()}")
+    return p.stdout
+
+
+def netns_available() -> str | None:
+    """None if namespace hosts can be made here, else why not."""
+    if os.geteuid() != 0:
+        return "network namespaces need root"
+    for tool in ("ip", "nft", "tc"):
+        if shutil.which(tool) is None:
+            return f"{tool} is not installed (iproute2, nftables)"
+    return None
+
+
+class Hosts:
+    """The hosts of one run: replica ``i`` (1-based) listens on :meth:`listen` and connects
+    to the others' :meth:`endpoint`; :meth:`wrap` prefixes its command line."""
+
+    namespaced = False
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def endpoint(self, i: int) -> str:
+        raise NotImplementedError
+
+    def listen(self, i: int) -> list[str]:
+        return [self.endpoint(i)]
+
+    def connect(self, i: int) -> list[str]:
+        return [self.endpoint(j) for j in range(1, self.n + 1) if j != i]
+
+    def wrap(self, i: int, argv: list[str]) -> list[str]:
+        return argv
+
+    def partition(self, groups: Sequence[set[int]]) -> None:
+        """Cut every link between replicas of different groups (the replicas no group names
+        form one more group: ``[{1}]`` cuts replica 1 off from the rest)."""
+        raise Unsupported("a partition needs network namespaces")
+
+    def heal(self) -> None:
+        raise Unsupported("a partition needs network namespaces")
+
+    def loss(self, i: int, percent: float) -> None:
+        raise Unsupported("packet loss needs network namespaces")
+
+    def bandwidth(self, i: int, rate: str | None) -> None:
+        raise Unsupported("a bandwidth limit needs network namespaces")
+
+    def wire_bytes(self) -> dict[int, int]:
+        """Bytes each host sent on its link (what crossed the wire, headers included)."""
+        return {}
+
+    def close(self) -> None:
+        pass
+
+
+class LoopbackHosts(Hosts):
+    def __init__(self, n: int) -> None:
+        super().__init__(n)
+        self.ports = {i: free_port() for i in range(1, n + 1)}
+
+    def endpoint(self, i: int) -> str:
+        return f"tcp/127.0.0.1:{self.ports[i]}"
+
+
+class NetnsHosts(Hosts):
+    namespaced = True
+
+    def __init__(self, n: int) -> None:
+        super().__init__(n)
+        sweep()
+        self.tag = f"{_PREFIX}{os.getpid()}"
+        self.switch = f"{self.tag}sw"
+        self.made: list[str] = []
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    def ns(self, i: int) -> str:
+        return f"{self.tag}h{i}"
+
+    def _build(self) -> None:
+        sw = self.switch
+        _run(["ip", "netns", "add", sw])
+        self.made.append(sw)
+        _run(["ip", "-n", sw, "link", "add", "br0", "type", "bridge"])
+        _run(["ip", "-n", sw, "link", "set", "br0", "up"])
+        for i in range(1, self.n + 1):
+            h = self.ns(i)
+            _run(["ip", "netns", "add", h])
+            self.made.append(h)
+            _run(
+                [
+                    "ip",
+                    "-n",
+                    sw,
+                    "link",
+                    "add",
+                    f"p{i}",
+                    "type",
+                    "veth",
+                    "peer",
+                    "name",
+                    "eth0",
+                    "netns",
+                    h,
+                ]
+            )
+            _run(["ip", "-n", sw, "link", "set", f"p{i}", "master", "br0", "up"])
+            _run(["ip", "-n", h, "addr", "add", f"{SUBNET}.{i}/24", "dev", "eth0"])
+            _run(["ip", "-n", h, "link", "set", "eth0", "up"])
+            _run(["ip", "-n", h, "link", "set", "lo", "up"])
+            for table in ("cxpart", "cxloss"):
+                _run(["ip", "netns", "exec", h, "nft", "-f", "-"], _chains(table))
+
+    def endpoint(self, i: int) -> str:
+        return f"tcp/{SUBNET}.{i}:{PORT}"
+
+    def wrap(self, i: int, argv: list[str]) -> list[str]:
+        return ["ip", "netns", "exec", self.ns(i), *argv]
+
+    def _nft(self, i: int, script: str) -> None:
+        _run(["ip", "netns", "exec", self.ns(i), "nft", "-f", "-"], script)
+
+    def partition(self, groups: Sequence[set[int]]) -> None:
+        group_of = {r: k for k, g in enumerate(groups) for r in g}
+        for i in range(1, self.n + 1):
+            others = [
+                f"{SUBNET}.{j}"
+                for j in range(1, self.n + 1)
+                if j != i and group_of.get(j, -1) != group_of.get(i, -1)
+            ]
+            script = "flush table inet cxpart\n"
+            if others:
+                addrs = ", ".join(others)
+                script += (
+                    f"add rule inet cxpart input ip saddr {{ {addrs} }} drop\n"
+                    f"add rule inet cxpart output ip daddr {{ {addrs} }} drop\n"
+                )
+            self._nft(i, script)
+
+    def heal(self) -> None:
+        for i in range(1, self.n + 1):
+            self._nft(i, "flush table inet cxpart\n")
+
+    def loss(self, i: int, percent: float) -> None:
+        script = "flush table inet cxloss\n"
+        if percent > 0:
+            p = max(1, min(100, round(percent)))
+            for chain in ("input", "output"):
+                script += (
+                    f"add rule inet cxloss {chain} ip saddr {SUBNET}.0/24 ip daddr {SUBNET}.0/24 "
+                    f"numgen random mod 100 < {p} drop\n"
+                )
+        self._nft(i, script)
+
+    def bandwidth(self, i: int, rate: str | None) -> None:
+        for ns, dev in ((self.ns(i), "eth0"), (self.switch, f"p{i}")):
+            if rate is None:
+                subprocess.run(
+                    ["ip", "netns", "exec", ns, "tc", "qdisc", "del", "dev", dev, "root"],
+                    capture_output=True,
+                    timeout=10,
+                    check=False,
+                )
+            else:
+                _run(
+                    [
+                        "ip",
+                        "netns",
+                        "exec",
+                        ns,
+                        "tc",
+                        "qdisc",
+                        "replace",
+                        "dev",
+                        dev,
+                        "root",
+                        "tbf",
+                        "rate",
+                        rate,
+                        "burst",
+                        "32kbit",
+                        "latency",
+                        "400ms",
+                    ]
+                )
+
+    def wire_bytes(self) -> dict[int, int]:
+        """From the switch side: what port ``p{i}`` received is what host ``i`` sent."""
+        try:
+            links = json.loads(_run(["ip", "-n", self.switch, "-s", "-j", "link", "show"]))
+        except (RuntimeError, ValueError, subprocess.TimeoutExpired):
+            return {}
+        out: dict[int, int] = {}
+        for link in links:
+            m = re.fullmatch(r"p(\d+)", str(link.get("ifname", "")).split("@")[0])
+            if m:
+                out[int(m.group(1))] = int(link.get("stats64", {}).get("rx", {}).get("bytes", 0))
+        return out
+
+    def close(self) -> None:
+        for ns in reversed(self.made):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=20, check=False)
+        self.made.clear()
+
+
+def _chains(table: str) -> str:
+    return (
+        f"add table inet {table}\n"
+        f"add chain inet {table} input {{ type filter hook input priority 0; policy accept; }}\n"
+        f"add chain inet {table} output {{ type filter hook output priority 0; policy accept; }}\n"
+    )
+
+
+def leftovers() -> list[str]:
+    """Namespaces of benchmark runs (this process's included)."""
+    if shutil.which("ip") is None:
+        return []
+    out = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, check=False)
+    return [ln.split()[0] for ln in out.stdout.splitlines() if ln.startswith(_PREFIX)]
+
+
+def sweep() -> list[str]:
+    """Delete the namespaces of runs whose process is gone; the names deleted."""
+    gone = []
+    for ns in leftovers():
+        m = re.match(rf"{_PREFIX}(\d+)", ns)
+        if m and not os.path.exists(f"/proc/{m.group(1)}"):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=20, check=False)
+            gone.append(ns)
+    return gone

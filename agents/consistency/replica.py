@@ -1,0 +1,364 @@
+"""One replica of the consistency benchmark: an agent process of its own.
+
+Run by the benchmark as ``python -m agents.consistency.replica CONFIG_JSON`` (inside the
+replica's network namespace when there is one). It opens a Zenoh session on the endpoints it
+is given, joins the graph (or seeds it), and then obeys one JSON command per line on stdin:
+
+``go`` start the workload (``rate`` ops/s for ``duration`` s) · ``skew`` shift this
+replica's wall clock by ``ns`` · ``halt`` stop writing · ``digest`` answer the canonical
+digest · ``dump`` write the replica's snapshot and answer its checks · ``exit``.
+
+It answers on stdout, one JSON object per line, and every ``status_s`` prints its status.
+Everything the checker needs is written to files of the run directory as it happens (so a
+``kill -9`` loses at most the last flush): ``r{agent}.{incarnation}.hist``, the writes it
+issued (:class:`~agents.consistency.workload.Write` rows), and ``.vis``, when each register
+value arrived here (``[t_ns, key, hlc, agent]``; a delete's row has no stamp).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import sys
+import threading
+import time
+import traceback
+from pathlib import Path
+from typing import IO, Any
+
+import msgpack
+
+from agents.consistency.bugs import plant
+from agents.consistency.workload import Api, Mix, PydsrApi, Workload, Write, seed_world
+from dsr import ChangeEvent, EventKind, Graph
+from dsr.invariants import registers, violations
+from dsr.world import save_world
+from dsr.zenoh.session import ZenohSettings, open_session
+from dsr.zenoh.transport import ZenohTransport
+
+__all__ = ["main"]
+
+_ATTR_EVENTS = (EventKind.UPDATE_NODE_ATTR, EventKind.UPDATE_NODE)
+_EDGE_EVENTS = (EventKind.UPDATE_EDGE_ATTR, EventKind.UPDATE_EDGE)
+
+
+class Recorder:
+    """Rows of the history and of the arrivals, flushed to their files every ``every`` s."""
+
+    def __init__(self, stem: Path, every: float = 0.1) -> None:
+        self.writes: list[list[Any]] = []
+        self.arrivals: list[list[Any]] = []
+        self._files: dict[str, IO[bytes]] = {
+            "writes": open(f"{stem}.hist", "ab"),  # noqa: SIM115 - closed in close()
+            "arrivals": open(f"{stem}.vis", "ab"),  # noqa: SIM115
+        }
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._every = every
+        self._thread = threading.Thread(target=self._loop, name="recorder", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self._every):
+            self.flush()
+
+    def flush(self) -> None:
+        with self._lock:
+            for name, f in self._files.items():
+                rows = getattr(self, name)
+                if rows:
+                    setattr(self, name, [])
+                    f.write(b"".join(msgpack.packb(r) for r in rows))
+                    f.flush()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.flush()
+        for f in self._files.values():
+            f.close()
+
+
+class Replica:
+    """The replica process: graph, workload, recorder, heartbeat and status."""
+
+    def __init__(self, cfg: dict[str, Any]) -> None:
+        self.cfg = cfg
+        self.agent = int(cfg["agent"])
+        self.skew_ns = 0
+        if cfg.get("plant"):
+            plant(cfg["plant"])
+        settings = ZenohSettings(
+            listen=tuple(cfg["listen"]),
+            connect=tuple(cfg["connect"]),
+            rendezvous=None,
+            extra=cfg.get("zenoh", {}),
+        )
+        self.session = open_session(settings)
+        self.transport = ZenohTransport(self.session, cfg["graph"])
+        stem = Path(cfg["run_dir"]) / f"r{self.agent}.{cfg['incarnation']}"
+        self.rec = Recorder(stem)
+        self.lock = threading.Lock()  # stdout
+        self.beats: dict[int, int] = {}  # agent -> the newest beat value seen here
+        self.workload: Workload | None = None
+        self.written = self.failed = 0
+        self._work: threading.Thread | None = None
+        self._halt = threading.Event()
+        drift = float(cfg.get("max_clock_drift_s", 60.0))
+        t0 = time.monotonic_ns()
+        self.pg: Any = None
+        if cfg.get("api") == "pydsr":
+            self.pg = self._pydsr(drift)
+            self.graph = self.pg.graph
+        else:
+            self.graph = Graph(
+                self.agent,
+                cfg["graph"],
+                transport=self.transport,
+                clock=self._wall,
+                max_clock_drift=drift,
+            )
+            if cfg.get("seed_world"):
+                seed_world(self.graph)
+            else:
+                self.graph.join(timeout=float(cfg.get("join_timeout", 10.0)))
+            self.graph.start_anti_entropy(float(cfg.get("anti_entropy_s", 0.5)))
+        self.graph.subscribe(self._on_event, per_update=False)
+        self.t_ready = time.monotonic_ns()
+        self.join_ms = (self.t_ready - t0) / 1e6
+        # what the snapshot brought: arrived at join time
+        self.rec.arrivals.extend(
+            [self.t_ready, list(k), s[0], s[1]] for k, s in registers(self.graph).items()
+        )
+        api: Api = PydsrApi(self.pg) if self.pg is not None else Api(self.graph)
+        self.workload = Workload(
+            api,
+            Mix(cfg["mix"]),
+            int(cfg["seed"]),
+            int(cfg["incarnation"]),
+        )
+
+    def _pydsr(self, drift: float) -> Any:
+        """A pydsr graph, as a ported CORTEX agent opens one: the seeder from a world file."""
+        import pydsr
+
+        world = ""
+        if self.cfg.get("seed_world"):
+            local = Graph(self.agent, self.cfg["graph"])
+            seed_world(local)
+            path = Path(self.cfg["run_dir"]) / "world.json"
+            save_world(local, path)
+            world = str(path)
+        return pydsr.DSRGraph(
+            0,
+            self.cfg["graph"],
+            self.agent,
+            world,
+            transport=self.transport,
+            join_timeout=float(self.cfg.get("join_timeout", 10.0)),
+            clock=self._wall,
+            max_clock_drift=drift,
+        )
+
+    def _wall(self) -> int:
+        return time.time_ns() + self.skew_ns
+
+    # --- events -------------------------------------------------------------------------------
+
+    def _on_event(self, ev: ChangeEvent) -> None:
+        t = time.monotonic_ns()
+        rows = self.rec.arrivals
+        k = ev.kind
+        w = self.workload
+        if k in _ATTR_EVENTS:
+            nid = ev.node
+            for name, a in zip(ev.attrs, ev.values, strict=True):
+                rows.append([t, ["A", nid, name], a.hlc, a.agent_id])
+                if name == "beat" and not ev.local:
+                    self.beats[a.agent_id] = a.value
+            if k is EventKind.UPDATE_NODE and w is not None and nid is not None:
+                w.node_seen(nid, ev.node_type)
+        elif k in _EDGE_EVENTS:
+            key = ev.edge
+            assert key is not None
+            for name, a in zip(ev.attrs, ev.values, strict=True):
+                rows.append([t, ["B", *key, name], a.hlc, a.agent_id])
+            if k is EventKind.UPDATE_EDGE and w is not None:
+                w.edge_seen(key[0], key[1])
+        elif k is EventKind.DELETE_NODE:
+            rows.append([t, ["G", ev.node], None, None])
+            if w is not None and ev.node is not None:
+                w.node_gone(ev.node)
+        elif k is EventKind.DELETE_EDGE:
+            key = ev.edge
+            assert key is not None
+            rows.append([t, ["E", *key], None, None])
+            if w is not None:
+                w.edge_gone(key[0], key[1])
+
+    # --- the workload -------------------------------------------------------------------------
+
+    def _run(self, rate: float, duration: float, beat_s: float) -> None:
+        try:
+            self._loop(rate, duration, beat_s)
+        except BaseException:  # noqa: BLE001 - the run is void: say why, end the process
+            traceback.print_exc()
+            sys.stderr.flush()
+            os._exit(3)
+
+    def _loop(self, rate: float, duration: float, beat_s: float) -> None:
+        w = self.workload
+        assert w is not None
+        period = 1e9 / rate if rate > 0 else 0.0
+        start = time.monotonic_ns()
+        end = start + int(duration * 1e9)
+        next_beat = start
+        i = 0
+        while not self._halt.is_set():
+            now = time.monotonic_ns()
+            if now >= end:
+                break
+            if now >= next_beat:
+                self._record(w.beat())
+                next_beat = now + int(beat_s * 1e9)
+            if period:
+                due = start + int(i * period)
+                if due > now:
+                    time.sleep(min((due - now) / 1e9, 0.01))
+                    continue
+                if now - due > 1e9:  # more than a second behind: skip, do not burst
+                    i += int((now - due) / period)
+            i += 1
+            self._record(w.step())
+
+    def _record(self, w: Write) -> None:
+        self.rec.writes.append(w.row())
+        if w.ok:
+            self.written += 1
+        else:
+            self.failed += 1
+
+    # --- output -------------------------------------------------------------------------------
+
+    def say(self, obj: dict[str, Any]) -> None:
+        line = json.dumps(obj)
+        with self.lock:
+            sys.stdout.write(line + "\n")
+            sys.stdout.flush()
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "type": "status",
+            "agent": self.agent,
+            "t": time.monotonic_ns(),
+            "written": self.written,
+            "failed": self.failed,
+            "beat": self._own_beat(),
+            "beats": {str(a): v for a, v in self.beats.items()},
+            "rss_mb": _rss_mb(),
+            "bytes_out": self.transport.bytes_out,
+            "bytes_in": self.transport.bytes_in,
+            "peers": sorted(self.transport.peers()),
+        }
+
+    def _own_beat(self) -> int:
+        a = self.graph.get_node(self.workload.me).attrs.get("beat") if self.workload else None
+        return int(a.value) if a is not None and a.value is not None else 0
+
+    def _status_loop(self, every: float, stop: threading.Event) -> None:
+        while not stop.wait(every):
+            self.say(self.status())
+
+    def serve(self) -> None:
+        stop = threading.Event()
+        threading.Thread(
+            target=self._status_loop,
+            args=(float(self.cfg.get("status_s", 0.25)), stop),
+            daemon=True,
+        ).start()
+        self.say({"type": "ready", "agent": self.agent, "join_ms": self.join_ms, "t": self.t_ready})
+        for line in sys.stdin:
+            cmd = json.loads(line)
+            if self.command(cmd):
+                break
+        stop.set()
+
+    def command(self, cmd: dict[str, Any]) -> bool:
+        """Obey one command; True: exit."""
+        c = cmd.get("cmd")
+        if c == "go":
+            self._halt.clear()
+            self._work = threading.Thread(
+                target=self._run,
+                args=(float(cmd["rate"]), float(cmd["duration"]), float(cmd.get("beat_s", 0.1))),
+                name="workload",
+                daemon=True,
+            )
+            self._work.start()
+        elif c == "skew":
+            self.skew_ns = int(cmd["ns"])
+        elif c == "halt":
+            self._halt.set()
+            if self._work is not None:
+                self._work.join()
+            self.rec.flush()
+            self.say({"type": "halted", "agent": self.agent})
+        elif c == "digest":
+            self.say(
+                {
+                    "type": "digest",
+                    "agent": self.agent,
+                    "digest": self.graph.state_digest(),
+                    "t": time.monotonic_ns(),
+                }
+            )
+        elif c == "dump":
+            path = Path(self.cfg["run_dir"]) / f"r{self.agent}.snap"
+            path.write_bytes(self.graph.snapshot())
+            self.rec.flush()
+            self.say(
+                {
+                    "type": "dump",
+                    "agent": self.agent,
+                    "digest": self.graph.state_digest(),
+                    "violations": violations(self.graph),
+                    "stats": self.graph.stats(),
+                    "snapshot": str(path),
+                }
+            )
+        elif c == "exit":
+            return True
+        return False
+
+    def close(self) -> None:
+        self._halt.set()
+        if self._work is not None:
+            self._work.join(timeout=5)
+        if self.pg is not None:
+            self.pg.close()
+        self.graph.close()
+        self.rec.close()
+        self.session.close()
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 1e6
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: python -m agents.consistency.replica CONFIG_JSON", file=sys.stderr)
+        return 2
+    r = Replica(json.loads(args[0]))
+    try:
+        r.serve()
+    finally:
+        r.close()
+    os._exit(0)  # Zenoh's threads must not hold the exit (the files are closed)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

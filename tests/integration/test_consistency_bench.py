@@ -1,0 +1,155 @@
+"""The consistency benchmark end to end: replica processes, real faults, the checker's verdict.
+
+Loopback runs everywhere; the namespace runs need root, iproute2 and nftables (CI has them)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.consistency.hosts import leftovers, netns_available
+from agents.consistency.run import BenchConfig, run
+from tests.integration.procs import ROOT, reap
+
+pytestmark = pytest.mark.slow
+
+needs_netns = pytest.mark.skipif(
+    netns_available() is not None and not os.environ.get("CI"),
+    reason=f"namespace hosts: {netns_available()}",
+)
+
+
+def _replica_processes() -> list[int]:
+    out = []
+    for pid in os.listdir("/proc"):
+        if pid.isdigit():
+            try:
+                cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"agents.consistency.replica" in cmd:
+                out.append(int(pid))
+    return out
+
+
+def _quick(hosts: str, tmp_path: Path) -> dict[str, object]:
+    cfg = BenchConfig(
+        replicas=3, duration=6.0, rate=120.0, faults="quick", hosts=hosts, run_dir=tmp_path
+    )
+    return run(cfg).to_json()
+
+
+def _assert_consistent(result: dict[str, object]) -> None:
+    v = result["verdict"]
+    assert isinstance(v, dict)
+    assert result["consistent"], (v["counts"], v["lost"][:3], v["divergent"], v["violations"])
+    f = result["figures"]
+    assert isinstance(f, dict)
+    assert f["acknowledged_writes"] > 1000
+    assert f["lost"] == 0 and f["divergent_replicas"] == 0
+    assert f["dangling_or_tree_violations"] == 0
+    assert f["latency_ms"]["n"] > 0 and f["latency_ms"]["p50"] > 0
+    assert f["heal_convergence_ms"], "the quick schedule heals"
+    assert v["counts"]["stable"] > 0 and v["counts"]["superseded"] > 0
+    assert result["history"] and result["timeline"]
+
+
+def test_quick_run_on_loopback_is_consistent_and_says_what_it_skipped(tmp_path: Path) -> None:
+    result = _quick("loopback", tmp_path)
+    _assert_consistent(result)
+    faults = {f["kind"]: f for f in result["faults"]}  # type: ignore[attr-defined]
+    assert faults["partition"]["skipped"] and faults["loss"]["skipped"]
+    for kind in ("kill", "stop", "skew"):
+        assert faults[kind]["skipped"] is None and faults[kind]["start_ns"]
+
+
+@needs_netns
+def test_quick_run_on_namespace_hosts_is_consistent(tmp_path: Path) -> None:
+    result = _quick("netns", tmp_path)
+    assert result["hosts"] == "netns"
+    _assert_consistent(result)
+    assert all(f["skipped"] is None for f in result["faults"])  # type: ignore[attr-defined]
+    assert not [ns for ns in leftovers() if ns.startswith(f"cxb{os.getpid()}")]
+
+
+@pytest.mark.parametrize(
+    ("bug", "mix", "key"),
+    [("drop-edge-attrs", "structure", "B"), ("reverse-stamps", "hot", "A")],
+)
+def test_a_planted_bug_is_caught_with_the_lost_writes_named(
+    bug: str, mix: str, key: str, tmp_path: Path
+) -> None:
+    cfg = BenchConfig(
+        replicas=3,
+        duration=3.0,
+        rate=150.0,
+        mix=mix,
+        hosts="loopback",
+        plant={2: bug},
+        settle_timeout=3.0,
+        run_dir=tmp_path,
+    )
+    result = run(cfg).to_json()
+    assert not result["consistent"]
+    v = result["verdict"]
+    assert v["counts"]["lost"] > 0
+    assert 2 in v["divergent"]
+    for lost in v["lost"]:
+        assert lost["lost_at"] == [2]
+        assert any(k[0] == key for k in lost["keys"])
+
+
+@needs_netns
+def test_sigint_leaves_no_namespace_link_or_process(tmp_path: Path) -> None:
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "agents.cli",
+            "bench",
+            "consistency",
+            "--hosts",
+            "netns",
+            "--replicas",
+            "3",
+            "--duration",
+            "60",
+            "--faults",
+            "partition-one",
+            "--out",
+            str(tmp_path / "c.json"),
+            "--no-plots",
+        ],
+        cwd=ROOT,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    mine = f"cxb{p.pid}"
+    err = ""
+    try:
+        assert p.stdout is not None and p.stderr is not None
+        line = p.stdout.readline()  # the first progress line: the workload is running
+        assert line.startswith("["), line + p.stderr.read()
+        assert len(_replica_processes()) == 3
+        assert [ns for ns in leftovers() if ns.startswith(mine)]
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=60)
+        err = p.stderr.read()
+    finally:
+        reap(p, kill=True)
+    assert p.returncode == 130, err
+    assert "interrupted" in err
+    assert not [ns for ns in leftovers() if ns.startswith(mine)]
+    assert _replica_processes() == []
+    # and a second run right after works
+    again = _quick("netns", tmp_path / "again")
+    assert again["consistent"]
+    json.dumps(again["figures"])

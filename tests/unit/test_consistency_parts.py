@@ -1,0 +1,120 @@
+"""The consistency benchmark's parts on their own: schedules, mixes, the checker's rules."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from agents.consistency.checker import Arrivals, check, classify
+from agents.consistency.faults import PRESETS, parse_schedule
+from agents.consistency.workload import MIX_PRESETS, Mix, Write
+
+
+def test_a_schedule_reads_every_kind() -> None:
+    s = parse_schedule(
+        "at 2 partition 1 for 3; at 2s split 1,2|3,4 for 3\n"
+        "at 1 loss 2 30% for 4  # a comment\n"
+        "at 1 bandwidth 3 256kbit for 4; at 3 kill 2 for 1; at 3 stop 3 for 500ms\n"
+        "at 4 late 4; at 0 skew 1 -10min",
+        4,
+        20,
+    )
+    kinds = [(f.kind, f.at, f.duration, f.value) for f in s.faults]
+    assert kinds == [
+        ("partition", 2, 3, None),
+        ("split", 2, 3, None),
+        ("loss", 1, 4, 30.0),
+        ("bandwidth", 1, 4, "256kbit"),
+        ("kill", 3, 1, None),
+        ("stop", 3, 0.5, None),
+        ("late", 4, None, None),
+        ("skew", 0, None, -600e9),
+    ]
+    assert s.faults[1].groups == (frozenset({1, 2}), frozenset({3, 4}))
+
+
+@pytest.mark.parametrize(
+    ("text", "says"),
+    [
+        ("at 1 explode 1 for 2", "unknown fault"),
+        ("at 1 partition 9 for 2", "not in 1..4"),
+        ("at 1 partition 1", "needs 'for DURATION'"),
+        ("at x partition 1 for 2", "not a duration"),
+        ("at 1 loss 1 300% for 2", "(0, 100]"),
+        ("at 1 bandwidth 1 fast for 2", "a rate"),
+        ("at 1 late 1", "seeds the graph"),
+        ("partition 1", "at T KIND"),
+    ],
+)
+def test_a_bad_schedule_says_what_is_wrong(text: str, says: str) -> None:
+    with pytest.raises(ValueError, match=re.escape(says)):
+        parse_schedule(text, 4, 20)
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+@pytest.mark.parametrize("n", [2, 4, 8])
+def test_every_preset_fits_every_size(name: str, n: int) -> None:
+    for f in parse_schedule(name, n, 30).faults:
+        assert f.replicas <= set(range(1, n + 1))
+        assert f.end is None or f.end <= 30
+
+
+def test_a_toml_schedule(tmp_path: pytest.TempPathFactory) -> None:
+    p = tmp_path / "s.toml"  # type: ignore[operator]
+    p.write_text('[[fault]]\nat = 1\nkind = "stop"\nreplicas = [2]\nfor = 2\n')
+    (f,) = parse_schedule(str(p), 3, 10).faults
+    assert (f.kind, f.replicas, f.duration) == ("stop", frozenset({2}), 2.0)
+
+
+def test_mixes() -> None:
+    assert Mix.parse("attr=5,hot=2").weights == {"attr": 5.0, "hot": 2.0}
+    for name in MIX_PRESETS:
+        assert Mix.parse(name).weights == MIX_PRESETS[name]
+    for bad, says in (
+        ("attr", "op=weight"),
+        ("teleport=1", "unknown operations"),
+        ("attr=x", "not a number"),
+        ("attr=0", "not all 0"),
+    ):
+        with pytest.raises(ValueError, match=says):
+            Mix.parse(bad)
+
+
+def _w(keys: list[tuple[object, ...]], stamp: tuple[int, int], agent: int = 1) -> Write:
+    return Write(agent, 1, "attr", 0, 1, True, stamp, keys, keys[0])
+
+
+def test_classify_follows_the_documented_rule() -> None:
+    a = ("A", 7, "x")
+    w = _w([a], (10, 1))
+    assert classify(w, {a: (10, 1)}) == "present"
+    assert classify(w, {a: (11, 0)}) == "superseded"  # a later stamp wins
+    assert classify(w, {a: (10, 2)}) == "superseded"  # ties break on the agent id
+    assert classify(w, {a: (9, 3)}) == "lost"  # an older value kept: lost
+    assert classify(w, {}) == "lost"
+    assert classify(w, {("G", 7): (1, 1)}) == "superseded"  # its node deleted
+    b = ("B", 1, 2, "in", "w")
+    wb = _w([b], (10, 1))
+    assert classify(wb, {("E", 1, 2, "in"): (12, 2)}) == "superseded"  # a newer edge
+    assert classify(wb, {("E", 1, 2, "in"): (8, 2)}) == "lost"
+
+
+def test_check_names_lost_writes_and_tells_a_crash_from_a_loss() -> None:
+    a, b = ("A", 7, "x"), ("A", 7, "y")
+    w1, w2 = _w([a], (10, 1)), _w([b], (11, 1))
+    finals = {1: {a: (10, 1)}, 2: {}}  # w1 missing at 2; w2 nowhere
+    v = check([(0, w1), (0, w2)], finals, {1: "d", 2: "e"}, {1: [], 2: []},
+              {1: Arrivals([]), 2: Arrivals([])}, {(1, 0)}, [], [])  # fmt: skip
+    assert v.counts == {"lost": 1, "indeterminate": 1}
+    assert v.lost[0]["keys"] == [list(a)] and v.lost[0]["lost_at"] == [2]
+    assert v.divergent == [2] or v.divergent == [1]
+    assert not v.consistent
+
+
+def test_visibility_is_the_first_arrival_of_a_stamp_at_least_the_writes() -> None:
+    a = ("A", 7, "x")
+    arr = Arrivals([[100, list(a), 9, 1], [200, list(a), 12, 2], [300, list(a), 10, 1]])
+    assert arr.visible(_w([a], (10, 1))) == 200  # superseded on arrival by (12, 2)
+    assert arr.visible(_w([a], (13, 1))) is None
+    assert Arrivals([[50, ["G", 7], None, None]]).visible(_w([a], (13, 1))) == 50
