@@ -76,11 +76,10 @@ class Arrivals:
         deletes: dict[Key, list[int]] = defaultdict(list)
         for t, key, hlc, agent in rows:
             k = tuple(key)
-            if hlc is None:
-                if k[0] == "G":
-                    graves[k[1]] = min(graves.get(k[1], t), t)
-                else:
-                    deletes[k].append(t)
+            if k[0] == "G":  # a delete event, or a grave a join's snapshot brought
+                graves[k[1]] = min(graves.get(k[1], t), t)
+            elif hlc is None:
+                deletes[k].append(t)
             else:
                 by_key[k].append((t, (hlc, agent)))
         self.times: dict[Key, list[int]] = {}
@@ -107,19 +106,23 @@ class Arrivals:
                 best = g if best is None else min(best, g)
         if p[0] == "G":
             return best
+        ts: list[int | None] = [best, self._first(p, w.stamp)]
         if p[0] == "E":  # an edge delete: the first delete event after it was issued
-            ts = self.deletes.get(p, [])
-            i = bisect.bisect_left(ts, w.t_issue)
-            t = ts[i] if i < len(ts) else None
-        else:
-            ms = self.maxes.get(p)
-            t = None
-            if ms is not None:
-                i = bisect.bisect_left(ms, w.stamp)
-                t = self.times[p][i] if i < len(ms) else None
-        if t is None:
-            return best
-        return t if best is None else min(t, best)
+            dels = self.deletes.get(p, [])
+            i = bisect.bisect_left(dels, w.t_issue)
+            ts.append(dels[i] if i < len(dels) else None)
+        elif p[0] == "B":  # or a later incarnation of its edge (a join's snapshot shows it)
+            ts.append(self._first(("E", *p[1:4]), (w.stamp[0], w.stamp[1] + 1)))
+        found = [t for t in ts if t is not None]
+        return min(found) if found else None
+
+    def _first(self, key: Key, stamp: Stamp) -> int | None:
+        """When a stamp >= ``stamp`` first arrived here on register ``key``."""
+        ms = self.maxes.get(key)
+        if ms is None:
+            return None
+        i = bisect.bisect_left(ms, stamp)
+        return self.times[key][i] if i < len(ms) else None
 
 
 def visible_times(writes: Sequence[Write], arrivals: Mapping[int, Arrivals]) -> list[int | None]:
