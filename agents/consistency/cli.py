@@ -10,6 +10,7 @@ from typing import Any
 
 from agents.consistency.bugs import BUGS
 from agents.consistency.faults import PRESETS
+from agents.consistency.scenarios import SCENARIOS
 from agents.consistency.workload import MIX_PRESETS
 
 __all__ = ["add_parser", "main"]
@@ -43,6 +44,12 @@ def add_parser(sub: Any) -> None:
         help=f"a preset ({', '.join(PRESETS)}), a TOML file or "
         "'at T KIND REPLICAS [VALUE] [for D]; ...' (default none)",
     )
+    p.add_argument("--scenario", choices=sorted(SCENARIOS),
+                   help="one of the reference system's scenarios, flat out on every replica "
+                   "(--duration is then a cap)")  # fmt: skip
+    p.add_argument("--topology", choices=["mesh", "router"], default="mesh",
+                   help="mesh: the replicas are peers connected to each other; router: "
+                   "clients of a Zenoh router on a host of its own")  # fmt: skip
     p.add_argument("--hosts", choices=["auto", "netns", "loopback"], default="auto")
     p.add_argument(
         "--quick",
@@ -70,6 +77,9 @@ def _config(args: argparse.Namespace) -> Any:
     from agents.consistency.run import BenchConfig
 
     kw: dict[str, Any] = dict(QUICK) if args.quick else {}
+    if args.scenario is not None:
+        kw.setdefault("duration", 300.0)
+        kw["scenario"] = args.scenario
     for name in ("replicas", "mix", "rate", "duration", "faults"):
         v = getattr(args, name)
         if v is not None:
@@ -80,7 +90,8 @@ def _config(args: argparse.Namespace) -> Any:
         if not eq or not r.isdigit() or bug not in BUGS:
             raise SystemExit(f"cortex bench consistency: --plant REPLICA=BUG ({', '.join(BUGS)})")
         plant[int(r)] = bug
-    return BenchConfig(seed=args.seed, api=args.api, hosts=args.hosts, plant=plant, **kw)
+    return BenchConfig(seed=args.seed, api=args.api, hosts=args.hosts, plant=plant,
+                       topology=args.topology, **kw)  # fmt: skip
 
 
 def main(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ of the workload (a unit ``ms``, ``s`` or ``min`` may follow a number)::
     at 3 stop 3 for 2             # SIGSTOP, SIGCONT 2 s later (a hung agent)
     at 4 late 4                   # replica 4 starts only at 4 s
     at 0 skew 1 +10min            # replica 1's wall clock 10 min ahead (for the whole run)
+    at 5 router for 1             # the Zenoh router killed -9, restarted 1 s later
 
 or a TOML file with ``[[fault]]`` tables of the same fields (``at``, ``kind``, ``replicas``,
 ``for``, ``value``), or the name of a preset (:data:`PRESETS`), which fits itself to the
@@ -27,7 +28,7 @@ from pathlib import Path
 
 __all__ = ["KINDS", "NEEDS_NAMESPACES", "PRESETS", "Fault", "Schedule", "parse_schedule", "preset"]
 
-KINDS = ("partition", "split", "loss", "bandwidth", "kill", "stop", "late", "skew")
+KINDS = ("partition", "split", "loss", "bandwidth", "kill", "stop", "late", "skew", "router")
 NEEDS_NAMESPACES = frozenset({"partition", "split", "loss", "bandwidth"})
 
 
@@ -45,13 +46,15 @@ class Fault:
 
     @property
     def replicas(self) -> frozenset[int]:
-        return frozenset().union(*self.groups)
+        return frozenset().union(*self.groups) if self.groups else frozenset()
 
     @property
     def end(self) -> float | None:
         return None if self.duration is None else self.at + self.duration
 
     def describe(self) -> str:
+        if self.kind == "router":
+            return f"router for {self.duration:g}s"
         who = "|".join(",".join(map(str, sorted(g))) for g in self.groups)
         v = "" if self.value is None else f" {self.value}"
         d = "" if self.duration is None else f" for {self.duration:g}s"
@@ -63,7 +66,7 @@ class Fault:
             raise ValueError(f"fault {self.describe()!r} names replicas {bad}, not in 1..{n}")
         if self.kind == "split" and len(self.groups) < 2:
             raise ValueError(f"a split needs two sides or more: {self.describe()!r}")
-        if self.kind in ("kill", "stop", "partition", "split", "loss", "bandwidth") and (
+        if self.kind in ("kill", "stop", "partition", "split", "loss", "bandwidth", "router") and (
             self.duration is None or self.duration <= 0
         ):
             raise ValueError(f"fault {self.describe()!r} needs 'for DURATION'")
@@ -92,6 +95,8 @@ def _seconds(text: str) -> float:
 
 
 def _groups(text: str) -> tuple[frozenset[int], ...]:
+    if not text:
+        return ()
     try:
         return tuple(frozenset(int(r) for r in side.split(",")) for side in text.split("|"))
     except ValueError:
@@ -118,11 +123,16 @@ def _fault(at: float, kind: str, who: str, rest: list[str], duration: float | No
         value = _seconds(rest[0]) * 1e9
     elif rest:
         raise ValueError(f"{kind} takes no value, got {' '.join(rest)!r}")
-    return Fault(at, kind, _groups(who), duration, value)
+    groups = _groups(who)
+    if not groups and kind != "router":
+        raise ValueError(f"{kind} names replicas: at T {kind} 1 (or 1,2)")
+    return Fault(at, kind, groups, duration, value)
 
 
 def parse_line(line: str) -> Fault:
     words = line.split()
+    if len(words) >= 3 and words[0] == "at" and words[2] == "router":
+        words.insert(3, "")  # the router fault names no replica
     if len(words) < 4 or words[0] != "at":
         raise ValueError(f"a fault reads 'at T KIND REPLICAS [VALUE] [for D]', got {line!r}")
     duration = None
@@ -231,6 +241,10 @@ def _chaos(n: int, duration: float) -> Schedule:
     return Schedule(s)
 
 
+def _router(n: int, duration: float) -> Schedule:
+    return _every(n, duration, lambda k, t, length: [Fault(t, "router", (), 1.0)])
+
+
 def _quick(n: int, duration: float) -> Schedule:
     """The suite's run: one of each fault a short run can hold (loopback: the namespace faults
     are reported skipped)."""
@@ -258,6 +272,7 @@ PRESETS: dict[str, Callable[[int, float], Schedule]] = {
     "late": _late,
     "skew": _skew,
     "chaos": _chaos,
+    "router": _router,
     "quick": _quick,
 }
 

@@ -62,21 +62,33 @@ def netns_available() -> str | None:
 
 
 class Hosts:
-    """The hosts of one run: replica ``i`` (1-based) listens on :meth:`listen` and connects
-    to the others' :meth:`endpoint`; :meth:`wrap` prefixes its command line."""
+    """The hosts of one run. Replica ``i`` (1-based) runs on host ``i``; with ``router``, a
+    Zenoh router runs on host 0 and the replicas are its clients (every message goes through
+    it), else the replicas are peers that each listen on :meth:`endpoint` and connect to all
+    the others. :meth:`wrap` prefixes a host's command lines."""
 
     namespaced = False
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, router: bool = False) -> None:
         self.n = n
+        self.router = router
+
+    @property
+    def hosts(self) -> list[int]:
+        return list(range(0 if self.router else 1, self.n + 1))
 
     def endpoint(self, i: int) -> str:
         raise NotImplementedError
 
+    def mode(self, i: int) -> str:
+        return "client" if self.router else "peer"
+
     def listen(self, i: int) -> list[str]:
-        return [self.endpoint(i)]
+        return [] if self.router else [self.endpoint(i)]
 
     def connect(self, i: int) -> list[str]:
+        if self.router:
+            return [self.endpoint(0)]
         return [self.endpoint(j) for j in range(1, self.n + 1) if j != i]
 
     def wrap(self, i: int, argv: list[str]) -> list[str]:
@@ -105,9 +117,9 @@ class Hosts:
 
 
 class LoopbackHosts(Hosts):
-    def __init__(self, n: int) -> None:
-        super().__init__(n)
-        self.ports = {i: free_port() for i in range(1, n + 1)}
+    def __init__(self, n: int, router: bool = False) -> None:
+        super().__init__(n, router)
+        self.ports = {i: free_port() for i in self.hosts}
 
     def endpoint(self, i: int) -> str:
         return f"tcp/127.0.0.1:{self.ports[i]}"
@@ -116,8 +128,8 @@ class LoopbackHosts(Hosts):
 class NetnsHosts(Hosts):
     namespaced = True
 
-    def __init__(self, n: int) -> None:
-        super().__init__(n)
+    def __init__(self, n: int, router: bool = False) -> None:
+        super().__init__(n, router)
         sweep()
         self.tag = f"{_PREFIX}{os.getpid()}"
         self.switch = f"{self.tag}sw"
@@ -137,7 +149,7 @@ class NetnsHosts(Hosts):
         self.made.append(sw)
         _run(["ip", "-n", sw, "link", "add", "br0", "type", "bridge"])
         _run(["ip", "-n", sw, "link", "set", "br0", "up"])
-        for i in range(1, self.n + 1):
+        for i in self.hosts:
             h = self.ns(i)
             _run(["ip", "netns", "add", h])
             self.made.append(h)
@@ -159,14 +171,14 @@ class NetnsHosts(Hosts):
                 ]
             )
             _run(["ip", "-n", sw, "link", "set", f"p{i}", "master", "br0", "up"])
-            _run(["ip", "-n", h, "addr", "add", f"{SUBNET}.{i}/24", "dev", "eth0"])
+            _run(["ip", "-n", h, "addr", "add", f"{_addr(i)}/24", "dev", "eth0"])
             _run(["ip", "-n", h, "link", "set", "eth0", "up"])
             _run(["ip", "-n", h, "link", "set", "lo", "up"])
             for table in ("cxpart", "cxloss"):
                 _run(["ip", "netns", "exec", h, "nft", "-f", "-"], _chains(table))
 
     def endpoint(self, i: int) -> str:
-        return f"tcp/{SUBNET}.{i}:{PORT}"
+        return f"tcp/{_addr(i)}:{PORT}"
 
     def wrap(self, i: int, argv: list[str]) -> list[str]:
         return ["ip", "netns", "exec", self.ns(i), *argv]
@@ -176,10 +188,10 @@ class NetnsHosts(Hosts):
 
     def partition(self, groups: Sequence[set[int]]) -> None:
         group_of = {r: k for k, g in enumerate(groups) for r in g}
-        for i in range(1, self.n + 1):
+        for i in self.hosts:
             others = [
-                f"{SUBNET}.{j}"
-                for j in range(1, self.n + 1)
+                _addr(j)
+                for j in self.hosts
                 if j != i and group_of.get(j, -1) != group_of.get(i, -1)
             ]
             script = "flush table inet cxpart\n"
@@ -192,7 +204,7 @@ class NetnsHosts(Hosts):
             self._nft(i, script)
 
     def heal(self) -> None:
-        for i in range(1, self.n + 1):
+        for i in self.hosts:
             self._nft(i, "flush table inet cxpart\n")
 
     def loss(self, i: int, percent: float) -> None:
@@ -255,6 +267,11 @@ class NetnsHosts(Hosts):
         for ns in reversed(self.made):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=20, check=False)
         self.made.clear()
+
+
+def _addr(i: int) -> str:
+    """Host ``i``'s address (the router's, host 0, is .100)."""
+    return f"{SUBNET}.{i or 100}"
 
 
 def _chains(table: str) -> str:

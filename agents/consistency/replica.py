@@ -24,12 +24,14 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
 import msgpack
 
 from agents.consistency.bugs import plant
+from agents.consistency.scenarios import SCENARIOS, Scenario
 from agents.consistency.workload import Api, Mix, PydsrApi, Workload, Write, seed_world
 from dsr import ChangeEvent, EventKind, Graph
 from dsr.invariants import registers, violations
@@ -90,6 +92,7 @@ class Replica:
         if cfg.get("plant"):
             plant(cfg["plant"])
         settings = ZenohSettings(
+            mode=cfg.get("mode", "peer"),
             listen=tuple(cfg["listen"]),
             connect=tuple(cfg["connect"]),
             rendezvous=None,
@@ -103,6 +106,9 @@ class Replica:
         self.beats: dict[int, int] = {}  # agent -> the newest beat value seen here
         self.workload: Workload | None = None
         self.written = self.failed = 0
+        self._count = threading.Lock()
+        self.done_t = 0  # when the workload ended
+        self.works: list[Workload] = []  # every workload thread's (fed by the events)
         self._work: threading.Thread | None = None
         self._halt = threading.Event()
         drift = float(cfg.get("max_clock_drift_s", 60.0))
@@ -138,6 +144,7 @@ class Replica:
             int(cfg["seed"]),
             int(cfg["incarnation"]),
         )
+        self.works = [self.workload]
 
     def _pydsr(self, drift: float) -> Any:
         """A pydsr graph, as a ported CORTEX agent opens one: the seeder from a world file."""
@@ -170,46 +177,81 @@ class Replica:
         t = time.monotonic_ns()
         rows = self.rec.arrivals
         k = ev.kind
-        w = self.workload
+        works = self.works
         if k in _ATTR_EVENTS:
             nid = ev.node
             for name, a in zip(ev.attrs, ev.values, strict=True):
                 rows.append([t, ["A", nid, name], a.hlc, a.agent_id])
                 if name == "beat" and not ev.local:
                     self.beats[a.agent_id] = a.value
-            if k is EventKind.UPDATE_NODE and w is not None and nid is not None:
-                w.node_seen(nid, ev.node_type)
+            if k is EventKind.UPDATE_NODE and nid is not None:
+                for w in works:
+                    w.node_seen(nid, ev.node_type)
         elif k in _EDGE_EVENTS:
             key = ev.edge
             assert key is not None
             for name, a in zip(ev.attrs, ev.values, strict=True):
                 rows.append([t, ["B", *key, name], a.hlc, a.agent_id])
-            if k is EventKind.UPDATE_EDGE and w is not None:
-                w.edge_seen(key[0], key[1])
+            if k is EventKind.UPDATE_EDGE:
+                for w in works:
+                    w.edge_seen(key[0], key[1])
         elif k is EventKind.DELETE_NODE:
             rows.append([t, ["G", ev.node], None, None])
-            if w is not None and ev.node is not None:
-                w.node_gone(ev.node)
+            if ev.node is not None:
+                for w in works:
+                    w.node_gone(ev.node)
         elif k is EventKind.DELETE_EDGE:
             key = ev.edge
             assert key is not None
             rows.append([t, ["E", *key], None, None])
-            if w is not None:
+            for w in works:
                 w.edge_gone(key[0], key[1])
 
     # --- the workload -------------------------------------------------------------------------
 
-    def _run(self, rate: float, duration: float, beat_s: float) -> None:
+    def _run(self, rate: float, duration: float, beat_s: float, scenario: str | None) -> None:
         try:
-            self._loop(rate, duration, beat_s)
+            if scenario is None:
+                assert self.workload is not None
+                self._loop(self.workload, rate, duration, beat_s)
+            else:
+                self._scenario(SCENARIOS[scenario], duration, beat_s)
+            self.done_t = time.monotonic_ns()
         except BaseException:  # noqa: BLE001 - the run is void: say why, end the process
             traceback.print_exc()
             sys.stderr.flush()
             os._exit(3)
 
-    def _loop(self, rate: float, duration: float, beat_s: float) -> None:
-        w = self.workload
-        assert w is not None
+    def _scenario(self, sc: Scenario, duration: float, beat_s: float) -> None:
+        """``sc.ops`` operations flat out on ``sc.threads`` threads (thread 0 also beats)."""
+        assert self.workload is not None
+        per = sc.ops // sc.threads
+        works = self.works = [self.workload] + [
+            Workload(self.workload.api, self.workload.mix, int(self.cfg["seed"]),
+                     int(self.cfg["incarnation"]), stream=t)
+            for t in range(1, sc.threads)
+        ]  # fmt: skip
+        threads = [
+            threading.Thread(target=self._loop, args=(w, 0.0, duration, beat_s if t == 0 else 0.0,
+                             per, sc.op), name=f"workload-{t}", daemon=True)
+            for t, w in enumerate(works)
+        ]  # fmt: skip
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+
+    def _loop(
+        self,
+        w: Workload,
+        rate: float,
+        duration: float,
+        beat_s: float,
+        ops: int | None = None,
+        pattern: Callable[[int], str | None] | None = None,
+    ) -> None:
+        """Operations at ``rate`` per second (0: flat out) for ``duration`` s or ``ops``
+        operations, a heartbeat every ``beat_s`` s (0: none)."""
         period = 1e9 / rate if rate > 0 else 0.0
         start = time.monotonic_ns()
         end = start + int(duration * 1e9)
@@ -217,9 +259,9 @@ class Replica:
         i = 0
         while not self._halt.is_set():
             now = time.monotonic_ns()
-            if now >= end:
+            if now >= end or (ops is not None and i >= ops):
                 break
-            if now >= next_beat:
+            if beat_s and now >= next_beat:
                 self._record(w.beat())
                 next_beat = now + int(beat_s * 1e9)
             if period:
@@ -229,15 +271,17 @@ class Replica:
                     continue
                 if now - due > 1e9:  # more than a second behind: skip, do not burst
                     i += int((now - due) / period)
+            op = pattern(i) if pattern is not None else None
             i += 1
-            self._record(w.step())
+            self._record(w.step(op))
 
     def _record(self, w: Write) -> None:
         self.rec.writes.append(w.row())
-        if w.ok:
-            self.written += 1
-        else:
-            self.failed += 1
+        with self._count:
+            if w.ok:
+                self.written += 1
+            else:
+                self.failed += 1
 
     # --- output -------------------------------------------------------------------------------
 
@@ -260,6 +304,7 @@ class Replica:
             "bytes_out": self.transport.bytes_out,
             "bytes_in": self.transport.bytes_in,
             "peers": sorted(self.transport.peers()),
+            "done_t": self.done_t,
         }
 
     def _own_beat(self) -> int:
@@ -289,9 +334,15 @@ class Replica:
         c = cmd.get("cmd")
         if c == "go":
             self._halt.clear()
+            self.done_t = 0
             self._work = threading.Thread(
                 target=self._run,
-                args=(float(cmd["rate"]), float(cmd["duration"]), float(cmd.get("beat_s", 0.1))),
+                args=(
+                    float(cmd["rate"]),
+                    float(cmd["duration"]),
+                    float(cmd.get("beat_s", 0.1)),
+                    cmd.get("scenario"),
+                ),
                 name="workload",
                 daemon=True,
             )

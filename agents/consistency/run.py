@@ -11,8 +11,11 @@ SIGTERM) it reaps every process and removes every namespace it made.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -25,7 +28,8 @@ import msgpack
 from agents.consistency.checker import Arrivals, Verdict, check
 from agents.consistency.faults import NEEDS_NAMESPACES, Fault, parse_schedule
 from agents.consistency.hosts import Hosts, LoopbackHosts, NetnsHosts, Unsupported, netns_available
-from agents.consistency.procs import ReplicaProcess
+from agents.consistency.procs import ROOT, ReplicaProcess
+from agents.consistency.scenarios import SCENARIOS
 from agents.consistency.workload import Mix, Write
 from dsr import Graph
 from dsr.invariants import registers
@@ -52,6 +56,8 @@ class BenchConfig:
     graph: str = "consistency"
     run_dir: Path | None = None
     zenoh: dict[str, Any] = field(default_factory=dict)  # Zenoh config keys for every replica
+    scenario: str | None = None  # one of the reference system's (then duration is a cap)
+    topology: str = "mesh"  # mesh: peers connected to each other; router: clients of a router
 
     def validate(self) -> None:
         if not 2 <= self.replicas <= 8:
@@ -62,9 +68,13 @@ class BenchConfig:
             raise ValueError(f"--duration is > 0 s, got {self.duration}")
         if self.api not in ("native", "pydsr"):
             raise ValueError(f"--api is native or pydsr, got {self.api!r}")
+        if self.topology not in ("mesh", "router"):
+            raise ValueError(f"--topology is mesh or router, got {self.topology!r}")
         if self.hosts not in ("auto", "netns", "loopback"):
             raise ValueError(f"--hosts is auto, netns or loopback, got {self.hosts!r}")
         Mix.parse(self.mix)
+        if self.scenario is not None and self.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {self.scenario!r}; known: {', '.join(SCENARIOS)}")
 
 
 @dataclass
@@ -119,6 +129,7 @@ class _Controller:
         self.records: list[FaultRecord] = []
         self.heals: list[tuple[str, int]] = []
         self.waiting_go: set[int] = set()
+        self.router: subprocess.Popen[str] | None = None
         self.t_go = 0
         self.t_end = 0
         skews = [abs(float(f.value or 0)) for f in self._schedule().faults if f.kind == "skew"]
@@ -161,6 +172,7 @@ class _Controller:
             "agent": agent,
             "graph": self.cfg.graph,
             "incarnation": inc,
+            "mode": self.hosts.mode(agent),
             "listen": self.hosts.listen(agent),
             "connect": self.hosts.connect(agent),
             "api": self.cfg.api,
@@ -184,10 +196,44 @@ class _Controller:
         self.procs[agent] = p
         return p
 
+    def start_router(self) -> None:
+        """The Zenoh router on host 0 (the wheel's own, through ``cortex router``)."""
+        argv = [sys.executable, "-m", "agents.cli", "router", "--listen", self.hosts.endpoint(0)]
+        with (self.dir / "router.log").open("ab") as log:
+            self.router = subprocess.Popen(
+                self.hosts.wrap(0, argv),
+                cwd=ROOT,
+                env={**os.environ, "PYTHONPATH": str(ROOT)},
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=log,
+                text=True,
+                start_new_session=True,
+            )
+        assert self.router.stdout is not None
+        line = self.router.stdout.readline()
+        if '"ready"' not in line:
+            raise RuntimeError(f"the router did not start: {line!r}; see {self.dir}/router.log")
+
+    def stop_router(self, sig: int = signal.SIGTERM) -> None:
+        r, self.router = self.router, None
+        if r is not None and r.poll() is None:
+            os.killpg(r.pid, sig)
+            try:
+                r.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(r.pid, signal.SIGKILL)
+                r.wait(timeout=10)
+        if r is not None and r.stdout is not None:
+            r.stdout.close()
+
     def go(self, agent: int) -> None:
         left = (self.t_end - time.monotonic_ns()) / 1e9
         if left > 0.05:
-            self.procs[agent].send({"cmd": "go", "rate": self.cfg.rate, "duration": left})
+            self.procs[agent].send(
+                {"cmd": "go", "rate": self.cfg.rate, "duration": left,
+                 "scenario": self.cfg.scenario}
+            )  # fmt: skip
 
     def poll_ready(self) -> None:
         """Send ``go`` to a restarted or late replica as soon as it is ready."""
@@ -260,6 +306,14 @@ class _Controller:
                 self.start(r)
                 self.waiting_go.add(r)
 
+    def _router(self, f: Fault, begin: bool) -> None:
+        if not self.hosts.router:
+            raise Unsupported("needs --topology router")
+        if begin:
+            self.stop_router(signal.SIGKILL)
+        else:
+            self.start_router()
+
     def _skew(self, f: Fault, begin: bool) -> None:
         for r in f.replicas:
             self.procs[r].send({"cmd": "skew", "ns": int(f.value or 0) if begin else 0})
@@ -287,12 +341,27 @@ class _Controller:
             if elapsed >= next_wire:
                 self.wire.append({"t": now, "bytes": self.hosts.wire_bytes()})
                 next_wire = elapsed + 0.5
-            view(self, min(1.0, elapsed / cfg.duration))
-            if elapsed >= cfg.duration and not events:
+            view(self, self._progress(elapsed))
+            if (elapsed >= cfg.duration or self._all_done()) and not events:
                 break
             time.sleep(0.05)
         self._wind_down(events)
         return self._judge()
+
+    def _all_done(self) -> bool:
+        """A scenario's replicas all finished their operations."""
+        return (
+            self.cfg.scenario is not None
+            and not self.waiting_go
+            and all(int(self.last.get(a, {}).get("done_t", 0)) > 0 for a in self.procs)
+        )
+
+    def _progress(self, elapsed: float) -> float:
+        if self.cfg.scenario is None:
+            return min(1.0, elapsed / self.cfg.duration)
+        sc = SCENARIOS[self.cfg.scenario]
+        written = sum(int(s.get("written", 0)) for s in self.last.values())
+        return min(1.0, written / (sc.ops * self.cfg.replicas))
 
     def _boot(self) -> list[tuple[float, int, Fault, FaultRecord, bool]]:
         """Start the replicas but the late ones (replica 1 first: it seeds the graph); the
@@ -300,6 +369,8 @@ class _Controller:
         cfg = self.cfg
         schedule = self._schedule()
         late = {r for f in schedule.faults if f.kind == "late" for r in f.replicas}
+        if self.hosts.router:
+            self.start_router()
         self.start(1, seed=True).expect("ready", 60)
         rest = [a for a in range(2, cfg.replicas + 1) if a not in late]
         for a in rest:
@@ -311,6 +382,8 @@ class _Controller:
             rec = FaultRecord(f.describe(), f.kind)
             if f.kind in NEEDS_NAMESPACES and not self.hosts.namespaced:
                 rec.skipped = "needs network namespaces (run as root on Linux)"
+            if f.kind == "router" and not self.hosts.router:
+                rec.skipped = "needs --topology router"
             self.records.append(rec)
             if rec.skipped:
                 continue
@@ -335,11 +408,13 @@ class _Controller:
             p.ask({"cmd": "halt"}, "halted", 30)
         t_halt = time.monotonic_ns()
         self.settle_ms: float | None = None
+        self.t_settled: int | None = None
         deadline = time.monotonic() + self.cfg.settle_timeout
         while time.monotonic() < deadline:
             ds = {p.ask({"cmd": "digest"}, "digest", 10)["digest"] for p in self.procs.values()}
             if len(ds) == 1:
-                self.settle_ms = (time.monotonic_ns() - t_halt) / 1e6
+                self.t_settled = time.monotonic_ns()
+                self.settle_ms = (self.t_settled - t_halt) / 1e6
                 break
             time.sleep(0.05)
 
@@ -378,7 +453,7 @@ class _Controller:
         )
         verdict.extra["stats"] = {a: d["stats"] for a, d in dumps.items()}
         acked = sum(1 for _, w in writes if w.ok)
-        figures = {
+        figures: dict[str, Any] = {
             "acknowledged_writes": acked,
             "ops_per_s": acked / self.cfg.duration,
             "settle_ms": self.settle_ms,
@@ -391,6 +466,17 @@ class _Controller:
             "rss_mb": _rss_growth(self.timeline),
             "max_clock_drift_s": self.drift_s,
         }
+        if self.cfg.scenario is not None:
+            done = [int(self.last.get(a, {}).get("done_t", 0)) for a in self.procs]
+            common = max(set(verdict.digests.values()), key=list(verdict.digests.values()).count)
+            figures["scenario"] = {
+                "name": self.cfg.scenario,
+                "ops_per_replica": SCENARIOS[self.cfg.scenario].ops,
+                "wall_s": (max(done) - self.t_go) / 1e9 if all(done) else None,
+                "agreed_s": None if self.t_settled is None else (self.t_settled - self.t_go) / 1e9,
+                "agreement": sum(d == common for d in verdict.digests.values())
+                / len(verdict.digests),
+            }
         return Run(
             config={**asdict(self.cfg), "run_dir": str(self.dir)},
             hosts="netns" if self.hosts.namespaced else "loopback",
@@ -407,6 +493,8 @@ class _Controller:
         for p in self.procs.values():
             with contextlib.suppress(Exception):
                 p.reap(timeout=3)
+        with contextlib.suppress(Exception):
+            self.stop_router()
 
 
 def _rows(path: Path) -> list[Any]:
@@ -444,13 +532,13 @@ def _signals_raise() -> Iterator[None]:
             signal.signal(s, h)
 
 
-def make_hosts(kind: str, n: int) -> Hosts:
+def make_hosts(kind: str, n: int, router: bool = False) -> Hosts:
     why = netns_available()
     if kind == "netns" and why:
         raise RuntimeError(f"--hosts netns: {why}")
     if kind == "netns" or (kind == "auto" and why is None):
-        return NetnsHosts(n)
-    return LoopbackHosts(n)
+        return NetnsHosts(n, router)
+    return LoopbackHosts(n, router)
 
 
 def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> Run:
@@ -460,7 +548,7 @@ def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> R
     run_dir = cfg.run_dir or Path(tempfile.mkdtemp(prefix="cortex-consistency-"))
     run_dir.mkdir(parents=True, exist_ok=True)
     with _signals_raise():
-        hosts = make_hosts(cfg.hosts, cfg.replicas)
+        hosts = make_hosts(cfg.hosts, cfg.replicas, cfg.topology == "router")
         ctl = None
         try:
             ctl = _Controller(cfg, hosts, run_dir)

@@ -15,6 +15,7 @@ a node attribute, ``("B", from, to, type, name)`` an edge attribute.
 from __future__ import annotations
 
 import random
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -146,28 +147,33 @@ class Write:
 
 
 class Pool:
-    """A set with O(1) insert, remove and seeded random choice (the workload's targets)."""
+    """A set with O(1) insert, remove and seeded random choice (the workload's targets),
+    thread-safe: the replica's event thread feeds it while the workload draws from it."""
 
     def __init__(self) -> None:
         self._items: list[Any] = []
         self._where: dict[Any, int] = {}
+        self._lock = threading.Lock()
 
     def add(self, x: Any) -> None:
-        if x not in self._where:
-            self._where[x] = len(self._items)
-            self._items.append(x)
+        with self._lock:
+            if x not in self._where:
+                self._where[x] = len(self._items)
+                self._items.append(x)
 
     def discard(self, x: Any) -> None:
-        i = self._where.pop(x, None)
-        if i is None:
-            return
-        last = self._items.pop()
-        if i < len(self._items):
-            self._items[i] = last
-            self._where[last] = i
+        with self._lock:
+            i = self._where.pop(x, None)
+            if i is None:
+                return
+            last = self._items.pop()
+            if i < len(self._items):
+                self._items[i] = last
+                self._where[last] = i
 
     def choice(self, rng: random.Random) -> Any:
-        return self._items[rng.randrange(len(self._items))] if self._items else None
+        with self._lock:
+            return self._items[rng.randrange(len(self._items))] if self._items else None
 
     def __len__(self) -> int:
         return len(self._items)
@@ -274,8 +280,9 @@ def seed_world(graph: Graph) -> None:
 
 
 class Workload:
-    """The operations of one replica (agent ``agent``, process incarnation ``incarnation``),
-    drawn from ``mix`` under ``seed``."""
+    """The operations of one replica (agent ``agent``, process incarnation ``incarnation``,
+    workload thread ``stream``), drawn from ``mix`` under ``seed``. Not thread-safe: one per
+    thread."""
 
     def __init__(
         self,
@@ -284,12 +291,15 @@ class Workload:
         seed: int,
         incarnation: int = 0,
         clock: Callable[[], int] = time.monotonic_ns,
+        stream: int = 0,
     ) -> None:
         self.api = api
+        self.mix = mix
         self.g = api.graph
         self.agent = self.g.agent_id
         self.incarnation = incarnation
-        self.rng = random.Random(f"{seed}/{self.agent}/{incarnation}")
+        self.stream = stream  # one of several workload threads of the replica
+        self.rng = random.Random(f"{seed}/{self.agent}/{incarnation}/{stream}")
         self.clock = clock
         ops = [o for o in OPS if mix.weights.get(o, 0) > 0]
         self._ops = ops
@@ -304,7 +314,7 @@ class Workload:
             "rt": self._rt,
             "large": self._large,
         }
-        self.seq = 0
+        self.seq = stream * 1_000_000  # (agent, incarnation, seq) names a write
         self.nodes = Pool()  # workload nodes (type object) known to exist
         self.edges = Pool()
         self.me = self._own_node()
@@ -390,7 +400,7 @@ class Workload:
         return w
 
     def _node_ins(self, seq: int) -> Done:
-        name = f"w{self.agent}_{self.incarnation}_{seq}"
+        name = f"w{self.agent}_{self.incarnation}_{self.stream}_{seq}"
         nid = self.api.insert_node("object", name, {"w": seq})
         self.nodes.add(nid)
         return [("N", nid), ("A", nid, "w")], ("A", nid, "w")

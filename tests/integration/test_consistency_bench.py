@@ -153,3 +153,31 @@ def test_sigint_leaves_no_namespace_link_or_process(tmp_path: Path) -> None:
     again = _quick("netns", tmp_path / "again")
     assert again["consistent"]
     json.dumps(again["figures"])
+
+
+def test_a_reference_scenario_runs_flat_out_and_agrees(tmp_path: Path) -> None:
+    cfg = BenchConfig(replicas=2, scenario="hammer-one-node", duration=120.0, hosts="loopback",
+                      run_dir=tmp_path)  # fmt: skip
+    result = run(cfg).to_json()
+    _assert_consistent_without_faults(result)
+    sc = result["figures"]["scenario"]  # type: ignore[index]
+    assert sc["agreement"] == 1.0 and sc["wall_s"] > 0
+    ops = [r for r in result["history"] if r[3] == "hot" and r[6]]  # type: ignore[union-attr]
+    assert len(ops) == 2 * 10_000
+
+
+@needs_netns
+def test_through_a_router_that_is_killed_and_restarted(tmp_path: Path) -> None:
+    cfg = BenchConfig(replicas=3, duration=6.0, rate=100.0, hosts="netns", topology="router",
+                      faults="at 2 router for 1", run_dir=tmp_path)  # fmt: skip
+    result = run(cfg).to_json()
+    assert result["consistent"], result["verdict"]
+    (f,) = result["faults"]  # type: ignore[misc]
+    assert f["kind"] == "router" and f["skipped"] is None and f["end_ns"]
+
+
+def _assert_consistent_without_faults(result: dict[str, object]) -> None:
+    v = result["verdict"]
+    assert isinstance(v, dict)
+    assert result["consistent"], (v["counts"], v["lost"][:3], v["divergent"])
+    assert v["counts"].get("lost", 0) == 0 and not v["divergent"]

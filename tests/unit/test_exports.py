@@ -44,6 +44,7 @@ EXPORTS: dict[str, list[str]] = {
     "agents.consistency.procs": ["ReplicaProcess"],
     "agents.consistency.replica": ["main"],
     "agents.consistency.report": ["LiveView", "plot", "summary_rows", "table", "write_json"],
+    "agents.consistency.scenarios": ["SCENARIOS", "Scenario"],
     "agents.consistency.run": ["BenchConfig", "FaultRecord", "Run", "make_hosts", "run"],
     "agents.consistency.workload": [
         "Api",
