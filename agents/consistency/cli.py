@@ -68,6 +68,9 @@ def add_parser(sub: Any) -> None:
         type=Path,
         help="the JSON (plots beside it); default benchmarks/results/consistency.json",
     )
+    p.add_argument("--zenoh", action="append", default=[], metavar="KEY=JSON",
+                   help="a Zenoh config key for every replica, e.g. "
+                   "transport/link/tx/lease=1000 (repeatable)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.set_defaults(func=main)
@@ -90,8 +93,17 @@ def _config(args: argparse.Namespace) -> Any:
         if not eq or not r.isdigit() or bug not in BUGS:
             raise SystemExit(f"cortex bench consistency: --plant REPLICA=BUG ({', '.join(BUGS)})")
         plant[int(r)] = bug
+    zenoh = {}
+    for item in args.zenoh:
+        key, eq, value = item.partition("=")
+        try:
+            zenoh[key] = json.loads(value)
+        except ValueError:
+            raise SystemExit(f"cortex bench consistency: --zenoh {item!r}: not KEY=JSON") from None
+        if not eq or not key:
+            raise SystemExit(f"cortex bench consistency: --zenoh {item!r}: not KEY=JSON")
     return BenchConfig(seed=args.seed, api=args.api, hosts=args.hosts, plant=plant,
-                       topology=args.topology, **kw)  # fmt: skip
+                       topology=args.topology, zenoh=zenoh, **kw)  # fmt: skip
 
 
 def main(args: argparse.Namespace) -> int:

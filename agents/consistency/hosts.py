@@ -64,8 +64,8 @@ def netns_available() -> str | None:
 class Hosts:
     """The hosts of one run. Replica ``i`` (1-based) runs on host ``i``; with ``router``, a
     Zenoh router runs on host 0 and the replicas are its clients (every message goes through
-    it), else the replicas are peers that each listen on :meth:`endpoint` and connect to all
-    the others. :meth:`wrap` prefixes a host's command lines."""
+    it), else the replicas are peers that each listen on :meth:`endpoint`, a full mesh.
+    :meth:`wrap` prefixes a host's command lines."""
 
     namespaced = False
 
@@ -87,9 +87,12 @@ class Hosts:
         return [] if self.router else [self.endpoint(i)]
 
     def connect(self, i: int) -> list[str]:
+        """A peer connects to the peers numbered below it, and they accept: one side of a
+        pair dials (both dialling at once after a partition healed left Zenoh peers that
+        never saw each other's declarations again, with a 1 s lease)."""
         if self.router:
             return [self.endpoint(0)]
-        return [self.endpoint(j) for j in range(1, self.n + 1) if j != i]
+        return [self.endpoint(j) for j in range(1, i)]
 
     def wrap(self, i: int, argv: list[str]) -> list[str]:
         return argv

@@ -11,8 +11,9 @@ digest · ``dump`` write the replica's snapshot and answer its checks · ``exit`
 It answers on stdout, one JSON object per line, and every ``status_s`` prints its status.
 Everything the checker needs is written to files of the run directory as it happens (so a
 ``kill -9`` loses at most the last flush): ``r{agent}.{incarnation}.hist``, the writes it
-issued (:class:`~agents.consistency.workload.Write` rows), and ``.vis``, when each register
-value arrived here (``[t_ns, key, hlc, agent]``; a delete's row has no stamp).
+issued (:class:`~agents.consistency.workload.Write` rows), and ``.vis``, when each remote
+register value arrived here (:mod:`~agents.consistency.probe`; what a join's snapshot brought
+arrives at join time).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from typing import IO, Any
 import msgpack
 
 from agents.consistency.bugs import plant
+from agents.consistency.probe import record_arrivals
 from agents.consistency.scenarios import SCENARIOS, Scenario
 from agents.consistency.workload import Api, Mix, PydsrApi, Workload, Write, seed_world
 from dsr import ChangeEvent, EventKind, Graph
@@ -42,7 +44,6 @@ from dsr.zenoh.transport import ZenohTransport
 __all__ = ["main"]
 
 _ATTR_EVENTS = (EventKind.UPDATE_NODE_ATTR, EventKind.UPDATE_NODE)
-_EDGE_EVENTS = (EventKind.UPDATE_EDGE_ATTR, EventKind.UPDATE_EDGE)
 
 
 class Recorder:
@@ -68,10 +69,12 @@ class Recorder:
     def flush(self) -> None:
         with self._lock:
             for name, f in self._files.items():
-                rows = getattr(self, name)
-                if rows:
-                    setattr(self, name, [])
-                    f.write(b"".join(msgpack.packb(r) for r in rows))
+                rows = getattr(self, name)  # (drained in place: writers keep appending to it)
+                n = len(rows)
+                if n:
+                    chunk = rows[:n]
+                    del rows[:n]
+                    f.write(b"".join(msgpack.packb(r) for r in chunk))
                     f.flush()
 
     def close(self) -> None:
@@ -91,6 +94,9 @@ class Replica:
         self.skew_ns = 0
         if cfg.get("plant"):
             plant(cfg["plant"])
+        stem = Path(cfg["run_dir"]) / f"r{self.agent}.{cfg['incarnation']}"
+        self.rec = Recorder(stem)
+        record_arrivals(self.rec.arrivals)
         settings = ZenohSettings(
             mode=cfg.get("mode", "peer"),
             listen=tuple(cfg["listen"]),
@@ -100,8 +106,6 @@ class Replica:
         )
         self.session = open_session(settings)
         self.transport = ZenohTransport(self.session, cfg["graph"])
-        stem = Path(cfg["run_dir"]) / f"r{self.agent}.{cfg['incarnation']}"
-        self.rec = Recorder(stem)
         self.lock = threading.Lock()  # stdout
         self.beats: dict[int, int] = {}  # agent -> the newest beat value seen here
         self.workload: Workload | None = None
@@ -174,36 +178,30 @@ class Replica:
     # --- events -------------------------------------------------------------------------------
 
     def _on_event(self, ev: ChangeEvent) -> None:
-        t = time.monotonic_ns()
-        rows = self.rec.arrivals
+        """Heartbeats (for the lag) and the workload's targets; arrivals are the probe's."""
         k = ev.kind
         works = self.works
         if k in _ATTR_EVENTS:
             nid = ev.node
-            for name, a in zip(ev.attrs, ev.values, strict=True):
-                rows.append([t, ["A", nid, name], a.hlc, a.agent_id])
-                if name == "beat" and not ev.local:
-                    self.beats[a.agent_id] = a.value
+            if not ev.local:
+                for name, a in zip(ev.attrs, ev.values, strict=True):
+                    if name == "beat":
+                        self.beats[a.agent_id] = a.value
             if k is EventKind.UPDATE_NODE and nid is not None:
                 for w in works:
                     w.node_seen(nid, ev.node_type)
-        elif k in _EDGE_EVENTS:
+        elif k is EventKind.UPDATE_EDGE:
             key = ev.edge
             assert key is not None
-            for name, a in zip(ev.attrs, ev.values, strict=True):
-                rows.append([t, ["B", *key, name], a.hlc, a.agent_id])
-            if k is EventKind.UPDATE_EDGE:
-                for w in works:
-                    w.edge_seen(key[0], key[1])
+            for w in works:
+                w.edge_seen(key[0], key[1])
         elif k is EventKind.DELETE_NODE:
-            rows.append([t, ["G", ev.node], None, None])
             if ev.node is not None:
                 for w in works:
                     w.node_gone(ev.node)
         elif k is EventKind.DELETE_EDGE:
             key = ev.edge
             assert key is not None
-            rows.append([t, ["E", *key], None, None])
             for w in works:
                 w.edge_gone(key[0], key[1])
 

@@ -160,9 +160,9 @@ def test_a_reference_scenario_runs_flat_out_and_agrees(tmp_path: Path) -> None:
                       run_dir=tmp_path)  # fmt: skip
     result = run(cfg).to_json()
     _assert_consistent_without_faults(result)
-    sc = result["figures"]["scenario"]  # type: ignore[index]
+    sc = result["figures"]["scenario"]
     assert sc["agreement"] == 1.0 and sc["wall_s"] > 0
-    ops = [r for r in result["history"] if r[3] == "hot" and r[6]]  # type: ignore[union-attr]
+    ops = [r for r in result["history"] if r[3] == "hot" and r[6]]
     assert len(ops) == 2 * 10_000
 
 
@@ -172,7 +172,7 @@ def test_through_a_router_that_is_killed_and_restarted(tmp_path: Path) -> None:
                       faults="at 2 router for 1", run_dir=tmp_path)  # fmt: skip
     result = run(cfg).to_json()
     assert result["consistent"], result["verdict"]
-    (f,) = result["faults"]  # type: ignore[misc]
+    (f,) = result["faults"]
     assert f["kind"] == "router" and f["skipped"] is None and f["end_ns"]
 
 

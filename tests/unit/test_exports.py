@@ -41,6 +41,7 @@ EXPORTS: dict[str, list[str]] = {
         "netns_available",
         "sweep",
     ],
+    "agents.consistency.probe": ["record_arrivals"],
     "agents.consistency.procs": ["ReplicaProcess"],
     "agents.consistency.replica": ["main"],
     "agents.consistency.report": ["LiveView", "plot", "summary_rows", "table", "write_json"],
