@@ -257,9 +257,21 @@ def check(
                 "unobserved": unseen,
             }
         )
+    # a restarted replica's new writes: visible everywhere how soon, in its first second
+    first: dict[str, list[float]] = defaultdict(list)
+    start: dict[tuple[int, int], int] = {}
+    for inc, w in acked:
+        if inc > 0:
+            start[(w.agent, inc)] = min(start.get((w.agent, inc), w.t_issue), w.t_issue)
+    for (inc, w), t in zip(acked, vis, strict=True):
+        if inc > 0 and t is not None and w.t_issue - start[(w.agent, inc)] <= 1_000_000_000:
+            first[f"{w.agent}.{inc}"].append((t - w.t_issue) / 1e6)
     step = max(1, len(lat) // 50_000)
     return Verdict(
-        extra={"latencies_ms": lat[::step]},
+        extra={
+            "latencies_ms": lat[::step],
+            "restarted_first_second_ms": {k: _pcts(v) for k, v in first.items()},
+        },
         counts=dict(counts),
         lost=lost,
         digests=dict(digests),

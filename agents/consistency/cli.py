@@ -71,7 +71,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--zenoh", action="append", default=[], metavar="KEY=JSON",
                    help="a Zenoh config key for every replica, e.g. "
                    "transport/link/tx/lease=1000 (repeatable)")  # fmt: skip
+    p.add_argument("--sysctl", action="append", default=[], metavar="KEY=VALUE",
+                   help="a kernel setting of every namespace host, e.g. "
+                   "net.ipv4.tcp_rto_max_ms=200 (repeatable)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-history", action="store_true",
+                   help="leave the writes out of the JSON (long runs)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
     p.set_defaults(func=main)
 
@@ -102,8 +107,16 @@ def _config(args: argparse.Namespace) -> Any:
             raise SystemExit(f"cortex bench consistency: --zenoh {item!r}: not KEY=JSON") from None
         if not eq or not key:
             raise SystemExit(f"cortex bench consistency: --zenoh {item!r}: not KEY=JSON")
+    sysctl = {}
+    for item in args.sysctl:
+        key, eq, value = item.partition("=")
+        if not eq or not key or not value:
+            raise SystemExit(f"cortex bench consistency: --sysctl {item!r}: not KEY=VALUE")
+        sysctl[key] = value
     return BenchConfig(seed=args.seed, api=args.api, hosts=args.hosts, plant=plant,
-                       topology=args.topology, zenoh=zenoh, **kw)  # fmt: skip
+                       sysctl=sysctl,
+                       topology=args.topology, zenoh=zenoh, history=not args.no_history,
+                       **kw)  # fmt: skip
 
 
 def main(args: argparse.Namespace) -> int:

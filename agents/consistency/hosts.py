@@ -19,7 +19,7 @@ import os
 import re
 import shutil
 import subprocess
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 from dsr.zenoh.testing import free_port
 
@@ -131,8 +131,11 @@ class LoopbackHosts(Hosts):
 class NetnsHosts(Hosts):
     namespaced = True
 
-    def __init__(self, n: int, router: bool = False) -> None:
+    def __init__(
+        self, n: int, router: bool = False, sysctl: Mapping[str, str] | None = None
+    ) -> None:
         super().__init__(n, router)
+        self.sysctl = dict(sysctl or {})
         sweep()
         self.tag = f"{_PREFIX}{os.getpid()}"
         self.switch = f"{self.tag}sw"
@@ -179,6 +182,8 @@ class NetnsHosts(Hosts):
             _run(["ip", "-n", h, "link", "set", "lo", "up"])
             for table in ("cxpart", "cxloss"):
                 _run(["ip", "netns", "exec", h, "nft", "-f", "-"], _chains(table))
+            for key, value in self.sysctl.items():  # (the host's own kernel settings)
+                _run(["ip", "netns", "exec", h, "sysctl", "-q", "-w", f"{key}={value}"])
 
     def endpoint(self, i: int) -> str:
         return f"tcp/{_addr(i)}:{PORT}"

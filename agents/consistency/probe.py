@@ -3,8 +3,8 @@
 Change events show only what became visible; a value that arrives already superseded, or an
 edge that arrives deleted, fires none. So the replica process records every remote entry
 its replica merges (stored, superseded or waiting for its node), with its stamp, as
-``[t_ns, key, hlc, agent]`` rows in the register layout of :mod:`dsr.invariants`. A
-benchmark instrument, applied by the replica process only.
+``[t_ns, key, hlc, agent]`` rows in the register layout of :mod:`dsr.invariants`, and its
+own graves and edge records. A benchmark instrument, applied by the replica process only.
 """
 
 from __future__ import annotations
@@ -19,16 +19,17 @@ __all__ = ["record_arrivals"]
 
 
 def record_arrivals(rows: list[Any]) -> None:
-    """Append a row to ``rows`` for every remote entry any replica of this process merges
-    (list.append: safe from any thread)."""
+    """Append a row to ``rows`` for every remote entry any replica of this process merges,
+    and for its own structure writes (a grave or an edge record of its own supersedes remote
+    writes that then never travel; list.append: safe from any thread)."""
     merge = Core.merge
     clock = time.monotonic_ns
 
     def recording(self: Core, op: Any, local: bool = False) -> None:
         merge(self, op, local)
-        if local:
-            return
         k = op[0]
+        if local and k in (KIND_A, KIND_B):
+            return  # (a replica's own attribute writes: their acknowledgement says when)
         if k == KIND_A:
             a = op[3]
             rows.append([clock(), ["A", op[1], op[2]], a.hlc, a.agent_id])

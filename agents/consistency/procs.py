@@ -14,9 +14,40 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ReplicaProcess"]
+__all__ = ["ReplicaProcess", "child_env", "reap_orphans"]
 
 ROOT = Path(__file__).resolve().parents[2]
+MARK = "CXBENCH_CONTROLLER"  # in every child's environment: the pid of the run that made it
+
+
+def child_env() -> dict[str, str]:
+    """The environment of the run's children: this checkout on the path, and the mark that
+    lets a later run find them if this one was killed with SIGKILL."""
+    return {**os.environ, "PYTHONPATH": str(ROOT), MARK: str(os.getpid())}
+
+
+def reap_orphans() -> list[int]:
+    """Kill the children of runs whose controller is gone (a SIGKILLed run leaves them, a
+    SIGSTOPped replica for ever); the pids killed."""
+    killed = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            env = Path(f"/proc/{entry}/environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        mark = next((e[len(MARK) + 1 :] for e in env if e.startswith(MARK.encode() + b"=")), None)
+        if mark is None or not mark.isdigit() or os.path.exists(f"/proc/{int(mark)}"):
+            continue
+        pid = int(entry)
+        for sig in (signal.SIGCONT, signal.SIGKILL):
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                break
+        killed.append(pid)
+    return killed
 
 
 class ReplicaProcess:
@@ -41,7 +72,7 @@ class ReplicaProcess:
         self.p = subprocess.Popen(
             argv,
             cwd=ROOT,
-            env={**os.environ, "PYTHONPATH": str(ROOT)},
+            env=child_env(),
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=self._err,

@@ -117,6 +117,47 @@ def summary_rows(result: dict[str, Any]) -> list[tuple[str, str, str]]:
         ),
         ("heals: convergence max (ms)", f"{max(heals):,.0f}" if heals else "-", ""),
     ]
+    sc = f.get("scenario")
+    if sc:
+        rows.append(
+            (
+                f"scenario {sc['name']}: until all finished (s)",
+                "-" if sc["wall_s"] is None else f"{sc['wall_s']:.2f}",
+                "",
+            )
+        )
+        rows.append(
+            (
+                "  until all agreed (s)",
+                "-" if sc["agreed_s"] is None else f"{sc['agreed_s']:.2f}",
+                "",
+            )
+        )
+        rows.append(("  replicas agreeing", f"{sc['agreement']:.0%}", "100%"))
+    for r in f.get("restarts", []):
+        new = r["new_writes_visible_ms"]
+        rows.append(
+            (
+                f"kill -9 replica {r['replica']}: restart -> joined (ms)",
+                "-" if r["restart_to_ready_ms"] is None else f"{r['restart_to_ready_ms']:,.0f}",
+                "<= 1,000",
+            )
+        )
+        rows.append(
+            (
+                "  its new writes visible everywhere p99 (ms)",
+                f"{new['p99']:,.2f}" if "p99" in new else "-",
+                "",
+            )
+        )
+    for r in f.get("resync", []):
+        rows.append(
+            (
+                f"resync after {r['fault']}: B per changed register",
+                f"{r['bytes_per_changed_register']:,.0f} ({r['registers_changed']:,} changed)",
+                f"<= {2 * r['delta_bytes_per_write']:,.0f}",
+            )
+        )
     skipped = [x["fault"] for x in result["faults"] if x["skipped"]]
     if skipped:
         rows.append(("faults skipped (no namespaces)", "; ".join(skipped), ""))

@@ -28,7 +28,7 @@ import msgpack
 from agents.consistency.checker import Arrivals, Verdict, check
 from agents.consistency.faults import NEEDS_NAMESPACES, Fault, parse_schedule
 from agents.consistency.hosts import Hosts, LoopbackHosts, NetnsHosts, Unsupported, netns_available
-from agents.consistency.procs import ROOT, ReplicaProcess
+from agents.consistency.procs import ROOT, ReplicaProcess, child_env, reap_orphans
 from agents.consistency.scenarios import SCENARIOS
 from agents.consistency.workload import Mix, Write
 from dsr import Graph
@@ -58,6 +58,8 @@ class BenchConfig:
     zenoh: dict[str, Any] = field(default_factory=dict)  # Zenoh config keys for every replica
     scenario: str | None = None  # one of the reference system's (then duration is a cap)
     topology: str = "mesh"  # mesh: peers connected to each other; router: clients of a router
+    history: bool = True  # keep every write in the result (a long run's JSON grows by it)
+    sysctl: dict[str, str] = field(default_factory=dict)  # per namespace host, e.g. TCP's
 
     def validate(self) -> None:
         if not 2 <= self.replicas <= 8:
@@ -130,6 +132,7 @@ class _Controller:
         self.heals: list[tuple[str, int]] = []
         self.waiting_go: set[int] = set()
         self.router: subprocess.Popen[str] | None = None
+        self._faults: dict[str, Fault] = {}
         self.t_go = 0
         self.t_end = 0
         skews = [abs(float(f.value or 0)) for f in self._schedule().faults if f.kind == "skew"]
@@ -203,7 +206,7 @@ class _Controller:
             self.router = subprocess.Popen(
                 self.hosts.wrap(0, argv),
                 cwd=ROOT,
-                env={**os.environ, "PYTHONPATH": str(ROOT)},
+                env=child_env(),
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.PIPE,
                 stderr=log,
@@ -380,6 +383,7 @@ class _Controller:
         events: list[tuple[float, int, Fault, FaultRecord, bool]] = []
         for i, f in enumerate(schedule.faults):
             rec = FaultRecord(f.describe(), f.kind)
+            self._faults[rec.fault] = f
             if f.kind in NEEDS_NAMESPACES and not self.hosts.namespaced:
                 rec.skipped = "needs network namespaces (run as root on Linux)"
             if f.kind == "router" and not self.hosts.router:
@@ -466,6 +470,8 @@ class _Controller:
             "rss_mb": _rss_growth(self.timeline),
             "max_clock_drift_s": self.drift_s,
         }
+        figures["resync"] = self._resync(writes, verdict)
+        figures["restarts"] = self._restarts(verdict)
         if self.cfg.scenario is not None:
             done = [int(self.last.get(a, {}).get("done_t", 0)) for a in self.procs]
             common = max(set(verdict.digests.values()), key=list(verdict.digests.values()).count)
@@ -485,9 +491,69 @@ class _Controller:
             timeline=self.timeline,
             wire=self.wire,
             figures=figures,
-            history=[[inc, *w.row()] for inc, w in writes],
+            history=[[inc, *w.row()] for inc, w in writes] if self.cfg.history else [],
             t0_ns=self.t_go,
         )
+
+    def _restarts(self, verdict: Verdict) -> list[dict[str, Any]]:
+        """Per kill -9: from the restart to the new process ready (joined), and how soon its
+        new writes were visible everywhere in its first second."""
+        out = []
+        ready = sorted((t, what) for what, t in self.heals if what.endswith(" ready"))
+        firsts = verdict.extra.get("restarted_first_second_ms", {})
+        incs: dict[int, int] = {}
+        for rec in self.records:
+            if rec.kind != "kill" or not rec.end_ns:
+                continue
+            for r in sorted(self._replicas_of(rec)):
+                incs[r] = incs.get(r, 0) + 1
+                t = next((t for t, what in ready if what == f"replica {r} ready"
+                          and t >= rec.end_ns), None)  # fmt: skip
+                out.append({
+                    "replica": r,
+                    "down_ms": (rec.end_ns - (rec.start_ns or rec.end_ns)) / 1e6,
+                    "restart_to_ready_ms": None if t is None else (t - rec.end_ns) / 1e6,
+                    "new_writes_visible_ms": firsts.get(f"{r}.{incs[r]}", {}),
+                })  # fmt: skip
+        return out
+
+    def _replicas_of(self, rec: FaultRecord) -> set[int]:
+        f = self._faults.get(rec.fault)
+        return set(f.replicas) if f is not None else set()
+
+    def _sent(self, t: int) -> int:
+        """Payload bytes every replica had put by ``t`` (from their statuses)."""
+        total = 0
+        for a in self.procs:
+            rows = [r for r in self.timeline if r["agent"] == a and r["t"] <= t]
+            total += int(rows[-1]["bytes_out"]) if rows else 0
+        return total
+
+    def _resync(self, writes: list[tuple[int, Write]], verdict: Verdict) -> list[dict[str, Any]]:
+        """Per healed partition: the bytes put beyond the steady rate from the heal until
+        converged (+0.5 s), against what the registers written meanwhile cost as deltas."""
+        out = []
+        quiet = [w for _, w in writes if w.ok]
+        total = self._sent(self.t_end)
+        per_write = total / len(quiet) if quiet else 0.0  # (what a delta costs, all peers)
+        heals = {h["fault"]: h for h in verdict.heals}
+        for rec in self.records:
+            if rec.kind not in ("partition", "split") or rec.start_ns is None or not rec.end_ns:
+                continue
+            h = heals.get(rec.fault)
+            window = int(((h["converged_ms"] if h else 0.0) / 1e3 + 0.5) * 1e9)
+            a, b = rec.start_ns, rec.end_ns
+            rate = (self._sent(a) - self._sent(a - 3_000_000_000)) / 3e9
+            extra = self._sent(b + window) - self._sent(b) - rate * window
+            changed = len({k for w in quiet if a <= w.t_issue <= b for k in w.keys})
+            out.append({
+                "fault": rec.fault,
+                "registers_changed": changed,
+                "resync_bytes": max(0.0, extra),
+                "bytes_per_changed_register": max(0.0, extra) / changed if changed else 0.0,
+                "delta_bytes_per_write": per_write,
+            })  # fmt: skip
+        return out
 
     def close(self) -> None:
         for p in self.procs.values():
@@ -532,12 +598,16 @@ def _signals_raise() -> Iterator[None]:
             signal.signal(s, h)
 
 
-def make_hosts(kind: str, n: int, router: bool = False) -> Hosts:
+def make_hosts(
+    kind: str, n: int, router: bool = False, sysctl: dict[str, str] | None = None
+) -> Hosts:
     why = netns_available()
     if kind == "netns" and why:
         raise RuntimeError(f"--hosts netns: {why}")
     if kind == "netns" or (kind == "auto" and why is None):
-        return NetnsHosts(n, router)
+        return NetnsHosts(n, router, sysctl)
+    if sysctl:
+        raise RuntimeError("--sysctl sets the kernel of namespace hosts: it needs --hosts netns")
     return LoopbackHosts(n, router)
 
 
@@ -547,8 +617,9 @@ def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> R
     parse_schedule(cfg.faults, cfg.replicas, cfg.duration)  # errors before anything starts
     run_dir = cfg.run_dir or Path(tempfile.mkdtemp(prefix="cortex-consistency-"))
     run_dir.mkdir(parents=True, exist_ok=True)
+    reap_orphans()
     with _signals_raise():
-        hosts = make_hosts(cfg.hosts, cfg.replicas, cfg.topology == "router")
+        hosts = make_hosts(cfg.hosts, cfg.replicas, cfg.topology == "router", cfg.sysctl)
         ctl = None
         try:
             ctl = _Controller(cfg, hosts, run_dir)

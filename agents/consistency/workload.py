@@ -244,7 +244,10 @@ class PydsrApi(Api):
         node = self.pg.get_node(nid)
         if node is None:
             return False
-        node.attrs[name] = self._pydsr.Attribute(value, self.pg.agent_id)
+        if name in node.attrs:  # edit the copy's attribute (its type stays), as agents do
+            node.attrs[name].value = value
+        else:
+            node.attrs[name] = self._pydsr.Attribute(value, self.pg.agent_id)
         return bool(self.pg.update_node(node))
 
     def insert_edge(self, fr: int, to: int, type: str, attrs: dict[str, Any]) -> bool:

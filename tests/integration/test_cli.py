@@ -100,6 +100,8 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     figures = {f["figure"]: f for f in json.loads(out.read_text())["figures"]}
     assert figures["bytes per delta: one float attribute"]["value"] > 0
+    assert figures["pycrdt (Yrs): local attribute writes/s"]["value"] > 0
+    assert figures["pycrdt (Yrs): bytes per delta, one float attribute"]["value"] > 0
 
 
 @pytest.mark.parametrize(

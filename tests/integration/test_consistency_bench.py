@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from agents.consistency.hosts import leftovers, netns_available
+from agents.consistency.procs import MARK, reap_orphans
 from agents.consistency.run import BenchConfig, run
 from tests.integration.procs import ROOT, reap
 
@@ -75,6 +76,8 @@ def test_quick_run_on_namespace_hosts_is_consistent(tmp_path: Path) -> None:
     assert result["hosts"] == "netns"
     _assert_consistent(result)
     assert all(f["skipped"] is None for f in result["faults"])  # type: ignore[attr-defined]
+    (resync,) = result["figures"]["resync"]  # type: ignore[index]
+    assert resync["registers_changed"] > 0 and resync["delta_bytes_per_write"] > 0
     assert not [ns for ns in leftovers() if ns.startswith(f"cxb{os.getpid()}")]
 
 
@@ -181,3 +184,29 @@ def _assert_consistent_without_faults(result: dict[str, object]) -> None:
     assert isinstance(v, dict)
     assert result["consistent"], (v["counts"], v["lost"][:3], v["divergent"])
     assert v["counts"].get("lost", 0) == 0 and not v["divergent"]
+
+
+def test_a_later_run_reaps_the_children_of_a_killed_run() -> None:
+    gone = subprocess.Popen(["true"])
+    gone.wait()  # a controller that is no more: its pid is free
+    env = {**os.environ, MARK: str(gone.pid)}
+    child = subprocess.Popen(["sleep", "60"], env=env)
+    try:
+        child.send_signal(signal.SIGSTOP)  # a hung replica, which no pipe would ever end
+        assert child.pid in reap_orphans()
+        assert child.wait(timeout=10) == -signal.SIGKILL
+    finally:
+        reap(child)
+
+
+def test_through_pydsr_copy_edit_writeback_with_a_restart(tmp_path: Path) -> None:
+    cfg = BenchConfig(replicas=3, duration=4.0, rate=120.0, api="pydsr", hosts="loopback",
+                      faults="at 1 kill 3 for 0.5", run_dir=tmp_path)  # fmt: skip
+    result = run(cfg).to_json()
+    _assert_consistent_without_faults(result)
+    f = result["figures"]
+    assert isinstance(f, dict)
+    assert f["acknowledged_writes"] > 500
+    (restart,) = f["restarts"]
+    assert restart["replica"] == 3 and restart["restart_to_ready_ms"] > 0
+    assert restart["new_writes_visible_ms"]["n"] > 0

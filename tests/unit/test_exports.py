@@ -42,7 +42,7 @@ EXPORTS: dict[str, list[str]] = {
         "sweep",
     ],
     "agents.consistency.probe": ["record_arrivals"],
-    "agents.consistency.procs": ["ReplicaProcess"],
+    "agents.consistency.procs": ["ReplicaProcess", "child_env", "reap_orphans"],
     "agents.consistency.replica": ["main"],
     "agents.consistency.report": ["LiveView", "plot", "summary_rows", "table", "write_json"],
     "agents.consistency.scenarios": ["SCENARIOS", "Scenario"],
