@@ -16,6 +16,7 @@ import pytest
 from agents.consistency.hosts import leftovers, netns_available
 from agents.consistency.procs import MARK, reap_orphans
 from agents.consistency.run import BenchConfig, run
+from dsr.zenoh.testing import wait_until
 from tests.integration.procs import ROOT, reap
 
 pytestmark = pytest.mark.slow
@@ -192,6 +193,8 @@ def test_a_later_run_reaps_the_children_of_a_killed_run() -> None:
     env = {**os.environ, MARK: str(gone.pid)}
     child = subprocess.Popen(["sleep", "60"], env=env)
     try:
+        cmdline = Path(f"/proc/{child.pid}/cmdline")
+        wait_until(lambda: cmdline.read_bytes().startswith(b"sleep"), 10, "the exec")
         child.send_signal(signal.SIGSTOP)  # a hung replica, which no pipe would ever end
         assert child.pid in reap_orphans()
         assert child.wait(timeout=10) == -signal.SIGKILL
