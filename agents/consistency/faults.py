@@ -26,7 +26,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["KINDS", "NEEDS_NAMESPACES", "PRESETS", "Fault", "Schedule", "parse_schedule", "preset"]
+__all__ = [
+    "KINDS",
+    "NEEDS_NAMESPACES",
+    "PRESETS",
+    "Fault",
+    "FaultRecord",
+    "Schedule",
+    "parse_schedule",
+    "preset",
+]
 
 KINDS = ("partition", "split", "loss", "bandwidth", "kill", "stop", "late", "skew", "router")
 NEEDS_NAMESPACES = frozenset({"partition", "split", "loss", "bandwidth"})
@@ -72,6 +81,18 @@ class Fault:
             raise ValueError(f"fault {self.describe()!r} needs 'for DURATION'")
         if self.kind == "late" and 1 in self.replicas:
             raise ValueError("replica 1 seeds the graph: it cannot join late")
+
+
+@dataclass
+class FaultRecord:
+    """What a run did with one fault: when it began and ended (monotonic ns), or why it was
+    skipped."""
+
+    fault: str
+    kind: str
+    start_ns: int | None = None
+    end_ns: int | None = None
+    skipped: str | None = None
 
 
 @dataclass

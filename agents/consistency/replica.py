@@ -27,12 +27,11 @@ import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
-
-import msgpack
+from typing import Any
 
 from agents.consistency.bugs import plant
 from agents.consistency.probe import record_arrivals
+from agents.consistency.recorder import Recorder
 from agents.consistency.scenarios import SCENARIOS, Scenario
 from agents.consistency.workload import Api, Mix, PydsrApi, Workload, Write, seed_world
 from dsr import ChangeEvent, EventKind, Graph
@@ -44,45 +43,6 @@ from dsr.zenoh.transport import ZenohTransport
 __all__ = ["main"]
 
 _ATTR_EVENTS = (EventKind.UPDATE_NODE_ATTR, EventKind.UPDATE_NODE)
-
-
-class Recorder:
-    """Rows of the history and of the arrivals, flushed to their files every ``every`` s."""
-
-    def __init__(self, stem: Path, every: float = 0.1) -> None:
-        self.writes: list[list[Any]] = []
-        self.arrivals: list[list[Any]] = []
-        self._files: dict[str, IO[bytes]] = {
-            "writes": open(f"{stem}.hist", "ab"),  # noqa: SIM115 - closed in close()
-            "arrivals": open(f"{stem}.vis", "ab"),  # noqa: SIM115
-        }
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._every = every
-        self._thread = threading.Thread(target=self._loop, name="recorder", daemon=True)
-        self._thread.start()
-
-    def _loop(self) -> None:
-        while not self._stop.wait(self._every):
-            self.flush()
-
-    def flush(self) -> None:
-        with self._lock:
-            for name, f in self._files.items():
-                rows = getattr(self, name)  # (drained in place: writers keep appending to it)
-                n = len(rows)
-                if n:
-                    chunk = rows[:n]
-                    del rows[:n]
-                    f.write(b"".join(msgpack.packb(r) for r in chunk))
-                    f.flush()
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join()
-        self.flush()
-        for f in self._files.values():
-            f.close()
 
 
 class Replica:

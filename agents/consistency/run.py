@@ -23,18 +23,18 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import msgpack
-
+from agents.consistency import measure
 from agents.consistency.checker import Arrivals, Verdict, check
-from agents.consistency.faults import NEEDS_NAMESPACES, Fault, parse_schedule
+from agents.consistency.faults import NEEDS_NAMESPACES, Fault, FaultRecord, parse_schedule
 from agents.consistency.hosts import Hosts, LoopbackHosts, NetnsHosts, Unsupported, netns_available
 from agents.consistency.procs import ROOT, ReplicaProcess, child_env, reap_orphans
+from agents.consistency.recorder import read_rows
 from agents.consistency.scenarios import SCENARIOS
 from agents.consistency.workload import Mix, Write
 from dsr import Graph
 from dsr.invariants import registers
 
-__all__ = ["BenchConfig", "FaultRecord", "Run", "make_hosts", "run"]
+__all__ = ["BenchConfig", "Run", "make_hosts", "run"]
 
 
 @dataclass
@@ -77,15 +77,6 @@ class BenchConfig:
         Mix.parse(self.mix)
         if self.scenario is not None and self.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {self.scenario!r}; known: {', '.join(SCENARIOS)}")
-
-
-@dataclass
-class FaultRecord:
-    fault: str
-    kind: str
-    start_ns: int | None = None
-    end_ns: int | None = None
-    skipped: str | None = None
 
 
 @dataclass
@@ -135,6 +126,7 @@ class _Controller:
         self._faults: dict[str, Fault] = {}
         self.t_go = 0
         self.t_end = 0
+        self.t_stop = 0  # when the workload's time (or a scenario's work) was over
         skews = [abs(float(f.value or 0)) for f in self._schedule().faults if f.kind == "skew"]
         # the documented bound: clocks within max_clock_drift; two replicas skewed by +-S
         # are 2S apart
@@ -346,6 +338,7 @@ class _Controller:
                 next_wire = elapsed + 0.5
             view(self, self._progress(elapsed))
             if (elapsed >= cfg.duration or self._all_done()) and not events:
+                self.t_stop = now
                 break
             time.sleep(0.05)
         self._wind_down(events)
@@ -437,8 +430,8 @@ class _Controller:
             rows: list[Any] = []
             for inc in range(self.incarnation[a] + 1):
                 stem = self.dir / f"r{a}.{inc}"
-                writes += [(inc, Write.from_row(r)) for r in _rows(Path(f"{stem}.hist"))]
-                rows += _rows(Path(f"{stem}.vis"))
+                writes += [(inc, Write.from_row(r)) for r in read_rows(Path(f"{stem}.hist"))]
+                rows += read_rows(Path(f"{stem}.vis"))
             arrivals[a] = Arrivals(rows)
         windows = [
             (r.start_ns, r.end_ns or self.t_end)
@@ -459,7 +452,7 @@ class _Controller:
         acked = sum(1 for _, w in writes if w.ok)
         figures: dict[str, Any] = {
             "acknowledged_writes": acked,
-            "ops_per_s": acked / self.cfg.duration,
+            "ops_per_s": acked / max(1e-9, (self.t_stop - self.t_go) / 1e9),
             "settle_ms": self.settle_ms,
             "lost": verdict.counts.get("lost", 0),
             "divergent_replicas": len(verdict.divergent),
@@ -467,22 +460,19 @@ class _Controller:
             "latency_ms": verdict.latency_ms,
             "quiet_latency_ms": verdict.quiet_latency_ms,
             "heal_convergence_ms": [h["converged_ms"] for h in verdict.heals],
-            "rss_mb": _rss_growth(self.timeline),
+            "rss_mb": measure.rss_growth(self.timeline),
             "max_clock_drift_s": self.drift_s,
         }
-        figures["resync"] = self._resync(writes, verdict)
-        figures["restarts"] = self._restarts(verdict)
+        agents = list(self.procs)
+        figures["resync"] = measure.resync(
+            self.records, verdict, writes, self.timeline, agents, self.t_end
+        )
+        figures["restarts"] = measure.restarts(self.records, self._faults, self.heals, verdict)
         if self.cfg.scenario is not None:
-            done = [int(self.last.get(a, {}).get("done_t", 0)) for a in self.procs]
-            common = max(set(verdict.digests.values()), key=list(verdict.digests.values()).count)
-            figures["scenario"] = {
-                "name": self.cfg.scenario,
-                "ops_per_replica": SCENARIOS[self.cfg.scenario].ops,
-                "wall_s": (max(done) - self.t_go) / 1e9 if all(done) else None,
-                "agreed_s": None if self.t_settled is None else (self.t_settled - self.t_go) / 1e9,
-                "agreement": sum(d == common for d in verdict.digests.values())
-                / len(verdict.digests),
-            }
+            done = [int(self.last.get(a, {}).get("done_t", 0)) for a in agents]
+            figures["scenario"] = measure.scenario(
+                self.cfg.scenario, done, self.t_go, self.t_settled, verdict.digests
+            )
         return Run(
             config={**asdict(self.cfg), "run_dir": str(self.dir)},
             hosts="netns" if self.hosts.namespaced else "loopback",
@@ -495,92 +485,12 @@ class _Controller:
             t0_ns=self.t_go,
         )
 
-    def _restarts(self, verdict: Verdict) -> list[dict[str, Any]]:
-        """Per kill -9: from the restart to the new process ready (joined), and how soon its
-        new writes were visible everywhere in its first second."""
-        out = []
-        ready = sorted((t, what) for what, t in self.heals if what.endswith(" ready"))
-        firsts = verdict.extra.get("restarted_first_second_ms", {})
-        incs: dict[int, int] = {}
-        for rec in self.records:
-            if rec.kind != "kill" or not rec.end_ns:
-                continue
-            for r in sorted(self._replicas_of(rec)):
-                incs[r] = incs.get(r, 0) + 1
-                t = next((t for t, what in ready if what == f"replica {r} ready"
-                          and t >= rec.end_ns), None)  # fmt: skip
-                out.append({
-                    "replica": r,
-                    "down_ms": (rec.end_ns - (rec.start_ns or rec.end_ns)) / 1e6,
-                    "restart_to_ready_ms": None if t is None else (t - rec.end_ns) / 1e6,
-                    "new_writes_visible_ms": firsts.get(f"{r}.{incs[r]}", {}),
-                })  # fmt: skip
-        return out
-
-    def _replicas_of(self, rec: FaultRecord) -> set[int]:
-        f = self._faults.get(rec.fault)
-        return set(f.replicas) if f is not None else set()
-
-    def _sent(self, t: int) -> int:
-        """Payload bytes every replica had put by ``t`` (from their statuses)."""
-        total = 0
-        for a in self.procs:
-            rows = [r for r in self.timeline if r["agent"] == a and r["t"] <= t]
-            total += int(rows[-1]["bytes_out"]) if rows else 0
-        return total
-
-    def _resync(self, writes: list[tuple[int, Write]], verdict: Verdict) -> list[dict[str, Any]]:
-        """Per healed partition: the bytes put beyond the steady rate from the heal until
-        converged (+0.5 s), against what the registers written meanwhile cost as deltas."""
-        out = []
-        quiet = [w for _, w in writes if w.ok]
-        total = self._sent(self.t_end)
-        per_write = total / len(quiet) if quiet else 0.0  # (what a delta costs, all peers)
-        heals = {h["fault"]: h for h in verdict.heals}
-        for rec in self.records:
-            if rec.kind not in ("partition", "split") or rec.start_ns is None or not rec.end_ns:
-                continue
-            h = heals.get(rec.fault)
-            window = int(((h["converged_ms"] if h else 0.0) / 1e3 + 0.5) * 1e9)
-            a, b = rec.start_ns, rec.end_ns
-            rate = (self._sent(a) - self._sent(a - 3_000_000_000)) / 3e9
-            extra = self._sent(b + window) - self._sent(b) - rate * window
-            changed = len({k for w in quiet if a <= w.t_issue <= b for k in w.keys})
-            out.append({
-                "fault": rec.fault,
-                "registers_changed": changed,
-                "resync_bytes": max(0.0, extra),
-                "bytes_per_changed_register": max(0.0, extra) / changed if changed else 0.0,
-                "delta_bytes_per_write": per_write,
-            })  # fmt: skip
-        return out
-
     def close(self) -> None:
         for p in self.procs.values():
             with contextlib.suppress(Exception):
                 p.reap(timeout=3)
         with contextlib.suppress(Exception):
             self.stop_router()
-
-
-def _rows(path: Path) -> list[Any]:
-    if not path.exists():
-        return []
-    with path.open("rb") as f:
-        return list(msgpack.Unpacker(f, raw=False, strict_map_key=False))
-
-
-def _rss_growth(timeline: list[dict[str, Any]]) -> dict[str, float]:
-    """Per replica: RSS at the end minus RSS one minute in (or at its first status)."""
-    out: dict[str, float] = {}
-    by: dict[int, list[dict[str, Any]]] = {}
-    for row in timeline:
-        by.setdefault(row["agent"], []).append(row)
-    for a, rows in by.items():
-        t0 = rows[0]["t"]
-        after = [r for r in rows if r["t"] - t0 >= 60e9] or rows
-        out[str(a)] = rows[-1]["rss_mb"] - after[0]["rss_mb"]
-    return out
 
 
 @contextlib.contextmanager
@@ -617,6 +527,8 @@ def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> R
     parse_schedule(cfg.faults, cfg.replicas, cfg.duration)  # errors before anything starts
     run_dir = cfg.run_dir or Path(tempfile.mkdtemp(prefix="cortex-consistency-"))
     run_dir.mkdir(parents=True, exist_ok=True)
+    if any(run_dir.glob("r*.hist")):  # (the replicas append: an old run's writes would mix in)
+        raise ValueError(f"the run directory {run_dir} holds another run's records")
     reap_orphans()
     with _signals_raise():
         hosts = make_hosts(cfg.hosts, cfg.replicas, cfg.topology == "router", cfg.sysctl)

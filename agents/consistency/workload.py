@@ -245,12 +245,19 @@ class PydsrApi(Api):
         if node is None:
             return False
         if name in node.attrs:  # edit the copy's attribute (its type stays), as agents do
+            if _same(node.attrs[name].value, value):
+                return False  # pydsr writes what changed: nothing, so nothing to check
             node.attrs[name].value = value
         else:
             node.attrs[name] = self._pydsr.Attribute(value, self.pg.agent_id)
         return bool(self.pg.update_node(node))
 
     def insert_edge(self, fr: int, to: int, type: str, attrs: dict[str, Any]) -> bool:
+        old = self.pg.get_edge(fr, to, type)
+        if old is not None and all(
+            k in old.attrs and _same(old.attrs[k].value, v) for k, v in attrs.items()
+        ):
+            return False  # (nothing changed: pydsr writes nothing)
         e = self._pydsr.Edge(to, fr, type, self.pg.agent_id)
         for k, v in attrs.items():
             e.attrs[k] = self._pydsr.Attribute(v, self.pg.agent_id)
@@ -265,6 +272,10 @@ class PydsrApi(Api):
             return False
         self.rt.insert_or_assign_edge_RT(p, child, t, [0.0, 0.0, 0.0])
         return True
+
+
+def _same(a: Any, b: Any) -> bool:
+    return type(a) is type(b) and a == b
 
 
 def seed_world(graph: Graph) -> None:

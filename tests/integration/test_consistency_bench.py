@@ -63,9 +63,23 @@ def _assert_consistent(result: dict[str, object]) -> None:
 
 
 def test_quick_run_on_loopback_is_consistent_and_says_what_it_skipped(tmp_path: Path) -> None:
-    result = _quick("loopback", tmp_path)
+    out = tmp_path / "c.json"
+    p = subprocess.run(
+        [sys.executable, "-m", "agents.cli", "bench", "consistency", "--quick", "--hosts",
+         "loopback", "--json", "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["consistent"]
+    result = json.loads(out.read_text())
+    assert {x.name for x in tmp_path.glob("c_*.png")} == {
+        "c_lag.png",
+        "c_latency_cdf.png",
+        "c_rss.png",
+        "c_wire.png",
+    }
     _assert_consistent(result)
-    faults = {f["kind"]: f for f in result["faults"]}  # type: ignore[attr-defined]
+    faults = {f["kind"]: f for f in result["faults"]}
     assert faults["partition"]["skipped"] and faults["loss"]["skipped"]
     for kind in ("kill", "stop", "skew"):
         assert faults[kind]["skipped"] is None and faults[kind]["start_ns"]

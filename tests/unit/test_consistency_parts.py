@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pytest
 
 from agents.consistency.checker import Arrivals, check, classify
 from agents.consistency.faults import PRESETS, parse_schedule
+from agents.consistency.run import BenchConfig, run
 from agents.consistency.workload import MIX_PRESETS, Mix, Write
 
 
@@ -60,8 +62,8 @@ def test_every_preset_fits_every_size(name: str, n: int) -> None:
         assert f.end is None or f.end <= 30
 
 
-def test_a_toml_schedule(tmp_path: pytest.TempPathFactory) -> None:
-    p = tmp_path / "s.toml"  # type: ignore[operator]
+def test_a_toml_schedule(tmp_path: Path) -> None:
+    p = tmp_path / "s.toml"
     p.write_text('[[fault]]\nat = 1\nkind = "stop"\nreplicas = [2]\nfor = 2\n')
     (f,) = parse_schedule(str(p), 3, 10).faults
     assert (f.kind, f.replicas, f.duration) == ("stop", frozenset({2}), 2.0)
@@ -118,3 +120,9 @@ def test_visibility_is_the_first_arrival_of_a_stamp_at_least_the_writes() -> Non
     assert arr.visible(_w([a], (10, 1))) == 200  # superseded on arrival by (12, 2)
     assert arr.visible(_w([a], (13, 1))) is None
     assert Arrivals([[50, ["G", 7], None, None]]).visible(_w([a], (13, 1))) == 50
+
+
+def test_a_run_refuses_a_directory_that_holds_another_runs_records(tmp_path: Path) -> None:
+    (tmp_path / "r1.0.hist").write_bytes(b"")
+    with pytest.raises(ValueError, match="holds another run's records"):
+        run(BenchConfig(hosts="loopback", run_dir=tmp_path))

@@ -25,6 +25,7 @@ EXPORTS: dict[str, list[str]] = {
     "agents.consistency.cli": ["add_parser", "main"],
     "agents.consistency.faults": [
         "Fault",
+        "FaultRecord",
         "KINDS",
         "NEEDS_NAMESPACES",
         "PRESETS",
@@ -43,10 +44,12 @@ EXPORTS: dict[str, list[str]] = {
     ],
     "agents.consistency.probe": ["record_arrivals"],
     "agents.consistency.procs": ["ReplicaProcess", "child_env", "reap_orphans"],
+    "agents.consistency.recorder": ["Recorder", "read_rows"],
     "agents.consistency.replica": ["main"],
     "agents.consistency.report": ["LiveView", "plot", "summary_rows", "table", "write_json"],
     "agents.consistency.scenarios": ["SCENARIOS", "Scenario"],
-    "agents.consistency.run": ["BenchConfig", "FaultRecord", "Run", "make_hosts", "run"],
+    "agents.consistency.measure": ["restarts", "resync", "rss_growth", "scenario", "sent"],
+    "agents.consistency.run": ["BenchConfig", "Run", "make_hosts", "run"],
     "agents.consistency.workload": [
         "Api",
         "MIX_PRESETS",
