@@ -49,18 +49,18 @@ def classify(w: Write, regs: Mapping[Key, Stamp]) -> str:
     worst = "present"
     for key in w.keys:
         if key[0] != "G" and any(("G", n) in regs for n in _nodes_of(key)):
-            worst = "superseded" if worst == "present" else worst
+            worst = "superseded"
             continue
         s = regs.get(key)
         if key[0] == "B":
             e = regs.get(("E", *key[1:4]))
             if e is not None and e > w.stamp:
-                worst = "superseded" if worst == "present" else worst
+                worst = "superseded"
                 continue
         if s == w.stamp:
             continue
         if s is not None and (s > w.stamp or key[0] in ("N", "G")):
-            worst = "superseded" if worst == "present" else worst
+            worst = "superseded"
             continue
         return "lost"
     return worst

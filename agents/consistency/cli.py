@@ -92,31 +92,36 @@ def _config(args: argparse.Namespace) -> Any:
         v = getattr(args, name)
         if v is not None:
             kw[name] = v
-    plant = {}
-    for item in args.plant:
-        r, eq, bug = item.partition("=")
-        if not eq or not r.isdigit() or bug not in BUGS:
-            raise SystemExit(f"cortex bench consistency: --plant REPLICA=BUG ({', '.join(BUGS)})")
-        plant[int(r)] = bug
-    zenoh = {}
-    for item in args.zenoh:
-        key, eq, value = item.partition("=")
-        try:
-            zenoh[key] = json.loads(value)
-        except ValueError:
-            raise SystemExit(f"cortex bench consistency: --zenoh {item!r}: not KEY=JSON") from None
-        if not eq or not key:
-            raise SystemExit(f"cortex bench consistency: --zenoh {item!r}: not KEY=JSON")
-    sysctl = {}
-    for item in args.sysctl:
-        key, eq, value = item.partition("=")
-        if not eq or not key or not value:
-            raise SystemExit(f"cortex bench consistency: --sysctl {item!r}: not KEY=VALUE")
-        sysctl[key] = value
+    plant = {int(r): bug for r, bug in _pairs(args.plant, "--plant", "REPLICA=BUG")}
+    if any(bug not in BUGS for bug in plant.values()):
+        raise SystemExit(f"cortex bench consistency: --plant REPLICA=BUG ({', '.join(BUGS)})")
+    zenoh = {key: _json(value, key) for key, value in _pairs(args.zenoh, "--zenoh", "KEY=JSON")}
+    sysctl = dict(_pairs(args.sysctl, "--sysctl", "KEY=VALUE"))
     return BenchConfig(seed=args.seed, api=args.api, hosts=args.hosts, plant=plant,
                        sysctl=sysctl,
                        topology=args.topology, zenoh=zenoh, history=not args.no_history,
                        **kw)  # fmt: skip
+
+
+def _pairs(items: list[str], flag: str, form: str) -> list[tuple[str, str]]:
+    """``KEY=VALUE`` options as pairs (SystemExit naming the option for a malformed one;
+    ``--plant``'s key is a replica number)."""
+    out = []
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key or not value or (flag == "--plant" and not key.isdigit()):
+            raise SystemExit(f"cortex bench consistency: {flag} {item!r}: not {form}")
+        out.append((key, value))
+    return out
+
+
+def _json(value: str, key: str) -> Any:
+    try:
+        return json.loads(value)
+    except ValueError:
+        raise SystemExit(
+            f"cortex bench consistency: --zenoh {key}: {value!r} is not JSON"
+        ) from None
 
 
 def main(args: argparse.Namespace) -> int:
@@ -129,7 +134,7 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise SystemExit(f"cortex bench consistency: {exc}") from None
     out = args.out or Path("benchmarks/results/consistency.json")
-    view = LiveView(cfg.duration, enabled=not args.json)
+    view = LiveView(enabled=not args.json)
     try:
         result = run(cfg, view).to_json()
     except ValueError as exc:  # a bad schedule or mix

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
@@ -159,12 +160,9 @@ class ReplicaProcess:
                         break
                     except subprocess.TimeoutExpired:
                         continue
-        for f in (self.p.stdin,):
-            if f is not None:
-                try:
-                    f.close()
-                except OSError:
-                    pass
+        if self.p.stdin is not None:
+            with contextlib.suppress(OSError):  # (a pipe the dead child broke)
+                self.p.stdin.close()
         self._reader.join(timeout=5)
         if self.p.stdout is not None:
             self.p.stdout.close()

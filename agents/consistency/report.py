@@ -15,8 +15,7 @@ class LiveView:
     """Progress, ops/s, lag per replica and the current faults, redrawn as the run goes
     (rich on a terminal; one line every few seconds otherwise)."""
 
-    def __init__(self, duration: float, enabled: bool = True) -> None:
-        self.duration = duration
+    def __init__(self, enabled: bool = True) -> None:
         self.enabled = enabled
         self._live: Any = None
         self._last_line = 0.0

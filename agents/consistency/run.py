@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import signal
 import statistics
 import subprocess
@@ -25,7 +26,13 @@ from typing import Any
 
 from agents.consistency import measure
 from agents.consistency.checker import Arrivals, Verdict, check
-from agents.consistency.faults import NEEDS_NAMESPACES, Fault, FaultRecord, parse_schedule
+from agents.consistency.faults import (
+    NEEDS_NAMESPACES,
+    Fault,
+    FaultRecord,
+    Schedule,
+    parse_schedule,
+)
 from agents.consistency.hosts import Hosts, LoopbackHosts, NetnsHosts, Unsupported, netns_available
 from agents.consistency.procs import ROOT, ReplicaProcess, child_env, reap_orphans
 from agents.consistency.recorder import read_rows
@@ -109,7 +116,7 @@ class Run:
 
 
 class _Controller:
-    def __init__(self, cfg: BenchConfig, hosts: Hosts, run_dir: Path) -> None:
+    def __init__(self, cfg: BenchConfig, schedule: Schedule, hosts: Hosts, run_dir: Path) -> None:
         self.cfg = cfg
         self.hosts = hosts
         self.dir = run_dir
@@ -127,13 +134,11 @@ class _Controller:
         self.t_go = 0
         self.t_end = 0
         self.t_stop = 0  # when the workload's time (or a scenario's work) was over
-        skews = [abs(float(f.value or 0)) for f in self._schedule().faults if f.kind == "skew"]
+        self.schedule = schedule
+        skews = [abs(float(f.value or 0)) for f in schedule.faults if f.kind == "skew"]
         # the documented bound: clocks within max_clock_drift; two replicas skewed by +-S
         # are 2S apart
         self.drift_s = max(60.0, 2 * max(skews, default=0.0) / 1e9 + 60.0)
-
-    def _schedule(self) -> Any:
-        return parse_schedule(self.cfg.faults, self.cfg.replicas, self.cfg.duration)
 
     # --- replicas -----------------------------------------------------------------------------
 
@@ -236,7 +241,7 @@ class _Controller:
             p = self.procs[agent]
             try:
                 msg = p.replies.get_nowait()
-            except Exception:  # noqa: BLE001 - queue.Empty: not ready yet
+            except queue.Empty:  # not ready yet
                 if not p.alive:
                     raise RuntimeError(self._died(agent)) from None
                 continue
@@ -363,7 +368,7 @@ class _Controller:
         """Start the replicas but the late ones (replica 1 first: it seeds the graph); the
         schedule's start and end events, in time order."""
         cfg = self.cfg
-        schedule = self._schedule()
+        schedule = self.schedule
         late = {r for f in schedule.faults if f.kind == "late" for r in f.replicas}
         if self.hosts.router:
             self.start_router()
@@ -524,7 +529,7 @@ def make_hosts(
 def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> Run:
     """Run the benchmark of ``cfg``; ``view(controller, progress)`` is called as it runs."""
     cfg.validate()
-    parse_schedule(cfg.faults, cfg.replicas, cfg.duration)  # errors before anything starts
+    schedule = parse_schedule(cfg.faults, cfg.replicas, cfg.duration)  # errors before any start
     run_dir = cfg.run_dir or Path(tempfile.mkdtemp(prefix="cortex-consistency-"))
     run_dir.mkdir(parents=True, exist_ok=True)
     if any(run_dir.glob("r*.hist")):  # (the replicas append: an old run's writes would mix in)
@@ -534,7 +539,7 @@ def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> R
         hosts = make_hosts(cfg.hosts, cfg.replicas, cfg.topology == "router", cfg.sysctl)
         ctl = None
         try:
-            ctl = _Controller(cfg, hosts, run_dir)
+            ctl = _Controller(cfg, schedule, hosts, run_dir)
             return ctl.execute(view or (lambda c, p: None))
         finally:
             if ctl is not None:
