@@ -879,8 +879,8 @@ class Graph:
             sync.on_hello_ack(msg.sender, msg.nonce)
         elif kind == wire.MsgKind.DIGEST and msg.digest is not None:
             sync.on_digest(msg.sender, msg.digest)
-        elif kind == wire.MsgKind.SYNC and msg.request:
-            sync.on_sync_request(msg.sender, msg.request, network)
+        elif kind == wire.MsgKind.SUMMARY:
+            sync.on_summary(msg.sender, msg.buckets, msg.hashes, msg.have, network)
 
     def anti_entropy(self, peer: int | None = None) -> None:
         """Offer this replica's digest to ``peer`` (or every peer); differences are exchanged."""

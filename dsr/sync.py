@@ -5,8 +5,11 @@ a document from the provider that syncs it). It speaks through the transport's
 :class:`~dsr.transport.Capabilities` and takes its time, randomness and sleeps injected
 (``now``, ``rng``, ``sleep``), so that tests drive it deterministically.
 
-- Anti-entropy: a replica offers its digest (256 bucket hashes); a peer answers with the
-  entries of the buckets that differ and asks for ours; an empty replica gets one snapshot.
+- Anti-entropy: a replica offers its digest (256 bucket hashes); a peer answers with a
+  summary, the hashes of its entries in the buckets that differ; the replica sends the entries
+  the peer lacks and a bitmap of which of the peer's entries it holds; the peer sends the rest.
+  Only entries that differ travel (plus 8 bytes and one bit per entry of the buckets that
+  differ), never a whole bucket; an empty replica gets one snapshot.
   Replies go only to live peers and within a per-peer byte budget (forged digests cannot make
   a replica an amplifier), and relayed entries are taken only from a peer this replica asked
   within :data:`ASK_WINDOW_S`.
@@ -27,7 +30,7 @@ from collections.abc import Callable
 
 from dsr import wire
 from dsr._core import Core
-from dsr._digest import bucket_of
+from dsr._digest import bucket_of, h_eattr, h_edge, h_grave, h_nattr, h_node
 from dsr._ops import (
     KIND_A,
     KIND_B,
@@ -128,6 +131,8 @@ class Sync:
         self.reply_bytes_per_s = reply_bytes_per_s
         self.reply_burst_bytes = reply_burst_bytes
         self._budgets: dict[int, ByteBudget] = {}  # anti-entropy replies, per peer
+        # peer -> (buckets, hashes) of the summary we sent it, until its answer comes
+        self._summaries: dict[int, tuple[list[int], list[int]]] = {}
         # snapshots for joiners: several peers' worth at once, then the per-peer rate x 4
         self._snapshot_budget = ByteBudget(4 * reply_bytes_per_s, 4 * reply_burst_bytes, now)
         self.asked: dict[int, float] = {}  # peer -> when we last asked it (digest, request)
@@ -203,8 +208,8 @@ class Sync:
         return self.asked.get(peer, -1e18) >= since or self._asked_all >= since
 
     def on_digest(self, sender: int, digest: list[int]) -> None:
-        """Answer a peer's digest (under the lock): a snapshot to an empty replica, else the
-        entries of the buckets that differ, which also ask for the peer's."""
+        """Answer a peer's digest (under the lock): a snapshot to an empty replica, else a
+        SUMMARY, the hashes of this replica's entries in the buckets that differ."""
         core = self._core
         mine = core.buckets
         if not any(digest) and any(mine):
@@ -212,32 +217,76 @@ class Sync:
             self._reply(sender, self._snapshot)
             return
         diff = [b for b in range(len(mine)) if mine[b] != digest[b]]
-        if diff and self._reply(
+        if not diff:
+            return
+        hashes = [h for h, _ in self.hashed_entries(set(diff))]
+        if self._reply(
             sender,
             lambda: wire.encode(
-                wire.MsgKind.SYNC,
+                wire.MsgKind.SUMMARY,
                 self.agent_id,
                 self._registry,
-                [wire.encode_ops(self.entries(set(diff)), self._registry), diff],
+                [diff, wire.pack_hashes(hashes), [], None],
             ),
         ):
-            self.asked[sender] = self.now()  # the diff asks for its entries
+            self.asked[sender] = self.now()  # the answer carries entries
+            if len(self._summaries) > 1024:
+                self._summaries.clear()
+            self._summaries[sender] = (diff, hashes)
 
-    def on_sync_request(self, sender: int, request: list[int], network: bool) -> None:
-        """Send the entries of the buckets a peer asked for (under the lock), if we asked it."""
+    def on_summary(
+        self,
+        sender: int,
+        buckets: list[int],
+        hashes: list[int],
+        have: bytes | None,
+        network: bool,
+    ) -> None:
+        """Answer a SUMMARY (under the lock, after its entries were merged).
+
+        A peer's summary of the buckets that differ (``have`` None) is answered with this
+        replica's entries whose hashes it lacks and a bitmap of which of its hashes this
+        replica holds; the answer to our own summary (``have`` set) with the entries that
+        bitmap says the peer lacks. Entries changed meanwhile travel as deltas anyway."""
         if network and not self.was_asked(sender):
-            self._core.refuse("unsolicited: a sync request answering no digest of ours")
+            self._core.refuse("unsolicited: a summary answering no digest of ours")
             return
-        buckets = set(request)
-        self._reply(
-            sender,
-            lambda: wire.encode(
-                wire.MsgKind.SYNC,
-                self.agent_id,
-                self._registry,
-                [wire.encode_ops(self.entries(buckets), self._registry), None],
-            ),
-        )
+        if have is None:
+            hashed = self.hashed_entries(set(buckets))
+            mine = {h for h, _ in hashed}
+            theirs = set(hashes)
+            ops = [op for h, op in hashed if h not in theirs]
+            bits = [h in mine for h in hashes]
+            if self._reply(
+                sender,
+                lambda: wire.encode(
+                    wire.MsgKind.SUMMARY,
+                    self.agent_id,
+                    self._registry,
+                    [buckets, b"", wire.encode_ops(ops, self._registry), wire.pack_bits(bits)],
+                ),
+            ):
+                self.asked[sender] = self.now()  # the answer carries entries
+            return
+        sent = self._summaries.pop(sender, None)
+        held = None if sent is None else wire.unpack_bits(have, len(sent[1]))
+        if sent is None or held is None or sent[0] != buckets:
+            self._core.refuse("summary: an answer to no summary of ours; ignored")
+            return
+        lacking = {h for h, got in zip(sent[1], held, strict=True) if not got}
+        if not lacking:
+            return
+        ops = [op for h, op in self.hashed_entries(set(buckets)) if h in lacking]
+        if ops:
+            self._reply(
+                sender,
+                lambda: wire.encode(
+                    wire.MsgKind.SYNC,
+                    self.agent_id,
+                    self._registry,
+                    [wire.encode_ops(ops, self._registry), None],
+                ),
+            )
 
     def _reply(self, peer: int, make: Callable[[], bytes]) -> bool:
         """Queue an anti-entropy reply to ``peer``: only to a live peer, and within its byte
@@ -266,24 +315,35 @@ class Sync:
             )
         return budget
 
-    def entries(self, buckets: set[int]) -> list[Op]:
-        """Every stored entry in ``buckets``, node records before what hangs from them."""
+    def hashed_entries(self, buckets: set[int]) -> list[tuple[int, Op]]:
+        """(digest hash, entry) of every stored entry in ``buckets``, node records before
+        what hangs from them."""
         core = self._core
-        ops: list[Op] = []
+        out: list[tuple[int, Op]] = []
         for nid, st in core.graves.items():
             if bucket_of(nid) in buckets:
-                ops.append(GraveOp(KIND_G, nid, st[0], st[1]))
+                out.append((h_grave(nid, st), GraveOp(KIND_G, nid, st[0], st[1])))
         for nid, rec in core.nodes.items():
             if bucket_of(nid) in buckets:
-                ops.append(NodeOp(KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent))
+                out.append(
+                    (
+                        h_node(nid, rec.hlc, rec.agent),
+                        NodeOp(KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent),
+                    )
+                )
                 for name, a in core.nattrs.get(nid, {}).items():
-                    ops.append(NodeAttrOp(KIND_A, nid, name, a))
+                    out.append((h_nattr(nid, name, a), NodeAttrOp(KIND_A, nid, name, a)))
         for key, erec in core.edges.items():
             if bucket_of(key[0]) in buckets:
-                ops.append(EdgeOp(KIND_E, key, erec.alive, erec.hlc, erec.agent))
+                out.append(
+                    (
+                        h_edge(key, erec.hlc, erec.agent),
+                        EdgeOp(KIND_E, key, erec.alive, erec.hlc, erec.agent),
+                    )
+                )
                 for name, a in core.eattrs.get(key, {}).items():
-                    ops.append(EdgeAttrOp(KIND_B, key, name, a))
-        return ops
+                    out.append((h_eattr(key, name, a), EdgeAttrOp(KIND_B, key, name, a)))
+        return out
 
     # --- joining --------------------------------------------------------------------------
 

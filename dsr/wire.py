@@ -15,6 +15,7 @@ from enum import IntEnum
 from typing import Any
 
 import msgpack
+import numpy as np
 
 from dsr._admit import cut
 from dsr._digest import N_BUCKETS
@@ -47,6 +48,10 @@ __all__ = [
     "encode",
     "encode_deltas",
     "encode_ops",
+    "pack_bits",
+    "pack_hashes",
+    "unpack_bits",
+    "unpack_hashes",
     "wire_attribute",
 ]
 
@@ -62,13 +67,31 @@ class MsgKind(IntEnum):
     DELTAS = 4  # several deltas of one sender, coalesced: one update each, in order
     HELLO = 5  # "does what I publish reach you?" (body: a nonce), broadcast like a delta
     HELLO_ACK = 6  # "it does": the HELLO's nonce, sent back to its sender alone
+    SUMMARY = 7  # anti-entropy: the hashes of one's entries in the buckets that differ
+
+
+MAX_SUMMARY_HASHES = 1 << 22
+"""At most this many entry hashes in one SUMMARY (32 MiB of them)."""
 
 
 class Message:
-    """A decoded message: ``ops`` for DELTA and SYNC, ``digest`` for DIGEST, ``request`` (the
-    buckets the sender wants back) for SYNC, ``nonce`` for HELLO and HELLO_ACK."""
+    """A decoded message: ``ops`` for DELTA, SYNC and SUMMARY, ``digest`` for DIGEST,
+    ``nonce`` for HELLO and HELLO_ACK; for SUMMARY, ``buckets`` (the ones that differ),
+    ``hashes`` (the sender's entry hashes in them) and ``have`` (None, or a bitmap over the
+    hashes of the summary it answers: which of them the sender holds)."""
 
-    __slots__ = ("columns", "digest", "groups", "kind", "nonce", "ops", "request", "sender")
+    __slots__ = (
+        "buckets",
+        "columns",
+        "digest",
+        "groups",
+        "hashes",
+        "have",
+        "kind",
+        "nonce",
+        "ops",
+        "sender",
+    )
 
     def __init__(
         self,
@@ -76,13 +99,14 @@ class Message:
         sender: int,
         ops: list[Op] | None = None,
         digest: list[int] | None = None,
-        request: list[int] | None = None,
     ) -> None:
         self.kind = kind
         self.sender = sender
         self.ops = ops or []
         self.digest = digest
-        self.request = request
+        self.buckets: list[int] = []
+        self.hashes: list[int] = []
+        self.have: bytes | None = None
         self.columns: dict[str, list[Any]] | None = None
         self.groups: list[list[Op]] | None = None  # DELTAS: the ops of each update
         self.nonce = 0
@@ -314,14 +338,33 @@ def _snapshot(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
 
 
 def _sync(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
-    if type(body) is not list or len(body) != 2:
-        raise MalformedMessage("a sync body is [ops, request]")
-    ops, req = body
-    if req is not None and (
-        type(req) is not list or any(type(b) is not int or not 0 <= b < N_BUCKETS for b in req)
+    if type(body) is not list or len(body) != 2 or body[1] is not None:
+        raise MalformedMessage("a sync body is [ops, None]")
+    return Message(mk, sender, ops=_ops(body[0], reg))
+
+
+def _summary(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
+    if type(body) is not list or len(body) != 4:
+        raise MalformedMessage("a summary body is [buckets, hashes, ops, have]")
+    buckets, hashes, ops, have = body
+    if (
+        type(buckets) is not list
+        or not buckets
+        or any(type(b) is not int or not 0 <= b < N_BUCKETS for b in buckets)
+        or any(buckets[i] >= buckets[i + 1] for i in range(len(buckets) - 1))
     ):
-        raise MalformedMessage("a sync request is a list of bucket numbers")
-    return Message(mk, sender, ops=_ops(ops, reg), request=req)
+        raise MalformedMessage("a summary names an ascending list of bucket numbers")
+    if type(hashes) is not bytes or len(hashes) % 8 or len(hashes) > 8 * MAX_SUMMARY_HASHES:
+        raise MalformedMessage(
+            f"summary hashes are 8 bytes each, at most {MAX_SUMMARY_HASHES} of them"
+        )
+    if have is not None and (type(have) is not bytes or len(have) > MAX_SUMMARY_HASHES // 8 + 1):
+        raise MalformedMessage("a summary's answer bitmap is bytes")
+    msg = Message(mk, sender, ops=_ops(ops, reg))
+    msg.buckets = buckets
+    msg.hashes = unpack_hashes(hashes)
+    msg.have = have
+    return msg
 
 
 _BODIES: dict[MsgKind, Callable[[MsgKind, int, Any, Registry], Message]] = {
@@ -332,7 +375,30 @@ _BODIES: dict[MsgKind, Callable[[MsgKind, int, Any, Registry], Message]] = {
     MsgKind.HELLO_ACK: _hello,
     MsgKind.SNAPSHOT: _snapshot,
     MsgKind.SYNC: _sync,
+    MsgKind.SUMMARY: _summary,
 }
+
+
+def pack_hashes(hashes: list[int]) -> bytes:
+    """64-bit entry hashes, 8 little-endian bytes each."""
+    return np.asarray(hashes, dtype="<u8").tobytes()
+
+
+def unpack_hashes(blob: bytes) -> list[int]:
+    return np.frombuffer(blob, dtype="<u8").tolist()  # type: ignore[no-any-return]
+
+
+def pack_bits(bits: list[bool]) -> bytes:
+    """A bitmap, bit i of byte i // 8 (least significant first) for ``bits[i]``."""
+    return np.packbits(np.asarray(bits, dtype=bool), bitorder="little").tobytes()
+
+
+def unpack_bits(blob: bytes, n: int) -> list[bool] | None:
+    """The first ``n`` bits of a bitmap; None when it is not ``ceil(n / 8)`` bytes long."""
+    if len(blob) != (n + 7) // 8:
+        return None
+    bits = np.unpackbits(np.frombuffer(blob, dtype=np.uint8), bitorder="little")
+    return bits[:n].astype(bool).tolist()  # type: ignore[no-any-return]
 
 
 def encode_digest(buckets: list[int]) -> bytes:

@@ -68,6 +68,7 @@ class Hub:
         self._groups: list[frozenset[int]] | None = None
         self.delivered = 0
         self.dropped = 0
+        self.sent_bytes = 0  # every message handed to the hub, its copies included
 
     def transport(self, *, scheduled: bool = False) -> HubTransport:
         """A new replica's connection (with an owner loop if ``scheduled``)."""
@@ -118,6 +119,7 @@ class Hub:
         with self._lock:
             copies = 2 if f.duplicate and self._rng.random() < f.duplicate else 1
             for _ in range(copies):
+                self.sent_bytes += len(data)
                 if f.drop and self._rng.random() < f.drop:
                     self.dropped += 1
                     continue

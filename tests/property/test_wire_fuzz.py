@@ -103,8 +103,12 @@ def messages(draw: st.DrawFn) -> bytes:
             )
         )
     elif kind == wire.MsgKind.SYNC:
-        req = draw(st.one_of(st.none(), st.lists(st.integers(0, N_BUCKETS - 1), max_size=4)))
-        body = [draw(bodies), req]
+        body = [draw(bodies), None]
+    elif kind == wire.MsgKind.SUMMARY:
+        buckets = sorted(draw(st.sets(st.integers(0, N_BUCKETS - 1), min_size=1, max_size=4)))
+        hashes = draw(st.lists(st.integers(0, 2**64 - 1), max_size=6))
+        have = draw(st.one_of(st.none(), st.binary(max_size=2)))
+        body = [buckets, wire.pack_hashes(hashes), draw(bodies), have]
     elif kind in (wire.MsgKind.HELLO, wire.MsgKind.HELLO_ACK):  # a nonce, or not
         body = draw(
             st.one_of(

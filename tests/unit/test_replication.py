@@ -122,6 +122,46 @@ def test_a_replica_that_missed_10000_updates_catches_up_by_anti_entropy_alone() 
     assert c.get_attr(ids[99], "pos_x") == 9999.0
 
 
+def test_anti_entropy_sends_only_the_entries_that_differ_not_their_buckets() -> None:
+    """After a partition, the resync carries the changed entries and 8 bytes and a bit per
+    entry of the buckets that differ: the large attributes nobody changed stay home."""
+    hub = Hub(seed=3)
+    a, _b = _pair(hub)
+    c = Graph(3, transport=hub.transport())
+    ids = [a.insert_node("object", f"o{i}", {"blob": bytes(16_384)}) for i in range(300)]
+    hub.run_until_quiet()
+    hub.partition([1, 2], [3])
+    for i in range(0, 300, 5):  # 60 nodes, one small attribute each, on both sides
+        a.set_attr(ids[i], "pos_x", float(i))
+        c.set_attr(ids[i + 1], "pos_y", float(i))
+    hub.run_until_quiet()
+    hub.heal()
+    before = hub.sent_bytes
+    c.anti_entropy(peer=1)
+    hub.run_until_quiet()
+    assert c.state_digest() == a.state_digest()
+    assert a.get_attr(ids[1], "pos_y") == 0.0 and c.get_attr(ids[295], "pos_x") == 295.0
+    resync = hub.sent_bytes - before
+    entries = 300 * 2 + 120  # node records and blobs, and the new attributes
+    assert resync < 2 * 8 * 1024 + 16 * entries + 120 * 100, resync  # no 16 KiB blob moved
+
+
+def test_a_summary_answer_that_answers_no_summary_is_refused(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    hub = Hub(seed=3)
+    a, _b = _pair(hub)
+    a.insert_node("object", "o")
+    hub.run_until_quiet()
+    a.anti_entropy(peer=2)  # a asked b, so b's entries would be taken
+    forged = wire.encode(wire.MsgKind.SUMMARY, 2, a.registry, [[0, 1], b"", [], b"\x00"])
+    rejected = a.stats()["rejected"]
+    with caplog.at_level(logging.WARNING):
+        a.receive(forged)
+    assert a.stats()["rejected"] == rejected + 1
+    assert "an answer to no summary of ours" in caplog.text
+
+
 def test_late_joiner_bootstraps_from_a_non_initial_replica() -> None:
     hub = Hub(seed=2)
     a, b = _pair(hub)
