@@ -956,7 +956,7 @@ class Graph:
             "rejected": core.refusals.total,
             "replies_refused": self.replies_refused,
             "malformed": self.malformed,
-        }
+        } | {f"sync_bytes_{k}": v for k, v in self._sync.bytes_sent.items()}
 
     def close(self) -> None:
         """Disconnect from the transport; idempotent."""

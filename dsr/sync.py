@@ -138,6 +138,8 @@ class Sync:
         self.asked: dict[int, float] = {}  # peer -> when we last asked it (digest, request)
         self._asked_all = -1e18  # when we last offered our digest to every peer
         self.replies_refused = 0
+        # payload bytes this replica sent for sync, by what they were
+        self.bytes_sent = {"digest": 0, "summary": 0, "entries": 0, "snapshot": 0}
         # Joiners bootstrap only from replicas that know the graph: not while this one is
         # joining, nor while it is empty and has never joined (it may be a joiner about to).
         self.joining = False
@@ -172,8 +174,10 @@ class Sync:
         t = self.caps.transport
         if peer is None:
             self._asked_all = self.now()
+            self.bytes_sent["digest"] += len(payload) * len(self.peers())
             t.publish(payload)
         else:
+            self.bytes_sent["digest"] += len(payload)
             self.asked[peer] = self.now()
             t.send(peer, payload)
 
@@ -214,7 +218,7 @@ class Sync:
         mine = core.buckets
         if not any(digest) and any(mine):
             # an empty replica is joining: one columnar snapshot instead of 256 buckets
-            self._reply(sender, self._snapshot)
+            self._reply(sender, self._snapshot, "snapshot")
             return
         diff = [b for b in range(len(mine)) if mine[b] != digest[b]]
         if not diff:
@@ -228,6 +232,7 @@ class Sync:
                 self._registry,
                 [diff, wire.pack_hashes(hashes), [], None],
             ),
+            "summary",
         ):
             self.asked[sender] = self.now()  # the answer carries entries
             if len(self._summaries) > 1024:
@@ -265,6 +270,7 @@ class Sync:
                     self._registry,
                     [buckets, b"", wire.encode_ops(ops, self._registry), wire.pack_bits(bits)],
                 ),
+                "entries",
             ):
                 self.asked[sender] = self.now()  # the answer carries entries
             return
@@ -286,11 +292,13 @@ class Sync:
                     self._registry,
                     [wire.encode_ops(ops, self._registry), None],
                 ),
+                "entries",
             )
 
-    def _reply(self, peer: int, make: Callable[[], bytes]) -> bool:
-        """Queue an anti-entropy reply to ``peer``: only to a live peer, and within its byte
-        budget (so forged digests cannot turn replicas into an amplifier). False: refused."""
+    def _reply(self, peer: int, make: Callable[[], bytes], what: str) -> bool:
+        """Queue an anti-entropy reply to ``peer`` (``what``: its kind in :attr:`bytes_sent`):
+        only to a live peer, and within its byte budget (so forged digests cannot turn
+        replicas into an amplifier). False: refused."""
         if self.caps is None or peer not in self.peers():
             self.replies_refused += 1
             self._core.refuse(f"reply: agent {peer} is not a live peer; no reply")
@@ -302,6 +310,7 @@ class Sync:
             return False
         payload = make()
         budget.spend(len(payload))
+        self.bytes_sent[what] += len(payload)
         self._reply_out(peer, payload)
         return True
 
@@ -500,4 +509,5 @@ class Sync:
         with self._lock:
             blob = self._snapshot()
         self._snapshot_budget.spend(len(blob))
+        self.bytes_sent["snapshot"] += len(blob)
         return blob

@@ -12,7 +12,7 @@ from agents.consistency.faults import Fault, FaultRecord
 from agents.consistency.scenarios import SCENARIOS
 from agents.consistency.workload import Write
 
-__all__ = ["restarts", "resync", "rss_growth", "scenario", "sent"]
+__all__ = ["restarts", "resync", "rss_growth", "scenario", "sent", "sync_sent"]
 
 Timeline = Sequence[Mapping[str, Any]]
 
@@ -30,13 +30,28 @@ def rss_growth(timeline: Timeline) -> dict[str, float]:
     return out
 
 
+def _last(timeline: Timeline, agent: int, t: int) -> Mapping[str, Any] | None:
+    rows = [r for r in timeline if r["agent"] == agent and r["t"] <= t]
+    return rows[-1] if rows else None
+
+
 def sent(timeline: Timeline, agents: Sequence[int], t: int) -> int:
     """Payload bytes every replica had put by ``t`` (from their statuses)."""
     total = 0
     for a in agents:
-        rows = [r for r in timeline if r["agent"] == a and r["t"] <= t]
-        total += int(rows[-1]["bytes_out"]) if rows else 0
+        row = _last(timeline, a, t)
+        total += int(row["bytes_out"]) if row else 0
     return total
+
+
+def sync_sent(timeline: Timeline, agents: Sequence[int], t: int) -> dict[str, int]:
+    """Sync bytes (digests, summaries, entries, snapshots) every replica had sent by ``t``."""
+    out: dict[str, int] = {}
+    for a in agents:
+        row = _last(timeline, a, t)
+        for k, v in (row.get("sync_bytes") or {}).items() if row else ():
+            out[k] = out.get(k, 0) + int(v)
+    return out
 
 
 def resync(
@@ -48,15 +63,16 @@ def resync(
     t_end: int,
 ) -> list[dict[str, Any]]:
     """Per healed partition: the bytes put beyond the steady rate from the heal until
-    converged (+0.5 s), against what a write costs as a delta (all its peers included)."""
+    converged (+0.5 s), against what a write costs as a delta (all its peers included), and
+    the sync bytes of that window by kind."""
     out = []
     acked = [w for _, w in writes if w.ok]
     per_write = sent(timeline, agents, t_end) / len(acked) if acked else 0.0
-    heals = {h["fault"]: h for h in verdict.heals}
+    heals = {h["t_ns"]: h for h in verdict.heals}
     for rec in records:
         if rec.kind not in ("partition", "split") or rec.start_ns is None or not rec.end_ns:
             continue
-        h = heals.get(rec.fault)
+        h = heals.get(rec.end_ns)
         window = int(((h["converged_ms"] if h else 0.0) / 1e3 + 0.5) * 1e9)
         a, b = rec.start_ns, rec.end_ns
         rate = (sent(timeline, agents, a) - sent(timeline, agents, a - 3_000_000_000)) / 3e9
@@ -64,6 +80,7 @@ def resync(
             0.0, sent(timeline, agents, b + window) - sent(timeline, agents, b) - rate * window
         )
         changed = len({k for w in acked if a <= w.t_issue <= b for k in w.keys})
+        s0, s1 = sync_sent(timeline, agents, b), sync_sent(timeline, agents, b + window)
         out.append(
             {
                 "fault": rec.fault,
@@ -71,6 +88,7 @@ def resync(
                 "resync_bytes": extra,
                 "bytes_per_changed_register": extra / changed if changed else 0.0,
                 "delta_bytes_per_write": per_write,
+                "sync_bytes": {k: v - s0.get(k, 0) for k, v in s1.items()},
             }
         )
     return out

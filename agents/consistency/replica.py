@@ -261,6 +261,7 @@ class Replica:
             "rss_mb": _rss_mb(),
             "bytes_out": self.transport.bytes_out,
             "bytes_in": self.transport.bytes_in,
+            "sync_bytes": dict(self.graph.sync.bytes_sent),
             "peers": sorted(self.transport.peers()),
             "done_t": self.done_t,
         }

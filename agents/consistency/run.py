@@ -160,7 +160,16 @@ class _Controller:
         self.timeline.append(
             {
                 k: msg[k]
-                for k in ("agent", "t", "written", "rss_mb", "bytes_out", "bytes_in", "peers")
+                for k in (
+                    "agent",
+                    "t",
+                    "written",
+                    "rss_mb",
+                    "bytes_out",
+                    "bytes_in",
+                    "sync_bytes",
+                    "peers",
+                )
             }
             | {"lag_ms": lag}
         )

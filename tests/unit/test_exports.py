@@ -48,7 +48,14 @@ EXPORTS: dict[str, list[str]] = {
     "agents.consistency.replica": ["main"],
     "agents.consistency.report": ["LiveView", "plot", "summary_rows", "table", "write_json"],
     "agents.consistency.scenarios": ["SCENARIOS", "Scenario"],
-    "agents.consistency.measure": ["restarts", "resync", "rss_growth", "scenario", "sent"],
+    "agents.consistency.measure": [
+        "restarts",
+        "resync",
+        "rss_growth",
+        "scenario",
+        "sent",
+        "sync_sent",
+    ],
     "agents.consistency.run": ["BenchConfig", "Run", "make_hosts", "run"],
     "agents.consistency.workload": [
         "Api",
