@@ -91,6 +91,7 @@ class Agent:
             self._session,
             self.graph_name,
             max_message_bytes=int(float(cfg["max_message_mb"]) * (1 << 20)),
+            sample_rate_hz=float(cfg["sample_rate_hz"]),
         )
         self.graph = Graph(
             self.agent_id,

@@ -73,7 +73,10 @@ def add_parser(sub: Any) -> None:
                    "transport/link/tx/lease=1000 (repeatable)")  # fmt: skip
     p.add_argument("--sysctl", action="append", default=[], metavar="KEY=VALUE",
                    help="a kernel setting of every namespace host, e.g. "
-                   "net.ipv4.tcp_rto_max_ms=200 (repeatable)")  # fmt: skip
+                   "net.ipv4.tcp_rto_max_ms=1000 (repeatable)")  # fmt: skip
+    p.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
+                   help="Zenoh samples a replica puts per second before its writes "
+                   "coalesce (default: the agents' own, 500)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-history", action="store_true",
                    help="leave the writes out of the JSON (long runs)")  # fmt: skip
@@ -92,6 +95,8 @@ def _config(args: argparse.Namespace) -> Any:
         v = getattr(args, name)
         if v is not None:
             kw[name] = v
+    if args.sample_rate is not None:
+        kw["sample_rate_hz"] = args.sample_rate
     plant = {int(r): bug for r, bug in _pairs(args.plant, "--plant", "REPLICA=BUG")}
     if any(bug not in BUGS for bug in plant.values()):
         raise SystemExit(f"cortex bench consistency: --plant REPLICA=BUG ({', '.join(BUGS)})")

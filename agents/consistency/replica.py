@@ -65,7 +65,9 @@ class Replica:
             extra=cfg.get("zenoh", {}),
         )
         self.session = open_session(settings)
-        self.transport = ZenohTransport(self.session, cfg["graph"])
+        self.transport = ZenohTransport(
+            self.session, cfg["graph"], sample_rate_hz=float(cfg["sample_rate_hz"])
+        )
         self.lock = threading.Lock()  # stdout
         self.beats: dict[int, int] = {}  # agent -> the newest beat value seen here
         self.workload: Workload | None = None

@@ -40,6 +40,7 @@ from agents.consistency.scenarios import SCENARIOS
 from agents.consistency.workload import Mix, Write
 from dsr import Graph
 from dsr.invariants import registers
+from dsr.zenoh.sender import DEFAULT_RATE_HZ
 
 __all__ = ["BenchConfig", "Run", "make_hosts", "run"]
 
@@ -67,6 +68,7 @@ class BenchConfig:
     topology: str = "mesh"  # mesh: peers connected to each other; router: clients of a router
     history: bool = True  # keep every write in the result (a long run's JSON grows by it)
     sysctl: dict[str, str] = field(default_factory=dict)  # per namespace host, e.g. TCP's
+    sample_rate_hz: float = DEFAULT_RATE_HZ  # Zenoh samples per second before writes coalesce
 
     def validate(self) -> None:
         if not 2 <= self.replicas <= 8:
@@ -75,6 +77,8 @@ class BenchConfig:
             raise ValueError(f"--rate is >= 0 ops/s, got {self.rate}")
         if not self.duration > 0:
             raise ValueError(f"--duration is > 0 s, got {self.duration}")
+        if not self.sample_rate_hz > 0:
+            raise ValueError(f"--sample-rate is > 0 Hz, got {self.sample_rate_hz}")
         if self.api not in ("native", "pydsr"):
             raise ValueError(f"--api is native or pydsr, got {self.api!r}")
         if self.topology not in ("mesh", "router"):
@@ -192,6 +196,7 @@ class _Controller:
             "join_timeout": 15.0,
             "max_clock_drift_s": self.drift_s,
             "anti_entropy_s": self.cfg.anti_entropy_s,
+            "sample_rate_hz": self.cfg.sample_rate_hz,
             "plant": self.cfg.plant.get(agent),
             "zenoh": self.cfg.zenoh,
         }

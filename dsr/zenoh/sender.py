@@ -1,9 +1,12 @@
 """The outbound side of a transport: a token bucket for inline puts and a coalescing sender.
 
 At a low rate (a token left, nothing queued, the sender idle) a payload is put by the writing
-thread itself: it saves a thread hand-off. At a high rate it is queued, and one sender thread
-drains the bounded queue, coalescing what waits for the same key into one sample (one
-:func:`~dsr.zenoh.framing.frame`). A full queue blocks the writer for at most
+thread itself: it saves a thread hand-off. At a high rate (past ``rate_hz`` samples per
+second) it is queued, and one sender thread drains the bounded queue at most once per
+``1 / rate_hz`` s, coalescing what waits for the same key into one sample (one
+:func:`~dsr.zenoh.framing.frame`): a sample costs every receiver far more than the payload
+in it, so under load a replica sends fewer, fuller samples, and a write waits at most
+``1 / rate_hz`` s for its turn. A full queue blocks the writer for at most
 ``send_timeout`` and then drops the payload, counted in :attr:`Sender.dropped`; anti-entropy
 repairs any loss. A payload may be a producer, called when the sender gets to it (None:
 nothing to send any more), so that updates gather in the replica meanwhile.
@@ -20,7 +23,7 @@ from collections.abc import Callable
 from dsr.errors import DSRError
 from dsr.zenoh.framing import frame
 
-__all__ = ["INLINE_BURST", "INLINE_RATE_HZ", "MAX_BATCH_BYTES", "Producer", "Sender"]
+__all__ = ["DEFAULT_RATE_HZ", "INLINE_BURST", "MAX_BATCH_BYTES", "Producer", "Sender"]
 
 Producer = Callable[[], bytes | None]
 """Makes a payload when the sender gets to it (None: nothing to send any more)."""
@@ -28,10 +31,11 @@ Producer = Callable[[], bytes | None]
 log = logging.getLogger("dsr.zenoh")
 
 MAX_BATCH_BYTES = 1 << 20
-# Puts made at once by the writing thread (no hand-off to the sender): a token bucket of this
-# rate and burst. A writer at 1 kHz, catching up after a stall included, always puts at once;
-# a faster one is queued, and the sender coalesces what waits.
-INLINE_RATE_HZ = 3000.0
+DEFAULT_RATE_HZ = 500.0
+"""Samples put at once by the writing thread (a token bucket of this rate, INLINE_BURST deep);
+past it, payloads queue and leave together at most this often. Measured on 2 cores, 4
+replicas: 250-500 Hz sustain 20,000 writes/s in all where 3,000 Hz saturate near 11,000 and
+lag far more (benchmarks/README.md)."""
 INLINE_BURST = 4.0
 
 
@@ -47,8 +51,13 @@ class Sender:
         queue_size: int,
         send_timeout: float,
         max_message_bytes: int,
+        rate_hz: float = DEFAULT_RATE_HZ,
     ) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f"a sender's rate_hz must be > 0, got {rate_hz}")
         self._put = put
+        self.rate_hz = float(rate_hz)
+        self._gap = 1.0 / self.rate_hz
         self.name = name
         self.send_timeout = send_timeout
         self.max_message_bytes = max_message_bytes
@@ -56,6 +65,7 @@ class Sender:
         self._lock = threading.Lock()  # held while putting: inline puts and batches in order
         self._tokens = INLINE_BURST
         self._tokens_at = 0.0
+        self._put_at = 0.0  # when the last sample was put
         self._closed = False
         self.dropped = 0
         self._thread = threading.Thread(target=self._loop, name=f"dsr-send {name}", daemon=True)
@@ -90,7 +100,7 @@ class Sender:
         # (Several writing threads may race on the tokens; the bucket is a rate, not an
         # invariant.)
         now = time.monotonic()
-        tokens = min(INLINE_BURST, self._tokens + (now - self._tokens_at) * INLINE_RATE_HZ)
+        tokens = min(INLINE_BURST, self._tokens + (now - self._tokens_at) * self.rate_hz)
         self._tokens_at = now
         if tokens >= 1.0 and self._queue.empty() and self._lock.acquire(blocking=False):
             try:
@@ -99,6 +109,7 @@ class Sender:
                     data = payload if isinstance(payload, bytes) else payload()
                     if data is not None:
                         self._put(key, frame((data,)))
+                        self._put_at = now
                     return
             finally:
                 self._lock.release()
@@ -118,21 +129,25 @@ class Sender:
             item = self._queue.get()
             if item is None:
                 return
-            items = [item]
-            size = 0
-            stop = False
-            while size < MAX_BATCH_BYTES:  # coalesce whatever else is already waiting
-                try:
-                    nxt = self._queue.get_nowait()
-                except queue.Empty:
-                    break
-                if nxt is None:
-                    stop = True
-                    break
-                items.append(nxt)
-                p = nxt[1]
-                size += len(p) if isinstance(p, bytes) else 1024
             with self._lock:  # producers run here: in order with the inline puts
+                # (held while lingering: a payload sent meanwhile queues behind this one)
+                gap = self._put_at + self._gap - time.monotonic()
+                if gap > 0:
+                    time.sleep(gap)  # what is written meanwhile gathers into this sample
+                items = [item]
+                size = 0
+                stop = False
+                while size < MAX_BATCH_BYTES:  # coalesce whatever else is already waiting
+                    try:
+                        nxt = self._queue.get_nowait()
+                    except queue.Empty:
+                        break
+                    if nxt is None:
+                        stop = True
+                        break
+                    items.append(nxt)
+                    p = nxt[1]
+                    size += len(p) if isinstance(p, bytes) else 1024
                 batches: dict[str, list[bytes]] = {}
                 for key, p in items:
                     data = p if isinstance(p, bytes) else p()
@@ -140,5 +155,6 @@ class Sender:
                         batches.setdefault(key, []).append(data)
                 for key, parts in batches.items():
                     self._put(key, frame(parts))
+                self._put_at = time.monotonic()
             if stop:
                 return

@@ -35,7 +35,7 @@ from dsr.owner import OwnerLoop
 from dsr.transport import BatchHandler, Handler
 from dsr.zenoh.framing import SINGLE, FrameRejected, message_sender, unframe
 from dsr.zenoh.keys import DEFAULT_PREFIX, GraphKeys, last_agent
-from dsr.zenoh.sender import Producer, Sender
+from dsr.zenoh.sender import DEFAULT_RATE_HZ, Producer, Sender
 from dsr.zenoh.session import close_before_exit
 
 __all__ = ["MAX_PAYLOAD_BYTES", "ZenohTransport"]
@@ -81,7 +81,10 @@ def _leave_group(t: ZenohTransport, group: _SessionGraph) -> None:
 class ZenohTransport:
     """A :class:`~dsr.transport.Transport` over an open Zenoh session (which it does not own),
     with every optional capability: lazy publishing, batch delivery, snapshots and an owner
-    thread (ticks, peer watchers, calls)."""
+    thread (ticks, peer watchers, calls).
+
+    ``sample_rate_hz``: samples put per second before writes coalesce (a write beyond it waits
+    at most ``1 / sample_rate_hz`` s and leaves with the others; see :mod:`dsr.zenoh.sender`)."""
 
     def __init__(
         self,
@@ -94,6 +97,7 @@ class ZenohTransport:
         send_timeout: float = 1.0,
         presence: bool = True,
         max_message_bytes: int = MAX_PAYLOAD_BYTES,
+        sample_rate_hz: float = DEFAULT_RATE_HZ,
     ) -> None:
         self.session = session
         self.keys = GraphKeys(graph, prefix)
@@ -109,6 +113,7 @@ class ZenohTransport:
             queue_size=outbox_size,
             send_timeout=send_timeout,
             max_message_bytes=max_message_bytes,
+            rate_hz=sample_rate_hz,
         )
         self._agent: int | None = None
         self._handler: Handler | None = None

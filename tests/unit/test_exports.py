@@ -261,7 +261,13 @@ EXPORTS: dict[str, list[str]] = {
     ],
     "dsr.zenoh.framing": ["BATCH", "FrameRejected", "SINGLE", "frame", "message_sender", "unframe"],
     "dsr.zenoh.keys": ["DEFAULT_PREFIX", "GraphKeys", "check_graph_name", "last_agent"],
-    "dsr.zenoh.sender": ["INLINE_BURST", "INLINE_RATE_HZ", "MAX_BATCH_BYTES", "Producer", "Sender"],
+    "dsr.zenoh.sender": [
+        "DEFAULT_RATE_HZ",
+        "INLINE_BURST",
+        "MAX_BATCH_BYTES",
+        "Producer",
+        "Sender",
+    ],
     "dsr.zenoh.session": [
         "DEFAULT_RENDEZVOUS",
         "ENV_VARIABLES",

@@ -1,0 +1,74 @@
+"""The outbound sender: inline at a low rate, coalesced past its rate, in order, nothing lost."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from dsr import default_registry, wire
+from dsr.zenoh.framing import unframe
+from dsr.zenoh.sender import INLINE_BURST, Sender
+
+
+class Wire:
+    """Stands in for Zenoh's put: every sample (when, on which thread, its payloads)."""
+
+    def __init__(self) -> None:
+        self.samples: list[tuple[float, str, list[bytes]]] = []
+        self._cv = threading.Condition()
+
+    def put(self, key: str, sample: bytes) -> None:
+        _, parts = unframe(sample, 7)
+        with self._cv:
+            self.samples.append((time.monotonic(), threading.current_thread().name, parts))
+            self._cv.notify_all()
+
+    def wait_for_payloads(self, n: int, timeout: float) -> bool:
+        with self._cv:
+            return self._cv.wait_for(lambda: sum(len(p) for *_, p in self.samples) >= n, timeout)
+
+
+def _payload(i: int) -> bytes:
+    return wire.encode(wire.MsgKind.HELLO, 7, default_registry(), i)
+
+
+def _sender(w: Wire, rate_hz: float) -> Sender:
+    s = Sender(w.put, name="test", queue_size=10_000, send_timeout=1.0,
+               max_message_bytes=1 << 20, rate_hz=rate_hz)  # fmt: skip
+    s.start()
+    return s
+
+
+def test_past_its_rate_a_sender_coalesces_and_keeps_every_payload_in_order() -> None:
+    w = Wire()
+    s = _sender(w, rate_hz=200.0)
+    t0 = time.monotonic()
+    for i in range(2000):  # as fast as the loop goes: far past 200 Hz
+        s.send("k", _payload(i))
+    assert w.wait_for_payloads(2000, 10.0)
+    elapsed = w.samples[-1][0] - t0
+    s.stop()
+    assert [p for *_, ps in w.samples for p in ps] == [_payload(i) for i in range(2000)]
+    # at most one sample per 1/rate (plus the inline burst): the writes shared samples
+    assert len(w.samples) <= INLINE_BURST + 1 + elapsed * 200.0
+    assert len(w.samples) < 500
+
+
+def test_below_its_rate_every_payload_leaves_at_once_on_the_writers_thread() -> None:
+    w = Wire()
+    s = _sender(w, rate_hz=1000.0)
+    for i in range(20):
+        s.send("k", _payload(i))
+        assert len(w.samples) == i + 1  # put before send returned
+        time.sleep(0.002)  # the writer's own pace: 500 Hz at most, half the sender's rate
+    s.stop()
+    assert [len(ps) for *_, ps in w.samples] == [1] * 20
+    assert {name for _, name, _ in w.samples} == {threading.current_thread().name}
+
+
+def test_a_sender_rate_must_be_positive() -> None:
+    with pytest.raises(ValueError, match="rate_hz must be > 0"):
+        Sender(lambda k, b: None, name="x", queue_size=1, send_timeout=1.0,
+               max_message_bytes=1, rate_hz=0.0)  # fmt: skip
