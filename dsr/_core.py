@@ -42,6 +42,7 @@ from dsr._admit import (
 )
 from dsr._digest import (
     N_BUCKETS,
+    Bucketed,
     bucket_cache,
     bucket_of,
     crc,
@@ -139,8 +140,8 @@ class Core:
         self.horizon = 0
         self.sender = agent_id  # the sender of the message being merged (for refusals)
         self.refusals = Refusals()
-        self.nodes: dict[int, NodeRec] = {}
-        self.graves: dict[int, Stamp] = {}
+        self.nodes: Bucketed[NodeRec] = Bucketed()
+        self.graves: Bucketed[Stamp] = Bucketed()
         self.nattrs: dict[int, dict[str, Attribute]] = {}
         self.edges: dict[EdgeKey, EdgeRec] = {}
         self.eattrs: dict[EdgeKey, dict[str, Attribute]] = {}

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import zlib
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, TypeVar
 
 from dsr._ops import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N
 from dsr.clock import Stamp
@@ -19,6 +19,7 @@ from dsr.model import Attribute, EdgeKey
 
 __all__ = [
     "N_BUCKETS",
+    "Bucketed",
     "bucket_of",
     "crc",
     "h_eattr",
@@ -64,6 +65,50 @@ def bucket_of(element: int) -> int:
             bucket_cache.clear()
         b = bucket_cache[element] = mix(element, 0x5BD1E995) % N_BUCKETS
     return b
+
+
+V = TypeVar("V")
+
+
+class Bucketed(dict[int, V]):
+    """A dict keyed by node id that also keeps its keys by digest bucket (``in_bucket``), so
+    that anti-entropy reads the entries of a few buckets without scanning them all. Reads
+    are a plain dict's; only the writes below are overridden (the ones the replica uses)."""
+
+    __slots__ = ("in_bucket",)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.in_bucket: list[set[int]] = [set() for _ in range(N_BUCKETS)]
+
+    def __setitem__(self, key: int, value: V) -> None:
+        if key not in self:
+            self.in_bucket[bucket_of(key)].add(key)
+        super().__setitem__(key, value)
+
+    def __delitem__(self, key: int) -> None:
+        super().__delitem__(key)
+        self.in_bucket[bucket_of(key)].discard(key)
+
+    _MISSING: Any = object()
+
+    def pop(self, key: int, default: Any = _MISSING) -> Any:
+        if key in self:
+            self.in_bucket[bucket_of(key)].discard(key)
+            return super().pop(key)
+        if default is Bucketed._MISSING:
+            raise KeyError(key)
+        return default
+
+    def clear(self) -> None:
+        super().clear()
+        for b in self.in_bucket:
+            b.clear()
+
+    def _unsupported(self, *_: Any, **__: Any) -> Any:
+        raise TypeError("a Bucketed dict is written with [], del, pop and clear only")
+
+    update = setdefault = popitem = __ior__ = _unsupported
 
 
 def h_node(nid: int, hlc: int, agent: int) -> int:

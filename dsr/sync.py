@@ -30,7 +30,7 @@ from collections.abc import Callable
 
 from dsr import wire
 from dsr._core import Core
-from dsr._digest import bucket_of, h_eattr, h_edge, h_grave, h_nattr, h_node
+from dsr._digest import h_eattr, h_edge, h_grave, h_nattr, h_node
 from dsr._ops import (
     KIND_A,
     KIND_B,
@@ -223,7 +223,7 @@ class Sync:
         diff = [b for b in range(len(mine)) if mine[b] != digest[b]]
         if not diff:
             return
-        hashes = [h for h, _ in self.hashed_entries(set(diff))]
+        hashes, _ = self.scan(diff)
         if self._reply(
             sender,
             lambda: wire.encode(
@@ -257,10 +257,9 @@ class Sync:
             self._core.refuse("unsolicited: a summary answering no digest of ours")
             return
         if have is None:
-            hashed = self.hashed_entries(set(buckets))
-            mine = {h for h, _ in hashed}
             theirs = set(hashes)
-            ops = [op for h, op in hashed if h not in theirs]
+            held, ops = self.scan(buckets, lambda h: h not in theirs)
+            mine = set(held)
             bits = [h in mine for h in hashes]
             if self._reply(
                 sender,
@@ -275,14 +274,14 @@ class Sync:
                 self.asked[sender] = self.now()  # the answer carries entries
             return
         sent = self._summaries.pop(sender, None)
-        held = None if sent is None else wire.unpack_bits(have, len(sent[1]))
-        if sent is None or held is None or sent[0] != buckets:
+        got = None if sent is None else wire.unpack_bits(have, len(sent[1]))
+        if sent is None or got is None or sent[0] != buckets:
             self._core.refuse("summary: an answer to no summary of ours; ignored")
             return
-        lacking = {h for h, got in zip(sent[1], held, strict=True) if not got}
+        lacking = {h for h, g in zip(sent[1], got, strict=True) if not g}
         if not lacking:
             return
-        ops = [op for h, op in self.hashed_entries(set(buckets)) if h in lacking]
+        _, ops = self.scan(buckets, lacking.__contains__)
         if ops:
             self._reply(
                 sender,
@@ -324,35 +323,51 @@ class Sync:
             )
         return budget
 
-    def hashed_entries(self, buckets: set[int]) -> list[tuple[int, Op]]:
-        """(digest hash, entry) of every stored entry in ``buckets``, node records before
-        what hangs from them."""
+    def scan(
+        self, buckets: list[int], select: Callable[[int], bool] | None = None
+    ) -> tuple[list[int], list[Op]]:
+        """The digest hashes of every stored entry in ``buckets``, and the entries whose hash
+        ``select`` picks (none without it), node records before what hangs from them. Reads
+        only those buckets' entries (:class:`~dsr._digest.Bucketed`)."""
         core = self._core
-        out: list[tuple[int, Op]] = []
-        for nid, st in core.graves.items():
-            if bucket_of(nid) in buckets:
-                out.append((h_grave(nid, st), GraveOp(KIND_G, nid, st[0], st[1])))
-        for nid, rec in core.nodes.items():
-            if bucket_of(nid) in buckets:
-                out.append(
-                    (
-                        h_node(nid, rec.hlc, rec.agent),
-                        NodeOp(KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent),
+        hashes: list[int] = []
+        ops: list[Op] = []
+        keep = hashes.append
+        nattrs, eattrs, out_keys, edges = core.nattrs, core.eattrs, core.out_keys, core.edges
+        for b in buckets:
+            for nid in core.graves.in_bucket[b]:
+                st = core.graves[nid]
+                h = h_grave(nid, st)
+                keep(h)
+                if select is not None and select(h):
+                    ops.append(GraveOp(KIND_G, nid, st[0], st[1]))
+            for nid in core.nodes.in_bucket[b]:
+                rec = core.nodes[nid]
+                h = h_node(nid, rec.hlc, rec.agent)
+                keep(h)
+                if select is not None and select(h):
+                    ops.append(
+                        NodeOp(KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent)
                     )
-                )
-                for name, a in core.nattrs.get(nid, {}).items():
-                    out.append((h_nattr(nid, name, a), NodeAttrOp(KIND_A, nid, name, a)))
-        for key, erec in core.edges.items():
-            if bucket_of(key[0]) in buckets:
-                out.append(
-                    (
-                        h_edge(key, erec.hlc, erec.agent),
-                        EdgeOp(KIND_E, key, erec.alive, erec.hlc, erec.agent),
-                    )
-                )
-                for name, a in core.eattrs.get(key, {}).items():
-                    out.append((h_eattr(key, name, a), EdgeAttrOp(KIND_B, key, name, a)))
-        return out
+                for name, a in nattrs.get(nid, {}).items():
+                    h = h_nattr(nid, name, a)
+                    keep(h)
+                    if select is not None and select(h):
+                        ops.append(NodeAttrOp(KIND_A, nid, name, a))
+        for b in buckets:  # edges after every node record: their far ends may be in these
+            for nid in core.nodes.in_bucket[b]:
+                for key in out_keys.get(nid, ()):
+                    erec = edges[key]
+                    h = h_edge(key, erec.hlc, erec.agent)
+                    keep(h)
+                    if select is not None and select(h):
+                        ops.append(EdgeOp(KIND_E, key, erec.alive, erec.hlc, erec.agent))
+                    for name, a in eattrs.get(key, {}).items():
+                        h = h_eattr(key, name, a)
+                        keep(h)
+                        if select is not None and select(h):
+                            ops.append(EdgeAttrOp(KIND_B, key, name, a))
+        return hashes, ops
 
     # --- joining --------------------------------------------------------------------------
 

@@ -10,7 +10,7 @@ import random
 
 import pytest
 
-from dsr import DuplicateName, Faults, Graph, Hub, RTCycle
+from dsr import DuplicateName, Faults, Graph, Hub, RTCycle, wire
 from dsr.invariants import violations
 from tests.conftest import converge
 
@@ -80,3 +80,26 @@ def test_long_random_workload_converges(seed: int) -> None:
         assert violations(g) == []
         assert g.stats()["pending"] == 0
     assert len(graphs[0]) > 5 and len(graphs[0].edges()) > 3
+
+
+@pytest.mark.parametrize("seed", [4, 5])
+def test_anti_entropy_reads_every_entry_of_a_bucket_and_nothing_else(seed: int) -> None:
+    """What a summary lists for a bucket is exactly what the bucket's digest hashes, and its
+    entries alone rebuild the replica: no entry is out of anti-entropy's reach."""
+    g = run_workload(seed, 1500)[0]
+    digest = g.bucket_digest()
+    for b in range(len(digest)):
+        hashes, _ = g.sync.scan([b])
+        x = 0
+        for h in hashes:
+            x ^= h
+        assert x == digest[b], f"bucket {b}"
+    _, ops = g.sync.scan(list(range(len(digest))), lambda h: True)
+    copy = Graph(99)
+    copy.receive(
+        wire.encode(
+            wire.MsgKind.SYNC, 77, copy.registry, [wire.encode_ops(ops, copy.registry), None]
+        )
+    )
+    assert copy.state_digest() == g.state_digest()
+    assert copy.bucket_digest() == digest
