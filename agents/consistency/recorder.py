@@ -24,6 +24,7 @@ class Recorder:
             "arrivals": open(f"{stem}.vis", "ab"),  # noqa: SIM115
         }
         self._lock = threading.Lock()
+        self._packer = msgpack.Packer()  # one, reused: packb() makes one per row
         self._stop = threading.Event()
         self._every = every
         self._thread = threading.Thread(target=self._loop, name="recorder", daemon=True)
@@ -41,7 +42,8 @@ class Recorder:
                 if n:
                     chunk = rows[:n]
                     del rows[:n]
-                    f.write(b"".join(msgpack.packb(r) for r in chunk))
+                    pack = self._packer.pack
+                    f.write(b"".join([pack(r) for r in chunk]))
                     f.flush()
 
     def close(self) -> None:
