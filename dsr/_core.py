@@ -55,6 +55,7 @@ from dsr._digest import (
     mix,
     recompute_buckets,
 )
+from dsr._graves import Graves, epoch_of
 from dsr._ops import (
     KIND_A,
     KIND_B,
@@ -141,7 +142,10 @@ class Core:
         self.sender = agent_id  # the sender of the message being merged (for refusals)
         self.refusals = Refusals()
         self.nodes: Bucketed[NodeRec] = Bucketed()
-        self.graves: Bucketed[Stamp] = Bucketed()
+        self.graves = Graves()
+        # grave epochs collected (dsr._graves): epoch -> (xor, count, when); their late
+        # graves are dropped on arrival
+        self.collected: dict[int, tuple[int, int, float]] = {}
         self.nattrs: dict[int, dict[str, Attribute]] = {}
         self.edges: dict[EdgeKey, EdgeRec] = {}
         self.eattrs: dict[EdgeKey, dict[str, Attribute]] = {}
@@ -478,6 +482,13 @@ class Core:
         return [*self.out_keys.get(nid, ()), *self.in_keys.get(nid, ())]
 
     def _merge_grave(self, nid: int, stamp: Stamp) -> None:
+        if self.collected and epoch_of(stamp[0]) in self.collected:
+            # a member that has not collected the epoch yet sends it (and will); should it
+            # still delete a node here (one brought back by a replica silent for longer than
+            # the membership lasts), it deletes it, and goes
+            if nid in self.nodes:
+                self._remove_node(nid, keep_data=False)
+            return
         old = self.graves.get(nid)
         if old is not None:
             if old >= stamp:
@@ -658,6 +669,14 @@ class Core:
             return False
         self.refuse(problem)
         return True
+
+    def drop_epoch(self, epoch: int) -> int:
+        """Remove this replica's graves of ``epoch`` (collected: dsr._graves); how many."""
+        doomed = [(nid, st) for nid, st in self.graves.items() if epoch_of(st[0]) == epoch]
+        for nid, st in doomed:
+            del self.graves[nid]
+            self._flip(nid, h_grave(nid, st))
+        return len(doomed)
 
     def recompute_buckets(self) -> list[int]:
         """The anti-entropy digest computed from scratch over the stored entries."""

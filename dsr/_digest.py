@@ -18,6 +18,7 @@ from dsr.clock import Stamp
 from dsr.model import Attribute, EdgeKey
 
 __all__ = [
+    "NO_DEFAULT",
     "N_BUCKETS",
     "Bucketed",
     "bucket_of",
@@ -68,6 +69,7 @@ def bucket_of(element: int) -> int:
 
 
 V = TypeVar("V")
+NO_DEFAULT: Any = object()  # (pop without a default)
 
 
 class Bucketed(dict[int, V]):
@@ -90,13 +92,11 @@ class Bucketed(dict[int, V]):
         super().__delitem__(key)
         self.in_bucket[bucket_of(key)].discard(key)
 
-    _MISSING: Any = object()
-
-    def pop(self, key: int, default: Any = _MISSING) -> Any:
+    def pop(self, key: int, default: Any = NO_DEFAULT) -> Any:
         if key in self:
             self.in_bucket[bucket_of(key)].discard(key)
             return super().pop(key)
-        if default is Bucketed._MISSING:
+        if default is NO_DEFAULT:
             raise KeyError(key)
         return default
 

@@ -62,6 +62,12 @@ class HybridClock:
             self._last = nxt
             return (nxt, self.agent_id)
 
+    def peek(self) -> int:
+        """The stamp time now (the wall clock, or the latest stamp seen if that is later),
+        without issuing a stamp."""
+        wall = self._wall()
+        return wall if wall > self._last else self._last
+
     def bounds(self) -> tuple[int, int]:
         """From one wall-clock reading: (floor, horizon), wall clock -/+ max drift. A remote
         stamp past the horizon is refused; a delta stamped before the floor is stale."""

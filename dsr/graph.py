@@ -25,6 +25,7 @@ import msgpack
 from dsr import wire
 from dsr._admit import DEFAULT_MAX_ATTR_BYTES, Refusals, attr_problem, cut
 from dsr._core import Core
+from dsr._graves import MIN_GRAVE_AGE_S
 from dsr._ops import (
     KIND_A,
     KIND_B,
@@ -119,7 +120,10 @@ class Graph:
     ``reply_burst_bytes``: each peer's budget of anti-entropy replies (a reply is sent when
     the budget is not overdrawn, so one snapshot of any size always goes). ``monotonic`` and
     ``rng`` are the sync protocol's clock and random source (:mod:`dsr.sync`; seed one for a
-    reproducible run).
+    reproducible run). Graves (deleted node ids) are collected once every member holds them
+    alike and they are ``grave_age`` s old (default: twice ``max_clock_drift``, at least
+    MIN_GRAVE_AGE_S); a replica silent for ``member_ttl`` s stops counting as a member
+    (:mod:`dsr._graves`).
     """
 
     def __init__(
@@ -134,6 +138,8 @@ class Graph:
         max_pending: int = 100_000,
         max_pending_bytes: int = 64 << 20,
         max_clock_drift: float = DEFAULT_MAX_CLOCK_DRIFT_S,
+        grave_age: float | None = None,
+        member_ttl: float = 3600.0,
         max_attr_bytes: int = DEFAULT_MAX_ATTR_BYTES,
         reply_bytes_per_s: float = 1 << 20,
         reply_burst_bytes: int = 8 << 20,
@@ -190,6 +196,11 @@ class Graph:
             snapshot=self._snapshot_locked,
             reply_bytes_per_s=reply_bytes_per_s,
             reply_burst_bytes=reply_burst_bytes,
+            grave_age_s=max(MIN_GRAVE_AGE_S, 2 * max_clock_drift)
+            if grave_age is None
+            else grave_age,
+            member_ttl_s=member_ttl,
+            hlc_now=self.clock.peek,
             now=monotonic,
             rng=rng,
         )
@@ -872,15 +883,7 @@ class Graph:
                     core.merge(op)
             core.end_update()
         self.clock.observe(core.max_hlc, core.horizon)
-        sync = self._sync
-        if kind == wire.MsgKind.HELLO:
-            sync.on_hello(msg.sender, msg.nonce)
-        elif kind == wire.MsgKind.HELLO_ACK:
-            sync.on_hello_ack(msg.sender, msg.nonce)
-        elif kind == wire.MsgKind.DIGEST and msg.digest is not None:
-            sync.on_digest(msg.sender, msg.digest)
-        elif kind == wire.MsgKind.SUMMARY:
-            sync.on_summary(msg.sender, msg.buckets, msg.hashes, msg.have, network)
+        self._sync.dispatch(msg, network)
 
     def anti_entropy(self, peer: int | None = None) -> None:
         """Offer this replica's digest to ``peer`` (or every peer); differences are exchanged."""

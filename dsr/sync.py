@@ -31,6 +31,7 @@ from collections.abc import Callable
 from dsr import wire
 from dsr._core import Core
 from dsr._digest import h_eattr, h_edge, h_grave, h_nattr, h_node
+from dsr._graves import GraveCollector
 from dsr._ops import (
     KIND_A,
     KIND_B,
@@ -112,6 +113,9 @@ class Sync:
         snapshot: Callable[[], bytes],
         reply_bytes_per_s: float,
         reply_burst_bytes: int,
+        grave_age_s: float = 120.0,
+        member_ttl_s: float = 3600.0,
+        hlc_now: Callable[[], int] | None = None,
         now: Callable[[], float] = time.monotonic,
         rng: random.Random | None = None,
         sleep: Callable[[float], None] = time.sleep,
@@ -139,7 +143,7 @@ class Sync:
         self._asked_all = -1e18  # when we last offered our digest to every peer
         self.replies_refused = 0
         # payload bytes this replica sent for sync, by what they were
-        self.bytes_sent = {"digest": 0, "summary": 0, "entries": 0, "snapshot": 0}
+        self.bytes_sent = {"digest": 0, "summary": 0, "entries": 0, "snapshot": 0, "graves": 0}
         # Joiners bootstrap only from replicas that know the graph: not while this one is
         # joining, nor while it is empty and has never joined (it may be a joiner about to).
         self.joining = False
@@ -154,6 +158,15 @@ class Sync:
         self._acked: set[int] = set()
         self._reach_cv = threading.Condition(lock)
         self.unreached: frozenset[int] = frozenset()  # peers the last join could not reach
+        self.graves = GraveCollector(
+            core.graves,
+            hlc_now if hlc_now is not None else (lambda: core.max_hlc),
+            core.drop_epoch,
+            collected=core.collected,
+            age_s=grave_age_s,
+            member_ttl_s=member_ttl_s,
+            now=now,
+        )
 
     def peers(self) -> frozenset[int]:
         return self.caps.transport.peers() if self.caps is not None else frozenset()
@@ -195,6 +208,7 @@ class Sync:
             peers = sorted(self.peers())
             if peers:
                 self.anti_entropy(self.rng.choice(peers))
+            self.collect_graves()
 
         def appeared() -> None:
             now = set(self.peers())
@@ -205,6 +219,45 @@ class Sync:
 
         scheduler.add_tick(every, tick)
         scheduler.watch_peers(appeared)
+
+    def dispatch(self, msg: wire.Message, network: bool) -> None:
+        """Handle a sync message (under the lock, after its entries were merged)."""
+        kind = msg.kind
+        if kind == wire.MsgKind.HELLO:
+            self.on_hello(msg.sender, msg.nonce)
+        elif kind == wire.MsgKind.HELLO_ACK:
+            self.on_hello_ack(msg.sender, msg.nonce)
+        elif kind == wire.MsgKind.DIGEST and msg.digest is not None:
+            self.on_digest(msg.sender, msg.digest)
+        elif kind == wire.MsgKind.GRAVES and msg.report is not None:
+            self.on_graves(msg.sender, msg.report)
+        elif kind == wire.MsgKind.SUMMARY:
+            self.on_summary(msg.sender, msg.buckets, msg.hashes, msg.have, network)
+
+    # --- graves ---------------------------------------------------------------------------
+
+    def collect_graves(self) -> list[int]:
+        """Collect the grave epochs every member holds alike, and report ours to every peer
+        (dsr._graves); returns the epochs collected."""
+        if self.caps is None:
+            return []
+        with self._lock:
+            done = self.graves.collect(self.peers())
+            hlc, epochs = self.graves.report()
+            payload = wire.encode(
+                wire.MsgKind.GRAVES,
+                self.agent_id,
+                self._registry,
+                [hlc, [[e, x, n] for e, (x, n) in sorted(epochs.items())]],
+            )
+        self.bytes_sent["graves"] += len(payload) * len(self.peers())
+        self.caps.transport.publish(payload)
+        return done
+
+    def on_graves(self, sender: int, report: tuple[int, dict[int, tuple[int, int]]]) -> None:
+        """A peer's grave report (under the lock); only live peers count as reporting."""
+        if sender in self.peers():
+            self.graves.on_report(sender, report)
 
     def was_asked(self, peer: int) -> bool:
         """Whether we asked ``peer`` (or everyone) for entries within ASK_WINDOW_S."""

@@ -68,8 +68,10 @@ class MsgKind(IntEnum):
     HELLO = 5  # "does what I publish reach you?" (body: a nonce), broadcast like a delta
     HELLO_ACK = 6  # "it does": the HELLO's nonce, sent back to its sender alone
     SUMMARY = 7  # anti-entropy: the hashes of one's entries in the buckets that differ
+    GRAVES = 8  # the grave epochs one holds alike (dsr._graves), broadcast each tick
 
 
+MAX_REPORT_EPOCHS = 100_000
 MAX_SUMMARY_HASHES = 1 << 22
 """At most this many entry hashes in one SUMMARY (32 MiB of them)."""
 
@@ -90,6 +92,7 @@ class Message:
         "kind",
         "nonce",
         "ops",
+        "report",
         "sender",
     )
 
@@ -107,6 +110,7 @@ class Message:
         self.buckets: list[int] = []
         self.hashes: list[int] = []
         self.have: bytes | None = None
+        self.report: tuple[int, dict[int, tuple[int, int]]] | None = None  # GRAVES
         self.columns: dict[str, list[Any]] | None = None
         self.groups: list[list[Op]] | None = None  # DELTAS: the ops of each update
         self.nonce = 0
@@ -367,6 +371,23 @@ def _summary(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
     return msg
 
 
+def _graves(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
+    if type(body) is not list or len(body) != 2 or type(body[1]) is not list:
+        raise MalformedMessage("a graves report is [hlc, [[epoch, xor, count], ...]]")
+    hlc, rows = body
+    if len(rows) > MAX_REPORT_EPOCHS:
+        raise MalformedMessage(f"a graves report names at most {MAX_REPORT_EPOCHS} epochs")
+    epochs: dict[int, tuple[int, int]] = {}
+    for row in rows:
+        if type(row) is not list or len(row) != 3:
+            raise MalformedMessage("a graves report row is [epoch, xor, count]")
+        e, x, n = row
+        epochs[u64_field(e, "epoch")] = (u64_field(x, "xor"), u64_field(n, "count"))
+    msg = Message(mk, sender)
+    msg.report = (u64_field(hlc, "hlc"), epochs)
+    return msg
+
+
 _BODIES: dict[MsgKind, Callable[[MsgKind, int, Any, Registry], Message]] = {
     MsgKind.DELTA: _delta,
     MsgKind.DELTAS: _deltas,
@@ -376,6 +397,7 @@ _BODIES: dict[MsgKind, Callable[[MsgKind, int, Any, Registry], Message]] = {
     MsgKind.SNAPSHOT: _snapshot,
     MsgKind.SYNC: _sync,
     MsgKind.SUMMARY: _summary,
+    MsgKind.GRAVES: _graves,
 }
 
 

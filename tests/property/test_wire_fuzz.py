@@ -104,6 +104,9 @@ def messages(draw: st.DrawFn) -> bytes:
         )
     elif kind == wire.MsgKind.SYNC:
         body = [draw(bodies), None]
+    elif kind == wire.MsgKind.GRAVES:
+        row = st.lists(st.integers(-1, 2**64 - 1), min_size=2, max_size=4)
+        body = [draw(st.integers(-1, 2**64 - 1)), draw(st.lists(row, max_size=3))]
     elif kind == wire.MsgKind.SUMMARY:
         buckets = sorted(draw(st.sets(st.integers(0, N_BUCKETS - 1), min_size=1, max_size=4)))
         hashes = draw(st.lists(st.integers(0, 2**64 - 1), max_size=6))
