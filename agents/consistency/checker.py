@@ -23,12 +23,14 @@ from __future__ import annotations
 import bisect
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from agents.consistency.workload import Write
+from dsr._graves import epoch_of
 
 __all__ = ["Arrivals", "Verdict", "check", "classify", "visible_times"]
 
@@ -44,11 +46,22 @@ def _nodes_of(key: Key) -> tuple[int, ...]:
     return (key[1], key[2])
 
 
-def classify(w: Write, regs: Mapping[Key, Stamp]) -> str:
-    """``present``, ``superseded`` or ``lost`` at one replica holding ``regs``."""
+def _collected_nodes(
+    writes: Sequence[Write], collected: Mapping[int, AbstractSet[int]]
+) -> dict[int, set[int]]:
+    """Per replica: the nodes deleted by a write whose grave epoch that replica collected."""
+    deletes = [(k[1], epoch_of(w.stamp[0])) for w in writes for k in w.keys if k[0] == "G"]
+    return {a: {n for n, e in deletes if e in epochs} for a, epochs in collected.items()}
+
+
+def classify(w: Write, regs: Mapping[Key, Stamp], gone: AbstractSet[int] = frozenset()) -> str:
+    """``present``, ``superseded`` or ``lost`` at one replica holding ``regs``; ``gone``: the
+    nodes whose graves that replica collected (their deletes stand without a grave)."""
     worst = "present"
     for key in w.keys:
-        if key[0] != "G" and any(("G", n) in regs for n in _nodes_of(key)):
+        if key[0] == "G" and key[1] in gone and ("N", key[1]) not in regs:
+            continue  # the delete stands; its grave was collected
+        if key[0] != "G" and any(("G", n) in regs or n in gone for n in _nodes_of(key)):
             worst = "superseded"
             continue
         s = regs.get(key)
@@ -191,16 +204,19 @@ def check(
     killed: set[tuple[int, int]],
     fault_windows: Sequence[tuple[int, int]],
     heals: Sequence[tuple[str, int]],
+    collected: Mapping[int, AbstractSet[int]] | None = None,
 ) -> Verdict:
     """Judge a run. ``writes``: (incarnation, write) of every replica; ``finals``: each
     replica's registers at the end; ``killed``: (agent, incarnation) killed with SIGKILL;
-    ``fault_windows``: (start, end) monotonic ns of every fault; ``heals``: (what, t_ns)."""
+    ``fault_windows``: (start, end) monotonic ns of every fault; ``heals``: (what, t_ns);
+    ``collected``: the grave epochs each replica collected (dsr._graves)."""
     counts: dict[str, int] = defaultdict(int)
     lost: list[dict[str, Any]] = []
     acked = [(inc, w) for inc, w in writes if w.ok]
     failed = len(writes) - len(acked)
+    gone = _collected_nodes([w for _, w in acked], collected or {})
     for inc, w in acked:
-        per = {a: classify(w, regs) for a, regs in finals.items()}
+        per = {a: classify(w, regs, gone.get(a, frozenset())) for a, regs in finals.items()}
         states = set(per.values())
         if "lost" in states:
             nowhere = all(s == "lost" for s in per.values())
@@ -228,7 +244,13 @@ def check(
     common = max(set(digests.values()), key=list(digests.values()).count) if digests else ""
     divergent = sorted(a for a, d in digests.items() if d != common)
     keys = set().union(*(set(r) for r in finals.values())) if finals else set()
-    divergent_registers = sum(1 for k in keys if len({regs.get(k) for regs in finals.values()}) > 1)
+    anywhere_gone = set().union(*gone.values()) if gone else set()
+    divergent_registers = sum(
+        1
+        for k in keys
+        if not (k[0] == "G" and k[1] in anywhere_gone)  # (collected one tick apart)
+        and len({regs.get(k) for regs in finals.values()}) > 1
+    )
     # latency: write -> visible at every replica
     ws = [w for _, w in acked]
     vis = visible_times(ws, arrivals)

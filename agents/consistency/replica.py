@@ -336,6 +336,7 @@ class Replica:
                     "digest": self.graph.state_digest(),
                     "violations": violations(self.graph),
                     "stats": self.graph.stats(),
+                    "collected": sorted(self.graph.sync.graves.collected),
                     "snapshot": str(path),
                 }
             )

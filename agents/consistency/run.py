@@ -466,6 +466,7 @@ class _Controller:
             self.killed,
             windows,
             self.heals,
+            {a: set(d.get("collected", ())) for a, d in dumps.items()},
         )
         verdict.extra["stats"] = {a: d["stats"] for a, d in dumps.items()}
         acked = sum(1 for _, w in writes if w.ok)

@@ -102,6 +102,15 @@ def test_classify_follows_the_documented_rule() -> None:
     assert classify(wb, {("E", 1, 2, "in"): (8, 2)}) == "lost"
 
 
+def test_a_delete_whose_grave_was_collected_stands_and_still_supersedes() -> None:
+    g = _w([("G", 7)], (10, 1))
+    attr = _w([("A", 7, "x")], (9, 1))
+    assert classify(g, {}) == "lost"  # no grave, not collected: the delete is gone
+    assert classify(g, {}, gone={7}) == "present"  # collected: the delete stands
+    assert classify(g, {("N", 7): (1, 1)}, gone={7}) == "lost"  # but the node came back
+    assert classify(attr, {}, gone={7}) == "superseded"  # its node is deleted
+
+
 def test_check_names_lost_writes_and_tells_a_crash_from_a_loss() -> None:
     a, b = ("A", 7, "x"), ("A", 7, "y")
     w1, w2 = _w([a], (10, 1)), _w([b], (11, 1))
