@@ -293,6 +293,9 @@ class Graph:
                     t.publish(payload)
                 else:
                     t.send(peer, payload)
+            for peer in self._sync.take_resumed():
+                if peer in self._sync.peers():
+                    self._sync.anti_entropy(peer)  # heard again after a silence
         if events:
             self._dispatch(events)
 
@@ -805,6 +808,8 @@ class Graph:
                     try:
                         for msg in msgs:
                             core.sender = msg.sender
+                            if network:
+                                self._sync.heard(msg.sender)
                             self._apply_remote(msg, network)
                     finally:
                         self._depth -= 1
@@ -821,6 +826,9 @@ class Graph:
         """Merge ``msg`` one update at a time, firing each update's events before the next."""
         core = self._core
         groups = msg.groups if msg.kind == wire.MsgKind.DELTAS else None
+        if network:
+            with self._lock:
+                self._sync.heard(msg.sender)
         for group in groups if groups is not None else [None]:
             with self._lock:
                 self._depth += 1

@@ -54,6 +54,7 @@ __all__ = [
     "HELLO_EVERY_S",
     "JOIN_FIRST_TRY_S",
     "MAX_HELD_OPS",
+    "SILENT_TICKS",
     "ByteBudget",
     "Sync",
 ]
@@ -64,6 +65,10 @@ JOIN_FIRST_TRY_S = 0.5
 HELLO_EVERY_S = 0.02  # a joiner says HELLO again this often until every peer answered
 ASK_WINDOW_S = 30.0
 """How long after asking a peer (a digest, a sync request, a snapshot) its entries are taken."""
+SILENT_TICKS = 3
+"""A peer running anti-entropy is heard from every tick (its grave report, if nothing else);
+one heard again after this many ticks of silence was cut off (a partition, a stop, a link
+stalled in TCP's backoff), and gets our digest at once rather than at a random pick."""
 MAX_HELD_OPS = 20_000
 """Ops written while joining that are kept to send afterwards (older ones go by anti-entropy)."""
 
@@ -158,6 +163,10 @@ class Sync:
         self._acked: set[int] = set()
         self._reach_cv = threading.Condition(lock)
         self.unreached: frozenset[int] = frozenset()  # peers the last join could not reach
+        self.every: float | None = None  # the anti-entropy period, once started
+        self._heard: dict[int, float] = {}  # peer -> when a message of it last arrived
+        self._resumed: list[int] = []  # peers heard again after a silence: offer at once
+        self.resumed = 0
         self.graves = GraveCollector(
             core.graves,
             hlc_now if hlc_now is not None else (lambda: core.max_hlc),
@@ -217,8 +226,28 @@ class Sync:
             known.clear()
             known.update(now)
 
+        self.every = every
         scheduler.add_tick(every, tick)
         scheduler.watch_peers(appeared)
+
+    def heard(self, sender: int) -> None:
+        """A message of ``sender`` arrived (under the lock): after SILENT_TICKS ticks of
+        silence, our digest goes to it once the lock is released (:meth:`take_resumed`)."""
+        if self.every is None:
+            return
+        now = self.now()
+        last = self._heard.get(sender)
+        if last is None and len(self._heard) > 4096:
+            self._heard.clear()  # (forged senders: forget, do not grow)
+        self._heard[sender] = now
+        if last is not None and now - last > SILENT_TICKS * self.every:
+            self.resumed += 1
+            self._resumed.append(sender)
+
+    def take_resumed(self) -> list[int]:
+        """The peers heard again after a silence since the last call (see :meth:`heard`)."""
+        out, self._resumed = self._resumed, []
+        return out
 
     def dispatch(self, msg: wire.Message, network: bool) -> None:
         """Handle a sync message (under the lock, after its entries were merged)."""

@@ -200,6 +200,7 @@ EXPORTS: dict[str, list[str]] = {
         "HELLO_EVERY_S",
         "JOIN_FIRST_TRY_S",
         "MAX_HELD_OPS",
+        "SILENT_TICKS",
         "Sync",
     ],
     "dsr.testing": [

@@ -110,3 +110,33 @@ def test_the_sync_protocol_runs_on_the_injected_clock_and_random_source() -> Non
     assert asks(1) == 1
     clock.advance(60.0)  # the budget refills on the injected clock only
     assert asks(2) == 1
+
+
+def test_a_peer_heard_again_after_a_silence_gets_a_digest_at_once() -> None:
+    """A cut that liveliness does not see (a stalled link, a lease not yet out): the first
+    message after the silence makes the replica offer its digest, without waiting for the
+    random pick of a tick to fall on that peer."""
+    clock = FakeMonotonic()
+    hub = Hub(seed=4, clock=clock)
+    graphs = [
+        Graph(i + 1, transport=hub.transport(scheduled=True), monotonic=clock) for i in range(3)
+    ]
+    for g in graphs:
+        g.start_anti_entropy(1.0)
+    a, b, _ = graphs
+    a.insert_node("object", "cup")
+    hub.run_until_quiet()
+    hub.faults = Faults(drop=1.0)  # the network goes silent; the peers stay live
+    for i in range(5):
+        a.set_attr("cup", "pos_x", float(i))
+        clock.advance(1.0)
+        hub.pump(3)
+    assert b.get_attr("cup", "pos_x", None) is None
+    hub.faults = Faults()
+    a.set_attr("cup", "color", "red")  # the first message b hears from a again
+    hub.pump(1)
+    assert b.sync.resumed == 1
+    for _ in range(6):  # bounded: the digest, its summary, the entries; no tick is due
+        hub.pump()
+    assert b.get_attr("cup", "pos_x") == 4.0
+    assert a.state_digest() == b.state_digest()
