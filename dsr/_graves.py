@@ -5,18 +5,19 @@ yet": a node record or an attribute that arrives for the id later is dropped. Ke
 graves grow with node churn (a scene estimator inserting and deleting cubes all day), so they
 are collected once it is safe: an epoch of graves (those stamped within one EPOCH_NS window)
 goes when every member of the graph holds exactly the same graves of it, for then no member
-holds a node record it could bring back. Members are the live peers and every replica heard
-from within ``member_ttl`` s: one that is partitioned, stopped or crashed blocks collection
-until it returns, and only one silent for longer than ``member_ttl`` stops counting.
+holds a node record it could bring back. Members are the live peers and every replica seen
+live or heard from within ``member_ttl`` s: one that is partitioned, stopped or crashed
+blocks collection until it returns, and only one silent for longer than ``member_ttl`` stops
+counting.
 
 Each replica reports, once per anti-entropy tick, the XOR and count of its graves in every
-epoch old enough (its end ``age`` s behind its stamp time), and those it
-collected lately, with its stamp time (HLC) when it made the report. An epoch is
-collected when every member's latest report was made past that age and names the same XOR
-and count; later graves of a collected epoch are dropped on arrival (by then they only come
-from a member that has not collected it yet, and it will). The age must exceed the clock
-drift a replica accepts, so that no delete can still be stamped into an epoch once members
-report it.
+epoch old enough (its end ``age`` s behind its stamp time), and those it collected that a
+peer still reports uncollected, with its stamp time (HLC) when it made the report. An epoch
+is collected when every member's latest report was made past that age and names the same
+XOR and count; later graves of a collected epoch are dropped on arrival (by then they only
+come from a member that has not collected it yet, and it will). The age must exceed the
+clock drift a replica accepts, so that no delete can still be stamped into an epoch once
+members report it.
 """
 
 from __future__ import annotations
@@ -81,7 +82,8 @@ class Graves(Bucketed[Stamp]):
         self.epochs.clear()
 
 
-Report = tuple[int, dict[int, tuple[int, int]]]  # (newest stamp known, epoch -> (xor, count))
+Report = tuple[int, dict[int, tuple[int, int, bool]]]
+"""(stamp time, epoch -> (xor, count, collected)) of one replica."""
 
 
 class GraveCollector:
@@ -118,16 +120,20 @@ class GraveCollector:
         return (hlc - self.age_ns) // EPOCH_NS - 1
 
     def report(self) -> Report:
-        """This replica's report: its ripe epochs and those it collected lately."""
+        """This replica's report: its ripe epochs, and those it collected that a peer still
+        reports uncollected (so that it can collect them too)."""
         hlc = self.hlc_now()
         ripe = self._ripe(hlc)
-        out = {e: (acc[0], acc[1]) for e, acc in self.graves.epochs.items() if e <= ripe}
+        out = {e: (acc[0], acc[1], False) for e, acc in self.graves.epochs.items() if e <= ripe}
         keep_since = self.now() - self.member_ttl_s
+        wanted = {
+            e for _, (_, epochs) in self.reports.values() for e, v in epochs.items() if not v[2]
+        }
         for e, (x, n, when) in list(self.collected.items()):
             if when < keep_since:
-                del self.collected[e]  # (every member has seen it collected by now)
-            else:
-                out[e] = (x, n)
+                del self.collected[e]  # (every member has had the time to collect it)
+            elif e in wanted:
+                out[e] = (x, n, True)
         return hlc, out
 
     def on_report(self, sender: int, report: Report) -> None:
@@ -173,4 +179,5 @@ class GraveCollector:
         if got is None:
             return False
         hlc, epochs = got[1]
-        return self._ripe(hlc) >= e and epochs.get(e) == mine
+        theirs = epochs.get(e)
+        return self._ripe(hlc) >= e and theirs is not None and theirs[:2] == mine

@@ -277,13 +277,13 @@ class Sync:
                 wire.MsgKind.GRAVES,
                 self.agent_id,
                 self._registry,
-                [hlc, [[e, x, n] for e, (x, n) in sorted(epochs.items())]],
+                [hlc, [[e, x, n, done] for e, (x, n, done) in sorted(epochs.items())]],
             )
         self.bytes_sent["graves"] += len(payload) * len(self.peers())
         self.caps.transport.publish(payload)
         return done
 
-    def on_graves(self, sender: int, report: tuple[int, dict[int, tuple[int, int]]]) -> None:
+    def on_graves(self, sender: int, report: tuple[int, dict[int, tuple[int, int, bool]]]) -> None:
         """A peer's grave report (under the lock); only live peers count as reporting."""
         if sender in self.peers():
             self.graves.on_report(sender, report)

@@ -110,7 +110,7 @@ class Message:
         self.buckets: list[int] = []
         self.hashes: list[int] = []
         self.have: bytes | None = None
-        self.report: tuple[int, dict[int, tuple[int, int]]] | None = None  # GRAVES
+        self.report: tuple[int, dict[int, tuple[int, int, bool]]] | None = None  # GRAVES
         self.columns: dict[str, list[Any]] | None = None
         self.groups: list[list[Op]] | None = None  # DELTAS: the ops of each update
         self.nonce = 0
@@ -373,16 +373,16 @@ def _summary(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
 
 def _graves(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
     if type(body) is not list or len(body) != 2 or type(body[1]) is not list:
-        raise MalformedMessage("a graves report is [hlc, [[epoch, xor, count], ...]]")
+        raise MalformedMessage("a graves report is [hlc, [[epoch, xor, count, done], ...]]")
     hlc, rows = body
     if len(rows) > MAX_REPORT_EPOCHS:
         raise MalformedMessage(f"a graves report names at most {MAX_REPORT_EPOCHS} epochs")
-    epochs: dict[int, tuple[int, int]] = {}
+    epochs: dict[int, tuple[int, int, bool]] = {}
     for row in rows:
-        if type(row) is not list or len(row) != 3:
-            raise MalformedMessage("a graves report row is [epoch, xor, count]")
-        e, x, n = row
-        epochs[u64_field(e, "epoch")] = (u64_field(x, "xor"), u64_field(n, "count"))
+        if type(row) is not list or len(row) != 4 or type(row[3]) is not bool:
+            raise MalformedMessage("a graves report row is [epoch, xor, count, done]")
+        e, x, n, done = row
+        epochs[u64_field(e, "epoch")] = (u64_field(x, "xor"), u64_field(n, "count"), done)
     msg = Message(mk, sender)
     msg.report = (u64_field(hlc, "hlc"), epochs)
     return msg

@@ -145,8 +145,16 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as exc:  # a bad schedule or mix
         raise SystemExit(f"cortex bench consistency: {exc}") from None
     except KeyboardInterrupt:
+        from agents.consistency.hosts import leftovers, own_prefix
+
+        left = [ns for ns in leftovers() if ns.startswith(own_prefix())]
         print(
-            "cortex bench consistency: interrupted; every process and namespace removed",
+            "cortex bench consistency: interrupted; "
+            + (
+                f"namespaces {', '.join(left)} could not be removed (the next run removes them)"
+                if left
+                else "every process and namespace removed"
+            ),
             file=sys.stderr,
         )
         return 130

@@ -30,6 +30,7 @@ __all__ = [
     "Unsupported",
     "leftovers",
     "netns_available",
+    "own_prefix",
     "sweep",
 ]
 
@@ -137,7 +138,7 @@ class NetnsHosts(Hosts):
         super().__init__(n, router)
         self.sysctl = dict(sysctl or {})
         sweep()
-        self.tag = f"{_PREFIX}{os.getpid()}"
+        self.tag = own_prefix()
         self.switch = f"{self.tag}sw"
         self.made: list[str] = []
         try:
@@ -288,6 +289,11 @@ def _chains(table: str) -> str:
         f"add chain inet {table} input {{ type filter hook input priority 0; policy accept; }}\n"
         f"add chain inet {table} output {{ type filter hook output priority 0; policy accept; }}\n"
     )
+
+
+def own_prefix() -> str:
+    """The prefix of this process's namespaces (``cxb<pid>``)."""
+    return f"{_PREFIX}{os.getpid()}"
 
 
 def leftovers() -> list[str]:

@@ -528,6 +528,18 @@ def _signals_raise() -> Iterator[None]:
             signal.signal(s, h)
 
 
+@contextlib.contextmanager
+def _shielded() -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGHUP ignored meanwhile (the cleanup runs to its end)."""
+    sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    old = {s: signal.signal(s, signal.SIG_IGN) for s in sigs}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def make_hosts(
     kind: str, n: int, router: bool = False, sysctl: dict[str, str] | None = None
 ) -> Hosts:
@@ -557,6 +569,7 @@ def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> R
             ctl = _Controller(cfg, schedule, hosts, run_dir)
             return ctl.execute(view or (lambda c, p: None))
         finally:
-            if ctl is not None:
-                ctl.close()
-            hosts.close()
+            with _shielded():  # a second Ctrl-C must not cut the cleanup short
+                if ctl is not None:
+                    ctl.close()
+                hosts.close()

@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -158,6 +159,8 @@ def test_sigint_leaves_no_namespace_link_or_process(tmp_path: Path) -> None:
         assert line.startswith("["), line + p.stderr.read()
         assert len(_replica_processes()) == 3
         assert [ns for ns in leftovers() if ns.startswith(mine)]
+        p.send_signal(signal.SIGINT)
+        time.sleep(0.2)  # (a user's second Ctrl-C, while the first one's cleanup runs)
         p.send_signal(signal.SIGINT)
         p.wait(timeout=60)
         err = p.stderr.read()

@@ -105,7 +105,10 @@ def messages(draw: st.DrawFn) -> bytes:
     elif kind == wire.MsgKind.SYNC:
         body = [draw(bodies), None]
     elif kind == wire.MsgKind.GRAVES:
-        row = st.lists(st.integers(-1, 2**64 - 1), min_size=2, max_size=4)
+        row = st.one_of(
+            st.lists(st.integers(-1, 2**64 - 1), min_size=2, max_size=4),
+            st.tuples(*[st.integers(0, 2**64 - 1)] * 3, st.booleans()).map(list),
+        )
         body = [draw(st.integers(-1, 2**64 - 1)), draw(st.lists(row, max_size=3))]
     elif kind == wire.MsgKind.SUMMARY:
         buckets = sorted(draw(st.sets(st.integers(0, N_BUCKETS - 1), min_size=1, max_size=4)))

@@ -40,6 +40,7 @@ EXPORTS: dict[str, list[str]] = {
         "Unsupported",
         "leftovers",
         "netns_available",
+        "own_prefix",
         "sweep",
     ],
     "agents.consistency.probe": ["record_arrivals"],
