@@ -13,7 +13,7 @@ Keys (dotted in ``--set``)::
     presence_grace_s = 0.25      how long an agent's token may be gone before its node goes
     max_message_mb = 64          larger incoming messages are rejected
     max_attr_mb = 1.0            the largest attribute value (larger data: dsr.zenoh.streams)
-    sample_rate_hz = 500.0       Zenoh samples put per second before writes coalesce (a write
+    sample_rate_hz = 1000.0      Zenoh samples put per second before writes coalesce (a write
                                  beyond it waits at most 1/rate s; raise it for a control
                                  loop faster than that which needs every write at once)
     max_clock_drift_s = 60.0     remote stamps further ahead of this machine's clock are
@@ -62,7 +62,7 @@ DEFAULTS: dict[str, Any] = {
     "presence_grace_s": 0.25,
     "max_message_mb": 64,
     "max_attr_mb": 1.0,
-    "sample_rate_hz": 500.0,
+    "sample_rate_hz": 1000.0,
     "max_clock_drift_s": 60.0,
     "cpu_latency_us": None,
     "zenoh": {},

@@ -76,7 +76,7 @@ def add_parser(sub: Any) -> None:
                    "net.ipv4.tcp_rto_max_ms=1000 (repeatable)")  # fmt: skip
     p.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
                    help="Zenoh samples a replica puts per second before its writes "
-                   "coalesce (default: the agents' own, 500)")  # fmt: skip
+                   "coalesce (default: the agents' own, 1000)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-history", action="store_true",
                    help="leave the writes out of the JSON (long runs)")  # fmt: skip

@@ -31,11 +31,12 @@ Producer = Callable[[], bytes | None]
 log = logging.getLogger("dsr.zenoh")
 
 MAX_BATCH_BYTES = 1 << 20
-DEFAULT_RATE_HZ = 500.0
+DEFAULT_RATE_HZ = 1000.0
 """Samples put at once by the writing thread (a token bucket of this rate, INLINE_BURST deep);
-past it, payloads queue and leave together at most this often. Measured on 2 cores, 4
-replicas: 250-500 Hz sustain 20,000 writes/s in all where 3,000 Hz saturate near 11,000 and
-lag far more (benchmarks/README.md)."""
+past it, payloads queue and leave together at most this often. A 1 kHz control loop's writes
+leave at once; on 2 cores, 4 replicas writing 5,000 attributes/s each hold 19,400 writes/s
+in all at 1,000 Hz and 17,900 at 3,000 Hz, with a lag 3 times smaller (benchmarks/README.md;
+500 Hz: 18,800 and smaller still)."""
 INLINE_BURST = 4.0
 
 
