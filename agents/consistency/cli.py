@@ -74,6 +74,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--sysctl", action="append", default=[], metavar="KEY=VALUE",
                    help="a kernel setting of every namespace host, e.g. "
                    "net.ipv4.tcp_rto_max_ms=1000 (repeatable)")  # fmt: skip
+    p.add_argument("--link", choices=("tcp", "udp"), default=None,
+                   help="the Zenoh link protocol between the replicas (default tcp; udp is "
+                   "best effort: anti-entropy repairs what it drops)")  # fmt: skip
     p.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
                    help="Zenoh samples a replica puts per second before its writes "
                    "coalesce (default: the agents' own, 1000)")  # fmt: skip
@@ -97,6 +100,8 @@ def _config(args: argparse.Namespace) -> Any:
             kw[name] = v
     if args.sample_rate is not None:
         kw["sample_rate_hz"] = args.sample_rate
+    if args.link is not None:
+        kw["link"] = args.link
     plant = {int(r): bug for r, bug in _pairs(args.plant, "--plant", "REPLICA=BUG")}
     if any(bug not in BUGS for bug in plant.values()):
         raise SystemExit(f"cortex bench consistency: --plant REPLICA=BUG ({', '.join(BUGS)})")

@@ -24,6 +24,7 @@ from collections.abc import Mapping, Sequence
 from dsr.zenoh.testing import free_port
 
 __all__ = [
+    "LINKS",
     "Hosts",
     "LoopbackHosts",
     "NetnsHosts",
@@ -34,6 +35,7 @@ __all__ = [
     "sweep",
 ]
 
+LINKS = ("tcp", "udp")
 SUBNET = "10.231.0"
 PORT = 7447
 _PREFIX = "cxb"
@@ -66,13 +68,17 @@ class Hosts:
     """The hosts of one run. Replica ``i`` (1-based) runs on host ``i``; with ``router``, a
     Zenoh router runs on host 0 and the replicas are its clients (every message goes through
     it), else the replicas are peers that each listen on :meth:`endpoint`, a full mesh.
-    :meth:`wrap` prefixes a host's command lines."""
+    :meth:`wrap` prefixes a host's command lines. ``link``: the Zenoh link protocol of the
+    endpoints, ``tcp`` or ``udp``."""
 
     namespaced = False
 
-    def __init__(self, n: int, router: bool = False) -> None:
+    def __init__(self, n: int, router: bool = False, link: str = "tcp") -> None:
+        if link not in LINKS:
+            raise ValueError(f"a link is one of {', '.join(LINKS)}, got {link!r}")
         self.n = n
         self.router = router
+        self.link = link
 
     @property
     def hosts(self) -> list[int]:
@@ -121,21 +127,25 @@ class Hosts:
 
 
 class LoopbackHosts(Hosts):
-    def __init__(self, n: int, router: bool = False) -> None:
-        super().__init__(n, router)
+    def __init__(self, n: int, router: bool = False, link: str = "tcp") -> None:
+        super().__init__(n, router, link)
         self.ports = {i: free_port() for i in self.hosts}
 
     def endpoint(self, i: int) -> str:
-        return f"tcp/127.0.0.1:{self.ports[i]}"
+        return f"{self.link}/127.0.0.1:{self.ports[i]}"
 
 
 class NetnsHosts(Hosts):
     namespaced = True
 
     def __init__(
-        self, n: int, router: bool = False, sysctl: Mapping[str, str] | None = None
+        self,
+        n: int,
+        router: bool = False,
+        sysctl: Mapping[str, str] | None = None,
+        link: str = "tcp",
     ) -> None:
-        super().__init__(n, router)
+        super().__init__(n, router, link)
         self.sysctl = dict(sysctl or {})
         sweep()
         self.tag = own_prefix()
@@ -187,7 +197,7 @@ class NetnsHosts(Hosts):
                 _run(["ip", "netns", "exec", h, "sysctl", "-q", "-w", f"{key}={value}"])
 
     def endpoint(self, i: int) -> str:
-        return f"tcp/{_addr(i)}:{PORT}"
+        return f"{self.link}/{_addr(i)}:{PORT}"
 
     def wrap(self, i: int, argv: list[str]) -> list[str]:
         return ["ip", "netns", "exec", self.ns(i), *argv]
@@ -206,10 +216,10 @@ class NetnsHosts(Hosts):
             script = "flush table inet cxpart\n"
             if others:
                 addrs = ", ".join(others)
-                script += (
-                    f"add rule inet cxpart input ip saddr {{ {addrs} }} drop\n"
-                    f"add rule inet cxpart output ip daddr {{ {addrs} }} drop\n"
-                )
+                # what arrives from the far side is dropped, as a network that lost it would:
+                # a sender's own stack is not told (a drop on output returns EPERM to it,
+                # which no real partition does, and Zenoh closes a UDP link on it)
+                script += f"add rule inet cxpart input ip saddr {{ {addrs} }} drop\n"
             self._nft(i, script)
 
     def heal(self) -> None:

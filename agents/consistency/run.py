@@ -33,7 +33,14 @@ from agents.consistency.faults import (
     Schedule,
     parse_schedule,
 )
-from agents.consistency.hosts import Hosts, LoopbackHosts, NetnsHosts, Unsupported, netns_available
+from agents.consistency.hosts import (
+    LINKS,
+    Hosts,
+    LoopbackHosts,
+    NetnsHosts,
+    Unsupported,
+    netns_available,
+)
 from agents.consistency.procs import ROOT, ReplicaProcess, child_env, reap_orphans
 from agents.consistency.recorder import read_rows
 from agents.consistency.scenarios import SCENARIOS
@@ -69,6 +76,7 @@ class BenchConfig:
     history: bool = True  # keep every write in the result (a long run's JSON grows by it)
     sysctl: dict[str, str] = field(default_factory=dict)  # per namespace host, e.g. TCP's
     sample_rate_hz: float = DEFAULT_RATE_HZ  # Zenoh samples per second before writes coalesce
+    link: str = "tcp"  # the Zenoh link protocol between the hosts: tcp or udp
 
     def validate(self) -> None:
         if not 2 <= self.replicas <= 8:
@@ -77,6 +85,8 @@ class BenchConfig:
             raise ValueError(f"--rate is >= 0 ops/s, got {self.rate}")
         if not self.duration > 0:
             raise ValueError(f"--duration is > 0 s, got {self.duration}")
+        if self.link not in LINKS:
+            raise ValueError(f"--link is {' or '.join(LINKS)}, got {self.link!r}")
         if not self.sample_rate_hz > 0:
             raise ValueError(f"--sample-rate is > 0 Hz, got {self.sample_rate_hz}")
         if self.api not in ("native", "pydsr"):
@@ -541,16 +551,20 @@ def _shielded() -> Iterator[None]:
 
 
 def make_hosts(
-    kind: str, n: int, router: bool = False, sysctl: dict[str, str] | None = None
+    kind: str,
+    n: int,
+    router: bool = False,
+    sysctl: dict[str, str] | None = None,
+    link: str = "tcp",
 ) -> Hosts:
     why = netns_available()
     if kind == "netns" and why:
         raise RuntimeError(f"--hosts netns: {why}")
     if kind == "netns" or (kind == "auto" and why is None):
-        return NetnsHosts(n, router, sysctl)
+        return NetnsHosts(n, router, sysctl, link)
     if sysctl:
         raise RuntimeError("--sysctl sets the kernel of namespace hosts: it needs --hosts netns")
-    return LoopbackHosts(n, router)
+    return LoopbackHosts(n, router, link)
 
 
 def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> Run:
@@ -563,7 +577,7 @@ def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> R
         raise ValueError(f"the run directory {run_dir} holds another run's records")
     reap_orphans()
     with _signals_raise():
-        hosts = make_hosts(cfg.hosts, cfg.replicas, cfg.topology == "router", cfg.sysctl)
+        hosts = make_hosts(cfg.hosts, cfg.replicas, cfg.topology == "router", cfg.sysctl, cfg.link)
         ctl = None
         try:
             ctl = _Controller(cfg, schedule, hosts, run_dir)

@@ -230,3 +230,11 @@ def test_through_pydsr_copy_edit_writeback_with_a_restart(tmp_path: Path) -> Non
     (restart,) = f["restarts"]
     assert restart["replica"] == 3 and restart["restart_to_ready_ms"] > 0
     assert restart["new_writes_visible_ms"]["n"] > 0
+
+
+def test_over_udp_links_nothing_is_lost(tmp_path: Path) -> None:
+    """Best-effort links: what Zenoh drops, anti-entropy repairs; the checker says so."""
+    cfg = BenchConfig(replicas=2, duration=3.0, rate=100.0, hosts="loopback", link="udp",
+                      run_dir=tmp_path)  # fmt: skip
+    result = run(cfg).to_json()
+    _assert_consistent_without_faults(result)

@@ -135,3 +135,14 @@ def test_a_run_refuses_a_directory_that_holds_another_runs_records(tmp_path: Pat
     (tmp_path / "r1.0.hist").write_bytes(b"")
     with pytest.raises(ValueError, match="holds another run's records"):
         run(BenchConfig(hosts="loopback", run_dir=tmp_path))
+
+
+def test_the_hosts_speak_the_link_they_are_given() -> None:
+    from agents.consistency.hosts import LoopbackHosts
+
+    assert LoopbackHosts(2).endpoint(1).startswith("tcp/127.0.0.1:")
+    assert LoopbackHosts(2, link="udp").endpoint(2).startswith("udp/127.0.0.1:")
+    with pytest.raises(ValueError, match="a link is one of tcp, udp"):
+        LoopbackHosts(2, link="quic")
+    with pytest.raises(ValueError, match="--link is tcp or udp"):
+        BenchConfig(link="quic").validate()

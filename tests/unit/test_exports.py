@@ -35,6 +35,7 @@ EXPORTS: dict[str, list[str]] = {
     ],
     "agents.consistency.hosts": [
         "Hosts",
+        "LINKS",
         "LoopbackHosts",
         "NetnsHosts",
         "Unsupported",
