@@ -317,12 +317,28 @@ def bench_rss(settle_s: float) -> dict[str, dict[str, Any]]:
                     "heavy": [h for h in HEAVY if f"/{h}" in maps],
                 }
             finally:
-                p.terminate()
-                p.wait(timeout=10)
+                stop_s = _stop(p)
+                if kind in out:
+                    out[kind]["stop_s"] = stop_s
     finally:
-        keeper.terminate()
-        keeper.wait(timeout=10)
+        _stop(keeper)
     return out
+
+
+def _stop(p: Any, timeout: float = 10.0) -> float | None:
+    """SIGTERM, then the seconds until the process ended; None: it had not after ``timeout``
+    (then it is killed, and the figure says so)."""
+    import subprocess
+
+    t0 = time.monotonic()
+    p.terminate()
+    try:
+        p.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait(timeout=timeout)
+        return None
+    return time.monotonic() - t0
 
 
 def main() -> None:
@@ -444,6 +460,14 @@ def main() -> None:
                 "MiB",
                 goal,
                 r["rss_mib"] <= 55 if kind == "idle" else None,
+            )
+            stop_s = r.get("stop_s")
+            row(
+                f"  {kind}: SIGTERM -> exited",
+                "over 10 s (killed)" if stop_s is None else round(stop_s, 2),
+                "" if stop_s is None else "s",
+                "<= 10",
+                stop_s is not None,
             )
     report("pydsr", rows, args.out)
 
