@@ -27,6 +27,7 @@ import random
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 from dsr import wire
 from dsr._core import Core
@@ -306,14 +307,10 @@ class Sync:
         if not diff:
             return
         hashes, _ = self.scan(diff)
-        if self._reply(
+        if self._answer(
             sender,
-            lambda: wire.encode(
-                wire.MsgKind.SUMMARY,
-                self.agent_id,
-                self._registry,
-                [diff, wire.pack_hashes(hashes), [], None],
-            ),
+            wire.MsgKind.SUMMARY,
+            lambda: [diff, wire.pack_hashes(hashes), [], None],
             "summary",
         ):
             self.asked[sender] = self.now()  # the answer carries entries
@@ -343,14 +340,10 @@ class Sync:
             held, ops = self.scan(buckets, lambda h: h not in theirs)
             mine = set(held)
             bits = [h in mine for h in hashes]
-            if self._reply(
+            if self._answer(
                 sender,
-                lambda: wire.encode(
-                    wire.MsgKind.SUMMARY,
-                    self.agent_id,
-                    self._registry,
-                    [buckets, b"", wire.encode_ops(ops, self._registry), wire.pack_bits(bits)],
-                ),
+                wire.MsgKind.SUMMARY,
+                lambda: [buckets, b"", wire.encode_ops(ops, self._registry), wire.pack_bits(bits)],
                 "entries",
             ):
                 self.asked[sender] = self.now()  # the answer carries entries
@@ -365,16 +358,18 @@ class Sync:
             return
         _, ops = self.scan(buckets, lacking.__contains__)
         if ops:
-            self._reply(
+            self._answer(
                 sender,
-                lambda: wire.encode(
-                    wire.MsgKind.SYNC,
-                    self.agent_id,
-                    self._registry,
-                    [wire.encode_ops(ops, self._registry), None],
-                ),
+                wire.MsgKind.SYNC,
+                lambda: [wire.encode_ops(ops, self._registry), None],
                 "entries",
             )
+
+    def _answer(self, peer: int, kind: wire.MsgKind, body: Callable[[], Any], what: str) -> bool:
+        """:meth:`_reply` with a message of ``kind`` whose body is made only if it goes."""
+        return self._reply(
+            peer, lambda: wire.encode(kind, self.agent_id, self._registry, body()), what
+        )
 
     def _reply(self, peer: int, make: Callable[[], bytes], what: str) -> bool:
         """Queue an anti-entropy reply to ``peer`` (``what``: its kind in :attr:`bytes_sent`):
