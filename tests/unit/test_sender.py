@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 
@@ -43,17 +44,31 @@ def _sender(w: Wire, rate_hz: float) -> Sender:
 
 def test_past_its_rate_a_sender_coalesces_and_keeps_every_payload_in_order() -> None:
     w = Wire()
-    s = _sender(w, rate_hz=200.0)
-    t0 = time.monotonic()
+    writer_done = threading.Event()
+    put = w.put
+
+    def held_put(key: str, sample: bytes) -> None:
+        # the sender thread's first sample waits until the writer is done: whatever is written
+        # meanwhile must queue behind it and leave together, however fast this machine is
+        if threading.current_thread().name.startswith("dsr-send"):
+            writer_done.wait(10.0)
+        put(key, sample)
+
+    s = Sender(held_put, name="test", queue_size=10_000, send_timeout=1.0,
+               max_message_bytes=1 << 20, rate_hz=200.0)  # fmt: skip
+    s.start()
     for i in range(2000):  # as fast as the loop goes: far past 200 Hz
         s.send("k", _payload(i))
+    writer_done.set()
     assert w.wait_for_payloads(2000, 10.0)
-    elapsed = w.samples[-1][0] - t0
     s.stop()
     assert [p for *_, ps in w.samples for p in ps] == [_payload(i) for i in range(2000)]
-    # at most one sample per 1/rate (plus the inline burst): the writes shared samples
-    assert len(w.samples) <= INLINE_BURST + 1 + elapsed * 200.0
-    assert len(w.samples) < 500
+    queued = [t for t, name, _ in w.samples if name.startswith("dsr-send")]
+    # the inline burst, then the held sample and what gathered behind it
+    assert len(w.samples) - len(queued) <= INLINE_BURST + 1
+    assert len(queued) <= 3
+    # samples off the sender's thread leave at most once per 1 / rate
+    assert all(b - a >= 1 / 200.0 - 1e-4 for a, b in itertools.pairwise(queued))
 
 
 def test_below_its_rate_every_payload_leaves_at_once_on_the_writers_thread() -> None:
