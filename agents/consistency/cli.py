@@ -84,6 +84,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--no-history", action="store_true",
                    help="leave the writes out of the JSON (long runs)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.add_argument("--records", type=Path, default=None, metavar="DIR",
+                   help="keep the replicas' raw records and logs in DIR (default: a "
+                   "temporary directory, removed after the run)")  # fmt: skip
     p.set_defaults(func=main)
 
 
@@ -110,6 +113,7 @@ def _config(args: argparse.Namespace) -> Any:
     return BenchConfig(seed=args.seed, api=args.api, hosts=args.hosts, plant=plant,
                        sysctl=sysctl,
                        topology=args.topology, zenoh=zenoh, history=not args.no_history,
+                       run_dir=args.records,
                        **kw)  # fmt: skip
 
 

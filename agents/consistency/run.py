@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import os
 import queue
+import shutil
 import signal
 import statistics
 import subprocess
@@ -237,7 +238,8 @@ class _Controller:
         assert self.router.stdout is not None
         line = self.router.stdout.readline()
         if '"ready"' not in line:
-            raise RuntimeError(f"the router did not start: {line!r}; see {self.dir}/router.log")
+            tail = (self.dir / "router.log").read_text(errors="replace")[-2000:]
+            raise RuntimeError(f"the router did not start: {line!r}; its log ends:\n{tail}")
 
     def stop_router(self, sig: int = signal.SIGTERM) -> None:
         r, self.router = self.router, None
@@ -504,7 +506,7 @@ class _Controller:
                 self.cfg.scenario, done, self.t_go, self.t_settled, verdict.digests
             )
         return Run(
-            config={**asdict(self.cfg), "run_dir": str(self.dir)},
+            config={**asdict(self.cfg), "run_dir": self.cfg.run_dir and str(self.cfg.run_dir)},
             hosts="netns" if self.hosts.namespaced else "loopback",
             verdict=verdict,
             faults=self.records,
@@ -571,6 +573,7 @@ def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> R
     """Run the benchmark of ``cfg``; ``view(controller, progress)`` is called as it runs."""
     cfg.validate()
     schedule = parse_schedule(cfg.faults, cfg.replicas, cfg.duration)  # errors before any start
+    own_dir = cfg.run_dir is None  # (a directory of its own goes with the run; a given one stays)
     run_dir = cfg.run_dir or Path(tempfile.mkdtemp(prefix="cortex-consistency-"))
     run_dir.mkdir(parents=True, exist_ok=True)
     if any(run_dir.glob("r*.hist")):  # (the replicas append: an old run's writes would mix in)
@@ -587,3 +590,5 @@ def run(cfg: BenchConfig, view: Callable[[Any, float], None] | None = None) -> R
                 if ctl is not None:
                     ctl.close()
                 hosts.close()
+                if own_dir:  # (the result holds what the records said)
+                    shutil.rmtree(run_dir, ignore_errors=True)

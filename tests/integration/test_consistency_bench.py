@@ -65,12 +65,16 @@ def _assert_consistent(result: dict[str, object]) -> None:
 
 def test_quick_run_on_loopback_is_consistent_and_says_what_it_skipped(tmp_path: Path) -> None:
     out = tmp_path / "c.json"
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
     p = subprocess.run(
         [sys.executable, "-m", "agents.cli", "bench", "consistency", "--quick", "--hosts",
          "loopback", "--json", "--out", str(out)],
         cwd=ROOT, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+        env={**os.environ, "TMPDIR": str(tmp)},
     )  # fmt: skip
     assert p.returncode == 0, p.stderr
+    assert list(tmp.iterdir()) == []  # the replicas' records went with the run
     assert json.loads(p.stdout)["consistent"]
     result = json.loads(out.read_text())
     assert {x.name for x in tmp_path.glob("c_*.png")} == {
@@ -125,7 +129,9 @@ def test_a_planted_bug_is_caught_with_the_lost_writes_named(
 
 
 @needs_netns
-def test_sigint_leaves_no_namespace_link_or_process(tmp_path: Path) -> None:
+def test_sigint_leaves_no_namespace_link_process_or_file(tmp_path: Path) -> None:
+    tmp = tmp_path / "tmp"  # the run's own records go here, and must go with it
+    tmp.mkdir()
     p = subprocess.Popen(
         [
             sys.executable,
@@ -146,6 +152,7 @@ def test_sigint_leaves_no_namespace_link_or_process(tmp_path: Path) -> None:
             "--no-plots",
         ],
         cwd=ROOT,
+        env={**os.environ, "TMPDIR": str(tmp)},
         stdin=subprocess.DEVNULL,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -170,6 +177,7 @@ def test_sigint_leaves_no_namespace_link_or_process(tmp_path: Path) -> None:
     assert "interrupted" in err
     assert not [ns for ns in leftovers() if ns.startswith(mine)]
     assert _replica_processes() == []
+    assert list(tmp.iterdir()) == []
     # and a second run right after works
     again = _quick("netns", tmp_path / "again")
     assert again["consistent"]
