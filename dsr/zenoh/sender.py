@@ -1,12 +1,14 @@
 """The outbound side of a transport: a token bucket for inline puts and a coalescing sender.
 
-At a low rate (a token left, nothing queued, the sender idle) a payload is put by the writing
+At a low rate (a token left, nothing queued or being put) a payload is put by the writing
 thread itself: it saves a thread hand-off. At a high rate (past ``rate_hz`` samples per
 second) it is queued, and one sender thread drains the bounded queue at most once per
-``1 / rate_hz`` s, coalescing what waits for the same key into one sample (one
+``1 / rate_hz`` s, coalescing each run of payloads for one key into one sample (one
 :func:`~dsr.zenoh.framing.frame`): a sample costs every receiver far more than the payload
 in it, so under load a replica sends fewer, fuller samples, and a write waits at most
-``1 / rate_hz`` s for its turn. A full queue blocks the writer for at most
+``1 / rate_hz`` s for its turn. Payloads leave in the order they were sent, whatever their
+key: an anti-entropy reply that overtook a delta sent before it would supersede the delta's
+value at the receiver, which would never see it. A full queue blocks the writer for at most
 ``send_timeout`` and then drops the payload, counted in :attr:`Sender.dropped`; anti-entropy
 repairs any loss. A payload may be a producer, called when the sender gets to it (None:
 nothing to send any more), so that updates gather in the replica meanwhile.
@@ -66,6 +68,10 @@ class Sender:
         self._lock = threading.Lock()  # held while putting: inline puts and batches in order
         self._tokens = INLINE_BURST
         self._tokens_at = 0.0
+        # payloads queued and not put yet (one the sender thread took out of the queue
+        # included): an inline put waits behind them, or it would overtake them
+        self._unsent = 0
+        self._unsent_lock = threading.Lock()
         self._put_at = 0.0  # when the last sample was put
         self._closed = False
         self.dropped = 0
@@ -103,9 +109,9 @@ class Sender:
         now = time.monotonic()
         tokens = min(INLINE_BURST, self._tokens + (now - self._tokens_at) * self.rate_hz)
         self._tokens_at = now
-        if tokens >= 1.0 and self._queue.empty() and self._lock.acquire(blocking=False):
+        if tokens >= 1.0 and not self._unsent and self._lock.acquire(blocking=False):
             try:
-                if self._queue.empty():
+                if not self._unsent:
                     self._tokens = tokens - 1.0
                     data = payload if isinstance(payload, bytes) else payload()
                     if data is not None:
@@ -115,9 +121,13 @@ class Sender:
             finally:
                 self._lock.release()
         self._tokens = tokens
+        with self._unsent_lock:
+            self._unsent += 1
         try:
             self._queue.put((key, payload), timeout=self.send_timeout)
         except queue.Full:
+            with self._unsent_lock:
+                self._unsent -= 1
             self.dropped += 1
             log.warning(
                 "%s: outbound queue full for %.1f s; dropped a message",
@@ -149,13 +159,23 @@ class Sender:
                     items.append(nxt)
                     p = nxt[1]
                     size += len(p) if isinstance(p, bytes) else 1024
-                batches: dict[str, list[bytes]] = {}
-                for key, p in items:
-                    data = p if isinstance(p, bytes) else p()
-                    if data is not None:
-                        batches.setdefault(key, []).append(data)
-                for key, parts in batches.items():
-                    self._put(key, frame(parts))
+                try:
+                    # runs of one key share a sample; the samples keep the payloads' order
+                    # (a reply that overtook a delta sent before it would supersede its value)
+                    runs: list[tuple[str, list[bytes]]] = []
+                    for key, p in items:
+                        data = p if isinstance(p, bytes) else p()
+                        if data is None:
+                            continue
+                        if runs and runs[-1][0] == key:
+                            runs[-1][1].append(data)
+                        else:
+                            runs.append((key, [data]))
+                    for key, parts in runs:
+                        self._put(key, frame(parts))
+                finally:
+                    with self._unsent_lock:
+                        self._unsent -= len(items)
                 self._put_at = time.monotonic()
             if stop:
                 return

@@ -87,3 +87,52 @@ def test_a_sender_rate_must_be_positive() -> None:
     with pytest.raises(ValueError, match="rate_hz must be > 0"):
         Sender(lambda k, b: None, name="x", queue_size=1, send_timeout=1.0,
                max_message_bytes=1, rate_hz=0.0)  # fmt: skip
+
+
+def test_payloads_for_different_keys_leave_in_the_order_they_were_sent() -> None:
+    w = Wire()
+    keys: list[str] = []
+    put = w.put
+
+    def keyed(key: str, sample: bytes) -> None:
+        keys.append(key)
+        put(key, sample)
+
+    s = Sender(keyed, name="test", queue_size=100, send_timeout=1.0,
+               max_message_bytes=1 << 20, rate_hz=1.0)  # fmt: skip
+    s.start()
+    order = [("all", 0), ("all", 1), ("to", 2), ("all", 3), ("to", 4), ("all", 5), ("to", 6),
+             ("to", 7), ("all", 8)]  # fmt: skip
+    for key, i in order:  # past the inline burst they queue and leave together
+        s.send(key, _payload(i))
+    assert w.wait_for_payloads(len(order), 10.0)
+    s.stop()
+    assert [p for *_, ps in w.samples for p in ps] == [_payload(i) for _, i in order]
+    assert len(keys) < len(order)  # (the last five waited for the sender: a run shared one)
+
+
+def test_an_inline_put_waits_for_a_payload_the_sender_thread_took_but_did_not_put() -> None:
+    w = Wire()
+    s = Sender(w.put, name="test", queue_size=100, send_timeout=1.0,
+               max_message_bytes=1 << 20, rate_hz=1.0)  # fmt: skip
+    took, go = threading.Event(), threading.Event()
+    get = s._queue.get
+
+    def held_get(*args: object, **kw: object) -> object:
+        item = get(*args, **kw)  # type: ignore[arg-type]
+        if item is not None:
+            took.set()
+            go.wait(10.0)  # the sender thread holds the payload, not yet its lock
+        return item
+
+    s._queue.get = held_get  # type: ignore[method-assign,assignment]
+    s.start()
+    s._tokens, s._tokens_at = 0.0, time.monotonic()  # no token: the first payload queues
+    s.send("to", _payload(1))
+    assert took.wait(10.0)
+    s._tokens = INLINE_BURST  # a token now: the next payload could go inline, ahead of it
+    s.send("all", _payload(2))
+    go.set()
+    assert w.wait_for_payloads(2, 10.0)
+    s.stop()
+    assert [p for *_, ps in w.samples for p in ps] == [_payload(1), _payload(2)]
