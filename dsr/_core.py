@@ -68,6 +68,7 @@ from dsr._ops import (
     new_op,
 )
 from dsr._rttree import RTTree
+from dsr._touched import Touched
 from dsr.clock import Stamp
 from dsr.model import RT, Attribute, ChangeEvent, EdgeKey, EventKind
 from dsr.registry import Registry
@@ -156,6 +157,7 @@ class Core:
         self.by_type: dict[str, set[int]] = {}
         self.edges_by_type: dict[str, set[EdgeKey]] = {}
         self.buckets = [0] * N_BUCKETS
+        self.touched = Touched()  # groups by their last change, for scoped anti-entropy
         self.pending: OrderedDict[tuple[Any, ...], list[Op]] = OrderedDict()
         self.pending_count = 0
         self.pending_bytes = 0
@@ -272,7 +274,9 @@ class Core:
     # --- digest -------------------------------------------------------------------------------
 
     def _flip(self, element: int, h: int) -> None:
-        self.buckets[bucket_of(element)] ^= h
+        b = bucket_of(element)
+        self.buckets[b] ^= h
+        self.touched.touch(b, element)
 
     # --- pending ------------------------------------------------------------------------------
 
@@ -625,7 +629,14 @@ class Core:
             h ^= mix(base, old.hlc ^ (old.agent_id << 40))
         attrs[name] = a
         b = bucket_cache.get(nid)
-        self.buckets[bucket_of(nid) if b is None else b] ^= h
+        if b is None:
+            b = bucket_of(nid)
+        self.buckets[b] ^= h
+        touched = self.touched  # (Touched.touch inlined)
+        t = touched.by_bucket[b]
+        if t.get(nid) != touched.seq:
+            t[nid] = touched.seq
+            t.move_to_end(nid)
         if self.want_events and (a.value is not None or old is not None):
             rec = self.nodes[nid]
             if self.owner.get(rec.name) == nid:  # visible

@@ -252,6 +252,7 @@ def bulk_load(core: Core, c: dict[str, list[Any]]) -> None:
     finally:
         core.want_events = want
     core.buckets = core.recompute_buckets()
+    core.touched.forget_all()  # (loaded without touches)
     core.max_hlc = top
     for op in parked:  # entries whose node or edge the snapshot lacks: the usual path
         core.merge(op)

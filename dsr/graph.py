@@ -967,6 +967,11 @@ class Graph:
             "rejected": core.refusals.total,
             "replies_refused": self.replies_refused,
             "malformed": self.malformed,
+            # buckets summed up since start: by the groups touched since the last agreement
+            # with the peer (dsr._reconcile), or whole; and the groups still tracked
+            "sync_scoped_buckets": self._sync.scoped["groups"],
+            "sync_whole_buckets": self._sync.scoped["whole"],
+            "sync_touched_groups": sum(len(t) for t in core.touched.by_bucket),
         } | {f"sync_bytes_{k}": v for k, v in self._sync.bytes_sent.items()}
 
     def close(self) -> None:

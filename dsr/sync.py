@@ -6,10 +6,14 @@ a document from the provider that syncs it). It speaks through the transport's
 (``now``, ``rng``, ``sleep``), so that tests drive it deterministically.
 
 - Anti-entropy: a replica offers its digest (256 bucket hashes); a peer answers with a
-  summary, the hashes of its entries in the buckets that differ; the replica sends the entries
-  the peer lacks and a bitmap of which of the peer's entries it holds; the peer sends the rest.
-  Only entries that differ travel (plus 8 bytes and one bit per entry of the buckets that
-  differ), never a whole bucket; an empty replica gets one snapshot.
+  summary, the hashes of its entries in the buckets that differ, within its *scope* of each:
+  the node groups it changed since the two last found that bucket equal (the whole bucket
+  without such an agreement; :mod:`dsr._reconcile`). The replica sends the entries the peer
+  lacks, a bitmap of which of the peer's entries it holds, and the summary of what its own
+  scopes add; the peer sends the rest and answers that in turn. Only entries that differ
+  travel, plus 8 bytes and one bit per entry of the groups either side changed since they
+  last agreed; an empty replica gets one snapshot. A peer that finds a digest its own says
+  so (an empty summary), which is an agreement on every bucket.
   Replies go only to live peers and within a per-peer byte budget (forged digests cannot make
   a replica an amplifier), and relayed entries are taken only from a peer this replica asked
   within :data:`ASK_WINDOW_S`.
@@ -31,21 +35,9 @@ from typing import Any
 
 from dsr import wire
 from dsr._core import Core
-from dsr._digest import h_eattr, h_edge, h_grave, h_nattr, h_node
 from dsr._graves import GraveCollector
-from dsr._ops import (
-    KIND_A,
-    KIND_B,
-    KIND_E,
-    KIND_G,
-    KIND_N,
-    EdgeAttrOp,
-    EdgeOp,
-    GraveOp,
-    NodeAttrOp,
-    NodeOp,
-    Op,
-)
+from dsr._ops import Op
+from dsr._reconcile import Agreements, counter_scopes, scan
 from dsr.errors import DSRError, JoinTimeout
 from dsr.registry import Registry
 from dsr.transport import Capabilities
@@ -141,8 +133,12 @@ class Sync:
         self.reply_bytes_per_s = reply_bytes_per_s
         self.reply_burst_bytes = reply_burst_bytes
         self._budgets: dict[int, ByteBudget] = {}  # anti-entropy replies, per peer
-        # peer -> (buckets, hashes) of the summary we sent it, until its answer comes
-        self._summaries: dict[int, tuple[list[int], list[int]]] = {}
+        # (peer, nonce) -> the ask of a summary we sent it, until its answer comes
+        self._pending: dict[tuple[int, int], wire.Ask] = {}
+        self._nonce = 0
+        self.agreements = Agreements()  # what each peer and this replica last found equal
+        self.scoped = {"groups": 0, "whole": 0}  # buckets summed up, by their scope
+        self._marks_sent: dict[int, int] = {}  # peer -> the mark of our last digest to it
         # snapshots for joiners: several peers' worth at once, then the per-peer rate x 4
         self._snapshot_budget = ByteBudget(4 * reply_bytes_per_s, 4 * reply_burst_bytes, now)
         self.asked: dict[int, float] = {}  # peer -> when we last asked it (digest, request)
@@ -188,12 +184,17 @@ class Sync:
         if self.caps is None:
             return
         with self._lock:
+            mark = self._core.touched.mark()
             payload = wire.encode(
                 wire.MsgKind.DIGEST,
                 self.agent_id,
                 self._registry,
-                wire.encode_digest(self._core.buckets),
+                wire.encode_digest(self._core.buckets, mark),
             )
+            for p in self.peers() if peer is None else (peer,):
+                if len(self._marks_sent) > 1024:
+                    self._marks_sent.clear()
+                self._marks_sent[p] = mark
         t = self.caps.transport
         if peer is None:
             self._asked_all = self.now()
@@ -219,6 +220,8 @@ class Sync:
             if peers:
                 self.anti_entropy(self.rng.choice(peers))
             self.collect_graves()
+            with self._lock:  # touches no live peer's agreement needs any more
+                self._core.touched.prune(self.agreements.floors(self.peers()))
 
         def appeared() -> None:
             now = set(self.peers())
@@ -258,11 +261,11 @@ class Sync:
         elif kind == wire.MsgKind.HELLO_ACK:
             self.on_hello_ack(msg.sender, msg.nonce)
         elif kind == wire.MsgKind.DIGEST and msg.digest is not None:
-            self.on_digest(msg.sender, msg.digest)
+            self.on_digest(msg.sender, msg.digest, msg.nonce)
         elif kind == wire.MsgKind.GRAVES and msg.report is not None:
             self.on_graves(msg.sender, msg.report)
         elif kind == wire.MsgKind.SUMMARY:
-            self.on_summary(msg.sender, msg.buckets, msg.hashes, msg.have, network)
+            self.on_summary(msg.sender, msg.ask, msg.answer, network)
 
     # --- graves ---------------------------------------------------------------------------
 
@@ -294,9 +297,10 @@ class Sync:
         since = self.now() - ASK_WINDOW_S
         return self.asked.get(peer, -1e18) >= since or self._asked_all >= since
 
-    def on_digest(self, sender: int, digest: list[int]) -> None:
+    def on_digest(self, sender: int, digest: list[int], their_mark: int = 0) -> None:
         """Answer a peer's digest (under the lock): a snapshot to an empty replica, else a
-        SUMMARY, the hashes of this replica's entries in the buckets that differ."""
+        SUMMARY of the buckets that differ, each within this replica's scope of it
+        (:mod:`dsr._reconcile`); the buckets found equal are an agreement with the peer."""
         core = self._core
         mine = core.buckets
         if not any(digest) and any(mine):
@@ -304,66 +308,116 @@ class Sync:
             self._reply(sender, self._snapshot, "snapshot")
             return
         diff = [b for b in range(len(mine)) if mine[b] != digest[b]]
-        if not diff:
+        if sender not in self.peers():
+            self.replies_refused += 1
+            self._core.refuse(f"reply: agent {sender} is not a live peer; no reply")
             return
-        hashes, _ = self.scan(diff)
+        self.agreements.record(sender, core.touched.mark(), diff)
+        if not diff:  # (an empty summary: the peer learns that we agree)
+            self._ask(sender, [], [], their_mark, [], None)
+            return
+        scopes = [self.agreements.scope(core, sender, b) for b in diff]
+        wanted = [None if sc is None else (False, sc) for sc in scopes]
+        self._ask(sender, diff, wanted, their_mark, [], None)
+
+    def _ask(
+        self,
+        peer: int,
+        buckets: list[int],
+        scopes: list[wire.Scope],
+        mark: int | None,
+        ops: list[Op],
+        answer: tuple[int, bytes] | None,
+    ) -> None:
+        """Send ``peer`` a SUMMARY: the hashes of our entries in ``scopes`` of ``buckets`` (an
+        ask, kept until its answer comes), with ``ops`` and ``answer`` to one of its asks."""
+        hashes, _ = self.scan(buckets, scopes=scopes)
+        for sc in scopes:
+            self.scoped["whole" if sc is None or sc[0] else "groups"] += 1
+        self._nonce += 1
+        ask = wire.Ask(self._nonce, mark, buckets, hashes, scopes)
         if self._answer(
-            sender,
+            peer,
             wire.MsgKind.SUMMARY,
-            lambda: [diff, wire.pack_hashes(hashes), [], None],
-            "summary",
+            lambda: [
+                wire.encode_ask(ask),
+                None if answer is None else list(answer),
+                wire.encode_ops(ops, self._registry),
+            ],
+            "summary" if not ops and answer is None else "entries",
         ):
-            self.asked[sender] = self.now()  # the answer carries entries
-            if len(self._summaries) > 1024:
-                self._summaries.clear()
-            self._summaries[sender] = (diff, hashes)
+            if not buckets:
+                return
+            self.asked[peer] = self.now()  # the answer carries entries
+            if len(self._pending) > 1024:
+                self._pending.clear()
+            self._pending[(peer, ask.nonce)] = ask
 
     def on_summary(
         self,
         sender: int,
-        buckets: list[int],
-        hashes: list[int],
-        have: bytes | None,
+        ask: wire.Ask | None,
+        answer: tuple[int, bytes] | None,
         network: bool,
     ) -> None:
         """Answer a SUMMARY (under the lock, after its entries were merged).
 
-        A peer's summary of the buckets that differ (``have`` None) is answered with this
-        replica's entries whose hashes it lacks and a bitmap of which of its hashes this
-        replica holds; the answer to our own summary (``have`` set) with the entries that
-        bitmap says the peer lacks. Entries changed meanwhile travel as deltas anyway."""
+        Its ``ask`` (a peer's hashes in some scopes of some buckets) is answered with this
+        replica's entries in those scopes whose hashes it lacks and a bitmap of which of its
+        hashes this replica holds; on the first summary of an exchange, with our own ask of
+        what our scopes add to the peer's. Its ``answer`` (to an ask of ours) is followed by
+        the entries its bitmap says the peer lacks. Entries changed meanwhile travel as deltas
+        anyway."""
         if network and not self.was_asked(sender):
             self._core.refuse("unsolicited: a summary answering no digest of ours")
             return
-        if have is None:
-            theirs = set(hashes)
-            held, ops = self.scan(buckets, lambda h: h not in theirs)
-            mine = set(held)
-            bits = [h in mine for h in hashes]
-            if self._answer(
-                sender,
-                wire.MsgKind.SUMMARY,
-                lambda: [buckets, b"", wire.encode_ops(ops, self._registry), wire.pack_bits(bits)],
-                "entries",
-            ):
-                self.asked[sender] = self.now()  # the answer carries entries
+        core = self._core
+        ops: list[Op] = []
+        if answer is not None:
+            sent = self._pending.pop((sender, answer[0]), None)
+            got = None if sent is None else wire.unpack_bits(answer[1], len(sent.hashes))
+            if sent is None or got is None:
+                core.refuse("summary: an answer to no summary of ours; ignored")
+                return
+            lacking = {h for h, g in zip(sent.hashes, got, strict=True) if not g}
+            if lacking:
+                ops += self.scan(sent.buckets, lacking.__contains__, sent.scopes)[1]
+        if ask is not None and ask.mark is not None:  # it answers our digest of that mark
+            sent_mark = self._marks_sent.get(sender)
+            if sent_mark is not None and ask.mark <= sent_mark:
+                self.agreements.record(sender, ask.mark, ask.buckets)
+            if not ask.buckets:  # (the peer found it its own)
+                ask = None
+        if ask is None:
+            if ops:
+                self._answer(
+                    sender,
+                    wire.MsgKind.SYNC,
+                    lambda: [wire.encode_ops(ops, self._registry), None],
+                    "entries",
+                )
             return
-        sent = self._summaries.pop(sender, None)
-        got = None if sent is None else wire.unpack_bits(have, len(sent[1]))
-        if sent is None or got is None or sent[0] != buckets:
-            self._core.refuse("summary: an answer to no summary of ours; ignored")
-            return
-        lacking = {h for h, g in zip(sent[1], got, strict=True) if not g}
-        if not lacking:
-            return
-        _, ops = self.scan(buckets, lacking.__contains__)
-        if ops:
-            self._answer(
-                sender,
-                wire.MsgKind.SYNC,
-                lambda: [wire.encode_ops(ops, self._registry), None],
-                "entries",
+        theirs = set(ask.hashes)
+        held, mine = self.scan(ask.buckets, lambda h: h not in theirs, ask.scopes)
+        ops += mine
+        have = set(held)
+        reply = (ask.nonce, wire.pack_bits([h in have for h in ask.hashes]))
+        more: tuple[list[int], list[wire.Scope]] = ([], [])
+        if ask.mark is not None:  # the first summary of an exchange: our scopes add to it
+            scopes: list[wire.Scope] = (
+                ask.scopes if ask.scopes is not None else [None] * len(ask.buckets)
             )
+            more = counter_scopes(core, self.agreements, sender, ask.buckets, scopes)
+        if more[0]:
+            self._ask(sender, more[0], more[1], None, ops, reply)
+            return
+        self._answer(
+            sender,
+            wire.MsgKind.SUMMARY,
+            lambda: [None, list(reply), wire.encode_ops(ops, self._registry)],
+            "entries",
+        )
+        self.asked[sender] = self.now()  # (its answer may still carry entries)
 
     def _answer(self, peer: int, kind: wire.MsgKind, body: Callable[[], Any], what: str) -> bool:
         """:meth:`_reply` with a message of ``kind`` whose body is made only if it goes."""
@@ -401,50 +455,14 @@ class Sync:
         return budget
 
     def scan(
-        self, buckets: list[int], select: Callable[[int], bool] | None = None
+        self,
+        buckets: list[int],
+        select: Callable[[int], bool] | None = None,
+        scopes: list[wire.Scope] | None = None,
     ) -> tuple[list[int], list[Op]]:
-        """The digest hashes of every stored entry in ``buckets``, and the entries whose hash
-        ``select`` picks (none without it), node records before what hangs from them. Reads
-        only those buckets' entries (:class:`~dsr._digest.Bucketed`)."""
-        core = self._core
-        hashes: list[int] = []
-        ops: list[Op] = []
-        keep = hashes.append
-        nattrs, eattrs, out_keys, edges = core.nattrs, core.eattrs, core.out_keys, core.edges
-        for b in buckets:
-            for nid in core.graves.in_bucket[b]:
-                st = core.graves[nid]
-                h = h_grave(nid, st)
-                keep(h)
-                if select is not None and select(h):
-                    ops.append(GraveOp(KIND_G, nid, st[0], st[1]))
-            for nid in core.nodes.in_bucket[b]:
-                rec = core.nodes[nid]
-                h = h_node(nid, rec.hlc, rec.agent)
-                keep(h)
-                if select is not None and select(h):
-                    ops.append(
-                        NodeOp(KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent)
-                    )
-                for name, a in nattrs.get(nid, {}).items():
-                    h = h_nattr(nid, name, a)
-                    keep(h)
-                    if select is not None and select(h):
-                        ops.append(NodeAttrOp(KIND_A, nid, name, a))
-        for b in buckets:  # edges after every node record: their far ends may be in these
-            for nid in core.nodes.in_bucket[b]:
-                for key in out_keys.get(nid, ()):
-                    erec = edges[key]
-                    h = h_edge(key, erec.hlc, erec.agent)
-                    keep(h)
-                    if select is not None and select(h):
-                        ops.append(EdgeOp(KIND_E, key, erec.alive, erec.hlc, erec.agent))
-                    for name, a in eattrs.get(key, {}).items():
-                        h = h_eattr(key, name, a)
-                        keep(h)
-                        if select is not None and select(h):
-                            ops.append(EdgeAttrOp(KIND_B, key, name, a))
-        return hashes, ops
+        """The digest hashes of every stored entry in ``scopes`` of ``buckets`` (None: whole)
+        and the entries whose hash ``select`` picks (:func:`dsr._reconcile.scan`)."""
+        return scan(self._core, buckets, scopes, select)
 
     # --- joining --------------------------------------------------------------------------
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Iterable
 from enum import IntEnum
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgpack
 import numpy as np
@@ -42,11 +42,15 @@ from dsr.values import to_wire
 
 __all__ = [
     "VERSION",
+    "Ask",
     "Message",
     "MsgKind",
+    "Scope",
     "decode",
     "encode",
+    "encode_ask",
     "encode_deltas",
+    "encode_digest",
     "encode_ops",
     "pack_bits",
     "pack_hashes",
@@ -76,19 +80,36 @@ MAX_SUMMARY_HASHES = 1 << 22
 """At most this many entry hashes in one SUMMARY (32 MiB of them)."""
 
 
+Scope = tuple[bool, list[int]] | None
+"""Which node groups of a bucket a summary covers: None, all of them; ``(False, groups)``,
+those; ``(True, groups)``, all but those."""
+
+
+class Ask(NamedTuple):
+    """A summary's question: the hashes of the sender's entries in the ``scopes`` (None: all
+    whole) of ``buckets``; answered by the entries the receiver holds beyond them and a bitmap
+    of which of them it holds, under ``nonce``. ``mark``: the digest it answers (its sender's
+    mark, echoed), on the first summary of an exchange."""
+
+    nonce: int
+    mark: int | None
+    buckets: list[int]
+    hashes: list[int]
+    scopes: list[Scope] | None
+
+
 class Message:
     """A decoded message: ``ops`` for DELTA, SYNC and SUMMARY, ``digest`` for DIGEST,
-    ``nonce`` for HELLO and HELLO_ACK; for SUMMARY, ``buckets`` (the ones that differ),
-    ``hashes`` (the sender's entry hashes in them) and ``have`` (None, or a bitmap over the
-    hashes of the summary it answers: which of them the sender holds)."""
+    ``nonce`` for HELLO and HELLO_ACK (and the sender's mark for DIGEST); for SUMMARY,
+    ``ask`` (an :class:`Ask`, or None) and ``answer`` (None, or the nonce of the ask it
+    answers and a bitmap over its hashes: which of them the sender holds)."""
 
     __slots__ = (
-        "buckets",
+        "answer",
+        "ask",
         "columns",
         "digest",
         "groups",
-        "hashes",
-        "have",
         "kind",
         "nonce",
         "ops",
@@ -107,9 +128,8 @@ class Message:
         self.sender = sender
         self.ops = ops or []
         self.digest = digest
-        self.buckets: list[int] = []
-        self.hashes: list[int] = []
-        self.have: bytes | None = None
+        self.ask: Ask | None = None  # SUMMARY
+        self.answer: tuple[int, bytes] | None = None  # SUMMARY
         self.report: tuple[int, dict[int, tuple[int, int, bool]]] | None = None  # GRAVES
         self.columns: dict[str, list[Any]] | None = None
         self.groups: list[list[Op]] | None = None  # DELTAS: the ops of each update
@@ -321,10 +341,15 @@ def _deltas(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
 
 
 def _digest(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
-    if type(body) is not bytes or len(body) != 8 * N_BUCKETS:
+    if type(body) is not list or len(body) != 2:
+        raise MalformedMessage("a digest body is [buckets, mark]")
+    blob, mark = body
+    if type(blob) is not bytes or len(blob) != 8 * N_BUCKETS:
         raise MalformedMessage(f"a digest is {8 * N_BUCKETS} bytes")
-    digest = [int.from_bytes(body[i : i + 8], "little") for i in range(0, len(body), 8)]
-    return Message(mk, sender, digest=digest)
+    digest = [int.from_bytes(blob[i : i + 8], "little") for i in range(0, len(blob), 8)]
+    msg = Message(mk, sender, digest=digest)
+    msg.nonce = u64_field(mark, "digest mark")
+    return msg
 
 
 def _hello(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
@@ -348,12 +373,31 @@ def _sync(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
 
 
 def _summary(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
-    if type(body) is not list or len(body) != 4:
-        raise MalformedMessage("a summary body is [buckets, hashes, ops, have]")
-    buckets, hashes, ops, have = body
+    if type(body) is not list or len(body) != 3:
+        raise MalformedMessage("a summary body is [ask, answer, ops]")
+    ask, answer, ops = body
+    msg = Message(mk, sender, ops=_ops(ops, reg))
+    if ask is not None:
+        msg.ask = _ask(ask)
+    if answer is not None:
+        if (
+            type(answer) is not list
+            or len(answer) != 2
+            or type(answer[1]) is not bytes
+            or len(answer[1]) > MAX_SUMMARY_HASHES // 8 + 1
+        ):
+            raise MalformedMessage("a summary's answer is [nonce, bitmap]")
+        msg.answer = (u64_field(answer[0], "summary nonce"), answer[1])
+    return msg
+
+
+def _ask(ask: Any) -> Ask:
+    if type(ask) is not list or len(ask) != 5:
+        raise MalformedMessage("a summary's ask is [nonce, digest mark, buckets, hashes, scopes]")
+    nonce, mark, buckets, hashes, scopes = ask
     if (
         type(buckets) is not list
-        or not buckets
+        or (not buckets and mark is None)  # (none: "your digest of that mark is mine")
         or any(type(b) is not int or not 0 <= b < N_BUCKETS for b in buckets)
         or any(buckets[i] >= buckets[i + 1] for i in range(len(buckets) - 1))
     ):
@@ -362,13 +406,32 @@ def _summary(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
         raise MalformedMessage(
             f"summary hashes are 8 bytes each, at most {MAX_SUMMARY_HASHES} of them"
         )
-    if have is not None and (type(have) is not bytes or len(have) > MAX_SUMMARY_HASHES // 8 + 1):
-        raise MalformedMessage("a summary's answer bitmap is bytes")
-    msg = Message(mk, sender, ops=_ops(ops, reg))
-    msg.buckets = buckets
-    msg.hashes = unpack_hashes(hashes)
-    msg.have = have
-    return msg
+    out: list[Scope] | None = None
+    if scopes is not None:
+        if type(scopes) is not list or len(scopes) != len(buckets):
+            raise MalformedMessage("a summary has one scope per bucket")
+        out = []
+        total = 0
+        for sc in scopes:
+            if sc is None:
+                out.append(None)
+                continue
+            if type(sc) is not list or len(sc) != 2 or type(sc[0]) is not bool:
+                raise MalformedMessage("a summary scope is None or [but, groups]")
+            groups = sc[1]
+            if type(groups) is not list:
+                raise MalformedMessage("a summary scope's groups are a list of node ids")
+            total += len(groups)
+            if total > MAX_SUMMARY_HASHES:
+                raise MalformedMessage(f"a summary names at most {MAX_SUMMARY_HASHES} groups")
+            out.append((sc[0], [u64_field(g, "node id") for g in groups]))
+    return Ask(
+        u64_field(nonce, "summary nonce"),
+        None if mark is None else u64_field(mark, "digest mark"),
+        buckets,
+        unpack_hashes(hashes),
+        out,
+    )
 
 
 def _graves(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
@@ -423,5 +486,11 @@ def unpack_bits(blob: bytes, n: int) -> list[bool] | None:
     return bits[:n].astype(bool).tolist()  # type: ignore[no-any-return]
 
 
-def encode_digest(buckets: list[int]) -> bytes:
-    return b"".join(b.to_bytes(8, "little") for b in buckets)
+def encode_digest(buckets: list[int], mark: int) -> list[Any]:
+    """A DIGEST body: the buckets, and the sender's mark (echoed by the summary answering it)."""
+    return [b"".join(b.to_bytes(8, "little") for b in buckets), mark]
+
+
+def encode_ask(ask: Ask) -> list[Any]:
+    scopes = None if ask.scopes is None else [None if s is None else list(s) for s in ask.scopes]
+    return [ask.nonce, ask.mark, ask.buckets, pack_hashes(ask.hashes), scopes]

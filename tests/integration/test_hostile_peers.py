@@ -101,7 +101,7 @@ def test_an_outside_peer_cannot_break_the_graph(procs: list[AgentProc]) -> None:
         mine = f"cortex/lab/all/{EVIL}"
         frames = [(mine, b"\x00" + wire.encode_deltas([ops], EVIL, REG)) for ops in attacks]
         # an all-zero digest from an agent that is not alive: nobody may answer it
-        zero = wire.encode(wire.MsgKind.DIGEST, 999, REG, wire.encode_digest([0] * 256))
+        zero = wire.encode(wire.MsgKind.DIGEST, 999, REG, wire.encode_digest([0] * 256, 0))
         frames.append(("cortex/lab/all/999", b"\x00" + zero))
         # a 1 MB node name and a message nested 100,000 levels deep
         huge = msgpack.packb(

@@ -10,12 +10,20 @@ import random
 
 import pytest
 
-from dsr import DuplicateName, Faults, Graph, Hub, RTCycle, wire
+from dsr import DuplicateName, Faults, Graph, Hub, RTCycle, _reconcile, wire
 from dsr.invariants import violations
 from tests.conftest import converge
 
 
-def run_workload(seed: int, n_ops: int, n_replicas: int = 5) -> list[Graph]:
+def run_workload(seed: int, n_ops: int, n_replicas: int = 5, settle: bool = True) -> list[Graph]:
+    """``settle``: heal, clear the faults and run anti-entropy until every digest is equal."""
+    graphs, hub = _workload(seed, n_ops, n_replicas)
+    if settle:
+        converge(hub, graphs)
+    return graphs
+
+
+def _workload(seed: int, n_ops: int, n_replicas: int) -> tuple[list[Graph], Hub]:
     rng = random.Random(seed)
     # odd seeds coalesce deltas as a loaded Zenoh transport does
     hub = Hub(
@@ -66,8 +74,7 @@ def run_workload(seed: int, n_ops: int, n_replicas: int = 5) -> list[Graph]:
                 hub.heal()
         if step % 97 == 0:
             rng.choice(graphs).anti_entropy()
-    converge(hub, graphs)
-    return graphs
+    return graphs, hub
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -103,3 +110,22 @@ def test_anti_entropy_reads_every_entry_of_a_bucket_and_nothing_else(seed: int) 
     )
     assert copy.state_digest() == g.state_digest()
     assert copy.bucket_digest() == digest
+
+
+@pytest.mark.parametrize("seed", [6, 7, 8, 9])
+def test_one_exchange_of_every_pair_converges_on_the_scopes_alone(
+    seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """After a history of loss, duplicates, reordering and partitions, one digest exchange
+    of every pair of replicas converges them, each summing up only the groups it touched since
+    it last agreed with the other: the scopes miss nothing (the whole-bucket fallback is off)."""
+    monkeypatch.setattr(_reconcile, "STRIKES", 10**9)
+    graphs, hub = _workload(seed, 2000, 4)
+    hub.heal()
+    hub.faults = Faults()
+    hub.run_until_quiet()
+    for g in graphs:
+        g.anti_entropy()
+    hub.run_until_quiet()
+    assert len({g.state_digest() for g in graphs}) == 1
+    assert len({tuple(g.bucket_digest()) for g in graphs}) == 1

@@ -96,12 +96,13 @@ def messages(draw: st.DrawFn) -> bytes:
     elif kind == wire.MsgKind.DELTAS:
         body = draw(st.lists(bodies, min_size=1, max_size=3))
     elif kind == wire.MsgKind.DIGEST:
-        body = draw(
+        blob = draw(
             st.one_of(
                 st.just(bytes(8 * N_BUCKETS)),
                 st.binary(min_size=8 * N_BUCKETS, max_size=8 * N_BUCKETS),
             )
         )
+        body = [blob, draw(st.one_of(st.integers(-1, 2**64 - 1), st.none()))]
     elif kind == wire.MsgKind.SYNC:
         body = [draw(bodies), None]
     elif kind == wire.MsgKind.GRAVES:
@@ -113,8 +114,18 @@ def messages(draw: st.DrawFn) -> bytes:
     elif kind == wire.MsgKind.SUMMARY:
         buckets = sorted(draw(st.sets(st.integers(0, N_BUCKETS - 1), min_size=1, max_size=4)))
         hashes = draw(st.lists(st.integers(0, 2**64 - 1), max_size=6))
-        have = draw(st.one_of(st.none(), st.binary(max_size=2)))
-        body = [buckets, wire.pack_hashes(hashes), draw(bodies), have]
+        groups = st.lists(st.integers(-1, 2**64 - 1), max_size=3)
+        scope = st.one_of(st.none(), st.tuples(st.booleans(), groups).map(list), groups)
+        scopes = draw(st.one_of(st.none(), st.lists(scope, min_size=len(buckets),
+                                                    max_size=len(buckets) + 1)))  # fmt: skip
+        mark = draw(st.one_of(st.none(), st.integers(-1, 2**64 - 1)))
+        ask = [draw(st.integers(0, 9)), mark, buckets, wire.pack_hashes(hashes), scopes]
+        answer = [draw(st.integers(-1, 9)), draw(st.binary(max_size=2))]
+        body = [
+            draw(st.one_of(st.none(), st.just(ask))),
+            draw(st.one_of(st.none(), st.just(answer))),
+            draw(bodies),
+        ]
     elif kind in (wire.MsgKind.HELLO, wire.MsgKind.HELLO_ACK):  # a nonce, or not
         body = draw(
             st.one_of(

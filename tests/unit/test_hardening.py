@@ -373,14 +373,14 @@ def test_a_huge_name_is_not_copied_into_the_log(caplog: pytest.LogCaptureFixture
 
 def test_no_reply_to_a_digest_from_a_spoofed_or_dead_sender(lab: Any) -> None:
     hub, a, b, bad = lab
-    zero = wire.encode(wire.MsgKind.DIGEST, 99, REG, wire.encode_digest([0] * 256))
+    zero = wire.encode(wire.MsgKind.DIGEST, 99, REG, wire.encode_digest([0] * 256, 0))
     sent = hub.delivered
     bad.raw(zero)  # agent 99 does not exist
     hub.run_until_quiet()
     assert hub.delivered - sent == 2  # the forged digest reached a and b; nothing went back
     assert a.stats()["replies_refused"] == 1 and b.stats()["replies_refused"] == 1
     for sender in range(1000, 1100):  # digests that differ everywhere, from forged senders
-        bad.raw(wire.encode(wire.MsgKind.DIGEST, sender, REG, wire.encode_digest([1] * 256)))
+        bad.raw(wire.encode(wire.MsgKind.DIGEST, sender, REG, wire.encode_digest([1] * 256, 0)))
     hub.run_until_quiet()
     assert a.stats()["replies_refused"] == 101
     assert not set(a.sync.asked) & set(range(1000, 1100))  # and they leave nothing behind
@@ -393,7 +393,7 @@ def test_replies_to_one_peer_stay_within_its_byte_budget() -> None:
     for i in range(200):
         a.insert_node("object", f"o{i}", {"color": "x" * 100})
     bad = Forger(hub)
-    zero = wire.encode(wire.MsgKind.DIGEST, 66, REG, wire.encode_digest([0] * 256))
+    zero = wire.encode(wire.MsgKind.DIGEST, 66, REG, wire.encode_digest([0] * 256, 0))
     for _ in range(20):
         bad.raw(zero)
     hub.run_until_quiet()

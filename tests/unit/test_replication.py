@@ -146,6 +146,35 @@ def test_anti_entropy_sends_only_the_entries_that_differ_not_their_buckets() -> 
     assert resync < 2 * 8 * 1024 + 16 * entries + 120 * 100, resync  # no 16 KiB blob moved
 
 
+def test_after_a_partition_a_summary_names_only_the_groups_written_meanwhile() -> None:
+    """Replicas that agreed before a partition sum up, after it, only the node groups either
+    side changed since: the summary grows with what was written, not with the graph."""
+    hub = Hub(seed=4)
+    a, _b = _pair(hub)
+    c = Graph(3, transport=hub.transport())
+    ids = [a.insert_node("object", f"o{i}", {"pos_x": 0.0, "pos_y": 0.0}) for i in range(5000)]
+    hub.run_until_quiet()
+    a.anti_entropy(peer=3)  # every bucket equal: an agreement on both sides
+    hub.run_until_quiet()
+    hub.partition([1, 2], [3])
+    for i in range(0, 200, 2):  # 200 nodes of the 5,000 change, half on each side
+        a.set_attr(ids[i], "pos_x", float(i))
+        c.set_attr(ids[i + 1], "pos_y", float(i))
+    hub.run_until_quiet()
+    hub.heal()
+    before = {g.agent_id: g.stats() for g in (a, c)}
+    c.anti_entropy(peer=1)
+    hub.run_until_quiet()
+    assert c.state_digest() == a.state_digest()
+    assert a.get_attr(ids[1], "pos_y") == 0.0 and c.get_attr(ids[198], "pos_x") == 198.0
+    summary = sum(g.stats()["sync_bytes_summary"] - before[g.agent_id]["sync_bytes_summary"]
+                  for g in (a, c))  # fmt: skip
+    # 3 entries (the node record, two attributes) of each of the 200 groups, 8 bytes a hash;
+    # the whole buckets would be 15,000 hashes
+    assert summary < 200 * 3 * 8 * 2 + 4096, summary
+    assert a.stats()["sync_scoped_buckets"] > 0 and a.stats()["sync_whole_buckets"] == 0
+
+
 def test_a_summary_answer_that_answers_no_summary_is_refused(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
@@ -154,7 +183,7 @@ def test_a_summary_answer_that_answers_no_summary_is_refused(
     a.insert_node("object", "o")
     hub.run_until_quiet()
     a.anti_entropy(peer=2)  # a asked b, so b's entries would be taken
-    forged = wire.encode(wire.MsgKind.SUMMARY, 2, a.registry, [[0, 1], b"", [], b"\x00"])
+    forged = wire.encode(wire.MsgKind.SUMMARY, 2, a.registry, [None, [7, b"\x00"], []])
     rejected = a.stats()["rejected"]
     with caplog.at_level(logging.WARNING):
         a.receive(forged)

@@ -96,7 +96,7 @@ def test_the_sync_protocol_runs_on_the_injected_clock_and_random_source() -> Non
         a.insert_node("object", f"o{i}")
     empty = hub.transport()  # a live peer that keeps asking as an empty replica would
     empty.open(9, lambda payload: None)
-    ask = wire.encode(wire.MsgKind.DIGEST, 9, a.registry, wire.encode_digest([0] * 256))
+    ask = wire.encode(wire.MsgKind.DIGEST, 9, a.registry, wire.encode_digest([0] * 256, 0))
 
     def asks(n: int) -> int:
         before = a.replies_refused
