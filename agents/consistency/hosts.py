@@ -2,11 +2,12 @@
 
 :class:`NetnsHosts` (root on Linux, iproute2 and nftables): one network namespace per replica,
 each joined by a veth pair to a bridge in a switch namespace of the run's own, so that every
-fault is a real network fault: a partition or packet loss is an nftables rule in the host's
-namespace (``numgen random`` drops: this kernel has no netem), a bandwidth limit a tbf qdisc on
-both ends of the host's link. Everything the run creates is named after its process id
-(``cxb<pid>...``) and removed by :meth:`NetnsHosts.close`; what a run killed with SIGKILL left
-behind is swept by the next run (its pid is dead).
+fault is a real network fault: a partition is an nftables rule set on the switch (it drops what
+crosses between the sides, and starts and heals at one instant for every host), packet loss an
+nftables rule in the host's namespace (``numgen random`` drops: this kernel has no netem), a
+bandwidth limit a tbf qdisc on both ends of the host's link. Everything the run creates is
+named after its process id (``cxb<pid>...``) and removed by :meth:`NetnsHosts.close`; what
+a run killed with SIGKILL left behind is swept by the next run (its pid is dead).
 
 :class:`LoopbackHosts`: every replica on 127.0.0.1 with a port of its own; the faults that
 need namespaces are refused with :class:`Unsupported` (the schedule reports them skipped).
@@ -166,6 +167,14 @@ class NetnsHosts(Hosts):
         self.made.append(sw)
         _run(["ip", "-n", sw, "link", "add", "br0", "type", "bridge"])
         _run(["ip", "-n", sw, "link", "set", "br0", "up"])
+        # partitions are the switch's: one rule set, so that a partition starts and heals at
+        # one instant for every host, as a cable pulled or a switch port downed does
+        _run(
+            ["ip", "netns", "exec", sw, "nft", "-f", "-"],
+            "add table bridge cxpart\n"
+            "add chain bridge cxpart forward { type filter hook forward priority 0; "
+            "policy accept; }\n",
+        )
         for i in self.hosts:
             h = self.ns(i)
             _run(["ip", "netns", "add", h])
@@ -191,8 +200,7 @@ class NetnsHosts(Hosts):
             _run(["ip", "-n", h, "addr", "add", f"{_addr(i)}/24", "dev", "eth0"])
             _run(["ip", "-n", h, "link", "set", "eth0", "up"])
             _run(["ip", "-n", h, "link", "set", "lo", "up"])
-            for table in ("cxpart", "cxloss"):
-                _run(["ip", "netns", "exec", h, "nft", "-f", "-"], _chains(table))
+            _run(["ip", "netns", "exec", h, "nft", "-f", "-"], _chains("cxloss"))
             for key, value in self.sysctl.items():  # (the host's own kernel settings)
                 _run(["ip", "netns", "exec", h, "sysctl", "-q", "-w", f"{key}={value}"])
 
@@ -207,24 +215,28 @@ class NetnsHosts(Hosts):
 
     def partition(self, groups: Sequence[set[int]]) -> None:
         group_of = {r: k for k, g in enumerate(groups) for r in g}
+        script = "flush table bridge cxpart\n"
         for i in self.hosts:
-            others = [
+            far = [
                 _addr(j)
                 for j in self.hosts
                 if j != i and group_of.get(j, -1) != group_of.get(i, -1)
             ]
-            script = "flush table inet cxpart\n"
-            if others:
-                addrs = ", ".join(others)
-                # what arrives from the far side is dropped, as a network that lost it would:
-                # a sender's own stack is not told (a drop on output returns EPERM to it,
-                # which no real partition does, and Zenoh closes a UDP link on it)
-                script += f"add rule inet cxpart input ip saddr {{ {addrs} }} drop\n"
-            self._nft(i, script)
+            if far:
+                # the switch drops what crosses, as a network that lost it would: a sender's
+                # own stack is not told (a drop on output returns EPERM to it, which no real
+                # partition does, and Zenoh closes a UDP link on it)
+                script += (
+                    f"add rule bridge cxpart forward ip saddr {_addr(i)} "
+                    f"ip daddr {{ {', '.join(far)} }} drop\n"
+                )
+        self._switch_nft(script)
 
     def heal(self) -> None:
-        for i in self.hosts:
-            self._nft(i, "flush table inet cxpart\n")
+        self._switch_nft("flush table bridge cxpart\n")
+
+    def _switch_nft(self, script: str) -> None:
+        _run(["ip", "netns", "exec", self.switch, "nft", "-f", "-"], script)
 
     def loss(self, i: int, percent: float) -> None:
         script = "flush table inet cxloss\n"
