@@ -47,6 +47,7 @@ __all__ = [
     "HELLO_EVERY_S",
     "JOIN_FIRST_TRY_S",
     "MAX_HELD_OPS",
+    "RESUME_WAIT_S",
     "SILENT_TICKS",
     "ByteBudget",
     "Sync",
@@ -62,6 +63,10 @@ SILENT_TICKS = 3
 """A peer running anti-entropy is heard from every tick (its grave report, if nothing else);
 one heard again after this many ticks of silence was cut off (a partition, a stop, a link
 stalled in TCP's backoff), and gets our digest at once rather than at a random pick."""
+RESUME_WAIT_S = 0.05
+"""Of two replicas that hear each other again after a silence, the one with the smaller agent
+id offers its digest at once; the other offers only if no digest of it came within this long
+(one exchange per pair, not two; and none is lost if only one side heard the other)."""
 MAX_HELD_OPS = 20_000
 """Ops written while joining that are kept to send afterwards (older ones go by anti-entropy)."""
 
@@ -163,6 +168,7 @@ class Sync:
         self.every: float | None = None  # the anti-entropy period, once started
         self._heard: dict[int, float] = {}  # peer -> when a message of it last arrived
         self._resumed: list[int] = []  # peers heard again after a silence: offer at once
+        self._deferred: dict[int, float] = {}  # ... unless they offer first, until then
         self.resumed = 0
         self.graves = GraveCollector(
             core.graves,
@@ -223,6 +229,12 @@ class Sync:
             with self._lock:  # touches no live peer's agreement needs any more
                 self._core.touched.prune(self.agreements.floors(self.peers()))
 
+        def offer_deferred() -> None:  # (when nothing arrives to run take_resumed)
+            if self._deferred:
+                for peer in self.take_resumed():
+                    if peer in self.peers():
+                        self.anti_entropy(peer)
+
         def appeared() -> None:
             now = set(self.peers())
             for peer in sorted(now - known):
@@ -232,6 +244,7 @@ class Sync:
 
         self.every = every
         scheduler.add_tick(every, tick)
+        scheduler.add_tick(RESUME_WAIT_S, offer_deferred)
         scheduler.watch_peers(appeared)
 
     def heard(self, sender: int) -> None:
@@ -245,12 +258,25 @@ class Sync:
             self._heard.clear()  # (forged senders: forget, do not grow)
         self._heard[sender] = now
         if last is not None and now - last > SILENT_TICKS * self.every:
+            log.debug("graph %r: agent %d heard again after %.1f s", self.name, sender, now - last)
             self.resumed += 1
-            self._resumed.append(sender)
+            if self.agent_id < sender:
+                self._resumed.append(sender)
+            else:
+                self._deferred[sender] = now + RESUME_WAIT_S
 
     def take_resumed(self) -> list[int]:
-        """The peers heard again after a silence since the last call (see :meth:`heard`)."""
-        out, self._resumed = self._resumed, []
+        """The peers heard again after a silence to offer our digest to now (see
+        :meth:`heard`): the larger ids at once, the smaller ones if they did not offer first
+        within :data:`RESUME_WAIT_S`."""
+        with self._lock:
+            out, self._resumed = self._resumed, []
+            if self._deferred:
+                now = self.now()
+                for peer, due in list(self._deferred.items()):
+                    if due <= now:
+                        del self._deferred[peer]
+                        out.append(peer)
         return out
 
     def dispatch(self, msg: wire.Message, network: bool) -> None:
@@ -308,6 +334,7 @@ class Sync:
             self._reply(sender, self._snapshot, "snapshot")
             return
         diff = [b for b in range(len(mine)) if mine[b] != digest[b]]
+        self._deferred.pop(sender, None)  # (it offered first: this is the pair's exchange)
         if sender not in self.peers():
             self.replies_refused += 1
             self._core.refuse(f"reply: agent {sender} is not a live peer; no reply")
@@ -334,6 +361,9 @@ class Sync:
         hashes, _ = self.scan(buckets, scopes=scopes)
         for sc in scopes:
             self.scoped["whole" if sc is None or sc[0] else "groups"] += 1
+        log.debug("graph %r: asking agent %d: %d buckets (%d whole), %d hashes, %d ops", self.name,
+                  peer, len(buckets), sum(1 for sc in scopes if sc is None or sc[0]), len(hashes),
+                  len(ops))  # fmt: skip
         self._nonce += 1
         ask = wire.Ask(self._nonce, mark, buckets, hashes, scopes)
         if self._answer(
@@ -371,6 +401,9 @@ class Sync:
         if network and not self.was_asked(sender):
             self._core.refuse("unsolicited: a summary answering no digest of ours")
             return
+        log.debug("graph %r: a summary of agent %d: ask %s, answer %s", self.name, sender,
+                  None if ask is None else (len(ask.buckets), len(ask.hashes)),
+                  None if answer is None else answer[0])  # fmt: skip
         core = self._core
         ops: list[Op] = []
         if answer is not None:
@@ -411,6 +444,7 @@ class Sync:
         if more[0]:
             self._ask(sender, more[0], more[1], None, ops, reply)
             return
+        log.debug("graph %r: answering agent %d: %d ops", self.name, sender, len(ops))
         self._answer(
             sender,
             wire.MsgKind.SUMMARY,
@@ -441,6 +475,8 @@ class Sync:
         payload = make()
         budget.spend(len(payload))
         self.bytes_sent[what] += len(payload)
+        log.debug("graph %r: anti-entropy %s to agent %d, %d bytes", self.name, what, peer,
+                  len(payload))  # fmt: skip
         self._reply_out(peer, payload)
         return True
 

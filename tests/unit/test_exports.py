@@ -78,6 +78,7 @@ EXPORTS: dict[str, list[str]] = {
         "request_cpu_latency",
     ],
     "agents.demo": ["DemoResult", "run_demo"],
+    "agents.heap_freeze": ["DEFAULT_EVERY_S", "HeapFreezer"],
     "agents.experiments": [],
     "agents.experiments.calibration": [
         "CalibrationParams",
@@ -202,6 +203,7 @@ EXPORTS: dict[str, list[str]] = {
         "HELLO_EVERY_S",
         "JOIN_FIRST_TRY_S",
         "MAX_HELD_OPS",
+        "RESUME_WAIT_S",
         "SILENT_TICKS",
         "Sync",
     ],

@@ -7,6 +7,7 @@ import random
 
 from dsr import Faults, Graph, Hub, wire
 from dsr.presence import Presence
+from dsr.sync import RESUME_WAIT_S
 from dsr.testing import FakeMonotonic, ScheduledHubTransport
 
 
@@ -112,10 +113,8 @@ def test_the_sync_protocol_runs_on_the_injected_clock_and_random_source() -> Non
     assert asks(2) == 1
 
 
-def test_a_peer_heard_again_after_a_silence_gets_a_digest_at_once() -> None:
-    """A cut that liveliness does not see (a stalled link, a lease not yet out): the first
-    message after the silence makes the replica offer its digest, without waiting for the
-    random pick of a tick to fall on that peer."""
+def _silenced() -> tuple[Hub, FakeMonotonic, Graph, Graph]:
+    """Two live replicas whose network went silent for 5 ticks while ``a`` wrote."""
     clock = FakeMonotonic()
     hub = Hub(seed=4, clock=clock)
     graphs = [
@@ -126,6 +125,8 @@ def test_a_peer_heard_again_after_a_silence_gets_a_digest_at_once() -> None:
     a, b, _ = graphs
     a.insert_node("object", "cup")
     hub.run_until_quiet()
+    b.set_attr("cup", "pos_y", 1.0)  # each has heard the other
+    hub.run_until_quiet()
     hub.faults = Faults(drop=1.0)  # the network goes silent; the peers stay live
     for i in range(5):
         a.set_attr("cup", "pos_x", float(i))
@@ -133,10 +134,35 @@ def test_a_peer_heard_again_after_a_silence_gets_a_digest_at_once() -> None:
         hub.pump(3)
     assert b.get_attr("cup", "pos_x", None) is None
     hub.faults = Faults()
-    a.set_attr("cup", "color", "red")  # the first message b hears from a again
+    return hub, clock, a, b
+
+
+def test_a_peer_heard_again_after_a_silence_gets_a_digest_at_once() -> None:
+    """A cut that liveliness does not see (a stalled link, a lease not yet out): the first
+    message after the silence makes the replica with the smaller id offer its digest, without
+    waiting for the random pick of a tick to fall on that peer."""
+    hub, _, a, b = _silenced()
+    b.set_attr("cup", "color", "red")  # the first message a hears from b again
     hub.pump(1)
-    assert b.sync.resumed == 1
-    for _ in range(6):  # bounded: the digest, its summary, the entries; no tick is due
+    assert a.sync.resumed == 1
+    for _ in range(8):  # bounded: the digest, its summary, the entries; no tick is due
+        hub.pump()
+    assert b.get_attr("cup", "pos_x") == 4.0 and a.get_attr("cup", "color") == "red"
+    assert a.state_digest() == b.state_digest()
+
+
+def test_the_larger_id_heard_again_offers_if_the_smaller_did_not_within_the_wait() -> None:
+    """Only one side heard the other: the one with the larger id waits RESUME_WAIT_S for the
+    other's digest (one exchange per pair), and then offers its own."""
+    hub, clock, a, b = _silenced()
+    a.set_attr("cup", "color", "red")  # b hears a; a hears nothing of b
+    hub.pump(1)
+    assert b.sync.resumed == 1 and a.sync.resumed == 0
+    for _ in range(8):
+        hub.pump()
+    assert b.get_attr("cup", "pos_x", None) is None  # it waits for a's offer
+    clock.advance(RESUME_WAIT_S)  # none came: b offers (the 1 s tick is not due)
+    for _ in range(8):
         hub.pump()
     assert b.get_attr("cup", "pos_x") == 4.0
     assert a.state_digest() == b.state_digest()
