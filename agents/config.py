@@ -20,6 +20,9 @@ Keys (dotted in ``--set``)::
                                  refused (keep the machines' clocks within it: NTP/PTP)
     cpu_latency_us = 0           hold a PM QoS CPU latency request while running (default:
                                  none; 0 keeps idle CPUs polling, see agents.cpu_latency)
+    gc_freeze_s = 10.0           freeze the heap this often, so that the collector's full
+                                 passes skip the graph (0: Python's own collector; see
+                                 agents.heap_freeze)
     zenoh.mode / .listen / .connect / .rendezvous / .rendezvous_ports /
         .handshake_timeout_ms / .multicast / .config_file
     params.*                     the agent kind's own settings
@@ -65,6 +68,7 @@ DEFAULTS: dict[str, Any] = {
     "sample_rate_hz": 1000.0,
     "max_clock_drift_s": 60.0,
     "cpu_latency_us": None,
+    "gc_freeze_s": 10.0,
     "zenoh": {},
     "params": {},
 }
@@ -208,6 +212,9 @@ def _validate(cfg: dict[str, Any]) -> None:
             continue
         if isinstance(v, bool) or not isinstance(v, int | float) or v <= 0:
             raise ConfigError(f"{k} must be a positive number, got {v!r}")
+    fz = cfg["gc_freeze_s"]
+    if isinstance(fz, bool) or not isinstance(fz, int | float) or fz < 0:
+        raise ConfigError(f"gc_freeze_s must be a number >= 0 (seconds; 0: off), got {fz!r}")
     lat = cfg["cpu_latency_us"]
     if lat is not None and (isinstance(lat, bool) or not isinstance(lat, int) or lat < 0):
         raise ConfigError(f"cpu_latency_us must be an int >= 0 (microseconds), got {lat!r}")

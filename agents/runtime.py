@@ -3,7 +3,8 @@
 Construction touches no network. ``start()`` holds a CPU latency request if
 ``cpu_latency_us`` asks for one (see :mod:`agents.cpu_latency`), opens Zenoh, joins the graph
 (bootstrapping from any live replica; waiting ``join_timeout`` for one), starts anti-entropy
-and presence, then calls ``on_start()``. ``run()`` calls ``step()`` at ``rate_hz`` until
+and presence, freezes the heap every ``gc_freeze_s`` (see :mod:`agents.heap_freeze`), then
+calls ``on_start()``. ``run()`` calls ``step()`` at ``rate_hz`` until
 ``stop()`` (SIGINT and SIGTERM stop it when run from the main thread). ``stop()`` is
 idempotent: it removes this agent's node, flushes and closes. A restart with the same
 ``agent.id`` rejoins and its new writes win at once (the hybrid clock moves past everything the
@@ -22,6 +23,7 @@ import time
 from typing import Any, ClassVar
 
 from agents.cpu_latency import CpuLatencyRequest, request_cpu_latency
+from agents.heap_freeze import HeapFreezer
 from agents.params import NoParams, parse_params
 from dsr import Graph, JoinTimeout
 from dsr.presence import Presence
@@ -61,6 +63,7 @@ class Agent:
         self._lock = threading.Lock()
         self.steps = 0
         self.cpu_latency: CpuLatencyRequest | None = None
+        self.heap_freezer: HeapFreezer | None = None
 
     # --- hooks ----------------------------------------------------------------------------
 
@@ -123,6 +126,8 @@ class Agent:
         self.graph.start_anti_entropy(float(cfg["anti_entropy_s"]))
         self.presence = Presence(self.graph, self.name, grace=float(cfg["presence_grace_s"]))
         self.presence.start()
+        if cfg.get("gc_freeze_s") and self.heap_freezer is None:
+            self.heap_freezer = HeapFreezer(float(cfg["gc_freeze_s"])).start()
         self.on_start()
 
     def run(self, ready_line: bool = False) -> int:
@@ -190,3 +195,6 @@ class Agent:
             if self.cpu_latency is not None:
                 self.cpu_latency.close()
                 self.cpu_latency = None
+            if self.heap_freezer is not None:
+                self.heap_freezer.close()
+                self.heap_freezer = None

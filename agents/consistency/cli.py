@@ -80,6 +80,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
                    help="Zenoh samples a replica puts per second before its writes "
                    "coalesce (default: the agents' own, 1000)")  # fmt: skip
+    p.add_argument("--gc-freeze", type=float, default=None, metavar="S",
+                   help="each replica freezes its heap this often, as agents do (default 10; "
+                   "0: Python's own collector)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-history", action="store_true",
                    help="leave the writes out of the JSON (long runs)")  # fmt: skip
@@ -105,6 +108,8 @@ def _config(args: argparse.Namespace) -> Any:
         kw["sample_rate_hz"] = args.sample_rate
     if args.link is not None:
         kw["link"] = args.link
+    if args.gc_freeze is not None:
+        kw["gc_freeze_s"] = args.gc_freeze
     plant = {int(r): bug for r, bug in _pairs(args.plant, "--plant", "REPLICA=BUG")}
     if any(bug not in BUGS for bug in plant.values()):
         raise SystemExit(f"cortex bench consistency: --plant REPLICA=BUG ({', '.join(BUGS)})")

@@ -19,6 +19,7 @@ arrives at join time).
 from __future__ import annotations
 
 import json
+import logging
 import os
 import resource
 import sys
@@ -34,6 +35,7 @@ from agents.consistency.probe import record_arrivals
 from agents.consistency.recorder import Recorder
 from agents.consistency.scenarios import SCENARIOS, Scenario
 from agents.consistency.workload import Api, Mix, PydsrApi, Workload, Write, seed_world
+from agents.heap_freeze import HeapFreezer
 from dsr import ChangeEvent, EventKind, Graph
 from dsr.invariants import registers, violations
 from dsr.world import save_world
@@ -80,6 +82,7 @@ class Replica:
         drift = float(cfg.get("max_clock_drift_s", 60.0))
         t0 = time.monotonic_ns()
         self.pg: Any = None
+        self.freezer: HeapFreezer | None = None
         if cfg.get("api") == "pydsr":
             self.pg = self._pydsr(drift)
             self.graph = self.pg.graph
@@ -99,6 +102,8 @@ class Replica:
         self.graph.subscribe(self._on_event, per_update=False)
         self.t_ready = time.monotonic_ns()
         self.join_ms = (self.t_ready - t0) / 1e6
+        if cfg.get("gc_freeze_s"):  # (as agents do: agents.heap_freeze)
+            self.freezer = HeapFreezer(float(cfg["gc_freeze_s"])).start()
         # what the snapshot brought: arrived at join time
         self.rec.arrivals.extend(
             [self.t_ready, list(k), s[0], s[1]] for k, s in registers(self.graph).items()
@@ -345,6 +350,8 @@ class Replica:
         return False
 
     def close(self) -> None:
+        if self.freezer is not None:
+            self.freezer.close()
         self._halt.set()
         if self._work is not None:
             self._work.join(timeout=5)
@@ -365,6 +372,9 @@ def main(argv: list[str] | None = None) -> int:
     if len(args) != 1:
         print("usage: python -m agents.consistency.replica CONFIG_JSON", file=sys.stderr)
         return 2
+    if os.environ.get("CORTEX_DEBUG_SYNC"):  # anti-entropy message by message, in its log
+        logging.basicConfig(format="%(created).3f %(name)s: %(message)s")
+        logging.getLogger("dsr.graph").setLevel(logging.DEBUG)
     r = Replica(json.loads(args[0]))
     try:
         r.serve()

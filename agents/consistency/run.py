@@ -46,6 +46,7 @@ from agents.consistency.procs import ROOT, ReplicaProcess, child_env, reap_orpha
 from agents.consistency.recorder import read_rows
 from agents.consistency.scenarios import SCENARIOS
 from agents.consistency.workload import Mix, Write
+from agents.heap_freeze import DEFAULT_EVERY_S
 from dsr import Graph
 from dsr.invariants import registers
 from dsr.zenoh.sender import DEFAULT_RATE_HZ
@@ -78,6 +79,7 @@ class BenchConfig:
     sysctl: dict[str, str] = field(default_factory=dict)  # per namespace host, e.g. TCP's
     sample_rate_hz: float = DEFAULT_RATE_HZ  # Zenoh samples per second before writes coalesce
     link: str = "tcp"  # the Zenoh link protocol between the hosts: tcp or udp
+    gc_freeze_s: float = DEFAULT_EVERY_S  # each replica freezes its heap this often (0: off)
 
     def validate(self) -> None:
         if not 2 <= self.replicas <= 8:
@@ -90,6 +92,8 @@ class BenchConfig:
             raise ValueError(f"--link is {' or '.join(LINKS)}, got {self.link!r}")
         if not self.sample_rate_hz > 0:
             raise ValueError(f"--sample-rate is > 0 Hz, got {self.sample_rate_hz}")
+        if not self.gc_freeze_s >= 0:
+            raise ValueError(f"--gc-freeze is >= 0 s (0: off), got {self.gc_freeze_s}")
         if self.api not in ("native", "pydsr"):
             raise ValueError(f"--api is native or pydsr, got {self.api!r}")
         if self.topology not in ("mesh", "router"):
@@ -208,6 +212,7 @@ class _Controller:
             "max_clock_drift_s": self.drift_s,
             "anti_entropy_s": self.cfg.anti_entropy_s,
             "sample_rate_hz": self.cfg.sample_rate_hz,
+            "gc_freeze_s": self.cfg.gc_freeze_s,
             "plant": self.cfg.plant.get(agent),
             "zenoh": self.cfg.zenoh,
         }

@@ -54,6 +54,8 @@ def test_parse_set() -> None:
         (["novalue"], "key=value"),
         (["cpu_latency_us=-1"], "cpu_latency_us"),
         (["cpu_latency_us=fast"], "cpu_latency_us"),
+        (["gc_freeze_s=-1"], "gc_freeze_s"),
+        (["gc_freeze_s=often"], "gc_freeze_s"),
     ],
 )
 def test_bad_settings_are_named(sets: list[str], match: str) -> None:
