@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Iterator
 
 from dsr._core import Core
-from dsr._digest import N_BUCKETS, h_eattr, h_edge, h_grave, h_nattr, h_node
+from dsr._digest import N_BUCKETS, bucket_of, h_eattr, h_edge, h_grave, h_nattr, h_node
 from dsr._ops import (
     KIND_A,
     KIND_B,
@@ -32,7 +32,7 @@ from dsr._ops import (
 )
 from dsr.wire import Scope
 
-__all__ = ["MAX_PEERS", "STRIKES", "Agreements", "counter_scopes", "scan"]
+__all__ = ["MAX_PEERS", "STRIKES", "Agreements", "counter_scopes", "groups_of", "scan"]
 
 STRIKES = 3
 """Exchanges in a row a bucket may differ with a peer before it is compared whole."""
@@ -151,46 +151,91 @@ def scan(
     buckets: list[int],
     scopes: list[Scope] | None = None,
     select: Callable[[int], bool] | None = None,
+    spans: list[tuple[int, int]] | None = None,
 ) -> tuple[list[int], list[Op]]:
     """The digest hashes of every stored entry in the ``scopes`` of ``buckets`` (None: whole),
     and the entries whose hash ``select`` picks (none without it), node records before what
-    hangs from them. Reads only those groups' entries."""
+    hangs from them. Reads only those groups' entries. ``spans``: filled with (index of its
+    first hash, node id) for each run of one group's hashes."""
     hashes: list[int] = []
     ops: list[Op] = []
-    keep = hashes.append
-    nattrs, eattrs, out_keys, edges = core.nattrs, core.eattrs, core.out_keys, core.edges
     with_nodes: list[int] = []
     for i, b in enumerate(buckets):
         for nid, grave, node in _groups(core, b, None if scopes is None else scopes[i]):
-            if grave:
-                st = core.graves[nid]
-                h = h_grave(nid, st)
-                keep(h)
-                if select is not None and select(h):
-                    ops.append(GraveOp(KIND_G, nid, st[0], st[1]))
-            if not node:
-                continue
-            with_nodes.append(nid)
-            rec = core.nodes[nid]
-            h = h_node(nid, rec.hlc, rec.agent)
-            keep(h)
-            if select is not None and select(h):
-                ops.append(NodeOp(KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent))
-            for name, a in nattrs.get(nid, {}).items():
-                h = h_nattr(nid, name, a)
-                keep(h)
-                if select is not None and select(h):
-                    ops.append(NodeAttrOp(KIND_A, nid, name, a))
+            if spans is not None:
+                spans.append((len(hashes), nid))
+            _scan_node(core, nid, grave, node, select, hashes, ops)
+            if node:
+                with_nodes.append(nid)
     for nid in with_nodes:  # edges after every node record: their far ends may be in these
-        for key in out_keys.get(nid, ()):
-            erec = edges[key]
-            h = h_edge(key, erec.hlc, erec.agent)
-            keep(h)
-            if select is not None and select(h):
-                ops.append(EdgeOp(KIND_E, key, erec.alive, erec.hlc, erec.agent))
-            for name, a in eattrs.get(key, {}).items():
-                h = h_eattr(key, name, a)
-                keep(h)
-                if select is not None and select(h):
-                    ops.append(EdgeAttrOp(KIND_B, key, name, a))
+        if spans is not None:
+            spans.append((len(hashes), nid))
+        _scan_edges(core, nid, select, hashes, ops)
     return hashes, ops
+
+
+def _scan_node(
+    core: Core,
+    nid: int,
+    grave: bool,
+    node: bool,
+    select: Callable[[int], bool] | None,
+    hashes: list[int],
+    ops: list[Op],
+) -> None:
+    """A group's grave, node record and attributes (:func:`scan`)."""
+    if grave:
+        st = core.graves[nid]
+        h = h_grave(nid, st)
+        hashes.append(h)
+        if select is not None and select(h):
+            ops.append(GraveOp(KIND_G, nid, st[0], st[1]))
+    if not node:
+        return
+    rec = core.nodes[nid]
+    h = h_node(nid, rec.hlc, rec.agent)
+    hashes.append(h)
+    if select is not None and select(h):
+        ops.append(NodeOp(KIND_N, nid, rec.name, rec.type, rec.creator, rec.hlc, rec.agent))
+    for name, a in core.nattrs.get(nid, {}).items():
+        h = h_nattr(nid, name, a)
+        hashes.append(h)
+        if select is not None and select(h):
+            ops.append(NodeAttrOp(KIND_A, nid, name, a))
+
+
+def _scan_edges(
+    core: Core,
+    nid: int,
+    select: Callable[[int], bool] | None,
+    hashes: list[int],
+    ops: list[Op],
+) -> None:
+    """The edges leaving a group's node and their attributes (:func:`scan`)."""
+    eattrs, edges = core.eattrs, core.edges
+    for key in core.out_keys.get(nid, ()):
+        erec = edges[key]
+        h = h_edge(key, erec.hlc, erec.agent)
+        hashes.append(h)
+        if select is not None and select(h):
+            ops.append(EdgeOp(KIND_E, key, erec.alive, erec.hlc, erec.agent))
+        for name, a in eattrs.get(key, {}).items():
+            h = h_eattr(key, name, a)
+            hashes.append(h)
+            if select is not None and select(h):
+                ops.append(EdgeAttrOp(KIND_B, key, name, a))
+
+
+def groups_of(
+    core: Core, buckets: list[int], spans: list[tuple[int, int]], n: int, picked: set[int]
+) -> tuple[list[int], list[Scope]]:
+    """The buckets and scopes of the groups whose hashes (``n`` of them, in the ``spans`` a
+    :func:`scan` gave) include one of the indexes ``picked``: what to scan again for them."""
+    by_bucket: dict[int, set[int]] = {}
+    for k, (start, nid) in enumerate(spans):
+        end = spans[k + 1][0] if k + 1 < len(spans) else n
+        if any(i in picked for i in range(start, end)):
+            by_bucket.setdefault(bucket_of(nid), set()).add(nid)
+    asked = set(buckets)
+    out = sorted(b for b in by_bucket if b in asked)
+    return out, [(False, sorted(by_bucket[b])) for b in out]

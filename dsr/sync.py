@@ -37,7 +37,7 @@ from dsr import wire
 from dsr._core import Core
 from dsr._graves import GraveCollector
 from dsr._ops import Op
-from dsr._reconcile import Agreements, counter_scopes, scan
+from dsr._reconcile import Agreements, counter_scopes, groups_of, scan
 from dsr.errors import DSRError, JoinTimeout
 from dsr.registry import Registry
 from dsr.transport import Capabilities
@@ -138,8 +138,9 @@ class Sync:
         self.reply_bytes_per_s = reply_bytes_per_s
         self.reply_burst_bytes = reply_burst_bytes
         self._budgets: dict[int, ByteBudget] = {}  # anti-entropy replies, per peer
-        # (peer, nonce) -> the ask of a summary we sent it, until its answer comes
-        self._pending: dict[tuple[int, int], wire.Ask] = {}
+        # (peer, nonce) -> the ask of a summary we sent it and the groups of its hashes
+        # (:func:`dsr._reconcile.scan`'s spans), until its answer comes
+        self._pending: dict[tuple[int, int], tuple[wire.Ask, list[tuple[int, int]]]] = {}
         self._nonce = 0
         self.agreements = Agreements()  # what each peer and this replica last found equal
         self.scoped = {"groups": 0, "whole": 0}  # buckets summed up, by their scope
@@ -358,7 +359,8 @@ class Sync:
     ) -> None:
         """Send ``peer`` a SUMMARY: the hashes of our entries in ``scopes`` of ``buckets`` (an
         ask, kept until its answer comes), with ``ops`` and ``answer`` to one of its asks."""
-        hashes, _ = self.scan(buckets, scopes=scopes)
+        spans: list[tuple[int, int]] = []
+        hashes, _ = scan(self._core, buckets, scopes, None, spans)
         for sc in scopes:
             self.scoped["whole" if sc is None or sc[0] else "groups"] += 1
         log.debug("graph %r: asking agent %d: %d buckets (%d whole), %d hashes, %d ops", self.name,
@@ -381,7 +383,7 @@ class Sync:
             self.asked[peer] = self.now()  # the answer carries entries
             if len(self._pending) > 1024:
                 self._pending.clear()
-            self._pending[(peer, ask.nonce)] = ask
+            self._pending[(peer, ask.nonce)] = (ask, spans)
 
     def on_summary(
         self,
@@ -407,14 +409,17 @@ class Sync:
         core = self._core
         ops: list[Op] = []
         if answer is not None:
-            sent = self._pending.pop((sender, answer[0]), None)
-            got = None if sent is None else wire.unpack_bits(answer[1], len(sent.hashes))
-            if sent is None or got is None:
+            pending = self._pending.pop((sender, answer[0]), None)
+            got = None if pending is None else wire.unpack_bits(answer[1], len(pending[0].hashes))
+            if pending is None or got is None:
                 core.refuse("summary: an answer to no summary of ours; ignored")
                 return
-            lacking = {h for h, g in zip(sent.hashes, got, strict=True) if not g}
-            if lacking:
-                ops += self.scan(sent.buckets, lacking.__contains__, sent.scopes)[1]
+            sent, spans = pending
+            missing = {i for i, g in enumerate(got) if not g}
+            if missing:  # (only the groups of what it lacks are read again)
+                lacking = {sent.hashes[i] for i in missing}
+                again, within = groups_of(core, sent.buckets, spans, len(sent.hashes), missing)
+                ops += self.scan(again, lacking.__contains__, within)[1]
         if ask is not None and ask.mark is not None:  # it answers our digest of that mark
             sent_mark = self._marks_sent.get(sender)
             if sent_mark is not None and ask.mark <= sent_mark:
