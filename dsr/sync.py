@@ -360,12 +360,12 @@ class Sync:
         """Send ``peer`` a SUMMARY: the hashes of our entries in ``scopes`` of ``buckets`` (an
         ask, kept until its answer comes), with ``ops`` and ``answer`` to one of its asks."""
         spans: list[tuple[int, int]] = []
-        hashes, _ = scan(self._core, buckets, scopes, None, spans)
-        for sc in scopes:
-            self.scoped["whole" if sc is None or sc[0] else "groups"] += 1
+        hashes, _ = self.scan(buckets, scopes=scopes, spans=spans)
+        whole = sum(1 for sc in scopes if sc is None or sc[0])
+        self.scoped["whole"] += whole
+        self.scoped["groups"] += len(scopes) - whole
         log.debug("graph %r: asking agent %d: %d buckets (%d whole), %d hashes, %d ops", self.name,
-                  peer, len(buckets), sum(1 for sc in scopes if sc is None or sc[0]), len(hashes),
-                  len(ops))  # fmt: skip
+                  peer, len(buckets), whole, len(hashes), len(ops))  # fmt: skip
         self._nonce += 1
         ask = wire.Ask(self._nonce, mark, buckets, hashes, scopes)
         if self._answer(
@@ -500,10 +500,11 @@ class Sync:
         buckets: list[int],
         select: Callable[[int], bool] | None = None,
         scopes: list[wire.Scope] | None = None,
+        spans: list[tuple[int, int]] | None = None,
     ) -> tuple[list[int], list[Op]]:
         """The digest hashes of every stored entry in ``scopes`` of ``buckets`` (None: whole)
         and the entries whose hash ``select`` picks (:func:`dsr._reconcile.scan`)."""
-        return scan(self._core, buckets, scopes, select)
+        return scan(self._core, buckets, scopes, select, spans)
 
     # --- joining --------------------------------------------------------------------------
 
