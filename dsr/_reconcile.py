@@ -32,12 +32,24 @@ from dsr._ops import (
 )
 from dsr.wire import Scope
 
-__all__ = ["MAX_PEERS", "STRIKES", "Agreements", "counter_scopes", "groups_of", "scan"]
+__all__ = [
+    "MAX_OFFERED_GROUPS",
+    "MAX_PEERS",
+    "STRIKES",
+    "Agreements",
+    "counter_scopes",
+    "groups_of",
+    "offered_scopes",
+    "scan",
+    "with_offered",
+]
 
 STRIKES = 3
 """Exchanges in a row a bucket may differ with a peer before it is compared whole."""
 MAX_PEERS = 1024
 """Peers whose agreements are kept (more, and all are forgotten: they were forged)."""
+MAX_OFFERED_GROUPS = 65_536
+"""At most this many groups in the scopes a digest offers (the rest: the counter-summary)."""
 
 
 class Agreements:
@@ -95,6 +107,39 @@ class Agreements:
                     if f is None or m < f:
                         out[b] = m
         return out
+
+
+def offered_scopes(core: Core, agreements: Agreements, peer: int) -> dict[int, list[int] | None]:
+    """The scopes a digest to ``peer`` offers: per bucket this replica changed since it last
+    agreed with ``peer`` on it, those groups (None: the whole bucket), at most
+    :data:`MAX_OFFERED_GROUPS` of them. The summary answering it then covers both sides'
+    changes, and no counter-summary follows; a bucket left out is covered by the
+    counter-summary as before, so an offer (even a forged one) only moves work earlier."""
+    out: dict[int, list[int] | None] = {}
+    total = 0
+    for b in range(N_BUCKETS):
+        sc = agreements.scope(core, peer, b)
+        if sc is None:
+            out[b] = None
+        elif sc:
+            total += len(sc)
+            if total > MAX_OFFERED_GROUPS:
+                break
+            out[b] = sc
+    return out
+
+
+def with_offered(
+    core: Core, bucket: int, mine: list[int] | None, theirs: list[int] | None
+) -> Scope:
+    """The scope of a summary of ``bucket`` answering a digest that offered ``theirs``: the
+    union of both sides' changed groups (None, the whole bucket: either side sums it up whole,
+    or the union holds more than half the bucket's groups)."""
+    if mine is None or theirs is None:
+        return None
+    union = list(dict.fromkeys(mine + theirs))
+    size = len(core.nodes.in_bucket[bucket]) + len(core.graves.in_bucket[bucket])
+    return None if len(union) > size // 2 + 16 else (False, union)
 
 
 def counter_scopes(

@@ -295,7 +295,7 @@ class Graph:
                     t.send(peer, payload)
             for peer in self._sync.take_resumed():
                 if peer in self._sync.peers():
-                    self._sync.anti_entropy(peer)  # heard again after a silence
+                    self._sync.anti_entropy(peer, offer=True)  # heard again after a silence
         if events:
             self._dispatch(events)
 

@@ -33,11 +33,11 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from dsr import wire
+from dsr import _reconcile, wire
 from dsr._core import Core
 from dsr._graves import GraveCollector
 from dsr._ops import Op
-from dsr._reconcile import Agreements, counter_scopes, groups_of, scan
+from dsr._reconcile import Agreements, counter_scopes, groups_of, scan, with_offered
 from dsr.errors import DSRError, JoinTimeout
 from dsr.registry import Registry
 from dsr.transport import Capabilities
@@ -186,17 +186,22 @@ class Sync:
 
     # --- anti-entropy -----------------------------------------------------------------------
 
-    def anti_entropy(self, peer: int | None = None) -> None:
-        """Offer this replica's digest to ``peer`` (or every peer)."""
+    def anti_entropy(self, peer: int | None = None, *, offer: bool = False) -> None:
+        """Offer this replica's digest to ``peer`` (or every peer); ``offer``: with the scopes
+        of what this replica changed since it last agreed with ``peer``
+        (:func:`dsr._reconcile.offered_scopes`), so that one summary covers both sides."""
         if self.caps is None:
             return
         with self._lock:
+            offered = None
+            if offer and peer is not None:
+                offered = _reconcile.offered_scopes(self._core, self.agreements, peer)
             mark = self._core.touched.mark()
             payload = wire.encode(
                 wire.MsgKind.DIGEST,
                 self.agent_id,
                 self._registry,
-                wire.encode_digest(self._core.buckets, mark),
+                wire.encode_digest(self._core.buckets, mark, offered),
             )
             for p in self.peers() if peer is None else (peer,):
                 if len(self._marks_sent) > 1024:
@@ -234,12 +239,12 @@ class Sync:
             if self._deferred:
                 for peer in self.take_resumed():
                     if peer in self.peers():
-                        self.anti_entropy(peer)
+                        self.anti_entropy(peer, offer=True)
 
         def appeared() -> None:
             now = set(self.peers())
             for peer in sorted(now - known):
-                self.anti_entropy(peer)
+                self.anti_entropy(peer, offer=True)
             known.clear()
             known.update(now)
 
@@ -288,7 +293,7 @@ class Sync:
         elif kind == wire.MsgKind.HELLO_ACK:
             self.on_hello_ack(msg.sender, msg.nonce)
         elif kind == wire.MsgKind.DIGEST and msg.digest is not None:
-            self.on_digest(msg.sender, msg.digest, msg.nonce)
+            self.on_digest(msg.sender, msg.digest, msg.nonce, msg.offered)
         elif kind == wire.MsgKind.GRAVES and msg.report is not None:
             self.on_graves(msg.sender, msg.report)
         elif kind == wire.MsgKind.SUMMARY:
@@ -324,10 +329,17 @@ class Sync:
         since = self.now() - ASK_WINDOW_S
         return self.asked.get(peer, -1e18) >= since or self._asked_all >= since
 
-    def on_digest(self, sender: int, digest: list[int], their_mark: int = 0) -> None:
+    def on_digest(
+        self,
+        sender: int,
+        digest: list[int],
+        their_mark: int = 0,
+        offered: dict[int, list[int] | None] | None = None,
+    ) -> None:
         """Answer a peer's digest (under the lock): a snapshot to an empty replica, else a
-        SUMMARY of the buckets that differ, each within this replica's scope of it
-        (:mod:`dsr._reconcile`); the buckets found equal are an agreement with the peer."""
+        SUMMARY of the buckets that differ, each within this replica's scope of it and the
+        scope the peer ``offered`` (:mod:`dsr._reconcile`); the buckets found equal are an
+        agreement with the peer."""
         core = self._core
         mine = core.buckets
         if not any(digest) and any(mine):
@@ -345,7 +357,11 @@ class Sync:
             self._ask(sender, [], [], their_mark, [], None)
             return
         scopes = [self.agreements.scope(core, sender, b) for b in diff]
-        wanted = [None if sc is None else (False, sc) for sc in scopes]
+        wanted: list[wire.Scope] = [None if sc is None else (False, sc) for sc in scopes]
+        if offered:
+            for i, b in enumerate(diff):
+                if b in offered:
+                    wanted[i] = with_offered(core, b, scopes[i], offered[b])
         self._ask(sender, diff, wanted, their_mark, [], None)
 
     def _ask(

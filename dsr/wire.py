@@ -100,7 +100,8 @@ class Ask(NamedTuple):
 
 class Message:
     """A decoded message: ``ops`` for DELTA, SYNC and SUMMARY, ``digest`` for DIGEST,
-    ``nonce`` for HELLO and HELLO_ACK (and the sender's mark for DIGEST); for SUMMARY,
+    ``nonce`` for HELLO and HELLO_ACK (and the sender's mark for DIGEST, and ``offered``,
+    the scopes it offers, if any); for SUMMARY,
     ``ask`` (an :class:`Ask`, or None) and ``answer`` (None, or the nonce of the ask it
     answers and a bitmap over its hashes: which of them the sender holds)."""
 
@@ -112,6 +113,7 @@ class Message:
         "groups",
         "kind",
         "nonce",
+        "offered",
         "ops",
         "report",
         "sender",
@@ -133,6 +135,9 @@ class Message:
         self.report: tuple[int, dict[int, tuple[int, int, bool]]] | None = None  # GRAVES
         self.columns: dict[str, list[Any]] | None = None
         self.groups: list[list[Op]] | None = None  # DELTAS: the ops of each update
+        # DIGEST: per bucket, the groups its sender changed since it last agreed on it with
+        # the receiver (None: it sums up the whole bucket); buckets absent: not offered
+        self.offered: dict[int, list[int] | None] | None = None
         self.nonce = 0
 
 
@@ -341,15 +346,42 @@ def _deltas(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
 
 
 def _digest(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
-    if type(body) is not list or len(body) != 2:
-        raise MalformedMessage("a digest body is [buckets, mark]")
-    blob, mark = body
+    if type(body) is not list or len(body) not in (2, 3):
+        raise MalformedMessage("a digest body is [buckets, mark] or [buckets, mark, offered]")
+    blob, mark = body[0], body[1]
     if type(blob) is not bytes or len(blob) != 8 * N_BUCKETS:
         raise MalformedMessage(f"a digest is {8 * N_BUCKETS} bytes")
     digest = [int.from_bytes(blob[i : i + 8], "little") for i in range(0, len(blob), 8)]
     msg = Message(mk, sender, digest=digest)
     msg.nonce = u64_field(mark, "digest mark")
+    if len(body) == 3:
+        msg.offered = _offered(body[2])
     return msg
+
+
+def _offered(rows: Any) -> dict[int, list[int] | None]:
+    """A digest's offered scopes: [[bucket, groups or None], ...], buckets ascending."""
+    if type(rows) is not list or len(rows) > N_BUCKETS:
+        raise MalformedMessage("a digest's offered scopes are a list of [bucket, groups]")
+    out: dict[int, list[int] | None] = {}
+    last, total = -1, 0
+    for row in rows:
+        if type(row) is not list or len(row) != 2:
+            raise MalformedMessage("an offered scope is [bucket, groups or None]")
+        b, groups = row
+        if type(b) is not int or not last < b < N_BUCKETS:
+            raise MalformedMessage("offered scopes name ascending bucket numbers")
+        last = b
+        if groups is None:
+            out[b] = None
+            continue
+        if type(groups) is not list:
+            raise MalformedMessage("an offered scope's groups are a list of node ids")
+        total += len(groups)
+        if total > MAX_SUMMARY_HASHES:
+            raise MalformedMessage(f"a digest offers at most {MAX_SUMMARY_HASHES} groups")
+        out[b] = [u64_field(g, "node id") for g in groups]
+    return out
 
 
 def _hello(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
@@ -486,9 +518,15 @@ def unpack_bits(blob: bytes, n: int) -> list[bool] | None:
     return bits[:n].astype(bool).tolist()  # type: ignore[no-any-return]
 
 
-def encode_digest(buckets: list[int], mark: int) -> list[Any]:
-    """A DIGEST body: the buckets, and the sender's mark (echoed by the summary answering it)."""
-    return [b"".join(b.to_bytes(8, "little") for b in buckets), mark]
+def encode_digest(
+    buckets: list[int], mark: int, offered: dict[int, list[int] | None] | None = None
+) -> list[Any]:
+    """A DIGEST body: the buckets, the sender's mark (echoed by the summary answering it) and,
+    if ``offered``, the sender's scopes of some buckets (:attr:`Message.offered`)."""
+    body: list[Any] = [b"".join(b.to_bytes(8, "little") for b in buckets), mark]
+    if offered is not None:
+        body.append([[b, offered[b]] for b in sorted(offered)])
+    return body
 
 
 def encode_ask(ask: Ask) -> list[Any]:

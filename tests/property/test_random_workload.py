@@ -129,3 +129,33 @@ def test_one_exchange_of_every_pair_converges_on_the_scopes_alone(
     hub.run_until_quiet()
     assert len({g.state_digest() for g in graphs}) == 1
     assert len({tuple(g.bucket_digest()) for g in graphs}) == 1
+
+
+@pytest.mark.parametrize("seed", [10, 11, 12])
+@pytest.mark.parametrize("offered", ["own", "junk"])
+def test_one_offered_exchange_of_every_pair_converges_whatever_scopes_are_offered(
+    seed: int, offered: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Digests offered with their sender's scopes (as after a silence) converge every pair in
+    one exchange each; so do digests whose offered scopes are junk (random groups, a forged or
+    stale offer): what the offer leaves out, the offerer's counter-summary still covers."""
+    monkeypatch.setattr(_reconcile, "STRIKES", 10**9)
+    if offered == "junk":
+        rng = random.Random(seed)
+
+        def junk(core: object, agreements: object, peer: int) -> dict[int, list[int] | None]:
+            return {b: (None if rng.random() < 0.05 else
+                        [rng.randrange(1, 2**40) for _ in range(rng.randrange(4))])
+                    for b in sorted(rng.sample(range(256), 40))}  # fmt: skip
+
+        monkeypatch.setattr(_reconcile, "offered_scopes", junk)
+    graphs, hub = _workload(seed, 2000, 4)
+    hub.heal()
+    hub.faults = Faults()
+    hub.run_until_quiet()
+    for i, g in enumerate(graphs):
+        for h in graphs[i + 1 :]:
+            g.sync.anti_entropy(h.agent_id, offer=True)
+    hub.run_until_quiet()
+    assert len({g.state_digest() for g in graphs}) == 1
+    assert len({tuple(g.bucket_digest()) for g in graphs}) == 1

@@ -103,6 +103,10 @@ def messages(draw: st.DrawFn) -> bytes:
             )
         )
         body = [blob, draw(st.one_of(st.integers(-1, 2**64 - 1), st.none()))]
+        groups = st.one_of(st.none(), st.lists(st.integers(-1, 2**64 - 1), max_size=3))
+        offered = st.lists(st.tuples(st.integers(-1, N_BUCKETS), groups).map(list), max_size=4)
+        if draw(st.booleans()):
+            body.append(draw(offered))
     elif kind == wire.MsgKind.SYNC:
         body = [draw(bodies), None]
     elif kind == wire.MsgKind.GRAVES:

@@ -8,7 +8,7 @@ from typing import Any
 import msgpack
 import pytest
 
-from dsr import ChangeEvent, EventKind, Faults, Graph, Hub, wire
+from dsr import ChangeEvent, EventKind, Faults, Graph, Hub, MalformedMessage, wire
 from dsr.invariants import violations
 from dsr.wire import VERSION
 from tests.conftest import FakeClock, converge
@@ -173,6 +173,69 @@ def test_after_a_partition_a_summary_names_only_the_groups_written_meanwhile() -
     # the whole buckets would be 15,000 hashes
     assert summary < 200 * 3 * 8 * 2 + 4096, summary
     assert a.stats()["sync_scoped_buckets"] > 0 and a.stats()["sync_whole_buckets"] == 0
+
+
+def _heal_exchange(offer: bool) -> tuple[int, Graph]:
+    """Two replicas that agreed, a partition in which both write (the second also creates
+    nodes only it has touched), a heal, and the second's digest to the first: how many
+    rounds of the hub until they agree."""
+    hub = Hub(seed=5)
+    a, _b = _pair(hub)
+    c = Graph(3, transport=hub.transport())
+    ids = [a.insert_node("object", f"o{i}", {"pos_x": 0.0, "pos_y": 0.0}) for i in range(500)]
+    hub.run_until_quiet()
+    a.anti_entropy(peer=3)  # every bucket equal: an agreement on both sides
+    hub.run_until_quiet()
+    hub.partition([1, 2], [3])
+    for i in range(0, 100, 2):
+        a.set_attr(ids[i], "pos_x", float(i))
+        c.set_attr(ids[i + 1], "pos_y", float(i))
+    for i in range(20):
+        c.insert_node("cube", f"c{i}", {"pos_x": float(i)})
+    hub.run_until_quiet()
+    hub.heal()
+    c.sync.anti_entropy(1, offer=offer)
+    rounds = 0
+    while c.state_digest() != a.state_digest():
+        assert rounds < 20, "no convergence"
+        hub.pump()
+        rounds += 1
+    assert a.get_attr(ids[1], "pos_y") == 0.0 and c.get_attr(ids[98], "pos_x") == 98.0
+    assert a.get_node("c19") is not None
+    return rounds, a
+
+
+def test_a_digest_offered_with_its_senders_scopes_saves_the_counter_summary() -> None:
+    """A digest that names the groups its sender changed since the two last agreed (what a
+    replica heard again after a silence offers) lets the summary answering it cover both
+    sides' changes: each side's writes travel in the next message and no counter-summary
+    follows (4 messages instead of 5), and the summaries name only those groups."""
+    plain, _ = _heal_exchange(offer=False)
+    rounds, a = _heal_exchange(offer=True)
+    assert (plain, rounds) == (5, 4)
+    assert a.stats()["sync_scoped_buckets"] > 0 and a.stats()["sync_whole_buckets"] == 0
+
+
+def test_offered_scopes_are_checked_like_any_remote_input() -> None:
+    reg = Graph(1).registry
+    blob = bytes(8 * 256)
+    body = wire.encode_digest([0] * 256, 7, {9: None, 3: [10, 11]})
+    ok = wire.decode(wire.encode(wire.MsgKind.DIGEST, 5, reg, body), reg)
+    assert ok.offered == {3: [10, 11], 9: None} and ok.nonce == 7
+    assert wire.decode(wire.encode(wire.MsgKind.DIGEST, 5, reg, [blob, 7]), reg).offered is None
+    bad: tuple[Any, ...] = (
+        {},  # (not a list)
+        [[3, [1]], [3, [2]]],  # a bucket twice
+        [[9, [1]], [3, [2]]],  # not ascending
+        [[256, [1]]],  # no such bucket
+        [[3, [-1]]],  # not a node id
+        [[3, "x"]],
+        [[3]],
+        [[3, list(range(wire.MAX_SUMMARY_HASHES + 1))]],
+    )
+    for offered in bad:
+        with pytest.raises(MalformedMessage):
+            wire.decode(wire.encode(wire.MsgKind.DIGEST, 5, reg, [blob, 7, offered]), reg)
 
 
 def test_a_summary_answer_that_answers_no_summary_is_refused(
