@@ -194,6 +194,7 @@ class Graph:
             reply=self._queue_reply,
             receive=self.receive,
             snapshot=self._snapshot_locked,
+            flush=self._flush,
             reply_bytes_per_s=reply_bytes_per_s,
             reply_burst_bytes=reply_burst_bytes,
             grave_age_s=max(MIN_GRAVE_AGE_S, 2 * max_clock_drift)

@@ -44,7 +44,9 @@ from dsr.transport import Capabilities
 
 __all__ = [
     "ASK_WINDOW_S",
+    "CROSSED_S",
     "HELLO_EVERY_S",
+    "HOLD_S",
     "JOIN_FIRST_TRY_S",
     "MAX_HELD_OPS",
     "RESUME_WAIT_S",
@@ -63,10 +65,20 @@ SILENT_TICKS = 3
 """A peer running anti-entropy is heard from every tick (its grave report, if nothing else);
 one heard again after this many ticks of silence was cut off (a partition, a stop, a link
 stalled in TCP's backoff), and gets our digest at once rather than at a random pick."""
+CROSSED_S = 0.5
+"""A digest of a larger id that crosses ours to it (sent this recently, not yet answered) is
+not answered: that peer answers ours, and the pair runs one exchange, not two."""
 RESUME_WAIT_S = 0.05
-"""Of two replicas that hear each other again after a silence, the one with the smaller agent
-id offers its digest at once; the other offers only if no digest of it came within this long
-(one exchange per pair, not two; and none is lost if only one side heard the other)."""
+"""A replica that hears several peers again within this long (the one a partition cut off)
+offers its digest to each at once: it leads, so that its writes leave in its first answers
+and the others' writes need come from one of them (:data:`HOLD_S`). One that hears a single
+peer again waits for its digest: this long if its id is the smaller of the two, twice this
+long if not, and then offers its own (one exchange per pair; none lost if one side alone
+heard the other)."""
+HOLD_S = 0.25
+"""How long a replica in several exchanges at once holds back the bitmap of its answer to one
+peer while another exchange may still bring it what that bitmap would ask for (the bitmap is
+then made anew: after a partition, the other side's writes come from one peer, not each)."""
 MAX_HELD_OPS = 20_000
 """Ops written while joining that are kept to send afterwards (older ones go by anti-entropy)."""
 
@@ -114,6 +126,7 @@ class Sync:
         reply: Reply,
         receive: Callable[[bytes], None],
         snapshot: Callable[[], bytes],
+        flush: Callable[[], None] = lambda: None,
         reply_bytes_per_s: float,
         reply_burst_bytes: int,
         grave_age_s: float = 120.0,
@@ -132,6 +145,7 @@ class Sync:
         self._reply_out = reply
         self._receive = receive
         self._snapshot = snapshot
+        self._flush = flush  # sends the replies queued (from outside a message's dispatch)
         self.now = now
         self.rng = rng if rng is not None else random.Random()
         self.sleep = sleep
@@ -145,6 +159,13 @@ class Sync:
         self.agreements = Agreements()  # what each peer and this replica last found equal
         self.scoped = {"groups": 0, "whole": 0}  # buckets summed up, by their scope
         self._marks_sent: dict[int, int] = {}  # peer -> the mark of our last digest to it
+        self._offered: dict[int, float] = {}  # peer -> when our digest to it, unanswered, went
+        self.crossed = 0  # digests not answered, as they crossed ours
+        # peer -> until when an exchange with it may still bring entries we lack (we asked
+        # it, or answered it with a bitmap of what we lack)
+        self._awaiting: dict[int, float] = {}
+        # peer -> its ask whose bitmap we hold back while another peer is awaited, and until
+        self._held_answers: dict[int, tuple[wire.Ask, float]] = {}
         # snapshots for joiners: several peers' worth at once, then the per-peer rate x 4
         self._snapshot_budget = ByteBudget(4 * reply_bytes_per_s, 4 * reply_burst_bytes, now)
         self.asked: dict[int, float] = {}  # peer -> when we last asked it (digest, request)
@@ -170,6 +191,7 @@ class Sync:
         self._heard: dict[int, float] = {}  # peer -> when a message of it last arrived
         self._resumed: list[int] = []  # peers heard again after a silence: offer at once
         self._deferred: dict[int, float] = {}  # ... unless they offer first, until then
+        self._again: dict[int, float] = {}  # peer -> when heard again (within RESUME_WAIT_S)
         self.resumed = 0
         self.graves = GraveCollector(
             core.graves,
@@ -215,13 +237,18 @@ class Sync:
         else:
             self.bytes_sent["digest"] += len(payload)
             self.asked[peer] = self.now()
+            with self._lock:
+                if len(self._offered) > 1024:
+                    self._offered.clear()
+                self._offered[peer] = self.asked[peer]
             t.send(peer, payload)
 
     def start_anti_entropy(self, every: float) -> None:
         """Offer the digest to one random live peer every ``every`` s (on the scheduler), and
-        at once to every peer that appears (a restarted replica, the far side of a healed
-        partition): what either side missed meanwhile is exchanged without waiting for the
-        random pick to fall on it."""
+        soon to every peer that appears (a restarted replica, the far side of a healed
+        partition) or is heard again after a silence (:data:`RESUME_WAIT_S`): what either
+        side missed meanwhile is exchanged without waiting for the random pick to fall on
+        it."""
         scheduler = self.caps.scheduler if self.caps is not None else None
         if scheduler is None:
             raise DSRError("this transport has no periodic tick; call anti_entropy() yourself")
@@ -230,7 +257,9 @@ class Sync:
         def tick() -> None:
             peers = sorted(self.peers())
             if peers:
-                self.anti_entropy(self.rng.choice(peers))
+                peer = self.rng.choice(peers)
+                if self.now() - self.asked.get(peer, -1e18) >= every:
+                    self.anti_entropy(peer)  # (not while an exchange with it runs)
             self.collect_graves()
             with self._lock:  # touches no live peer's agreement needs any more
                 self._core.touched.prune(self.agreements.floors(self.peers()))
@@ -240,11 +269,19 @@ class Sync:
                 for peer in self.take_resumed():
                     if peer in self.peers():
                         self.anti_entropy(peer, offer=True)
+            if self._held_answers:
+                with self._lock:
+                    self.release_answers()
+                self._flush()
 
-        def appeared() -> None:
+        def appeared() -> None:  # (as a peer heard again: one exchange per pair)
             now = set(self.peers())
-            for peer in sorted(now - known):
-                self.anti_entropy(peer, offer=True)
+            with self._lock:
+                for peer in sorted(now - known):
+                    self._heard_again(peer)
+            for peer in self.take_resumed():
+                if peer in self.peers():
+                    self.anti_entropy(peer, offer=True)
             known.clear()
             known.update(now)
 
@@ -266,15 +303,27 @@ class Sync:
         if last is not None and now - last > SILENT_TICKS * self.every:
             log.debug("graph %r: agent %d heard again after %.1f s", self.name, sender, now - last)
             self.resumed += 1
-            if self.agent_id < sender:
-                self._resumed.append(sender)
-            else:
-                self._deferred[sender] = now + RESUME_WAIT_S
+            self._heard_again(sender)
+
+    def _heard_again(self, peer: int) -> None:
+        """``peer`` was heard again after a silence, or appeared (under the lock): when to
+        offer it our digest (:data:`RESUME_WAIT_S`)."""
+        now = self.now()
+        self._offered.pop(peer, None)  # (a digest sent it in the silence was lost)
+        self._again = {p: t for p, t in self._again.items() if now - t <= RESUME_WAIT_S}
+        self._again[peer] = now
+        if len(self._again) >= 2:  # cut off from several: lead, offering to each at once
+            for p in self._again:
+                if self._deferred.pop(p, None) is not None or p == peer:
+                    self._resumed.append(p)
+            return
+        wait = RESUME_WAIT_S if self.agent_id < peer else 2 * RESUME_WAIT_S
+        self._deferred[peer] = now + wait
 
     def take_resumed(self) -> list[int]:
         """The peers heard again after a silence to offer our digest to now (see
-        :meth:`heard`): the larger ids at once, the smaller ones if they did not offer first
-        within :data:`RESUME_WAIT_S`."""
+        :meth:`heard`): each of several heard again at once, a single one if it did not
+        offer first within the wait (:data:`RESUME_WAIT_S`)."""
         with self._lock:
             out, self._resumed = self._resumed, []
             if self._deferred:
@@ -297,7 +346,16 @@ class Sync:
         elif kind == wire.MsgKind.GRAVES and msg.report is not None:
             self.on_graves(msg.sender, msg.report)
         elif kind == wire.MsgKind.SUMMARY:
+            if msg.answer is not None or msg.ops:
+                self._arrived(msg.sender)
             self.on_summary(msg.sender, msg.ask, msg.answer, network)
+        elif kind == wire.MsgKind.SYNC:
+            self._arrived(msg.sender)
+
+    def _arrived(self, sender: int) -> None:
+        """Entries (or an answer) of an exchange came from ``sender``: answers held for it go."""
+        if self._awaiting.pop(sender, None) is not None and self._held_answers:
+            self.release_answers()
 
     # --- graves ---------------------------------------------------------------------------
 
@@ -345,6 +403,15 @@ class Sync:
         if not any(digest) and any(mine):
             # an empty replica is joining: one columnar snapshot instead of 256 buckets
             self._reply(sender, self._snapshot, "snapshot")
+            return
+        offered_at = self._offered.get(sender)
+        if (
+            self.agent_id < sender
+            and offered_at is not None
+            and self.now() - offered_at < CROSSED_S
+        ):
+            self.crossed += 1  # (it answers ours: one exchange for the pair)
+            log.debug("graph %r: the digest of agent %d crossed ours", self.name, sender)
             return
         diff = [b for b in range(len(mine)) if mine[b] != digest[b]]
         self._deferred.pop(sender, None)  # (it offered first: this is the pair's exchange)
@@ -397,6 +464,9 @@ class Sync:
             if not buckets:
                 return
             self.asked[peer] = self.now()  # the answer carries entries
+            if len(self._awaiting) > 1024:
+                self._awaiting.clear()
+            self._awaiting[peer] = self.now() + HOLD_S
             if len(self._pending) > 1024:
                 self._pending.clear()
             self._pending[(peer, ask.nonce)] = (ask, spans)
@@ -424,6 +494,7 @@ class Sync:
                   None if answer is None else answer[0])  # fmt: skip
         core = self._core
         ops: list[Op] = []
+        lacked = False  # (the answer said the peer lacks some of ours: it awaits a reply)
         if answer is not None:
             pending = self._pending.pop((sender, answer[0]), None)
             got = None if pending is None else wire.unpack_bits(answer[1], len(pending[0].hashes))
@@ -432,18 +503,20 @@ class Sync:
                 return
             sent, spans = pending
             missing = {i for i, g in enumerate(got) if not g}
+            lacked = bool(missing)
             if missing:  # (only the groups of what it lacks are read again)
                 lacking = {sent.hashes[i] for i in missing}
                 again, within = groups_of(core, sent.buckets, spans, len(sent.hashes), missing)
                 ops += self.scan(again, lacking.__contains__, within)[1]
         if ask is not None and ask.mark is not None:  # it answers our digest of that mark
+            self._offered.pop(sender, None)
             sent_mark = self._marks_sent.get(sender)
             if sent_mark is not None and ask.mark <= sent_mark:
                 self.agreements.record(sender, ask.mark, ask.buckets)
             if not ask.buckets:  # (the peer found it its own)
                 ask = None
         if ask is None:
-            if ops:
+            if ops or lacked:  # (none left: superseded since; it stops awaiting us)
                 self._answer(
                     sender,
                     wire.MsgKind.SYNC,
@@ -454,8 +527,7 @@ class Sync:
         theirs = set(ask.hashes)
         held, mine = self.scan(ask.buckets, lambda h: h not in theirs, ask.scopes)
         ops += mine
-        have = set(held)
-        reply = (ask.nonce, wire.pack_bits([h in have for h in ask.hashes]))
+        reply = self._bitmap(sender, ask, set(held))  # (None: held back)
         more: tuple[list[int], list[wire.Scope]] = ([], [])
         if ask.mark is not None:  # the first summary of an exchange: our scopes add to it
             scopes: list[wire.Scope] = (
@@ -465,6 +537,16 @@ class Sync:
         if more[0]:
             self._ask(sender, more[0], more[1], None, ops, reply)
             return
+        if reply is None:  # (held back: our entries go now, the bitmap later)
+            if ops:
+                self._answer(
+                    sender,
+                    wire.MsgKind.SYNC,
+                    lambda: [wire.encode_ops(ops, self._registry), None],
+                    "entries",
+                )
+            self.asked[sender] = self.now()
+            return
         log.debug("graph %r: answering agent %d: %d ops", self.name, sender, len(ops))
         self._answer(
             sender,
@@ -473,6 +555,52 @@ class Sync:
             "entries",
         )
         self.asked[sender] = self.now()  # (its answer may still carry entries)
+
+    def _bitmap(self, peer: int, ask: wire.Ask, have: set[int]) -> tuple[int, bytes] | None:
+        """The answer to ``peer``'s ``ask``: its nonce and a bitmap of which of its hashes we
+        ``have``.
+        None: held back, as we lack some while another peer is awaited
+        (:meth:`release_answers` sends it, made anew, once that peer's entries came)."""
+        bits = [h in have for h in ask.hashes]
+        if all(bits):
+            return ask.nonce, wire.pack_bits(bits)
+        now = self.now()
+        if (
+            HOLD_S > 0
+            and self.every is not None
+            and peer not in self._held_answers
+            and any(p != peer and until > now for p, until in self._awaiting.items())
+        ):
+            if len(self._held_answers) > 1024:
+                self._held_answers.clear()
+            self._held_answers[peer] = (ask, now + HOLD_S)
+            return None
+        if len(self._awaiting) > 1024:
+            self._awaiting.clear()
+        self._awaiting[peer] = now + HOLD_S
+        return ask.nonce, wire.pack_bits(bits)
+
+    def release_answers(self) -> None:
+        """Send the answers held back (under the lock) whose peer waits for no other awaited
+        exchange any more, or whose hold ran out; each bitmap made from what we hold now."""
+        now = self.now()
+        for peer, (ask, until) in list(self._held_answers.items()):
+            if until > now and any(p != peer and t > now for p, t in self._awaiting.items()):
+                continue
+            del self._held_answers[peer]
+            if peer not in self.peers():
+                continue
+            held, _ = self.scan(ask.buckets, None, ask.scopes)
+            have = set(held)
+            bits = [h in have for h in ask.hashes]
+            if not all(bits):
+                self._awaiting[peer] = now + HOLD_S
+            self._send_bitmap(peer, ask.nonce, wire.pack_bits(bits))
+
+    def _send_bitmap(self, peer: int, nonce: int, bitmap: bytes) -> None:
+        """An answer alone (one held back)."""
+        answer = [nonce, bitmap]
+        self._answer(peer, wire.MsgKind.SUMMARY, lambda: [None, answer, []], "summary")
 
     def _answer(self, peer: int, kind: wire.MsgKind, body: Callable[[], Any], what: str) -> bool:
         """:meth:`_reply` with a message of ``kind`` whose body is made only if it goes."""

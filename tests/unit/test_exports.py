@@ -200,7 +200,9 @@ EXPORTS: dict[str, list[str]] = {
     "dsr.sync": [
         "ASK_WINDOW_S",
         "ByteBudget",
+        "CROSSED_S",
         "HELLO_EVERY_S",
+        "HOLD_S",
         "JOIN_FIRST_TRY_S",
         "MAX_HELD_OPS",
         "RESUME_WAIT_S",

@@ -5,14 +5,32 @@ from __future__ import annotations
 
 import random
 
-from dsr import Faults, Graph, Hub, wire
+import pytest
+
+from dsr import Faults, Graph, Hub, sync, wire
 from dsr.presence import Presence
+from dsr.registry import Registry
 from dsr.sync import RESUME_WAIT_S
 from dsr.testing import FakeMonotonic, ScheduledHubTransport
 
 
 def _replicas(hub: Hub, n: int) -> list[Graph]:
     return [Graph(i + 1, transport=hub.transport(scheduled=True)) for i in range(n)]
+
+
+def _answers_to_digests(hub: Hub, registry: Registry) -> list[tuple[int, int]]:
+    """(from, to) of each summary answering a digest the hub carries from now on."""
+    out: list[tuple[int, int]] = []
+    enqueue = hub.enqueue
+
+    def spy(src: int, dst: int, data: bytes) -> None:
+        msg = wire.decode(data, registry)
+        if msg.kind == wire.MsgKind.SUMMARY and msg.ask is not None and msg.ask.mark is not None:
+            out.append((src, dst))
+        enqueue(src, dst, data)
+
+    hub.enqueue = spy  # type: ignore[method-assign]
+    return out
 
 
 def test_a_scheduled_hub_transport_has_the_scheduler_capability() -> None:
@@ -137,14 +155,19 @@ def _silenced() -> tuple[Hub, FakeMonotonic, Graph, Graph]:
     return hub, clock, a, b
 
 
-def test_a_peer_heard_again_after_a_silence_gets_a_digest_at_once() -> None:
+def test_a_peer_heard_again_after_a_silence_gets_a_digest_after_the_wait() -> None:
     """A cut that liveliness does not see (a stalled link, a lease not yet out): the first
-    message after the silence makes the replica with the smaller id offer its digest, without
-    waiting for the random pick of a tick to fall on that peer."""
-    hub, _, a, b = _silenced()
+    message after the silence makes the replica with the smaller id offer its digest once
+    RESUME_WAIT_S passed without its hearing another peer again (it would then lead: see
+    below), without waiting for the random pick of a tick to fall on that peer."""
+    hub, clock, a, b = _silenced()
     b.set_attr("cup", "color", "red")  # the first message a hears from b again
     hub.pump(1)
     assert a.sync.resumed == 1
+    for _ in range(8):
+        hub.pump()
+    assert b.get_attr("cup", "pos_x", None) is None  # (within the wait)
+    clock.advance(RESUME_WAIT_S)
     for _ in range(8):  # bounded: the digest, its summary, the entries; no tick is due
         hub.pump()
     assert b.get_attr("cup", "pos_x") == 4.0 and a.get_attr("cup", "color") == "red"
@@ -152,17 +175,135 @@ def test_a_peer_heard_again_after_a_silence_gets_a_digest_at_once() -> None:
 
 
 def test_the_larger_id_heard_again_offers_if_the_smaller_did_not_within_the_wait() -> None:
-    """Only one side heard the other: the one with the larger id waits RESUME_WAIT_S for the
-    other's digest (one exchange per pair), and then offers its own."""
+    """Only one side heard the other: the one with the larger id waits twice RESUME_WAIT_S
+    for the other's digest (one exchange per pair), and then offers its own."""
     hub, clock, a, b = _silenced()
+    digests: list[float] = []  # when b offered a its digest
+    enqueue = hub.enqueue
+
+    def spy(src: int, dst: int, data: bytes) -> None:
+        if (src, dst) == (2, 1) and wire.decode(data, a.registry).kind == wire.MsgKind.DIGEST:
+            digests.append(clock.t)
+        enqueue(src, dst, data)
+
+    hub.enqueue = spy  # type: ignore[method-assign]
     a.set_attr("cup", "color", "red")  # b hears a; a hears nothing of b
+    t0 = clock.t
     hub.pump(1)
     assert b.sync.resumed == 1 and a.sync.resumed == 0
+    clock.advance(RESUME_WAIT_S)
     for _ in range(8):
         hub.pump()
-    assert b.get_attr("cup", "pos_x", None) is None  # it waits for a's offer
+    assert digests == [] and b.get_attr("cup", "pos_x", None) is None  # it waits for a's
     clock.advance(RESUME_WAIT_S)  # none came: b offers (the 1 s tick is not due)
-    for _ in range(8):
-        hub.pump()
+    hub.pump()
+    assert digests == [t0 + 2 * RESUME_WAIT_S]
+    # a answers it; or, if a digest a sent in the silence was lost, ignores it as crossing
+    # its own, hears b again, and offers after its wait
+    for _ in range(4):  # (bounded: a few waits)
+        for _ in range(8):
+            hub.pump()
+        if b.get_attr("cup", "pos_x", None) is not None:
+            break
+        clock.advance(RESUME_WAIT_S)
     assert b.get_attr("cup", "pos_x") == 4.0
     assert a.state_digest() == b.state_digest()
+
+
+def _cut_off(
+    hold: bool, monkeypatch: pytest.MonkeyPatch, cut: int = 2
+) -> tuple[int, list[int], list[tuple[int, int]]]:
+    """Replica ``cut`` of 4 cut off while everyone writes, then healed: how many hub rounds
+    until all agree (the clock standing still), the entry bytes each replica sent in that
+    time, and (from, to) of each summary answering a digest."""
+    monkeypatch.setattr(sync, "HOLD_S", 0.25 if hold else 0.0)
+    clock = FakeMonotonic()
+    hub = Hub(seed=6, clock=clock)
+    graphs = _replicas_on(hub, clock, 4)
+    for g in graphs:
+        g.start_anti_entropy(1.0)
+    root = graphs[0].insert_node("root", "root")
+    hub.run_until_quiet()
+    hub.partition([cut], [p for p in (1, 2, 3, 4) if p != cut])
+    hub.run_until_quiet()
+    for i in range(60):
+        for g in graphs:
+            g.insert_node("object", f"o{g.agent_id}_{i}", {"pos_x": float(i)})
+        graphs[i % 4].set_attr(root, "level", i)
+    hub.run_until_quiet()
+    before = [g.stats()["sync_bytes_entries"] for g in graphs]
+    answers = _answers_to_digests(hub, graphs[0].registry)
+    hub.heal()
+    rounds = 0
+    while len({g.state_digest() for g in graphs}) > 1:
+        assert rounds < 30, "no convergence"
+        hub.pump()
+        rounds += 1
+    after = [g.stats()["sync_bytes_entries"] for g in graphs]
+    return rounds, [x - b for x, b in zip(after, before, strict=True)], answers
+
+
+def _replicas_on(hub: Hub, clock: FakeMonotonic, n: int) -> list[Graph]:
+    return [
+        Graph(i + 1, transport=hub.transport(scheduled=True), monotonic=clock) for i in range(n)
+    ]
+
+
+@pytest.mark.parametrize("cut", [1, 2, 4])
+def test_a_replica_cut_off_from_several_leads_the_exchanges_and_is_sent_their_writes_once(
+    cut: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Healed, the replica that was cut off hears several peers again at once: whatever its
+    id, it offers its digest to each at once, and they (each hearing only it again) answer
+    rather than offer, so that its writes leave in its answers to their summaries. The
+    bitmaps it answers with wait while another exchange may still bring it what it lacks, so
+    that the other side's writes come from one peer, not from each."""
+    rounds, sent, answers = _cut_off(True, monkeypatch, cut)
+    plain_rounds, plain, _ = _cut_off(False, monkeypatch, cut)
+    others = [p for p in (1, 2, 3, 4) if p != cut]
+    assert sorted(answers) == [(p, cut) for p in others]  # one exchange each, it offered
+    majority = [sent[p - 1] for p in others]
+    plain_majority = [plain[p - 1] for p in others]
+    assert sorted(plain_majority)[0] > 0.5 * max(plain_majority)  # (each sent them)
+    assert sorted(majority)[1] < 0.1 * max(majority), sent  # only one of them did
+    assert sum(majority) < 0.5 * sum(plain_majority)
+    assert rounds <= plain_rounds + 1
+
+
+def test_of_two_crossing_digests_only_the_smaller_ids_is_answered() -> None:
+    """Both replicas of a pair offered their digest at once (both heard the other again, one
+    late): the one with the smaller id does not answer the other's, which answers its own, so
+    the pair runs one exchange, not two."""
+    hub, _, a, b = _silenced()
+    hub.run_until_quiet()  # (the digests of the replicas heard again, and their exchange)
+    a.set_attr("cup", "pos_x", 5.0)
+    b.set_attr("cup", "pos_y", 2.0)
+    hub.faults = Faults(drop=1.0)  # (both writes are lost: the digests find them)
+    hub.run_until_quiet()
+    hub.faults = Faults()
+    summaries = _answers_to_digests(hub, a.registry)
+    a.sync.anti_entropy(2, offer=True)
+    b.sync.anti_entropy(1, offer=True)
+    for _ in range(10):
+        hub.pump()
+    assert summaries == [(2, 1)]
+    assert a.state_digest() == b.state_digest()
+    assert b.get_attr("cup", "pos_x") == 5.0 and a.get_attr("cup", "pos_y") == 2.0
+
+
+def test_a_digest_lost_in_a_silence_does_not_make_the_peers_digest_cross_it() -> None:
+    """A digest offered while the network was silent is lost: once its peer is heard again,
+    the peer's digest is answered, not taken for one crossing it."""
+    hub, _, a, b = _silenced()
+    hub.faults = Faults(drop=1.0)
+    a.sync.anti_entropy(2)  # lost
+    hub.pump()
+    hub.faults = Faults()
+    b.set_attr("cup", "color", "red")  # a hears b again
+    hub.pump()
+    summaries = _answers_to_digests(hub, a.registry)
+    b.sync.anti_entropy(1, offer=True)
+    for _ in range(8):
+        hub.pump()
+    assert summaries == [(1, 2)] and a.sync.crossed == 0
+    assert b.get_attr("cup", "pos_x") == 4.0
