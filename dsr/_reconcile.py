@@ -40,6 +40,7 @@ __all__ = [
     "counter_scopes",
     "groups_of",
     "offered_scopes",
+    "op_hash",
     "scan",
     "with_offered",
 ]
@@ -166,6 +167,20 @@ def counter_scopes(
             out_b.append(b)
             out_s.append((False, extra))
     return out_b, out_s
+
+
+def op_hash(op: Op) -> int:
+    """The digest hash of the entry ``op`` carries (as :func:`scan` hashes a stored one)."""
+    k = op[0]
+    if k == KIND_A:
+        return h_nattr(op.id, op.name, op.attr)  # type: ignore[union-attr]
+    if k == KIND_B:
+        return h_eattr(op.key, op.name, op.attr)  # type: ignore[union-attr]
+    if k == KIND_N:
+        return h_node(op.id, op.hlc, op.agent)  # type: ignore[union-attr]
+    if k == KIND_E:
+        return h_edge(op.key, op.hlc, op.agent)  # type: ignore[union-attr]
+    return h_grave(op.id, (op.hlc, op.agent))  # type: ignore[union-attr]
 
 
 def _groups(core: Core, bucket: int, scope: Scope) -> Iterator[tuple[int, bool, bool]]:

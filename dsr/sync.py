@@ -37,7 +37,14 @@ from dsr import _reconcile, wire
 from dsr._core import Core
 from dsr._graves import GraveCollector
 from dsr._ops import Op
-from dsr._reconcile import Agreements, counter_scopes, groups_of, scan, with_offered
+from dsr._reconcile import (
+    Agreements,
+    counter_scopes,
+    groups_of,
+    op_hash,
+    scan,
+    with_offered,
+)
 from dsr.errors import DSRError, JoinTimeout
 from dsr.registry import Registry
 from dsr.transport import Capabilities
@@ -164,8 +171,9 @@ class Sync:
         # peer -> until when an exchange with it may still bring entries we lack (we asked
         # it, or answered it with a bitmap of what we lack)
         self._awaiting: dict[int, float] = {}
-        # peer -> its ask whose bitmap we hold back while another peer is awaited, and until
-        self._held_answers: dict[int, tuple[wire.Ask, float]] = {}
+        # peer -> its ask whose bitmap we hold back while another peer is awaited, until when,
+        # and the hashes we hold of it (with those of every entry merged since)
+        self._held_answers: dict[int, tuple[wire.Ask, float, set[int]]] = {}
         # snapshots for joiners: several peers' worth at once, then the per-peer rate x 4
         self._snapshot_budget = ByteBudget(4 * reply_bytes_per_s, 4 * reply_burst_bytes, now)
         self.asked: dict[int, float] = {}  # peer -> when we last asked it (digest, request)
@@ -337,6 +345,12 @@ class Sync:
     def dispatch(self, msg: wire.Message, network: bool) -> None:
         """Handle a sync message (under the lock, after its entries were merged)."""
         kind = msg.kind
+        if self._held_answers and (msg.ops or msg.groups):
+            merged = {op_hash(op) for op in msg.ops}
+            for ops in msg.groups or ():
+                merged.update(op_hash(op) for op in ops)
+            for _, _, have in self._held_answers.values():
+                have |= merged
         if kind == wire.MsgKind.HELLO:
             self.on_hello(msg.sender, msg.nonce)
         elif kind == wire.MsgKind.HELLO_ACK:
@@ -573,7 +587,7 @@ class Sync:
         ):
             if len(self._held_answers) > 1024:
                 self._held_answers.clear()
-            self._held_answers[peer] = (ask, now + HOLD_S)
+            self._held_answers[peer] = (ask, now + HOLD_S, have)
             return None
         if len(self._awaiting) > 1024:
             self._awaiting.clear()
@@ -582,16 +596,15 @@ class Sync:
 
     def release_answers(self) -> None:
         """Send the answers held back (under the lock) whose peer waits for no other awaited
-        exchange any more, or whose hold ran out; each bitmap made from what we hold now."""
+        exchange any more, or whose hold ran out; each bitmap made anew, with the entries
+        merged since (one we merged and superseded: we hold a later one, which is as good)."""
         now = self.now()
-        for peer, (ask, until) in list(self._held_answers.items()):
+        for peer, (ask, until, have) in list(self._held_answers.items()):
             if until > now and any(p != peer and t > now for p, t in self._awaiting.items()):
                 continue
             del self._held_answers[peer]
             if peer not in self.peers():
                 continue
-            held, _ = self.scan(ask.buckets, None, ask.scopes)
-            have = set(held)
             bits = [h in have for h in ask.hashes]
             if not all(bits):
                 self._awaiting[peer] = now + HOLD_S

@@ -101,7 +101,8 @@ def test_anti_entropy_reads_every_entry_of_a_bucket_and_nothing_else(seed: int) 
         for h in hashes:
             x ^= h
         assert x == digest[b], f"bucket {b}"
-    _, ops = g.sync.scan(list(range(len(digest))), lambda h: True)
+    every, ops = g.sync.scan(list(range(len(digest))), lambda h: True)
+    assert sorted(_reconcile.op_hash(op) for op in ops) == sorted(every)  # (as stored)
     copy = Graph(99)
     copy.receive(
         wire.encode(
