@@ -14,6 +14,14 @@ a document from the provider that syncs it). It speaks through the transport's
   travel, plus 8 bytes and one bit per entry of the groups either side changed since they
   last agreed; an empty replica gets one snapshot. A peer that finds a digest its own says
   so (an empty summary), which is an agreement on every bucket.
+- After a silence (a healed partition, a stalled link, a stopped or restarted peer): a
+  replica that hears several peers again at once, the one that was cut off, offers each its
+  digest at once with the groups it changed since they last agreed, so the summary answering
+  it covers both sides and its writes leave in its next message (no counter-summary); one
+  that hears a single peer again waits for that peer's offer a short while first
+  (:data:`RESUME_WAIT_S`), and of two digests that cross, the smaller id's is answered. While
+  an exchange may still bring a replica what it lacks, the bitmaps of its answers to other
+  peers wait (:data:`HOLD_S`): the other side's writes then come from one peer, not each.
   Replies go only to live peers and within a per-peer byte budget (forged digests cannot make
   a replica an amplifier), and relayed entries are taken only from a peer this replica asked
   within :data:`ASK_WINDOW_S`.
