@@ -66,6 +66,7 @@ class Hub:
         self._round = 0
         self._seq = 0
         self._groups: list[frozenset[int]] | None = None
+        self._live = False  # (a partition that leaves every peer listed)
         self.delivered = 0
         self.dropped = 0
         self.sent_bytes = 0  # every message handed to the hub, its copies included
@@ -97,19 +98,27 @@ class Hub:
 
     # --- faults -------------------------------------------------------------------------------
 
-    def partition(self, *groups: Iterable[int]) -> None:
-        """Only agents in the same group reach each other until :meth:`heal`."""
+    def partition(self, *groups: Iterable[int], live: bool = False) -> None:
+        """Only agents in the same group reach each other until :meth:`heal`. ``live``: the
+        peers stay listed meanwhile (as Zenoh's do when its lease outlasts the cut), so that
+        the replicas learn of the cut and of its end only by silence and messages."""
         self._groups = [frozenset(g) for g in groups]
+        self._live = live
         self._peers_changed()
 
     def heal(self) -> None:
         self._groups = None
+        self._live = False
         self._peers_changed()
 
     def reachable(self, a: int, b: int) -> bool:
         if self._groups is None:
             return True
         return any(a in g and b in g for g in self._groups)
+
+    def listed(self, a: int, b: int) -> bool:
+        """Whether ``a`` sees ``b`` among its peers (reachable, or cut by a live partition)."""
+        return self._live or self.reachable(a, b)
 
     # --- delivery -----------------------------------------------------------------------------
 
@@ -241,7 +250,7 @@ class HubTransport:
 
     def peers(self) -> frozenset[int]:
         me = self._me()
-        return frozenset(p for p in self._hub.members() if p != me and self._hub.reachable(me, p))
+        return frozenset(p for p in self._hub.members() if p != me and self._hub.listed(me, p))
 
     def close(self) -> None:
         if self._agent is not None:

@@ -127,6 +127,7 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
             "restarted pydsr writer (file, 1 kHz): its first new write seen after (max)",
         ),
         ("bench_pydsr.py --only rss", "idle RSS: idle"),
+        ("bench_heal.py", "heal: CPU of the four replicas"),
     ],
 )
 def test_vision_calibration_and_throughput_benchmark_scripts_run(

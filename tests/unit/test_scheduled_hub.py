@@ -211,11 +211,12 @@ def test_the_larger_id_heard_again_offers_if_the_smaller_did_not_within_the_wait
 
 
 def _cut_off(
-    hold: bool, monkeypatch: pytest.MonkeyPatch, cut: int = 2
+    hold: bool, monkeypatch: pytest.MonkeyPatch, cut: int = 2, live: bool = False
 ) -> tuple[int, list[int], list[tuple[int, int]]]:
     """Replica ``cut`` of 4 cut off while everyone writes, then healed: how many hub rounds
     until all agree (the clock standing still), the entry bytes each replica sent in that
-    time, and (from, to) of each summary answering a digest."""
+    time, and (from, to) of each summary answering a digest. ``live``: the peers stay listed
+    through the cut (a Zenoh lease longer than it), and are heard again after it."""
     monkeypatch.setattr(sync, "HOLD_S", 0.25 if hold else 0.0)
     clock = FakeMonotonic()
     hub = Hub(seed=6, clock=clock)
@@ -224,16 +225,25 @@ def _cut_off(
         g.start_anti_entropy(1.0)
     root = graphs[0].insert_node("root", "root")
     hub.run_until_quiet()
-    hub.partition([cut], [p for p in (1, 2, 3, 4) if p != cut])
+    for g in graphs:  # (each has heard every other)
+        g.set_attr(root, f"before_{g.agent_id}", 0)
+    hub.run_until_quiet()
+    hub.partition([cut], [p for p in (1, 2, 3, 4) if p != cut], live=live)
     hub.run_until_quiet()
     for i in range(60):
         for g in graphs:
             g.insert_node("object", f"o{g.agent_id}_{i}", {"pos_x": float(i)})
         graphs[i % 4].set_attr(root, "level", i)
+        if live and i % 10 == 0:  # (5 s of ticks in all: a silence of more than 3 ticks)
+            clock.advance(1.0)
+            hub.pump(2)
     hub.run_until_quiet()
     before = [g.stats()["sync_bytes_entries"] for g in graphs]
     answers = _answers_to_digests(hub, graphs[0].registry)
     hub.heal()
+    if live:  # (each is heard again by its next message)
+        for g in graphs:
+            g.set_attr(root, f"after_{g.agent_id}", 1)
     rounds = 0
     while len({g.state_digest() for g in graphs}) > 1:
         assert rounds < 30, "no convergence"
@@ -249,17 +259,19 @@ def _replicas_on(hub: Hub, clock: FakeMonotonic, n: int) -> list[Graph]:
     ]
 
 
+@pytest.mark.parametrize("live", [False, True])
 @pytest.mark.parametrize("cut", [1, 2, 4])
 def test_a_replica_cut_off_from_several_leads_the_exchanges_and_is_sent_their_writes_once(
-    cut: int, monkeypatch: pytest.MonkeyPatch
+    cut: int, live: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Healed, the replica that was cut off hears several peers again at once: whatever its
     id, it offers its digest to each at once, and they (each hearing only it again) answer
     rather than offer, so that its writes leave in its answers to their summaries. The
     bitmaps it answers with wait while another exchange may still bring it what it lacks, so
-    that the other side's writes come from one peer, not from each."""
-    rounds, sent, answers = _cut_off(True, monkeypatch, cut)
-    plain_rounds, plain, _ = _cut_off(False, monkeypatch, cut)
+    that the other side's writes come from one peer, not from each. The same whether the
+    peers vanished during the cut or stayed listed and went silent."""
+    rounds, sent, answers = _cut_off(True, monkeypatch, cut, live)
+    plain_rounds, plain, _ = _cut_off(False, monkeypatch, cut, live)
     others = [p for p in (1, 2, 3, 4) if p != cut]
     assert sorted(answers) == [(p, cut) for p in others]  # one exchange each, it offered
     majority = [sent[p - 1] for p in others]
