@@ -213,6 +213,20 @@ def _linger(g: Graph, timeout: float = 2.0) -> None:
         time.sleep(0.02)
 
 
+def cmd_certs(args: argparse.Namespace) -> int:
+    from agents import certs
+
+    if args.certs_cmd == "init":
+        paths = certs.init_ca(args.dir, name=args.name, days=args.days, force=args.force)
+    else:
+        paths = certs.issue(
+            args.dir, args.name, dns=args.dns, ips=args.ip, days=args.days, force=args.force
+        )
+    for p in paths:
+        print(f"written {p}")
+    return 0
+
+
 def cmd_router(args: argparse.Namespace) -> int:
     import signal
     import threading
@@ -320,6 +334,25 @@ def build_parser() -> argparse.ArgumentParser:
     router.add_argument("--multicast", action="store_true", help="enable multicast scouting")
     router.add_argument("--zenoh-config", help="a Zenoh JSON5 config file")
     router.set_defaults(func=cmd_router)
+
+    crt = sub.add_parser("certs", help="a lab CA and its certificates, for Zenoh's TLS")
+    csub = crt.add_subparsers(dest="certs_cmd", required=True)
+    c_init = csub.add_parser("init", help="make the lab CA in DIR (ca.crt, ca.key)")
+    c_init.add_argument("dir")
+    c_init.add_argument("--name", default="CORTEX lab CA", help="the CA's common name")
+    c_init.add_argument("--days", type=int, default=3650)
+    c_init.add_argument("--force", action="store_true", help="replace an existing CA")
+    c_init.set_defaults(func=cmd_certs)
+    c_issue = csub.add_parser("issue", help="sign NAME.crt and NAME.key with the CA in DIR")
+    c_issue.add_argument("dir")
+    c_issue.add_argument("name", help="the host or agent, e.g. robot (also its first DNS name)")
+    c_issue.add_argument("--dns", action="append", default=[], metavar="HOST",
+                         help="another name its peers dial it by (repeatable)")  # fmt: skip
+    c_issue.add_argument("--ip", action="append", default=[], metavar="ADDR",
+                         help="an address its peers dial it at (repeatable)")  # fmt: skip
+    c_issue.add_argument("--days", type=int, default=825)
+    c_issue.add_argument("--force", action="store_true", help="replace its certificate")
+    c_issue.set_defaults(func=cmd_certs)
 
     from agents.consistency.cli import add_parser as add_bench
 

@@ -17,6 +17,7 @@ EXPORTS: dict[str, list[str]] = {
     "agents": [],
     "agents.arm_controller": ["ArmControllerAgent", "ArmParams", "DRIVERS"],
     "agents.builtin": ["AGENTS", "HeartbeatAgent", "IdleAgent"],
+    "agents.certs": ["CA_DAYS", "CertError", "LEAF_DAYS", "init_ca", "issue"],
     "agents.cli": ["main"],
     "agents.config": ["ConfigError", "load_config", "parse_set"],
     "agents.consistency": [],
