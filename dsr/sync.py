@@ -99,6 +99,16 @@ MAX_HELD_OPS = 20_000
 
 Reply = Callable[[int | None, bytes], None]
 
+_MAX_RECORDS = 1024
+"""Per-peer records a replica keeps of each kind (more, and they are forgotten: forged)."""
+
+
+def _put(records: dict[Any, Any], key: Any, value: Any) -> None:
+    """``records[key] = value``, forgetting them all first past :data:`_MAX_RECORDS`."""
+    if len(records) > _MAX_RECORDS:
+        records.clear()
+    records[key] = value
+
 
 class ByteBudget:
     """A token bucket in bytes: ``ready`` while not overdrawn; refills at ``rate`` per s."""
@@ -242,9 +252,9 @@ class Sync:
                 wire.encode_digest(self._core.buckets, mark, offered),
             )
             for p in self.peers() if peer is None else (peer,):
-                if len(self._marks_sent) > 1024:
-                    self._marks_sent.clear()
-                self._marks_sent[p] = mark
+                _put(self._marks_sent, p, mark)
+            if peer is not None:
+                _put(self._offered, peer, self.now())
         t = self.caps.transport
         if peer is None:
             self._asked_all = self.now()
@@ -253,10 +263,6 @@ class Sync:
         else:
             self.bytes_sent["digest"] += len(payload)
             self.asked[peer] = self.now()
-            with self._lock:
-                if len(self._offered) > 1024:
-                    self._offered.clear()
-                self._offered[peer] = self.asked[peer]
             t.send(peer, payload)
 
     def start_anti_entropy(self, every: float) -> None:
@@ -486,12 +492,8 @@ class Sync:
             if not buckets:
                 return
             self.asked[peer] = self.now()  # the answer carries entries
-            if len(self._awaiting) > 1024:
-                self._awaiting.clear()
-            self._awaiting[peer] = self.now() + HOLD_S
-            if len(self._pending) > 1024:
-                self._pending.clear()
-            self._pending[(peer, ask.nonce)] = (ask, spans)
+            _put(self._awaiting, peer, self.now() + HOLD_S)
+            _put(self._pending, (peer, ask.nonce), (ask, spans))
 
     def on_summary(
         self,
@@ -539,12 +541,7 @@ class Sync:
                 ask = None
         if ask is None:
             if ops or lacked:  # (none left: superseded since; it stops awaiting us)
-                self._answer(
-                    sender,
-                    wire.MsgKind.SYNC,
-                    lambda: [wire.encode_ops(ops, self._registry), None],
-                    "entries",
-                )
+                self._send_entries(sender, ops)
             return
         theirs = set(ask.hashes)
         held, mine = self.scan(ask.buckets, lambda h: h not in theirs, ask.scopes)
@@ -561,12 +558,7 @@ class Sync:
             return
         if reply is None:  # (held back: our entries go now, the bitmap later)
             if ops:
-                self._answer(
-                    sender,
-                    wire.MsgKind.SYNC,
-                    lambda: [wire.encode_ops(ops, self._registry), None],
-                    "entries",
-                )
+                self._send_entries(sender, ops)
             self.asked[sender] = self.now()
             return
         log.debug("graph %r: answering agent %d: %d ops", self.name, sender, len(ops))
@@ -591,16 +583,16 @@ class Sync:
             HOLD_S > 0
             and self.every is not None
             and peer not in self._held_answers
-            and any(p != peer and until > now for p, until in self._awaiting.items())
+            and self._awaits_other(peer, now)
         ):
-            if len(self._held_answers) > 1024:
-                self._held_answers.clear()
-            self._held_answers[peer] = (ask, now + HOLD_S, have)
+            _put(self._held_answers, peer, (ask, now + HOLD_S, have))
             return None
-        if len(self._awaiting) > 1024:
-            self._awaiting.clear()
-        self._awaiting[peer] = now + HOLD_S
+        _put(self._awaiting, peer, now + HOLD_S)
         return ask.nonce, wire.pack_bits(bits)
+
+    def _awaits_other(self, peer: int, now: float) -> bool:
+        """Whether an exchange with a peer other than ``peer`` may still bring us entries."""
+        return any(p != peer and until > now for p, until in self._awaiting.items())
 
     def release_answers(self) -> None:
         """Send the answers held back (under the lock) whose peer waits for no other awaited
@@ -608,20 +600,26 @@ class Sync:
         merged since (one we merged and superseded: we hold a later one, which is as good)."""
         now = self.now()
         for peer, (ask, until, have) in list(self._held_answers.items()):
-            if until > now and any(p != peer and t > now for p, t in self._awaiting.items()):
+            if until > now and self._awaits_other(peer, now):
                 continue
             del self._held_answers[peer]
             if peer not in self.peers():
                 continue
             bits = [h in have for h in ask.hashes]
             if not all(bits):
-                self._awaiting[peer] = now + HOLD_S
+                _put(self._awaiting, peer, now + HOLD_S)
             self._send_bitmap(peer, ask.nonce, wire.pack_bits(bits))
 
     def _send_bitmap(self, peer: int, nonce: int, bitmap: bytes) -> None:
         """An answer alone (one held back)."""
         answer = [nonce, bitmap]
         self._answer(peer, wire.MsgKind.SUMMARY, lambda: [None, answer, []], "summary")
+
+    def _send_entries(self, peer: int, ops: list[Op]) -> None:
+        """Entries alone (a SYNC), to a peer in an exchange with us."""
+        self._answer(
+            peer, wire.MsgKind.SYNC, lambda: [wire.encode_ops(ops, self._registry), None], "entries"
+        )
 
     def _answer(self, peer: int, kind: wire.MsgKind, body: Callable[[], Any], what: str) -> bool:
         """:meth:`_reply` with a message of ``kind`` whose body is made only if it goes."""
