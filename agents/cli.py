@@ -231,22 +231,23 @@ def cmd_router(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from dsr.zenoh.session import ZenohSettings, open_session
+    from dsr.zenoh.session import TlsFiles, ZenohSettings, open_session
 
+    tls_given = [args.tls_ca, args.tls_cert, args.tls_key]
+    if any(tls_given) and not all(tls_given):
+        raise SystemExit("cortex router: TLS needs --tls-ca, --tls-cert and --tls-key together")
     settings = ZenohSettings(
         mode="router",
         listen=tuple(args.listen),
+        connect=tuple(args.connect),
         rendezvous=None,
         multicast=args.multicast,
         config_file=args.zenoh_config,
+        tls=TlsFiles(args.tls_ca, args.tls_cert, args.tls_key) if all(tls_given) else None,
     )
     session = open_session(settings)
-    print(
-        json.dumps(
-            {"event": "ready", "router": str(session.info.zid()), "listen": list(args.listen)}
-        ),
-        flush=True,
-    )
+    ready = {"event": "ready", "router": str(session.info.zid()), "listen": list(args.listen)}
+    print(json.dumps(ready), flush=True)
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
@@ -331,6 +332,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ENDPOINT",
         help="e.g. tcp/0.0.0.0:7447 (repeatable)",
     )
+    router.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="another router to join (a backbone link; repeatable)",
+    )
+    router.add_argument("--tls-ca", metavar="FILE", help="TLS: the lab CA's certificate")
+    router.add_argument("--tls-cert", metavar="FILE", help="TLS: this router's certificate")
+    router.add_argument("--tls-key", metavar="FILE", help="TLS: this router's key")
     router.add_argument("--multicast", action="store_true", help="enable multicast scouting")
     router.add_argument("--zenoh-config", help="a Zenoh JSON5 config file")
     router.set_defaults(func=cmd_router)
@@ -355,8 +366,10 @@ def build_parser() -> argparse.ArgumentParser:
     c_issue.set_defaults(func=cmd_certs)
 
     from agents.consistency.cli import add_parser as add_bench
+    from agents.launch.cli import add_parser as add_launch
 
     add_bench(sub)
+    add_launch(sub)
 
     try:
         from agents.experiments.cli import add_parser as add_experiments

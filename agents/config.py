@@ -7,7 +7,8 @@ Keys (dotted in ``--set``)::
     agent.name = "heartbeat"     a human name (defaults to the agent kind)
     rate_hz = 10.0               how often step() runs (default: the agent kind's own)
     join_timeout = 2.0           how long to wait for a live replica at start
-    alone = "create"             nobody there: "create" a new graph, or "fail"
+    alone = "create"             nobody there: "create" a new graph, "fail", or "wait" for a
+                                 replica (asking every join_timeout s, until stopped)
     seed_world = ""              a world file (or packaged world name) to seed a new graph with
     anti_entropy_s = 1.0         digest exchange period
     presence_grace_s = 0.25      how long an agent's token may be gone before its node goes
@@ -119,6 +120,7 @@ KNOWN_ENV = ENV_VARIABLES | {
     "CORTEX_FUZZ_EXAMPLES",
 }
 AGENT_KEYS = ("id", "name")
+ALONE = ("create", "fail", "wait")
 
 
 def _env_layer(env: Mapping[str, str]) -> dict[str, Any]:
@@ -195,8 +197,8 @@ def _validate(cfg: dict[str, Any]) -> None:
             f"unknown key agent.{unknown_agent[0]}; known: "
             f"{', '.join(f'agent.{k}' for k in AGENT_KEYS)}"
         )
-    if cfg["alone"] not in ("create", "fail"):
-        raise ConfigError(f"alone must be 'create' or 'fail', got {cfg['alone']!r}")
+    if cfg["alone"] not in ALONE:
+        raise ConfigError(f"alone must be one of {', '.join(ALONE)}, got {cfg['alone']!r}")
     for k in (
         "rate_hz",
         "join_timeout",

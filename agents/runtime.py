@@ -60,6 +60,7 @@ class Agent:
         self.presence: Presence | None = None
         self._stop = threading.Event()
         self._stopped = False
+        self._gave_up_waiting = False
         self._lock = threading.Lock()
         self.steps = 0
         self.cpu_latency: CpuLatencyRequest | None = None
@@ -104,7 +105,7 @@ class Agent:
             max_clock_drift=float(cfg["max_clock_drift_s"]),
         )
         try:
-            peer = self.graph.join(timeout=float(cfg["join_timeout"]))
+            peer = self._join(float(cfg["join_timeout"]), cfg["alone"] == "wait")
             log.info(
                 "%s joined graph %r from agent %d (%d nodes)",
                 self.name,
@@ -113,7 +114,7 @@ class Agent:
                 len(self.graph),
             )
         except JoinTimeout:
-            if cfg["alone"] == "fail":
+            if cfg["alone"] != "create":
                 self.stop()
                 raise
             seed = cfg.get("seed_world") or ""
@@ -130,6 +131,27 @@ class Agent:
             self.heap_freezer = HeapFreezer(float(cfg["gc_freeze_s"])).start()
         self.on_start()
 
+    def _join(self, timeout: float, wait: bool) -> int:
+        """Join the graph; with ``wait``, ask again every ``timeout`` s until a replica
+        answers or the agent is told to stop (then JoinTimeout)."""
+        g = self.g
+        asked = 0
+        while True:
+            try:
+                return g.join(timeout=timeout)
+            except JoinTimeout:
+                if wait and self._stop.is_set():
+                    self._gave_up_waiting = True
+                if not wait or self._stop.is_set():
+                    raise
+                asked += 1
+                if asked == 1 or asked % 10 == 0:
+                    log.warning(
+                        "%s: no replica of graph %r yet; waiting (alone = 'wait')",
+                        self.name,
+                        self.graph_name,
+                    )
+
     def run(self, ready_line: bool = False) -> int:
         """Start, step until stopped, stop. Returns a process exit code."""
         if threading.current_thread() is threading.main_thread():
@@ -138,6 +160,8 @@ class Agent:
         try:
             self.start()
         except JoinTimeout as exc:
+            if self._gave_up_waiting:  # told to stop while it waited for a replica
+                return 0
             print(f"cortex: {exc}", file=sys.stderr)
             return 3
         if ready_line:

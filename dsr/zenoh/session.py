@@ -30,6 +30,7 @@ from dsr.errors import DSRError
 __all__ = [
     "DEFAULT_RENDEZVOUS",
     "ENV_VARIABLES",
+    "TlsFiles",
     "ZenohSettings",
     "ZenohSetupError",
     "close_before_exit",
@@ -49,6 +50,54 @@ class ZenohSetupError(DSRError):
 
 
 @dataclass(frozen=True)
+class TlsFiles:
+    """The files of Zenoh's TLS with mutual authentication (``cortex certs`` makes them): the
+    lab CA's certificate, and this process's certificate and key, used on both ends of its
+    links (what it listens on and what it dials). Paths as given; :meth:`missing` says which
+    do not exist."""
+
+    ca: str
+    cert: str
+    key: str
+
+    def __post_init__(self) -> None:
+        for name in ("ca", "cert", "key"):
+            v = getattr(self, name)
+            if not isinstance(v, str) or not v:
+                raise ZenohSetupError(f"zenoh.tls.{name} must be a file path, got {v!r}")
+
+    @classmethod
+    def from_mapping(cls, m: Any) -> TlsFiles:
+        if not isinstance(m, Mapping):
+            raise ZenohSetupError(f"zenoh.tls must be a section (ca, cert, key), got {m!r}")
+        unknown = sorted(set(m) - {"ca", "cert", "key"})
+        if unknown:
+            raise ZenohSetupError(f"unknown key zenoh.tls.{unknown[0]}; known: ca, cert, key")
+        absent = [k for k in ("ca", "cert", "key") if k not in m]
+        if absent:
+            raise ZenohSetupError(f"zenoh.tls needs ca, cert and key; {', '.join(absent)} missing")
+        return cls(ca=m["ca"], cert=m["cert"], key=m["key"])
+
+    def missing(self) -> list[str]:
+        """The files that do not exist, as ``"cert /path"`` items."""
+        return [f"{n} {p}" for n, p in self.items() if not Path(p).is_file()]
+
+    def items(self) -> list[tuple[str, str]]:
+        return [("ca", self.ca), ("cert", self.cert), ("key", self.key)]
+
+    def zenoh_json(self) -> dict[str, Any]:
+        """The ``transport/link/tls`` section of a Zenoh config."""
+        return {
+            "root_ca_certificate": self.ca,
+            "enable_mtls": True,
+            "listen_private_key": self.key,
+            "listen_certificate": self.cert,
+            "connect_private_key": self.key,
+            "connect_certificate": self.cert,
+        }
+
+
+@dataclass(frozen=True)
 class ZenohSettings:
     """How a process joins the Zenoh network. ``rendezvous=None`` disables zero-config."""
 
@@ -63,6 +112,7 @@ class ZenohSettings:
     handshake_timeout_ms: int = 2000
     multicast: bool = False
     config_file: str | None = None
+    tls: TlsFiles | None = None
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -86,7 +136,8 @@ class ZenohSettings:
 
     @classmethod
     def from_mapping(cls, m: Mapping[str, Any]) -> ZenohSettings:
-        """From a config section: mode, listen, connect, rendezvous, multicast, config_file."""
+        """From a config section: mode, listen, connect, rendezvous, multicast, config_file,
+        tls (a section: ca, cert, key)."""
         known = {
             "mode",
             "listen",
@@ -96,6 +147,7 @@ class ZenohSettings:
             "handshake_timeout_ms",
             "multicast",
             "config_file",
+            "tls",
         }
         unknown = set(m) - known - {"extra"}
         if unknown:
@@ -113,6 +165,8 @@ class ZenohSettings:
             kw["rendezvous"] = m["rendezvous"] or None
         if "multicast" in m:
             kw["multicast"] = _as_bool(m["multicast"])
+        if m.get("tls"):
+            kw["tls"] = TlsFiles.from_mapping(m["tls"])
         for k in ("rendezvous_ports", "handshake_timeout_ms"):
             if k in m:
                 try:
@@ -216,6 +270,8 @@ def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> 
             conf.insert_json5("transport/unicast/open_timeout", str(s.handshake_timeout_ms))
         except Exception as exc:  # noqa: BLE001 - zenoh's ZError
             raise ZenohSetupError(f"bad zenoh setting: {exc}") from None
+    if s.tls is not None and s.tls.missing():
+        raise ZenohSetupError(f"zenoh.tls: no such file: {'; '.join(s.tls.missing())}")
     try:
         conf.insert_json5("mode", json.dumps(s.mode))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(s.multicast))
@@ -223,6 +279,8 @@ def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> 
             conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
         if connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        if s.tls is not None:
+            conf.insert_json5("transport/link/tls", json.dumps(s.tls.zenoh_json()))
         for key, value in s.extra.items():
             conf.insert_json5(key, json.dumps(value))
     except Exception as exc:  # noqa: BLE001 - zenoh's ZError

@@ -125,6 +125,41 @@ def test_a_joiner_waits_for_its_first_peer_and_fails_clearly_when_alone(
     assert not any("Traceback" in line for line in lonely.stderr)
 
 
+def test_an_agent_told_to_wait_waits_for_the_graph_and_stops_cleanly_meanwhile(
+    port: int, procs: list[AgentProc]
+) -> None:
+    """``alone = "wait"``: an agent started before anyone holds the graph keeps asking (and
+    says so) instead of starting a graph of its own; SIGTERM while it waits is a clean stop."""
+    waiter = AgentProc("idle", 7, "later", port, "join_timeout=0.3", "alone=wait")
+    procs.append(waiter)
+    wait_until(
+        lambda: any("waiting (alone = 'wait')" in line for line in waiter.stderr),
+        20,
+        "the waiting line",
+    )
+    assert waiter.proc.poll() is None
+    start(procs, "heartbeat", 1, "later", port, "seed_world=kinova_table")
+    waiter.wait_ready()
+    obs = Observer("later", port)
+    try:
+        wait_until(
+            lambda: (g := obs.replica_of(7)) is not None and g.has_node("camera"),
+            20,
+            "the waiter joined the seeded graph",
+        )
+    finally:
+        obs.close()
+    idle = AgentProc("idle", 8, "nobody_yet", port, "join_timeout=0.3", "alone=wait")
+    procs.append(idle)
+    wait_until(
+        lambda: any("waiting (alone = 'wait')" in line for line in idle.stderr),
+        20,
+        "the second waiter's line",
+    )
+    assert idle.stop() == 0
+    assert not any("Traceback" in line for line in idle.stderr)
+
+
 def test_malformed_and_oversized_messages_harm_no_process(
     port: int, procs: list[AgentProc]
 ) -> None:
