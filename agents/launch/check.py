@@ -181,19 +181,7 @@ class _Checker:
                 self.bad(f"host {name!r} must be a table", line)
                 continue
             self.unknown(h, HOST_KEYS, f"host {name!r}", partial(self.at.key, table))
-            router = None
-            r = h.get("router")
-            if r is not None:
-                rline = self.at.key(table, "router") or self.at.table(f"{table}.router")
-                if not isinstance(r, Mapping):
-                    self.bad(f"host {name!r}: router must be a table (listen, connect)", rline)
-                else:
-                    self.unknown(r, ROUTER_KEYS, f"host {name!r} router", partial(_same, rline))
-                    listen = self.endpoints(r.get("listen"), f"host {name!r} router.listen", rline)
-                    if not listen:
-                        self.bad(f"host {name!r}: a router listens on at least one endpoint", rline)
-                    conn = self.endpoints(r.get("connect"), f"host {name!r} router.connect", rline)
-                    router = RouterSpec(listen, conn)
+            router = self.router(name, h.get("router"))
             mode = h.get("mode", "peer")
             if mode not in ("peer", "client"):
                 self.bad(
@@ -207,8 +195,12 @@ class _Checker:
                     self.at.key(table, "addresses"),
                 )
                 addrs = []
-            conn = self.endpoints(h.get("connect"), f"host {name!r} connect", line)
-            listen = self.endpoints(h.get("listen"), f"host {name!r} listen", line)
+            conn = self.endpoints(
+                h.get("connect"), f"host {name!r} connect", self.at.key(table, "connect")
+            )
+            listen = self.endpoints(
+                h.get("listen"), f"host {name!r} listen", self.at.key(table, "listen")
+            )
             if router is not None and (conn or listen):
                 self.bad(
                     f"host {name!r} runs a router: its agents are the router's clients, so "
@@ -217,8 +209,34 @@ class _Checker:
                 )
             if mode == "client" and not conn and router is None:
                 self.bad(f"host {name!r}: a client host connects somewhere (connect = [...])", line)
-            out[name] = HostSpec(name, tuple(addrs), router, conn, listen, str(mode))
+            rdv = h.get("rendezvous")
+            if rdv is not None:
+                try:
+                    ZenohSettings(rendezvous=rdv)
+                except ZenohSetupError as exc:
+                    self.bad(f"host {name!r}: {exc}", self.at.key(table, "rendezvous"))
+                if router is not None or conn or listen:
+                    self.bad(
+                        f"host {name!r}: rendezvous is for a host without a router or endpoints",
+                        self.at.key(table, "rendezvous"),
+                    )
+            out[name] = HostSpec(name, tuple(addrs), router, conn, listen, str(mode), rdv)
         return out
+
+    def router(self, name: str, r: Any) -> RouterSpec | None:
+        if r is None:
+            return None
+        table = f"hosts.{name}"
+        rline = self.at.key(table, "router") or self.at.table(f"{table}.router")
+        if not isinstance(r, Mapping):
+            self.bad(f"host {name!r}: router must be a table (listen, connect)", rline)
+            return None
+        self.unknown(r, ROUTER_KEYS, f"host {name!r} router", partial(_same, rline))
+        listen = self.endpoints(r.get("listen"), f"host {name!r} router.listen", rline)
+        if not listen:
+            self.bad(f"host {name!r}: a router listens on at least one endpoint", rline)
+        conn = self.endpoints(r.get("connect"), f"host {name!r} router.connect", rline)
+        return RouterSpec(listen, conn)
 
     def agents(self, raw: Any, hosts: Mapping[str, HostSpec]) -> list[AgentSpec]:
         from agents.builtin import AGENTS

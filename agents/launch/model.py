@@ -36,8 +36,9 @@ A TOML file (examples in ``deploy/launch/``)::
     params = { driver = "sim" }            # the kind's own settings
 
 A host with neither a router nor endpoints runs its agents on zero-config loopback (one
-machine). The agents' Zenoh settings come from the launch file alone: an agent config file it
-names may not hold a ``[zenoh]`` section, another graph or another agent id.
+machine; ``rendezvous = "tcp/127.0.0.1:PORT"`` moves the port range they meet at). The
+agents' Zenoh settings come from the launch file alone: an agent config file it names may
+not hold a ``[zenoh]`` section, another graph or another agent id.
 
 :func:`agents.launch.check.load_launch` reads and checks a file; every problem is one
 :class:`Problem`, with the file's line where it can be found, and :class:`LaunchError`
@@ -67,7 +68,7 @@ __all__ = [
 ]
 
 TOP_KEYS = ("graph", "tls", "supervise", "hosts", "agents")
-HOST_KEYS = ("addresses", "router", "connect", "listen", "mode")
+HOST_KEYS = ("addresses", "router", "connect", "listen", "mode", "rendezvous")
 ROUTER_KEYS = ("listen", "connect")
 RESTART = ("on-failure", "always", "never")
 AGENT_OWN_KEYS = ("host", "kind", "id", "name", "config", "restart")
@@ -121,6 +122,8 @@ class HostSpec:
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     mode: str = "peer"
+    rendezvous: str | None = None
+    """Zero-config on this host's loopback from this port on (no router, no endpoints)."""
 
 
 @dataclass(frozen=True)
@@ -165,6 +168,8 @@ class Launch:
             out = {"mode": host.mode, "connect": list(host.connect), "listen": list(host.listen)}
         if out:
             out["rendezvous"] = ""
+        elif host.rendezvous:
+            out["rendezvous"] = host.rendezvous
         tls = self.tls_for(agent.name)
         if tls is not None:
             out["tls"] = {"ca": tls.ca, "cert": tls.cert, "key": tls.key}
