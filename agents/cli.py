@@ -121,8 +121,8 @@ def cmd_agents(args: argparse.Namespace) -> int:
     from agents.inspect import inspector, print_agents
 
     with inspector(_net_config(args), args.timeout) as g:
-        print_agents(g, args.json)
-    return 0
+        agree = print_agents(g, args.json, args.digests)
+    return 0 if agree else 1
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
@@ -303,6 +303,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     agents = sub.add_parser("agents", help="list the live agents of a graph")
     agents.add_argument("--json", action="store_true")
+    agents.add_argument(
+        "--digests",
+        action="store_true",
+        help="also ask each live agent for its replica's digest; exit 1 unless all agree",
+    )
     _add_net(agents)
     agents.set_defaults(func=cmd_agents)
 

@@ -45,36 +45,59 @@ def inspector(cfg: dict[str, Any], timeout: float, join: bool = True) -> Iterato
         session.close()
 
 
-def agents_table(g: Graph) -> list[dict[str, Any]]:
+def agents_table(g: Graph, digests: bool = False) -> list[dict[str, Any]]:
+    """The agents the graph lists, whether each is alive, and with ``digests`` the state
+    digest of each live agent's own replica (None: it did not answer in time)."""
     live = set(g.transport.peers()) if g.transport is not None else set()
     rows = []
     for n in g.nodes("agent"):
-        rows.append(
-            {
-                "agent_id": n.get("agent_id"),
-                "name": n.get("agent_name"),
-                "host": n.get("agent_host"),
-                "pid": n.get("agent_pid"),
-                "start_time_ns": n.get("agent_start_time"),
-                "node": n.name,
-                "alive": n.get("agent_id") in live,
-            }
-        )
+        aid = n.get("agent_id")
+        row = {
+            "agent_id": aid,
+            "name": n.get("agent_name"),
+            "host": n.get("agent_host"),
+            "pid": n.get("agent_pid"),
+            "start_time_ns": n.get("agent_start_time"),
+            "node": n.name,
+            "alive": aid in live,
+        }
+        if digests:
+            row["digest"] = _replica_digest(g, aid) if aid in live else None
+        rows.append(row)
     return sorted(rows, key=lambda r: (r["agent_id"] is None, r["agent_id"]))
 
 
-def print_agents(g: Graph, as_json: bool) -> None:
-    rows = agents_table(g)
+def _replica_digest(g: Graph, agent_id: int, timeout: float = 2.0) -> str | None:
+    caps = g.caps
+    blob = caps.snapshots.fetch_snapshot(agent_id, timeout) if caps and caps.snapshots else None
+    if blob is None:
+        return None
+    replica = Graph(0)
+    replica.receive(blob)
+    return replica.state_digest()
+
+
+def print_agents(g: Graph, as_json: bool, digests: bool = False) -> bool:
+    """Print the agents table; with ``digests`` whether every live replica holds the same
+    graph (the return value: True without ``digests``)."""
+    rows = agents_table(g, digests)
+    seen = {r["digest"] for r in rows if r["alive"]} if digests else set()
+    agree = not digests or (len(seen) == 1 and None not in seen)
     if as_json:
         print(json.dumps(rows, indent=2))
-        return
+        return agree
     if not rows:
         print("no agents")
     for r in rows:
+        d = f"  {(r['digest'] or 'no answer')[:12]}" if digests and r["alive"] else ""
         print(
             f"{r['agent_id']:>10}  {r['name'] or '?':<20} {r['host'] or '?':<16} "
-            f"pid {r['pid']}  {'alive' if r['alive'] else 'gone'}"
+            f"pid {r['pid']}  {'alive' if r['alive'] else 'gone'}{d}"
         )
+    if digests:
+        live = sum(r["alive"] for r in rows)
+        print(f"every live replica ({live}) holds the same graph" if agree else "replicas differ")
+    return agree
 
 
 def print_graph(g: Graph, as_json: bool, attrs: bool) -> None:

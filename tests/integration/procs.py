@@ -127,6 +127,63 @@ class AgentProc:
         reap(self.proc)
 
 
+class Launcher:
+    """``cortex launch`` (``argv``) in a child process; its JSON events on a queue."""
+
+    def __init__(self, argv: list[str]) -> None:
+        self.proc = subprocess.Popen(
+            argv,
+            cwd=ROOT,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        self.events: queue.Queue[dict[str, Any]] = queue.Queue()
+        self.seen: list[dict[str, Any]] = []
+        self.log: list[str] = []
+        self._threads = [
+            threading.Thread(target=self._read, daemon=True),
+            threading.Thread(target=self._read_log, daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.events.put(json.loads(line))
+
+    def _read_log(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.log.append(line)
+
+    def expect(self, timeout: float = 60.0, **match: Any) -> dict[str, Any]:
+        """The next event with these fields (events before it are kept in ``seen``)."""
+        while True:
+            try:
+                ev = self.events.get(timeout=timeout)
+            except queue.Empty:
+                raise AssertionError(
+                    f"no event {match} within {timeout} s; log:\n" + "".join(self.log[-30:])
+                ) from None
+            self.seen.append(ev)
+            if all(ev.get(k) == v for k, v in match.items()):
+                return ev
+
+    def close(self) -> int:
+        status = reap(self.proc, kill=False)
+        for t in self._threads:
+            t.join(timeout=5)
+        return status
+
+
+def launch_argv(file: Path, host: str) -> list[str]:
+    return [sys.executable, "-m", "agents.cli", "launch", str(file), "--host", host]
+
+
 class Observer:
     """An in-process replica (no presence token) plus direct reads of agents' replicas."""
 

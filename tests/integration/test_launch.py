@@ -7,75 +7,16 @@ SIGTERM to the launcher stops every child, agents first.
 
 from __future__ import annotations
 
-import json
 import os
-import queue
 import signal
-import subprocess
-import sys
-import threading
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 from dsr.zenoh.testing import free_port, wait_until
-from tests.integration.procs import ROOT, Observer, reap
+from tests.integration.procs import Launcher, Observer, launch_argv
 
 pytestmark = pytest.mark.slow
-
-
-class Launcher:
-    """``cortex launch FILE --host H`` in a child process; its JSON events on a queue."""
-
-    def __init__(self, file: Path, host: str) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "agents.cli", "launch", str(file), "--host", host],
-            cwd=ROOT,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        self.events: queue.Queue[dict[str, Any]] = queue.Queue()
-        self.seen: list[dict[str, Any]] = []
-        self.log: list[str] = []
-        self._threads = [
-            threading.Thread(target=self._read, daemon=True),
-            threading.Thread(target=self._read_log, daemon=True),
-        ]
-        for t in self._threads:
-            t.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.events.put(json.loads(line))
-
-    def _read_log(self) -> None:
-        assert self.proc.stderr is not None
-        for line in self.proc.stderr:
-            self.log.append(line)
-
-    def expect(self, timeout: float = 60.0, **match: Any) -> dict[str, Any]:
-        """The next event with these fields (events before it are kept in ``seen``)."""
-        while True:
-            try:
-                ev = self.events.get(timeout=timeout)
-            except queue.Empty:
-                raise AssertionError(
-                    f"no event {match} within {timeout} s; log:\n" + "".join(self.log[-30:])
-                ) from None
-            self.seen.append(ev)
-            if all(ev.get(k) == v for k, v in match.items()):
-                return ev
-
-    def close(self) -> int:
-        status = reap(self.proc, kill=False)
-        for t in self._threads:
-            t.join(timeout=5)
-        return status
 
 
 def _alive(pid: int) -> bool:
@@ -117,7 +58,7 @@ name = "beat"
 rate_hz = 20.0
 """
     )
-    launch = Launcher(file, "here")
+    launch = Launcher(launch_argv(file, "here"))
     obs = None
     try:
         launch.expect(event="all-ready")
@@ -170,7 +111,7 @@ alone = "fail"
 join_timeout = 0.2
 """
     )
-    launch = Launcher(file, "here")
+    launch = Launcher(launch_argv(file, "here"))
     try:
         launch.expect(event="gave-up", name="lonely", status=3)
         assert launch.proc.wait(timeout=30) == 1  # (nothing left to run: it ends, failed)

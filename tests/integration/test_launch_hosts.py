@@ -1,0 +1,213 @@
+"""Three hosts from one launch file, as network namespaces joined by a switch (root only).
+
+The robot computer runs the Zenoh router, the workstation the graph's keeper and an agent
+(peers dialling the router), the laptop a viewer (a client of the router); TLS with mutual
+authentication on every link, from `cortex certs`. Every agent comes up alive with the same
+graph; a laptop cut off long enough that its link's lease runs out heals once the cut is gone;
+an agent killed with SIGKILL is restarted by its host's launcher and catches up; a
+certificate of another CA cannot connect; SIGTERM to each launcher stops its host.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("cryptography")
+
+from agents import certs
+from agents.consistency.hosts import NetnsHosts, netns_available
+from agents.launch import load_launch
+from tests.integration.procs import ROOT, Launcher, launch_argv
+
+pytestmark = pytest.mark.slow
+
+ROBOT, WORKSTATION, LAPTOP = 0, 1, 2
+ROUTER = "tls/10.231.0.100:7447"
+
+
+@pytest.fixture
+def hosts() -> Iterator[NetnsHosts]:
+    why = netns_available()
+    if why:
+        pytest.skip(why)
+    h = NetnsHosts(2, router=True)
+    try:
+        yield h
+    finally:
+        h.close()
+
+
+def _lab(d: Path) -> Path:
+    ca = d / "tls"
+    certs.init_ca(ca)
+    certs.issue(ca, "robot", ips=["10.231.0.100"])
+    for name in ("arm", "keeper", "beat", "viewer", "operator"):
+        certs.issue(ca, name)
+    other = d / "other-ca"
+    certs.init_ca(other)
+    certs.issue(other, "operator")
+    file = d / "lab.toml"
+    file.write_text(
+        f"""graph = "lab3"
+
+[tls]
+dir = "tls"
+
+[supervise]
+fast_s = 1.0
+
+[hosts.robot]
+addresses = ["10.231.0.100"]
+router = {{ listen = ["{ROUTER}"] }}
+
+[hosts.workstation]
+addresses = ["10.231.0.1"]
+connect = ["{ROUTER}"]
+
+[hosts.laptop]
+addresses = ["10.231.0.2"]
+mode = "client"
+connect = ["{ROUTER}"]
+
+[[agents]]
+host = "robot"
+kind = "heartbeat"
+id = 2
+name = "arm"
+rate_hz = 20.0
+params = {{ max_beats = 30 }}
+
+[[agents]]
+host = "workstation"
+kind = "idle"
+id = 1
+name = "keeper"
+seed_world = "kinova_table"
+join_timeout = 0.5
+
+[[agents]]
+host = "workstation"
+kind = "heartbeat"
+id = 3
+name = "beat"
+rate_hz = 20.0
+params = {{ max_beats = 30 }}
+
+[[agents]]
+host = "laptop"
+kind = "idle"
+id = 5
+name = "viewer"
+"""
+    )
+    load_launch(file)  # (it checks)
+    return file
+
+
+def _cli(hosts: NetnsHosts, host: int, d: Path, *args: str, ca: str = "tls") -> Any:
+    """`cortex ARGS` on ``host`` as a client of the router, with the operator's certificate."""
+    tls = d / ca
+    argv = [sys.executable, "-m", "agents.cli", *args, "--graph", "lab3", "--timeout", "5"]
+    for s in (
+        'zenoh.mode="client"',
+        f'zenoh.connect=["{ROUTER}"]',
+        'zenoh.rendezvous=""',
+        f'zenoh.tls.ca="{tls / "ca.crt"}"',
+        f'zenoh.tls.cert="{tls / "operator.crt"}"',
+        f'zenoh.tls.key="{tls / "operator.key"}"',
+    ):
+        argv += ["--set", s]
+    return subprocess.run(
+        hosts.wrap(host, argv),
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        stdin=subprocess.DEVNULL,
+    )
+
+
+def _agents(hosts: NetnsHosts, host: int, d: Path) -> tuple[bool, dict[str, dict[str, Any]]]:
+    """(every live replica holds the same graph, the agents by name) as ``host`` sees it."""
+    p = _cli(hosts, host, d, "agents", "--json", "--digests")
+    if p.returncode not in (0, 1) or not p.stdout.strip():
+        return False, {}
+    rows = json.loads(p.stdout)
+    return p.returncode == 0, {r["name"]: r for r in rows}
+
+
+def _until(what: str, check: Any, timeout: float = 60.0) -> Any:
+    """``check()`` until it returns something true (each try is a CLI run of ~1 s)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = check()
+        if got:
+            return got
+    raise AssertionError(f"not within {timeout:g} s: {what}")
+
+
+ALL = {"arm", "keeper", "beat", "viewer"}
+
+
+def test_three_hosts_from_one_launch_file(hosts: NetnsHosts, tmp_path: Path) -> None:
+    file = _lab(tmp_path)
+    names = {ROBOT: "robot", WORKSTATION: "workstation", LAPTOP: "laptop"}
+    launchers = {i: Launcher(hosts.wrap(i, launch_argv(file, n))) for i, n in names.items()}
+    try:
+        for lp in launchers.values():
+            lp.expect(event="all-ready")
+
+        def converged() -> bool:
+            agree, rows = _agents(hosts, LAPTOP, tmp_path)
+            return agree and {n for n, r in rows.items() if r["alive"]} == ALL
+
+        _until("every agent alive with the same graph", converged)
+
+        # another lab's certificate cannot connect to the router
+        p = _cli(hosts, LAPTOP, tmp_path, "agents", "--json", ca="other-ca")
+        assert p.returncode != 0 and "Unable to connect" in p.stderr, p.stderr
+
+        # the laptop cut off until the router has lost it (its lease ran out), then healed
+        hosts.partition([{LAPTOP}])
+
+        def viewer_gone() -> bool:  # (its token gone, presence removes its agent node)
+            _, rows = _agents(hosts, WORKSTATION, tmp_path)
+            return "keeper" in rows and not rows.get("viewer", {}).get("alive")
+
+        _until("the router lost the cut-off laptop", viewer_gone)
+        set_ = _cli(hosts, WORKSTATION, tmp_path, "graph", "set", "heartbeat_3", "note", "cut")
+        assert set_.returncode == 0, set_.stderr
+        hosts.heal()
+        _until("the laptop back, every replica the same", converged)
+
+        # kill -9 of an agent: its launcher restarts it and it catches up
+        ws = launchers[WORKSTATION]
+        beat = next(e for e in ws.seen if e["event"] == "started" and e["name"] == "beat")
+        os.kill(beat["pid"], signal.SIGKILL)
+        ws.expect(event="ready", name="beat", start=2)
+        _until("the restarted agent caught up", converged)
+    finally:
+        statuses = {}
+        for i, lp in launchers.items():
+            if lp.proc.poll() is None:
+                lp.proc.send_signal(signal.SIGTERM)
+            try:
+                statuses[i] = lp.proc.wait(timeout=30)
+            finally:
+                lp.close()
+    assert statuses == {ROBOT: 0, WORKSTATION: 0, LAPTOP: 0}, statuses
+    for i in names:  # nothing of the lab is left running on any host
+        left = subprocess.run(
+            ["ip", "netns", "pids", hosts.ns(i)], capture_output=True, text=True, check=False
+        )
+        assert left.stdout.split() == [], (names[i], left.stdout)
