@@ -118,11 +118,27 @@ def cmd_agent(args: argparse.Namespace) -> int:
 
 
 def cmd_agents(args: argparse.Namespace) -> int:
-    from agents.inspect import inspector, print_agents
+    import time
 
-    with inspector(_net_config(args), args.timeout) as g:
-        agree = print_agents(g, args.json, args.digests)
-    return 0 if agree else 1
+    from agents.inspect import agents_table, agreed, inspector, print_agents
+
+    if args.expect is not None and args.wait is None:
+        raise SystemExit("cortex agents: --expect goes with --wait")
+    digests = args.digests or args.wait is not None
+    wait = args.wait or 0.0
+    deadline = time.monotonic() + wait
+
+    def done(rows: list[dict[str, Any]]) -> bool:
+        alive = sum(r["alive"] for r in rows)
+        return (not digests or agreed(rows)) and alive >= (args.expect or 1)
+
+    with inspector(_net_config(args), max(args.timeout, wait)) as g:
+        rows = agents_table(g, digests)
+        while wait and not done(rows) and time.monotonic() < deadline:
+            time.sleep(0.1)
+            rows = agents_table(g, digests)
+        print_agents(rows, args.json, digests)
+    return 0 if done(rows) or not (digests or args.expect) else 1
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
@@ -308,6 +324,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also ask each live agent for its replica's digest; exit 1 unless all agree",
     )
+    agents.add_argument(
+        "--wait",
+        type=float,
+        metavar="S",
+        help="wait up to S seconds until the live replicas agree (and --expect are alive)",
+    )
+    agents.add_argument("--expect", type=int, metavar="N", help="with --wait: N agents alive")
     _add_net(agents)
     agents.set_defaults(func=cmd_agents)
 

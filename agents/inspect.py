@@ -21,7 +21,7 @@ from dsr.world import dump_world, load_world
 from dsr.zenoh.session import ZenohSettings, open_session
 from dsr.zenoh.transport import ZenohTransport
 
-__all__ = ["agents_table", "inspector"]
+__all__ = ["agents_table", "agreed", "inspector", "print_agents"]
 
 
 @contextmanager
@@ -77,15 +77,18 @@ def _replica_digest(g: Graph, agent_id: int, timeout: float = 2.0) -> str | None
     return replica.state_digest()
 
 
-def print_agents(g: Graph, as_json: bool, digests: bool = False) -> bool:
-    """Print the agents table; with ``digests`` whether every live replica holds the same
-    graph (the return value: True without ``digests``)."""
-    rows = agents_table(g, digests)
-    seen = {r["digest"] for r in rows if r["alive"]} if digests else set()
-    agree = not digests or (len(seen) == 1 and None not in seen)
+def agreed(rows: list[dict[str, Any]]) -> bool:
+    """Whether every live agent of an :func:`agents_table` (with digests) answered with the
+    same replica digest."""
+    seen = {r.get("digest") for r in rows if r["alive"]}
+    return len(seen) == 1 and None not in seen
+
+
+def print_agents(rows: list[dict[str, Any]], as_json: bool, digests: bool = False) -> None:
+    """Print an :func:`agents_table`; with ``digests`` also whether the replicas agree."""
     if as_json:
         print(json.dumps(rows, indent=2))
-        return agree
+        return
     if not rows:
         print("no agents")
     for r in rows:
@@ -96,8 +99,8 @@ def print_agents(g: Graph, as_json: bool, digests: bool = False) -> bool:
         )
     if digests:
         live = sum(r["alive"] for r in rows)
-        print(f"every live replica ({live}) holds the same graph" if agree else "replicas differ")
-    return agree
+        same = agreed(rows)
+        print(f"every live replica ({live}) holds the same graph" if same else "replicas differ")
 
 
 def print_graph(g: Graph, as_json: bool, attrs: bool) -> None:

@@ -168,10 +168,12 @@ def test_three_hosts_from_one_launch_file(hosts: NetnsHosts, tmp_path: Path) -> 
             lp.expect(event="all-ready")
 
         def converged() -> bool:
-            agree, rows = _agents(hosts, LAPTOP, tmp_path)
-            return agree and {n for n, r in rows.items() if r["alive"]} == ALL
+            """Within 30 s, as the laptop sees it (`cortex agents --wait`)."""
+            p = _cli(hosts, LAPTOP, tmp_path, "agents", "--json", "--wait", "30", "--expect", "4")
+            rows = json.loads(p.stdout) if p.stdout.strip() else []
+            return p.returncode == 0 and {r["name"] for r in rows if r["alive"]} == ALL
 
-        _until("every agent alive with the same graph", converged)
+        assert converged(), "every agent alive with the same graph"
 
         # another lab's certificate cannot connect to the router
         p = _cli(hosts, LAPTOP, tmp_path, "agents", "--json", ca="other-ca")
@@ -188,14 +190,14 @@ def test_three_hosts_from_one_launch_file(hosts: NetnsHosts, tmp_path: Path) -> 
         set_ = _cli(hosts, WORKSTATION, tmp_path, "graph", "set", "heartbeat_3", "note", "cut")
         assert set_.returncode == 0, set_.stderr
         hosts.heal()
-        _until("the laptop back, every replica the same", converged)
+        assert converged(), "the laptop back, every replica the same"
 
         # kill -9 of an agent: its launcher restarts it and it catches up
         ws = launchers[WORKSTATION]
         beat = next(e for e in ws.seen if e["event"] == "started" and e["name"] == "beat")
         os.kill(beat["pid"], signal.SIGKILL)
         ws.expect(event="ready", name="beat", start=2)
-        _until("the restarted agent caught up", converged)
+        assert converged(), "the restarted agent caught up"
     finally:
         statuses = {}
         for i, lp in launchers.items():

@@ -1,11 +1,12 @@
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
 from agents.config import ConfigError, load_config, parse_set
-from dsr.zenoh.session import ZenohSettings, ZenohSetupError
+from dsr.zenoh.session import ZenohSettings, ZenohSetupError, open_session
 
 
 def test_layers_defaults_file_env_flags(tmp_path: Path) -> None:
@@ -93,6 +94,26 @@ def test_zenoh_settings_are_validated() -> None:
         }
     )
     assert s.rendezvous is None and s.mode == "client" and s.multicast is False
+
+
+def test_zenoh_tls_settings_are_checked_and_reach_zenohs_config(tmp_path: Path) -> None:
+    with pytest.raises(ZenohSetupError, match=r"unknown key zenoh\.tls\.crt"):
+        ZenohSettings.from_mapping({"tls": {"ca": "a", "cert": "b", "key": "c", "crt": "d"}})
+    with pytest.raises(ZenohSetupError, match="key missing"):
+        ZenohSettings.from_mapping({"tls": {"ca": "a", "cert": "b"}})
+    files = {"ca": str(tmp_path / "ca.crt"), "cert": str(tmp_path / "me.crt")}
+    files["key"] = str(tmp_path / "me.key")
+    s = ZenohSettings.from_mapping({"tls": files, "rendezvous": ""})
+    with pytest.raises(ZenohSetupError, match=r"no such file: ca .*ca\.crt; cert .*me\.crt"):
+        open_session(s)
+    for f in files.values():
+        Path(f).write_text("-")
+    from dsr.zenoh.session import _config
+
+    tls = json.loads(_config(s, [], []).get_json("transport/link/tls"))
+    assert tls["enable_mtls"] is True
+    assert (tls["root_ca_certificate"], tls["connect_certificate"]) == (files["ca"], files["cert"])
+    assert (tls["listen_private_key"], tls["connect_private_key"]) == (files["key"], files["key"])
 
 
 def test_the_shipped_deployment_configs_parse() -> None:
