@@ -213,3 +213,30 @@ def test_three_hosts_from_one_launch_file(hosts: NetnsHosts, tmp_path: Path) -> 
             ["ip", "netns", "pids", hosts.ns(i)], capture_output=True, text=True, check=False
         )
         assert left.stdout.split() == [], (names[i], left.stdout)
+
+
+def test_the_launch_benchmark_runs(hosts: NetnsHosts, tmp_path: Path) -> None:
+    """``benchmarks/bench_launch.py --quick`` prints its figures (their values are the
+    benchmark's business, not this test's)."""
+    hosts.close()  # (the benchmark makes its own)
+    out = tmp_path / "launch.json"
+    p = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "bench_launch.py"),
+            "--quick",
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    figures = {r["figure"]: r for r in json.loads(out.read_text())["figures"]}
+    for label in ("plain", "TLS"):
+        assert f"agent killed -> restarted and caught up, max ({label})" in figures
+        assert figures[f"writes received of 200 ({label})"]["ok"] is True
+    assert "TLS latency / plain latency, p50" in figures
