@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from dataclasses import asdict
 from pathlib import Path
@@ -412,6 +413,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if args.verbose or "RUST_LOG" in os.environ:
+        # Zenoh's own log (why a link failed: a certificate, a refused connection, ...)
+        import zenoh
+
+        zenoh.init_log_from_env_or("warn" if args.verbose < 2 else "info")
     try:
         return int(args.func(args))
     except DSRError as exc:

@@ -64,6 +64,9 @@ def lab_file(d: Path, tls: bool) -> Path:
 {"[tls]" if tls else ""}
 {'dir = "tls"' if tls else ""}
 
+[supervise]
+fast_s = 1.0    # (kills 1.5 s apart: each a crash after a run, so restarted at once)
+
 [hosts.robot]
 addresses = ["{ROUTER_ADDR}"]
 router = {{ listen = ["{router}"] }}
