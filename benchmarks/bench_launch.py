@@ -355,7 +355,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--launches", type=int, default=5)
     ap.add_argument("--kills", type=int, default=5)
-    ap.add_argument("--writes", type=int, default=4000)
+    ap.add_argument("--writes", type=int, default=4000, help="writes per latency run (200/s)")
+    ap.add_argument("--repeats", type=int, default=4, help="latency runs of each kind")
     ap.add_argument("--out", type=Path, help="the JSON file (default results/launch.json)")
     ap.add_argument("--role", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -368,20 +369,25 @@ def main() -> None:
     why = netns_available()
     if why:
         raise SystemExit(f"bench_launch: {why}")
-    launches, kills, writes = (
-        (1, 1, 200) if args.quick else (args.launches, args.kills, args.writes)
+    launches, kills, writes, repeats = (
+        (1, 1, 200, 1) if args.quick else (args.launches, args.kills, args.writes, args.repeats)
     )
     rows: list[dict[str, Any]] = []
-    for tls in (False, True):
-        label = "TLS" if tls else "plain"
-        with tempfile.TemporaryDirectory(prefix="cortex-bench-launch-") as tmp:
-            d = Path(tmp)
-            file = lab_file(d, tls)
-            hosts = NetnsHosts(2, router=True)
-            try:
+    lat: dict[bool, list[float]] = {False: [], True: []}
+    p50s: dict[bool, list[float]] = {False: [], True: []}
+    with tempfile.TemporaryDirectory(prefix="cortex-bench-launch-") as tmp:
+        dirs = {tls: Path(tmp) / ("tls" if tls else "plain") for tls in (False, True)}
+        files = {}
+        for tls, d in dirs.items():
+            d.mkdir()
+            files[tls] = lab_file(d, tls)
+        hosts = NetnsHosts(2, router=True)
+        try:
+            for tls in (False, True):
+                label = "TLS" if tls else "plain"
                 conv, rest = [], []
                 for k in range(launches):
-                    r = one_launch(hosts, d, file, tls, kills)
+                    r = one_launch(hosts, dirs[tls], files[tls], tls, kills)
                     conv.append(r["converged_s"])
                     rest += r["restart_s"]
                     took = ", ".join(f"{x:.2f}" for x in r["restart_s"])
@@ -390,23 +396,45 @@ def main() -> None:
                         f"{r['converged_s']:.2f} s; restarts {took} s",
                         flush=True,
                     )
-                lat = latency(hosts, d, file, tls, writes)
-            finally:
-                hosts.close()
+                rows += [
+                    _row(f"launch on 3 hosts -> all alive, converged, p50 ({label})",
+                         pct(conv, 50), "s"),
+                    _row(f"launch on 3 hosts -> all alive, converged, max ({label})",
+                         max(conv), "s", "<= 5", max(conv) <= 5),
+                    _row(f"agent killed -> restarted and caught up, p50 ({label})",
+                         pct(rest, 50), "s"),
+                    _row(f"agent killed -> restarted and caught up, max ({label})",
+                         max(rest), "s", "<= 2", max(rest) <= 2),
+                ]  # fmt: skip
+            # latency: plain and TLS in turns (the order alternating), so that what else
+            # this machine does weighs on both alike
+            for rep in range(repeats):
+                for tls in (False, True) if rep % 2 == 0 else (True, False):
+                    got = latency(hosts, dirs[tls], files[tls], tls, writes)
+                    lat[tls] += got
+                    p50s[tls].append(pct(got, 50))
+                    label = "TLS" if tls else "plain"
+                    print(
+                        f"{label} latency {rep + 1}/{repeats}: p50 {pct(got, 50):.3f} ms, "
+                        f"p99 {pct(got, 99):.3f} ms ({len(got)} of {writes})",
+                        flush=True,
+                    )
+        finally:
+            hosts.close()
+    for tls in (False, True):
+        label = "TLS" if tls else "plain"
+        got, n = lat[tls], writes * repeats
         rows += [
-            _row(f"launch on 3 hosts -> all alive, converged, p50 ({label})", pct(conv, 50), "s"),
-            _row(f"launch on 3 hosts -> all alive, converged, max ({label})", max(conv), "s",
-                 "<= 5", max(conv) <= 5),
-            _row(f"agent killed -> restarted and caught up, p50 ({label})", pct(rest, 50), "s"),
-            _row(f"agent killed -> restarted and caught up, max ({label})", max(rest), "s",
-                 "<= 2", max(rest) <= 2),
-            _row(f"write -> remote event via the router, p50 ({label})", pct(lat, 50), "ms"),
-            _row(f"write -> remote event via the router, p99 ({label})", pct(lat, 99), "ms"),
-            _row(f"writes received of {writes} ({label})", len(lat), "", f"{writes}",
-                 len(lat) == writes),
-        ]  # fmt: skip
-    ratio = rows[11]["value"] / rows[4]["value"]
+            _row(f"write -> remote event via the router, p50 ({label})", pct(got, 50), "ms"),
+            _row(f"write -> remote event via the router, p99 ({label})", pct(got, 99), "ms"),
+            _row(f"writes received of {n} ({label})", len(got), "", f"{n}", len(got) == n),
+        ]
+    ratio = pct(lat[True], 50) / pct(lat[False], 50)
     rows.append(_row("TLS latency / plain latency, p50", ratio, "x", "<= 1.2", ratio <= 1.2))
+    spread = ", ".join(
+        f"{'TLS' if t else 'plain'} " + " ".join(f"{x:.2f}" for x in p50s[t]) for t in p50s
+    )
+    print(f"p50 of each latency run (ms): {spread}")
     report("launch", rows, args.out)
 
 
