@@ -133,7 +133,7 @@ def cmd_agents(args: argparse.Namespace) -> int:
         alive = sum(r["alive"] for r in rows)
         return (not digests or agreed(rows)) and alive >= (args.expect or 1)
 
-    with inspector(_net_config(args), max(args.timeout, wait)) as g:
+    with inspector(_net_config(args), max(args.timeout, wait), read_only=True) as g:
         rows = agents_table(g, digests)
         while wait and not done(rows) and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -157,7 +157,7 @@ def cmd_graph(args: argparse.Namespace) -> int:
             ins.load(g, args.args[0], args.register_types)
             _linger(g)
         return 0
-    with ins.inspector(cfg, args.timeout) as g:
+    with ins.inspector(cfg, args.timeout, read_only=args.action != "set") as g:
         if args.action == "show":
             ins.print_graph(g, args.json, args.attrs)
         elif args.action == "dump":
@@ -253,6 +253,15 @@ def cmd_router(args: argparse.Namespace) -> int:
     tls_given = [args.tls_ca, args.tls_cert, args.tls_key]
     if any(tls_given) and not all(tls_given):
         raise SystemExit("cortex router: TLS needs --tls-ca, --tls-cert and --tls-key together")
+    extra: dict[str, Any] = {}
+    if args.access_from:
+        from agents.launch.access import access_control
+        from agents.launch.check import load_launch
+
+        launch = load_launch(args.access_from, files=False)
+        if not launch.write_rights:
+            raise SystemExit(f"cortex router: {args.access_from} has no write rights ([tls])")
+        extra["access_control"] = access_control(launch)
     settings = ZenohSettings(
         mode="router",
         listen=tuple(args.listen),
@@ -261,6 +270,7 @@ def cmd_router(args: argparse.Namespace) -> int:
         multicast=args.multicast,
         config_file=args.zenoh_config,
         tls=TlsFiles(args.tls_ca, args.tls_cert, args.tls_key) if all(tls_given) else None,
+        extra=extra,
     )
     session = open_session(settings)
     ready = {"event": "ready", "router": str(session.info.zid()), "listen": list(args.listen)}
@@ -371,6 +381,11 @@ def build_parser() -> argparse.ArgumentParser:
     router.add_argument("--tls-ca", metavar="FILE", help="TLS: the lab CA's certificate")
     router.add_argument("--tls-cert", metavar="FILE", help="TLS: this router's certificate")
     router.add_argument("--tls-key", metavar="FILE", help="TLS: this router's key")
+    router.add_argument(
+        "--access-from",
+        metavar="LAUNCH_FILE",
+        help="enforce the write rights of a launch file's lab (Zenoh access control)",
+    )
     router.add_argument("--multicast", action="store_true", help="enable multicast scouting")
     router.add_argument("--zenoh-config", help="a Zenoh JSON5 config file")
     router.set_defaults(func=cmd_router)
@@ -414,10 +429,9 @@ def main(argv: list[str] | None = None) -> int:
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     if args.verbose or "RUST_LOG" in os.environ:
-        # Zenoh's own log (why a link failed: a certificate, a refused connection, ...)
-        import zenoh
+        from dsr.zenoh.session import log_zenoh
 
-        zenoh.init_log_from_env_or("warn" if args.verbose < 2 else "info")
+        log_zenoh("warn" if args.verbose < 2 else "info")
     try:
         return int(args.func(args))
     except DSRError as exc:

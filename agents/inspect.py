@@ -25,7 +25,11 @@ __all__ = ["agents_table", "agreed", "inspector", "print_agents"]
 
 
 @contextmanager
-def inspector(cfg: dict[str, Any], timeout: float, join: bool = True) -> Iterator[Graph]:
+def inspector(
+    cfg: dict[str, Any], timeout: float, join: bool = True, read_only: bool = False
+) -> Iterator[Graph]:
+    """A replica for one command (no liveliness token, no agent node). ``read_only``: it
+    will not write, so it joins without making itself reachable (no HELLO)."""
     settings = ZenohSettings.from_mapping(cfg.get("zenoh", {}))
     session = open_session(settings)
     aid = cfg["agent"].get("id") or random.randrange(2**31, 2**32)
@@ -38,7 +42,7 @@ def inspector(cfg: dict[str, Any], timeout: float, join: bool = True) -> Iterato
     )
     try:
         if join:
-            g.join(timeout=timeout)
+            g.join(timeout=timeout, reach=not read_only)
         yield g
     finally:
         g.close()

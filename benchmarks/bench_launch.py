@@ -322,11 +322,11 @@ def role_reader(zenoh: dict[str, Any], n: int) -> None:
     done = threading.Event()
 
     def on(ev: Any) -> None:
-        if ev.node is None:
+        # only the probe's writes (the lab's heartbeat writes too), each with its own value
+        if "stream_last_timestamp" not in ev.attrs:
             return
-        v = g.get_attr("latency_probe", "stream_last_timestamp", None)
-        if v is not None:
-            lat.append((time.monotonic_ns() - int(v)) / 1e6)
+        v = ev.values[ev.attrs.index("stream_last_timestamp")].value
+        lat.append((time.monotonic_ns() - int(v)) / 1e6)
         if len(lat) >= n:
             done.set()
 

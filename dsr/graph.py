@@ -898,7 +898,7 @@ class Graph:
         """Offer this replica's digest to ``peer`` (or every peer); differences are exchanged."""
         self._sync.anti_entropy(peer)
 
-    def join(self, timeout: float = 5.0) -> int:
+    def join(self, timeout: float = 5.0, reach: bool = True) -> int:
         """Bootstrap from a live replica: wait up to ``timeout`` s for one, fetch its graph.
 
         Returns the agent id of the replica it joined from; raises JoinTimeout if none
@@ -911,8 +911,10 @@ class Graph:
         deltas go until every live peer and every agent the graph lists has answered (or
         ``timeout`` runs out: those are logged and left in :attr:`unreached`). Writes made
         while it joins are held and leave when it returns, so none waits for anti-entropy.
+        ``reach=False`` skips the HELLOs, for a replica that only reads (an inspector, or one
+        whose certificate may not write).
         """
-        return self._sync.join(timeout)
+        return self._sync.join(timeout, reach)
 
     @property
     def ready(self) -> bool:

@@ -676,7 +676,7 @@ class Sync:
         """Joined: it knows the graph and reached the replicas it lists, or stands alone."""
         return not self.joining and (self.settled or self.caps is None or not self._core.is_empty())
 
-    def join(self, timeout: float) -> int:
+    def join(self, timeout: float, reach: bool = True) -> int:
         """Bootstrap from a live replica (see :meth:`dsr.graph.Graph.join`)."""
         caps = self.caps
         if caps is None:
@@ -705,7 +705,7 @@ class Sync:
             while True:
                 left = deadline - self.now()
                 peers = list(snaps.wait_for_peers(max(0.0, left)))
-                if peers:
+                if peers and reach:
                     t.publish(hello)  # the peers' answers gather while we fetch
                 self.rng.shuffle(peers)
                 for peer in peers:
@@ -715,7 +715,8 @@ class Sync:
                         self._receive(blob)
                         # ready means reachable: every replica the graph knows has heard
                         # from us the way our deltas go (HELLO, answered), before we write
-                        self._reach(deadline)
+                        if reach:
+                            self._reach(deadline)
                         return int(peer)
                 per_try = min(per_try * 2, 8.0)
                 if self.now() >= deadline:

@@ -28,7 +28,9 @@ from agents.launch.model import (
     LOCAL,
     RESTART,
     ROUTER_KEYS,
+    TLS_KEYS,
     TOP_KEYS,
+    Access,
     AgentSpec,
     HostSpec,
     Launch,
@@ -159,10 +161,11 @@ class _Checker:
         hosts = self.hosts(data.get("hosts"))
         agents = self.agents(data.get("agents"), hosts)
         tls_dir = self.tls(data.get("tls"))
+        access = self.access(data.get("tls"), agents)
         sup = self.supervise(data.get("supervise"))
         if not hosts or not agents:
             return None
-        return Launch(self.path, str(graph), hosts, tuple(agents), tls_dir, sup)
+        return Launch(self.path, str(graph), hosts, tuple(agents), tls_dir, sup, access)
 
     def hosts(self, raw: Any) -> dict[str, HostSpec]:
         if raw is None:
@@ -327,8 +330,44 @@ class _Checker:
         if not isinstance(raw, Mapping) or not isinstance(raw.get("dir"), str):
             self.bad('tls must be a table with dir = "DIR" (what `cortex certs` wrote)', line)
             return None
-        self.unknown(raw, ("dir",), "tls", lambda k: self.at.key("tls", k))
+        self.unknown(raw, TLS_KEYS, "tls", lambda k: self.at.key("tls", k))
         return self.base / str(raw["dir"])
+
+    def access(self, raw: Any, agents: list[AgentSpec]) -> Access:
+        if not isinstance(raw, Mapping):
+            return Access()
+        rights = raw.get("write_rights", True)
+        if not isinstance(rights, bool):
+            self.bad("tls.write_rights must be true or false", self.at.key("tls", "write_rights"))
+            rights = True
+        names = {a.name for a in agents}
+        ids = {a.id: a.name for a in agents}
+        readers = raw.get("readers", [])
+        rline = self.at.key("tls", "readers")
+        if not isinstance(readers, list) or not all(isinstance(r, str) for r in readers):
+            self.bad("tls.readers must be a list of certificate names", rline)
+            readers = []
+        writers = raw.get("writers", {})
+        wline = self.at.key("tls", "writers")
+        if not isinstance(writers, Mapping):
+            self.bad("tls.writers must be a table NAME = AGENT_ID", wline)
+            writers = {}
+        seen: set[str] = set()
+        for n in [*readers, *writers]:
+            if not _NAME.match(n):
+                self.bad(f"tls: certificate name {n!r}: letters, digits, '_', '.' or '-'", rline)
+            elif n in names or n in seen:
+                self.bad(f"tls: {n!r} is named twice (an agent, a reader or a writer)", rline)
+            seen.add(n)
+        for n, wid in writers.items():
+            if isinstance(wid, bool) or not isinstance(wid, int) or not 0 <= wid < 2**32:
+                self.bad(f"tls.writers: {n}'s agent id must be an int, got {wid!r}", wline)
+            elif wid in ids:
+                self.bad(f"tls.writers: {n}'s agent id {wid} is agent {ids[wid]!r}'s", wline)
+        good = {
+            str(k): v for k, v in writers.items() if isinstance(v, int) and not isinstance(v, bool)
+        }
+        return Access(rights, tuple(readers), good)
 
     def supervise(self, raw: Any) -> Supervision:
         if raw is None:
@@ -371,6 +410,17 @@ class _Checker:
                 msg = _unmatched(ep, h, launch, listeners)
                 if msg:
                     self.bad(f"host {h.name!r} {what}: {msg}", line)
+        self.secured(launch)
+        for name, h in launch.hosts.items():
+            if h.router is None and not h.connect and not h.listen and _far(launch, name):
+                self.bad(
+                    f"host {name!r} has no router and no endpoints, so its agents can only meet "
+                    "on its own loopback; give it connect = [...] to reach the others",
+                    self.at.table(f"hosts.{name}"),
+                )
+
+    def secured(self, launch: Launch) -> None:
+        """A TLS lab has TLS on every link; with write rights, every link ends at a router."""
         if launch.tls_dir is not None:
             for h in launch.hosts.values():
                 eps = [*(h.router.listen + h.router.connect if h.router else ()), *h.listen]
@@ -382,13 +432,15 @@ class _Checker:
                             "every link is (tls/HOST:PORT)",
                             self.at.table(f"hosts.{h.name}"),
                         )
-        for name, h in launch.hosts.items():
-            if h.router is None and not h.connect and not h.listen and _far(launch, name):
-                self.bad(
-                    f"host {name!r} has no router and no endpoints, so its agents can only meet "
-                    "on its own loopback; give it connect = [...] to reach the others",
-                    self.at.table(f"hosts.{name}"),
-                )
+        if launch.write_rights:
+            for name, h in launch.hosts.items():
+                if h.listen:
+                    self.bad(
+                        f"host {name!r} listens as a peer, but with write rights every link "
+                        "goes through a router (which enforces them); drop its listen, or "
+                        "set tls.write_rights = false",
+                        self.at.key(f"hosts.{name}", "listen"),
+                    )
 
     def files(self, launch: Launch, host: str | None) -> None:
         mine = [h for h in launch.hosts if host is None or h == host]

@@ -8,6 +8,9 @@ A TOML file (examples in ``deploy/launch/``)::
     dir = "tls"                            #   every link; ca.crt and NAME.crt + NAME.key of
                                            #   each router (NAME: its host) and each agent
                                            #   (NAME: the agent's name), from `cortex certs`
+    write_rights = true                    # routers let each agent write only as itself
+    readers = ["viewer"]                   # certificates that may only read the graph
+    writers = { operator = 90 }            # tools' certificates and the agent id they use
 
     [supervise]                            # optional; the defaults
     backoff_s = 0.5                        # the first wait after a fast crash, doubling
@@ -58,6 +61,7 @@ from dsr.errors import DSRError
 from dsr.zenoh.session import TlsFiles
 
 __all__ = [
+    "Access",
     "AgentSpec",
     "HostSpec",
     "Launch",
@@ -70,6 +74,7 @@ __all__ = [
 TOP_KEYS = ("graph", "tls", "supervise", "hosts", "agents")
 HOST_KEYS = ("addresses", "router", "connect", "listen", "mode", "rendezvous")
 ROUTER_KEYS = ("listen", "connect")
+TLS_KEYS = ("dir", "write_rights", "readers", "writers")
 RESTART = ("on-failure", "always", "never")
 AGENT_OWN_KEYS = ("host", "kind", "id", "name", "config", "restart")
 # the agent settings a launch entry may give (graph, agent and zenoh are the launch file's)
@@ -139,6 +144,17 @@ class AgentSpec:
 
 
 @dataclass(frozen=True)
+class Access:
+    """Who may do what, by certificate name (``[tls]`` of a launch file): each agent writes
+    only as itself (``write_rights``); ``readers`` only read; ``writers`` are certificates of
+    the lab's tools (`cortex mission set`, ...) that write as the agent id given."""
+
+    write_rights: bool = True
+    readers: tuple[str, ...] = ()
+    writers: Mapping[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class Launch:
     path: Path
     graph: str
@@ -146,6 +162,13 @@ class Launch:
     agents: tuple[AgentSpec, ...]
     tls_dir: Path | None = None
     supervise: Supervision = Supervision()
+    access: Access = Access()
+
+    @property
+    def write_rights(self) -> bool:
+        """Whether the lab's routers enforce per-certificate write rights (TLS, and not
+        turned off)."""
+        return self.tls_dir is not None and self.access.write_rights
 
     def on(self, host: str) -> list[AgentSpec]:
         """The agents host ``host`` runs."""

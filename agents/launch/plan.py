@@ -27,6 +27,8 @@ def router_argv(launch: Launch, host: str) -> list[str]:
     tls = launch.tls_for(host)
     if tls is not None:
         argv += ["--tls-ca", tls.ca, "--tls-cert", tls.cert, "--tls-key", tls.key]
+    if launch.write_rights:
+        argv += ["--access-from", str(launch.path.resolve())]
     return argv
 
 

@@ -64,6 +64,15 @@ class GraphKeys:
     def to_me(self, agent: int) -> str:
         return f"{self.base}/to/{agent}/*"
 
+    def from_agent(self, sender: int) -> str:
+        """Every key of what ``sender`` sends one peer alone (for access control)."""
+        return f"{self.base}/to/*/{sender}"
+
+    @property
+    def streams(self) -> str:
+        """Every stream of the graph."""
+        return f"{self.base}/stream/**"
+
     def alive(self, agent: int) -> str:
         return f"{self.base}/alive/{agent}"
 

@@ -35,6 +35,7 @@ __all__ = [
     "ZenohSetupError",
     "close_before_exit",
     "env_layer",
+    "log_zenoh",
     "open_session",
 ]
 
@@ -368,3 +369,11 @@ def open_session(settings: ZenohSettings | None = None) -> Any:
         except Exception as exc:  # noqa: BLE001 - zenoh.ZError: the rendezvous port is taken, and so on
             last = exc
     raise ZenohSetupError(f"cannot open a zenoh session: {last}")
+
+
+def log_zenoh(level: str = "warn") -> None:
+    """Turn on Zenoh's own log (stderr) at ``level``, or as ``RUST_LOG`` says: why a link
+    failed (a certificate, a refused connection, ...). For entry points, once."""
+    import zenoh
+
+    zenoh.init_log_from_env_or(level)

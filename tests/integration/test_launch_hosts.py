@@ -51,7 +51,7 @@ def _lab(d: Path) -> Path:
     ca = d / "tls"
     certs.init_ca(ca)
     certs.issue(ca, "robot", ips=["10.231.0.100"])
-    for name in ("arm", "keeper", "beat", "viewer", "operator"):
+    for name in ("arm", "keeper", "beat", "viewer", "operator", "reader"):
         certs.issue(ca, name)
     other = d / "other-ca"
     certs.init_ca(other)
@@ -62,6 +62,8 @@ def _lab(d: Path) -> Path:
 
 [tls]
 dir = "tls"
+readers = ["reader"]            # may only read
+writers = {{ operator = 90 }}     # the operator's commands write as agent 90
 
 [supervise]
 fast_s = 1.0
@@ -114,17 +116,28 @@ name = "viewer"
     return file
 
 
-def _cli(hosts: NetnsHosts, host: int, d: Path, *args: str, ca: str = "tls") -> Any:
-    """`cortex ARGS` on ``host`` as a client of the router, with the operator's certificate."""
+def _cli(
+    hosts: NetnsHosts,
+    host: int,
+    d: Path,
+    *args: str,
+    ca: str = "tls",
+    cert: str = "operator",
+    agent_id: int | None = 90,
+) -> Any:
+    """`cortex ARGS` on ``host`` as a client of the router, with certificate ``cert`` (the
+    operator's: it writes as agent 90)."""
     tls = d / ca
     argv = [sys.executable, "-m", "agents.cli", *args, "--graph", "lab3", "--timeout", "5"]
+    sets = [] if agent_id is None else [f"agent.id={agent_id}"]
     for s in (
+        *sets,
         'zenoh.mode="client"',
         f'zenoh.connect=["{ROUTER}"]',
         'zenoh.rendezvous=""',
         f'zenoh.tls.ca="{tls / "ca.crt"}"',
-        f'zenoh.tls.cert="{tls / "operator.crt"}"',
-        f'zenoh.tls.key="{tls / "operator.key"}"',
+        f'zenoh.tls.cert="{tls / f"{cert}.crt"}"',
+        f'zenoh.tls.key="{tls / f"{cert}.key"}"',
     ):
         argv += ["--set", s]
     return subprocess.run(
@@ -140,6 +153,7 @@ def _cli(hosts: NetnsHosts, host: int, d: Path, *args: str, ca: str = "tls") -> 
 def _agents(hosts: NetnsHosts, host: int, d: Path) -> tuple[bool, dict[str, dict[str, Any]]]:
     """(every live replica holds the same graph, the agents by name) as ``host`` sees it."""
     p = _cli(hosts, host, d, "agents", "--json", "--digests")
+    LAST[:] = [f"status {p.returncode}: {p.stdout[-1500:]} {p.stderr[-1500:]}"]
     if p.returncode not in (0, 1) or not p.stdout.strip():
         return False, {}
     rows = json.loads(p.stdout)
@@ -153,10 +167,11 @@ def _until(what: str, check: Any, timeout: float = 60.0) -> Any:
         got = check()
         if got:
             return got
-    raise AssertionError(f"not within {timeout:g} s: {what}")
+    raise AssertionError(f"not within {timeout:g} s: {what}; last seen: {LAST}")
 
 
 ALL = {"arm", "keeper", "beat", "viewer"}
+LAST: list[str] = []  # (what the last `cortex agents` said, for a failure's message)
 
 
 def test_three_hosts_from_one_launch_file(hosts: NetnsHosts, tmp_path: Path) -> None:
@@ -178,6 +193,24 @@ def test_three_hosts_from_one_launch_file(hosts: NetnsHosts, tmp_path: Path) -> 
         # another lab's certificate cannot connect to the router
         p = _cli(hosts, LAPTOP, tmp_path, "agents", "--json", ca="other-ca")
         assert p.returncode != 0 and "Unable to connect" in p.stderr, p.stderr
+
+        # write rights: a reader's certificate changes nothing; agent 3's certificate cannot
+        # write as agent 2; the operator's writes as itself
+        for cert, aid in (("reader", None), ("beat", 2)):
+            p = _cli(hosts, LAPTOP, tmp_path, "graph", "set", "heartbeat_3", "intrusion",
+                     cert, cert=cert, agent_id=aid)  # fmt: skip
+            assert "Traceback" not in p.stderr, p.stderr
+        ok = _cli(hosts, LAPTOP, tmp_path, "graph", "set", "heartbeat_3", "checked", "yes")
+        assert ok.returncode == 0, ok.stderr
+        assert converged(), "every replica with the operator's write"
+        dump = _cli(hosts, WORKSTATION, tmp_path, "graph", "dump")
+        attrs = next(
+            n["attribute"]
+            for n in json.loads(dump.stdout)["DSRModel"]["symbols"].values()
+            if n["name"] == "heartbeat_3"
+        )
+        assert attrs["checked"]["value"] == "yes"
+        assert "intrusion" not in attrs
 
         # the laptop cut off until the router has lost it (its lease ran out), then healed
         hosts.partition([{LAPTOP}])

@@ -239,3 +239,61 @@ def test_the_cli_says_what_is_wrong_and_fails(
     assert "1 problem in" in err
     with pytest.raises(SystemExit, match="give --host"):
         main(["launch", str(path)])
+
+
+def test_write_rights_name_each_certificate_and_what_it_may_put(tmp_path: Path) -> None:
+    from agents.launch.access import access_control
+
+    text = GOOD.replace("tcp/", "tls/").replace(
+        'graph = "lab"',
+        'graph = "lab"\n[tls]\ndir = "t"\nreaders = ["viewer"]\nwriters = { operator = 90 }',
+    )
+    launch = load_launch(_write(tmp_path, text), files=False)
+    assert launch.write_rights
+    r = router_argv(launch, "robot")
+    assert r[r.index("--access-from") + 1] == str(tmp_path / "lab.toml")
+    acl = access_control(launch)
+    assert acl["default_permission"] == "deny"
+    rules = {x["id"]: x for x in acl["rules"]}
+    assert rules["agent-1-put"]["key_exprs"] == [
+        "cortex/lab/all/1",
+        "cortex/lab/to/*/1",
+        "cortex/lab/stream/**",
+    ]
+    assert rules["agent-2-token"]["key_exprs"] == ["cortex/lab/alive/2"]
+    assert rules["agent-90-snapshot"]["messages"] == ["declare_queryable", "reply"]
+    policies = {p["subjects"][0]: p["rules"] for p in acl["policies"]}
+    assert policies["cert-beat"] == ["read", "deliver", "agent-1-put", "agent-1-token",
+                                     "agent-1-snapshot"]  # fmt: skip
+    assert policies["cert-viewer"] == ["read", "deliver"]  # nothing but reads
+    assert policies["routers"] == ["read", "deliver", "relay"]
+    subjects = {x["id"]: x["cert_common_names"] for x in acl["subjects"]}
+    assert subjects["cert-operator"] == ["operator"] and subjects["routers"] == ["robot"]
+    off = text.replace('readers = ["viewer"]', "write_rights = false")
+    assert not load_launch(_write(tmp_path, off, "off.toml"), files=False).write_rights
+
+
+@pytest.mark.parametrize(
+    ("tls", "says"),
+    [
+        ('readers = ["beat"]', "'beat' is named twice"),
+        ("writers = { operator = 1 }", "operator's agent id 1 is agent 'beat''s"),
+        ('writers = { operator = "x" }', "operator's agent id must be an int"),
+        ("write_rights = 1", "tls.write_rights must be true or false"),
+        ('readers = "viewer"', "tls.readers must be a list"),
+    ],
+)
+def test_bad_write_rights_are_named(tmp_path: Path, tls: str, says: str) -> None:
+    text = GOOD.replace("tcp/", "tls/").replace(
+        'graph = "lab"', f'graph = "lab"\n[tls]\ndir = "t"\n{tls}'
+    )
+    problems = _problems(_write(tmp_path, text), files=False)
+    assert any(says in p for p in problems), problems
+
+
+def test_with_write_rights_no_peer_listens(tmp_path: Path) -> None:
+    text = GOOD.replace("tcp/", "tls/").replace('graph = "lab"', 'graph = "lab"\n[tls]\ndir="t"')
+    text = text.replace('connect = ["tls/10.0.0.1:7447"]', 'connect = ["tls/10.0.0.1:7447"]\n'
+                        'listen = ["tls/10.0.0.2:7447"]')  # fmt: skip
+    problems = _problems(_write(tmp_path, text), files=False)
+    assert any("listens as a peer, but with write rights" in p for p in problems), problems

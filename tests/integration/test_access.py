@@ -1,0 +1,174 @@
+"""Write rights per certificate: a router with the access control a launch file gives.
+
+Real Zenoh sessions on loopback, TLS with mutual authentication: the replicas of agents 2 and
+3 replicate through the router as usual; agent 3's certificate cannot put on agent 2's keys
+(nothing reaches anyone), nor write as agent 2 on its own key (the replica refuses it); a
+reader's certificate reads the graph and can change nothing.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("cryptography")
+
+from agents import certs
+from agents.launch import load_launch
+from agents.launch.access import access_control
+from dsr import Graph, wire
+from dsr._ops import KIND_A, NodeAttrOp
+from dsr.model import Attribute
+from dsr.values import ValueType
+from dsr.zenoh.session import TlsFiles, ZenohSettings, open_session
+from dsr.zenoh.testing import free_port, wait_until
+from dsr.zenoh.transport import ZenohTransport
+
+
+def _lab(d: Path, port: int) -> Path:
+    ca = d / "tls"
+    certs.init_ca(ca)
+    certs.issue(ca, "robot", ips=["127.0.0.1"])
+    for name in ("arm", "beat", "viewer"):
+        certs.issue(ca, name)
+    file = d / "lab.toml"
+    file.write_text(
+        f"""graph = "acl"
+[tls]
+dir = "tls"
+readers = ["viewer"]
+
+[hosts.robot]
+router = {{ listen = ["tls/127.0.0.1:{port}"] }}
+
+[[agents]]
+host = "robot"
+kind = "idle"
+id = 2
+name = "arm"
+
+[[agents]]
+host = "robot"
+kind = "heartbeat"
+id = 3
+name = "beat"
+"""
+    )
+    return file
+
+
+class Lab:
+    def __init__(self, d: Path) -> None:
+        self.port = free_port()
+        self.d = d
+        self.launch = load_launch(_lab(d, self.port))
+        self.open: list[Any] = []
+        self.sessions: dict[int, Any] = {}
+        self.router = self._session("robot", "router", access_control(self.launch))
+
+    def _session(self, name: str, mode: str = "client", acl: Any = None) -> Any:
+        t = self.d / "tls"
+        s = open_session(
+            ZenohSettings(
+                mode=mode,
+                listen=(f"tls/127.0.0.1:{self.port}",) if mode == "router" else (),
+                connect=() if mode == "router" else (f"tls/127.0.0.1:{self.port}",),
+                rendezvous=None,
+                tls=TlsFiles(str(t / "ca.crt"), str(t / f"{name}.crt"), str(t / f"{name}.key")),
+                extra={"access_control": acl} if acl else {},
+            )
+        )
+        self.open.append(s)
+        return s
+
+    def replica(self, name: str, agent: int, presence: bool = True) -> Graph:
+        s = self.sessions[agent] = self._session(name)
+        g = Graph(agent, "acl", transport=ZenohTransport(s, "acl", presence=presence))
+        self.open.insert(0, g)
+        return g
+
+    def close(self) -> None:
+        for x in self.open:
+            x.close()
+
+
+@pytest.fixture
+def lab(tmp_path: Path) -> Iterator[Lab]:
+    lab = Lab(tmp_path)
+    try:
+        yield lab
+    finally:
+        lab.close()
+
+
+def _forged(g: Graph, node: str, writer: int, sender: int | None = None) -> bytes:
+    """A delta of ``sender`` (default: ``writer``) with a write in ``writer``'s name."""
+    now = time.time_ns()
+    a = Attribute("forged", ValueType.STRING, now, writer, now)
+    op = NodeAttrOp(KIND_A, g.id_of(node), "note", a)
+    return b"\x00" + wire.encode_deltas([[op]], writer if sender is None else sender, g.registry)
+
+
+def test_agents_replicate_through_a_router_that_enforces_write_rights(lab: Lab) -> None:
+    arm = lab.replica("arm", 2)
+    arm.insert_node("object", "cube")
+    beat = lab.replica("beat", 3)
+    beat.join(timeout=10)
+    assert beat.has_node("cube")
+    beat.set_attr("cube", "seen", 1)
+    wait_until(lambda: arm.get_attr("cube", "seen", None) == 1, 10, "agent 3's write at agent 2")
+    arm.set_attr("cube", "seen", 2)
+    wait_until(lambda: beat.get_attr("cube", "seen", None) == 2, 10, "agent 2's write at agent 3")
+    wait_until(lambda: {2, 3} <= set(arm.transport.peers()) | {2}, 10, "the liveliness tokens")
+
+
+def test_a_certificate_cannot_write_as_another_agent(lab: Lab) -> None:
+    arm = lab.replica("arm", 2)
+    arm.insert_node("object", "cube")
+    beat = lab.replica("beat", 3)
+    beat.join(timeout=10)
+    viewer = lab.replica("viewer", 2**31 + 5, presence=False)
+    viewer.join(timeout=10, reach=False)
+    heard: list[str] = []
+    raw = lab._session("viewer")
+    sub = raw.declare_subscriber("cortex/acl/**", lambda s: heard.append(str(s.key_expr)))
+    # agent 3's certificate, putting on agent 2's key (a delta in agent 2's name) and on
+    # agent 2's directed key: the router lets neither through
+    s3 = lab.sessions[3]
+    for _ in range(20):
+        s3.put("cortex/acl/all/2", _forged(beat, "cube", 2))
+        s3.put("cortex/acl/to/2/2", _forged(beat, "cube", 2))
+        # ... and on its own key, a write in agent 2's name: it passes, the replicas refuse it
+        s3.put("cortex/acl/all/3", _forged(beat, "cube", 2, sender=3))
+        time.sleep(0.02)
+    beat.set_attr("cube", "marker", 1)  # (a real write after them all: once it is there, they are)
+    wait_until(lambda: arm.get_attr("cube", "marker", None) == 1, 10, "agent 3's own write")
+    wait_until(lambda: viewer.get_attr("cube", "marker", None) == 1, 10, "the viewer reads it")
+    assert arm.get_attr("cube", "note", None) is None
+    assert viewer.get_attr("cube", "note", None) is None
+    assert "cortex/acl/all/2" not in heard and "cortex/acl/to/2/2" not in heard
+    assert "cortex/acl/all/3" in heard
+    assert arm.stats()["rejected"] >= 1
+    sub.undeclare()
+
+
+def test_a_reader_can_change_nothing(lab: Lab) -> None:
+    arm = lab.replica("arm", 2)
+    arm.insert_node("object", "cube")
+    viewer = lab.replica("viewer", 7, presence=True)  # (it tries to be an agent, too)
+    viewer.join(timeout=10, reach=False)
+    assert viewer.has_node("cube")  # it reads
+    viewer.set_attr("cube", "note", "from the viewer")
+    viewer.insert_node("object", "ghost")
+    arm.set_attr("cube", "marker", 1)
+    wait_until(lambda: viewer.get_attr("cube", "marker", None) == 1, 10, "agent 2's write")
+    time_out = time.monotonic() + 1.0
+    while time.monotonic() < time_out:  # (bounded: nothing may arrive, so nothing to await)
+        assert arm.get_attr("cube", "note", None) is None
+        assert not arm.has_node("ghost")
+        time.sleep(0.05)
+    assert 7 not in arm.transport.peers()  # its liveliness token was refused too
