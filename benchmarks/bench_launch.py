@@ -46,6 +46,14 @@ ROBOT, WORKSTATION, LAPTOP = 0, 1, 2
 NAMES = {ROBOT: "robot", WORKSTATION: "workstation", LAPTOP: "laptop"}
 
 
+WRITER, READER = 2**31 + 11, 2**31 + 12  # (the latency probe's replicas)
+TLS = f"""[tls]
+dir = "tls"
+readers = ["operator"]                   # `cortex agents --wait`: it only reads
+writers = {{ writer = {WRITER}, reader = {READER} }}   # the latency probe's two replicas
+"""
+
+
 def lab_file(d: Path, tls: bool) -> Path:
     """The three-host launch file (and, with ``tls``, its certificates) in ``d``."""
     from agents import certs
@@ -61,8 +69,7 @@ def lab_file(d: Path, tls: bool) -> Path:
     file = d / "lab.toml"
     file.write_text(
         f"""graph = "lab3"
-{"[tls]" if tls else ""}
-{'dir = "tls"' if tls else ""}
+{TLS if tls else ""}
 
 [supervise]
 fast_s = 1.0    # (kills 1.5 s apart: each a crash after a run, so restarted at once)
@@ -296,7 +303,7 @@ def _replica(zenoh: dict[str, Any], agent: int) -> Any:
 
 
 def role_writer(zenoh: dict[str, Any], n: int) -> None:
-    s, g = _replica(zenoh, 2**31 + 11)
+    s, g = _replica(zenoh, WRITER)
     node = "latency_probe"
     for _ in range(200):  # (until the reader's replica holds the node)
         if g.has_node(node):
@@ -316,7 +323,7 @@ def role_writer(zenoh: dict[str, Any], n: int) -> None:
 def role_reader(zenoh: dict[str, Any], n: int) -> None:
     from dsr import EventKind
 
-    s, g = _replica(zenoh, 2**31 + 12)
+    s, g = _replica(zenoh, READER)
     g.insert_node("rgbd", "latency_probe")
     lat: list[float] = []
     done = threading.Event()

@@ -172,3 +172,70 @@ def test_a_reader_can_change_nothing(lab: Lab) -> None:
         assert not arm.has_node("ghost")
         time.sleep(0.05)
     assert 7 not in arm.transport.peers()  # its liveliness token was refused too
+
+
+def test_two_routers_joined_by_a_backbone_relay_under_write_rights(tmp_path: Path) -> None:
+    """The larger lab's shape: agent 2 behind the cell's router, agent 3 behind the
+    building's, which dials the cell's; each router enforces the same rights."""
+    ca = tmp_path / "tls"
+    certs.init_ca(ca)
+    for name in ("cell", "building"):
+        certs.issue(ca, name, ips=["127.0.0.1"])
+    for name in ("arm", "beat"):
+        certs.issue(ca, name)
+    p1, p2 = free_port(), free_port()
+    file = tmp_path / "lab.toml"
+    file.write_text(
+        f"""graph = "acl"
+[tls]
+dir = "tls"
+[hosts.cell]
+router = {{ listen = ["tls/127.0.0.1:{p1}"] }}
+[hosts.building]
+router = {{ listen = ["tls/127.0.0.1:{p2}"], connect = ["tls/127.0.0.1:{p1}"] }}
+[[agents]]
+host = "cell"
+kind = "idle"
+id = 2
+name = "arm"
+[[agents]]
+host = "building"
+kind = "heartbeat"
+id = 3
+name = "beat"
+"""
+    )
+    acl = access_control(load_launch(file))
+    opened: list[Any] = []
+
+    def session(name: str, mode: str, listen: int | None, connect: int | None) -> Any:
+        s = open_session(
+            ZenohSettings(
+                mode=mode,
+                listen=(f"tls/127.0.0.1:{listen}",) if listen else (),
+                connect=(f"tls/127.0.0.1:{connect}",) if connect else (),
+                rendezvous=None,
+                tls=TlsFiles(str(ca / "ca.crt"), str(ca / f"{name}.crt"), str(ca / f"{name}.key")),
+                extra={"access_control": acl} if mode == "router" else {},
+            )
+        )
+        opened.insert(0, s)
+        return s
+
+    try:
+        session("cell", "router", p1, None)
+        session("building", "router", p2, p1)
+        arm = Graph(2, "acl", transport=ZenohTransport(session("arm", "client", None, p1), "acl"))
+        opened.insert(0, arm)
+        arm.insert_node("object", "cube")
+        beat = Graph(3, "acl", transport=ZenohTransport(session("beat", "client", None, p2), "acl"))
+        opened.insert(0, beat)
+        beat.join(timeout=10)
+        assert beat.has_node("cube")
+        beat.set_attr("cube", "seen", 3)
+        wait_until(lambda: arm.get_attr("cube", "seen", None) == 3, 10, "across the backbone")
+        arm.set_attr("cube", "seen", 2)
+        wait_until(lambda: beat.get_attr("cube", "seen", None) == 2, 10, "and back")
+    finally:
+        for x in opened:
+            x.close()
