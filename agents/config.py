@@ -25,7 +25,7 @@ Keys (dotted in ``--set``)::
                                  passes skip the graph (0: Python's own collector; see
                                  agents.heap_freeze)
     zenoh.mode / .listen / .connect / .rendezvous / .rendezvous_ports /
-        .handshake_timeout_ms / .multicast / .config_file
+        .handshake_timeout_ms / .scouting_delay_ms / .multicast / .config_file / .tls
     params.*                     the agent kind's own settings
 
 Environment: ``CORTEX_GRAPH``, ``CORTEX_AGENT_ID``, ``CORTEX_AGENT_NAME``,

@@ -111,6 +111,10 @@ class ZenohSettings:
     # (SIGSTOP) accepts TCP but never answers; closing a session waits for that handshake,
     # so this also bounds how long a short-lived CLI takes to exit.
     handshake_timeout_ms: int = 2000
+    # How long a peer's open() waits for scouting before it returns (Zenoh's default is
+    # 500 ms, and a third of the opens of a peer dialling a live router took all of it). A
+    # replica waits for its peers itself (join), so nothing needs that wait.
+    scouting_delay_ms: int = 0
     multicast: bool = False
     config_file: str | None = None
     tls: TlsFiles | None = None
@@ -130,6 +134,9 @@ class ZenohSettings:
         h = self.handshake_timeout_ms
         if isinstance(h, bool) or not isinstance(h, int) or h < 100:
             raise ZenohSetupError(f"handshake_timeout_ms must be an int >= 100, got {h!r}")
+        d = self.scouting_delay_ms
+        if isinstance(d, bool) or not isinstance(d, int) or d < 0:
+            raise ZenohSetupError(f"scouting_delay_ms must be an int >= 0, got {d!r}")
 
     def ring(self) -> list[str]:
         """The rendezvous endpoints of this host (empty when zero-config is off)."""
@@ -146,6 +153,7 @@ class ZenohSettings:
             "rendezvous",
             "rendezvous_ports",
             "handshake_timeout_ms",
+            "scouting_delay_ms",
             "multicast",
             "config_file",
             "tls",
@@ -168,7 +176,7 @@ class ZenohSettings:
             kw["multicast"] = _as_bool(m["multicast"])
         if m.get("tls"):
             kw["tls"] = TlsFiles.from_mapping(m["tls"])
-        for k in ("rendezvous_ports", "handshake_timeout_ms"):
+        for k in ("rendezvous_ports", "handshake_timeout_ms", "scouting_delay_ms"):
             if k in m:
                 try:
                     kw[k] = int(m[k])
@@ -269,6 +277,7 @@ def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> 
         conf = zenoh.Config()
         try:
             conf.insert_json5("transport/unicast/open_timeout", str(s.handshake_timeout_ms))
+            conf.insert_json5("scouting/delay", str(s.scouting_delay_ms))
         except Exception as exc:  # noqa: BLE001 - zenoh's ZError
             raise ZenohSetupError(f"bad zenoh setting: {exc}") from None
     if s.tls is not None and s.tls.missing():

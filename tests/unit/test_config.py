@@ -116,6 +116,18 @@ def test_zenoh_tls_settings_are_checked_and_reach_zenohs_config(tmp_path: Path) 
     assert (tls["listen_private_key"], tls["connect_private_key"]) == (files["key"], files["key"])
 
 
+def test_a_peer_does_not_wait_for_scouting_when_it_opens() -> None:
+    """Zenoh's peers wait up to 500 ms for scouting in open() (a third of the restarts of a
+    supervised agent took 0.5 s longer for it); a replica waits for its peers itself."""
+    from dsr.zenoh.session import _config
+
+    assert _config(ZenohSettings(), [], []).get_json("scouting/delay") == "0"
+    s = ZenohSettings.from_mapping({"scouting_delay_ms": "250"})
+    assert _config(s, [], []).get_json("scouting/delay") == "250"
+    with pytest.raises(ZenohSetupError, match="scouting_delay_ms must be an int >= 0"):
+        ZenohSettings(scouting_delay_ms=-1)
+
+
 def test_the_shipped_deployment_configs_parse() -> None:
     deploy = Path(__file__).resolve().parents[2] / "deploy"
     for name in ("agent.toml", "client.toml"):
