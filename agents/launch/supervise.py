@@ -116,7 +116,11 @@ class Supervisor:
             with self._out_lock:
                 self.output.write(f"[{st.child.name}] {line}")
                 self.output.flush()
-        self._wake.set()  # (its output ended: it exited)
+        # its output ended: it is exiting. Wake the supervisor once it has: the end of the
+        # pipe comes a moment before the exit status, and a poll() in between would see a
+        # running process and sleep until the next round (a 0.5 s later restart)
+        proc.wait()
+        self._wake.set()
 
     # --- the loop ----------------------------------------------------------------------------
 
