@@ -124,16 +124,18 @@ def _cli(
     ca: str = "tls",
     cert: str = "operator",
     agent_id: int | None = 90,
+    router: str = ROUTER,
+    graph: str = "lab3",
 ) -> Any:
     """`cortex ARGS` on ``host`` as a client of the router, with certificate ``cert`` (the
     operator's: it writes as agent 90)."""
     tls = d / ca
-    argv = [sys.executable, "-m", "agents.cli", *args, "--graph", "lab3", "--timeout", "5"]
+    argv = [sys.executable, "-m", "agents.cli", *args, "--graph", graph, "--timeout", "5"]
     sets = [] if agent_id is None else [f"agent.id={agent_id}"]
     for s in (
         *sets,
         'zenoh.mode="client"',
-        f'zenoh.connect=["{ROUTER}"]',
+        f'zenoh.connect=["{router}"]',
         'zenoh.rendezvous=""',
         f'zenoh.tls.ca="{tls / "ca.crt"}"',
         f'zenoh.tls.cert="{tls / f"{cert}.crt"}"',
@@ -273,3 +275,105 @@ def test_the_launch_benchmark_runs(hosts: NetnsHosts, tmp_path: Path) -> None:
         assert f"agent killed -> restarted and caught up, max ({label})" in figures
         assert figures[f"writes received of 200 ({label})"]["ok"] is True
     assert "TLS latency / plain latency, p50" in figures
+
+
+def test_two_routers_joined_by_a_backbone(tmp_path: Path) -> None:
+    """deploy/launch/two-routers.toml's shape on four hosts: the cell's router (with the arm)
+    and the building's router (with the keeper) joined by a backbone link, a workstation of
+    peers and a laptop client behind the building's; TLS and write rights on every link."""
+    why = netns_available()
+    if why:
+        pytest.skip(why)
+    cell, building = "tls/10.231.0.100:7447", "tls/10.231.0.1:7447"
+    ca = tmp_path / "tls"
+    certs.init_ca(ca)
+    certs.issue(ca, "cell", ips=["10.231.0.100"])
+    certs.issue(ca, "building", ips=["10.231.0.1"])
+    for name in ("arm", "keeper", "beat", "viewer", "operator"):
+        certs.issue(ca, name)
+    file = tmp_path / "two.toml"
+    file.write_text(
+        f"""graph = "two"
+[tls]
+dir = "tls"
+writers = {{ operator = 90 }}
+
+[hosts.cell]
+addresses = ["10.231.0.100"]
+router = {{ listen = ["{cell}"] }}
+
+[hosts.building]
+addresses = ["10.231.0.1"]
+router = {{ listen = ["{building}"], connect = ["{cell}"] }}
+
+[hosts.workstation]
+addresses = ["10.231.0.2"]
+connect = ["{building}"]
+
+[hosts.laptop]
+mode = "client"
+connect = ["{building}"]
+
+[[agents]]
+host = "cell"
+kind = "heartbeat"
+id = 2
+name = "arm"
+rate_hz = 20.0
+params = {{ max_beats = 20 }}
+
+[[agents]]
+host = "building"
+kind = "idle"
+id = 1
+name = "keeper"
+seed_world = "kinova_table"
+join_timeout = 0.5
+
+[[agents]]
+host = "workstation"
+kind = "heartbeat"
+id = 3
+name = "beat"
+rate_hz = 20.0
+params = {{ max_beats = 20 }}
+
+[[agents]]
+host = "laptop"
+kind = "idle"
+id = 5
+name = "viewer"
+"""
+    )
+    load_launch(file)
+    hosts = NetnsHosts(3, router=True)
+    names = {0: "cell", 1: "building", 2: "workstation", 3: "laptop"}
+    launchers: dict[int, Launcher] = {}
+    try:
+        launchers = {i: Launcher(hosts.wrap(i, launch_argv(file, n))) for i, n in names.items()}
+        for lp in launchers.values():
+            lp.expect(event="all-ready")
+        p = _cli(hosts, 3, tmp_path, "agents", "--json", "--wait", "30", "--expect", "4",
+                 router=building, graph="two")  # fmt: skip
+        rows = json.loads(p.stdout) if p.stdout.strip() else []
+        assert p.returncode == 0, p.stderr[-2000:]
+        assert {r["name"] for r in rows if r["alive"]} == ALL
+        # the arm's beats (behind the cell's router) reached the laptop (behind the other)
+        dump = _cli(hosts, 3, tmp_path, "graph", "dump", router=building, graph="two")
+        attrs = next(
+            n["attribute"]
+            for n in json.loads(dump.stdout)["DSRModel"]["symbols"].values()
+            if n["name"] == "heartbeat_2"
+        )
+        assert int(attrs["heartbeat"]["value"]) >= 1  # (a world file writes it as text)
+    finally:
+        statuses = {}
+        for i, lp in launchers.items():
+            if lp.proc.poll() is None:
+                lp.proc.send_signal(signal.SIGTERM)
+            try:
+                statuses[i] = lp.proc.wait(timeout=30)
+            finally:
+                lp.close()
+        hosts.close()
+    assert statuses == dict.fromkeys(names, 0), statuses
