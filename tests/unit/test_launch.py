@@ -297,3 +297,25 @@ def test_with_write_rights_no_peer_listens(tmp_path: Path) -> None:
                         'listen = ["tls/10.0.0.2:7447"]')  # fmt: skip
     problems = _problems(_write(tmp_path, text), files=False)
     assert any("listens as a peer, but with write rights" in p for p in problems), problems
+
+
+def test_systemd_accepts_the_units(tmp_path: Path) -> None:
+    """`systemd-analyze verify` on every unit of a router host and of a peer host."""
+    import subprocess
+
+    tool = shutil.which("systemd-analyze")
+    if tool is None:
+        pytest.skip("systemd-analyze is not installed")
+    launch = load_launch(_write(tmp_path, GOOD))
+    units = [
+        *write_units(launch, "robot", tmp_path / "u"),
+        *write_units(launch, "ws", tmp_path / "u"),
+    ]
+    p = subprocess.run(
+        [tool, "verify", "--man=no", *map(str, units)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert p.returncode == 0 and not p.stderr.strip(), p.stderr
