@@ -266,35 +266,29 @@ class _Checker:
                 return self.at.key("agents", k, i)
 
             self.unknown(a, (*AGENT_OWN_KEYS, *AGENT_SETTINGS), what, key_line)
-            ok = True
+            before = len(self.problems)  # (an entry with a problem below is left out)
             if kind not in AGENTS:
                 self.bad(
                     f"{what}: unknown agent kind {kind!r}; known: {', '.join(sorted(AGENTS))}",
                     key_line("kind"),
                 )
-                ok = False
             host = a.get("host")
             if host not in hosts:
                 self.bad(
                     f"{what}: host {host!r} is not declared; hosts: {', '.join(hosts) or 'none'}",
                     key_line("host"),
                 )
-                ok = False
             aid = a.get("id")
             if isinstance(aid, bool) or not isinstance(aid, int) or not 0 <= aid < 2**32:
                 self.bad(f"{what}: id must be an int in [0, 2**32), got {aid!r}", key_line("id"))
-                ok = False
             elif aid in ids:
                 self.bad(f"{what}: duplicate agent id {aid} (also {ids[aid]!r})", key_line("id"))
-                ok = False
             else:
                 ids[aid] = str(name)
             if not isinstance(name, str) or not _NAME.match(name):
                 self.bad(f"{what}: name: letters, digits, '_', '.' or '-', got {name!r}", line)
-                ok = False
             elif name in names:
                 self.bad(f"{what}: duplicate agent name (agents[{names[name]}] too)", line)
-                ok = False
             else:
                 names[name] = i
             restart = a.get("restart", "on-failure")
@@ -303,12 +297,10 @@ class _Checker:
                     f"{what}: restart must be one of {', '.join(RESTART)}, got {restart!r}",
                     key_line("restart"),
                 )
-                ok = False
             config = a.get("config")
             if config is not None and not isinstance(config, str):
                 self.bad(f"{what}: config must be a file path, got {config!r}", key_line("config"))
-                ok = False
-            if ok:
+            if len(self.problems) == before:
                 self.entry[str(name)] = i
                 out.append(
                     AgentSpec(

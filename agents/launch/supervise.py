@@ -193,6 +193,18 @@ class Supervisor:
         st.last_status = int(proc.returncode)
         self._exited(st, int(proc.returncode), self.clock() - st.started)
 
+    def _service(self, st: ChildState) -> None:
+        """Note ``st``'s exit if it exited; start it again if its restart is due."""
+        self._reap(st)
+        if st.restart_at is not None and self.clock() >= st.restart_at:
+            self._start(st)
+
+    def _pause(self) -> None:
+        """Until something happens (an exit, a ready line, stop) or the next restart is due."""
+        waits = [s.restart_at - self.clock() for s in self.states if s.restart_at is not None]
+        self._wake.wait(max(0.0, min([0.5, *waits])))
+        self._wake.clear()
+
     def run(self) -> int:
         """Start everything, supervise until :meth:`stop` (or until every child is done), stop
         everything; 0 if every child ran (none gave up or ended in failure), else 1."""
@@ -202,29 +214,21 @@ class Supervisor:
                 if self._stop.is_set():
                     break
                 self._start(st)
-                if st.child.wait_ready:
-                    while not (st.ready.is_set() or self._stop.is_set()):
-                        self._wake.wait(0.5)
-                        self._wake.clear()
-                        self._reap(st)
-                        if st.done:
-                            break
-                        if st.restart_at is not None and self.clock() >= st.restart_at:
-                            self._start(st)
+                while st.child.wait_ready and not (
+                    st.ready.is_set() or st.done or self._stop.is_set()
+                ):
+                    self._pause()
+                    self._service(st)
             while not self._stop.is_set():
                 if self.all_ready_s is None and all(s.ready.is_set() for s in self.states):
                     self.all_ready_s = self.clock() - t0
                     self.log(f"every child is ready ({self.all_ready_s:.2f} s)")
                     self._event(event="all-ready", seconds=round(self.all_ready_s, 3))
                 for st in self.states:
-                    self._reap(st)
-                    if st.restart_at is not None and self.clock() >= st.restart_at:
-                        self._start(st)
+                    self._service(st)
                 if all(s.done for s in self.states):
                     break
-                waits = [s.restart_at - self.clock() for s in self.states if s.restart_at]
-                self._wake.wait(max(0.0, min([0.5, *waits])))
-                self._wake.clear()
+                self._pause()
         finally:
             self._stop_all()
         failed = [

@@ -172,6 +172,19 @@ def _until(what: str, check: Any, timeout: float = 60.0) -> Any:
     raise AssertionError(f"not within {timeout:g} s: {what}; last seen: {LAST}")
 
 
+def _terminate(launchers: dict[int, Launcher]) -> dict[int, int]:
+    """SIGTERM to each launcher still running; each one's exit status."""
+    statuses = {}
+    for i, lp in launchers.items():
+        if lp.proc.poll() is None:
+            lp.proc.send_signal(signal.SIGTERM)
+        try:
+            statuses[i] = lp.proc.wait(timeout=30)
+        finally:
+            lp.close()
+    return statuses
+
+
 ALL = {"arm", "keeper", "beat", "viewer"}
 LAST: list[str] = []  # (what the last `cortex agents` said, for a failure's message)
 
@@ -234,14 +247,7 @@ def test_three_hosts_from_one_launch_file(hosts: NetnsHosts, tmp_path: Path) -> 
         ws.expect(event="ready", name="beat", start=2)
         assert converged(), "the restarted agent caught up"
     finally:
-        statuses = {}
-        for i, lp in launchers.items():
-            if lp.proc.poll() is None:
-                lp.proc.send_signal(signal.SIGTERM)
-            try:
-                statuses[i] = lp.proc.wait(timeout=30)
-            finally:
-                lp.close()
+        statuses = _terminate(launchers)
     assert statuses == {ROBOT: 0, WORKSTATION: 0, LAPTOP: 0}, statuses
     for i in names:  # nothing of the lab is left running on any host
         left = subprocess.run(
@@ -367,13 +373,6 @@ name = "viewer"
         )
         assert int(attrs["heartbeat"]["value"]) >= 1  # (a world file writes it as text)
     finally:
-        statuses = {}
-        for i, lp in launchers.items():
-            if lp.proc.poll() is None:
-                lp.proc.send_signal(signal.SIGTERM)
-            try:
-                statuses[i] = lp.proc.wait(timeout=30)
-            finally:
-                lp.close()
+        statuses = _terminate(launchers)
         hosts.close()
     assert statuses == dict.fromkeys(names, 0), statuses
