@@ -12,10 +12,35 @@ import numpy as np
 
 from dsr.rtmath import Array, make_rt
 
-__all__ = ["HAND_EYE", "TOP_TOOL", "random_layout", "scene_centre"]
+__all__ = [
+    "CAMERA_HEIGHT",
+    "CAMERA_HEIGHTS",
+    "HAND_EYE",
+    "TOP_TOOL",
+    "random_layout",
+    "scene_centre",
+    "top_tool",
+]
 
 HAND_EYE = make_rt([17.0, 107.0, -150.0], [0.0, 0.0, 0.0])  # gripper -> camera, the repo's X
-TOP_TOOL = make_rt([330.0, -20.0, 500.0], [0.0, math.pi, math.pi / 2])  # the top-view tool pose
+CAMERA_HEIGHT = 650.0
+"""The top-view camera's height above the table (mm), with the reference's tool pose."""
+CAMERA_HEIGHTS = (300.0, 850.0)
+"""The camera heights the top view offers (mm): the simulated Gen3 reaches them (not 900)."""
+
+
+def top_tool(camera_height: float = CAMERA_HEIGHT) -> Array:
+    """The top-view tool pose (the reference's [330, -20, 500, 0, pi, pi/2] at the default)
+    raised or lowered so that the wrist camera looks straight down from ``camera_height``
+    mm above the table."""
+    lo, hi = CAMERA_HEIGHTS
+    if not lo <= camera_height <= hi:
+        raise ValueError(f"camera_height must be {lo:g}..{hi:g} mm, not {camera_height:g}")
+    z = camera_height + float(HAND_EYE[2, 3])  # the tool points down: X's -150 mm is up
+    return make_rt([330.0, -20.0, z], [0.0, math.pi, math.pi / 2])
+
+
+TOP_TOOL = top_tool()  # the top-view tool pose
 
 
 def scene_centre() -> Array:

@@ -14,7 +14,7 @@ __all__ = ["add_parser"]
 def add_parser(sub: Any) -> None:
     ex = sub.add_parser("experiment", help="run one of the paper's experiments headless")
     exsub = ex.add_subparsers(dest="experiment", required=True)
-    from agents.experiments.params import KINDS, SCENES, GraspParams, PerceptionParams
+    from agents.experiments.params import KINDS, NOISE_B, SCENES, GraspParams, PerceptionParams
 
     per = exsub.add_parser("perception", help="E1: settle perceived cubes into a feasible scene")
     per.add_argument("--scene", choices=[*SCENES, "all"], default="all")
@@ -36,6 +36,14 @@ def add_parser(sub: Any) -> None:
                 default=f.default,
                 help=f"(default {f.default})",
             )
+        elif f.name in NOISE_B:
+            per.add_argument(
+                f"--{f.name.replace('_', '-')}",
+                type=float,
+                default=None,
+                help=f"noise model (b), with --noise parametric only (default {NOISE_B[f.name]})",
+            )
+    per.add_argument("--n-cubes", type=int, default=4, help="cubes per scene (1-6; pairs >= 2)")
     per.set_defaults(func=run_perception)
 
     gr = exsub.add_parser("grasp", help="G: grasp detection by fingertip spheres")
@@ -65,6 +73,19 @@ def add_parser(sub: Any) -> None:
     ca.add_argument("--corruption", choices=["C0", "C1", "C2"], default="C1")
     ca.add_argument("--noise", choices=["image", "parametric"], default="image")
     ca.add_argument("--n-cubes", type=int, default=4)
+    ca.add_argument(
+        "--camera-height",
+        type=float,
+        default=650.0,
+        help="the top view's camera height above the table, mm (the oblique views as far)",
+    )
+    ca.add_argument(
+        "--search",
+        choices=["pivot", "euler"],
+        default="pivot",
+        help="Powell's coordinates: about the cubes' centroid, or X's six parameters "
+        "(the reference's)",
+    )
     ca.add_argument("--heldout-layouts", type=int, default=1)
     ca.add_argument(
         "--control",
@@ -223,6 +244,8 @@ def run_calibration(args: argparse.Namespace) -> int:
         cells = {
             f"{v}/{c}": CalibrationParams(
                 n_cubes=args.n_cubes,
+                camera_height=args.camera_height,
+                search=args.search,
                 views=v,
                 cost=c,
                 resolution=args.resolution,
@@ -256,7 +279,8 @@ def run_calibration(args: argparse.Namespace) -> int:
         Experiment(
             "calibration",
             f"E2 self-calibration ({args.corruption}, {args.noise}, {args.resolution}, "
-            f"maxfev {args.maxfev}, control {args.control})",
+            f"maxfev {args.maxfev}, {args.search} search, {args.n_cubes} cubes, "
+            f"camera {args.camera_height:g} mm, control {args.control})",
             {name: _cell(run_trial, (), (p,)) for name, p in cells.items()},
             seeds,
             lambda trials: {c: summarize(ts) for c, ts in trials.items()},
@@ -267,6 +291,8 @@ def run_calibration(args: argparse.Namespace) -> int:
                 "heldout_median_mm",
                 "cost_end_median",
                 "cost_true_median",
+                "accepted",
+                "refused_by_check",
                 "seconds_max",
             ],
             files=lambda cell: f"{cell.replace('/', '_')}.jsonl",

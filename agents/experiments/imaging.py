@@ -11,12 +11,13 @@ from typing import Any
 
 import numpy as np
 
-from dsr.rtmath import Array
+from dsr import Graph
+from dsr.rtmath import Array, euler_from_matrix, invert
 from hw.camera import D415_640, D415_1280, Intrinsics
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
-__all__ = ["RESOLUTIONS", "look_at", "observe"]
+__all__ = ["RESOLUTIONS", "hand_eye", "look_at", "mount", "observe"]
 
 RESOLUTIONS: dict[str, Intrinsics] = {"640x480": D415_640, "1280x720": D415_1280}
 
@@ -34,6 +35,25 @@ def look_at(eye: Array, target: Array, up_hint: Array | None = None) -> Array:
     m[:3, :3] = np.column_stack([np.cross(y, z), y, z])
     m[:3, 3] = eye
     return m
+
+
+def mount(g: Graph, tool: Array, hand_eye: Array | None = None) -> Array:
+    """Put the graph's arm at ``tool`` (mm, from the world root) and, when given, its wrist
+    camera at ``hand_eye`` from the gripper: the RT edges arm_base -> gripper and gripper ->
+    camera, as the arm controller and a calibration write them. Returns the camera's pose
+    in the world, as the graph now has it."""
+    base = invert(g.rt.transform("root", "arm_base")) @ tool
+    g.rt.insert_or_assign("arm_base", "gripper", base[:3, 3], euler_from_matrix(base[:3, :3]))
+    if hand_eye is not None:
+        g.rt.insert_or_assign(
+            "gripper", "camera", hand_eye[:3, 3], euler_from_matrix(hand_eye[:3, :3])
+        )
+    return g.rt.transform("root", "camera")
+
+
+def hand_eye(g: Graph) -> Array:
+    """The graph's hand-eye transform: the RT edge gripper -> camera."""
+    return g.rt.edge_matrix("gripper", "camera")
 
 
 def observe(

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.experiments.imaging import look_at
+from agents.experiments.imaging import look_at, mount
 from dsr import Graph
 from dsr.rtmath import Array, euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
@@ -165,9 +165,7 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
         raise RuntimeError("the packaged world has no camera node")
     # the arm holds the wrist camera where it sees the whole scene
     world_cam = E3_CAMERA
-    tool = invert(g.rt.transform("root", "arm_base")) @ world_cam @ invert(HAND_EYE)
-    g.rt.insert_or_assign("arm_base", "gripper", tool[:3, 3], euler_from_matrix(tool[:3, :3]))
-    cam_inv = invert(g.rt.transform("root", cam))
+    cam_inv = invert(mount(g, world_cam @ invert(HAND_EYE)))
     h = SimulationHandler(g, tick_s=p.tick_s)
     names = ("box_a", "box_b")
     for box_node in names:

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["KINDS", "SCENES", "GraspParams", "PerceptionParams"]
+from sim.layouts import CAMERA_HEIGHT, CAMERA_HEIGHTS
+
+__all__ = ["CUBES", "KINDS", "NOISE_B", "SCENES", "GraspParams", "PerceptionParams"]
 
 SCENES = ("spread", "touching", "tower")
 """E1's scene types."""
@@ -15,17 +17,28 @@ KINDS = ("grasp", "near_miss", "touch_and_go")
 """G's trajectory kinds."""
 
 
+NOISE_B = {"pos_sigma": 1.5, "yaw_sigma_deg": 1.0, "tilt_sigma_deg": 5.0, "outlier_rate": 0.05}
+"""The pose-level noise model (b) of the protocol: E1's parameters that only
+``noise="parametric"`` uses (None in :class:`PerceptionParams`: these values)."""
+
+CUBES = (1, 6)
+"""How many cubes E1's scenes may hold (the pair of ``touching`` and ``tower`` included)."""
+
+
 @dataclass(frozen=True)
 class PerceptionParams:
-    """Every scene parameter of E1 (mm, degrees, seconds)."""
+    """Every scene parameter of E1 (mm, degrees, seconds). The parameters of noise model (b)
+    (:data:`NOISE_B`) are refused with the image pipeline, which makes its own noise."""
 
     hover_min: float = 5.0
     hover_max: float = 30.0
-    pos_sigma: float = 1.5
-    yaw_sigma_deg: float = 1.0
-    tilt_sigma_deg: float = 5.0
-    outlier_rate: float = 0.05
+    pos_sigma: float | None = None
+    yaw_sigma_deg: float | None = None
+    tilt_sigma_deg: float | None = None
+    outlier_rate: float | None = None
     outlier_tilt_deg: tuple[float, float] = (10.0, 25.0)
+    n_cubes: int = 4
+    camera_height: float = CAMERA_HEIGHT  # the top view's, above the table
     penetration: tuple[float, float] = (5.0, 15.0)
     tower_offset: tuple[float, float] = (-10.0, 20.0)
     friction: tuple[float, float] = (0.45, 0.65)
@@ -38,18 +51,34 @@ class PerceptionParams:
     def __post_init__(self) -> None:
         if self.noise not in ("image", "parametric"):
             raise ValueError("noise must be 'image' or 'parametric'")
+        given = [n for n in NOISE_B if getattr(self, n) is not None]
+        if self.noise == "image" and given:
+            raise ValueError(
+                f"{', '.join(given)}: noise model (b)'s, used only with noise 'parametric' "
+                "(the image pipeline makes its own noise)"
+            )
         if not 0 <= self.hover_min <= self.hover_max:
             raise ValueError("need 0 <= hover_min <= hover_max")
         for name in ("pos_sigma", "yaw_sigma_deg", "tilt_sigma_deg"):
-            if getattr(self, name) < 0:
+            if self.b(name) < 0:
                 raise ValueError(f"{name} must be >= 0")
-        if not 0 <= self.outlier_rate <= 1:
+        if not 0 <= self.b("outlier_rate") <= 1:
             raise ValueError("outlier_rate must be in [0, 1]")
+        if not CUBES[0] <= self.n_cubes <= CUBES[1]:
+            raise ValueError(f"n_cubes must be {CUBES[0]}..{CUBES[1]}")
+        lo, hi = CAMERA_HEIGHTS
+        if not lo <= self.camera_height <= hi:
+            raise ValueError(f"camera_height must be {lo:g}..{hi:g} mm")
         if not 0 < self.tick_s <= 0.2 or self.max_s <= 0 or self.calm_s < 0:
             raise ValueError("need 0 < tick_s <= 0.2, max_s > 0, calm_s >= 0")
         lo, hi = self.friction
         if not 0 < lo <= hi:
             raise ValueError("friction range must be positive and ordered")
+
+    def b(self, name: str) -> float:
+        """A parameter of noise model (b): the one given, else the protocol's."""
+        v = getattr(self, name)
+        return NOISE_B[name] if v is None else float(v)
 
 
 @dataclass(frozen=True)

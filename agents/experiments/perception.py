@@ -1,9 +1,10 @@
 """Experiment E1: model-based perception - perceived cubes settled into a feasible scene.
 
-Protocol 5.1 of EXPERIMENTS.md. A ground-truth PyBullet world (friction drawn from
-U(0.45, 0.65): a model mismatch) settles 4 cubes into one of three scene types: ``spread``,
-``touching`` (two cubes face to face) and ``tower`` (two stacked, two apart). Perception sees
-them with the parametric pose noise (b) plus the paper's systematic failures: a hover of
+Protocol 5.1 of EXPERIMENTS.md. A ground-truth PyBullet world (friction drawn from U(0.45,
+0.65): a model mismatch) settles 4 cubes (``n_cubes``, 1-6) into one of three scene types:
+``spread``, ``touching`` (two cubes face to face, the others apart) and ``tower`` (two stacked,
+the others apart), under the top-view camera (``camera_height`` above the table). Perception
+sees them with the parametric pose noise (b) plus the paper's systematic failures: a hover of
 U(5, 30) mm, a 5-15 mm lateral interpenetration of the touching pair, the tower's upper cube
 -10..+20 mm off its rest height. The perceived cubes go into the graph under the camera, as the
 scene estimator puts them; the simulation handler (the belief, which never reads the truth)
@@ -25,13 +26,13 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from agents.experiments.imaging import RESOLUTIONS, observe
+from agents.experiments.imaging import RESOLUTIONS, mount, observe
 from agents.experiments.params import SCENES, PerceptionParams
 from dsr import Graph
 from dsr.rtmath import Array, euler_from_matrix, invert, make_rt
 from dsr.world import load_world, packaged_worlds
 from sim.handler import SimulationHandler
-from sim.layouts import HAND_EYE, TOP_TOOL, scene_centre
+from sim.layouts import HAND_EYE, scene_centre, top_tool
 from sim.sensor_noise import D415Noise
 from sim.truth import TruthWorld
 
@@ -79,29 +80,45 @@ def _layout(scene: str, rng: np.random.Generator, p: PerceptionParams) -> list[A
 
 
 def _layout_at_origin(scene: str, rng: np.random.Generator, p: PerceptionParams) -> list[Array]:
-    ax, ay = p.area
     z = CUBE / 2
     if scene == "spread":
-        pts: list[tuple[float, float]] = []
-        while len(pts) < 4:
-            c = (rng.uniform(-ax / 2, ax / 2), rng.uniform(-ay / 2, ay / 2))
-            if all(math.dist(c, q) >= 60 for q in pts):
-                pts.append(c)
-        return [_pose(x, y, z, rng.uniform(-math.pi, math.pi)) for x, y in pts]
-    if scene == "touching":
-        x, y, yaw = rng.uniform(-40, 40), rng.uniform(-30, 30), rng.uniform(-math.pi, math.pi)
-        d = np.array([math.cos(yaw), math.sin(yaw)]) * (CUBE / 2 + 0.05)
-        others = [_pose(-80, 50, z, rng.uniform(-1, 1)), _pose(80, -50, z, rng.uniform(-1, 1))]
-        return [_pose(x + d[0], y + d[1], z, yaw), _pose(x - d[0], y - d[1], z, yaw), *others]
-    if scene == "tower":
-        x, y, yaw = rng.uniform(-40, 40), rng.uniform(-30, 30), rng.uniform(-math.pi, math.pi)
         return [
-            _pose(x, y, z, yaw),
-            _pose(x, y, 3 * z + 0.05, yaw),
-            _pose(-80, 50, z, rng.uniform(-1, 1)),
-            _pose(80, -50, z, rng.uniform(-1, 1)),
+            _pose(x, y, z, rng.uniform(-math.pi, math.pi)) for x, y in _apart(rng, p, [], p.n_cubes)
         ]
-    raise ValueError(f"unknown scene {scene!r}; scenes: {', '.join(SCENES)}")
+    if scene not in ("touching", "tower"):
+        raise ValueError(f"unknown scene {scene!r}; scenes: {', '.join(SCENES)}")
+    if p.n_cubes < 2:
+        raise ValueError(f"the {scene} scene needs n_cubes >= 2 (its pair)")
+    x, y, yaw = rng.uniform(-40, 40), rng.uniform(-30, 30), rng.uniform(-math.pi, math.pi)
+    if scene == "touching":
+        d = np.array([math.cos(yaw), math.sin(yaw)]) * (CUBE / 2 + 0.05)
+        pair = [_pose(x + d[0], y + d[1], z, yaw), _pose(x - d[0], y - d[1], z, yaw)]
+        taken = [(x + d[0], y + d[1]), (x - d[0], y - d[1])]
+    else:
+        pair = [_pose(x, y, z, yaw), _pose(x, y, 3 * z + 0.05, yaw)]
+        taken = [(x, y)]
+    # the cubes apart: the first two where they always were, the rest anywhere free
+    fixed = [(-80.0, 50.0), (80.0, -50.0)][: p.n_cubes - 2]
+    others = [_pose(ox, oy, z, rng.uniform(-1, 1)) for ox, oy in fixed]
+    more = _apart(rng, p, taken + fixed, p.n_cubes - 2 - len(fixed))
+    return pair + others + [_pose(ox, oy, z, rng.uniform(-1, 1)) for ox, oy in more]
+
+
+def _apart(
+    rng: np.random.Generator, p: PerceptionParams, taken: list[tuple[float, float]], n: int
+) -> list[tuple[float, float]]:
+    """``n`` points in the area at least 60 mm from each other and from ``taken``."""
+    ax, ay = p.area
+    pts: list[tuple[float, float]] = []
+    for _ in range(100_000):
+        if len(pts) == n:
+            return pts
+        c = (float(rng.uniform(-ax / 2, ax / 2)), float(rng.uniform(-ay / 2, ay / 2)))
+        if all(math.dist(c, q) >= 60 for q in taken + pts):
+            pts.append(c)
+    if len(pts) == n:
+        return pts
+    raise ValueError(f"no room for {n + len(taken)} cubes 60 mm apart in {ax:g} x {ay:g} mm")
 
 
 def _truth_and_seen(
@@ -118,7 +135,7 @@ def _truth_and_seen(
                 bodies[i] = truth.add_cube(i, pose)
         truth.settle(1.0)
         seen: dict[int, Array] = {}
-        cam = TOP_TOOL @ HAND_EYE
+        cam = top_tool(p.camera_height) @ HAND_EYE
         est = None
         if p.noise == "image":
             from agents.perception.tags import CubeTagEstimator
@@ -143,17 +160,17 @@ def _truth_and_seen(
 def _pose_noise(t: Array, rng: np.random.Generator, p: PerceptionParams) -> Array:
     """Noise model (b), at the pose level."""
     m = t.copy()
-    m[:3, 3] += rng.normal(0, p.pos_sigma, 3)
+    m[:3, 3] += rng.normal(0, p.b("pos_sigma"), 3)
     tilt_deg = (
         rng.uniform(*p.outlier_tilt_deg)
-        if rng.random() < p.outlier_rate
-        else abs(rng.normal(0, p.tilt_sigma_deg))
+        if rng.random() < p.b("outlier_rate")
+        else abs(rng.normal(0, p.b("tilt_sigma_deg")))
     )
     axis_angle = rng.uniform(0, 2 * math.pi)
     tilt = Rotation.from_rotvec(
         np.radians(tilt_deg) * np.array([math.cos(axis_angle), math.sin(axis_angle), 0.0])
     )
-    yaw = Rotation.from_euler("z", rng.normal(0, p.yaw_sigma_deg), degrees=True)
+    yaw = Rotation.from_euler("z", rng.normal(0, p.b("yaw_sigma_deg")), degrees=True)
     m[:3, :3] = (tilt * yaw).as_matrix() @ m[:3, :3]
     return m
 
@@ -209,7 +226,7 @@ def run_trial(scene: str, seed: int, p: PerceptionParams | None = None) -> Trial
     load_world(g, packaged_worlds()["kinova_table"])
     cam = g.id_of("camera")
     assert cam is not None  # the packaged world has one
-    root_cam = g.rt.transform("root", cam)
+    root_cam = mount(g, top_tool(p.camera_height))  # the arm where it looked from
     names = [f"cube_{i}" for i in range(len(perceived))]
     for name, m in zip(names, perceived, strict=True):
         local = invert(root_cam) @ m  # the scene estimator hangs cubes from the camera
@@ -247,9 +264,10 @@ def run_trial(scene: str, seed: int, p: PerceptionParams | None = None) -> Trial
         round(settle, 4),
         calm,
         missed=missed,
+        # (against the truth: a cube perceived hovering falls onto the table, not away)
         exploded=any(
-            float(np.linalg.norm(a[:3, 3] - q[:3, 3])) > 40
-            for a, q in zip(after, perceived, strict=True)
+            float(np.linalg.norm(a[:3, 3] - t[:3, 3])) > 40
+            for a, t in zip(after, truth, strict=True)
         ),
         tower_collapsed=scene == "tower" and float(after[1][2, 3]) < 50.0,
         max_penetration_mm=round(pen, 4),

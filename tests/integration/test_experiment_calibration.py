@@ -12,9 +12,11 @@ import pytest
 pytest.importorskip("cv2")
 
 from agents.experiments.calibration import (
+    C0,
     X_TRUE,
     CalibrationParams,
     cost,
+    fit,
     run_trial,
     summarize,
 )
@@ -55,6 +57,62 @@ def test_a_cube_moved_behind_the_beliefs_back_is_a_surprise_not_a_recalibration(
     assert not any(t.triggered for t in trials)
 
 
+@pytest.mark.parametrize("views", ["top", "four"])
+def test_a_wrong_recalibration_is_refused_and_the_graph_keeps_its_transform(views: str) -> None:
+    """With 2 cubes, one moved 30 mm starts a recalibration (the cost passes the trigger) and
+    the fit lowers the cost by moving the camera; the leave-one-out check refuses it."""
+    for seed in range(1000, 1003):
+        t = run_trial(
+            seed,
+            CalibrationParams(n_cubes=2, control="unsystematic", views=views, heldout_layouts=0),
+        )
+        assert t.triggered and t.cost_end < t.cost_start  # the paper's rule alone would accept
+        assert t.check is not None and not t.check["passed"] and t.check["by"] == "cube"
+        assert t.check["after_mm"] > t.check["before_mm"]
+        assert not t.accepted and t.graph_x == pytest.approx(X_TRUE.tolist(), abs=1e-3)
+        assert "cube_0" in t.surprises
+
+
+def test_an_accepted_recalibration_is_written_to_the_graph() -> None:
+    t = run_trial(1, CalibrationParams(heldout_layouts=0))  # C1: a bump
+    assert t.triggered and t.accepted and t.check is not None and t.check["passed"]
+    assert t.check["by"] == "cube" and t.check["folds"] == 4
+    assert t.graph_x == pytest.approx(t.recovered, abs=1e-3)
+    # one cube from one view: nothing to leave out, so nothing unchecked is written
+    one = run_trial(1, CalibrationParams(n_cubes=1, views="top", heldout_layouts=0))
+    assert one.triggered and one.check is not None and one.check["by"] == "none"
+    assert not one.accepted and one.graph_x == pytest.approx(one.corruption, abs=1e-3)
+
+
+def test_powell_returns_the_best_point_it_evaluated() -> None:
+    import numpy as np
+
+    from dsr.rtmath import make_rt
+
+    rng = np.random.default_rng(7)
+    tools = np.array([make_rt([300, 0, 500], [0, 3.14159, 0])] * 6)
+    obs = np.array(
+        [make_rt([*rng.uniform(-80, 80, 2), 600], [0, 0, rng.uniform(-1, 1)]) for _ in range(6)]
+    )
+    belief = tools @ make_rt(X_TRUE[:3], X_TRUE[3:]) @ obs
+    for search in ("euler", "pivot"):
+        for maxfev in (25, 60, 140):  # stopped by the budget, mid line search
+            f = fit(C0, tools, obs, belief, False, maxfev, search)
+            assert f.cost == pytest.approx(min(f.curve))
+            assert cost(f.x, tools, obs, belief, False) == pytest.approx(f.cost, rel=1e-9)
+    with pytest.raises(ValueError, match="search"):
+        fit(C0, tools, obs, belief, False, 100, "newton")
+
+
+def test_the_belief_is_built_from_the_camera_that_looked() -> None:
+    """At another camera height the settled belief still matches the true X: the cubes hang
+    from the graph's camera where the arm held it, not from the world file's pose."""
+    for height in (500.0, 800.0):
+        t = run_trial(1, CalibrationParams(camera_height=height, heldout_layouts=0))
+        assert t.cost_true < 5.0 and not t.false_trigger, (height, t.cost_true)
+        assert t.error_mm < 10.0
+
+
 def test_a_coordinated_scene_change_recalibrates_wrongly_as_expected() -> None:
     t = run_trial(0, CalibrationParams(control="coordinated", heldout_layouts=0))
     assert t.triggered and t.accepted  # indistinguishable from a camera change
@@ -76,6 +134,10 @@ def test_the_cost_is_zero_at_a_perfect_match_and_parameters_are_checked() -> Non
         CalibrationParams(views="side")
     with pytest.raises(ValueError, match="n_cubes"):
         CalibrationParams(n_cubes=0)
+    with pytest.raises(ValueError, match="coordinated"):
+        CalibrationParams(n_cubes=1, control="unsystematic")
+    with pytest.raises(ValueError, match="camera_height"):
+        CalibrationParams(camera_height=1000)
 
 
 def test_the_command_writes_jsonl_summary_and_plots(tmp_path: Path) -> None:

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -44,6 +45,50 @@ def test_bad_parameters_are_refused() -> None:
         PerceptionParams(noise="psychic")
     with pytest.raises(ValueError, match="unknown scene"):
         run_trial("pyramid", 0)
+    with pytest.raises(ValueError, match="n_cubes"):
+        PerceptionParams(n_cubes=7)
+    with pytest.raises(ValueError, match="camera_height"):
+        PerceptionParams(camera_height=950)
+    with pytest.raises(ValueError, match="pair"):
+        run_trial("tower", 0, PerceptionParams(n_cubes=1, noise="parametric"))
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("pos_sigma", 0.3), ("tilt_sigma_deg", 0.3), ("yaw_sigma_deg", 0.3), ("outlier_rate", 1.0)],
+)
+def test_noise_model_b_options_are_refused_with_the_image_pipeline(name: str, value: float) -> None:
+    """They are noise model (b)'s: accepted with the image pipeline they would do nothing."""
+    given: dict[str, Any] = {name: value}
+    with pytest.raises(ValueError, match=f"{name}: noise model \\(b\\)'s"):
+        PerceptionParams(**given)
+    a = run_trial("spread", 1, PerceptionParams(noise="parametric"))
+    b = run_trial("spread", 1, PerceptionParams(noise="parametric", **given))
+    assert a.poses["perceived"] != b.poses["perceived"]  # and with (b) they act
+
+
+def test_the_number_of_cubes_and_the_camera_height_act() -> None:
+    p = PerceptionParams(noise="parametric", n_cubes=6)
+    for scene in SCENES:
+        t = run_trial(scene, 2, p)
+        assert len(t.cubes) == 6 and len(t.poses["truth"]) == 6
+        s = summarize([t])
+        assert all(s["pass"].values()), (scene, s)
+    seen = {}
+    for height in (500.0, 800.0):  # the image pipeline, looking from there
+        t = run_trial("spread", 4, PerceptionParams(camera_height=height))
+        s = summarize([t])
+        assert s["missed"] == 0 and all(s["pass"].values()), s
+        seen[height] = t.poses["perceived"]
+    assert seen[500.0] != seen[800.0]
+
+
+def test_a_cube_perceived_hovering_high_falls_and_is_no_explosion() -> None:
+    """Explosions are measured against the settled truth: a cube seen 45 mm up drops 45 mm."""
+    p = PerceptionParams(noise="parametric", hover_min=45.0, hover_max=45.0)
+    t = run_trial("spread", 5, p)
+    assert not t.exploded and all(c.before["dz_mm"] > 40 for c in t.cubes)
+    assert all(c.after["dz_mm"] <= 1.0 for c in t.cubes)
 
 
 def test_the_command_writes_jsonl_summary_and_plots(tmp_path: Path) -> None:
