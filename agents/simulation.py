@@ -1,7 +1,12 @@
 """The simulation-handler agent: runs :class:`sim.handler.SimulationHandler` on the live graph.
 
-Params: ``params.root`` (the world frame node, default ``root``). The tick is ``1 / rate_hz``
-(20 Hz by default for this agent): each step advances physics by one tick of simulated time.
+Params: ``params.root`` (the world frame node, default ``root``); the noise perception states,
+which sets the gains of the handler's filters (:mod:`sim.tracking`): ``perception_sigma_mm``
+(cube and box positions, per axis; default 2), ``fingertip_sigma_mm`` (fingertip positions as
+the hand detector writes them, after its EMA; default 5, the 8 mm of MediaPipe-on-depth
+smoothed by an EMA of 0.6), ``hand_accel_mm_s2`` (how hard a hand accelerates what it moves;
+default 3000). The tick is ``1 / rate_hz`` (20 Hz by default for this agent): each step
+advances physics by one tick of simulated time.
 """
 
 from __future__ import annotations
@@ -17,6 +22,15 @@ __all__ = ["SimulationAgent"]
 @dataclass(frozen=True)
 class SimulationParams:
     root: str = "root"
+    perception_sigma_mm: float = 2.0
+    fingertip_sigma_mm: float = 5.0
+    hand_accel_mm_s2: float = 3000.0
+
+    def __post_init__(self) -> None:
+        if self.perception_sigma_mm < 0 or self.fingertip_sigma_mm < 0:
+            raise ValueError("perception_sigma_mm and fingertip_sigma_mm must be >= 0")
+        if self.hand_accel_mm_s2 <= 0:
+            raise ValueError("hand_accel_mm_s2 must be > 0")
 
 
 class SimulationAgent(Agent):
@@ -35,7 +49,15 @@ class SimulationAgent(Agent):
     def on_start(self) -> None:
         from sim.handler import SimulationHandler
 
-        self.handler = SimulationHandler(self.g, root=self.params.root, tick_s=1.0 / self.rate_hz)
+        p = self.params
+        self.handler = SimulationHandler(
+            self.g,
+            root=p.root,
+            tick_s=1.0 / self.rate_hz,
+            perception_sigma_mm=p.perception_sigma_mm,
+            fingertip_sigma_mm=p.fingertip_sigma_mm,
+            hand_accel_mm_s2=p.hand_accel_mm_s2,
+        )
 
     def step(self) -> None:
         self.handler.tick()

@@ -2,10 +2,13 @@
 
 Graph -> simulation: every node whose type (or ``sim_object_model`` attribute) names a model,
 and that hangs in the RT tree under the world root, becomes a body at its pose. A body follows
-its node when the node's RT pose changes (new perception: the body is put there at rest; a
-perception within a few mm of the simulator's pose is the same object seen again with noise,
-and moves it only part of the way);
-a node deleted takes its body along.
+its node when the node's RT pose changes, through filters whose gains follow the noise
+perception states (``perception_sigma_mm`` for objects, ``fingertip_sigma_mm`` for fingertips;
+see :mod:`sim.tracking`): a free object seen again moves part of the way, by a Kalman gain, or
+all of it when the reading is too far to be noise (a real move), and never into another body;
+a body a hand moves (a box) is pulled along a constant-velocity track of its readings; a
+fingertip touches an object when a sequential test on its noisy distances says so. A node
+deleted takes its body along.
 
 Simulation -> graph: after each tick, the simulator's pose of every dynamic body is written as
 a ``virtual_RT`` edge from the root, a symbolic edge that never enters the RT tree.
@@ -27,6 +30,7 @@ from dsr import DSRError, Graph
 from dsr.rtmath import Array, euler_from_matrix
 from sim.bullet import BulletWorld
 from sim.models import Model, load_models
+from sim.tracking import ContactTest, Fusion, Track
 
 __all__ = ["Body", "SimulationHandler"]
 
@@ -35,6 +39,7 @@ log = logging.getLogger("sim.handler")
 _MOVED_MM = 0.5
 _MOVED_RAD = 0.002
 _GATE_RAD = np.radians(5.0)
+_INSIDE_MM = 1.0  # a fused pose deeper than this in another body is refused
 
 
 @dataclass
@@ -45,6 +50,9 @@ class Body:
     consumed: Array  # the graph pose the body was last put at (root <- node, mm)
     written: Array | None = None  # the last virtual_RT pose written
     constraint: int | None = None  # a driven body's hold (boxes moved by a hand)
+    track: Track | None = None  # a driven body's readings, filtered
+    fusion: Fusion | None = None  # a free body's belief against its readings
+    seen_at: float = 0.0  # simulated time of the last reading
 
 
 @dataclass
@@ -54,6 +62,7 @@ class Grasp:
     hand: int
     obj: int
     offset: Array  # object pose relative to the fingertip midpoint at onset (translation)
+    track: Track  # the fingertips' midpoint, filtered
     missed: int = 0  # ticks in a row without a pinch
 
 
@@ -76,20 +85,22 @@ class SimulationHandler:
         root: str = "root",
         tick_s: float = 0.05,
         release_ticks: int = 5,
-        carry_smoothing: float = 0.6,
         recentre: float = 0.1,
         onset_window: int = 3,
-        perception_gate_mm: float = 8.0,
-        perception_gain: float = 0.3,
+        perception_sigma_mm: float = 2.0,
+        fingertip_sigma_mm: float = 0.0,
+        hand_accel_mm_s2: float = 3000.0,
     ) -> None:
         if not 0 < tick_s <= 1.0:
             raise DSRError(f"tick_s must be in (0, 1] s, got {tick_s}")
         if onset_window < 1:
             raise DSRError(f"onset_window must be >= 1 tick, got {onset_window}")
-        if not 0 < carry_smoothing <= 1 or not 0 <= recentre <= 1:
-            raise DSRError("need 0 < carry_smoothing <= 1 and 0 <= recentre <= 1")
-        if perception_gate_mm < 0 or not 0 < perception_gain <= 1:
-            raise DSRError("need perception_gate_mm >= 0 and 0 < perception_gain <= 1")
+        if not 0 <= recentre <= 1:
+            raise DSRError("need 0 <= recentre <= 1")
+        if perception_sigma_mm < 0 or fingertip_sigma_mm < 0 or hand_accel_mm_s2 <= 0:
+            raise DSRError(
+                "need perception_sigma_mm >= 0, fingertip_sigma_mm >= 0 and hand_accel_mm_s2 > 0"
+            )
         self.graph = graph
         self.world = world or BulletWorld()
         self.models = models if models is not None else load_models()
@@ -98,12 +109,13 @@ class SimulationHandler:
         self.bodies: dict[int, Body] = {}
         self.grasps: dict[int, Grasp] = {}  # by object node
         self.release_ticks = release_ticks
-        self.carry_smoothing = carry_smoothing
         self.recentre = recentre
         self.onset_window = onset_window
-        self.perception_gate_mm = perception_gate_mm
-        self.perception_gain = perception_gain
+        self.perception_sigma_mm = perception_sigma_mm
+        self.fingertip_sigma_mm = fingertip_sigma_mm
+        self.hand_accel_mm_s2 = hand_accel_mm_s2
         self._last_touch: dict[tuple[int, int], int] = {}  # (tip, object) -> tick
+        self._contacts: dict[tuple[int, int], ContactTest] = {}  # (tip, object)
         self.warnings: dict[tuple[int, str], str] = {}
         self.ticks = 0
 
@@ -163,40 +175,73 @@ class SimulationHandler:
             self.warnings.pop((node.id, "pose"), None)
             seen.add(node.id)
             if b is None:
-                body = self.world.add(model, pose)
-                b = self.bodies[node.id] = Body(node.id, model, body, pose)
-                if model.driven:
-                    b.constraint = self.world.hold(body, pose)
+                self._add(node.id, model, pose)
             elif _changed(pose, b.consumed, _MOVED_MM, _MOVED_RAD):
                 if b.constraint is not None:  # a hand moves it: pull, never teleport
-                    self.world.move_held(b.constraint, pose)
+                    self.world.move_held(b.constraint, self._follow(b, pose))
                 elif b.node in self.grasps or model.ghost:
                     self.world.teleport(b.body, pose)
                 else:
-                    self.world.teleport(b.body, self._fuse(b, pose))
+                    self._fuse(b, pose)
                 b.consumed = pose
+                b.seen_at = self.time
         for nid in [n for n in self.bodies if n not in seen]:
             if nid in self.grasps:
                 self._release(nid)
             self.world.remove(self.bodies.pop(nid).body)
-            for key in [k for k in self._last_touch if nid in k]:
-                del self._last_touch[key]
+            for table in (self._last_touch, self._contacts):
+                for key in [k for k in table if nid in k]:
+                    del table[key]
 
-    def _fuse(self, b: Body, perceived: Array) -> Array:
-        """Where a free body goes on a new perception. Far from the simulator's pose (a real
-        move, a floating estimate): there. Within ``perception_gate_mm``: it is the same
-        object seen again with noise, so the simulator's pose moves only ``perception_gain``
-        of the way - the belief averages successive views instead of jittering with each."""
-        now = self.world.pose(b.body)
-        if self.perception_gain >= 1.0 or _changed(
-            perceived, now, self.perception_gate_mm, _GATE_RAD
-        ):
-            return perceived
+    def _add(self, node: int, model: Model, pose: Array) -> None:
+        """A new body for ``node``, at its first reading."""
+        body = self.world.add(model, pose)
+        b = self.bodies[node] = Body(node, model, body, pose, seen_at=self.time)
+        if model.driven:
+            b.constraint = self.world.hold(body, pose)
+            b.track = Track(pose[:3, 3], self.perception_sigma_mm, self.hand_accel_mm_s2)
+        elif not model.ghost:
+            b.fusion = Fusion(self.perception_sigma_mm)
+
+    def _follow(self, b: Body, perceived: Array) -> Array:
+        """Where a driven body is pulled to on a new reading: its track's position (the
+        readings filtered for their noise, along the hand's motion), the reading's rotation."""
+        assert b.track is not None
+        b.track.predict(self.time - b.seen_at)
+        b.track.update(perceived[:3, 3])
         out = perceived.copy()
-        out[:3, 3] = now[:3, 3] + self.perception_gain * (perceived[:3, 3] - now[:3, 3])
-        rots = Rotation.from_matrix(np.stack([now[:3, :3], perceived[:3, :3]]))
-        out[:3, :3] = Slerp([0.0, 1.0], rots)(self.perception_gain).as_matrix()
+        out[:3, 3] = b.track.position
         return out
+
+    def _fuse(self, b: Body, perceived: Array) -> None:
+        """Move a free body on a new reading: by the Kalman gain of its :class:`Fusion` (all
+        the way for a real move), rotations slerped by the same share. A fused pose that would
+        leave it inside another body is refused (physics keeps it where it is): noise must
+        not push a cube into a box's wall, from where the solver would throw it out."""
+        assert b.fusion is not None
+        now = self.world.pose(b.body)
+        k = b.fusion.gain(
+            float(np.linalg.norm(perceived[:3, 3] - now[:3, 3])), self.time - b.seen_at
+        )
+        if k >= 1.0 or _changed(perceived, now, float("inf"), _GATE_RAD):
+            self.world.teleport(b.body, perceived)
+            return
+        out = perceived.copy()
+        out[:3, 3] = now[:3, 3] + k * (perceived[:3, 3] - now[:3, 3])
+        rots = Rotation.from_matrix(np.stack([now[:3, :3], perceived[:3, :3]]))
+        out[:3, :3] = Slerp([0.0, 1.0], rots)(k).as_matrix()
+        self.world.teleport(b.body, out)
+        if self._inside_another(b):
+            self.world.teleport(b.body, now)
+
+    def _inside_another(self, b: Body) -> bool:
+        for other in self.bodies.values():
+            if other is b or other.model.ghost:
+                continue
+            d = self.world.min_distance_mm(b.body, other.body, 0.0)
+            if d is not None and d < -_INSIDE_MM:
+                return True
+        return False
 
     # --- simulation -> graph ------------------------------------------------------------------
 
@@ -230,43 +275,18 @@ class SimulationHandler:
     def update_grasps(self) -> None:
         """A hand whose fingertips (two or more) all touch an object grasps it: a ``grasping``
         edge from the hand, no gravity, the object follows the fingertips. It is released after
-        ``release_ticks`` ticks in which no fingertip of that hand touches it.
+        ``release_ticks`` ticks in which no fingertip of that hand holds its contact (a
+        :class:`~sim.tracking.ContactTest`, which rides through noisy readings near the
+        surface and lets go after clearly distant ones).
 
         The onset is a pinch: one fingertip touches now and every other one has touched within
         the last ``onset_window`` ticks. Noisy fingertips flicker in and out of contact; asking
         for all of them on the very same tick misses pinches (2 % of them at 8 mm of noise),
         while 3 ticks (0.15 s) catch every one and still reject 25 mm near misses."""
-        g, w = self.graph, self.world
         hands = self._hands()
-        pinched: dict[int, int] = {}  # object -> hand: onset needs every fingertip
-        touched: set[int] = set()  # held objects that a fingertip of their hand still touches
-        for hand, tips in hands.items():
-            if len(tips) < 2:
-                continue
-            for b in self.bodies.values():
-                if b.model.mass <= 0:
-                    continue
-                contacts = [w.overlapping(t.body, b.body) for t in tips]
-                for t, c in zip(tips, contacts, strict=True):
-                    if c:
-                        self._last_touch[(t.node, b.node)] = self.ticks
-                recent = [
-                    self.ticks - self._last_touch.get((t.node, b.node), -(10**9))
-                    < self.onset_window
-                    for t in tips
-                ]
-                held = self.grasps.get(b.node)
-                if held is not None and held.hand == hand and any(contacts):
-                    touched.add(b.node)
-                elif held is None and all(recent) and any(contacts):
-                    pinched[b.node] = hand
+        pinched, touched = self._read_contacts(hands)
         for obj, hand in pinched.items():
-            mid = np.mean([w.pose(t.body)[:3, 3] for t in hands[hand]], axis=0)
-            offset = w.pose(self.bodies[obj].body)
-            offset[:3, 3] -= mid
-            self.grasps[obj] = Grasp(hand, obj, offset)
-            w.set_gravity_free(self.bodies[obj].body, True)
-            g.insert_or_assign_edge(hand, obj, "grasping")
+            self._grasp(obj, hand, hands[hand])
             touched.add(obj)
         for obj, gr in list(self.grasps.items()):
             if obj not in self.bodies or gr.hand not in hands:
@@ -274,20 +294,76 @@ class SimulationHandler:
                 continue
             if obj in touched:
                 gr.missed = 0
-            else:  # no contact for a moment (noise): still held, still following the hand
+            else:  # no contact for a moment (noise): still held
                 gr.missed += 1
                 if gr.missed >= self.release_ticks:
                     self._release(obj)
                     continue
-            # A held object sits between the fingertips: its offset from their midpoint (noise
-            # at the onset, mostly) fades, and its position is smoothed against fingertip noise.
-            gr.offset[:3, 3] *= 1.0 - self.recentre
-            mid = np.mean([w.pose(t.body)[:3, 3] for t in hands[gr.hand]], axis=0)
-            pose = gr.offset.copy()
-            pose[:3, 3] += mid
-            prev = w.pose(self.bodies[obj].body)[:3, 3]
-            pose[:3, 3] = prev + self.carry_smoothing * (pose[:3, 3] - prev)
-            w.teleport(self.bodies[obj].body, pose)
+            self._carry(gr, hands[gr.hand])
+
+    def _read_contacts(self, hands: dict[int, list[Body]]) -> tuple[dict[int, int], set[int]]:
+        """This tick's contacts: the objects pinched now (object -> hand), and the held
+        objects that a fingertip of their hand still holds."""
+        pinched: dict[int, int] = {}
+        touched: set[int] = set()
+        for hand, tips in hands.items():
+            if len(tips) < 2:
+                continue
+            for b in self.bodies.values():
+                if b.model.mass <= 0:
+                    continue
+                tests = [self._contact(t, b) for t in tips]
+                for t, c in zip(tips, tests, strict=True):
+                    if c.now:
+                        self._last_touch[(t.node, b.node)] = self.ticks
+                recent = [
+                    self.ticks - self._last_touch.get((t.node, b.node), -(10**9))
+                    < self.onset_window
+                    for t in tips
+                ]
+                held = self.grasps.get(b.node)
+                if held is not None and held.hand == hand and any(c.touching for c in tests):
+                    touched.add(b.node)
+                elif held is None and all(recent) and any(c.now for c in tests):
+                    pinched[b.node] = hand
+                    for c in tests:
+                        c.engage()
+        return pinched, touched
+
+    def _grasp(self, obj: int, hand: int, tips: list[Body]) -> None:
+        w = self.world
+        mid = np.mean([w.pose(t.body)[:3, 3] for t in tips], axis=0)
+        offset = w.pose(self.bodies[obj].body)
+        offset[:3, 3] -= mid
+        noise = self.fingertip_sigma_mm / np.sqrt(len(tips))  # (a mean of the fingertips)
+        self.grasps[obj] = Grasp(hand, obj, offset, Track(mid, noise, self.hand_accel_mm_s2))
+        w.set_gravity_free(self.bodies[obj].body, True)
+        self.graph.insert_or_assign_edge(hand, obj, "grasping")
+
+    def _carry(self, gr: Grasp, tips: list[Body]) -> None:
+        """A held object sits between the fingertips: its offset from their midpoint (noise at
+        the onset, mostly) fades, and it follows the midpoint's track (the fingertips' readings
+        filtered for their noise along the hand's motion). Only fresh readings feed the track:
+        a fingertip whose pose did not change this tick (a dropped frame keeps the last one)
+        would pull the midpoint towards where it was."""
+        w = self.world
+        gr.offset[:3, 3] *= 1.0 - self.recentre
+        gr.track.predict(self.tick_s)
+        if all(t.seen_at >= self.time for t in tips):
+            gr.track.update(np.mean([w.pose(t.body)[:3, 3] for t in tips], axis=0))
+        pose = gr.offset.copy()
+        pose[:3, 3] += gr.track.position
+        w.teleport(self.bodies[gr.obj].body, pose)
+
+    def _contact(self, tip: Body, obj: Body) -> ContactTest:
+        """The :class:`ContactTest` of ``tip`` on ``obj``, after this tick's reading of their
+        signed distance (looked for up to 3 noise deviations away)."""
+        test = self._contacts.get((tip.node, obj.node))
+        if test is None:
+            test = self._contacts[(tip.node, obj.node)] = ContactTest(self.fingertip_sigma_mm)
+        within = max(1.0, 3.0 * self.fingertip_sigma_mm)
+        test.read(self.world.min_distance_mm(tip.body, obj.body, within))
+        return test
 
     def _release(self, obj: int) -> None:
         gr = self.grasps.pop(obj)

@@ -101,7 +101,9 @@ def add_parser(sub: Any) -> None:
     oc.add_argument("--trials", type=int, default=10)
     oc.add_argument("--first-seed", type=int, default=0)
     oc.add_argument("--speed", type=float, default=150.0, help="box speed, mm/s")
-    oc.add_argument("--sigma", type=float, default=2.0, help="perception noise, mm")
+    oc.add_argument(
+        "--sigma", type=float, default=None, help="parametric perception noise, mm (default 2)"
+    )
     oc.add_argument("--box", choices=["box", "cup"], default="box")
     oc.add_argument("--swaps", type=int, default=1)
     oc.add_argument("--push-past", type=float, default=120.0)

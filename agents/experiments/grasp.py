@@ -121,6 +121,7 @@ def run_trial(kind: str, seed: int, p: GraspParams | None = None) -> GraspTrial:
         tick_s=p.tick_s,
         release_ticks=p.release_ticks,
         onset_window=p.onset_window,
+        fingertip_sigma_mm=p.stated_sigma,
     )
     est: list[np.ndarray | None] = [None, None]
     timeline = _timeline(kind, p)
@@ -217,8 +218,8 @@ def summarize(trials: list[GraspTrial], p: GraspParams | None = None) -> dict[st
         checks[f"release <= {release_bound:.2f} s"] = bool(rel) and max(rel) <= release_bound
         checks["0 losses during the hold"] = s["losses"] == 0
         checks["carried error median <= 15 mm"] = (s["carried_error_median_mm"] or 99) <= 15
-        # gated on the median: the worst trial is reported beside it (placed_error_max_mm)
-        checks["placed within 5 mm (median)"] = s["placed_error_median_mm"] <= 5
+        s["placed_over_5mm"] = sum(t.placed_error_mm > 5 for t in grasps)
+        checks["placed within 5 mm (every trial)"] = s["placed_over_5mm"] == 0
     if misses:
         s["false_grasps"] = sum(t.grasped_ever for t in misses) / len(misses)
         if p.miss >= 25:

@@ -36,6 +36,7 @@ __all__ = ["OcclusionParams", "run_trial", "summarize"]
 EDGE = 700.0
 BOX_TAGS = (10, 11)  # the tags on the tops of box A and box B (the cube carries tag 0)
 BOX_TAG_FRACTION = 0.7  # the black square's share of a box's top
+IMAGE_SIGMA_MM = 2.0  # the image pipeline's position scatter from the E3 camera (stated noise)
 # the wrist camera during E3: 780 mm above the table, the image's long side along the push
 E3_CAMERA = look_at(
     np.array([520.0, 10.0, 780.0]), np.array([520.0, 10.0, 0.0]), np.array([0.0, -1.0, 0.0])
@@ -45,7 +46,7 @@ E3_CAMERA = look_at(
 @dataclass(frozen=True)
 class OcclusionParams:
     speed: float = 150.0  # mm/s
-    sigma: float = 2.0  # perception noise per axis, mm
+    sigma: float | None = None  # parametric perception noise per axis, mm (None: 2)
     box: str = "box"  # "box" (145 mm) or "cup" (70 mm)
     swaps: int = 1
     push_past: float = 120.0  # mm past the edge
@@ -56,7 +57,12 @@ class OcclusionParams:
     tick_s: float = 0.05
 
     def __post_init__(self) -> None:
-        if self.speed <= 0 or self.sigma < 0 or self.swaps < 0 or self.hysteresis < 1:
+        if self.noise == "image" and self.sigma is not None:
+            raise ValueError(
+                "sigma is the parametric noise's; the image pipeline makes its own (use "
+                "noise 'parametric' to set it)"
+            )
+        if self.speed <= 0 or self.noise_mm < 0 or self.swaps < 0 or self.hysteresis < 1:
             raise ValueError("need speed > 0, sigma >= 0, swaps >= 0, hysteresis >= 1")
         if self.box not in ("box", "cup"):
             raise ValueError("box must be 'box' or 'cup'")
@@ -64,6 +70,14 @@ class OcclusionParams:
             raise ValueError("ending must be 'push' or 'lift'")
         if self.noise not in ("image", "parametric"):
             raise ValueError("noise must be 'image' or 'parametric'")
+
+    @property
+    def noise_mm(self) -> float:
+        """The perception noise per axis (mm) the belief is told: the parametric ``sigma``,
+        or what the image pipeline's cube and box positions scatter by at this camera."""
+        if self.noise == "image":
+            return IMAGE_SIGMA_MM
+        return 2.0 if self.sigma is None else self.sigma
 
 
 @dataclass
@@ -166,7 +180,7 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
     # the arm holds the wrist camera where it sees the whole scene
     world_cam = E3_CAMERA
     cam_inv = invert(mount(g, world_cam @ invert(HAND_EYE)))
-    h = SimulationHandler(g, tick_s=p.tick_s)
+    h = SimulationHandler(g, tick_s=p.tick_s, perception_sigma_mm=p.noise_mm)
     names = ("box_a", "box_b")
     for box_node in names:
         g.insert_node(p.box, box_node)
@@ -194,7 +208,7 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
 
     def perceive(node: int | str, m: Array) -> None:
         noisy = m.copy()
-        noisy[:3, 3] += rng.normal(0, p.sigma, 3)
+        noisy[:3, 3] += rng.normal(0, p.noise_mm, 3)
         local = cam_inv @ noisy
         g.rt.insert_or_assign(cam, node, local[:3, 3], euler_from_matrix(local[:3, :3]))
 

@@ -4,6 +4,7 @@ dataclasses with their checks, importable without the simulator (so that buildin
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from sim.layouts import CAMERA_HEIGHT, CAMERA_HEIGHTS
@@ -100,3 +101,10 @@ class GraspParams:
             raise ValueError("need 0 < ema <= 1, release_ticks >= 1, 0 < tick_s <= 0.2")
         if self.pad < 0 or self.miss < 0:
             raise ValueError("pad and miss are distances >= 0")
+
+    @property
+    def stated_sigma(self) -> float:
+        """The noise of a fingertip position as the graph holds it (mm per axis): the hand
+        detector's ``sigma`` after its EMA, which keeps ``ema / (2 - ema)`` of the variance
+        of white noise. What the simulation handler is told."""
+        return float(self.sigma * math.sqrt(self.ema / (2.0 - self.ema)))

@@ -26,6 +26,16 @@ def test_ci_subset_passes_the_thresholds_at_8mm_noise() -> None:
     assert s["losses"] == 0 and s["false_grasps"] == 0.0
 
 
+def test_the_placed_cube_is_gated_in_every_trial_not_on_the_median() -> None:
+    p = GraspParams()
+    trials = [run_trial("grasp", s, p) for s in range(3)]
+    assert summarize(trials, p)["pass"]["placed within 5 mm (every trial)"]
+    trials[0].placed_error_mm = 5.5  # one trial off: the median is still fine
+    s = summarize(trials, p)
+    assert s["placed_error_median_mm"] <= 5 and s["placed_over_5mm"] == 1
+    assert not s["pass"]["placed within 5 mm (every trial)"]
+
+
 def test_a_near_miss_closer_than_the_sphere_is_a_grasp() -> None:
     p = GraspParams(miss=5.0, sigma=0.0)  # pads 5 mm off the faces: 15 mm spheres touch
     assert run_trial("near_miss", 0, p).grasped_ever

@@ -28,6 +28,22 @@ def test_ci_subset_containment_fall_and_no_false_fall(swaps: int, speed: float, 
     assert s["falls_detected"] == 1.0 and s["fall_latency_ticks_max"] <= 3
 
 
+@pytest.mark.parametrize("box", ["cup", "box"])
+def test_the_hidden_cube_stays_in_its_box_at_the_protocols_5mm_noise(box: str) -> None:
+    """The belief fuses the noisy views by their stated noise and never into a wall, so the
+    tight cup keeps the hidden cube through two swaps and the push."""
+    p = OcclusionParams(box=box, sigma=5.0, swaps=2, noise="parametric")
+    s = summarize([run_trial(seed, p) for seed in range(100, 104)])
+    assert all(s["pass"].values()), s
+    assert s["identity"] == 1.0
+
+
+def test_sigma_is_refused_with_the_image_pipeline() -> None:
+    with pytest.raises(ValueError, match="sigma is the parametric noise"):
+        OcclusionParams(sigma=5.0)
+    assert OcclusionParams().noise_mm > 0 and OcclusionParams(noise="parametric").noise_mm == 2.0
+
+
 def test_on_rendered_images_the_hidden_cube_falls_with_its_box() -> None:
     trial = run_trial(0, OcclusionParams(swaps=1, noise="image"))
     s = summarize([trial])

@@ -90,3 +90,10 @@ def test_unknown_agent_keys_and_environment_variables_are_named() -> None:
         load_config(None, ["cpu_latency=0"], env={})
     cfg = load_config(None, env={"CORTEX_ZENOH_HANDSHAKE_TIMEOUT_MS": "500", "HOME": "/root"})
     assert cfg["zenoh"]["handshake_timeout_ms"] == "500"
+
+
+def test_the_simulation_handler_is_told_the_noise_perception_states() -> None:
+    a = _agent("simulation-handler", "params.perception_sigma_mm=4", "params.fingertip_sigma_mm=7")
+    assert a.params.perception_sigma_mm == 4.0 and a.params.fingertip_sigma_mm == 7.0
+    with pytest.raises(ConfigError, match="perception_sigma_mm"):
+        _agent("simulation-handler", "params.perception_sigma_mm=-1")

@@ -12,6 +12,7 @@ from dsr.rtmath import make_rt
 from dsr.world import load_world, packaged_worlds
 from sim.handler import SimulationHandler
 from sim.models import ModelError, load_models
+from sim.tracking import Fusion
 
 
 @pytest.fixture
@@ -274,25 +275,57 @@ def test_a_held_body_moves_smoothly_towards_each_new_target_and_never_sleeps(
         w.close()
 
 
-def test_a_cube_seen_again_with_noise_is_averaged_and_a_real_move_is_followed() -> None:
+@pytest.mark.parametrize("sigma", [0.0, 1.0, 2.0, 5.0])
+def test_a_cube_seen_again_is_fused_by_the_stated_noise_and_a_real_move_is_followed(
+    sigma: float,
+) -> None:
+    """A reading 4 mm off moves the belief by the Kalman gain of the stated noise (none for
+    exact readings, less the noisier they are); a 60 mm jump is a real move, taken whole."""
     g = Graph(1, "w")
     load_world(g, packaged_worlds()["kinova_table"])
-    h = SimulationHandler(g, perception_gate_mm=8.0, perception_gain=0.3)
+    h = SimulationHandler(g, perception_sigma_mm=sigma)
     try:
         cube = g.insert_node("cube", "cube_0")
         g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
         for _ in range(10):
             h.tick()
-        g.rt.insert_or_assign("root", cube, [104, 0, 20], [0, 0, 0])  # 4 mm: noise
+        g.rt.insert_or_assign("root", cube, [104, 0, 20], [0, 0, 0])
+        expected = 100 + 4 * Fusion(sigma).gain(4.0, h.time)
         h.tick()
-        assert _virtual_x(g, "cube_0") == pytest.approx(101.2, abs=0.3)
+        assert _virtual_x(g, "cube_0") == pytest.approx(expected, abs=0.3)
+        if sigma == 0:
+            assert expected == 104
+        else:
+            assert 100 < expected < 104
         g.rt.insert_or_assign("root", cube, [160, 0, 20], [0, 0, 0])  # 60 mm: it moved
         h.tick()
         assert _virtual_x(g, "cube_0") == pytest.approx(160, abs=0.3)
     finally:
         h.close()
-    with pytest.raises(DSRError, match="perception_gain"):
-        SimulationHandler(g, perception_gain=0.0)
+    with pytest.raises(DSRError, match="perception_sigma_mm"):
+        SimulationHandler(g, perception_sigma_mm=-1.0)
+
+
+def test_noise_never_fuses_a_cube_into_a_wall() -> None:
+    """A cube against a box's wall, seen with noise on the wall's side: the fused pose would
+    overlap the wall, so the belief stays where physics has it."""
+    g = Graph(1, "w")
+    load_world(g, packaged_worlds()["kinova_table"])
+    h = SimulationHandler(g, perception_sigma_mm=5.0)
+    try:
+        box = g.insert_node("cup", "cup_0")  # walls 5 mm, 70 mm wide: inner half 30 mm
+        g.rt.insert_or_assign("root", box, [100, 0, 31], [0, 0, 0])
+        cube = g.insert_node("cube", "cube_0")
+        g.rt.insert_or_assign("root", cube, [109, 0, 20], [0, 0, 0])  # 1 mm from the wall
+        for _ in range(10):
+            h.tick()
+        x0 = _virtual_x(g, "cube_0")
+        g.rt.insert_or_assign("root", cube, [118, 0, 20], [0, 0, 0])  # deep in the wall
+        h.tick()
+        assert _virtual_x(g, "cube_0") == pytest.approx(x0, abs=0.5)
+        assert h.world.min_distance_mm(h.bodies[cube].body, h.bodies[box].body, 5.0) > -1.0
+    finally:
+        h.close()
 
 
 def _virtual_x(g: Graph, name: str) -> float:
