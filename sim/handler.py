@@ -202,6 +202,38 @@ class SimulationHandler:
             b.track = Track(pose[:3, 3], self.perception_sigma_mm, self.hand_accel_mm_s2)
         elif not model.ghost:
             b.fusion = Fusion(self.perception_sigma_mm)
+            if model.mass > 0:
+                self._unstack(b)
+
+    def _unstack(self, b: Body) -> None:
+        """A new free body perceived deep inside another one stacked with it (their centres
+        closer sideways than half their widths: one sits on the other, as in a tower whose
+        lower cube is seen hovering) is not left for the solver, which would throw the two
+        apart sideways: the higher of the two is lifted until they just touch, and gravity
+        settles the stack. Sideways overlaps (a pair seen pushed into each other) stay for
+        the solver, which resolves them along the overlap."""
+        w = self.world
+        for _ in range(8):  # (a lifted body may then touch a third)
+            deepest: tuple[float, Body] | None = None
+            for o in self.bodies.values():
+                if o is b or o.model.ghost or o.model.mass <= 0 or o.constraint is not None:
+                    continue
+                d = w.min_distance_mm(b.body, o.body, 0.0)
+                if d is None or d >= -_INSIDE_MM:
+                    continue
+                pa, pb = w.pose(b.body)[:3, 3], w.pose(o.body)[:3, 3]
+                reach = 250.0 * min(min(b.model.size[:2]), min(o.model.size[:2]))  # (half, mm)
+                if float(np.linalg.norm(pa[:2] - pb[:2])) < reach and (
+                    deepest is None or d < deepest[0]
+                ):
+                    deepest = (d, o)
+            if deepest is None:
+                return
+            d, o = deepest
+            upper = b if w.pose(b.body)[2, 3] >= w.pose(o.body)[2, 3] else o
+            lifted = w.pose(upper.body)
+            lifted[2, 3] += -d + 0.5
+            w.teleport(upper.body, lifted)
 
     def _follow(self, b: Body, perceived: Array) -> Array:
         """Where a driven body is pulled to on a new reading: its track's position (the

@@ -35,7 +35,8 @@ class Track:
     of an average; the switch between them needs no threshold. Axes are independent: a hand
     lowering an object onto the table rests along the table while it moves down."""
 
-    STAY = 0.95  # the chance that an axis keeps resting or moving from one reading to the next
+    STAY = 0.99  # the chance that an axis keeps resting or moving from one reading to the next
+    # (a hand rests or moves for about 5 s at 20 readings a second: a pick, a carry, a place)
 
     def __init__(
         self, position: Array, sigma_mm: float, accel_mm_s2: float, rest_mm_s: float = 0.5

@@ -44,7 +44,8 @@ def add_parser(sub: Any) -> None:
                 help=f"noise model (b), with --noise parametric only (default {NOISE_B[f.name]})",
             )
     per.add_argument("--n-cubes", type=int, default=4, help="cubes per scene (1-6; pairs >= 2)")
-    per.set_defaults(func=run_perception)
+    _sweepable(per)
+    per.set_defaults(func=run_perception, parser=per)
 
     gr = exsub.add_parser("grasp", help="G: grasp detection by fingertip spheres")
     gr.add_argument("--kind", choices=[*KINDS, "all"], default="all")
@@ -61,7 +62,8 @@ def add_parser(sub: Any) -> None:
                 default=f.default,
                 help=f"(default {f.default})",
             )
-    gr.set_defaults(func=run_grasp)
+    _sweepable(gr)
+    gr.set_defaults(func=run_grasp, parser=gr)
 
     ca = exsub.add_parser("calibration", help="E2: recover a corrupted hand-eye transform")
     ca.add_argument("--trials", type=int, default=10, help="trials per cell (seeds from 0)")
@@ -95,7 +97,8 @@ def add_parser(sub: Any) -> None:
     )
     ca.add_argument("--out", type=Path, default=Path("out/calibration"))
     ca.add_argument("--no-plots", action="store_true")
-    ca.set_defaults(func=run_calibration)
+    _sweepable(ca)
+    ca.set_defaults(func=run_calibration, parser=ca)
 
     oc = exsub.add_parser("occlusion", help="E3: cups and balls, and the push over the edge")
     oc.add_argument("--trials", type=int, default=10)
@@ -124,7 +127,45 @@ def add_parser(sub: Any) -> None:
     )
     oc.add_argument("--out", type=Path, default=Path("out/occlusion"))
     oc.add_argument("--no-plots", action="store_true")
-    oc.set_defaults(func=run_occlusion)
+    _sweepable(oc)
+    oc.set_defaults(func=run_occlusion, parser=oc)
+
+
+NOT_SWEPT = {"help", "out", "no_plots", "sweep", "seeds", "trials", "first_seed"}
+
+
+def _sweepable(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="PARAM=a:b:n",
+        help="run over a grid instead: PARAM=a:b:n (n values from a to b) or PARAM=v1,v2,..., "
+        "up to two; writes sweep.json and a heat map, prints the envelope where every "
+        "threshold holds",
+    )
+
+
+def _run(
+    args: argparse.Namespace,
+    what: str,
+    build: Callable[[argparse.Namespace], Any],
+    headline: tuple[str, str, str],
+) -> int:
+    """Run the experiment ``build`` makes from ``args``, or sweep it (``--sweep``)."""
+    from agents.experiments.runner import run_experiment
+
+    if not args.sweep:
+        return run_experiment(build(args), args.out, plots=not args.no_plots)
+    from agents.experiments.sweep import SweepError, parse_axis, run_sweep
+
+    actions = args.parser._actions  # noqa: SLF001 - argparse lists a parser's options nowhere else
+    options = {a.dest: a for a in actions if a.dest not in NOT_SWEPT}
+    try:
+        axes = [parse_axis(spec, options) for spec in args.sweep]
+        return run_sweep(build, args, axes, headline, args.out, plots=not args.no_plots)
+    except SweepError as exc:
+        raise _fail(what, exc) from None
 
 
 def _fail(what: str, exc: Exception) -> SystemExit:
@@ -160,8 +201,12 @@ def _all(trials: dict[str, list[Any]]) -> list[Any]:
 
 
 def run_perception(args: argparse.Namespace) -> int:
+    return _run(args, "perception", build_perception, ("settled_fraction", "cubes settled", "min"))
+
+
+def build_perception(args: argparse.Namespace) -> Any:
     from agents.experiments.perception import SCENES, PerceptionParams, run_trial, summarize
-    from agents.experiments.runner import Experiment, run_experiment
+    from agents.experiments.runner import Experiment
 
     seeds = _seeds(args, args.seeds, "perception", "seeds")
     kw, params = _params(args, PerceptionParams, "perception")
@@ -172,34 +217,34 @@ def run_perception(args: argparse.Namespace) -> int:
 
         return perception_plots(trials, out)
 
-    return run_experiment(
-        Experiment(
-            "perception",
-            "E1 perception (settling)",
-            {scene: _cell(run_trial, (scene,), (params,)) for scene in scenes},
-            seeds,
-            lambda trials: {c: summarize(ts) for c, ts in trials.items()},
-            [
-                "settled_fraction",
-                "dz_after_median_mm",
-                "tilt_after_median_deg",
-                "lateral_after_p95_mm",
-                "max_penetration_mm",
-                "settle_max_s",
-                "explosions",
-            ],
-            document=lambda rows: {"params": kw, "cells": rows},
-            row={"params": kw},
-            plots=plots,
-        ),
-        args.out,
-        plots=not args.no_plots,
+    return Experiment(
+        "perception",
+        "E1 perception (settling)",
+        {scene: _cell(run_trial, (scene,), (params,)) for scene in scenes},
+        seeds,
+        lambda trials: {c: summarize(ts) for c, ts in trials.items()},
+        [
+            "settled_fraction",
+            "dz_after_median_mm",
+            "tilt_after_median_deg",
+            "lateral_after_p95_mm",
+            "max_penetration_mm",
+            "settle_max_s",
+            "explosions",
+        ],
+        document=lambda rows: {"params": kw, "cells": rows},
+        row={"params": kw},
+        plots=plots,
     )
 
 
 def run_grasp(args: argparse.Namespace) -> int:
+    return _run(args, "grasp", build_grasp, ("onset_within_0.2s", "onsets within 0.2 s", "min"))
+
+
+def build_grasp(args: argparse.Namespace) -> Any:
     from agents.experiments.grasp import KINDS, GraspParams, run_trial, summarize
-    from agents.experiments.runner import Experiment, run_experiment
+    from agents.experiments.runner import Experiment
 
     seeds = _seeds(args, args.trials, "grasp", "trials")
     kw, params = _params(args, GraspParams, "grasp")
@@ -210,34 +255,36 @@ def run_grasp(args: argparse.Namespace) -> int:
 
         return [grasp_plots(_all(trials), out)]
 
-    return run_experiment(
-        Experiment(
-            "grasp",
-            "G grasp detection",
-            {kind: _cell(run_trial, (kind,), (params,)) for kind in kinds},
-            seeds,
-            lambda trials: {"all": summarize(_all(trials), params)},
-            [
-                "onset_within_0.2s",
-                "release_latency_max_s",
-                "losses",
-                "carried_error_median_mm",
-                "placed_error_median_mm",
-                "placed_error_max_mm",
-                "false_grasps",
-            ],
-            document=lambda rows: {"params": kw, "summary": rows["all"]},
-            row={"params": kw},
-            plots=plots,
-        ),
-        args.out,
-        plots=not args.no_plots,
+    return Experiment(
+        "grasp",
+        "G grasp detection",
+        {kind: _cell(run_trial, (kind,), (params,)) for kind in kinds},
+        seeds,
+        lambda trials: {"all": summarize(_all(trials), params)},
+        [
+            "onset_within_0.2s",
+            "release_latency_max_s",
+            "losses",
+            "carried_error_median_mm",
+            "placed_error_median_mm",
+            "placed_error_max_mm",
+            "false_grasps",
+        ],
+        document=lambda rows: {"params": kw, "summary": rows["all"]},
+        row={"params": kw},
+        plots=plots,
     )
 
 
 def run_calibration(args: argparse.Namespace) -> int:
+    return _run(
+        args, "calibration", build_calibration, ("error_median_mm", "median error (mm)", "max")
+    )
+
+
+def build_calibration(args: argparse.Namespace) -> Any:
     from agents.experiments.calibration import CalibrationParams, run_trial, summarize
-    from agents.experiments.runner import Experiment, run_experiment
+    from agents.experiments.runner import Experiment
 
     seeds = _seeds(args, args.trials, "calibration", "trials")
     views = ["top", "four"] if args.views == "both" else [args.views]
@@ -277,38 +324,38 @@ def run_calibration(args: argparse.Namespace) -> int:
             "value at the true X while the camera is still off"
         ]
 
-    return run_experiment(
-        Experiment(
-            "calibration",
-            f"E2 self-calibration ({args.corruption}, {args.noise}, {args.resolution}, "
-            f"maxfev {args.maxfev}, {args.search} search, {args.n_cubes} cubes, "
-            f"camera {args.camera_height:g} mm, control {args.control})",
-            {name: _cell(run_trial, (), (p,)) for name, p in cells.items()},
-            seeds,
-            lambda trials: {c: summarize(ts) for c, ts in trials.items()},
-            [
-                "error_median_mm",
-                "error_median_deg",
-                "under_10mm_1deg",
-                "heldout_median_mm",
-                "cost_end_median",
-                "cost_true_median",
-                "accepted",
-                "refused_by_check",
-                "seconds_max",
-            ],
-            files=lambda cell: f"{cell.replace('/', '_')}.jsonl",
-            plots=plots,
-            notes=notes,
-        ),
-        args.out,
-        plots=not args.no_plots,
+    return Experiment(
+        "calibration",
+        f"E2 self-calibration ({args.corruption}, {args.noise}, {args.resolution}, "
+        f"maxfev {args.maxfev}, {args.search} search, {args.n_cubes} cubes, "
+        f"camera {args.camera_height:g} mm, control {args.control})",
+        {name: _cell(run_trial, (), (p,)) for name, p in cells.items()},
+        seeds,
+        lambda trials: {c: summarize(ts) for c, ts in trials.items()},
+        [
+            "error_median_mm",
+            "error_median_deg",
+            "under_10mm_1deg",
+            "heldout_median_mm",
+            "cost_end_median",
+            "cost_true_median",
+            "accepted",
+            "refused_by_check",
+            "seconds_max",
+        ],
+        files=lambda cell: f"{cell.replace('/', '_')}.jsonl",
+        plots=plots,
+        notes=notes,
     )
 
 
 def run_occlusion(args: argparse.Namespace) -> int:
+    return _run(args, "occlusion", build_occlusion, ("identity", "containment identity", "min"))
+
+
+def build_occlusion(args: argparse.Namespace) -> Any:
     from agents.experiments.occlusion import OcclusionParams, run_trial, summarize
-    from agents.experiments.runner import Experiment, run_experiment
+    from agents.experiments.runner import Experiment
 
     seeds = _seeds(args, args.trials, "occlusion", "trials")
     try:
@@ -334,26 +381,22 @@ def run_occlusion(args: argparse.Namespace) -> int:
 
         return [occlusion_plots(_all(trials), out)]
 
-    return run_experiment(
-        Experiment(
-            "occlusion",
-            "E3 occlusion",
-            cells,
-            seeds,
-            lambda trials: {row: summarize(_all(trials))},
-            [
-                "identity",
-                "falls_detected",
-                "fall_latency_ticks_max",
-                "false_falls",
-                "hidden_error_median_mm",
-                "reappear_error_median_mm",
-                "surprise_rate_control",
-            ],
-            document=lambda rows: {"summary": rows[row]},
-            files=lambda cell: "trials.jsonl",
-            plots=plots,
-        ),
-        args.out,
-        plots=not args.no_plots,
+    return Experiment(
+        "occlusion",
+        "E3 occlusion",
+        cells,
+        seeds,
+        lambda trials: {row: summarize(_all(trials))},
+        [
+            "identity",
+            "falls_detected",
+            "fall_latency_ticks_max",
+            "false_falls",
+            "hidden_error_median_mm",
+            "reappear_error_median_mm",
+            "surprise_rate_control",
+        ],
+        document=lambda rows: {"summary": rows[row]},
+        files=lambda cell: "trials.jsonl",
+        plots=plots,
     )

@@ -20,6 +20,18 @@ from dsr.zenoh.transport import ZenohTransport
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def cortex(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    """``cortex ARGS`` run to its end from the repository, output captured, no stdin."""
+    return subprocess.run(
+        [sys.executable, "-m", "agents.cli", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
+
+
 def reap(p: subprocess.Popen[Any], *, kill: bool = True) -> int:
     """Stop ``p`` (SIGKILL, or SIGTERM with ``kill=False``) if it still runs, wait for it and
     close its pipes; its exit status."""

@@ -10,19 +10,9 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import SHARED_WORLD
+from tests.integration.procs import cortex
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def cortex(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "agents.cli", *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        stdin=subprocess.DEVNULL,
-    )
 
 
 def test_demo_converges() -> None:
@@ -128,6 +118,7 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
         ),
         ("bench_pydsr.py --only rss", "idle RSS: idle"),
         ("bench_heal.py", "heal: CPU of the four replicas"),
+        ("bench_envelope.py --only grasp", "g-radius-noise: points where every threshold holds"),
     ],
 )
 def test_vision_calibration_and_throughput_benchmark_scripts_run(

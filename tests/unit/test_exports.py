@@ -121,6 +121,7 @@ EXPORTS: dict[str, list[str]] = {
     ],
     "agents.experiments.report": ["versions", "write_jsonl", "write_summary"],
     "agents.experiments.runner": ["Experiment", "Trial", "run_experiment"],
+    "agents.experiments.sweep": ["Axis", "SweepError", "parse_axis", "run_sweep"],
     "agents.hand_detector": ["HandDetectorAgent"],
     "agents.inspect": ["agents_table", "agreed", "inspector", "print_agents"],
     "agents.launch": [

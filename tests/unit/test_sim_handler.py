@@ -330,3 +330,27 @@ def test_noise_never_fuses_a_cube_into_a_wall() -> None:
 
 def _virtual_x(g: Graph, name: str) -> float:
     return float(g.get_edge("root", name, VIRTUAL_RT)["rt_translation"][0])
+
+
+def test_a_tower_seen_interpenetrating_is_stacked_not_thrown_apart() -> None:
+    """A tower as E1 perceived it (seed 1000, two cubes): the lower cube seen hovering 30 mm
+    and tilted 14 deg, the upper one 6 mm low - 36 mm deep in each other. The solver alone
+    throws them apart sideways; the handler lifts the upper one to rest on the lower, and the
+    tower settles standing."""
+    g = Graph(1, "w")
+    load_world(g, packaged_worlds()["kinova_table"])
+    h = SimulationHandler(g)
+    try:
+        for name, xyz, rot in (
+            ("cube_0", [100.0, 3.0, 49.9], [-0.085, -0.243, -1.101]),
+            ("cube_1", [103.3, 2.8, 53.9], [-0.023, -0.062, -1.067]),
+        ):
+            g.rt.insert_or_assign("root", g.insert_node("cube", name), xyz, rot)
+        for _ in range(40):
+            h.tick()
+        lower = g.get_edge("root", "cube_0", VIRTUAL_RT)["rt_translation"]
+        upper = g.get_edge("root", "cube_1", VIRTUAL_RT)["rt_translation"]
+        assert lower[2] == pytest.approx(20, abs=1) and upper[2] == pytest.approx(60, abs=1)
+        assert abs(upper[0] - lower[0]) < 5 and abs(upper[1] - lower[1]) < 5
+    finally:
+        h.close()
