@@ -59,7 +59,6 @@ def _silhouette(m: Any) -> Any:
 def _side_views(plt: Any, trials_by_scene: dict[str, list[Any]], out: Path) -> Path:
     """Fig. 3 of the paper, qualitatively: the first trial of each scene type seen from the
     side (x-z), truth, perception and the simulator's settled poses."""
-    import numpy as np
     from matplotlib.patches import Polygon
 
     scenes = list(trials_by_scene)
@@ -71,19 +70,25 @@ def _side_views(plt: Any, trials_by_scene: dict[str, list[Any]], out: Path) -> P
     }
     for ax, scene in zip(axes[0], scenes, strict=True):
         t = trials_by_scene[scene][0]
+        # the side view of the cubes in one slab of y (those of the first cube: a pair, a
+        # tower), so cubes at other depths do not overlap them; the window fits them all
+        y0 = float(t.poses["truth"][0][1][3])
+        keep = [i for i, m in enumerate(t.poses["truth"]) if abs(float(m[1][3]) - y0) < 40.0]
+        xs: list[float] = []
         for kind, style in styles.items():
-            for i, m in enumerate(t.poses[kind]):
-                ax.add_patch(
-                    Polygon(_silhouette(m), closed=True, label=kind if i == 0 else None, **style)
-                )
+            for n, i in enumerate(keep):
+                pts = _silhouette(t.poses[kind][i])
+                xs += [float(pts[:, 0].min()), float(pts[:, 0].max())]
+                ax.add_patch(Polygon(pts, closed=True, label=kind if n == 0 else None, **style))
         ax.axhline(0, color="k", lw=1)
-        cx = float(np.mean([m[0][3] for m in t.poses["truth"]]))
-        ax.set_xlim(cx - 160, cx + 160)
-        ax.set_ylim(-10, 130)
+        lo, hi = min(xs) - 30, max(xs) + 30
+        ax.set_xlim(lo, hi)
+        zs = [float(m[2][3]) for k in styles for m in t.poses[k]]
+        ax.set_ylim(-10, max(130.0, max(zs) + 40))
         ax.set_aspect("equal")
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("z (mm)")
-        ax.set_title(f"{scene}, seed {t.seed}")
+        ax.set_title(f"{scene}, seed {t.seed}: the cubes within 40 mm of y = {y0:.0f}", fontsize=9)
     axes[0][0].legend(loc="upper left", fontsize=8)
     return _save(plt, fig, out / "perception_scenes.png")
 
@@ -100,8 +105,12 @@ def grasp_plots(trials: list[Any], out: Path) -> Path:
     rel = [t.release_s - t.truth_release_s for t in grasps if t.release_s is not None]
     axes[0].hist(on, bins=15, color="tab:blue")
     axes[0].set_title("grasp onset latency (s)")
+    axes[0].set_xlabel("detected - true onset (s)")
+    axes[0].set_ylabel("trials")
     axes[1].hist(rel, bins=15, color="tab:orange")
     axes[1].set_title("release latency (s)")
+    axes[1].set_xlabel("detected - true release (s)")
+    axes[1].set_ylabel("trials")
     axes[2].boxplot(
         [
             [t.carried_error_median_mm for t in grasps if t.carried_error_median_mm],
@@ -110,6 +119,7 @@ def grasp_plots(trials: list[Any], out: Path) -> Path:
         tick_labels=["carried (median)", "placed"],
     )
     axes[2].set_title("belief error of the cube (mm)")
+    axes[2].set_ylabel("mm")
     return _save(plt, fig, out / "grasp.png")
 
 
@@ -164,6 +174,7 @@ def calibration_plots(cells: dict[str, list[Any]], out: Path) -> list[Path]:
             ax.hist(rec[:, k], bins=15, color="tab:green")
             ax.axvline(truth[k], color="k", ls="--", lw=1)
             ax.set_title(f"{name}: {labels[k]}", fontsize=8)
+            ax.set_ylabel("trials", fontsize=8)
     paths.append(_save(plt, fig, out / "calibration_recovered.png"))
     return paths
 
@@ -196,14 +207,23 @@ def occlusion_plots(trials: list[Any], out: Path) -> Path:
     axes[0].set_ylabel("mm")
     axes[0].set_title(f"seed {t.seed}: the hidden cube, truth vs belief")
     axes[0].legend(fontsize=7)
+    normal = [x for x in trials if not x.params["remove_cube"]]
     lat = [
         x.belief_fall_tick - x.truth_fall_tick
-        for x in trials
+        for x in normal
         if x.belief_fall_tick is not None and x.truth_fall_tick is not None
     ]
     axes[1].hist(lat, bins=range(-5, 7), color="tab:orange", align="left")
     axes[1].set_title("fall detected: belief - truth (ticks of 50 ms)")
-    errs = [e for x in trials for e in x.hidden_error_mm]
+    axes[1].set_xlabel("ticks")
+    axes[1].set_ylabel("trials")
+    if not lat:
+        pushed = any(x.params.get("ending", "push") == "push" for x in normal)
+        why = "no fall in these trials" if pushed else "box A is lifted, not pushed: no fall"
+        axes[1].text(0.5, 0.5, why, ha="center", va="center", transform=axes[1].transAxes)
+    errs = [e for x in normal for e in x.hidden_error_mm]  # (the controls have no cube)
     axes[2].hist(errs, bins=20, color="tab:purple")
     axes[2].set_title("hidden cube at the swap ends: belief error (mm)")
+    axes[2].set_xlabel("mm (normal trials, not the controls)")
+    axes[2].set_ylabel("swap ends")
     return _save(plt, fig, out / "occlusion.png")
