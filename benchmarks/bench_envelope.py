@@ -32,7 +32,7 @@ SWEEPS: dict[str, tuple[str, list[str], list[str], list[str], str, int, int]] = 
     "e1-noise-cubes": (
         "perception",
         ["--noise", "parametric"],
-        ["pos_sigma=1.5:3:4", "n_cubes=1:6:6"],
+        ["pos_sigma=1.5:3:4", "n_cubes=2:6:5"],
         ["pos_sigma=1.5:3:2", "n_cubes=2,6"],
         "--seeds",
         10,
@@ -126,7 +126,12 @@ def main() -> None:
     for name, spec in SWEEPS.items():
         if args.only and args.only not in (name, spec[0]):
             continue
-        doc = _run(name, args.quick, root)
+        try:
+            doc = _run(name, args.quick, root)
+        except SystemExit as exc:  # (a sweep the experiment refuses: reported, the rest run)
+            print(f"{name}: {exc}", file=sys.stderr)
+            rows.append({"figure": f"{name}: refused", "value": str(exc), "unit": "", "ok": False})
+            continue
         env = doc["envelope"]
         points = doc["points"]
         held = sum(p["holds"] for p in points)

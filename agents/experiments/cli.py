@@ -211,6 +211,8 @@ def build_perception(args: argparse.Namespace) -> Any:
     seeds = _seeds(args, args.seeds, "perception", "seeds")
     kw, params = _params(args, PerceptionParams, "perception")
     scenes = list(SCENES) if args.scene == "all" else [args.scene]
+    if params.n_cubes < 2 and scenes != ["spread"]:
+        raise _fail("perception", ValueError("with n_cubes 1 only --scene spread has its cubes"))
 
     def plots(trials: dict[str, list[Any]], out: Path) -> list[Path]:
         from agents.experiments.plots import perception_plots

@@ -43,4 +43,6 @@ def test_a_bad_sweep_fails_before_any_trial(tmp_path: Path) -> None:
     )
     assert res.returncode != 0 and "camera_height=200" in res.stderr
     assert "camera_height must be 300..850 mm" in res.stderr
+    res = _cortex("experiment", "perception", "--sweep", "n_cubes=1:3:3", "--out", str(tmp_path))
+    assert res.returncode != 0 and "only --scene spread" in res.stderr
     assert not (tmp_path / "sweep.json").exists()
