@@ -53,7 +53,7 @@ def main() -> None:
         t0 = time.perf_counter()
         trials = [run_trial(s, p) for s in range(n_img if p.noise == "image" else n)]
         s = summarize(trials)
-        noise = "images" if p.noise == "image" else f"sigma {p.sigma:g}"
+        noise = "images" if p.noise == "image" else f"sigma {p.noise_mm:g}"
         tag = (
             f"E3 {p.box} {p.speed / 1000:.2f} m/s, {p.swaps} swap(s), {noise}"
             + (", control" if p.remove_cube else "")
@@ -83,11 +83,13 @@ def main() -> None:
             )
             rows.append(
                 {
-                    "figure": f"{tag}: containment identity, false falls",
-                    "value": f"{s['identity']:.2f}, {s['false_falls']}",
+                    "figure": f"{tag}: containment identity, false falls, false surprises",
+                    "value": f"{s['identity']:.2f}, {s['false_falls']}, {s['false_surprises']}",
                     "unit": "",
-                    "goal": "1.0, 0",
-                    "ok": s["identity"] == 1.0 and s["false_falls"] == 0,
+                    "goal": "1.0, 0, 0",
+                    "ok": s["identity"] == 1.0
+                    and s["false_falls"] == 0
+                    and s["false_surprises"] == 0,
                 }
             )
         else:

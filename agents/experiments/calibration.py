@@ -108,6 +108,11 @@ class CalibrationParams:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}")
         if self.maxfev < 10 or self.heldout_layouts < 0:
             raise ValueError("need maxfev >= 10 and heldout_layouts >= 0")
+        if self.noise == "parametric" and self.resolution != "640x480":
+            raise ValueError(
+                "resolution is the image pipeline's; noise model (b) renders nothing (use "
+                "noise 'image')"
+            )
         if self.control == "unsystematic" and self.n_cubes < 2:
             raise ValueError(
                 "control 'unsystematic' moves one cube of several: with n_cubes 1 it is "

@@ -70,7 +70,12 @@ def add_parser(sub: Any) -> None:
     ca.add_argument("--first-seed", type=int, default=0)
     ca.add_argument("--views", choices=["top", "four", "both"], default="both")
     ca.add_argument("--cost", choices=["paper", "translation", "both"], default="paper")
-    ca.add_argument("--resolution", choices=["640x480", "1280x720"], default="640x480")
+    ca.add_argument(
+        "--resolution",
+        choices=["640x480", "1280x720"],
+        default=None,
+        help="the rendered frames' (image noise only; default 640x480)",
+    )
     ca.add_argument("--maxfev", type=int, default=1000)
     ca.add_argument("--corruption", choices=["C0", "C1", "C2"], default="C1")
     ca.add_argument("--noise", choices=["image", "parametric"], default="image")
@@ -109,7 +114,12 @@ def add_parser(sub: Any) -> None:
     )
     oc.add_argument("--box", choices=["box", "cup"], default="box")
     oc.add_argument("--swaps", type=int, default=1)
-    oc.add_argument("--push-past", type=float, default=120.0)
+    oc.add_argument(
+        "--push-past",
+        type=float,
+        default=None,
+        help="how far box A is pushed past the table edge, mm (push ending only; default 120)",
+    )
     oc.add_argument(
         "--noise",
         choices=["image", "parametric"],
@@ -299,7 +309,7 @@ def build_calibration(args: argparse.Namespace) -> Any:
                 search=args.search,
                 views=v,
                 cost=c,
-                resolution=args.resolution,
+                resolution=args.resolution or "640x480",
                 maxfev=args.maxfev,
                 corruption=args.corruption,
                 noise=args.noise,
@@ -370,7 +380,10 @@ def build_occlusion(args: argparse.Namespace) -> Any:
             ending=args.ending,
             noise=args.noise,
         )
-        control = OcclusionParams(**{**base.__dict__, "remove_cube": True})
+        # (the control lifts box A at the end: the expectation is checked as it comes off)
+        control = OcclusionParams(
+            **{**base.__dict__, "remove_cube": True, "ending": "lift", "push_past": None}
+        )
     except ValueError as exc:
         raise _fail("occlusion", exc) from None
     cells = {"trial": _cell(run_trial, (), (base,))}

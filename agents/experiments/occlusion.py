@@ -49,7 +49,7 @@ class OcclusionParams:
     sigma: float | None = None  # parametric perception noise per axis, mm (None: 2)
     box: str = "box"  # "box" (145 mm) or "cup" (70 mm)
     swaps: int = 1
-    push_past: float = 120.0  # mm past the edge
+    push_past: float | None = None  # mm past the edge (push ending only; None: 120)
     hysteresis: int = 3
     remove_cube: bool = False  # the surprise control
     ending: str = "push"  # "push" A over the edge, or "lift" it: the cube should reappear
@@ -57,6 +57,8 @@ class OcclusionParams:
     tick_s: float = 0.05
 
     def __post_init__(self) -> None:
+        if self.ending == "lift" and self.push_past is not None:
+            raise ValueError("push_past is the push ending's; with ending 'lift' nothing is pushed")
         if self.noise == "image" and self.sigma is not None:
             raise ValueError(
                 "sigma is the parametric noise's; the image pipeline makes its own (use "
@@ -113,6 +115,25 @@ def _path(
     return out
 
 
+def _in_view(cube: Array, boxes: list[Array], half: float, height: float) -> bool:
+    """Whether the E3 camera sees the whole top of a cube at ``cube`` (mm) past the boxes
+    (poses, open side down, ``half`` wide and ``height`` tall): every ray from a corner of its
+    top face to the camera clears every box's volume."""
+    eye = E3_CAMERA[:3, 3]
+    corners = [cube + np.array([dx, dy, 20.0]) for dx in (-20.0, 20.0) for dy in (-20.0, 20.0)]
+    for m in boxes:
+        c = m[:3, 3]
+        bottom, top = c[2] - height / 2, c[2] + height / 2
+        for p in corners:
+            for z in np.linspace(max(bottom, p[2]), top, 6):
+                if z < p[2]:
+                    continue
+                q = p + (eye - p) * (z - p[2]) / (eye[2] - p[2])
+                if abs(q[0] - c[0]) < half and abs(q[1] - c[1]) < half:
+                    return False
+    return True
+
+
 def _inside(cube: Array, box_xy: Array, half: float) -> bool:
     return bool(abs(cube[0] - box_xy[0]) < half and abs(cube[1] - box_xy[1]) < half)
 
@@ -153,11 +174,22 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
         swap_ends.append(len(script_a) - 1)
         pos_a, pos_b = pos_b, pos_a
     if p.remove_cube or p.ending == "lift":  # lift A off the cube and put it aside
+        # up, and aside across the camera's line of sight to the cube (so the box no longer
+        # stands in it), to the side nearer the middle of the view (so it stays in view)
         up = (pos_a[0], pos_a[1], zb + 100)
-        push = _path([tuple(pos_a), up, (up[0], up[1] - 2.3 * half, up[2])], p.speed, p.tick_s)
+        eye = E3_CAMERA[:2, 3]
+        sight = pos_a[:2] - eye
+        across = np.array([-sight[1], sight[0]]) / max(float(np.linalg.norm(sight)), 1e-9)
+        ends = [pos_a[:2] + k * 2.3 * half * across for k in (1.0, -1.0)]
+        end = min(ends, key=lambda q: float(np.linalg.norm(q - eye)))
+        aside = (float(end[0]), float(end[1]), up[2])
+        push = _path([tuple(pos_a), up, aside], p.speed, p.tick_s)
     else:
         push = _path(
-            [tuple(pos_a), (EDGE + p.push_past, pos_a[1], zb)], p.speed, p.tick_s, smooth=False
+            [tuple(pos_a), (EDGE + (p.push_past or 120.0), pos_a[1], zb)],
+            p.speed,
+            p.tick_s,
+            smooth=False,
         )
     script_a += push + [push[-1]] * round(1.0 / p.tick_s)
     script_b += [script_b[-1]] * (len(script_a) - len(script_b))
@@ -273,12 +305,12 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
                     which(belief, bel_boxes) == which(cube_truth[:3, 3], boxes_truth)
                 )
                 res.hidden_error_mm.append(float(np.linalg.norm(belief[:2] - cube_truth[:2, 3])))
-            if removed and belief is not None:  # the expectation: visible, but nothing seen
+            # the expectation, on every trial once the swaps are done (the controls' cube is
+            # gone by then): a cube the belief has in plain view on the table that perception
+            # does not see (off the table, below it, what the camera sees is not modelled)
+            if swap_ends and tick >= swap_ends[-1] and belief is not None and belief[2] > 0:
                 bel_boxes = [h.body_pose(b) for b in names]
-                expect_visible = not any(
-                    _inside(belief, m[:3, 3], half) and m[2, 3] - height / 2 < 40 for m in bel_boxes
-                )
-                if expect_visible and unseen >= p.hysteresis:
+                if _in_view(belief, bel_boxes, half, height) and unseen >= p.hysteresis:
                     res.surprise = True
     finally:
         h.close()
@@ -317,6 +349,7 @@ def summarize(trials: list[OcclusionTrial]) -> dict[str, Any]:
         "surprise_rate_control": (sum(t.surprise for t in control) / len(control))
         if control
         else None,
+        "false_surprises": sum(t.surprise for t in normal),
         "reappear_error_median_mm": float(np.median(reappear)) if reappear else None,
         "reappeared": f"{len(reappear)}/{len(lifted)}" if lifted else None,
     }
@@ -331,6 +364,7 @@ def summarize(trials: list[OcclusionTrial]) -> dict[str, Any]:
         )
     if normal:
         checks["0 false falls"] = s["false_falls"] == 0
+        checks["0 false surprises"] = s["false_surprises"] == 0
     if lifted and all(t.params["box"] == "cup" for t in lifted):
         checks["tight cup: reappears within 15 mm (median)"] = (
             len(reappear) == len(lifted) and float(np.median(reappear)) <= 15.0

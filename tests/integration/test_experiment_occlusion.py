@@ -71,12 +71,26 @@ def test_the_tight_cup_lifted_shows_the_cube_where_the_belief_predicted_it() -> 
         OcclusionParams(noise="x-ray")
 
 
-def test_the_secret_removal_raises_a_surprise() -> None:
-    p = OcclusionParams(swaps=1, remove_cube=True, noise="parametric")
-    trials = [run_trial(s, p) for s in range(2)] + [
-        run_trial(0, OcclusionParams(swaps=1, remove_cube=True, noise="image"))
-    ]
-    assert summarize(trials)["surprise_rate_control"] == 1.0
+def test_the_secret_removal_raises_a_surprise_and_a_normal_trial_none() -> None:
+    """The expectation is checked on every trial: lifting box A off a cube that is there
+    raises nothing; off a cube secretly removed, a surprise."""
+    ctl = OcclusionParams(swaps=1, remove_cube=True, ending="lift", noise="parametric")
+    lifted = OcclusionParams(swaps=1, ending="lift", noise="parametric")
+    trials = [run_trial(s, ctl) for s in range(2)] + [run_trial(s, lifted) for s in range(2)]
+    trials.append(run_trial(0, OcclusionParams(swaps=1, remove_cube=True, noise="image")))
+    trials.append(run_trial(0, OcclusionParams(swaps=1, ending="lift", noise="image")))
+    s = summarize(trials)
+    assert s["surprise_rate_control"] == 1.0 and s["false_surprises"] == 0, s
+    assert s["pass"]["0 false surprises"] and s["pass"]["the control raises a surprise"]
+
+
+def test_options_a_trial_would_ignore_are_refused() -> None:
+    from agents.experiments.calibration import CalibrationParams
+
+    with pytest.raises(ValueError, match="push_past is the push ending's"):
+        OcclusionParams(ending="lift", push_past=150.0)
+    with pytest.raises(ValueError, match="resolution is the image pipeline's"):
+        CalibrationParams(noise="parametric", resolution="1280x720")
 
 
 def test_the_command_writes_results(tmp_path: Path) -> None:
