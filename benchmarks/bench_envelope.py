@@ -56,6 +56,15 @@ SWEEPS: dict[str, tuple[str, list[str], list[str], list[str], str, int, int]] = 
         20,
         2,
     ),
+    "e2-protocol-cells": (  # every cell of protocol 5.2: views x cost x resolution x maxfev
+        "calibration",
+        ["--views", "both", "--cost", "both"],
+        ["resolution=640x480,1280x720", "maxfev=1000,5000"],
+        ["resolution=640x480", "maxfev=1000"],
+        "--trials",
+        20,
+        2,
+    ),
     "e2-cubes-camera": (
         "calibration",
         ["--views", "four", "--heldout-layouts", "0"],

@@ -258,7 +258,7 @@ def heat_map(
                 ha="center",
                 va="center",
                 fontsize=8,
-                color="white" if p["holds"] else "red",
+                color="black" if p["holds"] else "red",
                 fontweight="bold",
             )
             if not p["holds"]:
