@@ -158,11 +158,12 @@ def main() -> None:
             (s["carried_error_median_mm"] or 99) <= 15,
         )
         row(
-            f"{tag}: placed cube error median / max",
-            f"{s['placed_error_median_mm']:.2f} / {s['placed_error_max_mm']:.2f}",
+            f"{tag}: placed cube error median / max; trials over 5 mm",
+            f"{s['placed_error_median_mm']:.2f} / {s['placed_error_max_mm']:.2f}; "
+            f"{s['placed_over_5mm']}",
             "mm",
-            "<= 5",
-            s["placed_error_median_mm"] <= 5,
+            "<= 5 each",
+            s["pass"]["placed within 5 mm (every trial)"],
         )
         row(f"{tag}: trials, wall time", f"{3 * n}, {time.perf_counter() - t0:.1f} s", "")
     report("sim", rows, args.out)
