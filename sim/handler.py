@@ -6,8 +6,8 @@ its node when the node's RT pose changes, through filters whose gains follow the
 perception states (``perception_sigma_mm`` for objects, ``fingertip_sigma_mm`` for fingertips;
 see :mod:`sim.tracking`): a free object seen again moves part of the way, by a Kalman gain, or
 all of it when the reading is too far to be noise (a real move), and never into another body;
-a body a hand moves (a box) is pulled along a constant-velocity track of its readings; a
-fingertip touches an object when a sequential test on its noisy distances says so. A node
+a body a hand moves (a box) is pulled along a resting / moving track of its readings; a
+fingertip's contact is held through noisy readings until the evidence against it is strong. A node
 deleted takes its body along.
 
 Simulation -> graph: after each tick, the simulator's pose of every dynamic body is written as
@@ -20,6 +20,7 @@ nothing here waits for wall time.
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -215,11 +216,8 @@ class SimulationHandler:
         w = self.world
         for _ in range(8):  # (a lifted body may then touch a third)
             deepest: tuple[float, Body] | None = None
-            for o in self.bodies.values():
-                if o is b or o.model.ghost or o.model.mass <= 0 or o.constraint is not None:
-                    continue
-                d = w.min_distance_mm(b.body, o.body, 0.0)
-                if d is None or d >= -_INSIDE_MM:
+            for d, o in self._penetrated(b):
+                if o.model.mass <= 0 or o.constraint is not None:
                     continue
                 pa, pb = w.pose(b.body)[:3, 3], w.pose(o.body)[:3, 3]
                 reach = 250.0 * min(min(b.model.size[:2]), min(o.model.size[:2]))  # (half, mm)
@@ -267,13 +265,17 @@ class SimulationHandler:
             self.world.teleport(b.body, now)
 
     def _inside_another(self, b: Body) -> bool:
+        return next(self._penetrated(b), None) is not None
+
+    def _penetrated(self, b: Body) -> Iterator[tuple[float, Body]]:
+        """The bodies (no ghosts) that ``b`` is more than :data:`_INSIDE_MM` inside, with the
+        signed distance (mm, negative) between them."""
         for other in self.bodies.values():
             if other is b or other.model.ghost:
                 continue
             d = self.world.min_distance_mm(b.body, other.body, 0.0)
             if d is not None and d < -_INSIDE_MM:
-                return True
-        return False
+                yield d, other
 
     # --- simulation -> graph ------------------------------------------------------------------
 
