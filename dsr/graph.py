@@ -64,7 +64,7 @@ from dsr.model import RT, Attribute, ChangeEvent, Edge, EdgeKey, EventKind, Node
 from dsr.registry import Registry, default_registry
 from dsr.rt import RTAPI
 from dsr.rtmath import Array
-from dsr.sync import MAX_HELD_OPS, Sync
+from dsr.sync import MAX_HELD_OPS, REPLAY_S, Sync
 from dsr.transport import Capabilities, LazyPublish, Transport
 from dsr.values import ValueType, coerce, infer_type, to_wire
 
@@ -123,7 +123,9 @@ class Graph:
     reproducible run). Graves (deleted node ids) are collected once every member holds them
     alike and they are ``grave_age`` s old (default: twice ``max_clock_drift``, at least
     MIN_GRAVE_AGE_S); a replica silent for ``member_ttl`` s stops counting as a member
-    (:mod:`dsr._graves`).
+    (:mod:`dsr._graves`). ``replay``: how long (s) this replica keeps its own deltas to send
+    again to a peer heard again after a silence (:mod:`dsr._replay`; default REPLAY_S, at most
+    half ``max_clock_drift``; 0: none).
     """
 
     def __init__(
@@ -143,6 +145,7 @@ class Graph:
         max_attr_bytes: int = DEFAULT_MAX_ATTR_BYTES,
         reply_bytes_per_s: float = 1 << 20,
         reply_burst_bytes: int = 8 << 20,
+        replay: float | None = None,
         monotonic: Callable[[], float] = time.monotonic,
         rng: random.Random | None = None,
     ) -> None:
@@ -152,6 +155,8 @@ class Graph:
             raise DSRError(f"a graph name is a non-empty string, got {name!r}")
         if history < 1:
             raise DSRError("history must be >= 1")
+        if replay is not None and not (isinstance(replay, int | float) and replay >= 0):
+            raise DSRError(f"replay must be a number of seconds >= 0, got {replay!r}")
         if type(max_attr_bytes) is not int or max_attr_bytes < 1:
             raise DSRError(f"max_attr_bytes must be a positive int, got {max_attr_bytes!r}")
         self.agent_id = agent_id
@@ -201,6 +206,7 @@ class Graph:
             if grave_age is None
             else grave_age,
             member_ttl_s=member_ttl,
+            replay_s=min(REPLAY_S, max_clock_drift / 2) if replay is None else replay,
             hlc_now=self.clock.peek,
             now=monotonic,
             rng=rng,
@@ -267,6 +273,7 @@ class Graph:
             core.merge(op, local=True)
         if self.transport is not None:
             self._outbox.extend(ops)
+            self._sync.replay.add(ops)
 
     def _flush(self) -> None:
         with self._lock:
@@ -555,6 +562,7 @@ class Graph:
                     core = self._core
                     for op in ops:
                         core.merge(op, local=True)
+                    self._sync.replay.add(ops)
                 else:
                     self._commit(ops)
             finally:
@@ -810,7 +818,7 @@ class Graph:
                         for msg in msgs:
                             core.sender = msg.sender
                             if network:
-                                self._sync.heard(msg.sender)
+                                self._sync.heard(msg.sender, msg.kind)
                             self._apply_remote(msg, network)
                     finally:
                         self._depth -= 1
@@ -829,7 +837,7 @@ class Graph:
         groups = msg.groups if msg.kind == wire.MsgKind.DELTAS else None
         if network:
             with self._lock:
-                self._sync.heard(msg.sender)
+                self._sync.heard(msg.sender, msg.kind)
         for group in groups if groups is not None else [None]:
             with self._lock:
                 self._depth += 1

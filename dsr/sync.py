@@ -25,6 +25,11 @@ a document from the provider that syncs it). It speaks through the transport's
   Replies go only to live peers and within a per-peer byte budget (forged digests cannot make
   a replica an amplifier), and relayed entries are taken only from a peer this replica asked
   within :data:`ASK_WINDOW_S`.
+- Replay after a silence: a replica that hears a peer again first sends it, as its own
+  deltas, the last write of each register it made since shortly before it last heard that
+  peer (:data:`REPLAY_MARGIN_S`, :mod:`dsr._replay`), those it still holds: each replica
+  gets what it missed from the writers themselves, before any digest, and anti-entropy
+  finds little left. A joiner (it says HELLO) gets none: it takes a snapshot.
 - Joining: fetch a snapshot from a ready peer (each peer a short while at first, twice as
   long each round), then say HELLO the way deltas go until every live peer and every agent
   the graph lists answered (*ready means reachable*). Writes made meanwhile are held and leave
@@ -53,6 +58,7 @@ from dsr._reconcile import (
     scan,
     with_offered,
 )
+from dsr._replay import ReplayLog, current
 from dsr.errors import DSRError, JoinTimeout
 from dsr.registry import Registry
 from dsr.transport import Capabilities
@@ -64,6 +70,10 @@ __all__ = [
     "HOLD_S",
     "JOIN_FIRST_TRY_S",
     "MAX_HELD_OPS",
+    "MAX_REPLAY_OPS",
+    "REPLAY_CHUNK_OPS",
+    "REPLAY_MARGIN_S",
+    "REPLAY_S",
     "RESUME_WAIT_S",
     "SILENT_TICKS",
     "ByteBudget",
@@ -94,6 +104,15 @@ HOLD_S = 0.25
 """How long a replica in several exchanges at once holds back the bitmap of its answer to one
 peer while another exchange may still bring it what that bitmap would ask for (the bitmap is
 then made anew: after a partition, the other side's writes come from one peer, not each)."""
+REPLAY_S = 30.0
+"""How long a replica keeps its own deltas to replay to a peer heard again (:mod:`dsr._replay`;
+a graph keeps at most half its clock drift: older replayed deltas would be refused as stale)."""
+REPLAY_MARGIN_S = 0.5
+"""A replay starts this long before the peer was last heard (what was in flight then)."""
+MAX_REPLAY_OPS = 50_000
+"""Registers the replay log keeps (one replay sends at most half the per-peer reply burst)."""
+REPLAY_CHUNK_OPS = 2_000
+"""Ops per replayed delta message."""
 MAX_HELD_OPS = 20_000
 """Ops written while joining that are kept to send afterwards (older ones go by anti-entropy)."""
 
@@ -108,6 +127,11 @@ def _put(records: dict[Any, Any], key: Any, value: Any) -> None:
     if len(records) > _MAX_RECORDS:
         records.clear()
     records[key] = value
+
+
+def _const(payload: bytes) -> Callable[[], bytes]:
+    """A payload already made, as :meth:`Sync._reply` takes one."""
+    return lambda: payload
 
 
 class ByteBudget:
@@ -156,6 +180,7 @@ class Sync:
         reply_burst_bytes: int,
         grave_age_s: float = 120.0,
         member_ttl_s: float = 3600.0,
+        replay_s: float = REPLAY_S,
         hlc_now: Callable[[], int] | None = None,
         now: Callable[[], float] = time.monotonic,
         rng: random.Random | None = None,
@@ -198,7 +223,14 @@ class Sync:
         self._asked_all = -1e18  # when we last offered our digest to every peer
         self.replies_refused = 0
         # payload bytes this replica sent for sync, by what they were
-        self.bytes_sent = {"digest": 0, "summary": 0, "entries": 0, "snapshot": 0, "graves": 0}
+        self.bytes_sent = {
+            "digest": 0,
+            "summary": 0,
+            "entries": 0,
+            "snapshot": 0,
+            "graves": 0,
+            "replay": 0,
+        }
         # Joiners bootstrap only from replicas that know the graph: not while this one is
         # joining, nor while it is empty and has never joined (it may be a joiner about to).
         self.joining = False
@@ -219,6 +251,10 @@ class Sync:
         self._deferred: dict[int, float] = {}  # ... unless they offer first, until then
         self._again: dict[int, float] = {}  # peer -> when heard again (within RESUME_WAIT_S)
         self.resumed = 0
+        self.replay = ReplayLog(replay_s, MAX_REPLAY_OPS, now)  # our writes, to send again
+        self._replayed: dict[int, float] = {}  # peer -> the silence (its start) replayed for
+        self._replay_due: dict[int, float] = {}  # peer appeared again -> when last heard
+        self.replays = 0  # replays sent (each: a peer heard again, our deltas since)
         self.graves = GraveCollector(
             core.graves,
             hlc_now if hlc_now is not None else (lambda: core.max_hlc),
@@ -301,6 +337,9 @@ class Sync:
             with self._lock:
                 for peer in sorted(now - known):
                     self._heard_again(peer)
+                    last = self._heard.get(peer)
+                    if last is not None:  # (replayed once it is heard: not to a joiner)
+                        _put(self._replay_due, peer, last)
             for peer in self.take_resumed():
                 if peer in self.peers():
                     self.anti_entropy(peer, offer=True)
@@ -312,9 +351,11 @@ class Sync:
         scheduler.add_tick(RESUME_WAIT_S, offer_deferred)
         scheduler.watch_peers(appeared)
 
-    def heard(self, sender: int) -> None:
-        """A message of ``sender`` arrived (under the lock): after SILENT_TICKS ticks of
-        silence, our digest goes to it once the lock is released (:meth:`take_resumed`)."""
+    def heard(self, sender: int, kind: wire.MsgKind | None = None) -> None:
+        """A message of ``sender`` (of ``kind``) arrived (under the lock): after SILENT_TICKS
+        ticks of silence, or after it appeared again, our deltas since are replayed to it
+        (not to a joiner, which says HELLO and takes a snapshot) and our digest goes to it
+        once the lock is released (:meth:`take_resumed`)."""
         if self.every is None:
             return
         now = self.now()
@@ -322,10 +363,42 @@ class Sync:
         if last is None and len(self._heard) > 4096:
             self._heard.clear()  # (forged senders: forget, do not grow)
         self._heard[sender] = now
+        due = self._replay_due.pop(sender, None) if self._replay_due else None
         if last is not None and now - last > SILENT_TICKS * self.every:
             log.debug("graph %r: agent %d heard again after %.1f s", self.name, sender, now - last)
             self.resumed += 1
             self._heard_again(sender)
+            due = last
+        if due is not None and kind != wire.MsgKind.HELLO:
+            self._replay_to(sender, due)
+
+    def _replay_to(self, peer: int, last: float | None) -> None:
+        """Queue our writes since shortly before ``peer`` was ``last`` heard, once per silence
+        (under the lock; :mod:`dsr._replay`): the last of each register, those still held,
+        as our deltas; at most half its reply burst, and none once its reply budget is
+        spent."""
+        if last is None or self.replay.max_age_s <= 0 or self._replayed.get(peer) == last:
+            return
+        _put(self._replayed, peer, last)
+        ops = current(self._core, self.replay.since(last - REPLAY_MARGIN_S))
+        if not ops:
+            return
+        self.replays += 1
+        room, i = self.reply_burst_bytes // 2, 0
+        while i < len(ops):
+            chunk = ops[i : i + REPLAY_CHUNK_OPS]
+            payload = wire.encode_deltas([chunk], self.agent_id, self._registry)
+            if len(payload) > room:  # the part of it that fits, the oldest first
+                chunk = chunk[: len(chunk) * room // len(payload) - 1]
+                if not chunk:
+                    break
+                payload = wire.encode_deltas([chunk], self.agent_id, self._registry)
+                if len(payload) > room:
+                    break
+            room -= len(payload)
+            i += len(chunk)
+            if not self._reply(peer, _const(payload), "replay"):
+                break
 
     def _heard_again(self, peer: int) -> None:
         """``peer`` was heard again after a silence, or appeared (under the lock): when to

@@ -131,12 +131,14 @@ def test_the_sync_protocol_runs_on_the_injected_clock_and_random_source() -> Non
     assert asks(2) == 1
 
 
-def _silenced() -> tuple[Hub, FakeMonotonic, Graph, Graph]:
-    """Two live replicas whose network went silent for 5 ticks while ``a`` wrote."""
+def _silenced(replay: float = 0.0) -> tuple[Hub, FakeMonotonic, Graph, Graph]:
+    """Two live replicas whose network went silent for 5 ticks while ``a`` wrote (``replay``:
+    their replay of deltas, off unless given: most tests here are of anti-entropy alone)."""
     clock = FakeMonotonic()
     hub = Hub(seed=4, clock=clock)
     graphs = [
-        Graph(i + 1, transport=hub.transport(scheduled=True), monotonic=clock) for i in range(3)
+        Graph(i + 1, transport=hub.transport(scheduled=True), monotonic=clock, replay=replay)
+        for i in range(3)
     ]
     for g in graphs:
         g.start_anti_entropy(1.0)
@@ -211,16 +213,22 @@ def test_the_larger_id_heard_again_offers_if_the_smaller_did_not_within_the_wait
 
 
 def _cut_off(
-    hold: bool, monkeypatch: pytest.MonkeyPatch, cut: int = 2, live: bool = False
-) -> tuple[int, list[int], list[tuple[int, int]]]:
+    hold: bool,
+    monkeypatch: pytest.MonkeyPatch,
+    cut: int = 2,
+    live: bool = False,
+    replay: float = 0.0,
+) -> tuple[int, list[int], list[tuple[int, int]], list[int]]:
     """Replica ``cut`` of 4 cut off while everyone writes, then healed: how many hub rounds
     until all agree (the clock standing still), the entry bytes each replica sent in that
-    time, and (from, to) of each summary answering a digest. ``live``: the peers stay listed
-    through the cut (a Zenoh lease longer than it), and are heard again after it."""
+    time, (from, to) of each summary answering a digest, and the replay bytes each sent.
+    ``live``: the peers stay listed through the cut (a Zenoh lease longer than it), and are
+    heard again after it.
+    ``replay``: the replicas' replay of deltas (off: anti-entropy alone)."""
     monkeypatch.setattr(sync, "HOLD_S", 0.25 if hold else 0.0)
     clock = FakeMonotonic()
     hub = Hub(seed=6, clock=clock)
-    graphs = _replicas_on(hub, clock, 4)
+    graphs = _replicas_on(hub, clock, 4, replay)
     for g in graphs:
         g.start_anti_entropy(1.0)
     root = graphs[0].insert_node("root", "root")
@@ -239,6 +247,7 @@ def _cut_off(
             hub.pump(2)
     hub.run_until_quiet()
     before = [g.stats()["sync_bytes_entries"] for g in graphs]
+    replayed = [g.stats()["sync_bytes_replay"] for g in graphs]
     answers = _answers_to_digests(hub, graphs[0].registry)
     hub.heal()
     if live:  # (each is heard again by its next message)
@@ -250,12 +259,14 @@ def _cut_off(
         hub.pump()
         rounds += 1
     after = [g.stats()["sync_bytes_entries"] for g in graphs]
-    return rounds, [x - b for x, b in zip(after, before, strict=True)], answers
+    replays = [g.stats()["sync_bytes_replay"] - r for g, r in zip(graphs, replayed, strict=True)]
+    return rounds, [x - b for x, b in zip(after, before, strict=True)], answers, replays
 
 
-def _replicas_on(hub: Hub, clock: FakeMonotonic, n: int) -> list[Graph]:
+def _replicas_on(hub: Hub, clock: FakeMonotonic, n: int, replay: float = 0.0) -> list[Graph]:
     return [
-        Graph(i + 1, transport=hub.transport(scheduled=True), monotonic=clock) for i in range(n)
+        Graph(i + 1, transport=hub.transport(scheduled=True), monotonic=clock, replay=replay)
+        for i in range(n)
     ]
 
 
@@ -270,8 +281,8 @@ def test_a_replica_cut_off_from_several_leads_the_exchanges_and_is_sent_their_wr
     bitmaps it answers with wait while another exchange may still bring it what it lacks, so
     that the other side's writes come from one peer, not from each. The same whether the
     peers vanished during the cut or stayed listed and went silent."""
-    rounds, sent, answers = _cut_off(True, monkeypatch, cut, live)
-    plain_rounds, plain, _ = _cut_off(False, monkeypatch, cut, live)
+    rounds, sent, answers, _ = _cut_off(True, monkeypatch, cut, live)
+    plain_rounds, plain, _, _ = _cut_off(False, monkeypatch, cut, live)
     others = [p for p in (1, 2, 3, 4) if p != cut]
     assert sorted(answers) == [(p, cut) for p in others]  # one exchange each, it offered
     majority = [sent[p - 1] for p in others]
@@ -280,6 +291,97 @@ def test_a_replica_cut_off_from_several_leads_the_exchanges_and_is_sent_their_wr
     assert sorted(majority)[1] < 0.1 * max(majority), sent  # only one of them did
     assert sum(majority) < 0.5 * sum(plain_majority)
     assert rounds <= plain_rounds + 1
+
+
+@pytest.mark.parametrize("live", [False, True])
+@pytest.mark.parametrize("cut", [1, 4])
+def test_after_a_cut_each_replica_replays_its_own_writes_and_anti_entropy_finds_little(
+    cut: int, live: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With replay on (the default), every replica sends the peers it hears again its own
+    writes of the cut: the cut-off replica gets each peer's writes from their author, the
+    peers get its writes from it. Where the peers stayed listed (a lease longer than the cut)
+    the replays go before any digest, and the anti-entropy exchange that still runs sends a
+    small part of the entries it sends without replay; where they vanished and appeared
+    again, the digests offered at once go first, and the replays follow the first message
+    heard (a joiner, which says HELLO, gets none)."""
+    rounds, sent, _, replays = _cut_off(True, monkeypatch, cut, live, replay=30.0)
+    plain_rounds, plain, _, plain_replays = _cut_off(True, monkeypatch, cut, live)
+    assert plain_replays == [0, 0, 0, 0]
+    assert all(r > 0 for r in replays), replays  # each replays its own writes
+    others = [replays[p - 1] for p in (1, 2, 3, 4) if p != cut]
+    assert replays[cut - 1] > 2 * max(others)  # it sends its writes to each of three
+    if live:
+        assert sum(sent) < 0.2 * sum(plain), (sent, plain)
+    assert rounds <= plain_rounds
+
+
+def test_a_peer_heard_again_is_sent_our_deltas_of_the_silence_before_any_digest() -> None:
+    """The replay goes at once, before the digest wait (RESUME_WAIT_S) ends: the peer has
+    the writes it missed in the next round, the clock standing still; once per silence."""
+    hub, clock, a, b = _silenced(replay=30.0)
+    kinds: list[wire.MsgKind] = []  # what a sent b from now on
+    enqueue = hub.enqueue
+
+    def spy(src: int, dst: int, data: bytes) -> None:
+        if (src, dst) == (1, 2):
+            kinds.append(wire.decode(data, a.registry).kind)
+        enqueue(src, dst, data)
+
+    hub.enqueue = spy  # type: ignore[method-assign]
+    b.set_attr("cup", "color", "red")  # the first message a hears from b again
+    hub.pump(2)
+    assert b.get_attr("cup", "pos_x") == 4.0
+    assert kinds == [wire.MsgKind.DELTA] and a.sync.replays == 1
+    b.set_attr("cup", "color", "blue")  # heard again once per silence: no second replay
+    hub.pump(2)
+    assert a.sync.replays == 1
+    for _ in range(4):  # anti-entropy still runs and agrees (bounded: a few waits)
+        clock.advance(RESUME_WAIT_S)
+        hub.pump(8)
+    assert a.state_digest() == b.state_digest()
+
+
+def test_a_replay_is_capped_by_half_the_peers_reply_burst() -> None:
+    """A peer heard again gets at most half its reply burst replayed (the rest of the
+    silence comes by anti-entropy): a peer that goes silent and comes back cannot make a
+    replica send more than its reply budget allows."""
+    clock = FakeMonotonic()
+    hub = Hub(seed=4, clock=clock)
+    a, b = (
+        Graph(
+            i + 1,
+            transport=hub.transport(scheduled=True),
+            monotonic=clock,
+            reply_burst_bytes=4000,
+        )
+        for i in range(2)
+    )
+    for g in (a, b):
+        g.start_anti_entropy(1.0)
+    a.insert_node("object", "cup")
+    hub.run_until_quiet()
+    b.set_attr("cup", "pos_y", 1.0)
+    hub.run_until_quiet()
+    hub.faults = Faults(drop=1.0)
+    for i in range(200):
+        a.set_attr("cup", f"x{i}", float(i))
+        if i % 40 == 0:
+            clock.advance(1.0)
+        hub.pump()
+    hub.faults = Faults()
+    b.set_attr("cup", "color", "red")
+    hub.pump(2)
+    assert a.sync.replays == 1
+    assert 0 < a.stats()["sync_bytes_replay"] <= 2000
+    assert b.get_attr("cup", "x0", None) is not None  # the oldest first
+    assert b.get_attr("cup", "x199", None) is None  # the rest: anti-entropy
+    for _ in range(40):
+        if a.state_digest() == b.state_digest():
+            break
+        clock.advance(0.5)
+        hub.pump(8)
+    assert a.state_digest() == b.state_digest()
 
 
 def test_of_two_crossing_digests_only_the_smaller_ids_is_answered() -> None:
