@@ -90,7 +90,8 @@ def _simulated(agent: ArmControllerAgent) -> Devices:
     hand_eye = g.rt.transform(p.gripper, p.camera)
 
     def pose() -> Array:
-        return g.rt.transform("root", p.arm_base) @ arm.tool_pose() @ hand_eye
+        world: Array = g.rt.transform("root", p.arm_base) @ arm.tool_pose() @ hand_eye
+        return world
 
     camera = SimulatedWristCamera(
         agent.intr, pose, cubes=p.cubes, seed=p.seed, truth_out=p.truth_out

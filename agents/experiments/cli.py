@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -381,9 +381,7 @@ def build_occlusion(args: argparse.Namespace) -> Any:
             noise=args.noise,
         )
         # (the control lifts box A at the end: the expectation is checked as it comes off)
-        control = OcclusionParams(
-            **{**base.__dict__, "remove_cube": True, "ending": "lift", "push_past": None}
-        )
+        control = replace(base, remove_cube=True, ending="lift", push_past=None)
     except ValueError as exc:
         raise _fail("occlusion", exc) from None
     cells = {"trial": _cell(run_trial, (), (base,))}

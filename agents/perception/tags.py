@@ -175,7 +175,8 @@ class CubeTagEstimator:
             ray = np.array(
                 [(px[0] - self.intr.cx) / self.intr.fx, (px[1] - self.intr.cy) / self.intr.fy, 1.0]
             )
-            return ray * (float(normal @ c) / float(normal @ ray))
+            point: Array = ray * (float(normal @ c) / float(normal @ ray))
+            return point
 
         centre3 = on_plane(_diagonal_centre(corners))
         right = on_plane((corners[1] + corners[2]) / 2) - on_plane((corners[0] + corners[3]) / 2)
