@@ -3,13 +3,15 @@
     python benchmarks/bench_heal.py                  # 20,000 operations of history each
     python benchmarks/bench_heal.py --history 5000 --cut 4
     python benchmarks/bench_heal.py --quick          # small counts, to check the script runs
+    python benchmarks/bench_heal.py --no-replay      # anti-entropy alone (no replay)
 
 Four replicas with periodic anti-entropy on the hub's clock write the consistency benchmark's
 `mixed` workload; then one is cut off (a live partition: its peers stay listed, as Zenoh's do
 when the lease outlasts the cut) for 10 s of ticks while each writes 250 operations a second,
 and the cut heals. The heal runs under cProfile until every digest agrees, and the figures
 are its CPU by what it was spent on (the scans of the groups either side changed, merging,
-decoding, encoding), the messages and bytes of the exchange, and the size of the summaries.
+decoding, encoding, the replays of each replica's own writes), the messages and bytes of the
+exchange, the size of the summaries, and the bytes replayed.
 Network, Zenoh and the other processes of a real run are left out: this is the replicas' own
 work, the part the protocol decides. Writes benchmarks/results/heal.json.
 """
@@ -40,14 +42,21 @@ PHASES = {
     "merge": [("_core.py", "merge")],
     "decode": [("wire.py", "decode")],
     "encode": [("wire.py", "encode_ops")],
+    "replay (making them)": [("sync.py", "_replay_to")],
 }
 
 
-def _world(seed: int) -> tuple[Hub, FakeMonotonic, list[Graph], list[Workload]]:
+def _world(seed: int, replay: bool) -> tuple[Hub, FakeMonotonic, list[Graph], list[Workload]]:
     clock = FakeMonotonic()
     hub = Hub(seed=seed, clock=clock)
     graphs = [
-        Graph(i + 1, transport=hub.transport(scheduled=True), monotonic=clock) for i in range(4)
+        Graph(
+            i + 1,
+            transport=hub.transport(scheduled=True),
+            monotonic=clock,
+            replay=None if replay else 0.0,
+        )
+        for i in range(4)
     ]
     for g in graphs:
         g.start_anti_entropy(EVERY_S)
@@ -69,9 +78,11 @@ def _write(hub: Hub, clock: FakeMonotonic, works: list[Workload], seconds: float
     hub.run_until_quiet()
 
 
-def heal(history: int, cut: int, seed: int, profiled: bool = True) -> dict[str, Any]:
+def heal(
+    history: int, cut: int, seed: int, profiled: bool = True, replay: bool = True
+) -> dict[str, Any]:
     """One heal; its CPU and (``profiled``) what it went on."""
-    hub, clock, graphs, works = _world(seed)
+    hub, clock, graphs, works = _world(seed, replay)
     _write(hub, clock, works, history / RATE)
     hub.partition([cut], [g.agent_id for g in graphs if g.agent_id != cut], live=True)
     _write(hub, clock, works, CUT_S)
@@ -97,6 +108,7 @@ def heal(history: int, cut: int, seed: int, profiled: bool = True) -> dict[str, 
         on()
         enqueue(src, dst, data)
 
+    replayed = sum(g.stats()["sync_bytes_replay"] for g in graphs)
     hub.enqueue = count  # type: ignore[method-assign]
     t0 = time.process_time()
     on()
@@ -135,6 +147,7 @@ def heal(history: int, cut: int, seed: int, profiled: bool = True) -> dict[str, 
         "edges": len(graphs[0].edges()),
         "profiled_s": total,
         "phases": phases,
+        "replay_bytes": sum(g.stats()["sync_bytes_replay"] for g in graphs) - replayed,
         **sent,
     }
 
@@ -144,10 +157,12 @@ def main() -> None:
     ap.add_argument("--history", type=int, default=20_000, help="operations each before the cut")
     ap.add_argument("--cut", type=int, default=2, choices=[1, 2, 3, 4], help="the replica cut off")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-replay", action="store_true", help="anti-entropy alone")
     args = ap.parse_args()
     history = 500 if args.quick else args.history
-    r = heal(history, args.cut, args.seed)
-    plain = heal(history, args.cut, args.seed, profiled=False)
+    replay = not args.no_replay
+    r = heal(history, args.cut, args.seed, replay=replay)
+    plain = heal(history, args.cut, args.seed, profiled=False, replay=replay)
     for x in (r, plain):
         if not x["agreed"]:
             raise SystemExit(f"the replicas did not agree within {x['rounds']} rounds")
@@ -170,6 +185,7 @@ def main() -> None:
         {"figure": "sync messages", "value": r["messages"], "unit": ""},
         {"figure": "sync bytes", "value": r["bytes"], "unit": "B"},
         {"figure": "hashes in summaries", "value": r["summary_hashes"], "unit": ""},
+        {"figure": "replayed (own writes again)", "value": r["replay_bytes"], "unit": "B"},
     ]
     report("heal", rows, args.out)
 

@@ -23,52 +23,56 @@ before. Nothing depends on it.
 
 from __future__ import annotations
 
-from collections import OrderedDict
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from typing import Any
 
 from dsr._core import Core
 from dsr._ops import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, Op
 
-__all__ = ["ReplayLog", "current"]
+__all__ = ["TRIM_EVERY", "ReplayLog", "current", "stamp"]
+
+TRIM_EVERY = 1024
+"""Writes between two passes that forget what is too old."""
 
 _ATTRS = (KIND_A, KIND_B)
 _ORDER = {KIND_N: 0, KIND_E: 1, KIND_A: 2, KIND_B: 3, KIND_G: 4}  # nodes before what hangs
 
 
 class ReplayLog:
-    """The last write of each register this replica made in the last ``max_age_s`` seconds
-    (0: none are kept), at most ``max_ops`` of them (the oldest go first). Written and read
-    under the replica's lock."""
+    """The last write of each register this replica made within ``max_age_s`` of its latest
+    (0: none are kept), at most ``max_ops`` of them (past it, the oldest tenth goes), by their
+    stamps. Written and read under the replica's lock. A write costs a dict update; what is
+    too old goes in batches (every :data:`TRIM_EVERY` writes, and at each read)."""
 
-    __slots__ = ("_ops", "max_age_s", "max_ops", "now")
+    __slots__ = ("_adds", "_ops", "max_age_s", "max_ops")
 
-    def __init__(self, max_age_s: float, max_ops: int, now: Callable[[], float]) -> None:
+    def __init__(self, max_age_s: float, max_ops: int) -> None:
         self.max_age_s = max_age_s
         self.max_ops = max_ops
-        self.now = now
-        self._ops: OrderedDict[tuple[Any, ...], tuple[float, Op]] = OrderedDict()
+        self._ops: dict[tuple[Any, ...], Op] = {}  # in the order written
+        self._adds = 0
 
     def add(self, ops: Iterable[Op]) -> None:
-        """Ops this replica wrote (and sends as its deltas)."""
+        """Ops this replica wrote (and sends as its deltas), stamped now."""
         if self.max_age_s <= 0:
             return
-        now = self.now()
         log = self._ops
         o: Any
         for o in ops:
             key = (o[0], o[1], o[2]) if o[0] in _ATTRS else (o[0], o[1])
-            log[key] = (now, o)
-            log.move_to_end(key)
-        self._trim(now)
+            log.pop(key, None)  # (then set again: last in the order)
+            log[key] = o
+        self._adds += 1
+        if self._adds >= TRIM_EVERY or len(log) > self.max_ops:
+            self._trim()
 
-    def since(self, t: float) -> list[Op]:
-        """The last write of each register written at or after ``t`` (and within
-        ``max_age_s``), oldest first."""
-        self._trim(self.now())
+    def since(self, hlc: int) -> list[Op]:
+        """The last write of each register stamped at or after ``hlc`` (and within
+        ``max_age_s`` of the latest), oldest first."""
+        self._trim()
         out: list[Op] = []
-        for at, op in reversed(self._ops.values()):
-            if at < t:
+        for op in reversed(self._ops.values()):
+            if stamp(op) < hlc:
                 break
             out.append(op)
         out.reverse()
@@ -77,11 +81,26 @@ class ReplayLog:
     def __len__(self) -> int:
         return len(self._ops)
 
-    def _trim(self, now: float) -> None:
+    def _trim(self) -> None:
+        self._adds = 0
         log = self._ops
-        oldest = now - self.max_age_s
-        while log and (len(log) > self.max_ops or next(iter(log.values()))[0] < oldest):
-            log.popitem(last=False)
+        if not log:
+            return
+        oldest = stamp(next(reversed(log.values()))) - int(self.max_age_s * 1e9)
+        keep = len(log) if len(log) <= self.max_ops else self.max_ops * 9 // 10
+        doomed: list[tuple[Any, ...]] = []
+        for key, op in log.items():
+            if stamp(op) >= oldest and len(log) - len(doomed) <= keep:
+                break
+            doomed.append(key)
+        for key in doomed:
+            del log[key]
+
+
+def stamp(op: Op) -> int:
+    """The hlc ``op`` is stamped with."""
+    o: Any = op
+    return int(o[3].hlc) if o[0] in _ATTRS else int(o[-2])
 
 
 def current(core: Core, ops: list[Op]) -> list[Op]:

@@ -251,13 +251,14 @@ class Sync:
         self._deferred: dict[int, float] = {}  # ... unless they offer first, until then
         self._again: dict[int, float] = {}  # peer -> when heard again (within RESUME_WAIT_S)
         self.resumed = 0
-        self.replay = ReplayLog(replay_s, MAX_REPLAY_OPS, now)  # our writes, to send again
+        self.replay = ReplayLog(replay_s, MAX_REPLAY_OPS)  # our writes, to send again
         self._replayed: dict[int, float] = {}  # peer -> the silence (its start) replayed for
         self._replay_due: dict[int, float] = {}  # peer appeared again -> when last heard
         self.replays = 0  # replays sent (each: a peer heard again, our deltas since)
+        self._hlc_now = hlc_now if hlc_now is not None else (lambda: core.max_hlc)
         self.graves = GraveCollector(
             core.graves,
-            hlc_now if hlc_now is not None else (lambda: core.max_hlc),
+            self._hlc_now,
             core.drop_epoch,
             collected=core.collected,
             age_s=grave_age_s,
@@ -380,7 +381,10 @@ class Sync:
         if last is None or self.replay.max_age_s <= 0 or self._replayed.get(peer) == last:
             return
         _put(self._replayed, peer, last)
-        ops = current(self._core, self.replay.since(last - REPLAY_MARGIN_S))
+        # (the stamp time then: now's, less the time since; a jump of the clock meanwhile
+        # leaves a few writes to anti-entropy)
+        back = self.now() - last + REPLAY_MARGIN_S
+        ops = current(self._core, self.replay.since(self._hlc_now() - int(back * 1e9)))
         if not ops:
             return
         self.replays += 1

@@ -6,8 +6,9 @@ from dsr import Graph, Hub
 from dsr._ops import KIND_A, KIND_B, KIND_E, KIND_G, KIND_N, NodeAttrOp
 from dsr._replay import ReplayLog, current
 from dsr.model import Attribute
-from dsr.testing import FakeMonotonic
 from dsr.values import ValueType
+
+S = 10**9  # 1 s in stamp units (ns)
 
 
 def _op(nid: int, name: str, hlc: int, agent: int = 7) -> NodeAttrOp:
@@ -15,26 +16,25 @@ def _op(nid: int, name: str, hlc: int, agent: int = 7) -> NodeAttrOp:
 
 
 def test_the_log_keeps_the_last_write_of_each_register_within_its_age_oldest_first() -> None:
-    clock = FakeMonotonic()
-    log = ReplayLog(10.0, 1000, clock)
-    for i in range(5):  # x written at 0, 4, 8, 12, 16; y at 8 only
-        log.add([_op(1, "x", i)] + ([_op(1, "y", 100)] if i == 2 else []))
-        clock.advance(4.0)
-    # now 20: y (written at 8) is too old; x is there once, its last write
-    assert log.since(0.0) == [_op(1, "x", 4)]
-    assert log.since(16.0) == [_op(1, "x", 4)] and log.since(17.0) == []
-    assert len(log) == 1
+    log = ReplayLog(10.0, 1000)
+    for i in range(5):  # x written at 0, 4, 8, 12, 16 s; y at 8 s only
+        log.add([_op(1, "x", 4 * i * S)] + ([_op(1, "y", 8 * S)] if i == 2 else []))
+    log.add([_op(2, "z", 20 * S)])
+    # the latest stamp is 20 s: y (8 s) is too old; x is there once, its last write
+    assert log.since(0) == [_op(1, "x", 16 * S), _op(2, "z", 20 * S)]
+    assert log.since(17 * S) == [_op(2, "z", 20 * S)] and log.since(21 * S) == []
+    assert len(log) == 2
 
 
 def test_the_log_drops_its_oldest_registers_past_its_size_and_keeps_none_at_age_zero() -> None:
-    clock = FakeMonotonic()
-    log = ReplayLog(10.0, 3, clock)
-    log.add([_op(n, "x", n) for n in range(5)])
-    log.add([_op(2, "x", 9)])  # written again: now the newest
-    assert log.since(0.0) == [_op(3, "x", 3), _op(4, "x", 4), _op(2, "x", 9)]
-    off = ReplayLog(0.0, 3, clock)
+    log = ReplayLog(10.0, 10)
+    log.add([_op(n, "x", n) for n in range(11)])  # one past the size: the oldest tenth goes
+    assert [op[1] for op in log.since(0)] == list(range(2, 11))
+    log.add([_op(2, "x", 99)])  # written again: now the newest
+    assert [op[1] for op in log.since(0)] == [*range(3, 11), 2]
+    off = ReplayLog(0.0, 3)
     off.add([_op(1, "x", 1)])
-    assert off.since(-1.0) == [] and len(off) == 0
+    assert off.since(0) == [] and len(off) == 0
 
 
 def test_a_replay_holds_only_what_the_replica_still_holds_nodes_first() -> None:
@@ -52,7 +52,7 @@ def test_a_replay_holds_only_what_the_replica_still_holds_nodes_first() -> None:
         NodeAttrOp(KIND_A, nid, "pos_x", over._replace(agent_id=9, hlc=over.hlc + 10**9)),
         local=True,  # (merged as is: the admission checks are not what is tested here)
     )
-    ops = current(g._core, log.since(-1e18))
+    ops = current(g._core, log.since(0))
     order = [KIND_N, KIND_E, KIND_A, KIND_B, KIND_G]
     kinds = [op[0] for op in ops]
     assert kinds == sorted(kinds, key=order.index)
