@@ -49,10 +49,16 @@ PHASES = {
 def _world(seed: int, replay: bool) -> tuple[Hub, FakeMonotonic, list[Graph], list[Workload]]:
     clock = FakeMonotonic()
     hub = Hub(seed=seed, clock=clock)
+    t0 = time.time_ns()
+
+    def wall() -> int:  # (the stamps' clock moves with the hub's, as a machine's do)
+        return t0 + int(clock.t * 1e9)
+
     graphs = [
         Graph(
             i + 1,
             transport=hub.transport(scheduled=True),
+            clock=wall,
             monotonic=clock,
             replay=None if replay else 0.0,
         )
