@@ -8,7 +8,9 @@ goes when every member of the graph holds exactly the same graves of it, for the
 holds a node record it could bring back. Members are the live peers and every replica seen
 live or heard from within ``member_ttl`` s: one that is partitioned, stopped or crashed
 blocks collection until it returns, and only one silent for longer than ``member_ttl`` stops
-counting.
+counting. One that closes says so (a LEAVE): it holds nothing any more, and stops counting
+at once (a `cortex` command that read the graph does not hold collection back for an hour);
+it counts again once it reports (the same id running again).
 
 Each replica reports, once per anti-entropy tick, the XOR and count of its graves in every
 epoch old enough (its end ``age`` s behind its stamp time), and those it collected that a
@@ -111,6 +113,7 @@ class GraveCollector:
         self.now = now
         self.reports: dict[int, tuple[float, Report]] = {}  # peer -> (received, report)
         self.seen: dict[int, float] = {}  # peer -> when last seen live (a member till ttl)
+        self.left: set[int] = set()  # peers that said LEAVE and have not reported since
         self.collected = collected  # epoch -> (xor, count, when): the replica's own record
         self.graves_collected = 0
 
@@ -140,6 +143,17 @@ class GraveCollector:
         if len(self.reports) > 4096 and sender not in self.reports:
             self._forget_silent()
         self.reports[sender] = (self.now(), report)
+        self.left.discard(sender)  # (running again: a member again)
+
+    def leave(self, peer: int) -> None:
+        """``peer`` closed its replica (it said LEAVE): it holds nothing it could bring back,
+        so it stops counting as a member now, not ``member_ttl`` after it was last seen; it
+        counts again once it reports (the same id running again)."""
+        if len(self.left) > 4096:
+            self.left.clear()  # (forged senders: forget, do not grow)
+        self.left.add(peer)
+        self.reports.pop(peer, None)
+        self.seen.pop(peer, None)
 
     def _forget_silent(self) -> None:
         since = self.now() - self.member_ttl_s
@@ -150,10 +164,12 @@ class GraveCollector:
 
     def members(self, live: Iterable[int]) -> set[int]:
         """The live peers and every peer seen live or heard from within ``member_ttl`` s
-        (one that has never reported blocks collection until it does)."""
+        (one that has never reported blocks collection until it does), but those that left
+        (:meth:`leave`) and have not reported since."""
         now = self.now()
         for p in live:
-            self.seen[p] = now
+            if p not in self.left:
+                self.seen[p] = now
         self._forget_silent()
         return set(self.seen) | set(self.reports)
 

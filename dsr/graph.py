@@ -986,9 +986,14 @@ class Graph:
         } | {f"sync_bytes_{k}": v for k, v in self._sync.bytes_sent.items()}
 
     def close(self) -> None:
-        """Disconnect from the transport; idempotent."""
+        """Tell the peers this replica leaves (it stops counting as a member at once, rather
+        than after ``member_ttl``), and disconnect from the transport; idempotent."""
         t, self.transport = self.transport, None
         if t is not None:
+            try:
+                self._sync.leave()
+            except Exception as exc:  # noqa: BLE001 - leaving is a courtesy, closing is not
+                log.debug("graph %r: LEAVE not sent: %s", self.name, exc)
             t.close()
 
 

@@ -450,6 +450,8 @@ class Sync:
             self.on_digest(msg.sender, msg.digest, msg.nonce, msg.offered)
         elif kind == wire.MsgKind.GRAVES and msg.report is not None:
             self.on_graves(msg.sender, msg.report)
+        elif kind == wire.MsgKind.LEAVE:
+            self.graves.leave(msg.sender)
         elif kind == wire.MsgKind.SUMMARY:
             if msg.answer is not None or msg.ops:
                 self._arrived(msg.sender)
@@ -481,6 +483,14 @@ class Sync:
         self.bytes_sent["graves"] += len(payload) * len(self.peers())
         self.caps.transport.publish(payload)
         return done
+
+    def leave(self) -> None:
+        """Tell every peer this replica closes (it then no longer counts as a member, and
+        holds no grave collection back: dsr._graves)."""
+        if self.caps is not None:
+            self.caps.transport.publish(
+                wire.encode(wire.MsgKind.LEAVE, self.agent_id, self._registry, None)
+            )
 
     def on_graves(self, sender: int, report: tuple[int, dict[int, tuple[int, int, bool]]]) -> None:
         """A peer's grave report (under the lock); only live peers count as reporting."""

@@ -73,6 +73,7 @@ class MsgKind(IntEnum):
     HELLO_ACK = 6  # "it does": the HELLO's nonce, sent back to its sender alone
     SUMMARY = 7  # anti-entropy: the hashes of one's entries in the buckets that differ
     GRAVES = 8  # the grave epochs one holds alike (dsr._graves), broadcast each tick
+    LEAVE = 9  # "I close, and hold nothing any more" (no body): no longer a member
 
 
 MAX_REPORT_EPOCHS = 100_000
@@ -483,6 +484,12 @@ def _graves(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
     return msg
 
 
+def _leave(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
+    if body is not None:
+        raise MalformedMessage("a LEAVE has no body")
+    return Message(mk, sender)
+
+
 _BODIES: dict[MsgKind, Callable[[MsgKind, int, Any, Registry], Message]] = {
     MsgKind.DELTA: _delta,
     MsgKind.DELTAS: _deltas,
@@ -493,6 +500,7 @@ _BODIES: dict[MsgKind, Callable[[MsgKind, int, Any, Registry], Message]] = {
     MsgKind.SYNC: _sync,
     MsgKind.SUMMARY: _summary,
     MsgKind.GRAVES: _graves,
+    MsgKind.LEAVE: _leave,
 }
 
 

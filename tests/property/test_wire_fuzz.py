@@ -136,6 +136,8 @@ def messages(draw: st.DrawFn) -> bytes:
                 st.integers(0, 2**63 - 1), st.integers(-(2**63), 2**64 - 1), st.text(max_size=3)
             )
         )
+    elif kind == wire.MsgKind.LEAVE:  # no body, or one
+        body = draw(st.one_of(st.none(), st.integers(0, 9), st.just([])))
     else:
         body = draw(snapshot_bodies())
     return bytes(

@@ -104,3 +104,55 @@ def test_a_grave_of_a_collected_epoch_is_dropped_but_still_deletes() -> None:
     grave = wire.encode_ops([GraveOp(KIND_G, zombie, epoch * EPOCH_NS + 2, 9)], a.registry)
     b.receive(wire.encode(wire.MsgKind.SYNC, 9, b.registry, [grave, None]))
     assert not b.has_node("zombie") and b.stats()["graveyard"] == 0  # deleted, not kept
+
+
+def _tool(hub: Hub, mono: FakeMonotonic, wall: Wall) -> Graph:
+    """A replica that reads and leaves, as a `cortex` command's does: no anti-entropy ticks,
+    so it never reports its graves."""
+    return Graph(90, transport=hub.transport(scheduled=True), clock=wall, monotonic=mono)
+
+
+def test_a_replica_that_left_cleanly_stops_counting_as_a_member_at_once() -> None:
+    """A `cortex agents` run is a replica of its own: seen live, it is a member, and without
+    a word on leaving it would hold collection back for ``member_ttl`` (an hour). Closing a
+    graph says LEAVE: its peers stop counting it at once, and collect as before."""
+    hub, mono, wall, graphs = _lab(3)
+    graphs[0].insert_node("root", "world")
+    tool = _tool(hub, mono, wall)
+    _ticks(hub, mono, wall, 2)  # every replica has seen the tool live
+    assert all(90 in g.sync.graves.members(g.sync.peers()) for g in graphs)
+    assert tool.has_node("world")
+    tool.close()
+    _churn(graphs[1], 30)
+    _ticks(hub, mono, wall, int(AGE + 2 * EPOCH_NS / 1e9) + 2)
+    assert [g.stats()["graveyard"] for g in graphs] == [0, 0, 0]
+    assert not any(90 in g.sync.graves.members(g.sync.peers()) for g in graphs)
+
+
+def test_a_replica_gone_without_a_word_still_holds_collection_back() -> None:
+    """The same tool killed (its transport gone, no LEAVE): it may come back with what it
+    held, so it stays a member for ``member_ttl``, as any crashed replica does."""
+    hub, mono, wall, graphs = _lab(3)
+    graphs[0].insert_node("root", "world")
+    tool = _tool(hub, mono, wall)
+    _ticks(hub, mono, wall, 2)
+    assert tool.transport is not None
+    tool.transport.close()  # (as a SIGKILL leaves it)
+    _churn(graphs[1], 30)
+    _ticks(hub, mono, wall, int(AGE + 2 * EPOCH_NS / 1e9) + 2)
+    assert [g.stats()["graveyard"] for g in graphs] == [30, 30, 30]
+
+
+def test_a_replica_back_after_leaving_is_a_member_again_once_it_reports() -> None:
+    """LEAVE is not for ever: the same id running again (a restart) reports its graves each
+    tick and counts again, and a LEAVE in another's name while it runs is undone by its next
+    report."""
+    hub, mono, wall, graphs = _lab(3)
+    graphs[0].insert_node("root", "world")
+    _ticks(hub, mono, wall, 2)
+    a = graphs[0]
+    leave = wire.encode(wire.MsgKind.LEAVE, 3, a.registry, None)
+    a.receive(leave)  # (forged or not: 3 is running)
+    assert 3 not in a.sync.graves.members(a.sync.peers())
+    _ticks(hub, mono, wall, 1)  # its next report
+    assert 3 in a.sync.graves.members(a.sync.peers())
