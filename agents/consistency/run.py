@@ -167,7 +167,7 @@ class _Controller:
         # lag: how far behind this replica is on the others' heartbeats (the median over them,
         # so that one replica cut off shows as that one lagging, not as everyone)
         behind = []
-        for b, other in self.last.items():
+        for b, other in list(self.last.items()):  # (readers of other replicas add to it)
             if b == a or self.procs.get(b) is None or not self.procs[b].alive:
                 continue
             seen = int(msg.get("beats", {}).get(str(b), 0))
