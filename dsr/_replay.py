@@ -110,11 +110,9 @@ def current(core: Core, ops: list[Op]) -> list[Op]:
     o: Any
     for o in ops:
         k = o[0]
-        if k == KIND_A:
-            held = core.nattrs.get(o[1], {}).get(o[2])
-            ok = held is not None and (held.hlc, held.agent_id) == (o[3].hlc, o[3].agent_id)
-        elif k == KIND_B:
-            held = core.eattrs.get(o[1], {}).get(o[2])
+        if k in _ATTRS:
+            table = core.nattrs if k == KIND_A else core.eattrs
+            held = table.get(o[1], {}).get(o[2])
             ok = held is not None and (held.hlc, held.agent_id) == (o[3].hlc, o[3].agent_id)
         elif k == KIND_N:
             rec = core.nodes.get(o[1])

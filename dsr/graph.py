@@ -123,7 +123,7 @@ class Graph:
     reproducible run). Graves (deleted node ids) are collected once every member holds them
     alike and they are ``grave_age`` s old (default: twice ``max_clock_drift``, at least
     MIN_GRAVE_AGE_S); a replica silent for ``member_ttl`` s stops counting as a member
-    (:mod:`dsr._graves`). ``replay``: how long (s) this replica keeps its own deltas to send
+    (:mod:`dsr._graves`). ``replay``: how long (s) this replica keeps its own writes to send
     again to a peer heard again after a silence (:mod:`dsr._replay`; default REPLAY_S, at most
     half ``max_clock_drift``; 0: none).
     """

@@ -105,7 +105,7 @@ HOLD_S = 0.25
 peer while another exchange may still bring it what that bitmap would ask for (the bitmap is
 then made anew: after a partition, the other side's writes come from one peer, not each)."""
 REPLAY_S = 30.0
-"""How long a replica keeps its own deltas to replay to a peer heard again (:mod:`dsr._replay`;
+"""How long a replica keeps its own writes to replay to a peer heard again (:mod:`dsr._replay`;
 a graph keeps at most half its clock drift: older replayed deltas would be refused as stale)."""
 REPLAY_MARGIN_S = 0.5
 """A replay starts this long before the peer was last heard (what was in flight then)."""
@@ -254,7 +254,7 @@ class Sync:
         self.replay = ReplayLog(replay_s, MAX_REPLAY_OPS)  # our writes, to send again
         self._replayed: dict[int, float] = {}  # peer -> the silence (its start) replayed for
         self._replay_due: dict[int, float] = {}  # peer appeared again -> when last heard
-        self.replays = 0  # replays sent (each: a peer heard again, our deltas since)
+        self.replays = 0  # replays sent (each: a peer heard again, our writes since)
         self._hlc_now = hlc_now if hlc_now is not None else (lambda: core.max_hlc)
         self.graves = GraveCollector(
             core.graves,
