@@ -244,11 +244,15 @@ def cmd_certs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _zenoh_level(args: argparse.Namespace) -> str:
+    return ["error", "warn", "info"][min(args.verbose, 2)]
+
+
 def cmd_router(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from dsr.zenoh.session import TlsFiles, ZenohSettings, open_session
+    from dsr.zenoh.session import TlsFiles, ZenohSettings, log_zenoh, open_session
 
     tls_given = [args.tls_ca, args.tls_cert, args.tls_key]
     if any(tls_given) and not all(tls_given):
@@ -262,6 +266,12 @@ def cmd_router(args: argparse.Namespace) -> int:
         if not launch.write_rights:
             raise SystemExit(f"cortex router: {args.access_from} has no write rights ([tls])")
         extra["access_control"] = access_control(launch)
+    if args.access_from and not args.no_audit:
+        from dsr.zenoh.audit import audit_zenoh_log
+
+        audit_zenoh_log(_zenoh_level(args))  # (each refusal: a warning on stderr)
+    elif args.verbose or "RUST_LOG" in os.environ:
+        log_zenoh(_zenoh_level(args))
     settings = ZenohSettings(
         mode="router",
         listen=tuple(args.listen),
@@ -386,9 +396,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LAUNCH_FILE",
         help="enforce the write rights of a launch file's lab (Zenoh access control)",
     )
+    router.add_argument(
+        "--no-audit",
+        action="store_true",
+        help="with --access-from: do not log each message the access control refuses",
+    )
     router.add_argument("--multicast", action="store_true", help="enable multicast scouting")
     router.add_argument("--zenoh-config", help="a Zenoh JSON5 config file")
-    router.set_defaults(func=cmd_router)
+    router.set_defaults(func=cmd_router, zenoh_log="router")
 
     crt = sub.add_parser("certs", help="a lab CA and its certificates, for Zenoh's TLS")
     csub = crt.add_subparsers(dest="certs_cmd", required=True)
@@ -428,10 +443,10 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-    if args.verbose or "RUST_LOG" in os.environ:
+    if (args.verbose or "RUST_LOG" in os.environ) and getattr(args, "zenoh_log", None) is None:
         from dsr.zenoh.session import log_zenoh
 
-        log_zenoh("warn" if args.verbose < 2 else "info")
+        log_zenoh(_zenoh_level(args))
     try:
         return int(args.func(args))
     except DSRError as exc:

@@ -14,7 +14,8 @@ mutual authentication on every link:
 - restart: an agent killed with SIGKILL -> its launcher's ``ready`` event for the restarted
   one (ready means joined: it holds the graph it fetched from a live replica);
 - latency: a write on the workstation -> its change event on the laptop, through the router
-  (CLOCK_MONOTONIC, which the namespaces of one machine share).
+  (CLOCK_MONOTONIC, which the namespaces of one machine share); plain, TLS, and TLS with the
+  routers' refusal log off (``audit = false``).
 
 Writes benchmarks/results/launch.json.
 """
@@ -54,8 +55,9 @@ writers = {{ writer = {WRITER}, reader = {READER} }}   # the latency probe's two
 """
 
 
-def lab_file(d: Path, tls: bool) -> Path:
-    """The three-host launch file (and, with ``tls``, its certificates) in ``d``."""
+def lab_file(d: Path, tls: bool, audit: bool = True) -> Path:
+    """The three-host launch file (and, with ``tls``, its certificates) in ``d``; ``audit``:
+    the router logs each refusal of its access control (the default)."""
     from agents import certs
 
     proto = "tls" if tls else "tcp"
@@ -76,7 +78,7 @@ fast_s = 1.0    # (kills 1.5 s apart: each a crash after a run, so restarted at 
 
 [hosts.robot]
 addresses = ["{ROUTER_ADDR}"]
-router = {{ listen = ["{router}"] }}
+router = {{ listen = ["{router}"]{"" if audit else ", audit = false"} }}
 
 [hosts.workstation]
 addresses = ["10.231.0.1"]
@@ -380,14 +382,17 @@ def main() -> None:
         (1, 1, 200, 1) if args.quick else (args.launches, args.kills, args.writes, args.repeats)
     )
     rows: list[dict[str, Any]] = []
-    lat: dict[bool, list[float]] = {False: [], True: []}
-    p50s: dict[bool, list[float]] = {False: [], True: []}
+    kinds = {"plain": (False, True), "TLS": (True, True), "TLS, no audit": (True, False)}
+    lat: dict[str, list[float]] = {k: [] for k in kinds}
+    p50s: dict[str, list[float]] = {k: [] for k in kinds}
     with tempfile.TemporaryDirectory(prefix="cortex-bench-launch-") as tmp:
-        dirs = {tls: Path(tmp) / ("tls" if tls else "plain") for tls in (False, True)}
-        files = {}
-        for tls, d in dirs.items():
+        kdirs = {k: Path(tmp) / k.replace(", ", "-").replace(" ", "-") for k in kinds}
+        kfiles = {}
+        for kind, d in kdirs.items():
             d.mkdir()
-            files[tls] = lab_file(d, tls)
+            kfiles[kind] = lab_file(d, *kinds[kind])
+        dirs = {False: kdirs["plain"], True: kdirs["TLS"]}
+        files = {False: kfiles["plain"], True: kfiles["TLS"]}
         hosts = NetnsHosts(2, router=True)
         try:
             for tls in (False, True):
@@ -413,14 +418,15 @@ def main() -> None:
                     _row(f"agent killed -> restarted and caught up, max ({label})",
                          max(rest), "s", "<= 2", max(rest) <= 2),
                 ]  # fmt: skip
-            # latency: plain and TLS in turns (the order alternating), so that what else
-            # this machine does weighs on both alike
+            # latency: plain, TLS and TLS without the routers' refusal log in turns (the
+            # order reversed every other round), so that what else this machine does weighs
+            # on all alike
             for rep in range(repeats):
-                for tls in (False, True) if rep % 2 == 0 else (True, False):
-                    got = latency(hosts, dirs[tls], files[tls], tls, writes)
-                    lat[tls] += got
-                    p50s[tls].append(pct(got, 50))
-                    label = "TLS" if tls else "plain"
+                for label in list(kinds) if rep % 2 == 0 else list(kinds)[::-1]:
+                    tls = kinds[label][0]
+                    got = latency(hosts, kdirs[label], kfiles[label], tls, writes)
+                    lat[label] += got
+                    p50s[label].append(pct(got, 50))
                     print(
                         f"{label} latency {rep + 1}/{repeats}: p50 {pct(got, 50):.3f} ms, "
                         f"p99 {pct(got, 99):.3f} ms ({len(got)} of {writes})",
@@ -428,19 +434,19 @@ def main() -> None:
                     )
         finally:
             hosts.close()
-    for tls in (False, True):
-        label = "TLS" if tls else "plain"
-        got, n = lat[tls], writes * repeats
+    for label in kinds:
+        got, n = lat[label], writes * repeats
         rows += [
             _row(f"write -> remote event via the router, p50 ({label})", pct(got, 50), "ms"),
             _row(f"write -> remote event via the router, p99 ({label})", pct(got, 99), "ms"),
             _row(f"writes received of {n} ({label})", len(got), "", f"{n}", len(got) == n),
         ]
-    ratio = pct(lat[True], 50) / pct(lat[False], 50)
-    rows.append(_row("TLS latency / plain latency, p50", ratio, "x", "<= 1.2", ratio <= 1.2))
-    spread = ", ".join(
-        f"{'TLS' if t else 'plain'} " + " ".join(f"{x:.2f}" for x in p50s[t]) for t in p50s
-    )
+    for label in ("TLS", "TLS, no audit"):
+        ratio = pct(lat[label], 50) / pct(lat["plain"], 50)
+        rows.append(
+            _row(f"{label} latency / plain latency, p50", ratio, "x", "<= 1.2", ratio <= 1.2)
+        )
+    spread = ", ".join(f"{k} " + " ".join(f"{x:.2f}" for x in p50s[k]) for k in p50s)
     print(f"p50 of each latency run (ms): {spread}")
     report("launch", rows, args.out)
 

@@ -239,7 +239,11 @@ class _Checker:
         if not listen:
             self.bad(f"host {name!r}: a router listens on at least one endpoint", rline)
         conn = self.endpoints(r.get("connect"), f"host {name!r} router.connect", rline)
-        return RouterSpec(listen, conn)
+        audit = r.get("audit", True)
+        if not isinstance(audit, bool):
+            self.bad(f"host {name!r}: router.audit must be true or false", rline)
+            audit = True
+        return RouterSpec(listen, conn, audit)
 
     def agents(self, raw: Any, hosts: Mapping[str, HostSpec]) -> list[AgentSpec]:
         from agents.builtin import AGENTS

@@ -22,6 +22,8 @@ A TOML file (examples in ``deploy/launch/``)::
     [hosts.robot-pc]
     addresses = ["192.168.1.10"]           # what the other hosts dial it by
     router = { listen = ["tls/192.168.1.10:7447"], connect = [] }
+                                           # (and audit = false: under write rights, do not
+                                           #  log each message the router refuses)
 
     [hosts.workstation]
     addresses = ["192.168.1.20"]
@@ -73,7 +75,7 @@ __all__ = [
 
 TOP_KEYS = ("graph", "tls", "supervise", "hosts", "agents")
 HOST_KEYS = ("addresses", "router", "connect", "listen", "mode", "rendezvous")
-ROUTER_KEYS = ("listen", "connect")
+ROUTER_KEYS = ("listen", "connect", "audit")
 TLS_KEYS = ("dir", "write_rights", "readers", "writers")
 RESTART = ("on-failure", "always", "never")
 AGENT_OWN_KEYS = ("host", "kind", "id", "name", "config", "restart")
@@ -117,6 +119,8 @@ class Supervision:
 class RouterSpec:
     listen: tuple[str, ...]
     connect: tuple[str, ...] = ()
+    audit: bool = True
+    """Under write rights: log each message the router's access control refuses."""
 
 
 @dataclass(frozen=True)

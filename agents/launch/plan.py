@@ -29,6 +29,8 @@ def router_argv(launch: Launch, host: str) -> list[str]:
         argv += ["--tls-ca", tls.ca, "--tls-cert", tls.cert, "--tls-key", tls.key]
     if launch.write_rights:
         argv += ["--access-from", str(launch.path.resolve())]
+        if not router.audit:
+            argv.append("--no-audit")
     return argv
 
 

@@ -8,6 +8,10 @@ reader's certificate reads the graph and can change nothing.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -27,6 +31,7 @@ from dsr.values import ValueType
 from dsr.zenoh.session import TlsFiles, ZenohSettings, open_session
 from dsr.zenoh.testing import free_port, wait_until
 from dsr.zenoh.transport import ZenohTransport
+from tests.integration.procs import ROOT, reap
 
 
 def _lab(d: Path, port: int) -> Path:
@@ -62,13 +67,18 @@ name = "beat"
 
 
 class Lab:
-    def __init__(self, d: Path) -> None:
+    """The lab's router in this process, or (``router_proc``) as ``cortex router``."""
+
+    def __init__(self, d: Path, router_proc: bool = False) -> None:
         self.port = free_port()
         self.d = d
-        self.launch = load_launch(_lab(d, self.port))
+        self.file = _lab(d, self.port)
+        self.launch = load_launch(self.file)
         self.open: list[Any] = []
         self.sessions: dict[int, Any] = {}
-        self.router = self._session("robot", "router", access_control(self.launch))
+        self.router: Any = RouterProc(self) if router_proc else None
+        if self.router is None:
+            self.router = self._session("robot", "router", access_control(self.launch))
 
     def _session(self, name: str, mode: str = "client", acl: Any = None) -> Any:
         t = self.d / "tls"
@@ -94,6 +104,41 @@ class Lab:
     def close(self) -> None:
         for x in self.open:
             x.close()
+        if isinstance(self.router, RouterProc):
+            self.router.close()
+
+
+class RouterProc:
+    """``cortex router --access-from`` the lab's file: its stderr lines kept in ``log``."""
+
+    def __init__(self, lab: Lab) -> None:
+        t = lab.d / "tls"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "agents.cli", "router", "--listen",
+             f"tls/127.0.0.1:{lab.port}", "--tls-ca", str(t / "ca.crt"), "--tls-cert",
+             str(t / "robot.crt"), "--tls-key", str(t / "robot.key"), "--access-from",
+             str(lab.file)],
+            cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        self.log: list[str] = []
+        self._err = threading.Thread(target=self._read_err, daemon=True)
+        self._err.start()
+        assert self.proc.stdout is not None
+        ready = self.proc.stdout.readline()  # (bounded: the router exits on any error)
+        assert '"ready"' in ready, f"cortex router did not start: {ready!r} {self.log}"
+
+    def _read_err(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.log.append(line)
+
+    def refusals(self) -> list[str]:
+        return [line for line in list(self.log) if "access refused" in line]
+
+    def close(self) -> None:
+        reap(self.proc, kill=False)
+        self._err.join(timeout=5)
 
 
 @pytest.fixture
@@ -154,6 +199,38 @@ def test_a_certificate_cannot_write_as_another_agent(lab: Lab) -> None:
     assert "cortex/acl/all/3" in heard
     assert arm.stats()["rejected"] >= 1
     sub.undeclare()
+
+
+def test_the_router_logs_each_refusal_naming_the_certificate(tmp_path: Path) -> None:
+    """``cortex router`` as a process: while agents replicate it logs no refusal; agent 3's
+    certificate putting on agent 2's keys is logged, naming the certificate and the key, the
+    first of each kind at once."""
+    lab = Lab(tmp_path, router_proc=True)
+    try:
+        arm = lab.replica("arm", 2)
+        arm.insert_node("object", "cube")
+        beat = lab.replica("beat", 3)
+        beat.join(timeout=10)
+        beat.set_attr("cube", "seen", 1)
+        wait_until(lambda: arm.get_attr("cube", "seen", None) == 1, 10, "agent 3's write")
+        assert lab.router.refusals() == []
+        s3 = lab.sessions[3]
+        for _ in range(5):
+            s3.put("cortex/acl/all/2", _forged(beat, "cube", 2))
+            s3.put("cortex/acl/to/2/2", _forged(beat, "cube", 2))
+
+        def logged() -> bool:
+            text = "".join(lab.router.refusals())
+            return all(
+                f"certificate 'beat' (zid {str(s3.info.zid())[:8]}) may not Put on {key}" in text
+                for key in ("cortex/acl/all/2", "cortex/acl/to/2/2")
+            )
+
+        wait_until(logged, 10, "the router's refusal lines")
+        assert len(lab.router.refusals()) == 2, lab.router.refusals()  # (repeats: counted)
+        assert arm.get_attr("cube", "note", None) is None
+    finally:
+        lab.close()
 
 
 def test_a_reader_can_change_nothing(lab: Lab) -> None:

@@ -118,6 +118,7 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
         ),
         ("bench_pydsr.py --only rss", "idle RSS: idle"),
         ("bench_heal.py", "heal: CPU of the four replicas"),
+        ("bench_audit.py", "refusal lines for 20000 forged puts (1: repeats are counted)"),
         ("bench_envelope.py --only grasp", "g-radius-noise: points where every threshold holds"),
     ],
 )

@@ -319,6 +319,7 @@ EXPORTS: dict[str, list[str]] = {
         "check_graph_name",
         "open_session",
     ],
+    "dsr.zenoh.audit": ["ACL_TARGET", "AclLogParser", "Refusal", "RefusalLog", "audit_zenoh_log"],
     "dsr.zenoh.framing": ["BATCH", "FrameRejected", "SINGLE", "frame", "message_sender", "unframe"],
     "dsr.zenoh.keys": ["DEFAULT_PREFIX", "GraphKeys", "check_graph_name", "last_agent"],
     "dsr.zenoh.sender": [

@@ -91,6 +91,12 @@ BROKEN = [
         "a router listens on at least one endpoint",
         5,
     ),
+    (
+        'router = { listen = ["tcp/0.0.0.0:7447"] }',
+        'router = { listen = ["tcp/0.0.0.0:7447"], audit = "yes" }',
+        "host 'robot': router.audit must be true or false",
+        5,
+    ),
     ('graph = "lab"', 'graph = "lab"\n[supervise]\ngive_up_after = 0', "give_up_after", 3),
     ('graph = "lab"', 'graph = "lab"\n[tls]\ndir = "certs"', "is not a TLS endpoint", 5),
     ('connect = ["tcp/10.0.0.1:7447"]', 'connect = "tcp/10.0.0.1:7447"', "must be a list", 9),
@@ -252,6 +258,11 @@ def test_write_rights_name_each_certificate_and_what_it_may_put(tmp_path: Path) 
     assert launch.write_rights
     r = router_argv(launch, "robot")
     assert r[r.index("--access-from") + 1] == str(tmp_path / "lab.toml")
+    assert "--no-audit" not in r  # (each refusal logged: the default)
+    quiet = load_launch(
+        _write(tmp_path, text.replace("router = { ", "router = { audit = false, ")), files=False
+    )
+    assert router_argv(quiet, "robot")[-1] == "--no-audit"
     acl = access_control(launch)
     assert acl["default_permission"] == "deny"
     rules = {x["id"]: x for x in acl["rules"]}
