@@ -27,6 +27,7 @@ pytest.importorskip("cryptography")
 from agents import certs
 from agents.consistency.hosts import NetnsHosts, netns_available
 from agents.launch import load_launch
+from dsr.zenoh.testing import wait_until
 from tests.integration.procs import ROOT, Launcher, launch_argv
 
 pytestmark = pytest.mark.slow
@@ -215,6 +216,19 @@ def test_three_hosts_from_one_launch_file(hosts: NetnsHosts, tmp_path: Path) -> 
             p = _cli(hosts, LAPTOP, tmp_path, "graph", "set", "heartbeat_3", "intrusion",
                      cert, cert=cert, agent_id=aid)  # fmt: skip
             assert "Traceback" not in p.stderr, p.stderr
+
+        def refusals_logged() -> bool:  # (by the robot's router, under its launcher)
+            text = "".join(launchers[ROBOT].log)
+            return all(
+                f"[robot-router] WARNING dsr.zenoh.audit: access refused: certificate {c!r}" in text
+                and f"may not Put on cortex/lab3/all/{aid}" in text
+                for c, aid in (("reader", ""), ("beat", "2 "))
+            )
+
+        try:
+            wait_until(refusals_logged, 10, "the router's refusal of each write")
+        except AssertionError:
+            raise AssertionError("".join(launchers[ROBOT].log[-30:])) from None
         ok = _cli(hosts, LAPTOP, tmp_path, "graph", "set", "heartbeat_3", "checked", "yes")
         assert ok.returncode == 0, ok.stderr
         assert converged(), "every replica with the operator's write"
