@@ -4,9 +4,12 @@ Params: ``params.root`` (the world frame node, default ``root``); the noise perc
 which sets the gains of the handler's filters (:mod:`sim.tracking`): ``perception_sigma_mm``
 (cube and box positions, per axis; default 2), ``fingertip_sigma_mm`` (fingertip positions as
 the hand detector writes them, after its EMA; default 5, the 8 mm of MediaPipe-on-depth
-smoothed by an EMA of 0.6), ``hand_accel_mm_s2`` (how hard a hand accelerates what it moves;
-default 3000). The tick is ``1 / rate_hz`` (20 Hz by default for this agent): each step
-advances physics by one tick of simulated time.
+smoothed by an EMA of 0.6), ``fingertip_ema`` (the weight that EMA gives a new reading,
+the hand detector's ``ema``: a held object's track is fed the readings the EMA was given,
+whose noise is white; exact when the handler sees each reading, i.e. ticks at the detector's
+rate, both 20 Hz by default; 1 turns it off), ``hand_accel_mm_s2`` (how hard a hand
+accelerates what it moves; default 3000). The tick is ``1 / rate_hz`` (20 Hz by default for
+this agent): each step advances physics by one tick of simulated time.
 """
 
 from __future__ import annotations
@@ -24,9 +27,12 @@ class SimulationParams:
     root: str = "root"
     perception_sigma_mm: float = 2.0
     fingertip_sigma_mm: float = 5.0
+    fingertip_ema: float = 0.6
     hand_accel_mm_s2: float = 3000.0
 
     def __post_init__(self) -> None:
+        if not 0 < self.fingertip_ema <= 1:
+            raise ValueError("fingertip_ema must be in (0, 1]")
         if self.perception_sigma_mm < 0 or self.fingertip_sigma_mm < 0:
             raise ValueError("perception_sigma_mm and fingertip_sigma_mm must be >= 0")
         if self.hand_accel_mm_s2 <= 0:
@@ -56,6 +62,7 @@ class SimulationAgent(Agent):
             tick_s=1.0 / self.rate_hz,
             perception_sigma_mm=p.perception_sigma_mm,
             fingertip_sigma_mm=p.fingertip_sigma_mm,
+            fingertip_ema=p.fingertip_ema,
             hand_accel_mm_s2=p.hand_accel_mm_s2,
         )
 

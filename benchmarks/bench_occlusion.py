@@ -5,6 +5,8 @@
                                                     # x swaps, the 145 mm box and the 70 mm cup,
                                                     # noise 5 mm, lifting, the surprise control
     python benchmarks/bench_occlusion.py --quick    # 1 / 2 trials per cell
+    python benchmarks/bench_occlusion.py --only lift    # the cells that lift box A at the
+                                                        # end: the lifted ending, the control
 
 Writes benchmarks/results/occlusion.json and occlusion/*.jsonl.
 """
@@ -25,6 +27,11 @@ from benchmarks._common import RESULTS, bench_args, report
 
 def main() -> None:
     ap = bench_args(__doc__)
+    ap.add_argument(
+        "--only",
+        choices=("lift",),
+        help="lift: only the cells where box A is lifted off the cube at the end",
+    )
     args = ap.parse_args()
     n = 2 if args.quick else 30
     n_img = 1 if args.quick else 30
@@ -49,6 +56,8 @@ def main() -> None:
         OcclusionParams(box="box", speed=150.0, swaps=2, ending="lift", **par),
         OcclusionParams(speed=150.0, swaps=1, remove_cube=True, **par),
     ]
+    if args.only == "lift":
+        cells = [p for p in cells if p.remove_cube or p.ending == "lift"]
     for p in cells:
         t0 = time.perf_counter()
         trials = [run_trial(s, p) for s in range(n_img if p.noise == "image" else n)]

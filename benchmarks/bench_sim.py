@@ -2,6 +2,7 @@
 
     python benchmarks/bench_sim.py            # full: 50 trials per E1 scene type and noise
     python benchmarks/bench_sim.py --quick    # small, to check the script runs
+    python benchmarks/bench_sim.py --only grasp    # G alone (200 trials per cell)
 
 Writes benchmarks/results/sim.json (and E1 outputs under benchmarks/results/perception/).
 """
@@ -50,13 +51,14 @@ def sync_rate(n: int, seconds: float, settle_s: float = 0.0) -> float:
 
 def main() -> None:
     ap = bench_args(__doc__)
+    ap.add_argument("--only", choices=("sync", "e1", "grasp"), help="one part of the figures")
     args = ap.parse_args()
     rows: list[dict[str, Any]] = []
 
     def row(figure: str, value: Any, unit: str, goal: str = "", ok: bool | None = None) -> None:
         rows.append({"figure": figure, "value": value, "unit": unit, "goal": goal, "ok": ok})
 
-    for n, goal in ((10, 200), (100, 60), (500, 20)):
+    for n, goal in ((10, 200), (100, 60), (500, 20)) if args.only in (None, "sync") else ():
         r = sync_rate(n, 0.5 if args.quick else 3.0, settle_s=3.0)
         row(f"sync cycle with {n} objects at rest", r, "Hz", f">= {goal}", r >= goal)
         r = sync_rate(n, 0.5 if args.quick else 3.0)
@@ -64,7 +66,8 @@ def main() -> None:
     seeds = 3 if args.quick else 50
     out = RESULTS / "perception"
     out.mkdir(parents=True, exist_ok=True)
-    for noise, scene in [(n, sc) for n in ("image", "parametric") for sc in SCENES]:
+    e1 = args.only in (None, "e1")
+    for noise, scene in [(n, sc) for n in ("image", "parametric") for sc in SCENES if e1]:
         t0 = time.perf_counter()
         params = PerceptionParams(noise=noise)
         trials = [run_trial(scene, s, params) for s in range(seeds)]
@@ -117,7 +120,8 @@ def main() -> None:
     from agents.experiments.grasp import summarize as grasp_summary
 
     n = 5 if args.quick else 200
-    for radius, pad in ((10.0, 10.0), (15.0, 10.0), (15.0, 5.0), (20.0, 10.0)):
+    cells = ((10.0, 10.0), (15.0, 10.0), (15.0, 5.0), (20.0, 10.0))
+    for radius, pad in cells if args.only in (None, "grasp") else ():
         p = GraspParams(radius=radius, sigma=8.0, miss=25.0, pad=pad)
         t0 = time.perf_counter()
         grasps = [grasp_trial("grasp", s, p) for s in range(n)] + [

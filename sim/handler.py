@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -65,6 +65,8 @@ class Grasp:
     offset: Array  # object pose relative to the fingertip midpoint at onset (translation)
     track: Track  # the fingertips' midpoint, filtered
     missed: int = 0  # ticks in a row without a pinch
+    last: dict[int, Array] = field(default_factory=dict)  # each fingertip's last reading
+    held_at: Array | None = None  # its pose the last tick a fingertip held it
 
 
 def _changed(a: Array, b: Array, mm: float, rad: float) -> bool:
@@ -90,6 +92,7 @@ class SimulationHandler:
         onset_window: int = 3,
         perception_sigma_mm: float = 2.0,
         fingertip_sigma_mm: float = 0.0,
+        fingertip_ema: float = 1.0,
         hand_accel_mm_s2: float = 3000.0,
     ) -> None:
         if not 0 < tick_s <= 1.0:
@@ -102,6 +105,8 @@ class SimulationHandler:
             raise DSRError(
                 "need perception_sigma_mm >= 0, fingertip_sigma_mm >= 0 and hand_accel_mm_s2 > 0"
             )
+        if not 0 < fingertip_ema <= 1:
+            raise DSRError(f"fingertip_ema must be in (0, 1], got {fingertip_ema}")
         self.graph = graph
         self.world = world or BulletWorld()
         self.models = models if models is not None else load_models()
@@ -114,6 +119,7 @@ class SimulationHandler:
         self.onset_window = onset_window
         self.perception_sigma_mm = perception_sigma_mm
         self.fingertip_sigma_mm = fingertip_sigma_mm
+        self.fingertip_ema = fingertip_ema
         self.hand_accel_mm_s2 = hand_accel_mm_s2
         self._last_touch: dict[tuple[int, int], int] = {}  # (tip, object) -> tick
         self._contacts: dict[tuple[int, int], ContactTest] = {}  # (tip, object)
@@ -333,7 +339,10 @@ class SimulationHandler:
                 if gr.missed >= self.release_ticks:
                     self._release(obj)
                     continue
-            self._carry(gr, hands[gr.hand])
+            pose = self._carry(gr, hands[gr.hand])
+            if obj in touched:  # (where it is put down if the fingers now leave it)
+                gr.held_at = pose.copy()
+                gr.held_at[:2, 3] = gr.offset[:2, 3] + gr.track.rest_position[:2]
 
     def _read_contacts(self, hands: dict[int, list[Body]]) -> tuple[dict[int, int], set[int]]:
         """This tick's contacts: the objects pinched now (object -> hand), and the held
@@ -369,25 +378,42 @@ class SimulationHandler:
         mid = np.mean([w.pose(t.body)[:3, 3] for t in tips], axis=0)
         offset = w.pose(self.bodies[obj].body)
         offset[:3, 3] -= mid
-        noise = self.fingertip_sigma_mm / np.sqrt(len(tips))  # (a mean of the fingertips)
-        self.grasps[obj] = Grasp(hand, obj, offset, Track(mid, noise, self.hand_accel_mm_s2))
+        a = self.fingertip_ema  # (the raw readings behind an EMA that keeps a / (2 - a) of it)
+        raw = self.fingertip_sigma_mm / np.sqrt(a / (2.0 - a))
+        noise = raw / np.sqrt(len(tips))  # (a mean of the fingertips)
+        last = {t.node: w.pose(t.body)[:3, 3] for t in tips}
+        track = Track(mid, noise, self.hand_accel_mm_s2)
+        self.grasps[obj] = Grasp(hand, obj, offset, track, last=last)
         w.set_gravity_free(self.bodies[obj].body, True)
         self.graph.insert_or_assign_edge(hand, obj, "grasping")
 
-    def _carry(self, gr: Grasp, tips: list[Body]) -> None:
+    def _carry(self, gr: Grasp, tips: list[Body]) -> Array:
         """A held object sits between the fingertips: its offset from their midpoint (noise at
         the onset, mostly) fades, and it follows the midpoint's track (the fingertips' readings
         filtered for their noise along the hand's motion). Only fresh readings feed the track:
         a fingertip whose pose did not change this tick (a dropped frame keeps the last one)
-        would pull the midpoint towards where it was."""
+        would pull the midpoint towards where it was.
+
+        The readings come smoothed by the detector's EMA (``fingertip_ema``), whose noise is
+        coloured: a few readings in a row off the same way look like motion to a filter that
+        takes them as independent. So the track is fed the raw readings the EMA was given,
+        ``(y - (1 - a) y_last) / a`` per fingertip, whose noise is white."""
         w = self.world
         gr.offset[:3, 3] *= 1.0 - self.recentre
         gr.track.predict(self.tick_s)
-        if all(t.seen_at >= self.time for t in tips):
-            gr.track.update(np.mean([w.pose(t.body)[:3, 3] for t in tips], axis=0))
+        a, raws = self.fingertip_ema, []
+        for t in tips:
+            y = w.pose(t.body)[:3, 3]
+            if t.seen_at >= self.time:
+                last = gr.last.get(t.node, y)
+                raws.append((y - (1.0 - a) * last) / a)
+                gr.last[t.node] = y
+        if len(raws) == len(tips):
+            gr.track.update(np.mean(raws, axis=0))
         pose = gr.offset.copy()
         pose[:3, 3] += gr.track.position
         w.teleport(self.bodies[gr.obj].body, pose)
+        return pose
 
     def _contact(self, tip: Body, obj: Body) -> ContactTest:
         """The :class:`ContactTest` of ``tip`` on ``obj``, after this tick's reading of their
@@ -400,9 +426,15 @@ class SimulationHandler:
         return test
 
     def _release(self, obj: int) -> None:
+        """Let go of ``obj``: it is left where a fingertip last held it (the fingertips that
+        no longer touch it, opening and leaving, are no evidence of where it is), along the
+        table where the track's resting model had it then (a released object was put down),
+        and feels gravity again."""
         gr = self.grasps.pop(obj)
         b = self.bodies.get(obj)
         if b is not None:
+            if gr.held_at is not None:
+                self.world.teleport(b.body, gr.held_at)
             self.world.set_gravity_free(b.body, False)
         if self.graph.has_node(gr.hand) and self.graph.has_node(obj):
             self.graph.delete_edge(gr.hand, obj, "grasping")

@@ -61,6 +61,12 @@ class Track:
         return np.asarray((self.mu * self.x[:, :, 0]).sum(axis=0))
 
     @property
+    def rest_position(self) -> Array:
+        """Where the resting model has it: the position given that the mover rests (an
+        object put down), which one stray reading does not pull as it pulls the mixture."""
+        return np.array(self.x[0, :, 0], dtype=float)
+
+    @property
     def resting(self) -> Array:
         """Per axis, the probability that the mover rests along it."""
         return np.array(self.mu[0], dtype=float)

@@ -122,6 +122,7 @@ def run_trial(kind: str, seed: int, p: GraspParams | None = None) -> GraspTrial:
         release_ticks=p.release_ticks,
         onset_window=p.onset_window,
         fingertip_sigma_mm=p.stated_sigma,
+        fingertip_ema=p.ema,
     )
     est: list[np.ndarray | None] = [None, None]
     timeline = _timeline(kind, p)

@@ -134,16 +134,65 @@ def _in_view(cube: Array, boxes: list[Array], half: float, height: float) -> boo
     return True
 
 
+def _off_centre(points: list[Array]) -> float:
+    """How far from the middle of the E3 camera's image ``points`` (mm, world) project: the
+    largest of their offsets, each as a fraction of the image's half-size on its own axis
+    (1: on the border; more, or behind the camera: out of view)."""
+    intr, to_cam = D415_640, invert(E3_CAMERA)
+    worst = 0.0
+    for p in points:
+        q = to_cam @ np.append(p, 1.0)
+        if q[2] <= 0:
+            return math.inf
+        u, v = intr.fx * q[0] / q[2], intr.fy * q[1] / q[2]  # (from the principal point)
+        worst = max(worst, abs(u) / (intr.width / 2), abs(v) / (intr.height / 2))
+    return worst
+
+
 def _inside(cube: Array, box_xy: Array, half: float) -> bool:
     return bool(abs(cube[0] - box_xy[0]) < half and abs(cube[1] - box_xy[1]) < half)
 
 
-def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  # noqa: C901 - the protocol, step after step
-    p = p or OcclusionParams()
-    rng = np.random.default_rng([seed, 3])
-    models = load_models()
-    bm = models[p.box]
-    half, height = bm.size[0] * 500.0, bm.size[2] * 1000.0
+def _aside(a: Array, b: Array, half: float, height: float) -> tuple[float, float]:
+    """Where the hand puts box A (centre ``a``, mm) down once it has lifted it 100 mm off
+    the cube, with box B at ``b``: 2.3 half-widths away, in the direction (of 24) whose
+    place is on the table and leaves the cube's place in view past both boxes, whose way
+    there at the lifted height keeps clear of box B, and whose tag is the furthest inside the
+    image."""
+    tag = BOX_TAG_FRACTION * half
+    clear = 2 * half + 10.0  # (centre to centre: a gap of 10 mm)
+    low = a[2] + 100 - height / 2 < b[2] + height / 2 + 10  # (the lifted box cannot pass over B)
+    best, score = (float(a[0]), float(a[1] - 2.3 * half)), math.inf
+    for k in range(24):
+        d = np.array([math.cos(k * math.pi / 12), math.sin(k * math.pi / 12)]) * 2.3 * half
+        q = a[:2] + d
+        way = [a[:2] + d * f for f in np.linspace(0.0, 1.0, 12)] if low else [q]
+        if q[0] + half > EDGE - 20 or any(
+            abs(w[0] - b[0]) < clear and abs(w[1] - b[1]) < clear for w in way
+        ):  # (off the table's edge, or into box B)
+            continue
+        put = np.array([q[0], q[1], a[2]])
+        if not _in_view(
+            np.array([a[0], a[1], 20.0]),
+            [make_rt(put, [0, 0, 0]), make_rt(b, [0, 0, 0])],
+            half,
+            height,
+        ):
+            continue
+        top = a[2] + height / 2
+        s = _off_centre(
+            [np.array([q[0] + dx, q[1] + dy, top]) for dx in (-tag, tag) for dy in (-tag, tag)]
+        )
+        if s < score:
+            best, score = (float(q[0]), float(q[1])), s
+    return best
+
+
+def _script(
+    p: OcclusionParams, rng: np.random.Generator, half: float, height: float
+) -> tuple[float, list[Array], list[Array], list[int]]:
+    """The hand's script of a trial: the cube's x (mm), box A's and box B's centres (mm) at
+    each tick, and the ticks at which each swap ends (``half``, ``height``: the boxes')."""
     zb = height / 2 + 1.0  # box centre when it stands on the table
     # the cube and box A's place at y = 0, box B's at y = yb; the push goes along +x; all of
     # it inside the view of the E3 camera
@@ -174,16 +223,13 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
         swap_ends.append(len(script_a) - 1)
         pos_a, pos_b = pos_b, pos_a
     if p.remove_cube or p.ending == "lift":  # lift A off the cube and put it aside
-        # up, and aside across the camera's line of sight to the cube (so the box no longer
-        # stands in it), to the side nearer the middle of the view (so it stays in view)
+        # up, aside and down again where the camera sees the place of the cube past both
+        # boxes, the way clear of box B, and box A's tag furthest inside the image (which is
+        # narrower than it is wide: the side nearer the camera in the plane can be out of it)
         up = (pos_a[0], pos_a[1], zb + 100)
-        eye = E3_CAMERA[:2, 3]
-        sight = pos_a[:2] - eye
-        across = np.array([-sight[1], sight[0]]) / max(float(np.linalg.norm(sight)), 1e-9)
-        ends = [pos_a[:2] + k * 2.3 * half * across for k in (1.0, -1.0)]
-        end = min(ends, key=lambda q: float(np.linalg.norm(q - eye)))
-        aside = (float(end[0]), float(end[1]), up[2])
-        push = _path([tuple(pos_a), up, aside], p.speed, p.tick_s)
+        end = _aside(pos_a, pos_b, half, height)
+        push = _path([tuple(pos_a), up, (end[0], end[1], up[2]), (end[0], end[1], zb)],
+                     p.speed, p.tick_s)  # fmt: skip
     else:
         push = _path(
             [tuple(pos_a), (EDGE + (p.push_past or 120.0), pos_a[1], zb)],
@@ -193,6 +239,17 @@ def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  #
         )
     script_a += push + [push[-1]] * round(1.0 / p.tick_s)
     script_b += [script_b[-1]] * (len(script_a) - len(script_b))
+    return xc, script_a, script_b, swap_ends
+
+
+def run_trial(seed: int, p: OcclusionParams | None = None) -> OcclusionTrial:  # noqa: C901 - the protocol, step after step
+    p = p or OcclusionParams()
+    rng = np.random.default_rng([seed, 3])
+    models = load_models()
+    bm = models[p.box]
+    half, height = bm.size[0] * 500.0, bm.size[2] * 1000.0
+    xc, script_a, script_b, swap_ends = _script(p, rng, half, height)
+    ya = 0.0
     # --- truth world ---
     tw = TruthWorld(friction=float(rng.uniform(0.45, 0.65)), models=models)
     truth = tw.world

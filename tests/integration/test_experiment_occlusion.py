@@ -138,3 +138,32 @@ def test_the_command_writes_results(tmp_path: Path) -> None:
         timeout=120,
     )
     assert bad.returncode != 0 and "speed" in bad.stderr
+
+
+@pytest.mark.parametrize("box", ["box", "cup"])
+def test_box_a_is_put_aside_where_the_camera_still_sees_its_tag(box: str) -> None:
+    """Lifted off the cube at the end, box A is put down with its tag inside the image (the
+    nearer side in the plane can be out of the narrow side of the frame), clear of box B,
+    and the camera sees the cube's place past both boxes."""
+    import numpy as np
+
+    from agents.experiments.occlusion import BOX_TAG_FRACTION, _in_view, _off_centre, _script
+    from dsr.rtmath import make_rt
+    from sim.models import load_models
+
+    size = load_models()[box].size
+    half, height = size[0] * 500.0, size[2] * 1000.0
+    tag = BOX_TAG_FRACTION * half
+    for swaps in (1, 2, 3):
+        p = OcclusionParams(box=box, swaps=swaps, ending="lift", noise="parametric")
+        for seed in range(40):
+            _, script_a, script_b, ends = _script(p, np.random.default_rng([seed, 3]), half, height)
+            c, b, was = script_a[-1], script_b[-1], script_a[ends[-1]]
+            assert c[2] == was[2] and max(abs(c[:2] - b[:2])) > 2 * half  # down, clear of B
+            assert c[0] + half < 700.0  # (on the table)
+            boxes = [make_rt(c, [0, 0, 0]), make_rt(b, [0, 0, 0])]
+            assert _in_view(np.array([was[0], was[1], 20.0]), boxes, half, height)
+            corners = [
+                c + np.array([dx, dy, height / 2]) for dx in (-tag, tag) for dy in (-tag, tag)
+            ]
+            assert _off_centre(corners) < 1.0, (box, swaps, seed, c)

@@ -146,6 +146,49 @@ def test_fingertips_pinching_a_cube_grasp_it_carry_it_and_release_it(
     assert _virtual_z(g, "cube_0") == pytest.approx(20, abs=1)  # dynamic again: on the table
 
 
+def test_a_released_cube_is_left_where_the_fingers_last_held_it() -> None:
+    """The fingers open and leave sideways: what they read once they no longer touch the
+    cube is no evidence of where it is, so it is put down where they last held it (the
+    track's resting model: one stray reading does not move it)."""
+    g = Graph(1, "w")
+    load_world(g, packaged_worlds()["kinova_table"])
+    h = SimulationHandler(g, fingertip_sigma_mm=4.0, fingertip_ema=0.6)
+    try:
+        cube = g.insert_node("cube", "cube_0")
+        g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
+        hand = g.insert_node("hand", "right_hand")
+        g.rt.insert_or_assign("root", hand, [100, 0, 20], [0, 0, 0])
+        tips = [g.insert_node("fingertip", n) for n in ("thumb_tip", "index_tip")]
+        rng = np.random.default_rng(5)
+        ema = [np.array([-60.0, 0, 0]), np.array([60.0, 0, 0])]
+
+        def read(gap: float, side: float = 0.0) -> None:  # (the detector's EMA of noisy tips)
+            for i, sign in enumerate((-1.0, 1.0)):
+                raw = np.array([sign * gap, side, 0.0]) + rng.normal(0, 4.0, 3)
+                ema[i] = 0.6 * raw + 0.4 * ema[i]
+                g.rt.insert_or_assign(hand, tips[i], ema[i].tolist(), [0, 0, 0])
+            h.tick()
+
+        for gap in (60, 45, 30, 30, 30, 30, 30):
+            read(gap)
+        assert g.find_edge(hand, cube, "grasping") is not None
+        for _ in range(20):
+            read(30)
+        held = h.body_pose(cube)[:2, 3].copy()
+        for _ in range(8):  # open, and away to one side
+            read(90, side=40.0)
+        assert g.find_edge(hand, cube, "grasping") is None
+        for _ in range(10):
+            h.tick()
+        placed = h.body_pose(cube)[:2, 3]
+        assert float(np.linalg.norm(placed - held)) < 2.0, (placed, held)
+        assert float(np.linalg.norm(placed - [100.0, 0.0])) < 4.0
+    finally:
+        h.close()
+    with pytest.raises(DSRError, match="fingertip_ema"):
+        SimulationHandler(g, fingertip_ema=0.0)
+
+
 def test_a_single_touch_is_no_grasp(scene: tuple[Graph, SimulationHandler]) -> None:
     g, h = scene
     cube = g.insert_node("cube", "cube_0")
