@@ -36,6 +36,7 @@ __all__ = ["OcclusionParams", "run_trial", "summarize"]
 EDGE = 700.0
 BOX_TAGS = (10, 11)  # the tags on the tops of box A and box B (the cube carries tag 0)
 BOX_TAG_FRACTION = 0.7  # the black square's share of a box's top
+LIFT_MM = 100.0  # how high the hand lifts box A off the cube at the end (lift, control)
 IMAGE_SIGMA_MM = 2.0  # the image pipeline's position scatter from the E3 camera (stated noise)
 # the wrist camera during E3: 780 mm above the table, the image's long side along the push
 E3_CAMERA = look_at(
@@ -154,14 +155,14 @@ def _inside(cube: Array, box_xy: Array, half: float) -> bool:
 
 
 def _aside(a: Array, b: Array, half: float, height: float) -> tuple[float, float]:
-    """Where the hand puts box A (centre ``a``, mm) down once it has lifted it 100 mm off
+    """Where the hand puts box A (centre ``a``, mm) down once it has lifted it ``LIFT_MM`` off
     the cube, with box B at ``b``: 2.3 half-widths away, in the direction (of 24) whose
     place is on the table and leaves the cube's place in view past both boxes, whose way
     there at the lifted height keeps clear of box B, and whose tag is the furthest inside the
     image."""
     tag = BOX_TAG_FRACTION * half
     clear = 2 * half + 10.0  # (centre to centre: a gap of 10 mm)
-    low = a[2] + 100 - height / 2 < b[2] + height / 2 + 10  # (the lifted box cannot pass over B)
+    low = a[2] + LIFT_MM - height / 2 < b[2] + height / 2 + 10  # (it cannot pass over B)
     best, score = (float(a[0]), float(a[1] - 2.3 * half)), math.inf
     for k in range(24):
         d = np.array([math.cos(k * math.pi / 12), math.sin(k * math.pi / 12)]) * 2.3 * half
@@ -226,7 +227,7 @@ def _script(
         # up, aside and down again where the camera sees the place of the cube past both
         # boxes, the way clear of box B, and box A's tag furthest inside the image (which is
         # narrower than it is wide: the side nearer the camera in the plane can be out of it)
-        up = (pos_a[0], pos_a[1], zb + 100)
+        up = (pos_a[0], pos_a[1], zb + LIFT_MM)
         end = _aside(pos_a, pos_b, half, height)
         push = _path([tuple(pos_a), up, (end[0], end[1], up[2]), (end[0], end[1], zb)],
                      p.speed, p.tick_s)  # fmt: skip
