@@ -4,8 +4,11 @@ ghost spheres that can grasp.
 A hand is a node (``right_hand``, type ``hand``) hanging from the camera node, and its thumb
 and index tips (MediaPipe's landmarks 4 and 8) are ``fingertip`` nodes hanging from the hand
 by RT edges with their positions in the camera frame (mm), smoothed by an EMA (0.6, as the
-reference). A hand not seen for ``hysteresis`` frames loses its fingertips' RT edges, so no
-stale finger keeps a grasp alive.
+reference). The hand node states the noise of what is written (``noise_sigma_mm``:
+``sigma_mm`` after the EMA; ``smoothing_ema``), which the simulation handler's filters use.
+``sigma_mm`` is the fingertip noise per axis of the source: the scripted one's, or what
+MediaPipe on depth is taken to have (8 mm by default). A hand not seen for ``hysteresis``
+frames loses its fingertips' RT edges, so no stale finger keeps a grasp alive.
 
 Sources (``params.source``): ``mediapipe`` runs MediaPipe Hands on the camera's RGB-D stream
 and reads each landmark's depth (the ``hands`` extra); ``scripted`` (the default, headless)
@@ -55,7 +58,7 @@ class HandDetectorAgent(Agent):
 
         p = self.params
         self.camera = p.camera
-        self.writer = FingertipWriter(self.g, self.camera, p.hand, p.ema)
+        self.writer = FingertipWriter(self.g, self.camera, p.hand, p.ema, sigma_mm=p.sigma_mm)
         source = p.source
         self.source: Any
         self.reader: Any = None

@@ -2,14 +2,15 @@
 
 Params: ``params.root`` (the world frame node, default ``root``); the noise perception states,
 which sets the gains of the handler's filters (:mod:`sim.tracking`): ``perception_sigma_mm``
-(cube and box positions, per axis; default 2), ``fingertip_sigma_mm`` (fingertip positions as
-the hand detector writes them, after its EMA; default 5, the 8 mm of MediaPipe-on-depth
-smoothed by an EMA of 0.6), ``fingertip_ema`` (the weight that EMA gives a new reading,
-the hand detector's ``ema``: a held object's track is fed the readings the EMA was given,
-whose noise is white; exact when the handler sees each reading, i.e. ticks at the detector's
-rate, both 20 Hz by default; 1 turns it off), ``hand_accel_mm_s2`` (how hard a hand
-accelerates what it moves; default 3000). The tick is ``1 / rate_hz`` (20 Hz by default for
-this agent): each step advances physics by one tick of simulated time.
+(cube and box positions, per axis; default 2); and, for a hand whose node does not state its
+own (``noise_sigma_mm``, ``smoothing_ema``: the hand detector writes them),
+``fingertip_sigma_mm`` (fingertip positions as the hand detector writes them, after its EMA;
+default 5, the 8 mm of MediaPipe-on-depth smoothed by an EMA of 0.6) and ``fingertip_ema``
+(the weight that EMA gives a new reading: a held object's track is fed the readings the EMA
+was given, whose noise is white; exact when the handler sees each reading, i.e. ticks at the
+detector's rate, both 20 Hz by default; 1 turns it off); ``hand_accel_mm_s2`` (how hard a
+hand accelerates what it moves; default 3000). The tick is ``1 / rate_hz`` (20 Hz by default
+for this agent): each step advances physics by one tick of simulated time.
 """
 
 from __future__ import annotations

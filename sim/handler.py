@@ -3,11 +3,13 @@
 Graph -> simulation: every node whose type (or ``sim_object_model`` attribute) names a model,
 and that hangs in the RT tree under the world root, becomes a body at its pose. A body follows
 its node when the node's RT pose changes, through filters whose gains follow the noise
-perception states (``perception_sigma_mm`` for objects, ``fingertip_sigma_mm`` for fingertips;
-see :mod:`sim.tracking`): a free object seen again moves part of the way, by a Kalman gain, or
-all of it when the reading is too far to be noise (a real move), and never into another body;
-a body a hand moves (a box) is pulled along a resting / moving track of its readings; a
-fingertip's contact is held through noisy readings until the evidence against it is strong. A node
+perception states (``perception_sigma_mm`` for objects; for fingertips the hand node's own
+``noise_sigma_mm`` and ``smoothing_ema``, as the hand detector writes them, else
+``fingertip_sigma_mm`` and ``fingertip_ema``; see :mod:`sim.tracking`): a free object seen
+again moves part of the way, by a Kalman gain, or all of it when the reading is too far to be
+noise (a real move), and never into another body; a body a hand moves (a box) is pulled along
+a resting / moving track of its readings; a fingertip's contact is held through noisy
+readings until the evidence against it is strong. A node
 deleted takes its body along.
 
 Simulation -> graph: after each tick, the simulator's pose of every dynamic body is written as
@@ -20,6 +22,7 @@ nothing here waits for wall time.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -65,6 +68,7 @@ class Grasp:
     offset: Array  # object pose relative to the fingertip midpoint at onset (translation)
     track: Track  # the fingertips' midpoint, filtered
     missed: int = 0  # ticks in a row without a pinch
+    ema: float = 1.0  # the weight the detector's EMA gives a new fingertip reading
     last: dict[int, Array] = field(default_factory=dict)  # each fingertip's last reading
     held_at: Array | None = None  # its pose the last tick a fingertip held it
 
@@ -352,10 +356,11 @@ class SimulationHandler:
         for hand, tips in hands.items():
             if len(tips) < 2:
                 continue
+            sigma = self._tip_noise(hand)[0]
             for b in self.bodies.values():
                 if b.model.mass <= 0:
                     continue
-                tests = [self._contact(t, b) for t in tips]
+                tests = [self._contact(t, b, sigma) for t in tips]
                 for t, c in zip(tips, tests, strict=True):
                     if c.now:
                         self._last_touch[(t.node, b.node)] = self.ticks
@@ -378,12 +383,12 @@ class SimulationHandler:
         mid = np.mean([w.pose(t.body)[:3, 3] for t in tips], axis=0)
         offset = w.pose(self.bodies[obj].body)
         offset[:3, 3] -= mid
-        a = self.fingertip_ema  # (the raw readings behind an EMA that keeps a / (2 - a) of it)
-        raw = self.fingertip_sigma_mm / np.sqrt(a / (2.0 - a))
+        sigma, a = self._tip_noise(hand)  # (the raw readings behind an EMA that keeps a / (2 - a))
+        raw = sigma / np.sqrt(a / (2.0 - a))
         noise = raw / np.sqrt(len(tips))  # (a mean of the fingertips)
         last = {t.node: w.pose(t.body)[:3, 3] for t in tips}
         track = Track(mid, noise, self.hand_accel_mm_s2)
-        self.grasps[obj] = Grasp(hand, obj, offset, track, last=last)
+        self.grasps[obj] = Grasp(hand, obj, offset, track, ema=a, last=last)
         w.set_gravity_free(self.bodies[obj].body, True)
         self.graph.insert_or_assign_edge(hand, obj, "grasping")
 
@@ -394,14 +399,14 @@ class SimulationHandler:
         a fingertip whose pose did not change this tick (a dropped frame keeps the last one)
         would pull the midpoint towards where it was.
 
-        The readings come smoothed by the detector's EMA (``fingertip_ema``), whose noise is
+        The readings come smoothed by the detector's EMA (:meth:`_tip_noise`), whose noise is
         coloured: a few readings in a row off the same way look like motion to a filter that
         takes them as independent. So the track is fed the raw readings the EMA was given,
         ``(y - (1 - a) y_last) / a`` per fingertip, whose noise is white."""
         w = self.world
         gr.offset[:3, 3] *= 1.0 - self.recentre
         gr.track.predict(self.tick_s)
-        a, raws = self.fingertip_ema, []
+        a, raws = gr.ema, []
         for t in tips:
             y = w.pose(t.body)[:3, 3]
             if t.seen_at >= self.time:
@@ -415,13 +420,37 @@ class SimulationHandler:
         w.teleport(self.bodies[gr.obj].body, pose)
         return pose
 
-    def _contact(self, tip: Body, obj: Body) -> ContactTest:
-        """The :class:`ContactTest` of ``tip`` on ``obj``, after this tick's reading of their
-        signed distance (looked for up to 3 noise deviations away)."""
+    def _tip_noise(self, hand: int) -> tuple[float, float]:
+        """The noise of ``hand``'s fingertip readings (mm per axis, as written) and the weight
+        the detector's EMA gives a new reading: what the hand node states (``noise_sigma_mm``,
+        ``smoothing_ema``, as the hand detector writes them), else this handler's
+        ``fingertip_sigma_mm`` and ``fingertip_ema``. A stated value out of range is not
+        used (and warned of once): it comes from another process."""
+        sigma, ema = self.fingertip_sigma_mm, self.fingertip_ema
+        node = self.graph.get_node(hand)
+        if node is None:
+            return sigma, ema
+        s, e = node.get("noise_sigma_mm"), node.get("smoothing_ema")
+        if s is not None:
+            if isinstance(s, float) and math.isfinite(s) and 0.0 <= s <= 100.0:
+                sigma = s
+            else:
+                self._warn(hand, "noise", f"hand {node.name!r}: noise_sigma_mm {s!r} ignored")
+        if e is not None:
+            if isinstance(e, float) and 0.0 < e <= 1.0:
+                ema = e
+            else:
+                self._warn(hand, "ema", f"hand {node.name!r}: smoothing_ema {e!r} ignored")
+        return sigma, ema
+
+    def _contact(self, tip: Body, obj: Body, sigma: float) -> ContactTest:
+        """The :class:`ContactTest` of ``tip`` on ``obj`` with the stated noise ``sigma``, after
+        this tick's reading of their signed distance (looked for up to 3 deviations away)."""
         test = self._contacts.get((tip.node, obj.node))
         if test is None:
-            test = self._contacts[(tip.node, obj.node)] = ContactTest(self.fingertip_sigma_mm)
-        within = max(1.0, 3.0 * self.fingertip_sigma_mm)
+            test = self._contacts[(tip.node, obj.node)] = ContactTest(sigma)
+        test.sigma = sigma
+        within = max(1.0, 3.0 * sigma)
         test.read(self.world.min_distance_mm(tip.body, obj.body, within))
         return test
 

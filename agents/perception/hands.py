@@ -25,7 +25,11 @@ LANDMARKS = (4, 8)  # MediaPipe: THUMB_TIP, INDEX_FINGER_TIP
 
 
 class FingertipWriter:
-    """Keeps the hand and fingertip nodes of one hand under the camera, smoothed."""
+    """Keeps the hand and fingertip nodes of one hand under the camera, smoothed by an EMA
+    (``ema``: the weight of a new reading). With ``sigma_mm`` (the noise per axis of the
+    readings it is given), the hand node states the noise of what it writes, for the
+    simulation handler's filters: ``noise_sigma_mm`` (``sigma_mm`` after the EMA, which keeps
+    ``ema / (2 - ema)`` of the variance) and ``smoothing_ema``."""
 
     def __init__(
         self,
@@ -34,13 +38,24 @@ class FingertipWriter:
         hand: str = "right_hand",
         ema: float = 0.6,
         hysteresis: int = 3,
+        sigma_mm: float | None = None,
     ) -> None:
         if not 0 < ema <= 1 or hysteresis < 1:
             raise ValueError("need 0 < ema <= 1 and hysteresis >= 1")
+        if sigma_mm is not None and not 0 <= sigma_mm <= 100:
+            raise ValueError("need 0 <= sigma_mm <= 100")
         self.g, self.camera, self.hand = g, camera, hand
         self.ema, self.hysteresis = ema, hysteresis
+        self.sigma_mm = sigma_mm
         self.smoothed: list[Array | None] = [None, None]
         self.unseen = 0
+
+    @property
+    def stated_sigma_mm(self) -> float | None:
+        """The noise per axis of the fingertip positions written (after the EMA)."""
+        if self.sigma_mm is None:
+            return None
+        return float(self.sigma_mm * np.sqrt(self.ema / (2.0 - self.ema)))
 
     def update(self, tips: Sequence[Array] | None) -> None:
         """One frame: the two fingertips in the camera frame (mm), or None (no hand)."""
@@ -57,6 +72,10 @@ class FingertipWriter:
             self.unseen = 0
             if not g.has_node(self.hand):
                 g.insert_node("hand", self.hand)
+            stated = self.stated_sigma_mm
+            node = g.get_node(self.hand)
+            if stated is not None and node is not None and node.get("smoothing_ema") is None:
+                g.update_node(self.hand, {"noise_sigma_mm": stated, "smoothing_ema": self.ema})
             if g.find_edge(self.camera, self.hand, "RT") is None:
                 g.rt.insert_or_assign(self.camera, self.hand, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
             for i, (name, p) in enumerate(zip(TIPS, tips, strict=True)):

@@ -189,6 +189,24 @@ def test_a_released_cube_is_left_where_the_fingers_last_held_it() -> None:
         SimulationHandler(g, fingertip_ema=0.0)
 
 
+def test_the_hand_nodes_stated_noise_is_used_and_a_bad_one_ignored() -> None:
+    """A hand node that states its fingertips' noise and EMA (the hand detector's) sets the
+    filters; a value out of range (another process wrote it) is ignored, with a warning."""
+    g = Graph(1, "w")
+    load_world(g, packaged_worlds()["kinova_table"])
+    h = SimulationHandler(g, fingertip_sigma_mm=5.0, fingertip_ema=0.6)
+    try:
+        hand = g.insert_node("hand", "right_hand")
+        assert h._tip_noise(hand) == (5.0, 0.6)
+        g.update_node(hand, {"noise_sigma_mm": 3.0, "smoothing_ema": 0.5})
+        assert h._tip_noise(hand) == (3.0, 0.5)
+        g.update_node(hand, {"noise_sigma_mm": -1.0, "smoothing_ema": 1.5})
+        assert h._tip_noise(hand) == (5.0, 0.6)
+        assert {k for n, k in h.warnings if n == hand} == {"noise", "ema"}
+    finally:
+        h.close()
+
+
 def test_a_single_touch_is_no_grasp(scene: tuple[Graph, SimulationHandler]) -> None:
     g, h = scene
     cube = g.insert_node("cube", "cube_0")
