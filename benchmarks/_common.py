@@ -91,13 +91,18 @@ class Child:
         return dict(json.loads(out[0]))
 
     def stop(self) -> None:
-        if self.p.poll() is None:
-            self.p.terminate()
-            try:
-                self.p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(timeout=5)
+        stop_process(self.p, 5.0)
+
+
+def stop_process(p: subprocess.Popen[Any], timeout: float) -> None:
+    """SIGTERM to ``p`` if it still runs, SIGKILL after ``timeout`` s; waits for its end."""
+    if p.poll() is None:
+        p.terminate()
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=timeout)
 
 
 def emit(obj: dict[str, Any]) -> None:

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
-from benchmarks._common import bench_args, report
+from benchmarks._common import bench_args, report, stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 WRITER, READER = 2**31 + 21, 2**31 + 22
@@ -61,12 +61,13 @@ name = "arm"
 
 
 class Router:
-    def __init__(self, d: Path, file: Path, port: int, audit: bool) -> None:
-        t = d / "tls"
-        argv = [sys.executable, "-m", "agents.cli", "router", "--listen",
-                f"tls/127.0.0.1:{port}", "--tls-ca", str(t / "ca.crt"), "--tls-cert",
-                str(t / "robot.crt"), "--tls-key", str(t / "robot.key"), "--access-from",
-                str(file)] + ([] if audit else ["--no-audit"])  # fmt: skip
+    def __init__(self, file: Path, audit: bool) -> None:
+        from agents.launch import load_launch
+        from agents.launch.plan import router_argv
+
+        argv = router_argv(load_launch(file, files=False), "robot") + (
+            [] if audit else ["--no-audit"]
+        )
         self.proc = subprocess.Popen(
             argv, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
@@ -93,12 +94,7 @@ class Router:
         return sum("access refused" in x for x in self.lines)
 
     def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
+        stop_process(self.proc, 10.0)
         self._t.join(timeout=5)
 
 
@@ -124,7 +120,7 @@ def one_run(
 
     port = _free_port()
     file.write_text(file.read_text().replace(_port_of(file), str(port)))
-    router = Router(d, file, port, audit)
+    router = Router(file, audit)
     opened: list[Any] = []  # (closed last first, the router after them, whatever happens)
     try:
         s_w, s_r, s_f = (_session(d, name, port) for name in ("writer", "reader", "writer"))

@@ -391,15 +391,13 @@ def main() -> None:
         for kind, d in kdirs.items():
             d.mkdir()
             kfiles[kind] = lab_file(d, *kinds[kind])
-        dirs = {False: kdirs["plain"], True: kdirs["TLS"]}
-        files = {False: kfiles["plain"], True: kfiles["TLS"]}
         hosts = NetnsHosts(2, router=True)
         try:
             for tls in (False, True):
                 label = "TLS" if tls else "plain"
                 conv, rest = [], []
                 for k in range(launches):
-                    r = one_launch(hosts, dirs[tls], files[tls], tls, kills)
+                    r = one_launch(hosts, kdirs[label], kfiles[label], tls, kills)
                     conv.append(r["converged_s"])
                     rest += r["restart_s"]
                     took = ", ".join(f"{x:.2f}" for x in r["restart_s"])

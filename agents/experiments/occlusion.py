@@ -164,6 +164,7 @@ def _aside(a: Array, b: Array, half: float, height: float) -> tuple[float, float
     clear = 2 * half + 10.0  # (centre to centre: a gap of 10 mm)
     low = a[2] + LIFT_MM - height / 2 < b[2] + height / 2 + 10  # (it cannot pass over B)
     best, score = (float(a[0]), float(a[1] - 2.3 * half)), math.inf
+    top = a[2] + height / 2  # (its tag, put down)
     for k in range(24):
         d = np.array([math.cos(k * math.pi / 12), math.sin(k * math.pi / 12)]) * 2.3 * half
         q = a[:2] + d
@@ -180,7 +181,6 @@ def _aside(a: Array, b: Array, half: float, height: float) -> tuple[float, float
             height,
         ):
             continue
-        top = a[2] + height / 2
         s = _off_centre(
             [np.array([q[0] + dx, q[1] + dy, top]) for dx in (-tag, tag) for dy in (-tag, tag)]
         )

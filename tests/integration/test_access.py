@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -112,13 +111,11 @@ class RouterProc:
     """``cortex router --access-from`` the lab's file: its stderr lines kept in ``log``."""
 
     def __init__(self, lab: Lab) -> None:
-        t = lab.d / "tls"
+        from agents.launch.plan import router_argv
+
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "agents.cli", "router", "--listen",
-             f"tls/127.0.0.1:{lab.port}", "--tls-ca", str(t / "ca.crt"), "--tls-cert",
-             str(t / "robot.crt"), "--tls-key", str(t / "robot.key"), "--access-from",
-             str(lab.file)],
-            cwd=ROOT, env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdin=subprocess.DEVNULL,
+            router_argv(lab.launch, "robot"), cwd=ROOT,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         self.log: list[str] = []
