@@ -34,7 +34,7 @@ from dsr import DSRError, Graph
 from dsr.rtmath import Array, euler_from_matrix
 from sim.bullet import BulletWorld
 from sim.models import Model, load_models
-from sim.tracking import ContactTest, Fusion, Track
+from sim.tracking import ContactTest, Fusion, Track, ema_noise
 
 __all__ = ["Body", "SimulationHandler"]
 
@@ -383,8 +383,8 @@ class SimulationHandler:
         mid = np.mean([w.pose(t.body)[:3, 3] for t in tips], axis=0)
         offset = w.pose(self.bodies[obj].body)
         offset[:3, 3] -= mid
-        sigma, a = self._tip_noise(hand)  # (the raw readings behind an EMA that keeps a / (2 - a))
-        raw = sigma / np.sqrt(a / (2.0 - a))
+        sigma, a = self._tip_noise(hand)
+        raw = sigma / ema_noise(1.0, a)  # (the readings' noise before the EMA)
         noise = raw / np.sqrt(len(tips))  # (a mean of the fingertips)
         last = {t.node: w.pose(t.body)[:3, 3] for t in tips}
         track = Track(mid, noise, self.hand_accel_mm_s2)

@@ -23,7 +23,13 @@ import numpy as np
 
 from dsr.rtmath import Array
 
-__all__ = ["ContactTest", "Fusion", "Track"]
+__all__ = ["ContactTest", "Fusion", "Track", "ema_noise"]
+
+
+def ema_noise(sigma: float, ema: float) -> float:
+    """The noise per axis of readings of noise ``sigma`` after an EMA that gives a new one the
+    weight ``ema``: it keeps ``ema / (2 - ema)`` of their variance."""
+    return float(sigma * math.sqrt(ema / (2.0 - ema)))
 
 
 class Track:

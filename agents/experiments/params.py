@@ -4,10 +4,10 @@ dataclasses with their checks, importable without the simulator (so that buildin
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from sim.layouts import CAMERA_HEIGHT, CAMERA_HEIGHTS
+from sim.tracking import ema_noise
 
 __all__ = ["CUBES", "KINDS", "NOISE_B", "SCENES", "GraspParams", "PerceptionParams"]
 
@@ -107,4 +107,4 @@ class GraspParams:
         """The noise of a fingertip position as the graph holds it (mm per axis): the hand
         detector's ``sigma`` after its EMA, which keeps ``ema / (2 - ema)`` of the variance
         of white noise. What the simulation handler is told."""
-        return float(self.sigma * math.sqrt(self.ema / (2.0 - self.ema)))
+        return ema_noise(self.sigma, self.ema)

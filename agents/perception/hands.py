@@ -55,7 +55,7 @@ class FingertipWriter:
         """The noise per axis of the fingertip positions written (after the EMA)."""
         if self.sigma_mm is None:
             return None
-        return float(self.sigma_mm * np.sqrt(self.ema / (2.0 - self.ema)))
+        return float(self.sigma_mm * np.sqrt(self.ema / (2.0 - self.ema)))  # (perception: no sim)
 
     def update(self, tips: Sequence[Array] | None) -> None:
         """One frame: the two fingertips in the camera frame (mm), or None (no hand)."""

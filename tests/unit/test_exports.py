@@ -378,7 +378,7 @@ EXPORTS: dict[str, list[str]] = {
     "sim.models": ["Model", "ModelError", "load_models"],
     "sim.sensor_noise": ["D415Noise"],
     "sim.tags": ["cache_dir", "tag_face_image", "tagged_box_obj", "tagged_cube_obj"],
-    "sim.tracking": ["ContactTest", "Fusion", "Track"],
+    "sim.tracking": ["ContactTest", "Fusion", "Track", "ema_noise"],
     "sim.truth": ["TruthWorld"],
     "sim.wrist_camera": ["SimulatedWristCamera"],
 }
