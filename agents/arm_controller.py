@@ -24,7 +24,7 @@ The arm is an :class:`~hw.interfaces.ArmDriver` and the camera an
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -32,9 +32,9 @@ import numpy as np
 
 from agents.runtime import Agent
 from dsr.rtmath import Array, euler_from_matrix, make_rt
-from hw.interfaces import ArmDriver, RGBDSource
+from hw.interfaces import ArmDriver, GripperDriver, RGBDSource
 
-__all__ = ["DRIVERS", "ArmControllerAgent", "ArmParams"]
+__all__ = ["DRIVERS", "ArmControllerAgent", "ArmParams", "parse_script_line", "run_truth_script"]
 
 log = logging.getLogger("agents.arm_controller")
 
@@ -52,10 +52,12 @@ class ArmParams:
     driver: str = "sim"
     camera_every: int = 1
     max_speed_mm_s: float = 100.0
+    grip_speed_mm_s: float = 150.0
     # the simulated camera's world
     seed: int = 0
     cubes: int = 4
     truth_out: str | None = None
+    truth_script: tuple[str, ...] = ()
     # the real arm and camera
     ip: str = "192.168.1.10"
     username: str = "admin"
@@ -68,19 +70,64 @@ class ArmParams:
             raise ValueError(f"driver must be one of {sorted(DRIVERS)}, not {self.driver!r}")
         if self.camera_every < 1:
             raise ValueError("camera_every must be >= 1")
-        if self.max_speed_mm_s <= 0:
-            raise ValueError("max_speed_mm_s must be > 0")
+        if self.max_speed_mm_s <= 0 or self.grip_speed_mm_s <= 0:
+            raise ValueError("max_speed_mm_s and grip_speed_mm_s must be > 0")
+        for line in self.truth_script:
+            parse_script_line(line)
         if self.wrist_camera not in ("realsense", "none"):
             raise ValueError(
                 f"wrist_camera must be 'realsense' or 'none', not {self.wrist_camera!r}"
             )
 
 
-Devices = tuple[ArmDriver, RGBDSource | None]
+Devices = tuple[ArmDriver, RGBDSource | None, GripperDriver | None]
+
+
+def parse_script_line(line: str) -> tuple[str, str, str, tuple[float, float]]:
+    """A line of the simulated world's script: ``KIND OBJECT move DX DY`` (mm) or
+    ``KIND OBJECT remove``, done in the truth world when an action of that kind on that
+    object starts (a person moving or taking the cube the robot reaches for)."""
+    words = str(line).split()
+    if len(words) == 5 and words[2] == "move":
+        try:
+            return words[0], words[1], "move", (float(words[3]), float(words[4]))
+        except ValueError:
+            pass
+    elif len(words) == 3 and words[2] == "remove":
+        return words[0], words[1], "remove", (0.0, 0.0)
+    raise ValueError(
+        f"truth_script line {line!r}: 'KIND OBJECT move DX DY' or 'KIND OBJECT remove'"
+    )
+
+
+def run_truth_script(camera: Any, lines: Sequence[str], kind: str, obj: str) -> list[str]:
+    """Do the script lines for an action of ``kind`` on ``obj`` starting, in the simulated
+    camera's truth world (nothing for another camera); the lines done."""
+    truth, bodies = getattr(camera, "truth", None), getattr(camera, "bodies", [])
+    done: list[str] = []
+    if truth is None:
+        return done
+    for line in lines:
+        k, name, what, (dx, dy) = parse_script_line(line)
+        index = name.removeprefix("cube_")
+        if k != kind or name != obj or not index.isdigit() or int(index) >= len(bodies):
+            continue
+        body = bodies[int(index)]
+        pose = truth.pose(body)
+        if what == "move":
+            pose[0, 3] += dx
+            pose[1, 3] += dy
+        else:  # taken away: far below the table, out of every view, held there
+            pose[2, 3] = -5000.0
+            truth.world.set_gravity_free(body, True)
+        truth.world.teleport(body, pose)
+        done.append(line)
+    return done
 
 
 def _simulated(agent: ArmControllerAgent) -> Devices:
     from sim.arm import SimulatedGen3
+    from sim.gripper import SimulatedGripper
     from sim.wrist_camera import SimulatedWristCamera
 
     g, p = agent.g, agent.params
@@ -96,7 +143,15 @@ def _simulated(agent: ArmControllerAgent) -> Devices:
     camera = SimulatedWristCamera(
         agent.intr, pose, cubes=p.cubes, seed=p.seed, truth_out=p.truth_out
     )
-    return arm, camera
+
+    def tool() -> Array:
+        world: Array = g.rt.transform("root", p.arm_base) @ arm.tool_pose()
+        return world
+
+    def truth() -> Any:
+        return None if camera.truth is None else (camera.truth, camera.bodies)
+
+    return arm, camera, SimulatedGripper(truth, tool)
 
 
 def _kinova(agent: ArmControllerAgent) -> Devices:
@@ -105,7 +160,7 @@ def _kinova(agent: ArmControllerAgent) -> Devices:
 
     p = agent.params
     camera = RealSenseCamera(p.realsense_serial) if p.wrist_camera == "realsense" else None
-    return KinovaArm(p.ip, p.username, p.password), camera
+    return KinovaArm(p.ip, p.username, p.password), camera, None
 
 
 DRIVERS: dict[str, Callable[[ArmControllerAgent], Devices]] = {"sim": _simulated, "kinova": _kinova}
@@ -123,6 +178,7 @@ class ArmControllerAgent(Agent):
         super().__init__(config, **kw)
         self.arm: ArmDriver | None = None
         self.rgbd: RGBDSource | None = None
+        self.gripper: GripperDriver | None = None
 
     def on_start(self) -> None:
         from agents.perception.scene import camera_intrinsics
@@ -137,16 +193,28 @@ class ArmControllerAgent(Agent):
         self.intr = camera_intrinsics(self.g, p.camera)
         self._refused: tuple[float, ...] | None = None
         self.writer: Any = None
-        arm, rgbd = DRIVERS[p.driver](self)
-        self.arm, self.rgbd = arm, rgbd
+        arm, rgbd, gripper = DRIVERS[p.driver](self)
+        self.arm, self.rgbd, self.gripper = arm, rgbd, gripper
         arm.start()
+        if gripper is not None:
+            gripper.start()
         if rgbd is not None:
             rgbd.start()
             if rgbd.intrinsics != self.intr and isinstance(rgbd, SupportsCameraAttrs):
                 self.g.update_node(p.camera, rgbd.camera_attrs())
             self.intr = rgbd.intrinsics
+        from agents.mission.executor import PlanExecutor
         from dsr.zenoh.streams import StreamWriter
 
+        self.executor = PlanExecutor(
+            self.g,
+            arm,
+            gripper,
+            gripper_node=p.gripper,
+            speed_mm_s=p.max_speed_mm_s,
+            grip_speed_mm_s=p.grip_speed_mm_s,
+            on_action=self._script if p.truth_script else None,
+        )
         self.writer = StreamWriter(
             self._session,
             self.g,
@@ -171,11 +239,21 @@ class ArmControllerAgent(Agent):
             self._refused = key
             log.warning("%s: arm_target %s refused: %s", self.name, list(key), exc)
 
+    def _script(self, action: Any) -> None:
+        """The simulated world's script (``truth_script``) at the start of an action."""
+        for line in run_truth_script(self.rgbd, self.params.truth_script, action.kind, action.obj):
+            log.info("%s: truth script: %s", self.name, line)
+
     def step(self) -> None:
         p = self.params
         if self.arm is None:
             return
-        self._follow_target()
+        dt = 1.0 / self.rate_hz
+        if not self.executor.step(dt):  # a plan being carried out has the arm
+            self._follow_target()
+        advance = getattr(self.gripper, "advance", None)
+        if advance is not None:
+            advance(dt)
         tool = self.arm.tool_pose()
         self.g.rt.insert_or_assign(
             p.arm_base, p.gripper, tool[:3, 3], euler_from_matrix(tool[:3, :3])
@@ -189,6 +267,8 @@ class ArmControllerAgent(Agent):
     def on_stop(self) -> None:
         if self.writer is not None:
             self.writer.close()
+        if self.gripper is not None:
+            self.gripper.close()
         if self.rgbd is not None:
             self.rgbd.close()
         if self.arm is not None:

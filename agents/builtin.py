@@ -47,6 +47,7 @@ def _all() -> dict[str, type[Agent]]:
     from agents.arm_controller import ArmControllerAgent
     from agents.hand_detector import HandDetectorAgent
     from agents.mission_manager import MissionManagerAgent
+    from agents.planner import PlannerAgent
     from agents.scene_estimator import SceneEstimatorAgent
     from agents.simulation import SimulationAgent
 
@@ -58,6 +59,7 @@ def _all() -> dict[str, type[Agent]]:
         ArmControllerAgent,
         HandDetectorAgent,
         MissionManagerAgent,
+        PlannerAgent,
     )
     return {a.kind: a for a in kinds}
 

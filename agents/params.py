@@ -40,6 +40,11 @@ def _convert(kind: str, key: str, hint: Any, value: Any) -> Any:  # noqa: C901 -
             except ConfigError as exc:
                 errors.append(str(exc))
         raise ConfigError(errors[0] if errors else f"{kind}: params.{key}: no value allowed")
+    if origin is tuple:  # tuple[X, ...]: a list of X
+        args = typing.get_args(hint)
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{kind}: params.{key} must be a list, got {value!r}")
+        return tuple(_convert(kind, key, args[0], v) for v in value)
     if (origin is not None and issubclass(origin, Mapping)) or hint is Mapping:
         if not isinstance(value, Mapping):
             raise ConfigError(f"{kind}: params.{key} must be a table, got {value!r}")

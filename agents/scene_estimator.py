@@ -16,7 +16,10 @@ so they float - the perception failure the simulator corrects), ``objects`` (tag
 things than cubes: a table of tag id -> ``{name, type, black_mm, depth_mm}``, the depth being
 from the tag to the object's centre; e.g. ``[params.objects.10]`` ``name = "box_a"``
 from dsr.rtmath import Array
-``type = "box"`` ``black_mm = 101.5`` ``depth_mm = 70``).
+``type = "box"`` ``black_mm = 101.5`` ``depth_mm = 70``); ``parent`` (the node the objects
+hang from; default the camera; a fixed frame such as ``table`` where the wrist camera moves
+while the arm works, each observation put there through the camera's pose when the frame was
+taken).
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ class SceneParams:
     black_mm: float = 30.0
     optical_offset_mm: float = 0.0
     objects: Mapping[str, Any] = field(default_factory=dict)
+    parent: str = ""
 
 
 class SceneEstimatorAgent(Agent):
@@ -72,7 +76,12 @@ class SceneEstimatorAgent(Agent):
             objects=shapes,
         )
         self.scene = SceneEstimator(
-            self.g, camera, p.hysteresis, optical_offset_mm=p.optical_offset_mm, objects=names
+            self.g,
+            camera,
+            p.hysteresis,
+            optical_offset_mm=p.optical_offset_mm,
+            objects=names,
+            parent=p.parent or None,
         )
         self.reader: Any = None
         self._camera = camera
@@ -90,7 +99,7 @@ class SceneEstimatorAgent(Agent):
             return
         self._last_seq = frame.seq
         obs = self.estimator.estimate(np.asarray(frame["rgb"]), depth_metres(frame["depth"]))
-        self.scene.update(obs)
+        self.scene.update(obs, frame.timestamp_ns)
         self.frames += 1
 
     def on_stop(self) -> None:

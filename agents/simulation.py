@@ -11,6 +11,11 @@ was given, whose noise is white; exact when the handler sees each reading, i.e. 
 detector's rate, both 20 Hz by default; 1 turns it off); ``hand_accel_mm_s2`` (how hard a
 hand accelerates what it moves; default 3000). The tick is ``1 / rate_hz`` (20 Hz by default
 for this agent): each step advances physics by one tick of simulated time.
+
+Prediction: every ``release`` action of the current plan that has no ``predicted_outcome``
+yet is run forward in a copy of the handler's world (:func:`sim.predict.predict_place`, over
+``predict_horizon_s``), and the outcome (``stable`` / ``falls``), the final pose and the time
+it took are written on the action node, before the arm moves.
 """
 
 from __future__ import annotations
@@ -30,8 +35,11 @@ class SimulationParams:
     fingertip_sigma_mm: float = 5.0
     fingertip_ema: float = 0.6
     hand_accel_mm_s2: float = 3000.0
+    predict_horizon_s: float = 1.5
 
     def __post_init__(self) -> None:
+        if not 0 < self.predict_horizon_s <= 10:
+            raise ValueError("predict_horizon_s must be in (0, 10] s")
         if not 0 < self.fingertip_ema <= 1:
             raise ValueError("fingertip_ema must be in (0, 1]")
         if self.perception_sigma_mm < 0 or self.fingertip_sigma_mm < 0:
@@ -69,6 +77,12 @@ class SimulationAgent(Agent):
 
     def step(self) -> None:
         self.handler.tick()
+        self._predict()
+
+    def _predict(self) -> None:
+        from agents.mission.predictions import predict_pending
+
+        predict_pending(self.g, self.handler, self.params.predict_horizon_s, self.name)
 
     def on_stop(self) -> None:
         if self.handler is not None:

@@ -13,7 +13,7 @@ from typing import Protocol, runtime_checkable
 from dsr.rtmath import Array
 from hw.camera import Intrinsics
 
-__all__ = ["ArmDriver", "RGBDSource"]
+__all__ = ["ArmDriver", "GripperDriver", "RGBDSource"]
 
 
 @runtime_checkable
@@ -32,6 +32,27 @@ class ArmDriver(Protocol):
 
     def close(self) -> None:
         """Disconnect; idempotent."""
+
+
+@runtime_checkable
+class GripperDriver(Protocol):
+    """A parallel gripper: an opening that moves towards a target and stops on an object."""
+
+    def start(self) -> None:
+        """Connect (the real gripper) or build (the simulated one)."""
+
+    def opening_mm(self) -> float:
+        """The distance between the finger pads (mm)."""
+
+    def holds(self) -> bool:
+        """The fingers stopped on an object (the gripper's own object detection)."""
+
+    def step_towards(self, width_mm: float, speed_mm_s: float, dt: float) -> bool:
+        """Move the fingers towards ``width_mm`` at most ``speed_mm_s`` for one step of ``dt``
+        seconds; True once they are there or stopped on an object."""
+
+    def close(self) -> None:
+        """Disconnect; idempotent (it does not move the fingers)."""
 
 
 @runtime_checkable

@@ -45,9 +45,14 @@ class SceneEstimator:
         node_type: str = "cube",
         optical_offset_mm: float = 0.0,
         objects: Mapping[int, tuple[str, str]] | None = None,
+        parent: str | None = None,
     ) -> None:
         """``objects``: per tag id, the (node name, node type) of a tagged thing that is not a
-        cube (default: ``cube_<id>`` of type ``node_type``)."""
+        cube (default: ``cube_<id>`` of type ``node_type``). ``parent``: the node the objects
+        hang from (default: the camera, as in the reference system). A camera that moves (on
+        the wrist, while the arm works) would carry what hangs from it along between frames:
+        there, name a fixed frame (``table``), and each observation is put in it through the
+        camera's pose when the frame was taken (the RT tree's pose history)."""
         if hysteresis < 1:
             raise ValueError("hysteresis must be >= 1 frame")
         if not g.has_node(camera):
@@ -58,6 +63,9 @@ class SceneEstimator:
         self.node_type = node_type
         self.optical_offset_mm = optical_offset_mm
         self.objects = dict(objects or {})
+        self.parent = parent or camera
+        if not g.has_node(self.parent):
+            raise ValueError(f"there is no node {self.parent!r} to hang the objects from")
         self.unseen: dict[str, int] = {}
 
     def node_name(self, tag_id: int) -> str:
@@ -66,10 +74,15 @@ class SceneEstimator:
     def node_type_of(self, tag_id: int) -> str:
         return self.objects.get(tag_id, ("", self.node_type))[1]
 
-    def update(self, observations: Iterable[TagObservation]) -> None:
-        """One frame's observations: seen cubes get their pose, unseen ones age."""
+    def update(self, observations: Iterable[TagObservation], captured_ns: int = 0) -> None:
+        """One frame's observations: seen cubes get their pose, unseen ones age.
+        ``captured_ns``: when the frame was taken (0: now), for a parent other than the
+        camera."""
         g = self.g
         seen = set()
+        via = None
+        if self.parent != self.camera:
+            via = g.rt.transform(self.parent, self.camera, captured_ns)
         with g.batch():
             for o in observations:
                 name = self.node_name(o.tag_id)
@@ -79,13 +92,19 @@ class SceneEstimator:
                 t = o.pose[:3, 3]
                 if self.optical_offset_mm:
                     t = t + t / np.linalg.norm(t) * self.optical_offset_mm
-                g.rt.insert_or_assign(self.camera, name, t, euler_from_matrix(o.pose[:3, :3]))
+                if via is None:
+                    g.rt.insert_or_assign(self.camera, name, t, euler_from_matrix(o.pose[:3, :3]))
+                else:
+                    m = o.pose.copy()
+                    m[:3, 3] = t
+                    m = via @ m
+                    g.rt.insert_or_assign(self.parent, name, m[:3, 3], euler_from_matrix(m[:3, :3]))
                 self.unseen[name] = 0
             for name in self.unseen.keys() - seen:
                 self.unseen[name] += 1
                 if self.unseen[name] == self.hysteresis and g.has_node(name):
                     parent = g.rt.parent_of(name)
-                    if parent is not None and parent == g.id_of(self.camera):
+                    if parent is not None and parent == g.id_of(self.parent):
                         g.delete_edge(parent, name, "RT")
 
 

@@ -1,0 +1,1 @@
+"""The deliberative loop: missions, plans, and their execution (see :mod:`.planner`)."""
