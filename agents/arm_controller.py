@@ -192,6 +192,7 @@ class ArmControllerAgent(Agent):
                 )
         self.intr = camera_intrinsics(self.g, p.camera)
         self._refused: tuple[float, ...] | None = None
+        self._script_left = list(p.truth_script)
         self.writer: Any = None
         arm, rgbd, gripper = DRIVERS[p.driver](self)
         self.arm, self.rgbd, self.gripper = arm, rgbd, gripper
@@ -241,7 +242,8 @@ class ArmControllerAgent(Agent):
 
     def _script(self, action: Any) -> None:
         """The simulated world's script (``truth_script``) at the start of an action."""
-        for line in run_truth_script(self.rgbd, self.params.truth_script, action.kind, action.obj):
+        for line in run_truth_script(self.rgbd, self._script_left, action.kind, action.obj):
+            self._script_left.remove(line)  # (each line once)
             log.info("%s: truth script: %s", self.name, line)
 
     def step(self) -> None:

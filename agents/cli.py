@@ -178,7 +178,20 @@ def cmd_mission(args: argparse.Namespace) -> int:
     from agents import inspect as ins
     from agents.mission_manager import INTENTION
 
+    if args.action == "every":
+        return _mission_every(args)
     with ins.inspector(_net_config(args), args.timeout) as g:
+        if args.action == "history":
+            from agents.mission_manager import read_history
+
+            hist = read_history(g)
+            if args.json:
+                print(json.dumps(hist))
+            for h in [] if args.json else hist:
+                why = f": {h.get('reason')}" if h.get("reason") else ""
+                took = f"{h.get('seconds', 0):7.1f} s"
+                print(f"{h.get('outcome', '?'):>9}  {took}  {h.get('text')}{why}")
+            return 0
         if args.action in ("set", "clear"):
             text = " ".join(args.text) if args.action == "set" else ""
             if args.action == "set" and not text.strip():
@@ -206,6 +219,48 @@ def cmd_mission(args: argparse.Namespace) -> int:
             "intention": None if node is None else node.get("intention_text"),
         }
         print(json.dumps(rec) if args.json else f"{rec['status']}")
+    return 0
+
+
+def _period_s(text: str) -> float:
+    """``30s``, ``2m``, ``1h`` or plain seconds."""
+    scale = {"s": 1.0, "m": 60.0, "h": 3600.0}
+    unit = text[-1:].lower()
+    try:
+        value = float(text[:-1]) * scale[unit] if unit in scale else float(text)
+    except ValueError:
+        raise SystemExit(f"cortex mission every: {text!r} is not a period (30s, 2m, 1h)") from None
+    return value
+
+
+def _mission_every(args: argparse.Namespace) -> int:
+    """``every PERIOD MISSION`` adds a periodic mission; ``every off`` removes them all."""
+    from agents import inspect as ins
+    from agents.mission_manager import parse_schedule
+
+    words = list(args.text)
+    with ins.inspector(_net_config(args), args.timeout) as g:
+        entries = [
+            {"every_s": e, "text": t}
+            for e, t in parse_schedule(g.get_attr("mind", "mission_schedule", "") or "")
+        ]
+        if words == ["off"]:
+            entries = []
+        elif len(words) >= 2:
+            entries.append({"every_s": _period_s(words[0]), "text": " ".join(words[1:])})
+            try:
+                parse_schedule(json.dumps(entries))
+            except ValueError as exc:
+                raise SystemExit(f"cortex mission every: {exc}") from None
+        elif words:
+            raise SystemExit(
+                "cortex mission every PERIOD MISSION (e.g. 30s 'look at cube_0'), or off"
+            )
+        if words:
+            g.set_attr("mind", "mission_schedule", json.dumps(entries))
+            _linger(g)
+        for e in entries:
+            print(f"every {e['every_s']:g} s: {e['text']}")
     return 0
 
 
@@ -367,8 +422,13 @@ def build_parser() -> argparse.ArgumentParser:
     graph.set_defaults(func=cmd_graph)
 
     mission = sub.add_parser("mission", help="ask the mission manager for a mission")
-    mission.add_argument("action", choices=["set", "clear", "show"])
-    mission.add_argument("text", nargs="*", help="set: the mission, e.g. pick cube_0")
+    mission.add_argument("action", choices=["set", "clear", "show", "history", "every"])
+    mission.add_argument(
+        "text",
+        nargs="*",
+        help="set: the mission (pick OBJECT | place OBJECT on TARGET [at X Y] | look at OBJECT"
+        " | go home); every: PERIOD MISSION (30s 'look at cube_0') or off",
+    )
     mission.add_argument("--json", action="store_true")
     _add_net(mission)
     mission.set_defaults(func=cmd_mission)

@@ -318,10 +318,11 @@ class SimulationHandler:
 
     def update_grasps(self) -> None:
         """A hand whose fingertips (two or more) all touch an object grasps it: a ``grasping``
-        edge from the hand, no gravity, the object follows the fingertips. It is released after
-        ``release_ticks`` ticks in which no fingertip of that hand holds its contact (a
-        :class:`~sim.tracking.ContactTest`, which rides through noisy readings near the
-        surface and lets go after clearly distant ones).
+        edge from the hand, no gravity, the object follows the fingertips (a gripper that
+        states ``gripper_holding`` false, its own object detection, grasps nothing). It is
+        released after ``release_ticks`` ticks in which no fingertip of that hand holds its
+        contact (a :class:`~sim.tracking.ContactTest`, which rides through noisy readings near
+        the surface and lets go after clearly distant ones).
 
         The onset is a pinch: one fingertip touches now and every other one has touched within
         the last ``onset_window`` ticks. Noisy fingertips flicker in and out of contact; asking
@@ -355,6 +356,11 @@ class SimulationHandler:
         touched: set[int] = set()
         for hand, tips in hands.items():
             if len(tips) < 2:
+                continue
+            node = self.graph.find_node(hand)
+            if node is not None and node.get("gripper_holding") is False:
+                # a gripper whose own object detection says it holds nothing: fingers closed
+                # through a believed object that is not there take nothing (and let go)
                 continue
             sigma = self._tip_noise(hand)[0]
             for b in self.bodies.values():

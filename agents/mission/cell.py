@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 from agents.arm_controller import run_truth_script
 from agents.mission.executor import PlanExecutor
+from agents.mission.plan import Action
 from agents.mission.planner import INTENTION, Planner, PlannerParams
 from agents.mission.predictions import predict_pending
 from agents.mission_manager import MissionManager
@@ -70,13 +71,13 @@ class Cell:
             lambda: (self.camera.truth, self.camera.bodies), lambda: base @ self.arm.tool_pose()
         )
         self.gripper.start()
-        self.script = script
+        self.script = list(script)  # the lines not done yet (each is done once)
         self.executor = PlanExecutor(
             g,
             self.arm,
             self.gripper,
             speed_mm_s=speed_mm_s,
-            on_action=lambda a: run_truth_script(self.camera, self.script, a.kind, a.obj),
+            on_action=self._script,
         )
         self.tags = CubeTagEstimator(self.intr)
         self.scene = SceneEstimator(g, "camera", 3, parent="table")
@@ -85,6 +86,10 @@ class Cell:
         self.manager = MissionManager(g, clock=lambda: self.time)
         self.ticks = 0
         self.on_tick: Callable[[Cell], None] | None = None
+
+    def _script(self, action: Action) -> None:
+        for line in run_truth_script(self.camera, self.script, action.kind, action.obj):
+            self.script.remove(line)
 
     def truth(self, name: str) -> Array:
         """The truth world's pose of ``cube_<i>`` (4x4, mm)."""

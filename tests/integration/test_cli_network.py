@@ -233,13 +233,21 @@ def test_missions_from_the_command_line_reach_the_mission_manager() -> None:
                 stdin=subprocess.DEVNULL,
             )
 
-        res = mission("set", "watch", "table")
-        assert res.returncode == 0 and res.stdout.strip() == "active: watch table", res.stderr
+        res = mission("set", "look", "at", "table")
+        assert res.returncode == 0 and res.stdout.strip() == "active: look at table", res.stderr
         shown = json.loads(mission("show", "--json").stdout)
-        assert shown["intention"] == "watch table"
+        assert shown["intention"] == "look at table"
         bad = mission("set", "pick", "unicorn")
-        assert bad.returncode == 1 and "refused" in bad.stdout
+        assert bad.returncode == 1 and "refused: no node 'unicorn'" in bad.stdout
         done = mission("clear")
         assert done.returncode == 0 and done.stdout.strip() == "idle"
+        hist = json.loads(mission("history", "--json").stdout)
+        assert [(h["text"], h["outcome"]) for h in hist] == [("look at table", "cancelled")]
+        every = mission("every", "30s", "look at table")
+        assert every.returncode == 0 and every.stdout.strip() == "every 30 s: look at table"
+        assert mission("every").stdout.strip() == "every 30 s: look at table"
+        assert mission("every", "off").stdout.strip() == ""
+        bad = mission("every", "soon", "go home")
+        assert bad.returncode != 0 and "not a period" in bad.stderr
     finally:
         keeper.stop()
