@@ -57,10 +57,11 @@ def _layouts(n: int) -> dict[str, Any]:
             if good and cubes >= 2:
                 low, top = c.truth("cube_0"), c.truth("cube_1")
                 good = float(np.linalg.norm(low[:2, 3] - top[:2, 3])) <= 10.0
-                good = good and abs(top[2, 3] - low[2, 3] - 40.0) <= 10.0
+                good = good and bool(abs(top[2, 3] - low[2, 3] - 40.0) <= 10.0)
             elif good:
                 t = c.truth("cube_0")
                 good = math.hypot(t[0, 3] - x, t[1, 3] - y) <= 10.0 and abs(t[2, 3] - 20) <= 10
+            good = bool(good)
             ok += good
             times.append(r.seconds)
             if not good:
@@ -135,10 +136,10 @@ def _placements(n: int) -> dict[str, Any]:
                 (float(np.linalg.norm(tw.pose(b)[:3, 3] - at[:3, 3])) for b, at in others),
                 default=0.0,
             )
-            stable = moved <= 8.0 and tilt <= 10.0 and pushed <= 8.0
+            stable = bool(moved <= 8.0 and tilt <= 10.0 and pushed <= 8.0)
         finally:
             tw.close()
-        agree += pred.stable == stable
+        agree += int(pred.stable == bool(stable))
         rows.append(
             {
                 "placement": what,
