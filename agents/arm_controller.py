@@ -6,6 +6,11 @@ the camera node's stream (``rgb`` uint8 (h, w, 3), ``depth`` uint16 mm, as a Rea
 target tool pose written on the gripper node as ``arm_target`` (vec6: mm, rad) is passed to
 the arm, moving at most ``max_speed_mm_s``; an unreachable one is refused once, logged.
 
+While the current intention's plan is ``executing``, the arm carries its actions out instead
+(:class:`agents.mission.executor.PlanExecutor`: motions at ``max_speed_mm_s``, the gripper at
+``grip_speed_mm_s``), and ``arm_target`` waits. The gripper's opening, its object detection
+and its two pads (``fingertip`` nodes under the gripper) are written whenever they change.
+
 The arm is an :class:`~hw.interfaces.ArmDriver` and the camera an
 :class:`~hw.interfaces.RGBDSource`, made by the ``driver``'s factory and used alike:
 
@@ -15,10 +20,15 @@ The arm is an :class:`~hw.interfaces.ArmDriver` and the camera an
   noise. The camera sits where the graph's RT tree puts it (tool pose * the hand-eye edge as
   it was at start), so a later corrupted hand-eye edge in the graph does not move the real
   camera, exactly as on the robot. ``truth_out``: a file the true cube poses go to (for tests
-  and demos; the system never reads it).
+  and demos; the system never reads it). The gripper (:class:`sim.gripper.SimulatedGripper`)
+  takes and lets go of the truth world's cubes, and the truth world's physics runs at the
+  arm's rate. ``truth_script``: lines ``KIND OBJECT move DX DY`` or ``KIND OBJECT remove``,
+  done in the truth world when an action of that kind on that object starts (a person moving
+  or taking the cube the arm reaches for; each line once).
 - ``driver = "kinova"``: :class:`hw.kinova.KinovaArm` (``ip``, ``username``, ``password``)
   and, with ``wrist_camera = "realsense"``, :class:`hw.realsense.RealSenseCamera`
-  (``realsense_serial``), whose intrinsics are written on the camera node.
+  (``realsense_serial``), whose intrinsics are written on the camera node; the gripper is
+  :class:`hw.kinova.KinovaGripper` (a Robotiq 2F-85 through the arm's session).
 """
 
 from __future__ import annotations
@@ -155,12 +165,13 @@ def _simulated(agent: ArmControllerAgent) -> Devices:
 
 
 def _kinova(agent: ArmControllerAgent) -> Devices:
-    from hw.kinova import KinovaArm
+    from hw.kinova import KinovaArm, KinovaGripper
     from hw.realsense import RealSenseCamera
 
     p = agent.params
     camera = RealSenseCamera(p.realsense_serial) if p.wrist_camera == "realsense" else None
-    return KinovaArm(p.ip, p.username, p.password), camera, None
+    arm = KinovaArm(p.ip, p.username, p.password)
+    return arm, camera, KinovaGripper(arm)
 
 
 DRIVERS: dict[str, Callable[[ArmControllerAgent], Devices]] = {"sim": _simulated, "kinova": _kinova}

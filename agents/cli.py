@@ -40,15 +40,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
         result = run_demo(seed=args.seed, steps=args.steps, drop=args.drop, quiet=args.json)
         out["memory"] = asdict(result)
         ok = result.converged and not result.violations
-    if args.part in ("live", "all"):
+    if args.part in ("live", "mission", "all"):
         import importlib.util
 
         if importlib.util.find_spec("pybullet") is None:
             print(
-                "cortex demo: the live part needs the sim extra: pip install -e '.[sim]'",
+                f"cortex demo: the {'live' if args.part == 'all' else args.part} part needs "
+                "the sim extra: pip install -e '.[sim]'",
                 file=sys.stderr,
             )
             return 1
+    if args.part in ("live", "all"):
         from agents.live_demo import run_live_demo
 
         if not args.json:
@@ -56,6 +58,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
         live = run_live_demo(quiet=args.json)
         out["live"] = asdict(live)
         ok = ok and live.ok
+    if args.part in ("mission", "all"):
+        from agents.mission_demo import run_mission_demo
+
+        if not args.json:
+            print("\n== a mission carried out: plan, prediction, arm, perception (mission) ==")
+        mission = run_mission_demo(quiet=args.json)
+        out["mission"] = asdict(mission)
+        ok = ok and mission.ok
     if args.json:
         print(json.dumps(out, indent=2))
     return 0 if ok else 1
@@ -367,10 +377,11 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--json", action="store_true", help="print the result as JSON only")
     demo.add_argument(
         "--part",
-        choices=["memory", "live", "all"],
+        choices=["memory", "live", "mission", "all"],
         default="all",
         help="memory: replication on a faulty in-process network; live: agent "
-        "processes over Zenoh with the simulator (default: both)",
+        "processes over Zenoh with the simulator; mission: a mission planned, predicted and "
+        "carried out by the agents (default: all three)",
     )
     demo.set_defaults(func=cmd_demo)
 

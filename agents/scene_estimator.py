@@ -15,7 +15,6 @@ reference's "+20 mm along the optical axis"; negative values bring cubes towards
 so they float - the perception failure the simulator corrects), ``objects`` (tags on other
 things than cubes: a table of tag id -> ``{name, type, black_mm, depth_mm}``, the depth being
 from the tag to the object's centre; e.g. ``[params.objects.10]`` ``name = "box_a"``
-from dsr.rtmath import Array
 ``type = "box"`` ``black_mm = 101.5`` ``depth_mm = 70``); ``parent`` (the node the objects
 hang from; default the camera; a fixed frame such as ``table`` where the wrist camera moves
 while the arm works, each observation put there through the camera's pose when the frame was

@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 from dsr.rtmath import Array
 from hw import HardwareUnavailable
 
-__all__ = ["KinovaArm", "feedback_angles", "tool_pose_from_feedback"]
+__all__ = ["KinovaArm", "KinovaGripper", "feedback_angles", "tool_pose_from_feedback"]
 
 
 def _kortex() -> dict[str, Any]:
@@ -99,6 +99,12 @@ class KinovaArm:
         self.base = k["BaseClient"](self.router)
         self.cyclic = k["BaseCyclicClient"](self.router)
 
+    def kortex(self) -> dict[str, Any]:
+        """The kortex_api classes of a started arm (HardwareUnavailable before start)."""
+        if self._k is None:
+            raise HardwareUnavailable("the Kinova arm is not started")
+        return self._k
+
     def tool_pose(self) -> Array:
         return tool_pose_from_feedback(self.cyclic.RefreshFeedback().base)
 
@@ -128,3 +134,66 @@ class KinovaArm:
             self.sessions.CloseSession()
         finally:
             self.transport.disconnect()
+
+
+class KinovaGripper:
+    """The Gen3's gripper (a Robotiq 2F-85, ``stroke_mm`` between open pads) through the arm's
+    session: a :class:`~hw.interfaces.GripperDriver`. A target opening goes once as a
+    ``GRIPPER_POSITION`` command (0 open .. 1 closed; the gripper moves at its own speed, so
+    the speed asked for is not used); the opening is read back with
+    ``GetMeasuredGripperMovement``. Closing fingers that stop short of their target (two
+    readings alike, ``STALL`` apart at most) have met an object: :meth:`holds`."""
+
+    STALL = 0.002  # (of the stroke)
+    THERE = 0.01
+
+    def __init__(self, arm: KinovaArm, stroke_mm: float = 85.0) -> None:
+        if stroke_mm <= 0:
+            raise ValueError("stroke_mm must be > 0")
+        self.arm, self.stroke = arm, stroke_mm
+        self._sent: float | None = None
+        self._last: float | None = None
+        self._holding = False
+
+    def start(self) -> None:
+        """Nothing of its own: the arm's session carries the gripper's commands."""
+
+    def _closed(self) -> float:
+        pb = self.arm.kortex()["Base_pb2"]
+        req = pb.GripperRequest()
+        req.mode = pb.GRIPPER_POSITION
+        measure = self.arm.base.GetMeasuredGripperMovement(req)
+        return float(measure.finger[0].value) if len(measure.finger) else 0.0
+
+    def opening_mm(self) -> float:
+        return self.stroke * (1.0 - self._closed())
+
+    def holds(self) -> bool:
+        return self._holding
+
+    def step_towards(self, width_mm: float, speed_mm_s: float, dt: float) -> bool:
+        if not 0 <= width_mm <= self.stroke:
+            raise ValueError(f"the opening must be 0..{self.stroke:g} mm, not {width_mm:g}")
+        target = round(1.0 - width_mm / self.stroke, 4)
+        if target != self._sent:
+            pb = self.arm.kortex()["Base_pb2"]
+            cmd = pb.GripperCommand()
+            cmd.mode = pb.GRIPPER_POSITION
+            finger = cmd.gripper.finger.add()
+            finger.finger_identifier = 1
+            finger.value = target
+            self.arm.base.SendGripperCommand(cmd)
+            self._sent, self._last, self._holding = target, None, False
+        now = self._closed()
+        if abs(now - target) <= self.THERE:
+            self._holding = False
+            return True
+        stalled = self._last is not None and abs(now - self._last) <= self.STALL
+        self._last = now
+        if stalled and now < target:  # closing, stopped short: on an object
+            self._holding = True
+            return True
+        return False
+
+    def close(self) -> None:
+        """Nothing of its own (the fingers stay as they are; the arm closes the session)."""

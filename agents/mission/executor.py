@@ -24,7 +24,7 @@ import numpy as np
 
 from agents.mission.plan import MOTION_KINDS, Action, current_action, plan_actions, set_status
 from agents.mission.planner import INTENTION
-from dsr import Graph
+from dsr import Graph, NodeNotFound
 from dsr.rtmath import Array
 from hw.interfaces import ArmDriver, GripperDriver
 
@@ -81,17 +81,20 @@ class PlanExecutor:
         return True
 
     def _run(self, a: Action, dt: float) -> None:
-        if a.status == "pending":
-            set_status(self.g, a.id, "running")
-            if self.on_action is not None:
-                self.on_action(a)
         try:
-            done = self._drive(a, dt)
-        except ValueError as exc:
-            set_status(self.g, a.id, "failed", str(exc))
+            if a.status == "pending":
+                set_status(self.g, a.id, "running")
+                if self.on_action is not None:
+                    self.on_action(a)
+            try:
+                done = self._drive(a, dt)
+            except ValueError as exc:
+                set_status(self.g, a.id, "failed", str(exc))
+                return
+            if done:
+                set_status(self.g, a.id, "done")
+        except NodeNotFound:  # the planner replaced the plan meanwhile: the next step reads it
             return
-        if done:
-            set_status(self.g, a.id, "done")
 
     def _drive(self, a: Action, dt: float) -> bool:
         if a.kind in MOTION_KINDS:

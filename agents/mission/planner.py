@@ -41,7 +41,7 @@ from agents.mission.geometry import (
 from agents.mission.plan import Step, current_action, plan_actions, write_plan
 from agents.mission.vocabulary import Mission, MissionError, parse_mission
 from agents.mission.world import believed, perceived, tool_pose
-from dsr import Graph
+from dsr import Graph, NodeNotFound
 from dsr.rtmath import Array, invert, make_rt
 
 __all__ = ["INTENTION", "PlanError", "Planner", "PlannerParams"]
@@ -139,8 +139,11 @@ class Planner:
         attrs: dict[str, object] = {"plan_state": state}
         if reason is not None:
             attrs["plan_reason"] = reason
-        self.g.update_node(INTENTION, attrs)
         self.since = self.clock()
+        try:
+            self.g.update_node(INTENTION, attrs)
+        except NodeNotFound:  # the mission manager ended the mission meanwhile
+            self.key, self.goal = None, None
 
     def _fail(self, reason: str) -> None:
         self._state("failed", reason)

@@ -187,6 +187,7 @@ EXPORTS: dict[str, list[str]] = {
     "agents.mission.predictions": ["predict_pending"],
     "agents.mission.vocabulary": ["GRAMMAR", "Mission", "MissionError", "parse_mission"],
     "agents.mission.world": ["believed", "perceived", "tool_pose"],
+    "agents.mission_demo": ["MISSIONS", "MissionDemoResult", "run_mission_demo"],
     "agents.mission_manager": [
         "HISTORY",
         "INTENTION",
@@ -391,7 +392,7 @@ EXPORTS: dict[str, list[str]] = {
     "hw": ["HardwareUnavailable"],
     "hw.camera": ["D415_1280", "D415_640", "Intrinsics", "deproject"],
     "hw.interfaces": ["ArmDriver", "GripperDriver", "RGBDSource"],
-    "hw.kinova": ["KinovaArm", "feedback_angles", "tool_pose_from_feedback"],
+    "hw.kinova": ["KinovaArm", "KinovaGripper", "feedback_angles", "tool_pose_from_feedback"],
     "hw.markers": ["FAMILIES", "opencv", "tag_dictionary"],
     "hw.realsense": ["RealSenseCamera"],
     "pydsr": ["Attribute", "DSRGraph", "Edge", "Node", "inner_api", "rt_api", "signals"],

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from dsr.rtmath import make_rt
-from hw.interfaces import ArmDriver
-from hw.kinova import KinovaArm, feedback_angles, tool_pose_from_feedback
+from hw.interfaces import ArmDriver, GripperDriver
+from hw.kinova import KinovaArm, KinovaGripper, feedback_angles, tool_pose_from_feedback
 
 
 class Kortex:
@@ -21,6 +21,9 @@ class Kortex:
     def __init__(self) -> None:
         self.calls: list[tuple[Any, ...]] = []
         self.actions: list[Any] = []
+        self.gripper: list[float] = []  # the positions commanded (0 open .. 1 closed)
+        self.closed = 0.0  # where the fingers are
+        self.stops_at: float | None = None  # an object between the fingers
         self.feedback = types.SimpleNamespace(
             tool_pose_x=0.33,
             tool_pose_y=-0.02,
@@ -29,6 +32,29 @@ class Kortex:
             tool_pose_theta_y=0.0,
             tool_pose_theta_z=90.0,
         )
+
+    def command(self, cmd: Any) -> None:
+        assert cmd.mode == "position" and cmd.gripper.finger[0].finger_identifier == 1
+        self.gripper.append(cmd.gripper.finger[0].value)
+
+    def measure(self, req: Any) -> Any:
+        assert req.mode == "position"
+        if self.gripper:  # the fingers move 0.25 of the stroke per reading towards the target
+            goal = self.gripper[-1]
+            if self.stops_at is not None and goal > self.stops_at:
+                goal = self.stops_at
+            self.closed += max(-0.25, min(0.25, goal - self.closed))
+        return types.SimpleNamespace(finger=[types.SimpleNamespace(value=self.closed)])
+
+
+class Fingers(list[Any]):
+    def add(self) -> Any:
+        self.append(types.SimpleNamespace(finger_identifier=0, value=0.0))
+        return self[-1]
+
+
+def gripper_command() -> Any:
+    return types.SimpleNamespace(mode=None, gripper=types.SimpleNamespace(finger=Fingers()))
 
 
 def _fake_modules(k: Kortex) -> dict[str, types.ModuleType]:
@@ -59,7 +85,8 @@ def _fake_modules(k: Kortex) -> dict[str, types.ModuleType]:
 
     class BaseClient:
         def __init__(self, router: Any) -> None:
-            pass
+            self.SendGripperCommand = k.command
+            self.GetMeasuredGripperMovement = k.measure
 
         def ExecuteAction(self, action: Any) -> None:
             k.actions.append(action)
@@ -101,7 +128,13 @@ def _fake_modules(k: Kortex) -> dict[str, types.ModuleType]:
         "kortex_api.autogen.messages.Session_pb2": module(
             "p", CreateSessionInfo=lambda: types.SimpleNamespace()
         ),
-        "kortex_api.autogen.messages.Base_pb2": module("a", Action=action),
+        "kortex_api.autogen.messages.Base_pb2": module(
+            "a",
+            Action=action,
+            GRIPPER_POSITION="position",
+            GripperRequest=lambda: types.SimpleNamespace(mode=None),
+            GripperCommand=gripper_command,
+        ),
         "kortex_api.RouterClient": module("r", RouterClient=RouterClient),
         "kortex_api.TCPTransport": module("t", TCPTransport=TCPTransport),
     }
@@ -175,3 +208,32 @@ def test_feedback_angles_invert_the_feedback_conversion() -> None:
             )
         )
         np.testing.assert_allclose(back, m, atol=1e-9)
+
+
+def test_the_gripper_goes_to_an_opening_once_and_says_when_it_stops_on_an_object(
+    kortex: Kortex,
+) -> None:
+    arm = KinovaArm()
+    grip = KinovaGripper(arm)
+    assert isinstance(grip, GripperDriver)
+    arm.start()
+    grip.start()
+    assert grip.opening_mm() == pytest.approx(85.0)
+    steps = 0
+    while not grip.step_towards(0.0, 150.0, 0.05):  # close on nothing: all the way
+        steps += 1
+        assert steps < 10
+    assert kortex.gripper == [1.0] and not grip.holds()
+    assert grip.opening_mm() == pytest.approx(0.0)
+    while not grip.step_towards(85.0, 150.0, 0.05):  # open
+        pass
+    kortex.stops_at = 0.5  # a 42.5 mm object between the pads
+    while not grip.step_towards(0.0, 150.0, 0.05):
+        pass
+    assert grip.holds() and grip.opening_mm() == pytest.approx(42.5)
+    assert kortex.gripper == [1.0, 0.0, 1.0]  # each target sent once
+    with pytest.raises(ValueError, match=r"0\.\.85"):
+        grip.step_towards(90.0, 150.0, 0.05)
+    arm.close()
+    with pytest.raises(Exception, match="not started"):
+        grip.step_towards(10.0, 150.0, 0.05)
