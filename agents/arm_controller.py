@@ -2,7 +2,8 @@
 
 Every step writes the RT edge ``arm_base -> gripper`` (the tool pose, SE(3) from the arm base,
 CORTEX units) and, every ``camera_every`` steps, publishes an RGB-D frame of the wrist camera on
-the camera node's stream (``rgb`` uint8 (h, w, 3), ``depth`` uint16 mm, as a RealSense z16). A
+the camera node's stream (``rgb`` uint8 (h, w, 3), ``depth`` uint16 mm, as a RealSense z16,
+and ``camera_world``, the camera's pose in the graph's root as the frame is taken). A
 target tool pose written on the gripper node as ``arm_target`` (vec6: mm, rad) is passed to
 the arm, moving at most ``max_speed_mm_s``; an unreachable one is refused once, logged.
 
@@ -273,9 +274,10 @@ class ArmControllerAgent(Agent):
         )
         if self.steps % p.camera_every or self.rgbd is None:
             return
+        camera_world = self.g.rt.world_pose(p.camera)  # where the frame is taken from
         frame = self.rgbd.frame()
         if frame is not None:
-            self.writer.publish({"rgb": frame[0], "depth": frame[1]})
+            self.writer.publish({"rgb": frame[0], "depth": frame[1], "camera_world": camera_world})
 
     def on_stop(self) -> None:
         if self.writer is not None:

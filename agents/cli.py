@@ -223,12 +223,25 @@ def cmd_mission(args: argparse.Namespace) -> int:
             )
             print(status)
             return 1 if str(status).startswith(("refused", "(no")) else 0
+        from agents.mission.plan import describe, plan_actions
+
         node = g.find_node(INTENTION)
+        actions = plan_actions(g, INTENTION)
         rec = {
             "status": g.get_attr("mind", "mission_status", None),
             "intention": None if node is None else node.get("intention_text"),
+            "plan_state": None if node is None else node.get("plan_state"),
+            "plan": [
+                {"kind": a.kind, "object": a.obj, "status": a.status, "predicted": a.predicted}
+                for a in actions
+            ],
         }
-        print(json.dumps(rec) if args.json else f"{rec['status']}")
+        if args.json:
+            print(json.dumps(rec))
+        else:
+            print(f"{rec['status']}")
+            if actions:
+                print(f"plan ({rec['plan_state']}):\n{describe(actions)}")
     return 0
 
 

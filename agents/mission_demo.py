@@ -46,16 +46,25 @@ class MissionDemoResult:
     problems: list[str] = field(default_factory=list)
 
 
-def _follow(g: Graph, say: Callable[..., Any], timeout: float) -> tuple[str, float | None]:
-    """Print the plan's progress until the mission ends; its status and when the arm first
-    moved (s after the start of the wait)."""
+def _status_after(g: Graph, asked: int) -> str | None:
+    """``mission_status`` if the mission manager wrote it after the request stamped ``asked``."""
+    node = g.find_node("mind")
+    a = None if node is None else node.attrs.get("mission_status")
+    return str(a.value) if a is not None and a.hlc > asked else None
+
+
+def _follow(
+    g: Graph, say: Callable[..., Any], timeout: float, asked: int
+) -> tuple[str, float | None]:
+    """Print the plan's progress until the mission asked for at stamp ``asked`` ends; its
+    status and when the arm first moved (s after the start of the wait)."""
     t0 = time.monotonic()
     start = g.rt.transform("root", "gripper")
     moved: float | None = None
     shown: dict[int, str] = {}
     version, state = None, None
     while time.monotonic() - t0 < timeout:
-        status = str(g.get_attr("mind", "mission_status", ""))
+        status = _status_after(g, asked)
         if moved is None and not np.allclose(g.rt.transform("root", "gripper"), start, atol=0.01):
             moved = time.monotonic() - t0
         node = g.find_node(INTENTION)
@@ -82,7 +91,7 @@ def _follow(g: Graph, say: Callable[..., Any], timeout: float) -> tuple[str, flo
             if s != state:
                 state = s
                 say(f"[planner]            {s}")
-        elif not status.startswith("active") and status:
+        elif status is not None and not status.startswith("active"):
             return status, moved
         time.sleep(0.05)
     return "(the mission did not end in time)", moved
@@ -138,7 +147,8 @@ def run_mission_demo(quiet: bool = False) -> MissionDemoResult:
         for i, text in enumerate(MISSIONS):
             say(f"\n[person]             cortex mission set '{text}'")
             g.set_attr("mind", "mission_request", text)
-            status, moved = _follow(g, say, 90.0)
+            asked = g.get_node("mind").attrs["mission_request"].hlc
+            status, moved = _follow(g, say, 90.0, asked)
             res.statuses.append(status)
             say(f"[mission-manager]    {status}")
             if i == 0:

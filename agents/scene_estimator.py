@@ -98,7 +98,7 @@ class SceneEstimatorAgent(Agent):
             return
         self._last_seq = frame.seq
         obs = self.estimator.estimate(np.asarray(frame["rgb"]), depth_metres(frame["depth"]))
-        self.scene.update(obs, frame.timestamp_ns)
+        self.scene.update(obs, frame.timestamp_ns, frame.arrays.get("camera_world"))
         self.frames += 1
 
     def on_stop(self) -> None:

@@ -3,8 +3,8 @@ own with tagged cubes, rendered with the D415-like noise where the camera is.
 
 ``cubes`` tagged cubes (tag ids 0..n-1) are settled at random (``seed``) in a 20 x 14 cm area
 under the top view; ``pose()`` says where the camera is (4x4, mm, in the world) at each frame.
-``truth_out``: a file the true cube poses are written to (for tests and demos; the system
-never reads it).
+``truth_out``: a file the true cube poses are written to, once settled and again at
+:meth:`close` (for tests and demos; the system never reads it).
 """
 
 from __future__ import annotations
@@ -59,15 +59,16 @@ class SimulatedWristCamera:
             for i, pose in enumerate(random_layout(self.rng, self.cubes))
         ]
         self.truth.settle(1.0)
-        if self.truth_out:
-            Path(self.truth_out).write_text(
-                json.dumps(
-                    {
-                        f"cube_{i}": self.truth.pose(b).round(3).tolist()
-                        for i, b in enumerate(self.bodies)
-                    }
-                )
-            )
+        self._write_truth()
+
+    def _write_truth(self) -> None:
+        if self.truth_out and self.truth is not None:
+            poses = {
+                f"cube_{i}": self.truth.pose(b).round(3).tolist() for i, b in enumerate(self.bodies)
+            }
+            tmp = Path(f"{self.truth_out}.tmp")
+            tmp.write_text(json.dumps(poses))
+            tmp.replace(self.truth_out)
 
     def frame(self) -> tuple[Array, Array]:
         f = self.truth.render(self.pose(), self._intrinsics, self.noise, self.rng)
@@ -75,5 +76,6 @@ class SimulatedWristCamera:
 
     def close(self) -> None:
         if self.truth is not None:
+            self._write_truth()
             self.truth.close()
             self.truth = None

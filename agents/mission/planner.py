@@ -362,8 +362,11 @@ class Planner:
                 d_xy = float(np.linalg.norm(seen[:2, 3] - goal.place[:2, 3]))
                 d_z = float(seen[2, 3] - (goal.place[2, 3] - CLEAR_MM))
                 ok = d_xy <= p.place_tolerance_mm and abs(d_z) <= p.place_tolerance_mm
+                outcome = "stable" if abs(d_z) <= p.place_tolerance_mm else "falls"
                 why = f"{m.obj} is seen {d_xy:.0f} mm aside and {d_z:+.0f} mm high of its goal"
-                self._observed("stable" if abs(d_z) <= p.place_tolerance_mm else "falls")
+                if outcome == "falls":
+                    why += " (it fell; the place was predicted stable)"
+                self._observed(outcome)
         if ok:
             self._state("achieved", "")
         elif self.clock() - self.since > p.check_timeout_s:

@@ -34,6 +34,20 @@ def camera_intrinsics(g: Graph, camera: str) -> Intrinsics:
     )
 
 
+def _pose_or_none(m: Any) -> Array | None:
+    """``m`` if it is a rigid 4x4 transform (it comes from another process), else None."""
+    if m is None:
+        return None
+    a = np.asarray(m)
+    if a.shape != (4, 4) or a.dtype.kind != "f" or not np.all(np.isfinite(a)):
+        return None
+    a = a.astype(float)
+    r = a[:3, :3]
+    if not np.allclose(r.T @ r, np.eye(3), atol=1e-4) or not np.allclose(a[3], [0, 0, 0, 1]):
+        return None
+    return a
+
+
 class SceneEstimator:
     """Writes cube observations into the graph under the camera, with hysteresis."""
 
@@ -74,15 +88,25 @@ class SceneEstimator:
     def node_type_of(self, tag_id: int) -> str:
         return self.objects.get(tag_id, ("", self.node_type))[1]
 
-    def update(self, observations: Iterable[TagObservation], captured_ns: int = 0) -> None:
-        """One frame's observations: seen cubes get their pose, unseen ones age.
-        ``captured_ns``: when the frame was taken (0: now), for a parent other than the
-        camera."""
+    def update(
+        self,
+        observations: Iterable[TagObservation],
+        captured_ns: int = 0,
+        camera_world: Array | None = None,
+    ) -> None:
+        """One frame's observations: seen cubes get their pose, unseen ones age. For a parent
+        other than the camera, where the camera was when the frame was taken:
+        ``camera_world`` (its pose in the RT tree's root, as the camera's driver sends it
+        with the frame), else the RT tree's pose history at ``captured_ns`` (0: now)."""
         g = self.g
         seen = set()
         via = None
         if self.parent != self.camera:
-            via = g.rt.transform(self.parent, self.camera, captured_ns)
+            cam = _pose_or_none(camera_world)
+            if cam is None:
+                via = g.rt.transform(self.parent, self.camera, captured_ns)
+            else:
+                via = np.linalg.inv(g.rt.world_pose(self.parent)) @ cam
         with g.batch():
             for o in observations:
                 name = self.node_name(o.tag_id)

@@ -41,6 +41,17 @@ def test_live_demo_settles_cubes_and_survives_a_kill() -> None:
     assert live["kill_noticed_s"] is not None
 
 
+def test_mission_demo_carries_a_place_out_and_refuses_an_unstable_one() -> None:
+    res = cortex("demo", "--json", "--part", "mission", timeout=300)
+    assert res.returncode == 0, res.stderr
+    m = json.loads(res.stdout)["mission"]
+    assert m["ok"] and m["problems"] == [], m
+    done, refused = m["statuses"]
+    assert done.startswith("done: place cube_2 on cube_0")
+    assert refused.startswith("failed: place cube_1 on cube_2 at 30 0: refused:")
+    assert m["set_to_moving_s"] is not None
+
+
 def test_bad_arguments_give_clear_errors(tmp_path: Path) -> None:
     res = cortex("demo", "--drop", "1.5")
     assert res.returncode != 0 and "--drop" in res.stderr

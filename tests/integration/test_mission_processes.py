@@ -49,6 +49,7 @@ def test_a_stack_from_the_command_line_is_carried_out_by_the_agents(
                 "params.seed=11",
                 "params.max_speed_mm_s=250",
                 "params.camera_every=2",
+                f"params.truth_out={tmp_path / 'truth.json'}",
             ],
         ),
         ("scene-estimator", 2, ["rate_hz=10", "params.parent=table"]),
@@ -80,11 +81,10 @@ def test_a_stack_from_the_command_line_is_carried_out_by_the_agents(
         status = str(g.get_attr("mind", "mission_status"))
         assert status.startswith("done: place cube_1 on cube_0"), status
         assert not g.has_node(INTENTION) and not g.nodes("action")
-        # the tower: cube_1 as perceived, on cube_0 (its tag now hidden: the simulator's)
-        low, top = believed(g, "cube_0"), g.rt.transform("root", "cube_1")
-        assert low is not None
-        assert float(np.linalg.norm(low[:2, 3] - top[:2, 3])) <= 10.0
-        assert abs(top[2, 3] - low[2, 3] - 40.0) <= 10.0
+        # the belief: cube_1 held no more, on cube_0
+        low, top = believed(g, "cube_0"), believed(g, "cube_1")
+        assert low is not None and top is not None and top[2, 3] - low[2, 3] > 30.0
+        assert g.find_edge("gripper", "cube_1", "grasping") is None
         hist = json.loads(_mission(port, "history", "--json").stdout)
         assert [h["outcome"] for h in hist] == ["achieved"]
         # an unstable place: refused by prediction, the arm does not move
@@ -97,5 +97,13 @@ def test_a_stack_from_the_command_line_is_carried_out_by_the_agents(
         )
         assert "predicted to fall" in str(g.get_attr("mind", "mission_status"))
         assert np.allclose(g.rt.transform("root", "gripper"), before, atol=0.01)
+        # the truth, as the arm controller's world has it when it stops: the tower stands
+        procs[0].stop()
+        truth = {
+            k: np.asarray(v) for k, v in json.loads((tmp_path / "truth.json").read_text()).items()
+        }
+        low, top = truth["cube_0"], truth["cube_1"]
+        assert float(np.linalg.norm(low[:2, 3] - top[:2, 3])) <= 10.0
+        assert abs(top[2, 3] - low[2, 3] - 40.0) <= 10.0
     finally:
         obs.close()

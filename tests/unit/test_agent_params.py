@@ -56,6 +56,16 @@ def test_values_convert_where_the_meaning_is_plain() -> None:
     assert a.params.max_speed_mm_s == 50.0 and isinstance(a.params.max_speed_mm_s, float)
     h = _agent("heartbeat", "params.node=7")
     assert h.params.node == "7" and h.params.max_beats is None
+    a = _agent("arm-controller", 'params.truth_script=["approach cube_1 move 60 0"]')
+    assert a.params.truth_script == ("approach cube_1 move 60 0",)  # a list: a tuple
+    p = _agent("planner", "params.home=[300, 0, 450, 0, 3.14159, 0]")
+    assert p.params.home == (300.0, 0.0, 450.0, 0.0, 3.14159, 0.0)
+    with pytest.raises(ConfigError, match="truth_script line 'jump cube_1'"):
+        _agent("arm-controller", 'params.truth_script=["jump cube_1"]')
+    with pytest.raises(ConfigError, match=r"params.home must be a list"):
+        _agent("planner", "params.home=3")
+    with pytest.raises(ConfigError, match=r"home is a tool pose"):
+        _agent("planner", "params.home=[1, 2]")
 
 
 def test_a_file_with_an_unknown_key_is_refused(tmp_path: Path) -> None:

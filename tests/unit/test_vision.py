@@ -127,6 +127,26 @@ def test_the_scene_estimator_keeps_cubes_under_the_camera_with_hysteresis() -> N
         SceneEstimator(g, "camera", hysteresis=0)
 
 
+def test_hung_from_the_table_a_cube_is_put_where_the_camera_was_when_it_saw_it() -> None:
+    g = Graph(1, "est")
+    load_world(g, packaged_worlds()["kinova_table"])
+    s = SceneEstimator(g, "camera", hysteresis=1, parent="table")
+    then = g.rt.world_pose("camera")
+    g.rt.insert_or_assign("arm_base", "gripper", [300.0, 40.0, 450.0], [0.0, math.pi, 1.2])
+    s.update([_obs(0, 10.0)], camera_world=then)  # seen before the arm moved
+    assert g.rt.parent_of("cube_0") == g.id_of("table")
+    expected = then @ _obs(0, 10.0).pose
+    np.testing.assert_allclose(g.rt.transform("table", "cube_0"), expected, atol=1e-3)
+    for bad in (np.eye(3), np.full((4, 4), np.nan), 2 * np.eye(4), np.eye(4, dtype=int)):
+        s.update([_obs(0, 10.0)], camera_world=bad)  # hostile: the graph's camera instead
+        now = g.rt.world_pose("camera") @ _obs(0, 10.0).pose
+        np.testing.assert_allclose(g.rt.transform("table", "cube_0"), now, atol=1e-3)
+    s.update([])  # unseen for its hysteresis: its edge from the table goes
+    assert g.rt.parent_of("cube_0") is None and g.has_node("cube_0")
+    with pytest.raises(ValueError, match="hang"):
+        SceneEstimator(g, "camera", parent="no_such_node")
+
+
 def test_the_agent_reads_tagged_objects_from_its_params() -> None:
     from agents.perception.scene import parse_objects as _objects
 
