@@ -4,6 +4,7 @@ agreement of place predictions with what then happens, and the time one predicti
     python benchmarks/bench_mission.py                 # 50 layouts, 100 placements
     python benchmarks/bench_mission.py --quick         # 4 layouts, 20 placements
     python benchmarks/bench_mission.py --only predict  # the placements only
+    python benchmarks/bench_mission.py --only latency  # mission set -> arm moving, agents
 
 Layouts: seed s has 1 + s % 4 cubes (sim.layouts.random_layout, as the arm controller lays
 them out); with two or more, the mission is "place cube_1 on cube_0", with one, "place cube_0
@@ -16,6 +17,10 @@ half at the table's edge (its centre 30 mm inside to 25 mm outside). The predict
 belief (the lower cube where perception put it: the truth plus 1 mm of noise per axis); what
 happens runs in a truth world with its own friction (0.45-0.65), with the same test (the cube
 within 8 mm of where it was let go, tilted less than 10 deg, nothing else moved 8 mm).
+
+Latency: ``cortex demo --part mission`` (agent processes over Zenoh on loopback) run 5 times
+(2 with --quick); the time from the mission request written to the first change of the
+gripper's pose seen by an observer replica (polled every 50 ms).
 
 Writes benchmarks/results/mission.json.
 """
@@ -150,12 +155,35 @@ def _placements(n: int) -> dict[str, Any]:
     return {"agree": agree, "n": n, "ms": ms, "rows": rows}
 
 
+def _latency(n: int) -> list[float]:
+    from agents.mission_demo import run_mission_demo
+
+    out = []
+    for i in range(n):
+        r = run_mission_demo(quiet=True)
+        print(f"  run {i}: ok={r.ok} set -> moving {r.set_to_moving_s} s", flush=True)
+        if r.set_to_moving_s is not None:
+            out.append(r.set_to_moving_s)
+    return out
+
+
 def main() -> None:
     ap = bench_args(__doc__)
-    ap.add_argument("--only", choices=("predict", "layouts"))
+    ap.add_argument("--only", choices=("predict", "layouts", "latency"))
     args = ap.parse_args()
     rows: list[dict[str, Any]] = []
-    if args.only != "predict":
+    if args.only in (None, "latency"):
+        lat = _latency(2 if args.quick else 5)
+        rows.append(
+            {
+                "figure": "mission set -> arm moving, median / max",
+                "value": f"{np.median(lat):.2f} / {max(lat):.2f}" if lat else "none moved",
+                "unit": "s",
+                "goal": "<= 0.5",
+                "ok": bool(lat) and max(lat) <= 0.5,
+            }
+        )
+    if args.only in (None, "layouts"):
         lay = _layouts(4 if args.quick else 50)
         rows.append(
             {
@@ -177,7 +205,7 @@ def main() -> None:
                 "ok": None,
             }
         )
-    if args.only != "layouts":
+    if args.only in (None, "predict"):
         pl = _placements(20 if args.quick else 100)
         rows.append(
             {

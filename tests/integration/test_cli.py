@@ -89,6 +89,27 @@ def test_sim_benchmark_script_runs(tmp_path: Path) -> None:
     assert figures["sync cycle with 10 objects at rest"]["value"] > 0
 
 
+def test_the_place_predictions_agree_with_what_happens(tmp_path: Path) -> None:
+    """``bench_mission.py --only predict --quick``: 20 placements at a tower's or the table's
+    edge, predicted in the belief and played out in a truth world of its own friction."""
+    out = tmp_path / "m.json"
+    res = subprocess.run(
+        [sys.executable, "benchmarks/bench_mission.py", "--only", "predict", "--quick"]
+        + ["--out", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
+    assert res.returncode == 0, res.stderr
+    figures = {f["figure"]: f for f in json.loads(out.read_text())["figures"]}
+    agree = figures["prediction agreement (stable / falls), edge and tower"]
+    outcomes = {(p["predicted"], p["observed"]) for p in agree["placements"]}
+    assert agree["n"] == 20 and agree["value"] >= 90.0
+    assert ("stable", "stable") in outcomes and ("falls", "falls") in outcomes
+
+
 def test_benchmark_script_runs(tmp_path: Path) -> None:
     out = tmp_path / "b.json"
     res = subprocess.run(

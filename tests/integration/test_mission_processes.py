@@ -1,5 +1,7 @@
-"""The deliberative loop as separate agent processes over Zenoh: a mission from the command
-line is planned, predicted, carried out by the simulated arm, seen to hold, and ended."""
+"""The deliberative loop as separate agent processes over Zenoh: missions from the command
+line planned, predicted, carried out by the simulated arm, seen to hold, and ended: a stack,
+an unstable place refused before the arm moves, a place on the table with the cube moved by a
+person as the arm reaches for it (a replan); the truth world's poses checked at the end."""
 
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ def _mission(port: int, *args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-def test_a_stack_from_the_command_line_is_carried_out_by_the_agents(
+def test_missions_from_the_command_line_are_carried_out_by_the_agents(
     procs: list[AgentProc], tmp_path: Path
 ) -> None:
     port = free_port()
@@ -50,6 +52,7 @@ def test_a_stack_from_the_command_line_is_carried_out_by_the_agents(
                 "params.max_speed_mm_s=250",
                 "params.camera_every=2",
                 f"params.truth_out={tmp_path / 'truth.json'}",
+                'params.truth_script=["approach cube_2 move 45 30"]',
             ],
         ),
         ("scene-estimator", 2, ["rate_hz=10", "params.parent=table"]),
