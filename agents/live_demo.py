@@ -19,11 +19,7 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
-import socket
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -31,13 +27,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agents._demo_procs import DemoProc, free_port, wait_for
 from dsr import Graph
 from dsr.zenoh.session import ZenohSettings, open_session
 from dsr.zenoh.transport import ZenohTransport
 
 __all__ = ["LiveResult", "run_live_demo"]
 
-ROOT = Path(__file__).resolve().parents[1]
 CUBES = ["cube_0", "cube_1", "cube_2"]
 HOVER_MM = 20.0
 
@@ -52,71 +48,19 @@ class LiveResult:
     problems: list[str] = field(default_factory=list)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _wait(pred: Callable[[], bool], timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
-
-
-class _Proc:
-    def __init__(self, port: int, *args: str) -> None:
-        env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
-        self.p = subprocess.Popen(
-            [sys.executable, "-m", "agents.cli", "agent", "run", *args],
-            cwd=ROOT,
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-        )
-
-    def ready(self, timeout: float = 60.0) -> bool:
-        assert self.p.stdout is not None
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            line = self.p.stdout.readline()
-            if not line:
-                return False
-            try:
-                if json.loads(line).get("event") == "ready":
-                    return True
-            except json.JSONDecodeError:
-                continue
-        return False
-
-    def stop(self, sig: int = signal.SIGTERM) -> None:
-        if self.p.poll() is None:
-            self.p.send_signal(sig)
-            try:
-                self.p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(timeout=10)
-
-
 def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's script, stage after stage
     say: Callable[..., Any] = (lambda *_: None) if quiet else print
     t0 = time.monotonic()
     res = LiveResult(ok=False)
-    port = _free_port()
-    procs: list[_Proc] = []
+    port = free_port()
+    procs: list[DemoProc] = []
     session = None
     g: Graph | None = None
     tmp = tempfile.TemporaryDirectory(prefix="cortex-demo-")
     truth_file = Path(tmp.name) / "truth.json"
 
-    def start(what: str, *args: str) -> _Proc | None:
-        p = _Proc(port, *args)
+    def start(what: str, *args: str) -> DemoProc | None:
+        p = DemoProc(port, *args)
         procs.append(p)
         if p.ready():
             return p
@@ -199,7 +143,7 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
                     return False
             return True
 
-        if not _wait(settled, 30):
+        if not wait_for(settled, 30):
             res.problems.append("the simulator did not settle the perceived cubes in 30 s")
         truth = json.loads(truth_file.read_text()) if truth_file.exists() else {}
         say("\n cube     truth z   perceived z   simulated z   |simulated - truth| (mm)")
@@ -229,7 +173,7 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
         t_kill = time.monotonic()
         sim.stop(signal.SIGKILL)
         say("\n[demo]               kill -9 the simulation handler")
-        if _wait(lambda: g is not None and not g.has_node("agent_2"), 10):
+        if wait_for(lambda: g is not None and not g.has_node("agent_2"), 10):
             res.kill_noticed_s = round(time.monotonic() - t_kill, 3)
             say(
                 f"[presence]           agent_2 removed from the graph after "
@@ -242,7 +186,7 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
             "the restarted simulation handler", "simulation-handler", "--id", "2", "--graph", "demo"
         )
         if sim2 is not None:
-            res.restarted_rejoined = _wait(lambda: settled(restart_ns), 30)
+            res.restarted_rejoined = wait_for(lambda: settled(restart_ns), 30)
             say(
                 "[simulation-handler] restarted with the same id: rejoined, rebuilt the cubes "
                 f"from perception and settled them again: {res.restarted_rejoined}"

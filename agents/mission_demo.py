@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.live_demo import _free_port, _Proc, _wait
+from agents._demo_procs import DemoProc, free_port, wait_for
 from agents.mission.plan import plan_actions
 from agents.mission.planner import INTENTION
 from agents.mission_manager import read_history
@@ -101,8 +101,8 @@ def run_mission_demo(quiet: bool = False) -> MissionDemoResult:
     say: Callable[..., Any] = (lambda *_: None) if quiet else print
     t0 = time.monotonic()
     res = MissionDemoResult(ok=False)
-    port = _free_port()
-    procs: list[_Proc] = []
+    port = free_port()
+    procs: list[DemoProc] = []
     session = None
     g: Graph | None = None
     tmp = tempfile.TemporaryDirectory(prefix="cortex-mission-demo-")
@@ -125,7 +125,7 @@ def run_mission_demo(quiet: bool = False) -> MissionDemoResult:
     ]
     try:
         for kind, aid, *sets in agents:
-            p = _Proc(
+            p = DemoProc(
                 port, kind, "--id", aid, "--graph", "demo", *[x for s in sets for x in ("--set", s)]
             )
             procs.append(p)
@@ -138,7 +138,7 @@ def run_mission_demo(quiet: bool = False) -> MissionDemoResult:
         g.join(timeout=10)
         g.start_anti_entropy(0.5)
         cubes = ("cube_0", "cube_1", "cube_2")
-        if not _wait(
+        if not wait_for(
             lambda: all(g is not None and g.find_edge("root", c, "virtual_RT") for c in cubes), 60
         ):
             res.problems.append("the three cubes were not perceived and simulated in 60 s")

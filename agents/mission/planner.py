@@ -155,8 +155,8 @@ class Planner:
             mission = parse_mission(text, self.g)
             steps, goal = self._build(mission)
         except (MissionError, PlanError) as exc:
-            self.goal = _Goal(Mission("home"))
-            self._fail(str(exc))
+            self.goal = None
+            self._fail(str(exc))  # (a failed plan_state ends polling this intention)
             return
         version = int(self.g.get_attr(INTENTION, "plan_version", 0) or 0) + 1
         write_plan(self.g, INTENTION, steps, version)

@@ -1,7 +1,8 @@
 """The deliberative loop as separate agent processes over Zenoh: missions from the command
 line planned, predicted, carried out by the simulated arm, seen to hold, and ended: a stack,
 an unstable place refused before the arm moves, a place on the table with the cube moved by a
-person as the arm reaches for it (a replan); the truth world's poses checked at the end."""
+person as the arm reaches for it (a replan), a pick of a cube taken away (failed, with the
+reason); the truth world's poses checked at the end."""
 
 from __future__ import annotations
 
@@ -47,12 +48,12 @@ def test_missions_from_the_command_line_are_carried_out_by_the_agents(
             [
                 "seed_world=kinova_table",
                 "rate_hz=20",
-                "params.cubes=3",
+                "params.cubes=4",
                 "params.seed=11",
                 "params.max_speed_mm_s=250",
                 "params.camera_every=2",
                 f"params.truth_out={tmp_path / 'truth.json'}",
-                'params.truth_script=["approach cube_2 move 45 30"]',
+                'params.truth_script=["approach cube_2 move 45 30", "approach cube_3 remove"]',
             ],
         ),
         ("scene-estimator", 2, ["rate_hz=10", "params.parent=table"]),
@@ -68,11 +69,11 @@ def test_missions_from_the_command_line_are_carried_out_by_the_agents(
     try:
         g = obs.graph
         g.join(timeout=10)
-        cubes = ["cube_0", "cube_1", "cube_2"]
+        cubes = ["cube_0", "cube_1", "cube_2", "cube_3"]
         wait_until(
             lambda: all(g.find_edge("root", n, "virtual_RT") is not None for n in cubes),
             60,
-            "the three cubes perceived and simulated",
+            "the four cubes perceived and simulated",
         )
         res = _mission(port, "set", "place", "cube_1", "on", "cube_0")
         assert res.stdout.strip() == "active: place cube_1 on cube_0", res.stderr
