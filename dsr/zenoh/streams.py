@@ -23,6 +23,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
+from dsr._admit import cut
 from dsr.errors import DSRError
 from dsr.graph import Graph
 from dsr.model import NodeRef
@@ -51,6 +52,9 @@ class Frame:
         return self.arrays[name]
 
 
+MAX_ARRAYS = 64
+
+
 def encode_frame(seq: int, ts: int, arrays: Mapping[str, Array]) -> bytes:
     meta = []
     bufs = []
@@ -60,6 +64,25 @@ def encode_frame(seq: int, ts: int, arrays: Mapping[str, Array]) -> bytes:
         bufs.append(arr.data)
     header = msgpack.packb([seq, ts, meta], use_bin_type=True)
     return b"".join([_HDR.pack(len(header)), header, *bufs])
+
+
+def _array_spec(entry: object) -> tuple[str, np.dtype[Any], list[int]]:
+    """One array's (name, dtype, shape) from a frame header, checked: it comes from another
+    process. Only plain numeric dtypes (bool, ints, floats, complex) are taken."""
+    if not isinstance(entry, list) or len(entry) != 3:
+        raise DSRError(f"stream frame array entry {cut(entry)} is not [name, dtype, shape]")
+    name, dtype, shape = entry
+    if not isinstance(name, str) or not isinstance(dtype, str) or not isinstance(shape, list):
+        raise DSRError(f"stream frame array entry {cut(entry)} is not [name, dtype, shape]")
+    try:
+        dt = np.dtype(dtype)
+    except (TypeError, ValueError):
+        raise DSRError(f"stream frame array {name!r}: unknown dtype {cut(dtype)}") from None
+    if dt.kind not in "biufc" or dt.fields is not None or dt.subdtype is not None:
+        raise DSRError(f"stream frame array {name!r}: dtype {dtype!r} is not a plain number")
+    if len(shape) > 8 or not all(isinstance(d, int) and 0 <= d < 2**31 for d in shape):
+        raise DSRError(f"stream frame array {name!r}: bad shape {cut(shape)}")
+    return name, dt, shape
 
 
 def decode_frame(raw: bytes | memoryview) -> Frame:
@@ -73,10 +96,14 @@ def decode_frame(raw: bytes | memoryview) -> Frame:
         seq, ts, meta = msgpack.unpackb(mv[4 : 4 + n], raw=False)
     except Exception as exc:  # noqa: BLE001 - msgpack raises several unrelated types on bad bytes
         raise DSRError(f"stream frame header is malformed: {exc}") from None
+    if not isinstance(seq, int) or not isinstance(ts, int) or not isinstance(meta, list):
+        raise DSRError("stream frame header is malformed: [seq, timestamp, arrays] expected")
+    if len(meta) > MAX_ARRAYS:
+        raise DSRError(f"stream frame has {len(meta)} arrays, more than {MAX_ARRAYS}")
     off = 4 + n
     arrays: dict[str, Array] = {}
-    for name, dtype, shape in meta:
-        dt = np.dtype(dtype)
+    for entry in meta:
+        name, dt, shape = _array_spec(entry)
         count = int(np.prod(shape)) if shape else 1
         size = count * dt.itemsize
         if off + size > len(mv):

@@ -24,6 +24,29 @@ def test_frame_round_trip_is_exact_and_zero_copy() -> None:
         decode_frame(b"\xff\xff\xff\xff")
 
 
+def test_a_hostile_frame_header_is_refused_as_malformed() -> None:
+    """A frame comes from another process: its header is checked before numpy reads it."""
+    import msgpack
+
+    from dsr.zenoh.streams import _HDR
+
+    bad = {
+        "not a plain number": [["a", "|O8", [1]]],  # numpy cannot build objects from bytes
+        "plain number": [["a", "<U4", [1]]],
+        "unknown dtype": [["a", "nonsense", [1]]],
+        "bad shape": [["a", "<f4", [-1]]],  # -1 would read the whole buffer
+        "is not [name, dtype, shape]": [[1, "<f4", [1]]],
+        "more than 64": [["a", "<f4", [1]]] * 65,
+    }
+    for why, meta in bad.items():
+        header = msgpack.packb([1, 2, meta])
+        with pytest.raises(DSRError, match=why.replace("[", r"\[").replace("]", r"\]")):
+            decode_frame(_HDR.pack(len(header)) + header + bytes(64))
+    header = msgpack.packb(["1", 2, []])
+    with pytest.raises(DSRError, match="seq, timestamp, arrays"):
+        decode_frame(_HDR.pack(len(header)) + header)
+
+
 def test_rgbd_stream_between_two_sessions_with_metadata_in_the_graph() -> None:
     port = free_port()
     sa, sb = open_session(loopback_settings(port)), open_session(loopback_settings(port))
