@@ -12,8 +12,13 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-__all__ = ["DemoProc", "free_port", "wait_for"]
+from dsr import Graph
+from dsr.zenoh.session import ZenohSettings, open_session
+from dsr.zenoh.transport import ZenohTransport
+
+__all__ = ["DemoProc", "DemoRun", "free_port", "wait_for"]
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -68,3 +73,41 @@ class DemoProc:
             except subprocess.TimeoutExpired:
                 self.p.kill()
                 self.p.wait(timeout=10)
+
+
+class DemoRun:
+    """One demo's agent processes on a rendezvous port of its own, and the observer replica
+    it reads them through; :meth:`close` stops everything (idempotent)."""
+
+    def __init__(self) -> None:
+        self.port = free_port()
+        self.procs: list[DemoProc] = []
+        self.session: Any = None  # (a Zenoh session: only dsr.zenoh names its type)
+        self.graph: Graph | None = None
+
+    def start(self, *args: str) -> DemoProc | None:
+        """``cortex agent run ARGS``; the process once it is ready, None if it never was."""
+        p = DemoProc(self.port, *args)
+        self.procs.append(p)
+        return p if p.ready() else None
+
+    def observe(self, agent_id: int, graph: str = "demo") -> Graph:
+        """A replica of ``graph`` joined to the agents', with anti-entropy running."""
+        session = self.session = open_session(
+            ZenohSettings(rendezvous=f"tcp/127.0.0.1:{self.port}")
+        )
+        g = self.graph = Graph(agent_id, graph, transport=ZenohTransport(session, graph))
+        g.join(timeout=10)
+        g.start_anti_entropy(0.5)
+        return g
+
+    def close(self) -> None:
+        if self.graph is not None:
+            self.graph.close()
+            self.graph = None
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        for p in self.procs:
+            p.stop()
+        self.procs = []

@@ -35,7 +35,7 @@ The arm is an :class:`~hw.interfaces.ArmDriver` and the camera an
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -111,14 +111,15 @@ def parse_script_line(line: str) -> tuple[str, str, str, tuple[float, float]]:
     )
 
 
-def run_truth_script(camera: Any, lines: Sequence[str], kind: str, obj: str) -> list[str]:
-    """Do the script lines for an action of ``kind`` on ``obj`` starting, in the simulated
-    camera's truth world (nothing for another camera); the lines done."""
+def run_truth_script(camera: Any, pending: list[str], kind: str, obj: str) -> list[str]:
+    """Do the ``pending`` script lines for an action of ``kind`` on ``obj`` starting, in the
+    simulated camera's truth world (nothing for another camera), and take them off
+    ``pending`` (each line is done once); the lines done."""
     truth, bodies = getattr(camera, "truth", None), getattr(camera, "bodies", [])
     done: list[str] = []
     if truth is None:
         return done
-    for line in lines:
+    for line in list(pending):
         k, name, what, (dx, dy) = parse_script_line(line)
         index = name.removeprefix("cube_")
         if k != kind or name != obj or not index.isdigit() or int(index) >= len(bodies):
@@ -132,6 +133,7 @@ def run_truth_script(camera: Any, lines: Sequence[str], kind: str, obj: str) -> 
             pose[2, 3] = -5000.0
             truth.world.set_gravity_free(body, True)
         truth.world.teleport(body, pose)
+        pending.remove(line)
         done.append(line)
     return done
 
@@ -255,7 +257,6 @@ class ArmControllerAgent(Agent):
     def _script(self, action: Any) -> None:
         """The simulated world's script (``truth_script``) at the start of an action."""
         for line in run_truth_script(self.rgbd, self._script_left, action.kind, action.obj):
-            self._script_left.remove(line)  # (each line once)
             log.info("%s: truth script: %s", self.name, line)
 
     def step(self) -> None:

@@ -27,10 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents._demo_procs import DemoProc, free_port, wait_for
+from agents._demo_procs import DemoProc, DemoRun, wait_for
 from dsr import Graph
-from dsr.zenoh.session import ZenohSettings, open_session
-from dsr.zenoh.transport import ZenohTransport
 
 __all__ = ["LiveResult", "run_live_demo"]
 
@@ -52,20 +50,16 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
     say: Callable[..., Any] = (lambda *_: None) if quiet else print
     t0 = time.monotonic()
     res = LiveResult(ok=False)
-    port = free_port()
-    procs: list[DemoProc] = []
-    session = None
+    run = DemoRun()
     g: Graph | None = None
     tmp = tempfile.TemporaryDirectory(prefix="cortex-demo-")
     truth_file = Path(tmp.name) / "truth.json"
 
     def start(what: str, *args: str) -> DemoProc | None:
-        p = DemoProc(port, *args)
-        procs.append(p)
-        if p.ready():
-            return p
-        res.problems.append(f"{what} did not start")
-        return None
+        p = run.start(*args)
+        if p is None:
+            res.problems.append(f"{what} did not start")
+        return p
 
     try:
         if (
@@ -128,10 +122,7 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
         if sim is None:
             return res
         say("[simulation-handler] joined: PyBullet mirrors the graph at 20 Hz")
-        session = open_session(ZenohSettings(rendezvous=f"tcp/127.0.0.1:{port}"))
-        g = Graph(3, "demo", transport=ZenohTransport(session, "demo"))
-        g.join(timeout=10)
-        g.start_anti_entropy(0.5)
+        g = run.observe(3)
 
         def settled(after_ns: int = 0) -> bool:
             assert g is not None
@@ -196,12 +187,7 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
         res.ok = not res.problems
         return res
     finally:
-        if g is not None:
-            g.close()
-        if session is not None:
-            session.close()
-        for p in procs:
-            p.stop()
+        run.close()
         tmp.cleanup()
         res.seconds = round(time.monotonic() - t0, 2)
         say(

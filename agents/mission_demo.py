@@ -16,7 +16,6 @@ Every wait is bounded; the exit status says whether both went as they should.
 from __future__ import annotations
 
 import json
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -24,13 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from agents._demo_procs import DemoProc, free_port, wait_for
+from agents._demo_procs import DemoRun, wait_for
 from agents.mission.plan import plan_actions
 from agents.mission.planner import INTENTION
 from agents.mission_manager import read_history
 from dsr import Graph
-from dsr.zenoh.session import ZenohSettings, open_session
-from dsr.zenoh.transport import ZenohTransport
 
 __all__ = ["MISSIONS", "MissionDemoResult", "run_mission_demo"]
 
@@ -101,11 +98,7 @@ def run_mission_demo(quiet: bool = False) -> MissionDemoResult:
     say: Callable[..., Any] = (lambda *_: None) if quiet else print
     t0 = time.monotonic()
     res = MissionDemoResult(ok=False)
-    port = free_port()
-    procs: list[DemoProc] = []
-    session = None
-    g: Graph | None = None
-    tmp = tempfile.TemporaryDirectory(prefix="cortex-mission-demo-")
+    run = DemoRun()
     agents = [
         (
             "arm-controller",
@@ -125,18 +118,12 @@ def run_mission_demo(quiet: bool = False) -> MissionDemoResult:
     ]
     try:
         for kind, aid, *sets in agents:
-            p = DemoProc(
-                port, kind, "--id", aid, "--graph", "demo", *[x for s in sets for x in ("--set", s)]
-            )
-            procs.append(p)
-            if not p.ready():
+            sets_args = [x for s in sets for x in ("--set", s)]
+            if run.start(kind, "--id", aid, "--graph", "demo", *sets_args) is None:
                 res.problems.append(f"the {kind} did not start")
                 return res
             say(f"[{kind}]".ljust(21) + " up")
-        session = open_session(ZenohSettings(rendezvous=f"tcp/127.0.0.1:{port}"))
-        g = Graph(9, "demo", transport=ZenohTransport(session, "demo"))
-        g.join(timeout=10)
-        g.start_anti_entropy(0.5)
+        g = run.observe(9)
         cubes = ("cube_0", "cube_1", "cube_2")
         if not wait_for(
             lambda: all(g is not None and g.find_edge("root", c, "virtual_RT") for c in cubes), 60
@@ -166,13 +153,7 @@ def run_mission_demo(quiet: bool = False) -> MissionDemoResult:
         res.ok = not res.problems
         return res
     finally:
-        if g is not None:
-            g.close()
-        if session is not None:
-            session.close()
-        for p in procs:
-            p.stop()
-        tmp.cleanup()
+        run.close()
         res.seconds = round(time.monotonic() - t0, 2)
         say(
             f"\nmission demo: {'OK' if res.ok else 'FAILED: ' + '; '.join(res.problems)} "

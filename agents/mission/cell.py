@@ -10,7 +10,6 @@ waits for wall time: :meth:`Cell.run` steps the clock by ``tick_s``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from agents.arm_controller import run_truth_script
@@ -85,11 +84,9 @@ class Cell:
         self.planner = Planner(g, planner, clock=lambda: self.time)
         self.manager = MissionManager(g, clock=lambda: self.time)
         self.ticks = 0
-        self.on_tick: Callable[[Cell], None] | None = None
 
     def _script(self, action: Action) -> None:
-        for line in run_truth_script(self.camera, self.script, action.kind, action.obj):
-            self.script.remove(line)
+        run_truth_script(self.camera, self.script, action.kind, action.obj)
 
     def truth(self, name: str) -> Array:
         """The truth world's pose of ``cube_<i>`` (4x4, mm)."""
@@ -111,8 +108,6 @@ class Cell:
         self.manager.poll()
         self.ticks += 1
         self.time += dt
-        if self.on_tick is not None:
-            self.on_tick(self)
 
     def settle(self, seconds: float = 1.5) -> None:
         """Let perception and the simulator see the scene before any mission."""

@@ -53,7 +53,7 @@ def _down(theta: float) -> Array:
     return make_rt([0.0, 0.0, 0.0], [0.0, math.pi, theta])[:3, :3]
 
 
-def _wrist(tool: Array) -> float:
+def wrist_of(tool: Array) -> float:
     """The wrist angle of a tool pointing down (the inverse of :func:`_down`)."""
     x = tool[:3, 0]  # = (-cos theta, sin theta, 0)
     return math.atan2(float(x[1]), -float(x[0]))
@@ -64,7 +64,7 @@ def grasp_pose(obj: Array, near: Array) -> Array:
     pointing down, the fingers along one of its axes; of the four, the one whose wrist angle
     is nearest that of the tool pose ``near`` (the least wrist turn)."""
     psi = yaw_of(obj)
-    now = _wrist(near)
+    now = wrist_of(near)
     # the fingers (tool x, at angle pi - theta on the floor) along a face normal of the cube
     thetas = [_wrap(math.pi - psi - k * math.pi / 2) for k in range(4)]
     theta = min(thetas, key=lambda t: abs(_wrap(t - now)))
@@ -90,8 +90,3 @@ def camera_over(point: Array, height_mm: float, hand_eye: Array, wrist: float) -
     cam = np.array([point[0], point[1], height_mm], float)
     out[:3, 3] = cam - out[:3, :3] @ hand_eye[:3, 3]
     return out
-
-
-def wrist_of(tool: Array) -> float:
-    """The wrist angle of a downward tool pose (for :func:`camera_over`)."""
-    return _wrist(tool)

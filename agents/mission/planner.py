@@ -38,7 +38,7 @@ from agents.mission.geometry import (
     wrist_of,
     yaw_of,
 )
-from agents.mission.plan import Step, current_action, plan_actions, write_plan
+from agents.mission.plan import Action, Step, current_action, plan_actions, write_plan
 from agents.mission.vocabulary import Mission, MissionError, parse_mission
 from agents.mission.world import believed, perceived, tool_pose
 from dsr import Graph, NodeNotFound
@@ -284,11 +284,10 @@ class Planner:
                 return
         self._state("executing")
 
-    def _moved(self) -> str | None:
+    def _moved(self, actions: list[Action]) -> str | None:
         """A reason to replan: an object the plan still counts on moved (or went)."""
         goal = self.goal
         assert goal is not None
-        actions = plan_actions(self.g, INTENTION)
         closed = any(a.kind == "close" and a.status == "done" for a in actions)
         released = any(a.kind == "release" and a.status == "done" for a in actions)
         for name, was in goal.assumed.items():
@@ -310,15 +309,15 @@ class Planner:
         self._plan(str(self.g.get_attr(INTENTION, "intention_text", "")), f"replanned: {reason}")
 
     def _watch(self) -> None:
+        actions = plan_actions(self.g, INTENTION)
         try:
-            moved = self._moved()
+            moved = self._moved(actions)
         except PlanError as exc:
             self._fail(str(exc))
             return
         if moved is not None:
             self._replan(moved)
             return
-        actions = plan_actions(self.g, INTENTION)
         cur = current_action(actions)
         if cur is None:
             self.check_ns = time.time_ns()
