@@ -50,6 +50,7 @@ def _all() -> dict[str, type[Agent]]:
     from agents.planner import PlannerAgent
     from agents.scene_estimator import SceneEstimatorAgent
     from agents.simulation import SimulationAgent
+    from agents.viewer.agent import ViewerAgent
 
     kinds = (
         IdleAgent,
@@ -60,6 +61,7 @@ def _all() -> dict[str, type[Agent]]:
         HandDetectorAgent,
         MissionManagerAgent,
         PlannerAgent,
+        ViewerAgent,
     )
     return {a.kind: a for a in kinds}
 

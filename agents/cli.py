@@ -128,6 +128,29 @@ def cmd_agent(args: argparse.Namespace) -> int:
     return agent.run(ready_line=True)
 
 
+def cmd_viewer(args: argparse.Namespace) -> int:
+    import importlib.util
+
+    if importlib.util.find_spec("nicegui") is None:
+        print("cortex viewer: needs the viewer extra: pip install -e '.[viewer]'", file=sys.stderr)
+        return 1
+    from agents.viewer.agent import ViewerAgent
+
+    cfg = _net_config(args)
+    if args.id is not None:
+        cfg["agent"]["id"] = args.id
+    if not any(s.split("=", 1)[0].strip() == "alone" for s in args.set or []):
+        cfg["alone"] = "wait"  # a viewer shows a live graph: it does not start an empty one
+    params = cfg.setdefault("params", {})
+    params["port"] = args.port
+    params["listen"] = args.listen
+    if args.read_only:
+        params["read_only"] = True
+    if not cfg["agent"].get("name"):
+        cfg["agent"]["name"] = "viewer"
+    return ViewerAgent(cfg).run(ready_line=True)
+
+
 def cmd_agents(args: argparse.Namespace) -> int:
     import time
 
@@ -416,6 +439,18 @@ def build_parser() -> argparse.ArgumentParser:
     agent.add_argument("--id", type=int, help="agent id (same as --set agent.id=N)")
     _add_net(agent)
     agent.set_defaults(func=cmd_agent)
+
+    viewer = sub.add_parser("viewer", help="serve the live graph viewer (a web page)")
+    viewer.add_argument("--port", type=int, default=8080, help="the page's port (default 8080)")
+    viewer.add_argument(
+        "--listen",
+        default="127.0.0.1",
+        help="the address to serve on (default 127.0.0.1; 0.0.0.0 for a lab network)",
+    )
+    viewer.add_argument("--read-only", action="store_true", help="refuse every edit")
+    viewer.add_argument("--id", type=int, help="agent id (default: a random one)")
+    _add_net(viewer)
+    viewer.set_defaults(func=cmd_viewer)
 
     agents = sub.add_parser("agents", help="list the live agents of a graph")
     agents.add_argument("--json", action="store_true")

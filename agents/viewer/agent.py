@@ -1,0 +1,152 @@
+"""The viewer agent: a replica of its own, served as a web page (``cortex viewer``).
+
+The agent joins the graph like any other (so it never slows the robot's agents: it reads its
+own replica, and they do not wait for it), then serves the page with NiceGUI on ``port``, on
+``listen`` (127.0.0.1 by default; a lab network address to be seen from other machines).
+Several browsers may look at once; each draws at its own pace. With ``read_only`` every edit
+is refused with a message on the page.
+
+Besides the page it serves two read-only routes: ``/viewer/frame/NODE/rgb|depth`` (the latest
+camera frame as JPEG) and ``/viewer/mesh/NODE`` (the STL file a mesh node's ``path`` names).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from agents.runtime import Agent
+from agents.viewer.changes import ChangeLog
+from agents.viewer.edits import Editor
+from agents.viewer.frames import FrameSource
+from agents.viewer.scene3d import mesh_file
+from dsr.errors import DSRError
+
+__all__ = ["ViewerAgent", "ViewerParams"]
+
+log = logging.getLogger("agents.viewer")
+
+
+@dataclass(frozen=True)
+class ViewerParams:
+    port: int = 8080
+    listen: str = "127.0.0.1"
+    read_only: bool = False
+    frame_hz: float = 30.0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.port < 65536:
+            raise ValueError(f"params.port must be a TCP port (1-65535), got {self.port}")
+        if not 1.0 <= self.frame_hz <= 60.0:
+            raise ValueError(f"params.frame_hz must be in [1, 60], got {self.frame_hz}")
+        if not self.listen:
+            raise ValueError("params.listen must name an address (127.0.0.1, 0.0.0.0, ...)")
+
+
+class ViewerAgent(Agent):
+    """The live graph viewer, served as a web page."""
+
+    kind = "viewer"
+    default_rate_hz = 2.0
+    Params = ViewerParams
+    params: ViewerParams
+
+    def on_start(self) -> None:
+        try:
+            import uvicorn
+            from fastapi import FastAPI
+        except ImportError:
+            raise DSRError(
+                "the viewer needs the viewer extra: pip install -e '.[viewer]'"
+            ) from None
+
+        self.changes = ChangeLog(self.g)
+        self.editor = Editor(self.g, read_only=self.params.read_only)
+        self.frames = FrameSource(self._session, self.g)
+        app = FastAPI()
+        self._routes(app)
+        self._mount(app)
+        config = uvicorn.Config(
+            app,
+            host=self.params.listen,
+            port=self.params.port,
+            log_level="warning",
+            lifespan="on",
+        )
+        self.server = uvicorn.Server(config)
+        self._thread = threading.Thread(target=self.server.run, name="viewer-http", daemon=True)
+        self._thread.start()
+        deadline = time.monotonic() + 20.0
+        while not self.server.started and self._thread.is_alive():
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.02)
+        if not self.server.started:
+            raise DSRError(
+                f"the viewer could not serve on {self.params.listen}:{self.params.port} "
+                "(is the port taken? choose another with --port)"
+            )
+        self.url = f"http://{self.params.listen}:{self.params.port}/"
+        log.info("viewer of graph %r at %s", self.graph_name, self.url)
+        print(json.dumps({"event": "viewer", "url": self.url}), flush=True)
+
+    def _mount(self, app: Any) -> None:
+        from nicegui import ui
+
+        from agents.viewer.page import PageView, ViewerContext
+
+        ctx = ViewerContext(
+            self.g, self.changes, self.editor, self.frames, frame_hz=self.params.frame_hz
+        )
+        self.context = ctx
+
+        def root() -> None:
+            ui.page_title(f"CORTEX viewer · {self.graph_name}")
+            PageView(ctx)
+
+        ui.run_with(
+            app,
+            root=root,
+            title=f"CORTEX viewer · {self.graph_name}",
+            show_welcome_message=False,
+            reconnect_timeout=5.0,
+        )
+
+    def _routes(self, app: Any) -> None:
+        from fastapi import HTTPException
+        from fastapi.responses import FileResponse, Response
+
+        g = self.g
+
+        def frame(node: int, channel: str) -> Response:
+            try:
+                got = self.frames.jpeg(node, channel)
+            except DSRError as exc:
+                raise HTTPException(404, str(exc)) from None
+            if got is None:
+                raise HTTPException(404, "no frame yet")
+            return Response(got[1], media_type="image/jpeg", headers={"Cache-Control": "no-store"})
+
+        def mesh(node: int) -> FileResponse:
+            n = g.find_node(node)
+            path = mesh_file(n) if n is not None and n.type == "mesh" else None
+            if path is None:
+                raise HTTPException(404, f"node {node} names no mesh file this viewer can read")
+            return FileResponse(path, media_type="model/stl")
+
+        app.add_api_route("/viewer/frame/{node}/{channel}", frame, methods=["GET"])
+        app.add_api_route("/viewer/mesh/{node}", mesh, methods=["GET"])
+
+    def on_stop(self) -> None:
+        server = getattr(self, "server", None)
+        if server is not None:
+            server.should_exit = True
+            self._thread.join(timeout=10.0)
+        if getattr(self, "frames", None) is not None:
+            self.frames.close()
+        if getattr(self, "changes", None) is not None:
+            self.changes.close()

@@ -1,0 +1,123 @@
+"""A camera node's live RGB and depth, as JPEG images for the page.
+
+The viewer subscribes to a camera's stream (the key its node's ``stream_key`` names) only while
+a page shows it, keeps the latest frame only (as every stream reader does), and encodes each
+frame once, however many pages fetch it. Depth (uint16 mm or float metres) is drawn grey, near
+bright, scaled to ``depth_range_mm``.
+"""
+
+from __future__ import annotations
+
+import io
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from dsr import Graph
+from dsr.errors import DSRError
+from dsr.zenoh.streams import Frame, StreamReader
+
+__all__ = ["FrameSource", "depth_image", "encode_jpeg"]
+
+CHANNELS = ("rgb", "depth")
+
+
+def depth_image(depth: Any, depth_range_mm: tuple[float, float] = (100.0, 2000.0)) -> Any:
+    """A depth array as an 8-bit grey image: near bright, far dark, no reading black."""
+    d = np.asarray(depth)
+    mm = d.astype(np.float32) if d.dtype == np.uint16 else d.astype(np.float32) * 1000.0
+    lo, hi = depth_range_mm
+    scaled = 1.0 - (np.clip(mm, lo, hi) - lo) / max(hi - lo, 1e-6)
+    out = (scaled * 255.0).astype(np.uint8)
+    out[~np.isfinite(mm) | (mm <= 0)] = 0
+    return out
+
+
+def encode_jpeg(image: Any, quality: int = 80) -> bytes:
+    """An (h, w) or (h, w, 3) uint8 image as JPEG bytes."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image)).save(buf, format="JPEG", quality=quality)
+    return buf.getvalue()
+
+
+class FrameSource:
+    """The latest frame of each camera a page shows, encoded once per frame.
+
+    ``idle_s``: a stream nobody asked for in that long is unsubscribed (:meth:`prune`).
+    """
+
+    def __init__(
+        self,
+        session: Any,
+        graph: Graph,
+        *,
+        idle_s: float = 10.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.session = session
+        self.graph = graph
+        self.idle_s = idle_s
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._readers: dict[int, StreamReader] = {}
+        self._asked: dict[int, float] = {}
+        self._jpeg: dict[tuple[int, str], tuple[int, bytes]] = {}
+        self.encoded = 0
+
+    def _reader(self, node: int) -> StreamReader:
+        with self._lock:
+            r = self._readers.get(node)
+            if r is None:
+                r = self._readers[node] = StreamReader.of_node(self.session, self.graph, node)
+            self._asked[node] = self._clock()
+            return r
+
+    def latest(self, node: int) -> Frame | None:
+        """The newest frame of ``node``'s stream (DSRError if it has no stream)."""
+        if self.session is None:
+            raise DSRError("this viewer has no Zenoh session: it shows no streams")
+        return self._reader(node).latest()
+
+    def jpeg(self, node: int, channel: str) -> tuple[int, bytes] | None:
+        """(frame seq, JPEG) of ``channel`` ("rgb" or "depth") of the latest frame, or None
+        before the first frame."""
+        if channel not in CHANNELS:
+            raise DSRError(f"no channel {channel!r}: a camera stream shows {CHANNELS}")
+        frame = self.latest(node)
+        if frame is None or channel not in frame.arrays:
+            return None
+        with self._lock:
+            cached = self._jpeg.get((node, channel))
+        if cached is not None and cached[0] == frame.seq:
+            return cached
+        arr = frame[channel]
+        image = depth_image(arr) if channel == "depth" else np.asarray(arr, dtype=np.uint8)
+        out = (frame.seq, encode_jpeg(image))
+        with self._lock:
+            self._jpeg[(node, channel)] = out
+            self.encoded += 1
+        return out
+
+    def prune(self) -> None:
+        """Unsubscribe the streams no page asked for lately."""
+        now = self._clock()
+        with self._lock:
+            idle = [n for n, t in self._asked.items() if now - t > self.idle_s]
+            readers = [self._readers.pop(n) for n in idle if n in self._readers]
+            for n in idle:
+                self._asked.pop(n, None)
+                for ch in CHANNELS:
+                    self._jpeg.pop((n, ch), None)
+        for r in readers:
+            r.close()
+
+    def close(self) -> None:
+        with self._lock:
+            readers, self._readers = list(self._readers.values()), {}
+        for r in readers:
+            r.close()

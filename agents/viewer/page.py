@@ -1,0 +1,474 @@
+"""The viewer's web page (NiceGUI): one :class:`PageView` per browser tab.
+
+Every pane is drawn from the viewer's own replica by :mod:`agents.viewer.views` and
+:mod:`agents.viewer.scene3d`. A timer at the page's frame rate asks the change log what changed
+since it last drew and redraws only that: the graph view's shape when nodes or edges came or
+went (a flash of the items that changed otherwise), the open panel when its element changed,
+the 3D shapes under what moved, the camera image when a new frame came. Edits go through
+:class:`~agents.viewer.edits.Editor`; a refused one shows its reason and writes nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from nicegui import ui
+
+from agents.viewer.changes import ChangeLog
+from agents.viewer.edits import Editor, EditRefused
+from agents.viewer.frames import FrameSource
+from agents.viewer.scene3d import SceneItem, scene_items, subtree
+from agents.viewer.views import (
+    agents_status,
+    attribute_rows,
+    chart_options,
+    edge_id,
+    edge_pose,
+    parse_edge_id,
+    type_tree,
+)
+from dsr import RT, VIRTUAL_RT, EdgeKey, Graph
+from dsr.errors import DSRError
+from dsr.world import dump_world
+
+__all__ = ["PageView", "ViewerContext"]
+
+log = logging.getLogger("agents.viewer")
+
+FLASH_S = 0.4
+
+
+@dataclass
+class ViewerContext:
+    """What every page of one viewer shares: the replica, its change log, the editor, the
+    camera frames, and the agents seen so far."""
+
+    graph: Graph
+    changes: ChangeLog
+    editor: Editor
+    frames: FrameSource | None
+    frame_hz: float = 30.0
+    seen_agents: dict[int, tuple[str, str]] = field(default_factory=dict)
+
+
+def _notify(message: str, ok: bool = True) -> None:
+    ui.notify(message, type="positive" if ok else "negative", position="bottom")
+
+
+class PageView:
+    """One browser tab's viewer: builds the widgets, then keeps them in step with the replica."""
+
+    def __init__(self, ctx: ViewerContext) -> None:
+        self.ctx = ctx
+        self.g = ctx.graph
+        self.version = 0
+        self.hidden: set[int] = set()
+        self.index: dict[str, int] = {}
+        self.link_index: dict[str, int] = {}
+        self.selected_node: int | None = None
+        self.selected_edge: EdgeKey | None = None
+        self.relative_to_root = False
+        self.flash_until = 0.0
+        self.scene_objects: dict[str, Any] = {}
+        self.camera: int | None = None
+        self.camera_seq = -1
+        self.updates = 0
+        self._build()
+
+    # --- construction ------------------------------------------------------------------------
+
+    def _build(self) -> None:
+        g, ctx = self.g, self.ctx
+        with ui.header().classes("items-center gap-4 py-1"):
+            ui.label(f"CORTEX viewer · graph {g.name}").classes("text-lg")
+            ui.label(f"agent {g.agent_id}").classes("text-xs opacity-70")
+            if ctx.editor.read_only:
+                ui.badge("read-only", color="orange").props("id=read-only")
+            ui.space()
+            self.lights = ui.row().classes("gap-2 items-center").props("id=agents")
+            ui.button("Save world", on_click=self._save, icon="save").props("flat color=white")
+        with ui.splitter(value=62).classes("w-full h-[calc(100vh-64px)]") as split:
+            with split.before:
+                with ui.tabs(on_change=self._on_tab).classes("w-full") as tabs:
+                    t_graph = ui.tab("Graph")
+                    t_tree = ui.tab("Tree")
+                    self.t_3d = ui.tab("3D")
+                    self.t_cam = ui.tab("Camera")
+                self.tabs = tabs
+                with ui.tab_panels(tabs, value=t_graph).classes("w-full h-full"):
+                    with ui.tab_panel(t_graph).classes("p-0"):
+                        self.chart = ui.echart(self._options()).classes("w-full h-[75vh]")
+                        self.chart.props("id=graph-view")
+                        self.chart.on_point_click(self._on_point)
+                        self.chart.on("chart:mouseup", self._on_mouseup)
+                    with ui.tab_panel(t_tree):
+                        self.tree = ui.tree([], tick_strategy="leaf", on_tick=self._on_tick)
+                        self.tree.on_select(self._on_tree_select)
+                    with ui.tab_panel(self.t_3d):
+                        self.scene = ui.scene(width=900, height=600, grid=(4, 40)).props(
+                            "id=scene-view"
+                        )
+                        self.scene.move_camera(1.6, -1.6, 1.4, 0.3, 0.0, 0.0)
+                    with ui.tab_panel(self.t_cam):
+                        cams = [n for n in g.nodes() if n.get("stream_key") is not None]
+                        self.cam_select = ui.select(
+                            {n.id: n.name for n in cams},
+                            label="camera",
+                            on_change=lambda e: self._pick_camera(e.value),
+                        ).classes("w-64")
+                        with ui.row():
+                            self.rgb = ui.image().classes("w-[480px]").props("id=camera-rgb")
+                            self.depth = ui.image().classes("w-[480px]").props("id=camera-depth")
+                        self.cam_info = ui.label("").props("id=camera-info")
+            with split.after, ui.column().classes("w-full p-2"):
+                self.title = ui.label("select a node or an edge").classes("text-lg")
+                self.title.props("id=panel-title")
+                self.info = ui.label("").classes("text-xs").props("id=panel-info")
+                self.pose = ui.column().classes("gap-0").props("id=panel-pose")
+                self.root_switch = ui.switch("relative to root", on_change=self._on_relative).props(
+                    "id=relative-root"
+                )
+                self.grid = ui.aggrid(
+                    {
+                        "columnDefs": [
+                            {"field": "name", "headerName": "attribute"},
+                            {"field": "type"},
+                            {"field": "value", ":editable": "p => p.data.editable"},
+                            {"field": "writer"},
+                        ],
+                        "rowData": [],
+                        ":getRowId": "p => p.data.name",
+                        "stopEditingWhenCellsLoseFocus": True,
+                    }
+                ).classes("h-96")
+                self.grid.props("id=attributes")
+                self.grid.on("cellValueChanged", self._on_cell)
+                with ui.row():
+                    self.delete_btn = ui.button(
+                        "Delete node", on_click=self._ask_delete, color="red"
+                    ).props("id=delete-node")
+                with ui.expansion("Add a node").classes("w-full"):
+                    self.new_type = ui.select(
+                        sorted(g.registry.node_types), value="object", label="type"
+                    )
+                    self.new_name = ui.input("name").props("id=new-node-name")
+                    ui.button("Insert (under the selected node)", on_click=self._insert).props(
+                        "id=insert-node"
+                    )
+        self.delete_dialog = ui.dialog()
+        with self.delete_dialog, ui.card():
+            self.delete_text = ui.label("")
+            with ui.row():
+                ui.button("Delete", color="red", on_click=self._delete).props("id=confirm-delete")
+                ui.button("Cancel", on_click=self.delete_dialog.close)
+        self._show_panel()
+        ui.timer(1.0 / ctx.frame_hz, self._tick)
+        ui.timer(1.0, self._lights)
+
+    def _on_tab(self, _e: Any) -> None:
+        if self._showing(self.t_3d):
+            self._redraw_scene(None)
+
+    def _showing(self, tab: Any) -> bool:
+        v = self.tabs.value
+        return bool(v is tab or v == tab.props.get("name"))
+
+    # --- periodic redraws --------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        ch = self.ctx.changes.since(self.version)
+        if not ch:
+            if self.flash_until and time.monotonic() > self.flash_until:
+                self.flash_until = 0.0
+                self.chart.run_chart_method("dispatchAction", {"type": "downplay"})
+            self._camera_frame()
+            return
+        self.version = ch.version
+        self.updates += 1
+        if ch.structure:
+            self._redraw_graph()
+        else:
+            self._flash(ch.nodes, ch.edges)
+        sel_n, sel_e = self.selected_node, self.selected_edge
+        if (
+            ch.full
+            or (sel_n is not None and (sel_n in ch.nodes or sel_n in ch.deleted_nodes))
+            or (sel_e is not None and (sel_e in ch.edges or sel_e in ch.deleted_edges))
+            or (sel_e is not None and self.relative_to_root)
+        ):
+            self._show_panel()
+        if self._showing(self.t_3d):
+            if ch.full or ch.structure:
+                self._redraw_scene(None)
+            else:
+                moved = set(ch.nodes) | {e[1] for e in ch.edges if e[2] in (RT, VIRTUAL_RT)}
+                self._redraw_scene(subtree(self.g, moved))
+        self._camera_frame()
+
+    def _options(self) -> dict[str, Any]:
+        opts = chart_options(self.g, self.hidden)
+        series = opts["series"][0]
+        self.index = {d["id"]: i for i, d in enumerate(series["data"])}
+        self.link_index = {lk["id"]: i for i, lk in enumerate(series["links"])}
+        return opts
+
+    def _redraw_graph(self) -> None:
+        opts = self._options()
+        self.chart.options.clear()
+        self.chart.options.update(opts)
+        self.chart.update()
+        self.tree.props["nodes"] = type_tree(self.g)
+        visible = [str(n.id) for n in self.g.nodes() if n.id not in self.hidden]
+        self.tree.props["ticked"] = visible
+        self.tree.update()
+
+    def _flash(self, nodes: set[int], edges: set[EdgeKey]) -> None:
+        idx = [self.index[str(n)] for n in nodes if str(n) in self.index]
+        if not idx:
+            return
+        self.chart.run_chart_method(
+            "dispatchAction", {"type": "highlight", "seriesIndex": 0, "dataIndex": idx}
+        )
+        self.flash_until = time.monotonic() + FLASH_S
+
+    def _lights(self) -> None:
+        rows = agents_status(self.g, self.ctx.seen_agents, self.ctx.changes.rate_of, time.time_ns())
+        self.lights.clear()
+        with self.lights:
+            for a in rows:
+                up = f"{a.uptime_s:.0f} s" if a.uptime_s is not None else "gone"
+                color = "green" if a.alive else "red"
+                ui.badge(f"{a.name} · {up} · {a.rate_hz:.0f}/s", color=color).props(
+                    f"id=agent-{a.agent_id}"
+                ).tooltip(f"agent {a.agent_id} on {a.host or '?'}")
+        if self.ctx.frames is not None:
+            self.ctx.frames.prune()
+
+    # --- the panel -----------------------------------------------------------------------------
+
+    def _show_panel(self) -> None:
+        g = self.g
+        self.pose.clear()
+        if self.selected_node is not None:
+            n = g.find_node(self.selected_node)
+            if n is None:
+                self.title.set_text(f"node {self.selected_node} is gone")
+                self.info.set_text("")
+                self.grid.options["rowData"] = []
+                self.grid.update()
+                self.selected_node = None
+                return
+            self.title.set_text(n.name)
+            self.info.set_text(f"id {n.id} · type {n.type} · created by agent {n.creator}")
+            rows = attribute_rows(n.attrs)
+            self.delete_btn.enable()
+        elif self.selected_edge is not None:
+            key = self.selected_edge
+            e = g.find_edge(*key)
+            if e is None:
+                self.title.set_text("the edge is gone")
+                self.info.set_text("")
+                self.grid.options["rowData"] = []
+                self.grid.update()
+                self.selected_edge = None
+                return
+            self.title.set_text(f"{g.name_of(key[0])} -[{key[2]}]-> {g.name_of(key[1])}")
+            self.info.set_text(f"edge {edge_id(key)}")
+            pose = edge_pose(g, e, self.relative_to_root)
+            if pose is not None:
+                with self.pose:
+                    ui.label(f"relative to {pose['frame']}").classes("text-xs opacity-70")
+                    ui.label(
+                        "translation (mm): " + ", ".join(f"{v:.1f}" for v in pose["translation_mm"])
+                    ).props("id=pose-translation")
+                    ui.label(
+                        "rotation (rad): " + ", ".join(f"{v:.4f}" for v in pose["rotation_rad"])
+                    )
+                    ui.label(
+                        "rotation (deg): " + ", ".join(f"{v:.2f}" for v in pose["rotation_deg"])
+                    )
+            rows = attribute_rows(e.attrs)
+            self.delete_btn.disable()
+        else:
+            rows = []
+            self.delete_btn.disable()
+        self.grid.options["rowData"] = rows
+        self.grid.update()
+
+    def _on_relative(self, e: Any) -> None:
+        self.relative_to_root = bool(e.value)
+        self._show_panel()
+
+    def _select_node(self, nid: int) -> None:
+        self.selected_node, self.selected_edge = nid, None
+        self._show_panel()
+
+    def _on_point(self, e: Any) -> None:
+        data = e.data if isinstance(e.data, dict) else {}
+        if e.data_type == "node" and str(data.get("id", "")).isdigit():
+            self._select_node(int(data["id"]))
+        elif e.data_type == "edge":
+            key = parse_edge_id(str(data.get("id", "")))
+            if key is not None:
+                self.selected_node, self.selected_edge = None, key
+                self._show_panel()
+
+    def _on_tree_select(self, e: Any) -> None:
+        if isinstance(e.value, str) and e.value.isdigit():
+            self._select_node(int(e.value))
+
+    def _on_tick(self, e: Any) -> None:
+        ticked = {int(k) for k in (e.value or []) if isinstance(k, str) and k.isdigit()}
+        self.hidden = {n.id for n in self.g.nodes()} - ticked
+        self._redraw_graph()
+
+    # --- edits -------------------------------------------------------------------------------
+
+    def _edit(self, action: Any) -> bool:
+        try:
+            msg = action()
+        except (EditRefused, DSRError) as exc:
+            _notify(str(exc), ok=False)
+            return False
+        if isinstance(msg, str):
+            _notify(msg)
+        return True
+
+    def _on_cell(self, e: Any) -> None:
+        args = e.args if isinstance(e.args, dict) else {}
+        data = args.get("data") or {}
+        name, text = data.get("name"), args.get("newValue")
+        if not isinstance(name, str):
+            return
+        if self.selected_node is not None:
+            nid = self.selected_node
+            self._edit(lambda: self.ctx.editor.set_node_attr(nid, name, text))
+        elif self.selected_edge is not None:
+            key = self.selected_edge
+            self._edit(lambda: self.ctx.editor.set_edge_attr(key, name, text))
+        self._show_panel()  # the value the graph holds, accepted or not
+
+    def _ask_delete(self) -> None:
+        n = self.g.find_node(self.selected_node) if self.selected_node is not None else None
+        if n is None:
+            return
+        self.delete_text.set_text(f"Delete {n.name} ({n.type}) and its edges, on every replica?")
+        self.delete_dialog.open()
+
+    def _delete(self) -> None:
+        self.delete_dialog.close()
+        nid = self.selected_node
+        if nid is not None:
+            self._edit(lambda: self.ctx.editor.delete_node(nid))
+
+    def _insert(self) -> None:
+        name = str(self.new_name.value or "")
+        node_type = str(self.new_type.value or "")
+        parent = self.selected_node
+
+        def go() -> str:
+            nid = self.ctx.editor.insert_node(node_type, name, parent)
+            self.selected_node, self.selected_edge = nid, None
+            return f"{name} inserted"
+
+        if self._edit(go):
+            self.new_name.set_value("")
+
+    async def _on_mouseup(self, e: Any) -> None:
+        args = e.args if isinstance(e.args, dict) else {}
+        if args.get("dataType") != "node" or not isinstance(args.get("dataIndex"), int):
+            return
+        nid_text = str((args.get("data") or {}).get("id", ""))
+        if not nid_text.isdigit():
+            return
+        idx = int(args["dataIndex"])
+        pos = await ui.run_javascript(
+            f"getElement({self.chart.id}).chart.getModel().getSeriesByIndex(0)"
+            f".getData().getItemLayout({idx})"
+        )
+        if not isinstance(pos, list) or len(pos) != 2:
+            return
+        n = self.g.find_node(int(nid_text))
+        if n is None:
+            return
+        x, y = float(pos[0]), float(pos[1])
+        old_x, old_y = n.get("pos_x"), n.get("pos_y")
+        moved = not (isinstance(old_x, float) and isinstance(old_y, float)) or (
+            abs(old_x - x) >= 0.5 or abs(old_y - y) >= 0.5
+        )
+        if not moved:
+            return  # a click, not a drag
+        self._edit(lambda: self.ctx.editor.move(n.id, x, y))
+
+    def _save(self) -> None:
+        doc = dump_world(self.g)
+        ui.download.content(
+            json.dumps(doc, indent=4) + "\n", f"{self.g.name}.simscene.json", "application/json"
+        )
+
+    # --- 3D and camera -----------------------------------------------------------------------
+
+    def _redraw_scene(self, only: set[int] | None) -> None:
+        items = scene_items(self.g, only)
+        keys = {it.key for it in items}
+        if only is None:
+            for k in [k for k in self.scene_objects if k not in keys]:
+                self.scene_objects.pop(k).delete()
+        else:
+            gone = {str(n) for n in only if self.g.find_node(n) is None}
+            for k in [k for k in self.scene_objects if k.split(":")[0] in gone]:
+                self.scene_objects.pop(k).delete()
+        with self.scene:
+            for it in items:
+                self._place(it)
+
+    def _place(self, it: SceneItem) -> None:
+        obj = self.scene_objects.get(it.key)
+        if it.shape == "link":
+            if obj is not None:
+                obj.delete()
+            assert it.end is not None
+            self.scene_objects[it.key] = self.scene.line(list(it.position), list(it.end))
+            return
+        if obj is None:
+            s = self.scene
+            wire = it.opinion == "simulator"
+            if it.shape == "box":
+                obj = s.box(*it.size, wireframe=wire)
+            elif it.shape == "sphere":
+                obj = s.sphere(it.size[0], wireframe=wire)
+            elif it.shape == "stl":
+                obj = s.stl(f"/viewer/mesh/{it.node}", wireframe=wire)
+            else:
+                obj = s.axes_helper(it.size[0])
+            if it.color:
+                obj.material(it.color, opacity=0.6 if wire else 1.0)
+            obj.with_name(f"{it.name}:{it.opinion}")
+            self.scene_objects[it.key] = obj
+        obj.move(*it.position)
+        obj.rotate_R(it.rotation)
+
+    def _pick_camera(self, nid: Any) -> None:
+        self.camera = int(nid) if isinstance(nid, int) else None
+        self.camera_seq = -1
+
+    def _camera_frame(self) -> None:
+        frames, cam = self.ctx.frames, self.camera
+        if frames is None or cam is None or not self._showing(self.t_cam):
+            return
+        try:
+            got = frames.jpeg(cam, "rgb")
+        except DSRError as exc:
+            self.cam_info.set_text(str(exc))
+            self.camera = None
+            return
+        if got is None or got[0] == self.camera_seq:
+            return
+        self.camera_seq = got[0]
+        self.rgb.set_source(f"/viewer/frame/{cam}/rgb?seq={got[0]}")
+        self.depth.set_source(f"/viewer/frame/{cam}/depth?seq={got[0]}")
+        self.cam_info.set_text(f"frame {got[0]}")
