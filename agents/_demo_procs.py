@@ -39,10 +39,13 @@ def wait_for(pred: Callable[[], bool], timeout: float) -> bool:
 
 
 class DemoProc:
-    def __init__(self, port: int, *args: str) -> None:
+    """``cortex agent run ARGS`` (or ``cortex COMMAND ARGS``) on the rendezvous ``port``."""
+
+    def __init__(self, port: int, *args: str, command: tuple[str, ...] = ("agent", "run")) -> None:
         env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
+        self.lines: list[str] = []
         self.p = subprocess.Popen(
-            [sys.executable, "-m", "agents.cli", "agent", "run", *args],
+            [sys.executable, "-m", "agents.cli", *command, *args],
             cwd=ROOT,
             env=env,
             stdin=subprocess.DEVNULL,
@@ -58,6 +61,7 @@ class DemoProc:
             line = self.p.stdout.readline()
             if not line:
                 return False
+            self.lines.append(line)
             try:
                 if json.loads(line).get("event") == "ready":
                     return True
@@ -73,6 +77,8 @@ class DemoProc:
             except subprocess.TimeoutExpired:
                 self.p.kill()
                 self.p.wait(timeout=10)
+        if self.p.stdout is not None:
+            self.p.stdout.close()
 
 
 class DemoRun:
@@ -85,9 +91,10 @@ class DemoRun:
         self.session: Any = None  # (a Zenoh session: only dsr.zenoh names its type)
         self.graph: Graph | None = None
 
-    def start(self, *args: str) -> DemoProc | None:
-        """``cortex agent run ARGS``; the process once it is ready, None if it never was."""
-        p = DemoProc(self.port, *args)
+    def start(self, *args: str, command: tuple[str, ...] = ("agent", "run")) -> DemoProc | None:
+        """``cortex agent run ARGS`` (or ``cortex COMMAND ARGS``); the process once it is
+        ready, None if it never was."""
+        p = DemoProc(self.port, *args, command=command)
         self.procs.append(p)
         return p if p.ready() else None
 

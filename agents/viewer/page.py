@@ -67,6 +67,7 @@ class PageView:
         self.g = ctx.graph
         self.version = 0
         self.hidden: set[int] = set()
+        self.branches: set[str] = set()
         self.index: dict[str, int] = {}
         self.link_index: dict[str, int] = {}
         self.selected_node: int | None = None
@@ -102,16 +103,15 @@ class PageView:
                 with ui.tab_panels(tabs, value=t_graph).classes("w-full h-full"):
                     with ui.tab_panel(t_graph).classes("p-0"):
                         self.chart = ui.echart(self._options()).classes("w-full h-[75vh]")
-                        self.chart.props("id=graph-view")
+                        self.chart.classes("graph-view")
                         self.chart.on_point_click(self._on_point)
                         self.chart.on("chart:mouseup", self._on_mouseup)
                     with ui.tab_panel(t_tree):
                         self.tree = ui.tree([], tick_strategy="leaf", on_tick=self._on_tick)
                         self.tree.on_select(self._on_tree_select)
                     with ui.tab_panel(self.t_3d):
-                        self.scene = ui.scene(width=900, height=600, grid=(4, 40)).props(
-                            "id=scene-view"
-                        )
+                        self.scene = ui.scene(width=780, height=560, grid=(4, 40))
+                        self.scene.classes("scene-view")
                         self.scene.move_camera(1.6, -1.6, 1.4, 0.3, 0.0, 0.0)
                     with ui.tab_panel(self.t_cam):
                         cams = [n for n in g.nodes() if n.get("stream_key") is not None]
@@ -221,10 +221,15 @@ class PageView:
         self.chart.options.clear()
         self.chart.options.update(opts)
         self.chart.update()
-        self.tree.props["nodes"] = type_tree(self.g)
+        branches = type_tree(self.g)
+        self.tree.props["nodes"] = branches
         visible = [str(n.id) for n in self.g.nodes() if n.id not in self.hidden]
         self.tree.props["ticked"] = visible
+        new = [b["id"] for b in branches if b["id"] not in self.branches]
+        self.branches.update(new)
         self.tree.update()
+        if new:
+            self.tree.expand(new)  # a new type opens once; the user's choice is kept after
 
     def _flash(self, nodes: set[int], edges: set[EdgeKey]) -> None:
         idx = [self.index[str(n)] for n in nodes if str(n) in self.index]

@@ -1,0 +1,305 @@
+"""The viewer in a real browser: headless Chromium (Debian's package) driven by Playwright.
+
+Agent processes on loopback: a keeper seeded with the Kinova table world, a viewer (and a
+read-only one), and writes from other processes (`cortex graph set`, this test's own replica).
+Set ``VIEWER_SCREENSHOTS=DIR`` to keep the page's screenshots (the README's come from there).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from agents._demo_procs import DemoProc, DemoRun, free_port, wait_for
+
+ROOT = Path(__file__).resolve().parents[2]
+CHROMIUM = shutil.which("chromium")
+ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"]
+WAIT_MS = 15_000
+
+try:
+    from playwright.sync_api import Page, sync_playwright
+except ImportError:  # pragma: no cover - the dev extra installs it
+    sync_playwright = None  # type: ignore[assignment]
+
+if sync_playwright is None or CHROMIUM is None:
+    if os.environ.get("CI"):
+        raise RuntimeError("the viewer's browser tests need playwright and Debian's chromium")
+    pytest.skip("needs playwright and a chromium executable", allow_module_level=True)
+
+
+def _url_ok(url: str) -> bool:
+    try:
+        with urllib.request.urlopen(url, timeout=2) as r:
+            return bool(r.status == 200)
+    except OSError:
+        return False
+
+
+class Cell:
+    """The agent processes of these tests, and this test's own replica of their graph."""
+
+    def __init__(self) -> None:
+        self.run = DemoRun()
+        self.viewer_port = free_port()
+        self.ro_port = free_port()
+        self.viewer: DemoProc | None = None
+
+    def start(self) -> None:
+        keeper = self.run.start(
+            "idle",
+            "--id",
+            "1",
+            "--graph",
+            "demo",
+            "--set",
+            "join_timeout=0.5",
+            "--set",
+            "seed_world=kinova_table",
+        )
+        assert keeper is not None, "the keeper never became ready"
+        self.viewer = self.run.start(
+            "--graph", "demo", "--port", str(self.viewer_port), "--id", "77", command=("viewer",)
+        )
+        assert self.viewer is not None, "the viewer never became ready"
+        ro = self.run.start(
+            "--graph",
+            "demo",
+            "--port",
+            str(self.ro_port),
+            "--id",
+            "78",
+            "--read-only",
+            command=("viewer",),
+        )
+        assert ro is not None, "the read-only viewer never became ready"
+        self.g = self.run.observe(5, "demo")
+        assert wait_for(lambda: self.g.has_node("camera"), 10)
+        assert wait_for(lambda: _url_ok(self.url), 20)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.viewer_port}/"
+
+    @property
+    def ro_url(self) -> str:
+        return f"http://127.0.0.1:{self.ro_port}/"
+
+    def cli(self, *args: str) -> None:
+        env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{self.run.port}"}
+        subprocess.run(
+            [sys.executable, "-m", "agents.cli", *args, "--graph", "demo"],
+            cwd=ROOT,
+            env=env,
+            check=True,
+            timeout=60,
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+        )
+
+
+@pytest.fixture(scope="module")
+def cell() -> Iterator[Cell]:
+    c = Cell()
+    try:
+        c.start()
+        yield c
+    finally:
+        c.run.close()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    assert sync_playwright is not None
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+@pytest.fixture
+def page(browser: Any, cell: Cell) -> Iterator[Page]:
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    pg = ctx.new_page()
+    pg.set_default_timeout(WAIT_MS)
+    pg.goto(cell.url)
+    pg.wait_for_selector(".graph-view canvas")
+    try:
+        yield pg
+    finally:
+        ctx.close()
+
+
+def _shot(pg: Page, name: str, **kw: Any) -> bytes:
+    data: bytes = pg.screenshot(**kw)
+    out = os.environ.get("VIEWER_SCREENSHOTS")
+    if out:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / f"viewer-{name}.png").write_bytes(data)
+    return data
+
+
+def _chart_names(pg: Page) -> list[str]:
+    return list(
+        pg.evaluate(
+            """() => {
+                const el = document.querySelector('.graph-view');
+                const chart = getElement(el).chart;
+                return chart.getOption().series[0].data.map(d => d.name);
+            }"""
+        )
+    )
+
+
+def _select(pg: Page, name: str) -> None:
+    pg.get_by_role("tab", name="Tree").click()
+    pg.locator(".q-tree__node-header").get_by_text(name, exact=True).first.click()
+    pg.wait_for_function(
+        "name => document.querySelector('#panel-title').innerText === name", arg=name
+    )
+
+
+def _edit_cell(pg: Page, attr: str, text: str) -> None:
+    cell = pg.locator(f'.ag-row[row-id="{attr}"] [col-id="value"]')
+    cell.dblclick()
+    box = pg.locator(".ag-cell-inline-editing input")
+    box.fill(text)
+    box.press("Enter")
+
+
+def _notification(pg: Page, text: str) -> str:
+    note = pg.locator(".q-notification", has_text=text).first
+    note.wait_for()
+    return str(note.inner_text())
+
+
+def test_the_page_loads_the_world_and_shows_every_node(page: Page, cell: Cell) -> None:
+    want = {n.name for n in cell.g.nodes()}
+    page.wait_for_function(
+        """want => {
+            const el = document.querySelector('.graph-view');
+            const names = getElement(el).chart.getOption().series[0].data
+                .map(d => d.name);
+            return want.every(n => names.includes(n));
+        }""",
+        arg=sorted(want),
+    )
+    assert want <= set(_chart_names(page))
+    assert {"root", "table", "kinova_gen3", "arm_base", "gripper", "camera", "mind"} <= want
+    # one light per agent: the keeper and both viewers, alive
+    page.locator("#agent-1").wait_for()
+    page.locator("#agent-77").wait_for()
+    _shot(page, "graph")
+
+
+def test_a_write_by_another_process_appears_within_one_second(page: Page, cell: Cell) -> None:
+    _select(page, "camera")
+    cell.cli("graph", "set", "camera", "cam_rgb_focalx", "633")
+    assert wait_for(lambda: cell.g.get_attr("camera", "cam_rgb_focalx") == 633, 10)
+    t0 = time.monotonic()
+    page.locator('.ag-row[row-id="cam_rgb_focalx"] [col-id="value"]', has_text="633").wait_for(
+        timeout=1000
+    )
+    assert time.monotonic() - t0 < 1.0
+
+
+def test_an_edit_in_the_table_reaches_another_replica_with_the_viewers_id(
+    page: Page, cell: Cell
+) -> None:
+    _select(page, "camera")
+    _edit_cell(page, "cam_rgb_focaly", "640")
+    assert wait_for(lambda: cell.g.get_attr("camera", "cam_rgb_focaly") == 640, 10)
+    a = cell.g.get_node("camera").attrs["cam_rgb_focaly"]
+    assert a.agent_id == 77
+    assert isinstance(a.value, int)  # the attribute's own type, not the text
+
+
+def test_bad_input_is_refused_with_a_message_and_nothing_is_written(page: Page, cell: Cell) -> None:
+    before = cell.g.get_node("table").attrs["width"]
+    _select(page, "table")
+    _edit_cell(page, "width", "wide")
+    assert "not" in _notification(page, "wide")
+    page.get_by_text("Add a node").click()
+    page.get_by_label("name", exact=True).fill("table")
+    page.locator("#insert-node").click()
+    assert "exists already" in _notification(page, "exists already")
+    assert cell.g.get_node("table").attrs["width"] == before
+    assert len(cell.g.nodes("table")) == 1
+
+
+def test_deleting_a_node_in_the_page_removes_it_everywhere(page: Page, cell: Cell) -> None:
+    cell.g.insert_node("object", "victim")
+    cell.g.rt.insert_or_assign("root", "victim", [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    page.get_by_role("tab", name="Tree").click()
+    page.locator(".q-tree__node-header").get_by_text("victim", exact=True).first.wait_for()
+    _select(page, "victim")
+    page.locator("#delete-node").click()
+    page.locator("#confirm-delete").click()
+    assert wait_for(lambda: not cell.g.has_node("victim"), 10)
+    env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{cell.run.port}"}
+    shown = subprocess.run(
+        [sys.executable, "-m", "agents.cli", "graph", "show", "--json", "--graph", "demo"],
+        cwd=ROOT,
+        env=env,
+        check=True,
+        timeout=60,
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+    )
+    names = {s["name"] for s in json.loads(shown.stdout)["DSRModel"]["symbols"].values()}
+    assert "victim" not in names and "camera" in names
+
+
+def test_the_3d_pane_renders_the_table(page: Page, cell: Cell) -> None:
+    page.get_by_role("tab", name="3D").click()
+    scene = page.locator(".scene-view canvas").first
+    scene.wait_for()
+    # the scene's objects exist once the page has drawn them
+    page.wait_for_function(
+        """() => {
+            const el = document.querySelector('.scene-view');
+            const s = getElement(el);
+            return s && s.objects && s.objects.size > 5;
+        }"""
+    )
+    time.sleep(0.5)  # noqa: the WebGL frame after the objects arrive has no event to await
+    png = _shot(page, "3d", clip=scene.bounding_box())
+    from io import BytesIO
+
+    from PIL import Image
+
+    img = np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(int)
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    brown = (r > 90) & (r > g + 40) & (r > b + 40)  # the table's colour, lit or in shade
+    assert brown.mean() > 0.01, f"only {brown.mean():.4f} of the pane is the table's colour"
+
+
+def test_the_read_only_viewer_refuses_an_edit_with_a_message(browser: Any, cell: Cell) -> None:
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    try:
+        pg = ctx.new_page()
+        pg.set_default_timeout(WAIT_MS)
+        pg.goto(cell.ro_url)
+        pg.locator("#read-only").wait_for()
+        before = cell.g.get_node("table").attrs["height"]
+        _select(pg, "table")
+        _edit_cell(pg, "height", "25")
+        assert "read-only" in _notification(pg, "read-only")
+        time.sleep(0.3)  # noqa: nothing to await - proving that no write arrives
+        assert cell.g.get_node("table").attrs["height"] == before
+    finally:
+        ctx.close()
