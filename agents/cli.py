@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import logging
+import math
 import os
 import sys
 from dataclasses import asdict
@@ -25,13 +27,26 @@ def _world_path(arg: str) -> Path:
     return Path(arg)
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    from agents.demo import run_demo
-
+def _check_demo_args(args: argparse.Namespace) -> None:
     if not 0.0 <= args.drop < 1.0:
         raise SystemExit("cortex demo: --drop must be in [0, 1)")
     if args.steps < 10:
         raise SystemExit("cortex demo: --steps must be >= 10")
+    if args.hold is not None and not args.hold >= 0:
+        raise SystemExit("cortex demo: --hold must be >= 0 seconds")
+    if args.viewer:
+        if args.part not in ("live", "all"):
+            raise SystemExit("cortex demo: --viewer shows the live part (--part live or all)")
+        if importlib.util.find_spec("nicegui") is None:
+            raise SystemExit(
+                "cortex demo: --viewer needs the viewer extra: pip install -e '.[viewer]'"
+            )
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from agents.demo import run_demo
+
+    _check_demo_args(args)
     out: dict[str, Any] = {}
     ok = True
     if args.part in ("memory", "all"):
@@ -40,22 +55,21 @@ def cmd_demo(args: argparse.Namespace) -> int:
         result = run_demo(seed=args.seed, steps=args.steps, drop=args.drop, quiet=args.json)
         out["memory"] = asdict(result)
         ok = result.converged and not result.violations
-    if args.part in ("live", "mission", "all"):
-        import importlib.util
-
-        if importlib.util.find_spec("pybullet") is None:
-            print(
-                f"cortex demo: the {'live' if args.part == 'all' else args.part} part needs "
-                "the sim extra: pip install -e '.[sim]'",
-                file=sys.stderr,
-            )
-            return 1
+    if args.part in ("live", "mission", "all") and importlib.util.find_spec("pybullet") is None:
+        print(
+            f"cortex demo: the {'live' if args.part == 'all' else args.part} part needs "
+            "the sim extra: pip install -e '.[sim]'",
+            file=sys.stderr,
+        )
+        return 1
     if args.part in ("live", "all"):
         from agents.live_demo import run_live_demo
 
         if not args.json:
             print("\n== agents over Zenoh with the simulator in the loop (live) ==")
-        live = run_live_demo(quiet=args.json)
+        port = args.viewer_port if args.viewer else None
+        hold = args.hold if args.hold is not None else (math.inf if args.viewer else 0.0)
+        live = run_live_demo(quiet=args.json, viewer_port=port, hold_s=hold)
         out["live"] = asdict(live)
         ok = ok and live.ok
     if args.part in ("mission", "all"):
@@ -418,6 +432,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="memory: replication on a faulty in-process network; live: agent "
         "processes over Zenoh with the simulator; mission: a mission planned, predicted and "
         "carried out by the agents (default: all three)",
+    )
+    demo.add_argument(
+        "--viewer",
+        action="store_true",
+        help="run the live part with the web viewer (its URL is printed) and keep the agents "
+        "up after it until Ctrl-C",
+    )
+    demo.add_argument("--viewer-port", type=int, default=8080, help="the viewer's port")
+    demo.add_argument(
+        "--hold",
+        type=float,
+        help="seconds to keep the live part's agents up after it (default: 0; with --viewer, "
+        "until Ctrl-C)",
     )
     demo.set_defaults(func=cmd_demo)
 

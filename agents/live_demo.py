@@ -44,9 +44,15 @@ class LiveResult:
     restarted_rejoined: bool = False
     seconds: float = 0.0
     problems: list[str] = field(default_factory=list)
+    viewer_url: str | None = None
 
 
-def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's script, stage after stage
+def run_live_demo(  # noqa: C901 - the demo's script, stage after stage
+    quiet: bool = False, viewer_port: int | None = None, hold_s: float = 0.0
+) -> LiveResult:
+    """Run the live demo. With ``viewer_port`` a viewer agent serves the graph on that port
+    from the start; ``hold_s`` keeps every agent up that long after the script (``inf``:
+    until Ctrl-C), for a person to look."""
     say: Callable[..., Any] = (lambda *_: None) if quiet else print
     t0 = time.monotonic()
     res = LiveResult(ok=False)
@@ -55,8 +61,10 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
     tmp = tempfile.TemporaryDirectory(prefix="cortex-demo-")
     truth_file = Path(tmp.name) / "truth.json"
 
-    def start(what: str, *args: str) -> DemoProc | None:
-        p = run.start(*args)
+    def start(
+        what: str, *args: str, command: tuple[str, ...] = ("agent", "run")
+    ) -> DemoProc | None:
+        p = run.start(*args, command=command)
         if p is None:
             res.problems.append(f"{what} did not start")
         return p
@@ -79,6 +87,23 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
         ):
             return res
         say("[keeper]             seeded graph 'demo' with the kinova_table world")
+        if viewer_port is not None:
+            if (
+                start(
+                    "the viewer",
+                    "--graph",
+                    "demo",
+                    "--port",
+                    str(viewer_port),
+                    "--id",
+                    "9",
+                    command=("viewer",),
+                )
+                is None
+            ):
+                return res
+            res.viewer_url = f"http://127.0.0.1:{viewer_port}/"
+            say(f"[viewer]             the live graph in a browser: {res.viewer_url}")
         if (
             start(
                 "the arm controller",
@@ -185,6 +210,7 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
         if not res.restarted_rejoined:
             res.problems.append("the restarted simulation handler did not take over")
         res.ok = not res.problems
+        _hold(say, hold_s)
         return res
     finally:
         run.close()
@@ -194,3 +220,19 @@ def run_live_demo(quiet: bool = False) -> LiveResult:  # noqa: C901 - the demo's
             f"\nlive demo: {'OK' if res.ok else 'FAILED: ' + '; '.join(res.problems)} "
             f"({res.seconds:.1f} s)"
         )
+
+
+def _hold(say: Callable[..., Any], hold_s: float) -> None:
+    """Keep the agents up ``hold_s`` seconds (``inf``: until Ctrl-C)."""
+    if hold_s <= 0:
+        return
+    say(
+        "\n[demo]               the agents stay up for the viewer "
+        + ("until Ctrl-C" if math.isinf(hold_s) else f"for {hold_s:.0f} s (Ctrl-C ends it)")
+    )
+    deadline = time.monotonic() + hold_s
+    try:
+        while time.monotonic() < deadline:
+            time.sleep(min(0.5, max(0.0, deadline - time.monotonic())))
+    except KeyboardInterrupt:
+        say("[demo]               Ctrl-C: stopping the agents")

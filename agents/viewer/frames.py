@@ -3,7 +3,7 @@
 The viewer subscribes to a camera's stream (the key its node's ``stream_key`` names) only while
 a page shows it, keeps the latest frame only (as every stream reader does), and encodes each
 frame once, however many pages fetch it. Depth (uint16 mm or float metres) is drawn grey, near
-bright, scaled to ``depth_range_mm``.
+bright, scaled to the frame's own range of readings.
 """
 
 from __future__ import annotations
@@ -25,14 +25,24 @@ __all__ = ["FrameSource", "depth_image", "encode_jpeg"]
 CHANNELS = ("rgb", "depth")
 
 
-def depth_image(depth: Any, depth_range_mm: tuple[float, float] = (100.0, 2000.0)) -> Any:
-    """A depth array as an 8-bit grey image: near bright, far dark, no reading black."""
+def depth_image(depth: Any, depth_range_mm: tuple[float, float] | None = None) -> Any:
+    """A depth array as an 8-bit grey image: near bright, far dark, no reading black.
+
+    The grey scale spans ``depth_range_mm``, by default the frame's own readings (2nd to 98th
+    percentile), so a close scene and a far one both show their relief.
+    """
     d = np.asarray(depth)
     mm = d.astype(np.float32) if d.dtype == np.uint16 else d.astype(np.float32) * 1000.0
-    lo, hi = depth_range_mm
-    scaled = 1.0 - (np.clip(mm, lo, hi) - lo) / max(hi - lo, 1e-6)
+    valid = np.isfinite(mm) & (mm > 0)
+    if depth_range_mm is None:
+        if not valid.any():
+            return np.zeros(mm.shape, dtype=np.uint8)
+        lo, hi = (float(v) for v in np.percentile(mm[valid], [2.0, 98.0]))
+    else:
+        lo, hi = depth_range_mm
+    scaled = 1.0 - (np.clip(np.where(valid, mm, hi), lo, hi) - lo) / max(hi - lo, 1e-6)
     out = (scaled * 255.0).astype(np.uint8)
-    out[~np.isfinite(mm) | (mm <= 0)] = 0
+    out[~valid] = 0
     return out
 
 

@@ -112,7 +112,7 @@ class PageView:
                     with ui.tab_panel(self.t_3d):
                         self.scene = ui.scene(width=780, height=560, grid=(4, 40))
                         self.scene.classes("scene-view")
-                        self.scene.move_camera(1.6, -1.6, 1.4, 0.3, 0.0, 0.0)
+                        self.scene.move_camera(0.2, -0.9, 0.9, 0.35, 0.0, 0.0)
                     with ui.tab_panel(self.t_cam):
                         cams = [n for n in g.nodes() if n.get("stream_key") is not None]
                         self.cam_select = ui.select(

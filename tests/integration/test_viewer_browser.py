@@ -7,6 +7,7 @@ Set ``VIEWER_SCREENSHOTS=DIR`` to keep the page's screenshots (the README's come
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
@@ -28,15 +29,12 @@ CHROMIUM = shutil.which("chromium")
 ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"]
 WAIT_MS = 15_000
 
-try:
-    from playwright.sync_api import Page, sync_playwright
-except ImportError:  # pragma: no cover - the dev extra installs it
-    sync_playwright = None  # type: ignore[assignment]
-
-if sync_playwright is None or CHROMIUM is None:
+if importlib.util.find_spec("playwright") is None or CHROMIUM is None:
     if os.environ.get("CI"):
         raise RuntimeError("the viewer's browser tests need playwright and Debian's chromium")
     pytest.skip("needs playwright and a chromium executable", allow_module_level=True)
+
+from playwright.sync_api import Page, sync_playwright  # noqa: E402 - only once it is there
 
 
 def _url_ok(url: str) -> bool:
@@ -121,7 +119,6 @@ def cell() -> Iterator[Cell]:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    assert sync_playwright is not None
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         try:
@@ -276,7 +273,7 @@ def test_the_3d_pane_renders_the_table(page: Page, cell: Cell) -> None:
             return s && s.objects && s.objects.size > 5;
         }"""
     )
-    time.sleep(0.5)  # noqa: the WebGL frame after the objects arrive has no event to await
+    time.sleep(0.5)  # the WebGL frame after the objects arrive has no event to await
     png = _shot(page, "3d", clip=scene.bounding_box())
     from io import BytesIO
 
@@ -299,7 +296,7 @@ def test_the_read_only_viewer_refuses_an_edit_with_a_message(browser: Any, cell:
         _select(pg, "table")
         _edit_cell(pg, "height", "25")
         assert "read-only" in _notification(pg, "read-only")
-        time.sleep(0.3)  # noqa: nothing to await - proving that no write arrives
+        time.sleep(0.3)  # nothing to await - proving that no write arrives
         assert cell.g.get_node("table").attrs["height"] == before
     finally:
         ctx.close()
