@@ -70,8 +70,8 @@ class ChangeLog:
         self.rate_window_s = rate_window_s
         self._clock = clock
         self._lock = threading.Lock()
-        self.version = 0
-        self._horizon = 0
+        self.version = 1  # a page starts at 0: before everything, so it draws everything
+        self._horizon = 1
         self._structure_version = 0
         self._nodes: dict[int, int] = {}
         self._edges: dict[EdgeKey, int] = {}
@@ -131,7 +131,7 @@ class ChangeLog:
         """Everything changed after ``version`` (0: from the start, which is ``full``)."""
         with self._lock:
             out = Changes(self.version)
-            if version < self._horizon or version == 0:
+            if version < self._horizon:
                 out.full = out.structure = True
                 return out
             if version >= self.version:
