@@ -22,8 +22,8 @@ from dsr.rtmath import euler_from_matrix, make_rt
 from dsr.values import ValueType
 
 __all__ = [
-    "AgentStatus",
     "EDITABLE_TYPES",
+    "AgentStatus",
     "agents_status",
     "attribute_rows",
     "chart_options",
