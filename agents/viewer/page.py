@@ -128,7 +128,11 @@ class PageView:
                 self.title = ui.label("select a node or an edge").classes("text-lg")
                 self.title.props("id=panel-title")
                 self.info = ui.label("").classes("text-xs").props("id=panel-info")
-                self.pose = ui.column().classes("gap-0").props("id=panel-pose")
+                with ui.column().classes("gap-0").props("id=panel-pose") as self.pose:
+                    self.pose_frame = ui.label("").classes("text-xs opacity-70")
+                    self.pose_t = ui.label("").props("id=pose-translation")
+                    self.pose_rad = ui.label("").props("id=pose-rad")
+                    self.pose_deg = ui.label("").props("id=pose-deg")
                 self.root_switch = ui.switch("relative to root", on_change=self._on_relative).props(
                     "id=relative-root"
                 )
@@ -147,6 +151,8 @@ class PageView:
                 ).classes("h-96")
                 self.grid.props("id=attributes")
                 self.grid.on("cellValueChanged", self._on_cell)
+                self.edge_list = ui.row().classes("gap-1").props("id=panel-edges")
+                self.edge_keys: tuple[EdgeKey, ...] = ()
                 with ui.row():
                     self.delete_btn = ui.button(
                         "Delete node", on_click=self._ask_delete, color="red"
@@ -257,7 +263,7 @@ class PageView:
 
     def _show_panel(self) -> None:
         g = self.g
-        self.pose.clear()
+        self.pose.set_visibility(False)
         if self.selected_node is not None:
             n = g.find_node(self.selected_node)
             if n is None:
@@ -270,6 +276,7 @@ class PageView:
             self.title.set_text(n.name)
             self.info.set_text(f"id {n.id} · type {n.type} · created by agent {n.creator}")
             rows = attribute_rows(n.attrs)
+            self._edge_buttons(n.id)
             self.delete_btn.enable()
         elif self.selected_edge is not None:
             key = self.selected_edge
@@ -285,24 +292,46 @@ class PageView:
             self.info.set_text(f"edge {edge_id(key)}")
             pose = edge_pose(g, e, self.relative_to_root)
             if pose is not None:
-                with self.pose:
-                    ui.label(f"relative to {pose['frame']}").classes("text-xs opacity-70")
-                    ui.label(
-                        "translation (mm): " + ", ".join(f"{v:.1f}" for v in pose["translation_mm"])
-                    ).props("id=pose-translation")
-                    ui.label(
-                        "rotation (rad): " + ", ".join(f"{v:.4f}" for v in pose["rotation_rad"])
-                    )
-                    ui.label(
-                        "rotation (deg): " + ", ".join(f"{v:.2f}" for v in pose["rotation_deg"])
-                    )
+                self.pose_frame.set_text(f"relative to {pose['frame']}")
+                self.pose_t.set_text(
+                    "translation (mm): " + ", ".join(f"{v:.1f}" for v in pose["translation_mm"])
+                )
+                self.pose_rad.set_text(
+                    "rotation (rad): " + ", ".join(f"{v:.4f}" for v in pose["rotation_rad"])
+                )
+                self.pose_deg.set_text(
+                    "rotation (deg): " + ", ".join(f"{v:.2f}" for v in pose["rotation_deg"])
+                )
+                self.pose.set_visibility(True)
             rows = attribute_rows(e.attrs)
+            self._edge_buttons(None)
             self.delete_btn.disable()
         else:
             rows = []
+            self._edge_buttons(None)
             self.delete_btn.disable()
         self.grid.options["rowData"] = rows
         self.grid.update()
+
+    def _edge_buttons(self, nid: int | None) -> None:
+        """The selected node's edges, out and in, each a button that opens the edge."""
+        g = self.g
+        edges = [] if nid is None else [*g.out_edges(nid), *g.in_edges(nid)]
+        keys = tuple(sorted((e.origin, e.destination, e.type) for e in edges))
+        if keys == self.edge_keys:
+            return
+        self.edge_keys = keys
+        self.edge_list.clear()
+        with self.edge_list:
+            for key in keys:
+                label = f"{g.name_of(key[0])} -[{key[2]}]-> {g.name_of(key[1])}"
+                ui.button(label, on_click=lambda _e, k=key: self._select_edge(k)).props(
+                    "flat dense no-caps size=sm"
+                ).classes("edge-button")
+
+    def _select_edge(self, key: EdgeKey) -> None:
+        self.selected_node, self.selected_edge = None, key
+        self._show_panel()
 
     def _on_relative(self, e: Any) -> None:
         self.relative_to_root = bool(e.value)
@@ -319,8 +348,7 @@ class PageView:
         elif e.data_type == "edge":
             key = parse_edge_id(str(data.get("id", "")))
             if key is not None:
-                self.selected_node, self.selected_edge = None, key
-                self._show_panel()
+                self._select_edge(key)
 
     def _on_tree_select(self, e: Any) -> None:
         if isinstance(e.value, str) and e.value.isdigit():

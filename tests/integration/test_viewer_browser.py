@@ -11,6 +11,7 @@ import importlib.util
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -213,6 +214,22 @@ def test_a_write_by_another_process_appears_within_one_second(page: Page, cell: 
     assert time.monotonic() - t0 < 1.0
 
 
+def test_an_rt_edge_shows_its_pose_live_to_the_parent_or_to_root(page: Page, cell: Cell) -> None:
+    _select(page, "gripper")
+    page.locator(".edge-button", has_text="arm_base -[RT]-> gripper").click()
+    page.wait_for_function(
+        "() => document.querySelector('#panel-title').innerText.includes('-[RT]->')"
+    )
+    cell.g.rt.insert_or_assign("arm_base", "gripper", [123.0, -20.0, 500.0], [0.0, 0.0, 0.0])
+    page.locator("#pose-translation", has_text="123.0, -20.0, 500.0").wait_for()
+    cell.g.rt.insert_or_assign("kinova_gen3", "arm_base", [10.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    page.locator("#relative-root").click()
+    page.locator("#panel-pose", has_text="relative to root").wait_for()
+    want = cell.g.rt.world_pose("gripper")[:3, 3]  # the arm base moved: the root sees it
+    assert want[0] == pytest.approx(133.0)
+    page.locator("#pose-translation", has_text="133.0, -20.0, 500.0").wait_for()
+
+
 def test_an_edit_in_the_table_reaches_another_replica_with_the_viewers_id(
     page: Page, cell: Cell
 ) -> None:
@@ -300,3 +317,55 @@ def test_the_read_only_viewer_refuses_an_edit_with_a_message(browser: Any, cell:
         assert cell.g.get_node("table").attrs["height"] == before
     finally:
         ctx.close()
+
+
+def test_the_demo_with_the_viewer_prints_its_url_and_serves_the_live_graph(browser: Any) -> None:
+    port = free_port()
+    p = subprocess.Popen(
+        [sys.executable, "-m", "agents.cli", "demo", "--part", "live", "--viewer"]
+        + ["--viewer-port", str(port), "--hold", "120"],
+        cwd=ROOT,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        start_new_session=True,
+    )
+    assert p.stdout is not None
+    lines: list[str] = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            line = p.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "stay up" in line:
+                break
+        text = "".join(lines)
+        assert f"http://127.0.0.1:{port}/" in text, text
+        assert "stay up" in text, text
+        ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+        try:
+            pg = ctx.new_page()
+            pg.set_default_timeout(WAIT_MS)
+            pg.goto(f"http://127.0.0.1:{port}/")
+            pg.wait_for_function(
+                """() => {
+                    const el = document.querySelector('.graph-view');
+                    const names = getElement(el).chart.getOption().series[0].data
+                        .map(d => d.name);
+                    return ['cube_0', 'cube_1', 'cube_2'].every(n => names.includes(n));
+                }"""
+            )
+            pg.locator("#agent-4").wait_for()  # the arm controller's light
+            _shot(pg, "demo")
+        finally:
+            ctx.close()
+        os.killpg(p.pid, signal.SIGINT)  # Ctrl-C in the demo's terminal
+        assert p.wait(timeout=60) == 0
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout=10)
+        p.stdout.close()
