@@ -50,7 +50,7 @@ class DemoProc:
             env=env,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
+            stderr=open(os.environ["DEMO_ERR"] + f".{args[0]}", "a") if os.environ.get("DEMO_ERR") else subprocess.DEVNULL,
             text=True,
         )
 

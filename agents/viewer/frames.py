@@ -37,7 +37,11 @@ def depth_image(depth: Any, depth_range_mm: tuple[float, float] | None = None) -
     if depth_range_mm is None:
         if not valid.any():
             return np.zeros(mm.shape, dtype=np.uint8)
-        lo, hi = (float(v) for v in np.percentile(mm[valid], [2.0, 98.0]))
+        sample = mm[::4, ::4] if mm.ndim == 2 else mm  # the range from 1 pixel in 16: cheap
+        readings = sample[np.isfinite(sample) & (sample > 0)]
+        if readings.size < 256:  # a small image: every reading
+            readings = mm[valid]
+        lo, hi = (float(v) for v in np.percentile(readings, [2.0, 98.0]))
     else:
         lo, hi = depth_range_mm
     scaled = 1.0 - (np.clip(np.where(valid, mm, hi), lo, hi) - lo) / max(hi - lo, 1e-6)

@@ -40,6 +40,10 @@ __all__ = ["PageView", "ViewerContext"]
 log = logging.getLogger("agents.viewer")
 
 FLASH_S = 0.4
+FLASH_EVERY_S = 0.25
+"""Changed items flash at most this often: a 1 kHz writer does not redraw the graph 1000 times."""
+GRID_EVERY_S = 0.2
+"""The attribute table is sent at most this often (the pose labels go at the frame rate)."""
 
 
 @dataclass
@@ -74,6 +78,12 @@ class PageView:
         self.selected_edge: EdgeKey | None = None
         self.relative_to_root = False
         self.flash_until = 0.0
+        self.next_flash = 0.0
+        self.flash_nodes: set[int] = set()
+        self.flash_edges: set[EdgeKey] = set()
+        self.rows_sent: list[dict[str, Any]] | None = None
+        self.rows_due: list[dict[str, Any]] | None = None
+        self.next_grid = 0.0
         self.scene_objects: dict[str, Any] = {}
         self.camera: int | None = None
         self.camera_seq = -1
@@ -95,7 +105,7 @@ class PageView:
         with ui.splitter(value=62).classes("w-full h-[calc(100vh-64px)]") as split:
             with split.before:
                 with ui.tabs(on_change=self._on_tab).classes("w-full") as tabs:
-                    t_graph = ui.tab("Graph")
+                    self.t_graph = t_graph = ui.tab("Graph")
                     t_tree = ui.tab("Tree")
                     self.t_3d = ui.tab("3D")
                     self.t_cam = ui.tab("Camera")
@@ -188,9 +198,8 @@ class PageView:
     def _tick(self) -> None:
         ch = self.ctx.changes.since(self.version)
         if not ch:
-            if self.flash_until and time.monotonic() > self.flash_until:
-                self.flash_until = 0.0
-                self.chart.run_chart_method("dispatchAction", {"type": "downplay"})
+            self._flash()
+            self._send_rows()
             self._camera_frame()
             return
         self.version = ch.version
@@ -198,7 +207,9 @@ class PageView:
         if ch.structure:
             self._redraw_graph()
         else:
-            self._flash(ch.nodes, ch.edges)
+            self.flash_nodes |= ch.nodes
+            self.flash_edges |= ch.edges
+            self._flash()
         sel_n, sel_e = self.selected_node, self.selected_edge
         if (
             ch.full
@@ -206,7 +217,8 @@ class PageView:
             or (sel_e is not None and (sel_e in ch.edges or sel_e in ch.deleted_edges))
             or (sel_e is not None and self.relative_to_root)
         ):
-            self._show_panel()
+            self._show_panel(at_once=False)
+        self._send_rows()
         if self._showing(self.t_3d):
             if ch.full or ch.structure:
                 self._redraw_scene(None)
@@ -237,14 +249,34 @@ class PageView:
         if new:
             self.tree.expand(new)  # a new type opens once; the user's choice is kept after
 
-    def _flash(self, nodes: set[int], edges: set[EdgeKey]) -> None:
-        idx = [self.index[str(n)] for n in nodes if str(n) in self.index]
-        if not idx:
+    def _flash(self) -> None:
+        """Highlight what changed lately (at most every FLASH_EVERY_S), and put it back."""
+        now = time.monotonic()
+        if self.flash_until and now > self.flash_until:
+            self.flash_until = 0.0
+            self.chart.run_chart_method("dispatchAction", {"type": "downplay", "seriesIndex": 0})
+        if now < self.next_flash or not (self.flash_nodes or self.flash_edges):
             return
-        self.chart.run_chart_method(
-            "dispatchAction", {"type": "highlight", "seriesIndex": 0, "dataIndex": idx}
-        )
-        self.flash_until = time.monotonic() + FLASH_S
+        nodes = [self.index[str(n)] for n in self.flash_nodes if str(n) in self.index]
+        links = [
+            self.link_index[edge_id(k)] for k in self.flash_edges if edge_id(k) in self.link_index
+        ]
+        self.flash_nodes, self.flash_edges = set(), set()
+        if not self._showing(self.t_graph):
+            return
+        for data_type, idx in (("node", nodes), ("edge", links)):
+            if idx:
+                self.chart.run_chart_method(
+                    "dispatchAction",
+                    {
+                        "type": "highlight",
+                        "seriesIndex": 0,
+                        "dataType": data_type,
+                        "dataIndex": idx,
+                    },
+                )
+        self.next_flash = now + FLASH_EVERY_S
+        self.flash_until = now + FLASH_S
 
     def _lights(self) -> None:
         rows = agents_status(self.g, self.ctx.seen_agents, self.ctx.changes.rate_of, time.time_ns())
@@ -261,7 +293,9 @@ class PageView:
 
     # --- the panel -----------------------------------------------------------------------------
 
-    def _show_panel(self) -> None:
+    def _show_panel(self, at_once: bool = True) -> None:
+        """Redraw the panel of the selected node or edge; its attribute table goes now
+        (``at_once``, a new selection or an edit) or with the next table slot."""
         g = self.g
         self.pose.set_visibility(False)
         if self.selected_node is not None:
@@ -269,8 +303,7 @@ class PageView:
             if n is None:
                 self.title.set_text(f"node {self.selected_node} is gone")
                 self.info.set_text("")
-                self.grid.options["rowData"] = []
-                self.grid.update()
+                self._rows([], at_once=True)
                 self.selected_node = None
                 return
             self.title.set_text(n.name)
@@ -284,8 +317,7 @@ class PageView:
             if e is None:
                 self.title.set_text("the edge is gone")
                 self.info.set_text("")
-                self.grid.options["rowData"] = []
-                self.grid.update()
+                self._rows([], at_once=True)
                 self.selected_edge = None
                 return
             self.title.set_text(f"{g.name_of(key[0])} -[{key[2]}]-> {g.name_of(key[1])}")
@@ -310,8 +342,25 @@ class PageView:
             rows = []
             self._edge_buttons(None)
             self.delete_btn.disable()
+        self._rows(rows, at_once)
+
+    def _rows(self, rows: list[dict[str, Any]], at_once: bool) -> None:
+        self.rows_due = rows
+        if at_once:
+            self.next_grid = 0.0
+        self._send_rows()
+
+    def _send_rows(self) -> None:
+        rows, now = self.rows_due, time.monotonic()
+        if rows is None or now < self.next_grid:
+            return
+        self.rows_due = None
+        if rows == self.rows_sent:
+            return
+        self.rows_sent = rows
         self.grid.options["rowData"] = rows
         self.grid.update()
+        self.next_grid = now + GRID_EVERY_S
 
     def _edge_buttons(self, nid: int | None) -> None:
         """The selected node's edges, out and in, each a button that opens the edge."""
@@ -383,6 +432,7 @@ class PageView:
         elif self.selected_edge is not None:
             key = self.selected_edge
             self._edit(lambda: self.ctx.editor.set_edge_attr(key, name, text))
+        self.rows_sent = None  # the cell shows what was typed: send the table again
         self._show_panel()  # the value the graph holds, accepted or not
 
     def _ask_delete(self) -> None:
