@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -44,13 +45,14 @@ class DemoProc:
     def __init__(self, port: int, *args: str, command: tuple[str, ...] = ("agent", "run")) -> None:
         env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
         self.lines: list[str] = []
+        self._err = tempfile.TemporaryFile(mode="w+")  # its log, for when it fails
         self.p = subprocess.Popen(
             [sys.executable, "-m", "agents.cli", *command, *args],
             cwd=ROOT,
             env=env,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
-            stderr=open(os.environ["DEMO_ERR"] + f".{args[0]}", "a") if os.environ.get("DEMO_ERR") else subprocess.DEVNULL,
+            stderr=self._err,
             text=True,
         )
 
@@ -79,6 +81,14 @@ class DemoProc:
                 self.p.wait(timeout=10)
         if self.p.stdout is not None:
             self.p.stdout.close()
+        self._err.close()
+
+    def log_tail(self, lines: int = 20) -> str:
+        """The last lines the process wrote to stderr (why it did not start, say)."""
+        if self._err.closed:
+            return ""
+        self._err.seek(0)
+        return "".join(self._err.readlines()[-lines:])
 
 
 class DemoRun:

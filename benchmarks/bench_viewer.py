@@ -3,23 +3,26 @@ viewer costs the agents, a big graph's page, and a camera stream on the page.
 
     python benchmarks/bench_viewer.py            # 20 s per phase
     python benchmarks/bench_viewer.py --quick    # 5 s per phase
-    python benchmarks/bench_viewer.py --only arm|big|camera
+    python benchmarks/bench_viewer.py --only arm|khz|big|camera
 
 Everything runs as agent processes on loopback (a keeper seeded with the Kinova table world,
 the viewer as ``cortex viewer``), with headless Chromium (Debian's) driven by Playwright.
 
 - arm: this script's replica writes the arm_base -> gripper RT edge at 30 Hz (x = the write's
-  sequence number) while a heartbeat agent writes at 1 kHz. The page shows the edge's panel; a
-  MutationObserver in the page stamps every change of its translation label (``Date.now()``,
-  the same clock as the writer's ``time.time()``). Figures: changes shown per second; write to
-  page p50 / p99; the viewer process's CPU over the phase (/proc); the 1 kHz writes' write to
-  visible latency at this script's replica, in the same run, before the viewer starts and
-  while it serves the page.
+  sequence number). The page shows the edge's panel beside the graph view; a MutationObserver
+  in the page stamps every change of its translation label (``Date.now()``, the same clock as
+  the writer's ``time.time()``). Figures: changes shown per second; write to page p50 / p99;
+  the viewer process's CPU over the phase (/proc).
+- khz: a heartbeat agent writes at 1 kHz; this script's replica measures each write's write to
+  visible latency (its writer stamp), in one run: with no viewer, with the viewer's replica up
+  and no page, and with a page open on the written node (the browser on the same 2 cores).
 - big: a world of 1,000 nodes and 3,000 edges (an RT tree of 999 edges and 2,001 symbolic
   ones) seeds a keeper; the time from the page's navigation to its graph view holding every
   node.
-- camera: this script publishes 640x480 RGB-D frames at 30 Hz on the camera node's stream; the
-  page shows the camera tab; the figure is the RGB image's loads per second in the page.
+- camera: this script publishes 640x480 RGB-D frames at 30 Hz on the camera node's stream (a
+  gradient with sensor noise and three moving squares); the page shows the camera tab, whose
+  images are MJPEG streams; the figure is the distinct pictures per second the RGB image shows,
+  sampled at every animation frame of the browser.
 
 Writes benchmarks/results/viewer.json.
 """
@@ -73,7 +76,7 @@ def _keeper(run: DemoRun, graph: str, world: str) -> None:
         "--set", f"seed_world={world}",
     )  # fmt: skip
     if p is None:
-        raise SystemExit("the keeper did not start")
+        raise SystemExit("the keeper did not start:\n" + run.procs[-1].log_tail())
 
 
 def _viewer(run: DemoRun, graph: str, port: int) -> DemoProc:
@@ -86,13 +89,6 @@ def _viewer(run: DemoRun, graph: str, port: int) -> DemoProc:
 def _page(browser: Any, url: str) -> Any:
     pg = browser.new_context(viewport={"width": 1400, "height": 900}).new_page()
     pg.set_default_timeout(30_000)
-    pg.on("framenavigated", lambda f: print("NAV", time.monotonic(), f.url, file=sys.stderr))
-    pg.on(
-        "console",
-        lambda m: (
-            print("CONSOLE", m.text[:200], file=sys.stderr) if "Anchor" not in m.text else None
-        ),
-    )
     pg.goto(url)
     pg.wait_for_selector(".graph-view canvas")
     return pg
@@ -125,16 +121,14 @@ class Latency:
 
 
 def _arm(browser: Any, seconds: float) -> list[dict[str, Any]]:
+    """The arm at 30 Hz, the page on its edge: what the page shows, and the viewer's CPU."""
     run = DemoRun()
     try:
         _keeper(run, "demo", "kinova_table")
-        if run.start(
-            "heartbeat", "--id", "3", "--graph", "demo", "--set", "rate_hz=1000",
-            "--set", "params.node=hb",
-        ) is None:  # fmt: skip
-            raise SystemExit("the heartbeat agent did not start")
         g = run.observe(5, "demo")
-        wait_for(lambda: g.has_node("hb") and g.has_node("gripper"), 10)
+        wait_for(lambda: g.has_node("gripper"), 10)
+        port = free_port()
+        viewer = _viewer(run, "demo", port)
         writes: dict[int, float] = {}
         stop = threading.Event()
 
@@ -150,17 +144,11 @@ def _arm(browser: Any, seconds: float) -> list[dict[str, Any]]:
 
         t = threading.Thread(target=arm, daemon=True)
         t.start()
-        lat = Latency(g, "hb", "heartbeat")
-        time.sleep(1.0)
-        without = lat.phase(seconds)
-        port = free_port()
-        viewer = _viewer(run, "demo", port)
-        time.sleep(1.0)
-        idle = lat.phase(seconds)  # the viewer's replica up, no page open
         pg = _page(browser, f"http://127.0.0.1:{port}/")
         pg.get_by_role("tab", name="Tree").click()
         pg.locator(".q-tree__node-header").get_by_text("gripper", exact=True).first.click()
         pg.locator(".edge-button", has_text="arm_base -[RT]-> gripper").click()
+        pg.get_by_role("tab", name="Graph").click()  # the graph view flashing beside the panel
         pg.locator("#pose-translation").wait_for()
         pg.evaluate(
             """() => {
@@ -175,7 +163,7 @@ def _arm(browser: Any, seconds: float) -> list[dict[str, Any]]:
         _wait(1.0, pg)
         pg.evaluate("() => { window.seen = []; }")
         cpu0, w0 = _cpu_s(viewer.p.pid), time.monotonic()
-        with_viewer = lat.phase(seconds, pg)
+        _wait(seconds, pg)
         cpu = (_cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
         seen = pg.evaluate("() => window.seen")
         stop.set()
@@ -198,23 +186,60 @@ def _arm(browser: Any, seconds: float) -> list[dict[str, Any]]:
              "unit": "ms", "goal": "", "ok": None},
             {"figure": "arm at 30 Hz: write -> page p99", "value": round(_pct(shown, 99), 1),
              "unit": "ms", "goal": "<= 100", "ok": _pct(shown, 99) <= 100},
-            {"figure": "viewer process CPU (page open)", "value": round(cpu, 3),
+            {"figure": "viewer process CPU (arm, page open)", "value": round(cpu, 3),
              "unit": "core", "goal": "<= 0.3", "ok": cpu <= 0.3},
-            {"figure": "1 kHz writes p50, no viewer", "value": round(_pct(without, 50), 3),
+        ]  # fmt: skip
+    finally:
+        run.close()
+
+
+def _khz(browser: Any, seconds: float) -> list[dict[str, Any]]:
+    """A heartbeat agent writing at 1 kHz, seen by this script's replica: its write -> visible
+    latency with no viewer, with the viewer's replica up, and with a page open on it."""
+    run = DemoRun()
+    try:
+        _keeper(run, "demo", "kinova_table")
+        if run.start(
+            "heartbeat", "--id", "3", "--graph", "demo", "--set", "rate_hz=1000",
+            "--set", "params.node=hb",
+        ) is None:  # fmt: skip
+            raise SystemExit("the heartbeat agent did not start")
+        g = run.observe(5, "demo")
+        wait_for(lambda: g.has_node("hb"), 10)
+        lat = Latency(g, "hb", "heartbeat")
+        time.sleep(1.0)
+        without = lat.phase(seconds)
+        port = free_port()
+        viewer = _viewer(run, "demo", port)
+        time.sleep(1.0)
+        cpu0, w0 = _cpu_s(viewer.p.pid), time.monotonic()
+        idle = lat.phase(seconds)
+        cpu_idle = (_cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
+        pg = _page(browser, f"http://127.0.0.1:{port}/")
+        pg.get_by_role("tab", name="Tree").click()
+        pg.locator(".q-tree__node-header").get_by_text("hb", exact=True).first.click()
+        pg.get_by_role("tab", name="Graph").click()
+        _wait(1.0, pg)
+        cpu0, w0 = _cpu_s(viewer.p.pid), time.monotonic()
+        with_page = lat.phase(seconds, pg)
+        cpu_page = (_cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
+        return [
+            {"figure": "1 kHz writes p50: no viewer", "value": round(_pct(without, 50), 3),
              "unit": "ms", "goal": "", "ok": None},
-            {"figure": "1 kHz writes p50, viewer, no page", "value": round(_pct(idle, 50), 3),
+            {"figure": "1 kHz writes p50: viewer, no page", "value": round(_pct(idle, 50), 3),
              "unit": "ms", "goal": "", "ok": None},
-            {"figure": "1 kHz writes p50, viewer serving", "value": round(_pct(with_viewer, 50), 3),
+            {"figure": "1 kHz writes p50: page open", "value": round(_pct(with_page, 50), 3),
              "unit": "ms", "goal": "", "ok": None},
-            {"figure": "1 kHz writes p99, no viewer", "value": round(_pct(without, 99), 3),
+            {"figure": "1 kHz writes p99: no viewer", "value": round(_pct(without, 99), 3),
              "unit": "ms", "goal": "", "ok": None},
-            {"figure": "1 kHz writes p99, viewer, no page", "value": round(_pct(idle, 99), 3),
+            {"figure": "1 kHz writes p99: viewer, no page", "value": round(_pct(idle, 99), 3),
              "unit": "ms", "goal": "", "ok": None},
-            {"figure": "1 kHz writes p99, viewer serving", "value": round(_pct(with_viewer, 99), 3),
+            {"figure": "1 kHz writes p99: page open", "value": round(_pct(with_page, 99), 3),
              "unit": "ms", "goal": "", "ok": None},
             {"figure": "1 kHz writes seen: none / no page / page", "unit": "",
-             "value": f"{len(without)} / {len(idle)} / {len(with_viewer)}", "goal": "",
-             "ok": None},
+             "value": f"{len(without)} / {len(idle)} / {len(with_page)}", "goal": "", "ok": None},
+            {"figure": "viewer CPU at 1 kHz: no page / page", "unit": "core",
+             "value": f"{cpu_idle:.3f} / {cpu_page:.3f}", "goal": "", "ok": None},
         ]  # fmt: skip
     finally:
         run.close()
@@ -293,17 +318,26 @@ def _camera(browser: Any, seconds: float) -> list[dict[str, Any]]:
         wait_for(lambda: g.has_node("camera"), 10)
         writer = StreamWriter(run.session, g, "camera", "rgbd")
         stop = threading.Event()
+        # a camera-like picture: a lit table (a gradient), sensor noise of a few levels, and
+        # squares that move every frame (uniform noise would be no camera, and the worst case
+        # of JPEG by far)
         rng = np.random.default_rng(3)
-        rgb = rng.integers(0, 255, size=(480, 640, 3), dtype=np.uint8)
-        depth = rng.integers(300, 2000, size=(480, 640), dtype=np.uint16)
+        yy, xx = np.mgrid[0:480, 0:640]
+        base = np.stack([120 + xx / 8, 100 + yy / 8, 90 + (xx + yy) / 16], axis=-1)
+        noise = rng.integers(-3, 4, size=(480, 640, 3))
+        rgb = np.clip(base + noise, 0, 255).astype(np.uint8)
+        depth = (600 + yy + rng.integers(-2, 3, size=(480, 640))).astype(np.uint16)
 
         def publish() -> None:
             next_t = time.monotonic()
             i = 0
             while not stop.is_set():
                 i += 1
-                rgb[:, (i * 8) % 640] = 255  # a moving line: each frame differs
-                writer.publish({"rgb": rgb, "depth": depth})
+                frame = rgb.copy()
+                for k in range(3):
+                    x0, y0 = (i * 6 + 150 * k) % 560, 100 + 110 * k
+                    frame[y0 : y0 + 60, x0 : x0 + 60] = (230, 230, 230)
+                writer.publish({"rgb": frame, "depth": depth})
                 next_t += 1 / 30
                 stop.wait(max(0.0, next_t - time.monotonic()))
 
@@ -314,14 +348,30 @@ def _camera(browser: Any, seconds: float) -> list[dict[str, Any]]:
         viewer = _viewer(run, "demo", port)
         pg = _page(browser, f"http://127.0.0.1:{port}/")
         pg.get_by_role("tab", name="Camera").click()
-        pg.locator(".q-select").first.click()
+        pg.locator(".camera-select").click()
         pg.get_by_role("option", name="camera").click()
         pg.locator("#camera-rgb img").wait_for()
+        # the image is an MJPEG stream: count the distinct pictures it shows, sampled at every
+        # animation frame of the browser (drawn small on a canvas, summed)
         pg.evaluate(
             """() => {
                 window.loads = 0;
-                document.querySelector('#camera-rgb img')
-                    .addEventListener('load', () => { window.loads += 1; });
+                const canvas = document.createElement('canvas');
+                canvas.width = 160; canvas.height = 120;
+                const ctx = canvas.getContext('2d', {willReadFrequently: true});
+                let last = -1;
+                const look = () => {
+                    const img = document.querySelector('#camera-rgb img');
+                    if (img && img.naturalWidth > 0) {
+                        ctx.drawImage(img, 0, 0, 160, 120);
+                        const px = ctx.getImageData(0, 0, 160, 120).data;
+                        let sum = 0;
+                        for (let i = 0; i < px.length; i += 4) sum = (sum * 31 + px[i]) >>> 0;
+                        if (sum !== last) { window.loads += 1; last = sum; }
+                    }
+                    requestAnimationFrame(look);
+                };
+                requestAnimationFrame(look);
             }"""
         )
         _wait(1.0, pg)
@@ -346,7 +396,7 @@ def _camera(browser: Any, seconds: float) -> list[dict[str, Any]]:
 
 def main() -> None:
     ap = bench_args(__doc__)
-    ap.add_argument("--only", choices=["arm", "big", "camera"])
+    ap.add_argument("--only", choices=["arm", "khz", "big", "camera"])
     args = ap.parse_args()
     from playwright.sync_api import sync_playwright
 
@@ -360,6 +410,8 @@ def main() -> None:
         try:
             if args.only in (None, "arm"):
                 rows += _arm(browser, seconds)
+            if args.only in (None, "khz"):
+                rows += _khz(browser, seconds)
             if args.only in (None, "big"):
                 rows += _big(browser)
             if args.only in (None, "camera"):

@@ -6,8 +6,8 @@ own replica, and they do not wait for it), then serves the page with NiceGUI on 
 Several browsers may look at once; each draws at its own pace. With ``read_only`` every edit
 is refused with a message on the page.
 
-Besides the page it serves two read-only routes: ``/viewer/frame/NODE/rgb|depth`` (the latest
-camera frame as JPEG) and ``/viewer/mesh/NODE`` (the STL file a mesh node's ``path`` names).
+Besides the page it serves read-only routes (:mod:`agents.viewer.routes`): camera frames and
+streams, and mesh files.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from agents.runtime import Agent
 from agents.viewer.changes import ChangeLog
 from agents.viewer.edits import Editor
 from agents.viewer.frames import FrameSource
-from agents.viewer.scene3d import mesh_file
 from dsr.errors import DSRError
 
 __all__ = ["ViewerAgent", "ViewerParams"]
@@ -68,7 +67,9 @@ class ViewerAgent(Agent):
         self.editor = Editor(self.g, read_only=self.params.read_only)
         self.frames = FrameSource(self._session, self.g)
         app = FastAPI()
-        self._routes(app)
+        from agents.viewer.routes import add_routes
+
+        add_routes(app, self.g, self.frames)
         self._mount(app)
         config = uvicorn.Config(
             app,
@@ -113,33 +114,10 @@ class ViewerAgent(Agent):
             root=root,
             title=f"CORTEX viewer · {self.graph_name}",
             show_welcome_message=False,
-            reconnect_timeout=5.0,
+            # a page keeps its state through a stall or a network hiccup this long (it also
+            # sets the socket's ping timeout: 0.4 of it)
+            reconnect_timeout=20.0,
         )
-
-    def _routes(self, app: Any) -> None:
-        from fastapi import HTTPException
-        from fastapi.responses import FileResponse, Response
-
-        g = self.g
-
-        def frame(node: int, channel: str) -> Response:
-            try:
-                got = self.frames.jpeg(node, channel)
-            except DSRError as exc:
-                raise HTTPException(404, str(exc)) from None
-            if got is None:
-                raise HTTPException(404, "no frame yet")
-            return Response(got[1], media_type="image/jpeg", headers={"Cache-Control": "no-store"})
-
-        def mesh(node: int) -> FileResponse:
-            n = g.find_node(node)
-            path = mesh_file(n) if n is not None and n.type == "mesh" else None
-            if path is None:
-                raise HTTPException(404, f"node {node} names no mesh file this viewer can read")
-            return FileResponse(path, media_type="model/stl")
-
-        app.add_api_route("/viewer/frame/{node}/{channel}", frame, methods=["GET"])
-        app.add_api_route("/viewer/mesh/{node}", mesh, methods=["GET"])
 
     def on_stop(self) -> None:
         server = getattr(self, "server", None)

@@ -39,9 +39,9 @@ __all__ = ["PageView", "ViewerContext"]
 
 log = logging.getLogger("agents.viewer")
 
-FLASH_S = 0.4
-FLASH_EVERY_S = 0.25
+FLASH_EVERY_S = 0.5
 """Changed items flash at most this often: a 1 kHz writer does not redraw the graph 1000 times."""
+SCENE_FPS = 20
 GRID_EVERY_S = 0.2
 """The attribute table is sent at most this often (the pose labels go at the frame rate)."""
 
@@ -86,7 +86,6 @@ class PageView:
         self.next_grid = 0.0
         self.scene_objects: dict[str, Any] = {}
         self.camera: int | None = None
-        self.camera_seq = -1
         self.updates = 0
         self._build()
 
@@ -120,7 +119,9 @@ class PageView:
                         self.tree = ui.tree([], tick_strategy="leaf", on_tick=self._on_tick)
                         self.tree.on_select(self._on_tree_select)
                     with ui.tab_panel(self.t_3d):
-                        self.scene = ui.scene(width=780, height=560, grid=(4, 40))
+                        # (it renders 1 frame a second while hidden: three.js draws on, seen
+                        # or not, and a software-rendering browser pays for every frame)
+                        self.scene = ui.scene(width=780, height=560, grid=(4, 40), fps=1)
                         self.scene.classes("scene-view")
                         self.scene.move_camera(0.2, -0.9, 0.9, 0.35, 0.0, 0.0)
                     with ui.tab_panel(self.t_cam):
@@ -129,10 +130,12 @@ class PageView:
                             {n.id: n.name for n in cams},
                             label="camera",
                             on_change=lambda e: self._pick_camera(e.value),
-                        ).classes("w-64")
+                        ).classes("w-64 camera-select")
                         with ui.row():
-                            self.rgb = ui.image().classes("w-[480px]").props("id=camera-rgb")
-                            self.depth = ui.image().classes("w-[480px]").props("id=camera-depth")
+                            self.rgb = ui.image().classes("w-[480px]")
+                            self.rgb.props("id=camera-rgb no-spinner no-transition")
+                            self.depth = ui.image().classes("w-[480px]")
+                            self.depth.props("id=camera-depth no-spinner no-transition")
                         self.cam_info = ui.label("").props("id=camera-info")
             with split.after, ui.column().classes("w-full p-2"):
                 self.title = ui.label("select a node or an edge").classes("text-lg")
@@ -184,9 +187,13 @@ class PageView:
         self._show_panel()
         ui.timer(1.0 / ctx.frame_hz, self._tick)
         ui.timer(1.0, self._lights)
+        ui.timer(1.0, self._camera_info)
 
     def _on_tab(self, _e: Any) -> None:
-        if self._showing(self.t_3d):
+        shown = self._showing(self.t_3d)
+        self.scene.props["fps"] = SCENE_FPS if shown else 1
+        self.scene.update()
+        if shown:
             self._redraw_scene(None)
 
     def _showing(self, tab: Any) -> bool:
@@ -200,7 +207,6 @@ class PageView:
         if not ch:
             self._flash()
             self._send_rows()
-            self._camera_frame()
             return
         self.version = ch.version
         self.updates += 1
@@ -225,7 +231,6 @@ class PageView:
             else:
                 moved = set(ch.nodes) | {e[1] for e in ch.edges if e[2] in (RT, VIRTUAL_RT)}
                 self._redraw_scene(subtree(self.g, moved))
-        self._camera_frame()
 
     def _options(self) -> dict[str, Any]:
         opts = chart_options(self.g, self.hidden)
@@ -250,20 +255,26 @@ class PageView:
             self.tree.expand(new)  # a new type opens once; the user's choice is kept after
 
     def _flash(self) -> None:
-        """Highlight what changed lately (at most every FLASH_EVERY_S), and put it back."""
+        """Highlight what changed since the last flash, at most every FLASH_EVERY_S: the old
+        highlight goes and the new one comes in the same frame, so a graph written at 1 kHz
+        costs the browser two repaints a second, not a thousand."""
         now = time.monotonic()
-        if self.flash_until and now > self.flash_until:
-            self.flash_until = 0.0
-            self.chart.run_chart_method("dispatchAction", {"type": "downplay", "seriesIndex": 0})
-        if now < self.next_flash or not (self.flash_nodes or self.flash_edges):
+        if now < self.next_flash:
+            return
+        changed = bool(self.flash_nodes or self.flash_edges)
+        if not changed and not self.flash_until:
             return
         nodes = [self.index[str(n)] for n in self.flash_nodes if str(n) in self.index]
         links = [
             self.link_index[edge_id(k)] for k in self.flash_edges if edge_id(k) in self.link_index
         ]
         self.flash_nodes, self.flash_edges = set(), set()
+        self.next_flash = now + FLASH_EVERY_S
         if not self._showing(self.t_graph):
             return
+        if self.flash_until:
+            self.chart.run_chart_method("dispatchAction", {"type": "downplay", "seriesIndex": 0})
+        self.flash_until = now if (nodes or links) else 0.0
         for data_type, idx in (("node", nodes), ("edge", links)):
             if idx:
                 self.chart.run_chart_method(
@@ -275,8 +286,6 @@ class PageView:
                         "dataIndex": idx,
                     },
                 )
-        self.next_flash = now + FLASH_EVERY_S
-        self.flash_until = now + FLASH_S
 
     def _lights(self) -> None:
         rows = agents_status(self.g, self.ctx.seen_agents, self.ctx.changes.rate_of, time.time_ns())
@@ -536,22 +545,22 @@ class PageView:
         obj.rotate_R(it.rotation)
 
     def _pick_camera(self, nid: Any) -> None:
+        """Show a camera: each image is an MJPEG stream the viewer pushes frame by frame, so a
+        frame costs the page no round trip (the images' sources are set once)."""
         self.camera = int(nid) if isinstance(nid, int) else None
-        self.camera_seq = -1
+        if self.camera is None:
+            return
+        self.rgb.set_source(f"/viewer/stream/{self.camera}/rgb")
+        self.depth.set_source(f"/viewer/stream/{self.camera}/depth")
 
-    def _camera_frame(self) -> None:
+    def _camera_info(self) -> None:
         frames, cam = self.ctx.frames, self.camera
         if frames is None or cam is None or not self._showing(self.t_cam):
             return
         try:
-            got = frames.jpeg(cam, "rgb")
+            f = frames.latest(cam)
         except DSRError as exc:
             self.cam_info.set_text(str(exc))
             self.camera = None
             return
-        if got is None or got[0] == self.camera_seq:
-            return
-        self.camera_seq = got[0]
-        self.rgb.set_source(f"/viewer/frame/{cam}/rgb?seq={got[0]}")
-        self.depth.set_source(f"/viewer/frame/{cam}/depth?seq={got[0]}")
-        self.cam_info.set_text(f"frame {got[0]}")
+        self.cam_info.set_text("no frame yet" if f is None else f"frame {f.seq}")
