@@ -369,3 +369,40 @@ def test_the_demo_with_the_viewer_prints_its_url_and_serves_the_live_graph(brows
             os.killpg(p.pid, signal.SIGKILL)
             p.wait(timeout=10)
         p.stdout.close()
+
+
+def test_a_camera_stream_is_shown_live(browser: Any, cell: Cell) -> None:
+    from dsr.zenoh.streams import StreamWriter
+
+    writer = StreamWriter(cell.run.session, cell.g, "camera", "rgbd")
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    rgb[100:200, 100:300] = (200, 40, 40)
+    depth = np.full((480, 640), 800, np.uint16)
+    try:
+        for _ in range(3):
+            writer.publish({"rgb": rgb, "depth": depth})
+        # the viewer lists the cameras its page finds at load: once the stream key is there
+        assert wait_for(lambda: cell.g.get_attr("camera", "stream_key", None) is not None, 10)
+        ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+        try:
+            pg = ctx.new_page()
+            pg.set_default_timeout(WAIT_MS)
+            pg.goto(cell.url)
+            pg.get_by_role("tab", name="Camera").click()
+            pg.locator(".camera-select").click()
+            pg.get_by_role("option", name="camera").click()
+            for _ in range(10):  # frames keep coming while the page looks
+                writer.publish({"rgb": rgb, "depth": depth})
+                pg.wait_for_timeout(50)
+            for box in ("#camera-rgb img", "#camera-depth img"):
+                pg.wait_for_function(
+                    "sel => { const i = document.querySelector(sel);"
+                    " return i && i.naturalWidth === 640 && i.naturalHeight === 480; }",
+                    arg=box,
+                )
+            pg.locator("#camera-info", has_text="frame").wait_for()
+            _shot(pg, "camera")
+        finally:
+            ctx.close()
+    finally:
+        writer.close()
