@@ -260,8 +260,8 @@ def _big_world(path: Path, nodes: int = 1000, edges: int = 3000) -> None:
         parent = int(rng.integers(1, i))
         symbols[str(parent)]["links"].append(
             {"src": str(parent), "dst": str(i), "label": "RT", "linkAttribute": {
-                "rt_translation": {"type": 11, "value": [1.0, 0.0, 0.0]},
-                "rt_rotation_euler_xyz": {"type": 11, "value": [0.0, 0.0, 0.0]}}}
+                "rt_translation": {"type": 3, "value": [1.0, 0.0, 0.0]},
+                "rt_rotation_euler_xyz": {"type": 3, "value": [0.0, 0.0, 0.0]}}}
         )  # fmt: skip
     pairs: set[tuple[int, int]] = set()
     while len(pairs) < edges - (nodes - 1):

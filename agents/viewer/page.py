@@ -69,7 +69,11 @@ class PageView:
     def __init__(self, ctx: ViewerContext) -> None:
         self.ctx = ctx
         self.g = ctx.graph
-        self.version = 0
+        # what the page draws at construction is the graph as of this version (taken first:
+        # a change made while it builds is drawn again by the first tick)
+        self.version = ctx.changes.version
+        self.tree_stale = True
+        self.chart_drawn = False
         self.hidden: set[int] = set()
         self.branches: set[str] = set()
         self.index: dict[str, int] = {}
@@ -105,13 +109,18 @@ class PageView:
             with split.before:
                 with ui.tabs(on_change=self._on_tab).classes("w-full") as tabs:
                     self.t_graph = t_graph = ui.tab("Graph")
-                    t_tree = ui.tab("Tree")
+                    self.t_tree = t_tree = ui.tab("Tree")
                     self.t_3d = ui.tab("3D")
                     self.t_cam = ui.tab("Camera")
                 self.tabs = tabs
                 with ui.tab_panels(tabs, value=t_graph).classes("w-full h-full"):
                     with ui.tab_panel(t_graph).classes("p-0"):
-                        self.chart = ui.echart(self._options()).classes("w-full h-[75vh]")
+                        # the graph goes to the chart by setOption, not as the element's options:
+                        # those are reactive in the page, and a thousand nodes' worth of reactive
+                        # objects costs the browser seconds (see _redraw_graph)
+                        self.chart = ui.echart(
+                            {"series": [{"type": "graph", "data": [], "links": []}]}
+                        ).classes("w-full h-[75vh]")
                         self.chart.classes("graph-view")
                         self.chart.on_point_click(self._on_point)
                         self.chart.on("chart:mouseup", self._on_mouseup)
@@ -190,6 +199,7 @@ class PageView:
         ui.timer(1.0, self._camera_info)
 
     def _on_tab(self, _e: Any) -> None:
+        self._redraw_tree()
         shown = self._showing(self.t_3d)
         self.scene.props["fps"] = SCENE_FPS if shown else 1
         self.scene.update()
@@ -203,6 +213,8 @@ class PageView:
     # --- periodic redraws --------------------------------------------------------------------
 
     def _tick(self) -> None:
+        if not self.chart_drawn:  # the first tick: the page is in the browser now
+            self._redraw_graph()
         ch = self.ctx.changes.since(self.version)
         if not ch:
             self._flash()
@@ -240,10 +252,17 @@ class PageView:
         return opts
 
     def _redraw_graph(self) -> None:
-        opts = self._options()
-        self.chart.options.clear()
-        self.chart.options.update(opts)
-        self.chart.update()
+        self.chart.run_chart_method("setOption", self._options())
+        self.chart_drawn = True
+        self.tree_stale = True
+        self._redraw_tree()
+
+    def _redraw_tree(self) -> None:
+        """The type tree, drawn while its tab is shown (a thousand leaves cost a page that
+        does not show them a second); marked stale otherwise."""
+        if not self.tree_stale or not self._showing(self.t_tree):
+            return
+        self.tree_stale = False
         branches = type_tree(self.g)
         self.tree.props["nodes"] = branches
         visible = [str(n.id) for n in self.g.nodes() if n.id not in self.hidden]

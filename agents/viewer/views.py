@@ -22,7 +22,9 @@ from dsr.rtmath import euler_from_matrix, make_rt
 from dsr.values import ValueType
 
 __all__ = [
+    "EDGE_LABELS_MAX",
     "EDITABLE_TYPES",
+    "FORCE_MAX",
     "AgentStatus",
     "agents_status",
     "attribute_rows",
@@ -46,6 +48,11 @@ EDITABLE_TYPES = frozenset(
     }
 )
 """The scalar types a page may edit; vectors and bytes are shown, not edited."""
+
+FORCE_MAX = 300
+"""Past this many nodes with no stored layout, the graph view lays them on a circle."""
+EDGE_LABELS_MAX = 400
+"""Past this many edges shown, edge labels appear on hover only."""
 
 _PALETTE = (
     "#5470c6",
@@ -132,7 +139,9 @@ def chart_options(
         "series": [
             {
                 "type": "graph",
-                "layout": "none" if stored else "force",
+                # ECharts' own layouts: the force layout up to FORCE_MAX nodes, a circle past it
+                # (a thousand nodes' force layout costs the browser seconds to start)
+                "layout": "none" if stored else ("force" if len(data) <= FORCE_MAX else "circular"),
                 "force": {"repulsion": 260, "edgeLength": 80, "gravity": 0.08},
                 "roam": True,
                 "draggable": True,
@@ -141,8 +150,17 @@ def chart_options(
                 "edgeSymbol": ["none", "arrow"],
                 "edgeSymbolSize": [0, 8],
                 "label": {"show": True, "position": "right", "formatter": "{b}"},
-                "edgeLabel": {"show": True, "formatter": "{c}", "fontSize": 10},
-                "emphasis": {"itemStyle": {"borderColor": "#ff0", "borderWidth": 4}},
+                # a big graph labels its edges on hover only: thousands of labels cost the
+                # browser seconds and show nothing legible
+                "edgeLabel": {
+                    "show": len(links) <= EDGE_LABELS_MAX,
+                    "formatter": "{c}",
+                    "fontSize": 10,
+                },
+                "emphasis": {
+                    "itemStyle": {"borderColor": "#ff0", "borderWidth": 4},
+                    "edgeLabel": {"show": True},
+                },
                 "data": data,
                 "links": links,
             }

@@ -227,7 +227,9 @@ EXPORTS: dict[str, list[str]] = {
     "agents.viewer.scene3d": ["MESH_SUFFIXES", "SceneItem", "mesh_file", "scene_items", "subtree"],
     "agents.viewer.views": [
         "AgentStatus",
+        "EDGE_LABELS_MAX",
         "EDITABLE_TYPES",
+        "FORCE_MAX",
         "agents_status",
         "attribute_rows",
         "chart_options",

@@ -393,3 +393,18 @@ def test_a_frame_encodes_to_a_jpeg_of_its_size() -> None:
     assert (
         Image.open(io.BytesIO(encode_jpeg(depth_image(np.ones((48, 64), np.uint16))))).mode == "L"
     )
+
+
+def test_a_big_graph_is_laid_on_a_circle_and_labels_its_edges_on_hover() -> None:
+    from agents.viewer.views import EDGE_LABELS_MAX, FORCE_MAX
+
+    g = Graph(1)
+    root = g.insert_node("root", "root")
+    for i in range(max(FORCE_MAX, EDGE_LABELS_MAX) + 1):
+        n = g.insert_node("object", f"n{i}")
+        g.rt.insert_or_assign(root, n, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    series = chart_options(g)["series"][0]
+    assert series["layout"] == "circular"
+    assert not series["edgeLabel"]["show"] and series["emphasis"]["edgeLabel"]["show"]
+    small = chart_options(_kinova())["series"][0]
+    assert small["layout"] == "force" and small["edgeLabel"]["show"]
