@@ -45,7 +45,8 @@ class DemoProc:
     def __init__(self, port: int, *args: str, command: tuple[str, ...] = ("agent", "run")) -> None:
         env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
         self.lines: list[str] = []
-        self._err = tempfile.TemporaryFile(mode="w+")  # its log, for when it fails
+        # its log, for when it fails (closed by stop())
+        self._err = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115
         self.p = subprocess.Popen(
             [sys.executable, "-m", "agents.cli", *command, *args],
             cwd=ROOT,
