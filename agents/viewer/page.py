@@ -123,7 +123,9 @@ class PageView:
                         ).classes("w-full h-[75vh]")
                         self.chart.classes("graph-view")
                         self.chart.on_point_click(self._on_point)
-                        self.chart.on("chart:mouseup", self._on_mouseup)
+                        self.chart.on(
+                            "chart:mouseup", self._on_mouseup, ["dataType", "dataIndex", "data"]
+                        )
                     with ui.tab_panel(t_tree):
                         self.tree = ui.tree([], tick_strategy="leaf", on_tick=self._on_tick)
                         self.tree.on_select(self._on_tree_select)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import os
 import shutil
 import signal
@@ -24,6 +25,7 @@ import numpy as np
 import pytest
 
 from agents._demo_procs import DemoProc, DemoRun, free_port, wait_for
+from dsr import Graph
 
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = shutil.which("chromium")
@@ -406,3 +408,60 @@ def test_a_camera_stream_is_shown_live(browser: Any, cell: Cell) -> None:
             ctx.close()
     finally:
         writer.close()
+
+
+def test_dragging_a_node_stores_its_place_in_the_graph(page: Page, cell: Cell) -> None:
+    page.wait_for_function(
+        "() => getElement(document.querySelector('.graph-view')).chart.getOption()"
+        ".series[0].data.some(d => d.name === 'table')"
+    )
+    # where the table is drawn, in the page's pixels
+    x, y = page.evaluate(
+        """() => {
+            const el = document.querySelector('.graph-view');
+            const chart = getElement(el).chart;
+            const data = chart.getModel().getSeriesByIndex(0).getData();
+            let idx = -1;
+            for (let i = 0; i < data.count(); i++) if (data.getName(i) === 'table') idx = i;
+            const layout = data.getItemLayout(idx);
+            const px = chart.convertToPixel({seriesIndex: 0}, layout);
+            const box = el.getBoundingClientRect();
+            return [box.left + px[0], box.top + px[1]];
+        }"""
+    )
+    page.mouse.move(x, y)
+    page.mouse.down()
+    for i in range(1, 11):
+        page.mouse.move(x + 6 * i, y + 4 * i)
+    page.mouse.up()
+    assert wait_for(lambda: cell.g.get_attr("table", "pos_x", None) is not None, 10)
+    a = cell.g.get_node("table").attrs["pos_x"]
+    assert a.agent_id == 77 and math.isfinite(a.value)
+    assert math.isfinite(cell.g.get_attr("table", "pos_y"))
+
+
+def test_save_world_downloads_the_graph_as_a_cortex_world(page: Page, cell: Cell) -> None:
+    with page.expect_download() as dl:
+        page.get_by_role("button", name="Save world").click()
+    path = dl.value.path()
+    doc = json.loads(Path(path).read_text())
+    names = {s["name"] for s in doc["DSRModel"]["symbols"].values()}
+    assert {"root", "table", "camera"} <= names
+    from dsr.world import load_world
+
+    g = Graph(8)
+    load_world(g, path, register_types=True)  # it loads back as a world file
+    assert g.has_node("gripper") and g.rt.parent_of("gripper") == g.id_of("arm_base")
+
+
+def test_an_agent_that_goes_turns_its_light_off(page: Page, cell: Cell) -> None:
+    hb = cell.run.start("heartbeat", "--id", "31", "--graph", "demo", "--set", "rate_hz=20")
+    assert hb is not None
+    light = page.locator("#agent-31")
+    light.wait_for()
+    page.wait_for_function(
+        "() => document.querySelector('#agent-31').innerText.includes('/s')"
+        " && !document.querySelector('#agent-31').innerText.includes('gone')"
+    )
+    hb.stop()
+    page.locator("#agent-31", has_text="gone").wait_for()
