@@ -12,6 +12,7 @@ streams, and mesh files.
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import logging
 import threading
@@ -44,6 +45,13 @@ class ViewerParams:
             raise ValueError(f"params.frame_hz must be in [1, 60], got {self.frame_hz}")
         if not self.listen:
             raise ValueError("params.listen must name an address (127.0.0.1, 0.0.0.0, ...)")
+
+
+def _loopback(address: str) -> bool:
+    try:
+        return ipaddress.ip_address(address).is_loopback
+    except ValueError:
+        return address == "localhost"
 
 
 class ViewerAgent(Agent):
@@ -92,6 +100,13 @@ class ViewerAgent(Agent):
                 "(is the port taken? choose another with --port)"
             )
         self.url = f"http://{self.params.listen}:{self.params.port}/"
+        if not self.params.read_only and not _loopback(self.params.listen):
+            log.warning(
+                "the viewer on %s takes edits from anyone who can reach port %d: it has no "
+                "login; give --read-only to a viewer the lab network sees",
+                self.params.listen,
+                self.params.port,
+            )
         log.info("viewer of graph %r at %s", self.graph_name, self.url)
         print(json.dumps({"event": "viewer", "url": self.url}), flush=True)
 
