@@ -11,7 +11,6 @@ the 3D shapes under what moved, the camera image when a new frame came. Edits go
 from __future__ import annotations
 
 import json
-import logging
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -21,7 +20,8 @@ from nicegui import ui
 from agents.viewer.changes import ChangeLog
 from agents.viewer.edits import Editor, EditRefused
 from agents.viewer.frames import FrameSource
-from agents.viewer.scene3d import SceneItem, scene_items, subtree
+from agents.viewer.scene3d import subtree
+from agents.viewer.scene_pane import ScenePane
 from agents.viewer.views import (
     agents_status,
     attribute_rows,
@@ -37,7 +37,7 @@ from dsr.world import dump_world
 
 __all__ = ["PageView", "ViewerContext"]
 
-log = logging.getLogger("agents.viewer")
+POSES = (RT, VIRTUAL_RT)
 
 FLASH_EVERY_S = 0.5
 """Changed items flash at most this often: a 1 kHz writer does not redraw the graph 1000 times."""
@@ -88,9 +88,7 @@ class PageView:
         self.rows_sent: list[dict[str, Any]] | None = None
         self.rows_due: list[dict[str, Any]] | None = None
         self.next_grid = 0.0
-        self.scene_objects: dict[str, Any] = {}
         self.camera: int | None = None
-        self.updates = 0
         self._build()
 
     # --- construction ------------------------------------------------------------------------
@@ -135,6 +133,7 @@ class PageView:
                         self.scene = ui.scene(width=780, height=560, grid=(4, 40), fps=1)
                         self.scene.classes("scene-view")
                         self.scene.move_camera(0.2, -0.9, 0.9, 0.35, 0.0, 0.0)
+                        self.pane3d = ScenePane(self.scene)
                     with ui.tab_panel(self.t_cam):
                         cams = [n for n in g.nodes() if n.get("stream_key") is not None]
                         self.cam_select = ui.select(
@@ -206,7 +205,7 @@ class PageView:
         self.scene.props["fps"] = SCENE_FPS if shown else 1
         self.scene.update()
         if shown:
-            self._redraw_scene(None)
+            self.pane3d.redraw(self.g)
 
     def _showing(self, tab: Any) -> bool:
         v = self.tabs.value
@@ -223,7 +222,6 @@ class PageView:
             self._send_rows()
             return
         self.version = ch.version
-        self.updates += 1
         if ch.structure:
             self._redraw_graph()
         else:
@@ -241,10 +239,11 @@ class PageView:
         self._send_rows()
         if self._showing(self.t_3d):
             if ch.full or ch.structure:
-                self._redraw_scene(None)
+                self.pane3d.redraw(self.g)
             else:
-                moved = set(ch.nodes) | {e[1] for e in ch.edges if e[2] in (RT, VIRTUAL_RT)}
-                self._redraw_scene(subtree(self.g, moved))
+                touched = ch.edges | ch.deleted_edges
+                moved = ch.nodes | ch.deleted_nodes | {e[1] for e in touched if e[2] in POSES}
+                self.pane3d.redraw(self.g, subtree(self.g, moved))
 
     def _options(self) -> dict[str, Any]:
         opts = chart_options(self.g, self.hidden)
@@ -524,46 +523,6 @@ class PageView:
         )
 
     # --- 3D and camera -----------------------------------------------------------------------
-
-    def _redraw_scene(self, only: set[int] | None) -> None:
-        items = scene_items(self.g, only)
-        keys = {it.key for it in items}
-        if only is None:
-            for k in [k for k in self.scene_objects if k not in keys]:
-                self.scene_objects.pop(k).delete()
-        else:
-            gone = {str(n) for n in only if self.g.find_node(n) is None}
-            for k in [k for k in self.scene_objects if k.split(":")[0] in gone]:
-                self.scene_objects.pop(k).delete()
-        with self.scene:
-            for it in items:
-                self._place(it)
-
-    def _place(self, it: SceneItem) -> None:
-        obj = self.scene_objects.get(it.key)
-        if it.shape == "link":
-            if obj is not None:
-                obj.delete()
-            assert it.end is not None
-            self.scene_objects[it.key] = self.scene.line(list(it.position), list(it.end))
-            return
-        if obj is None:
-            s = self.scene
-            wire = it.opinion == "simulator"
-            if it.shape == "box":
-                obj = s.box(*it.size, wireframe=wire)
-            elif it.shape == "sphere":
-                obj = s.sphere(it.size[0], wireframe=wire)
-            elif it.shape == "stl":
-                obj = s.stl(f"/viewer/mesh/{it.node}", wireframe=wire)
-            else:
-                obj = s.axes_helper(it.size[0])
-            if it.color:
-                obj.material(it.color, opacity=0.6 if wire else 1.0)
-            obj.with_name(f"{it.name}:{it.opinion}")
-            self.scene_objects[it.key] = obj
-        obj.move(*it.position)
-        obj.rotate_R(it.rotation)
 
     def _pick_camera(self, nid: Any) -> None:
         """Show a camera: each image is an MJPEG stream the viewer pushes frame by frame, so a

@@ -224,6 +224,7 @@ EXPORTS: dict[str, list[str]] = {
     "agents.viewer.frames": ["FrameSource", "depth_image", "encode_jpeg"],
     "agents.viewer.page": ["PageView", "ViewerContext"],
     "agents.viewer.routes": ["BOUNDARY", "add_routes"],
+    "agents.viewer.scene_pane": ["ScenePane"],
     "agents.viewer.scene3d": ["MESH_SUFFIXES", "SceneItem", "mesh_file", "scene_items", "subtree"],
     "agents.viewer.views": [
         "AgentStatus",

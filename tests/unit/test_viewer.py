@@ -408,3 +408,78 @@ def test_a_big_graph_is_laid_on_a_circle_and_labels_its_edges_on_hover() -> None
     assert not series["edgeLabel"]["show"] and series["emphasis"]["edgeLabel"]["show"]
     small = chart_options(_kinova())["series"][0]
     assert small["layout"] == "force" and small["edgeLabel"]["show"]
+
+
+class _Obj:
+    def __init__(self, scene: _Scene, shape: str) -> None:
+        self.scene, self.shape, self.pos = scene, shape, (0.0, 0.0, 0.0)
+        scene.alive.add(self)
+
+    def move(self, x: float, y: float, z: float) -> _Obj:
+        self.pos = (x, y, z)
+        return self
+
+    def rotate_R(self, _r: object) -> _Obj:
+        return self
+
+    def material(self, *_a: object, **_k: object) -> _Obj:
+        return self
+
+    def with_name(self, _n: str) -> _Obj:
+        return self
+
+    def delete(self) -> None:
+        self.scene.alive.discard(self)
+
+
+class _Scene:
+    """Records what a ScenePane makes of it (NiceGUI's ui.scene, without a browser)."""
+
+    def __init__(self) -> None:
+        self.alive: set[_Obj] = set()
+
+    def __enter__(self) -> _Scene:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        return None
+
+    def box(self, *_a: object, **_k: object) -> _Obj:
+        return _Obj(self, "box")
+
+    def sphere(self, *_a: object, **_k: object) -> _Obj:
+        return _Obj(self, "sphere")
+
+    def stl(self, *_a: object, **_k: object) -> _Obj:
+        return _Obj(self, "stl")
+
+    def axes_helper(self, *_a: object, **_k: object) -> _Obj:
+        return _Obj(self, "axes")
+
+    def line(self, *_a: object, **_k: object) -> _Obj:
+        return _Obj(self, "line")
+
+
+def test_the_3d_pane_moves_adds_and_deletes_what_the_graph_does() -> None:
+    from agents.viewer.scene_pane import ScenePane
+
+    g = _kinova()
+    scene = _Scene()
+    pane = ScenePane(scene)
+    pane.redraw(g)
+    n_world = len(scene.alive)
+    cube = g.insert_node("cube", "cube_0")
+    g.rt.insert_or_assign("table", cube, [0.0, 0.0, 20.0], [0.0, 0.0, 0.0])
+    g.rt.set_virtual("table", cube, [5.0, 0.0, 20.0], [0.0, 0.0, 0.0])
+    pane.redraw(g, subtree(g, {cube}))
+    assert len(scene.alive) == n_world + 2  # the perceived cube and the simulator's
+    g.rt.insert_or_assign("table", cube, [100.0, 0.0, 20.0], [0.0, 0.0, 0.0])
+    pane.redraw(g, subtree(g, {cube}))
+    assert len(scene.alive) == n_world + 2  # moved, not added
+    assert pane.objects[str(cube)].pos[0] == pytest.approx(g.rt.world_pose(cube)[0, 3] / 1000.0)
+    g.delete_edge("table", cube, "virtual_RT")  # the simulator withdraws its opinion
+    pane.redraw(g, {cube})
+    assert f"{cube}:sim" not in pane.objects and len(scene.alive) == n_world + 1
+    g.delete_node(cube)
+    pane.redraw(g, {cube})
+    assert len(scene.alive) == n_world
