@@ -411,6 +411,15 @@ def test_a_camera_stream_is_shown_live(browser: Any, cell: Cell) -> None:
 
 
 def test_dragging_a_node_stores_its_place_in_the_graph(page: Page, cell: Cell) -> None:
+    # a stored layout for every node: the view draws it as it is (no force layout moving the
+    # nodes while the mouse looks for one)
+    for i, n in enumerate(cell.g.nodes()):
+        cell.g.update_node(n.id, {"pos_x": float(60 * (i % 5)), "pos_y": float(50 * (i // 5))})
+    page.wait_for_function(
+        "() => getElement(document.querySelector('.graph-view')).chart.getOption()"
+        ".series[0].layout === 'none'"
+    )
+    before = cell.g.get_attr("table", "pos_x")
     page.wait_for_function(
         "() => getElement(document.querySelector('.graph-view')).chart.getOption()"
         ".series[0].data.some(d => d.name === 'table')"
@@ -434,7 +443,7 @@ def test_dragging_a_node_stores_its_place_in_the_graph(page: Page, cell: Cell) -
     for i in range(1, 11):
         page.mouse.move(x + 6 * i, y + 4 * i)
     page.mouse.up()
-    assert wait_for(lambda: cell.g.get_attr("table", "pos_x", None) is not None, 10)
+    assert wait_for(lambda: cell.g.get_attr("table", "pos_x") != before, 10)
     a = cell.g.get_node("table").attrs["pos_x"]
     assert a.agent_id == 77 and math.isfinite(a.value)
     assert math.isfinite(cell.g.get_attr("table", "pos_y"))
