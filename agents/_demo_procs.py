@@ -109,6 +109,20 @@ class DemoRun:
         self.procs.append(p)
         return p if p.ready() else None
 
+    def keeper(self, graph: str = "demo", world: str = "kinova_table") -> DemoProc | None:
+        """An idle agent (id 1) that starts ``graph`` seeded with ``world``, if nobody has it."""
+        return self.start(
+            "idle",
+            "--id",
+            "1",
+            "--graph",
+            graph,
+            "--set",
+            "join_timeout=0.5",
+            "--set",
+            f"seed_world={world}",
+        )
+
     def observe(self, agent_id: int, graph: str = "demo") -> Graph:
         """A replica of ``graph`` joined to the agents', with anti-entropy running."""
         session = self.session = open_session(

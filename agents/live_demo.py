@@ -70,21 +70,8 @@ def run_live_demo(  # noqa: C901 - the demo's script, stage after stage
         return p
 
     try:
-        if (
-            start(
-                "the keeper agent",
-                "idle",
-                "--id",
-                "1",
-                "--graph",
-                "demo",
-                "--set",
-                "join_timeout=0.5",
-                "--set",
-                "seed_world=kinova_table",
-            )
-            is None
-        ):
+        if run.keeper("demo", "kinova_table") is None:
+            res.problems.append("the keeper agent did not start")
             return res
         say("[keeper]             seeded graph 'demo' with the kinova_table world")
         if viewer_port is not None:

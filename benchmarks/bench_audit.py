@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
-from benchmarks._common import bench_args, report, stop_process
+from benchmarks._common import bench_args, cpu_s, report, stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 WRITER, READER = 2**31 + 21, 2**31 + 22
@@ -86,9 +86,7 @@ class Router:
             self.lines.append(line)
 
     def cpu_s(self) -> float:
-        with open(f"/proc/{self.proc.pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        return cpu_s(self.proc.pid)
 
     def refusals(self) -> int:
         return sum("access refused" in x for x in self.lines)

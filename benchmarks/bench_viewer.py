@@ -30,7 +30,6 @@ Writes benchmarks/results/viewer.json.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sys
 import tempfile
@@ -44,16 +43,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents._demo_procs import DemoProc, DemoRun, free_port, wait_for
-from benchmarks._common import bench_args, report
+from benchmarks._common import bench_args, cpu_s, report
 
 ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"]
-TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def _cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        parts = f.read().rsplit(")", 1)[1].split()
-    return (int(parts[11]) + int(parts[12])) / TICKS
 
 
 def _wait(seconds: float, page: Any = None) -> None:
@@ -71,11 +63,7 @@ def _pct(xs: list[float], q: float) -> float:
 
 
 def _keeper(run: DemoRun, graph: str, world: str) -> None:
-    p = run.start(
-        "idle", "--id", "1", "--graph", graph, "--set", "join_timeout=0.5",
-        "--set", f"seed_world={world}",
-    )  # fmt: skip
-    if p is None:
+    if run.keeper(graph, world) is None:
         raise SystemExit("the keeper did not start:\n" + run.procs[-1].log_tail())
 
 
@@ -162,9 +150,9 @@ def _arm(browser: Any, seconds: float) -> list[dict[str, Any]]:
         )
         _wait(1.0, pg)
         pg.evaluate("() => { window.seen = []; }")
-        cpu0, w0 = _cpu_s(viewer.p.pid), time.monotonic()
+        cpu0, w0 = cpu_s(viewer.p.pid), time.monotonic()
         _wait(seconds, pg)
-        cpu = (_cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
+        cpu = (cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
         seen = pg.evaluate("() => window.seen")
         stop.set()
         t.join()
@@ -212,17 +200,17 @@ def _khz(browser: Any, seconds: float) -> list[dict[str, Any]]:
         port = free_port()
         viewer = _viewer(run, "demo", port)
         time.sleep(1.0)
-        cpu0, w0 = _cpu_s(viewer.p.pid), time.monotonic()
+        cpu0, w0 = cpu_s(viewer.p.pid), time.monotonic()
         idle = lat.phase(seconds)
-        cpu_idle = (_cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
+        cpu_idle = (cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
         pg = _page(browser, f"http://127.0.0.1:{port}/")
         pg.get_by_role("tab", name="Tree").click()
         pg.locator(".q-tree__node-header").get_by_text("hb", exact=True).first.click()
         pg.get_by_role("tab", name="Graph").click()
         _wait(1.0, pg)
-        cpu0, w0 = _cpu_s(viewer.p.pid), time.monotonic()
+        cpu0, w0 = cpu_s(viewer.p.pid), time.monotonic()
         with_page = lat.phase(seconds, pg)
-        cpu_page = (_cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
+        cpu_page = (cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
         return [
             {"figure": "1 kHz writes p50: no viewer", "value": round(_pct(without, 50), 3),
              "unit": "ms", "goal": "", "ok": None},
@@ -376,10 +364,10 @@ def _camera(browser: Any, seconds: float) -> list[dict[str, Any]]:
         )
         _wait(1.0, pg)
         pg.evaluate("() => { window.loads = 0; }")
-        cpu0, w0 = _cpu_s(viewer.p.pid), time.monotonic()
+        cpu0, w0 = cpu_s(viewer.p.pid), time.monotonic()
         _wait(seconds, pg)
         loads = pg.evaluate("() => window.loads")
-        cpu = (_cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
+        cpu = (cpu_s(viewer.p.pid) - cpu0) / (time.monotonic() - w0)
         stop.set()
         t.join()
         writer.close()

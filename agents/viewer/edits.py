@@ -72,6 +72,14 @@ class Editor:
         if self.read_only:
             raise EditRefused(f"read-only viewer: {what} was not written")
 
+    def _parsed(self, label: str, attrs: Any, name: str, text: Any) -> Any:
+        """The value ``text`` means for attribute ``name`` of an element (its ``attrs``)."""
+        self._writable(label)
+        current = attrs.get(name)
+        if current is None:
+            raise EditRefused(f"{label} does not exist")
+        return parse_text(current.type, text, label)
+
     def set_node_attr(self, ref: NodeRef, name: str, text: Any) -> str:
         """Write node attribute ``name`` from the text typed for it; the message to show."""
         g = self.graph
@@ -79,11 +87,7 @@ class Editor:
         if node is None:
             raise EditRefused(f"node {ref!r} is gone")
         label = f"{node.name}.{name}"
-        self._writable(label)
-        current = node.attrs.get(name)
-        if current is None:
-            raise EditRefused(f"{label} does not exist")
-        value = parse_text(current.type, text, label)
+        value = self._parsed(label, node.attrs, name, text)
         try:
             g.set_attr(node.id, name, value)
         except DSRError as exc:
@@ -97,11 +101,7 @@ class Editor:
         if edge is None:
             raise EditRefused(f"edge {key} is gone")
         label = f"{g.name_of(key[0])} -[{key[2]}]-> {g.name_of(key[1])}: {name}"
-        self._writable(label)
-        current = edge.attrs.get(name)
-        if current is None:
-            raise EditRefused(f"{label} does not exist")
-        value = parse_text(current.type, text, label)
+        value = self._parsed(label, edge.attrs, name, text)
         try:
             g.insert_or_assign_edge(key[0], key[1], key[2], {name: value})
         except DSRError as exc:

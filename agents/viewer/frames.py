@@ -80,7 +80,7 @@ class FrameSource:
         self._lock = threading.Lock()
         self._readers: dict[int, StreamReader] = {}
         self._asked: dict[int, float] = {}
-        self._jpeg: dict[tuple[int, str], tuple[int, bytes]] = {}
+        self._jpeg: dict[tuple[int, str], tuple[int, int, bytes]] = {}  # (received, seq, jpeg)
         self.encoded = 0
 
     def _reader(self, node: int) -> StreamReader:
@@ -102,20 +102,30 @@ class FrameSource:
         before the first frame."""
         if channel not in CHANNELS:
             raise DSRError(f"no channel {channel!r}: a camera stream shows {CHANNELS}")
+        count = self.received(node)
+        with self._lock:
+            cached = self._jpeg.get((node, channel))
+        if cached is not None and cached[0] == count:  # nothing new came: no decode either
+            return cached[1], cached[2]
         frame = self.latest(node)
         if frame is None or channel not in frame.arrays:
             return None
-        with self._lock:
-            cached = self._jpeg.get((node, channel))
-        if cached is not None and cached[0] == frame.seq:
-            return cached
+        if cached is not None and cached[1] == frame.seq:
+            return cached[1], cached[2]
         arr = frame[channel]
         image = depth_image(arr) if channel == "depth" else np.asarray(arr, dtype=np.uint8)
         out = (frame.seq, encode_jpeg(image))
         with self._lock:
-            self._jpeg[(node, channel)] = out
+            self._jpeg[(node, channel)] = (count, *out)
             self.encoded += 1
         return out
+
+    def received(self, node: int) -> int:
+        """How many frames of ``node``'s stream arrived so far (cheap: no decode); a page
+        polls it to learn that a new frame is there."""
+        if self.session is None:
+            raise DSRError("this viewer has no Zenoh session: it shows no streams")
+        return self._reader(node).received
 
     def prune(self) -> None:
         """Unsubscribe the streams no page asked for lately."""

@@ -34,9 +34,14 @@ async def _mjpeg(
     frames: FrameSource, node: int, channel: str, request: Request
 ) -> AsyncIterator[bytes]:
     """Each new frame as one part, until the page goes; encoding runs off the event loop."""
-    last = -1
+    last, seen = -1, -1
     while not await request.is_disconnected():
         try:
+            count = frames.received(node)
+            if count == seen:  # nothing arrived: look again soon, on the loop, no thread
+                await asyncio.sleep(STREAM_POLL_S)
+                continue
+            seen = count
             got = await asyncio.to_thread(frames.jpeg, node, channel)
         except DSRError:
             return

@@ -58,17 +58,7 @@ class Cell:
         self.viewer: DemoProc | None = None
 
     def start(self) -> None:
-        keeper = self.run.start(
-            "idle",
-            "--id",
-            "1",
-            "--graph",
-            "demo",
-            "--set",
-            "join_timeout=0.5",
-            "--set",
-            "seed_world=kinova_table",
-        )
+        keeper = self.run.keeper("demo")
         assert keeper is not None, "the keeper never became ready"
         self.viewer = self.run.start(
             "--graph", "demo", "--port", str(self.viewer_port), "--id", "77", command=("viewer",)
