@@ -168,7 +168,8 @@ def cmd_viewer(args: argparse.Namespace) -> int:
 def cmd_agents(args: argparse.Namespace) -> int:
     import time
 
-    from agents.inspect import agents_table, agreed, inspector, print_agents
+    from agents.inspect import agents_table, agreed, inspector, print_agents, settle
+    from dsr.zenoh.session import ZenohSettings
 
     if args.expect is not None and args.wait is None:
         raise SystemExit("cortex agents: --expect goes with --wait")
@@ -180,7 +181,11 @@ def cmd_agents(args: argparse.Namespace) -> int:
         alive = sum(r["alive"] for r in rows)
         return (not digests or agreed(rows)) and alive >= (args.expect or 1)
 
-    with inspector(_net_config(args), max(args.timeout, wait), read_only=True) as g:
+    cfg = _net_config(args)
+    # a link that forms does within the handshake timeout
+    link_s = ZenohSettings.from_mapping(cfg.get("zenoh", {})).handshake_timeout_ms / 1000
+    with inspector(cfg, max(args.timeout, wait), read_only=True) as g:
+        settle(g, min(args.timeout, link_s))
         rows = agents_table(g, digests)
         while wait and not done(rows) and time.monotonic() < deadline:
             time.sleep(0.1)

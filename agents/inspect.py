@@ -11,6 +11,7 @@ import random
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -21,7 +22,7 @@ from dsr.world import dump_world, load_world
 from dsr.zenoh.session import ZenohSettings, open_session
 from dsr.zenoh.transport import ZenohTransport
 
-__all__ = ["agents_table", "agreed", "inspector", "print_agents"]
+__all__ = ["agents_table", "agreed", "inspector", "print_agents", "settle"]
 
 
 @contextmanager
@@ -47,6 +48,20 @@ def inspector(
     finally:
         g.close()
         session.close()
+
+
+def settle(g: Graph, timeout: float) -> None:
+    """Wait, up to ``timeout`` s, until every agent the graph lists is seen alive. A replica
+    that has just joined has heard the token of the peer it joined from, and the others'
+    only once its links to them are up (Zenoh meshes the peers behind the first one); an
+    agent that died is taken off the graph by the others within a grace of a second's
+    fraction, so this rarely waits for nothing."""
+    deadline = time.monotonic() + timeout
+    while g.transport is not None and time.monotonic() < deadline:
+        listed = {n.get("agent_id") for n in g.nodes("agent")}
+        if listed <= set(g.transport.peers()):
+            return
+        time.sleep(0.02)
 
 
 def agents_table(g: Graph, digests: bool = False) -> list[dict[str, Any]]:

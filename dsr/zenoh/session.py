@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from dsr.errors import DSRError
+from dsr.zenoh.links import remember_dialled
 
 __all__ = [
     "DEFAULT_RENDEZVOUS",
@@ -372,6 +373,7 @@ def open_session(settings: ZenohSettings | None = None) -> Any:
         try:
             session = zenoh.open(_config(s, listen, conn))
             log.debug("zenoh %s session: listen %s, connect %s", s.mode, listen, conn)
+            remember_dialled(session, conn)
             return _remember(session)
         except ZenohSetupError:
             raise

@@ -35,6 +35,7 @@ from dsr.owner import OwnerLoop
 from dsr.transport import BatchHandler, Handler
 from dsr.zenoh.framing import SINGLE, FrameRejected, message_sender, unframe
 from dsr.zenoh.keys import DEFAULT_PREFIX, GraphKeys, last_agent
+from dsr.zenoh.links import wait_linked
 from dsr.zenoh.sender import DEFAULT_RATE_HZ, Producer, Sender
 from dsr.zenoh.session import close_before_exit
 
@@ -261,10 +262,16 @@ class ZenohTransport:
 
     def discover_peers(self, timeout: float) -> frozenset[int]:
         """The replicas of this graph alive now, asked of the network (a liveliness query,
-        which ends as soon as every linked Zenoh node answered: at once when alone)."""
+        which ends as soon as every linked Zenoh node answered). A session not linked yet
+        first waits while a link may be forming (:func:`dsr.zenoh.links.wait_linked`), so a
+        fresh one does not take itself for alone; a session with nobody to dial returns at
+        once."""
         found: set[int] = set()
+        deadline = time.monotonic() + timeout
+        wait_linked(self.session, timeout)
         try:
-            for reply in self.session.liveliness().get(self.keys.alive_any, timeout=timeout):
+            left = max(deadline - time.monotonic(), 0.05)
+            for reply in self.session.liveliness().get(self.keys.alive_any, timeout=left):
                 if reply.ok is not None:
                     agent = last_agent(str(reply.ok.key_expr))
                     if agent is not None:

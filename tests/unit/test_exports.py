@@ -129,7 +129,7 @@ EXPORTS: dict[str, list[str]] = {
     "agents.experiments.runner": ["Experiment", "Trial", "run_experiment"],
     "agents.experiments.sweep": ["Axis", "SweepError", "parse_axis", "run_sweep"],
     "agents.hand_detector": ["HandDetectorAgent"],
-    "agents.inspect": ["agents_table", "agreed", "inspector", "print_agents"],
+    "agents.inspect": ["agents_table", "agreed", "inspector", "print_agents", "settle"],
     "agents.launch": [
         "AgentSpec",
         "HostSpec",
@@ -391,6 +391,7 @@ EXPORTS: dict[str, list[str]] = {
     "dsr.zenoh.audit": ["ACL_TARGET", "AclLogParser", "Refusal", "RefusalLog", "audit_zenoh_log"],
     "dsr.zenoh.framing": ["BATCH", "FrameRejected", "SINGLE", "frame", "message_sender", "unframe"],
     "dsr.zenoh.keys": ["DEFAULT_PREFIX", "GraphKeys", "check_graph_name", "last_agent"],
+    "dsr.zenoh.links": ["linked", "remember_dialled", "wait_linked"],
     "dsr.zenoh.sender": [
         "DEFAULT_RATE_HZ",
         "INLINE_BURST",
