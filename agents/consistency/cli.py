@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -159,6 +160,9 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as exc:  # a bad schedule or mix
         raise SystemExit(f"cortex bench consistency: {exc}") from None
     except KeyboardInterrupt:
+        # the cleanup is done; a user's second Ctrl-C must not cut its report short (the
+        # process exits next)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         from agents.consistency.hosts import leftovers, own_prefix
 
         left = [ns for ns in leftovers() if ns.startswith(own_prefix())]
