@@ -1,7 +1,7 @@
 """Experiment E2 (self-calibration) at full size: 50 trials per cell (seeds 0-49, C0 first).
 
     python benchmarks/bench_calibration.py            # the cells below, rendered images
-    python benchmarks/bench_calibration.py --quick    # 2 trials per cell
+    python benchmarks/bench_calibration.py --quick    # 1 trial per cell
 
 Cells: views (top / four) x cost (paper / translation) at 640x480 and maxfev 1000; the four
 views at 1280x720 and with maxfev 5000; the wide prior C2; 1, 2 and 3 cubes; the unsystematic
@@ -48,7 +48,7 @@ CELLS: list[tuple[str, CalibrationParams]] = [
 def main() -> None:
     ap = bench_args(__doc__)
     args = ap.parse_args()
-    n = 2 if args.quick else 50
+    n = 1 if args.quick else 50
     out = RESULTS / "calibration"
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []

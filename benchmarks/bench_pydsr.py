@@ -109,6 +109,7 @@ def _order_stats(xs: list[int], n: int) -> dict[str, Any]:
 
 def bench_signals(n: int, per_update: bool = True) -> dict[str, Any]:
     """``n`` flat-out pydsr writes of one attribute to a reader process (see the module)."""
+    from dsr.presence import agent_node_name
     from dsr.world import packaged_worlds
     from pydsr import Attribute, DSRGraph, Node, _net
 
@@ -134,7 +135,9 @@ def bench_signals(n: int, per_update: bool = True) -> dict[str, Any]:
         try:
             reader.read()  # ready
             deadline = time.monotonic() + 20
-            while w.get_node("pydsr_2") is None and time.monotonic() < deadline:
+            while w.get_node(agent_node_name(2)) is None:  # the reader is in the graph
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the reader never appeared in the writer's graph")
                 time.sleep(0.01)
             t0_ns = time.monotonic_ns()
             t0 = time.perf_counter()
@@ -452,7 +455,7 @@ def main() -> None:
         lost = sum(r["lost"] for r in res)
         row("  writes after a restart missing at the observer (sum)", lost, "", "0", lost == 0)
     if args.only in (None, "rss"):
-        for kind, r in bench_rss(2.0 if q else 5.0).items():
+        for kind, r in bench_rss(0.5 if q else 5.0).items():
             goal = "<= 55" if kind == "idle" else ""
             row(
                 f"idle RSS: {kind}" + (f" (loads {', '.join(r['heavy'])})" if r["heavy"] else ""),

@@ -58,7 +58,8 @@ def main() -> None:
     def row(figure: str, value: Any, unit: str, goal: str = "", ok: bool | None = None) -> None:
         rows.append({"figure": figure, "value": value, "unit": unit, "goal": goal, "ok": ok})
 
-    for n, goal in ((10, 200), (100, 60), (500, 20)) if args.only in (None, "sync") else ():
+    sizes = ((10, 200), (100, 60)) if args.quick else ((10, 200), (100, 60), (500, 20))
+    for n, goal in sizes if args.only in (None, "sync") else ():
         r = sync_rate(n, 0.5 if args.quick else 3.0, settle_s=3.0)
         row(f"sync cycle with {n} objects at rest", r, "Hz", f">= {goal}", r >= goal)
         r = sync_rate(n, 0.5 if args.quick else 3.0)

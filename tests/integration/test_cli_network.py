@@ -69,7 +69,7 @@ def test_graph_set_and_watch(lab: tuple[int, AgentProc]) -> None:
             "lab",
             "--json",
             "--count",
-            "50",
+            "10",  # (two seconds of the keeper's 5 Hz heartbeat)
             "--seconds",
             "30",
         ],

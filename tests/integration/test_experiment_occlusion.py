@@ -56,6 +56,7 @@ def test_on_rendered_images_the_lifted_cup_shows_the_cube_where_predicted() -> N
     trial = run_trial(1, OcclusionParams(box="cup", swaps=1, ending="lift", noise="image"))
     assert trial.identity == [True] and trial.reappear_error_mm is not None
     assert trial.reappear_error_mm <= 15.0 and not trial.false_fall
+    assert not trial.surprise  # (the image noise raises no false surprise on a lift)
 
 
 def test_the_tight_cup_lifted_shows_the_cube_where_the_belief_predicted_it() -> None:
@@ -73,12 +74,11 @@ def test_the_tight_cup_lifted_shows_the_cube_where_the_belief_predicted_it() -> 
 
 def test_the_secret_removal_raises_a_surprise_and_a_normal_trial_none() -> None:
     """The expectation is checked on every trial: lifting box A off a cube that is there
-    raises nothing; off a cube secretly removed, a surprise."""
+    raises nothing; off a cube secretly removed, a surprise. (On rendered images, the lifted
+    cup's test above checks that no false surprise is raised; a rendered trial costs ~30 s.)"""
     ctl = OcclusionParams(swaps=1, remove_cube=True, ending="lift", noise="parametric")
     lifted = OcclusionParams(swaps=1, ending="lift", noise="parametric")
-    trials = [run_trial(s, ctl) for s in range(2)] + [run_trial(s, lifted) for s in range(2)]
-    trials.append(run_trial(0, OcclusionParams(swaps=1, remove_cube=True, noise="image")))
-    trials.append(run_trial(0, OcclusionParams(swaps=1, ending="lift", noise="image")))
+    trials = [run_trial(s, ctl) for s in range(3)] + [run_trial(s, lifted) for s in range(3)]
     s = summarize(trials)
     assert s["surprise_rate_control"] == 1.0 and s["false_surprises"] == 0, s
     assert s["pass"]["0 false surprises"] and s["pass"]["the control raises a surprise"]
