@@ -28,7 +28,7 @@ into its child (see :mod:`dsr._rttree`).
 from __future__ import annotations
 
 import logging
-from collections import OrderedDict, deque
+from collections import OrderedDict
 from typing import Any, NamedTuple
 
 from dsr._admit import (
@@ -67,6 +67,7 @@ from dsr._ops import (
     Op,
     new_op,
 )
+from dsr._posehist import PoseHistory
 from dsr._rttree import RTTree
 from dsr._touched import Touched
 from dsr.clock import Stamp
@@ -133,6 +134,7 @@ class Core:
         max_pending_bytes: int = 64 << 20,
         max_attr_bytes: int = DEFAULT_MAX_ATTR_BYTES,
         graph_name: str = "world",
+        history_age_ns: int = 0,
     ):
         self.agent_id = agent_id
         self.registry = registry
@@ -165,7 +167,8 @@ class Core:
         self.max_pending_bytes = max_pending_bytes
         self.pending_evicted = 0
         self.history_len = history_len
-        self.history: dict[EdgeKey, deque[tuple[int, Any, Any]]] = {}
+        self.history_age_ns = history_age_ns
+        self.history: dict[EdgeKey, PoseHistory] = {}
         self.rt = RTTree(self)
         self.events: list[ChangeEvent] = []
         self.want_events = False

@@ -14,17 +14,17 @@ a bounded local history (each replica records the poses it sees with their write
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Mapping
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
+from dsr._posehist import PoseHistory, QuatPose, compose
 from dsr.clock import Stamp
 from dsr.model import RT, Attribute, EdgeKey, EventKind
 from dsr.rtmath import Array, invert, make_rt
 
-__all__ = ["EdgeRecord", "RTTree", "TreeView"]
+__all__ = ["IDENTITY", "BeforeHistory", "EdgeRecord", "RTTree", "TreeView"]
 
 
 class EdgeRecord(Protocol):
@@ -51,15 +51,28 @@ class TreeView(Protocol):
     @property
     def out_keys(self) -> Mapping[int, set[EdgeKey]]: ...
     @property
-    def history(self) -> dict[EdgeKey, deque[tuple[int, Any, Any]]]: ...
+    def history(self) -> dict[EdgeKey, PoseHistory]: ...
     @property
     def history_len(self) -> int: ...
+    @property
+    def history_age_ns(self) -> int: ...
 
     def visible(self, nid: int) -> bool: ...
 
     def emit(
         self, kind: EventKind, node: int | None = None, edge: EdgeKey | None = None
     ) -> None: ...
+
+
+IDENTITY: QuatPose = ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+class BeforeHistory(Exception):
+    """An RT edge's history begins after the instant asked for (``span``: what it holds)."""
+
+    def __init__(self, key: EdgeKey, span: tuple[int, int] | None) -> None:
+        super().__init__(key)
+        self.key, self.span = key, span
 
 
 class RTTree:
@@ -170,14 +183,12 @@ class RTTree:
             return
         hist = self.core.history.get(key)
         if hist is None:
-            hist = self.core.history[key] = deque(maxlen=self.core.history_len)
-        entry = (max(t.timestamp, r.timestamp), t.value, r.value)
+            core = self.core
+            hist = core.history[key] = PoseHistory(core.history_len, core.history_age_ns)
         hlc = max(t.hlc, r.hlc)
         # translation and rotation written in one transaction share a stamp: one pose, not two
-        if hist and self._last_hlc.get(key) == hlc:
-            hist[-1] = entry
-        else:
-            hist.append(entry)
+        same = len(hist) > 0 and self._last_hlc.get(key) == hlc
+        hist.add(max(t.timestamp, r.timestamp), t.value, r.value, replace_last=same)
         self._last_hlc[key] = hlc
 
     def edge_matrix(self, key: EdgeKey, timestamp: int = 0) -> Array:
@@ -185,7 +196,7 @@ class RTTree:
         if timestamp:
             hist = self.core.history.get(key)
             if hist:
-                _ts, tr, rot = min(hist, key=lambda h: abs(h[0] - timestamp))
+                tr, rot = hist.nearest(timestamp)
                 return make_rt(tr, rot)
         attrs = self.core.eattrs.get(key, {})
         t = attrs.get("rt_translation")
@@ -221,6 +232,26 @@ class RTTree:
                 self._world_cache.clear()
             self._world_cache[n] = (self.gen, cur, m)
         return cur, m
+
+    def pose_at(self, n: int, stamp: int) -> tuple[int, QuatPose]:
+        """(root id, pose root <- n) with each edge on the way as it was at ``stamp``
+        (:meth:`dsr._posehist.PoseHistory.at`); :class:`BeforeHistory` names the first edge
+        whose history begins later."""
+        acc: QuatPose = IDENTITY
+        cur = n
+        p = self.tree.get(cur)
+        while p is not None:
+            key = (p, cur, RT)
+            hist = self.core.history.get(key)
+            if hist is not None:
+                e = hist.at(stamp)
+                if e is None:
+                    raise BeforeHistory(key, hist.span() if len(hist) else None)
+                acc = compose(e, acc)
+            # (an RT edge never given a pose is the identity, as edge_matrix has it)
+            cur = p
+            p = self.tree.get(cur)
+        return cur, acc
 
     def transform(self, dest: int, src: int, timestamp: int = 0) -> Array | None:
         """``dest <- src`` (maps points given in ``src`` into ``dest``), or None if unrelated."""

@@ -17,6 +17,7 @@ __all__ = [
     "MalformedMessage",
     "MalformedWorld",
     "NodeNotFound",
+    "OutsideHistory",
     "RTCycle",
     "RenameRefused",
     "UnknownType",
@@ -63,6 +64,16 @@ class MalformedWorld(DSRError, ValueError):
 
 class RTCycle(DSRError, ValueError):
     """An RT edge would close a cycle in the RT tree (a node its own ancestor, or parent)."""
+
+
+class OutsideHistory(DSRError, LookupError):
+    """A pose was asked for at an instant an RT edge's pose history does not hold (before its
+    first recorded pose). ``edge`` names the edge, ``span`` is the (first, last) stamp it
+    holds (ns), ``at`` the instant asked for."""
+
+    def __init__(self, message: str, edge: str, span: tuple[int, int] | None, at: int) -> None:
+        super().__init__(message)
+        self.edge, self.span, self.at = edge, span, at
 
 
 class JoinTimeout(DSRError, TimeoutError):

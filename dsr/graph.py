@@ -80,6 +80,10 @@ _ECHOED = (
 # Updates waiting for a busy transport (coalesced into one message when it gets to them): past
 # this many ops, a writer waits for the transport (backpressure) for at most send_timeout.
 MAX_QUEUED_OPS = MAX_HELD_OPS
+# The pose history of an RT edge (rt.transform_at): the last few seconds, as tf2's buffer
+# keeps 10 s, and at most this many poses (5 s of a 1 kHz writer fit).
+DEFAULT_HISTORY_S = 5.0
+DEFAULT_HISTORY_LEN = 8192
 # A batch this large is encoded at once, so that an oversized one fails in the writer's call.
 LARGE_BATCH_OPS = 100_000
 
@@ -112,17 +116,18 @@ class Graph:
     """A replica of the graph named ``name``, written to by agent ``agent_id``.
 
     ``transport`` connects it to the other replicas (None: a local graph). ``clock`` returns
-    wall time in ns (inject a fake one in tests). ``history`` bounds the pose history kept per
-    RT edge; ``max_pending`` and ``max_pending_bytes`` bound the buffer of remote writes that
-    wait for their node. ``max_clock_drift`` (s): remote stamps further ahead of this
-    machine's clock are refused. ``max_attr_bytes``: the largest attribute value accepted
-    (larger data goes through :mod:`dsr.zenoh.streams`). ``reply_bytes_per_s`` and
-    ``reply_burst_bytes``: each peer's budget of anti-entropy replies (a reply is sent when
-    the budget is not overdrawn, so one snapshot of any size always goes). ``monotonic`` and
-    ``rng`` are the sync protocol's clock and random source (:mod:`dsr.sync`; seed one for a
-    reproducible run). Graves (deleted node ids) are collected once every member holds them
-    alike and they are ``grave_age`` s old (default: twice ``max_clock_drift``, at least
-    MIN_GRAVE_AGE_S); a replica silent for ``member_ttl`` s stops counting as a member
+    wall time in ns (inject a fake one in tests). Each RT edge keeps the poses of its last
+    ``history_s`` seconds (by its writers' stamps), at most ``history`` of them, for
+    ``rt.transform_at`` and the timestamped lookups; ``max_pending`` and ``max_pending_bytes``
+    bound the buffer of remote writes that wait for their node. ``max_clock_drift`` (s): remote
+    stamps further ahead of this machine's clock are refused. ``max_attr_bytes``: the largest
+    attribute value accepted (larger data goes through :mod:`dsr.zenoh.streams`).
+    ``reply_bytes_per_s`` and ``reply_burst_bytes``: each peer's budget of anti-entropy replies
+    (a reply is sent when the budget is not overdrawn, so one snapshot of any size always goes).
+    ``monotonic`` and ``rng`` are the sync protocol's clock and random source (:mod:`dsr.sync`;
+    seed one for a reproducible run). Graves (deleted node ids) are collected once every member
+    holds them alike and they are ``grave_age`` s old (default: twice ``max_clock_drift``, at
+    least MIN_GRAVE_AGE_S); a replica silent for ``member_ttl`` s stops counting as a member
     (:mod:`dsr._graves`). ``replay``: how long (s) this replica keeps its own writes to send
     again to a peer heard again after a silence (:mod:`dsr._replay`; default REPLAY_S, at most
     half ``max_clock_drift``; 0: none).
@@ -136,7 +141,8 @@ class Graph:
         transport: Transport | None = None,
         registry: Registry | None = None,
         clock: WallClock | None = None,
-        history: int = 128,
+        history: int = DEFAULT_HISTORY_LEN,
+        history_s: float = DEFAULT_HISTORY_S,
         max_pending: int = 100_000,
         max_pending_bytes: int = 64 << 20,
         max_clock_drift: float = DEFAULT_MAX_CLOCK_DRIFT_S,
@@ -153,8 +159,12 @@ class Graph:
             raise DSRError(f"agent_id must be an int in [0, {MAX_AGENT_ID}], got {agent_id!r}")
         if not isinstance(name, str) or not name:
             raise DSRError(f"a graph name is a non-empty string, got {name!r}")
-        if history < 1:
-            raise DSRError("history must be >= 1")
+        if type(history) is not int or history < 1:
+            raise DSRError(f"history must be an int >= 1, got {history!r}")
+        if isinstance(history_s, bool) or not (
+            isinstance(history_s, int | float) and 0 <= history_s < float("inf")
+        ):
+            raise DSRError(f"history_s must be a number of seconds >= 0, got {history_s!r}")
         if replay is not None and not (isinstance(replay, int | float) and replay >= 0):
             raise DSRError(f"replay must be a number of seconds >= 0, got {replay!r}")
         if type(max_attr_bytes) is not int or max_attr_bytes < 1:
@@ -174,6 +184,7 @@ class Graph:
             max_pending_bytes=max_pending_bytes,
             max_attr_bytes=max_attr_bytes,
             graph_name=name,
+            history_age_ns=int(history_s * 1e9),
         )
         self._malformed_log = Refusals()
         self._floor = 0  # deltas stamped before this are stale (set per received batch)
@@ -1024,7 +1035,12 @@ class _RTAccess:
         return self._g._core.eattrs.get(key, _NO_ATTRS)  # noqa: SLF001 - the declared accessor
 
     def pose_history(self, key: EdgeKey) -> list[tuple[int, Array, Array]]:
-        return list(self._g._core.history.get(key, ()))  # noqa: SLF001 - the declared accessor
+        hist = self._g._core.history.get(key)  # noqa: SLF001 - the declared accessor
+        return hist.entries() if hist is not None else []
+
+    def name_of(self, nid: int) -> str:
+        rec = self._g._core.nodes.get(nid)  # noqa: SLF001 - the declared accessor
+        return rec.name if rec is not None else str(nid)
 
     def batch(self) -> AbstractContextManager[Graph]:
         return self._g.batch()

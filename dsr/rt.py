@@ -13,8 +13,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from dsr._rttree import RTTree
-from dsr.errors import DSRError, EdgeNotFound, RTCycle
+from dsr._posehist import compose, inverse, matrix_of
+from dsr._rttree import BeforeHistory, RTTree
+from dsr.errors import DSRError, EdgeNotFound, OutsideHistory, RTCycle
 from dsr.model import RT, VIRTUAL_RT, Attribute, EdgeKey, NodeRef
 from dsr.rtmath import Array, invert, make_rt, pose_from_matrix
 from dsr.values import ValueType
@@ -49,6 +50,8 @@ class RTHost(Protocol):
 
     def pose_history(self, key: EdgeKey) -> list[tuple[int, Array, Array]]: ...
 
+    def name_of(self, nid: int) -> str: ...
+
     def batch(self) -> AbstractContextManager[Any]: ...
 
     def update_node(self, ref: NodeRef, attrs: Mapping[str, Any]) -> None: ...
@@ -65,6 +68,24 @@ class RTHost(Protocol):
         attr_types: Mapping[str, ValueType | int] | None = None,
         timestamp: int | None = None,
     ) -> EdgeKey: ...
+
+
+def _outside(g: RTHost, exc: BeforeHistory, stamp: int) -> OutsideHistory:
+    p, c, _ = exc.key
+    edge = f"{g.name_of(p)!r} -> {g.name_of(c)!r}"
+    if exc.span is None:
+        return OutsideHistory(
+            f"RT edge {edge} has no recorded pose: none at {stamp}", edge, None, stamp
+        )
+    first, last = exc.span
+    return OutsideHistory(
+        f"RT edge {edge} holds poses from {first} to {last} ns (its history: "
+        f"{(last - first) / 1e9:.3f} s); {stamp} is {(first - stamp) / 1e9:.3f} s before "
+        "the first (a later stamp, or a longer history_s / history for the graph)",
+        edge,
+        exc.span,
+        stamp,
+    )
 
 
 class RTAPI:
@@ -213,6 +234,32 @@ class RTAPI:
         if m is None:
             raise DSRError(f"frames {dest!r} and {src!r} are not connected by RT edges")
         return m.copy()
+
+    def transform_at(self, dest: NodeRef, src: NodeRef, stamp: int) -> Array:
+        """The 4x4 matrix mapping points in frame ``src`` to frame ``dest`` as the graph had
+        it at ``stamp`` (ns, on the writers' wall clocks, as attribute timestamps are), like
+        tf2's ``lookupTransform(target, source, time)``: each RT edge on the path is
+        interpolated between the two poses of its history around ``stamp`` (translation
+        linearly, rotation by slerp); at or after its last pose, that pose (it holds until
+        changed). The path is the RT tree as it is now.
+
+        Raises OutsideHistory, naming the edge and the span it holds, when an edge's history
+        begins after ``stamp`` (it was written later, or its older poses have been dropped:
+        see the graph's ``history`` and ``history_s``), and DSRError when the two frames are
+        not in the same RT tree."""
+        if isinstance(stamp, bool) or not isinstance(stamp, int | np.integer):
+            raise DSRError(f"a stamp is an int of ns, got {stamp!r}")
+        g = self._g
+        with g.lock:
+            d, s = g.resolve(dest), g.resolve(src)
+            try:
+                root_d, wd = g.tree.pose_at(d, int(stamp))
+                root_s, ws = g.tree.pose_at(s, int(stamp))
+            except BeforeHistory as exc:
+                raise _outside(g, exc, int(stamp)) from None
+        if root_d != root_s:
+            raise DSRError(f"frames {dest!r} and {src!r} are not connected by RT edges")
+        return np.array(matrix_of(compose(inverse(wd), ws)))
 
     def transform_point(
         self, dest: NodeRef, point: Sequence[float] | Array, src: NodeRef, timestamp: int = 0

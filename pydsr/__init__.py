@@ -350,6 +350,13 @@ class inner_api:
         except DSRError:
             return None
 
+    def get_transformation_matrix_at(self, orig: Ref, dest: Ref, stamp: int) -> Array:
+        """(An extension, as tf2's ``lookupTransform(target, source, time)``.) ``orig <- dest``
+        as the graph had it at ``stamp`` (ns), each RT edge interpolated between its recorded
+        poses (:meth:`dsr.rt.RTAPI.transform_at`). Raises :class:`dsr.OutsideHistory`, naming
+        the edge and the span it holds, rather than returning None: the caller learns why."""
+        return self._rt.transform_at(orig, dest, stamp)
+
     def transform(self, orig: Ref, *args: Any, timestamp: int = 0, **kw: Any) -> Array | None:
         vector, dest, ts = _split_args(args, kw, 3, timestamp)
         m = self.get_transformation_matrix(orig, dest, ts)

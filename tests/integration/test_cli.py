@@ -152,6 +152,10 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
         ("bench_heal.py", "heal: CPU of the four replicas"),
         ("bench_audit.py", "refusal lines for 20000 forged puts (1: repeats are counted)"),
         ("bench_envelope.py --only grasp", "g-radius-noise: points where every threshold holds"),
+        (
+            "bench_transform_at.py",
+            "transform_at over a 6-edge chain (interpolated, random instants)",
+        ),
     ],
 )
 def test_vision_calibration_and_throughput_benchmark_scripts_run(

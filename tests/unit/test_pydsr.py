@@ -125,6 +125,25 @@ def test_inner_api_first_positional_is_the_destination(g: DSRGraph) -> None:
     assert inner.transform("root", "floating") is None
 
 
+def test_inner_api_gives_a_transform_at_an_instant(g: DSRGraph) -> None:
+    from dsr import OutsideHistory
+
+    inner, rt = inner_api(g), rt_api(g)
+    cam = g.get_node("camera")
+    assert cam is not None
+    cube = g.get_node(g.insert_node(Node(42, "cube", "cube")))
+    rt.insert_or_assign_edge_RT(cam, cube.id, [0.0, 0.0, 300.0], [0.0, 0.0, 0.0])
+    first = rt.get_edge_RT(cam, cube.id).attrs["rt_translation"].timestamp
+    rt.insert_or_assign_edge_RT(cam, cube.id, [0.0, 0.0, 400.0], [0.0, 0.0, 0.0])
+    second = rt.get_edge_RT(cam, cube.id).attrs["rt_translation"].timestamp
+    half = first + (second - first) // 2
+    m = inner.get_transformation_matrix_at("camera", "cube", half)
+    expect = 300.0 + 100.0 * (half - first) / (second - first)
+    assert np.isclose(m[2, 3], expect, atol=1e-6)
+    with pytest.raises(OutsideHistory, match="'camera' -> 'cube'"):
+        inner.get_transformation_matrix_at("camera", "cube", first - 1)
+
+
 def test_signals(g: DSRGraph) -> None:
     calls: dict[str, list[tuple[object, ...]]] = {}
     for s in ("UPDATE_NODE", "UPDATE_NODE_ATTR", "UPDATE_EDGE", "DELETE_EDGE", "DELETE_NODE"):
