@@ -19,6 +19,8 @@ Keys (dotted in ``--set``)::
                                  loop faster than that which needs every write at once)
     max_clock_drift_s = 60.0     remote stamps further ahead of this machine's clock are
                                  refused (keep the machines' clocks within it: NTP/PTP)
+    pose_history_s = 5.0         the seconds of poses each RT edge keeps, for
+                                 graph.rt.transform_at (0: no time bound, 8,192 poses)
     cpu_latency_us = 0           hold a PM QoS CPU latency request while running (default:
                                  none; 0 keeps idle CPUs polling, see agents.cpu_latency)
     gc_freeze_s = 10.0           freeze the heap this often, so that the collector's full
@@ -68,6 +70,7 @@ DEFAULTS: dict[str, Any] = {
     "max_attr_mb": 1.0,
     "sample_rate_hz": 1000.0,
     "max_clock_drift_s": 60.0,
+    "pose_history_s": 5.0,
     "cpu_latency_us": None,
     "gc_freeze_s": 10.0,
     "zenoh": {},
@@ -214,6 +217,9 @@ def _validate(cfg: dict[str, Any]) -> None:
             continue
         if isinstance(v, bool) or not isinstance(v, int | float) or v <= 0:
             raise ConfigError(f"{k} must be a positive number, got {v!r}")
+    ph = cfg["pose_history_s"]
+    if isinstance(ph, bool) or not isinstance(ph, int | float) or not 0 <= ph < float("inf"):
+        raise ConfigError(f"pose_history_s must be a number of seconds >= 0, got {ph!r}")
     fz = cfg["gc_freeze_s"]
     if isinstance(fz, bool) or not isinstance(fz, int | float) or fz < 0:
         raise ConfigError(f"gc_freeze_s must be a number >= 0 (seconds; 0: off), got {fz!r}")

@@ -103,6 +103,7 @@ class Agent:
             transport=transport,
             max_attr_bytes=int(float(cfg["max_attr_mb"]) * (1 << 20)),
             max_clock_drift=float(cfg["max_clock_drift_s"]),
+            history_s=float(cfg["pose_history_s"]),
         )
         try:
             peer = self._join(float(cfg["join_timeout"]), cfg["alone"] == "wait")

@@ -117,20 +117,20 @@ class Graph:
 
     ``transport`` connects it to the other replicas (None: a local graph). ``clock`` returns
     wall time in ns (inject a fake one in tests). Each RT edge keeps the poses of its last
-    ``history_s`` seconds (by its writers' stamps), at most ``history`` of them, for
-    ``rt.transform_at`` and the timestamped lookups; ``max_pending`` and ``max_pending_bytes``
-    bound the buffer of remote writes that wait for their node. ``max_clock_drift`` (s): remote
-    stamps further ahead of this machine's clock are refused. ``max_attr_bytes``: the largest
-    attribute value accepted (larger data goes through :mod:`dsr.zenoh.streams`).
-    ``reply_bytes_per_s`` and ``reply_burst_bytes``: each peer's budget of anti-entropy replies
-    (a reply is sent when the budget is not overdrawn, so one snapshot of any size always goes).
-    ``monotonic`` and ``rng`` are the sync protocol's clock and random source (:mod:`dsr.sync`;
-    seed one for a reproducible run). Graves (deleted node ids) are collected once every member
-    holds them alike and they are ``grave_age`` s old (default: twice ``max_clock_drift``, at
-    least MIN_GRAVE_AGE_S); a replica silent for ``member_ttl`` s stops counting as a member
-    (:mod:`dsr._graves`). ``replay``: how long (s) this replica keeps its own writes to send
-    again to a peer heard again after a silence (:mod:`dsr._replay`; default REPLAY_S, at most
-    half ``max_clock_drift``; 0: none).
+    ``history_s`` seconds (by its writers' stamps; 0: no time bound), at most ``history`` of
+    them, for ``rt.transform_at`` and the timestamped lookups; ``max_pending`` and
+    ``max_pending_bytes`` bound the buffer of remote writes that wait for their node.
+    ``max_clock_drift`` (s): remote stamps further ahead of this machine's clock are refused.
+    ``max_attr_bytes``: the largest attribute value accepted (larger data goes through
+    :mod:`dsr.zenoh.streams`). ``reply_bytes_per_s`` and ``reply_burst_bytes``: each peer's
+    budget of anti-entropy replies (a reply is sent when the budget is not overdrawn, so one
+    snapshot of any size always goes). ``monotonic`` and ``rng`` are the sync protocol's clock
+    and random source (:mod:`dsr.sync`; seed one for a reproducible run). Graves (deleted node
+    ids) are collected once every member holds them alike and they are ``grave_age`` s old
+    (default: twice ``max_clock_drift``, at least MIN_GRAVE_AGE_S); a replica silent for
+    ``member_ttl`` s stops counting as a member (:mod:`dsr._graves`). ``replay``: how long (s)
+    this replica keeps its own writes to send again to a peer heard again after a silence
+    (:mod:`dsr._replay`; default REPLAY_S, at most half ``max_clock_drift``; 0: none).
     """
 
     def __init__(

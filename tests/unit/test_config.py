@@ -57,6 +57,8 @@ def test_parse_set() -> None:
         (["cpu_latency_us=fast"], "cpu_latency_us"),
         (["gc_freeze_s=-1"], "gc_freeze_s"),
         (["gc_freeze_s=often"], "gc_freeze_s"),
+        (["pose_history_s=-1"], "pose_history_s"),
+        (["pose_history_s=long"], "pose_history_s"),
     ],
 )
 def test_bad_settings_are_named(sets: list[str], match: str) -> None:

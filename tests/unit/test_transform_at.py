@@ -163,3 +163,30 @@ def test_bad_history_settings_are_refused() -> None:
     for kw in bad:
         with pytest.raises(DSRError, match="history"):
             Graph(1, **kw)
+
+
+def test_an_agents_pose_history_follows_its_configuration() -> None:
+    from agents.builtin import IdleAgent
+    from agents.config import load_config
+    from dsr.zenoh.session import open_session
+    from dsr.zenoh.testing import free_port, loopback_settings
+
+    session = open_session(loopback_settings(free_port()))
+    try:
+        sets = ["graph=hist", "agent.id=41", "join_timeout=0.05", "pose_history_s=1.0"]
+        agent = IdleAgent(load_config(None, sets, env={}), session=session)
+        agent.start()
+        try:
+            g = agent.graph
+            g.insert_node("root", "world")
+            g.insert_node("transform", "f")
+            step = 10_000_000
+            for i in range(400):  # 4 s of poses, 10 ms apart
+                g.rt.insert_or_assign("world", "f", [i, 0, 0], [0, 0, 0], timestamp=T0 + i * step)
+            assert abs(g.rt.transform_at("world", "f", T0 + 350 * step)[0, 3] - 350) < 1e-9
+            with pytest.raises(OutsideHistory):  # 2.5 s before the last: beyond its 1 s
+                g.rt.transform_at("world", "f", T0 + 149 * step)
+        finally:
+            agent.stop()
+    finally:
+        session.close()
