@@ -197,6 +197,10 @@ def cmd_agents(args: argparse.Namespace) -> int:
 def cmd_graph(args: argparse.Namespace) -> int:
     from agents import inspect as ins
 
+    if args.file is not None:
+        return _graph_from_file(args)
+    if args.at is not None:
+        raise SystemExit("cortex graph: --at goes with --file")
     cfg = _net_config(args)
     if args.action == "load":
         if not args.args:
@@ -221,6 +225,51 @@ def cmd_graph(args: argparse.Namespace) -> int:
                 raise SystemExit("cortex graph set NODE ATTR VALUE")
             ins.set_attr(g, *args.args)
             _linger(g)
+    return 0
+
+
+def _graph_from_file(args: argparse.Namespace) -> int:
+    """``cortex graph show|dump --file F.mcap [--at T]``: the graph as it was recorded at T
+    (seconds from the recording's start; default: its end)."""
+    from agents import inspect as ins
+    from dsr.recording import Recording, RecordingError
+
+    if args.action not in ("show", "dump"):
+        raise SystemExit(f"cortex graph {args.action}: --file goes with show and dump")
+    try:
+        with Recording(args.file) as rec:
+            span = (rec.end_ns - rec.start_ns) / 1e9
+            if args.at is not None and not 0 <= args.at <= span:
+                raise SystemExit(
+                    f"cortex graph: --at {args.at} is outside the recording (0 to {span:.3f} s)"
+                )
+            at = rec.end_ns if args.at is None else rec.start_ns + int(args.at * 1e9)
+            g = rec.graph_at(at)
+            if rec.damaged:
+                print(f"cortex graph: {args.file}: {rec.damaged}", file=sys.stderr)
+    except RecordingError as exc:
+        raise SystemExit(f"cortex graph: {exc}") from None
+    if args.action == "show":
+        ins.print_graph(g, args.json, args.attrs)
+    else:
+        ins.print_graph(g, True, True)
+    return 0
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from agents.record import record
+    from dsr.recording import RecordingError
+
+    cfg = _net_config(args)
+    try:
+        out = record(
+            cfg, Path(args.file), timeout=args.timeout, seconds=args.seconds,
+            keyframe_s=args.keyframe_s,
+        )  # fmt: skip
+    except (RecordingError, ValueError) as exc:
+        raise SystemExit(f"cortex record: {exc}") from None
+    if args.json:
+        print(json.dumps(out))
     return 0
 
 
@@ -484,6 +533,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_net(viewer)
     viewer.set_defaults(func=cmd_viewer)
 
+    record = sub.add_parser("record", help="record a live graph into an MCAP file")
+    record.add_argument("file", help="the recording to write (FILE.mcap)")
+    record.add_argument("--seconds", type=float, help="stop after S seconds (default: Ctrl-C)")
+    record.add_argument(
+        "--keyframe-s", type=float, default=5.0, help="a full snapshot every N s (default 5)"
+    )
+    record.add_argument("--json", action="store_true", help="print the figures as JSON")
+    _add_net(record)
+    record.set_defaults(func=cmd_record)
+
     agents = sub.add_parser("agents", help="list the live agents of a graph")
     agents.add_argument("--json", action="store_true")
     agents.add_argument(
@@ -509,6 +568,10 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("--count", type=int, help="watch: stop after N events")
     graph.add_argument("--seconds", type=float, help="watch: stop after S seconds")
     graph.add_argument("--register-types", action="store_true")
+    graph.add_argument("--file", help="show/dump: a recording (cortex record), not the network")
+    graph.add_argument(
+        "--at", type=float, metavar="T", help="with --file: seconds from its start (default: end)"
+    )
     _add_net(graph)
     graph.set_defaults(func=cmd_graph)
 

@@ -129,6 +129,7 @@ EXPORTS: dict[str, list[str]] = {
     "agents.experiments.runner": ["Experiment", "Trial", "run_experiment"],
     "agents.experiments.sweep": ["Axis", "SweepError", "parse_axis", "run_sweep"],
     "agents.hand_detector": ["HandDetectorAgent"],
+    "agents.record": ["PROGRESS_S", "record"],
     "agents.inspect": ["agents_table", "agreed", "inspector", "print_agents", "settle"],
     "agents.launch": [
         "AgentSpec",
@@ -382,6 +383,17 @@ EXPORTS: dict[str, list[str]] = {
         "wire_attribute",
     ],
     "dsr.world": ["dump_world", "load_world", "packaged_worlds", "parse_world", "save_world"],
+    "dsr.recording": [
+        "CHUNK_BYTES",
+        "ENCODING",
+        "KEYFRAME_S",
+        "MESSAGES",
+        "PROFILE",
+        "Recorder",
+        "Recording",
+        "RecordingError",
+        "SNAPSHOTS",
+    ],
     "dsr.zenoh": [
         "GraphKeys",
         "ZenohSettings",

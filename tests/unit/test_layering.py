@@ -28,6 +28,7 @@ OWNERS = {
     "zenoh": "dsr/zenoh/",
     "pybullet": "sim/bullet.py",
     "cv2": "hw/markers.py",
+    "mcap": "dsr/recording.py",  # the recording container: one module writes and reads it
     "nicegui": "agents/viewer/",  # the web library: the viewer's page and the agent serving it
 }
 

@@ -1,0 +1,353 @@
+"""Recordings of a graph in MCAP files: what a replica received, and the graph at any instant.
+
+A :class:`Recorder` writes, on the robotics ecosystem's own container (MCAP: chunked,
+zstd-compressed, indexed; the ``mcap`` package), every replication message its replica
+receives, as it came off the wire, logged at its receive time (wall clock, ns), on channel
+:data:`MESSAGES`; and a full snapshot of the replica on :data:`SNAPSHOTS`, once at the start
+and then every ``keyframe_s`` (a keyframe). The graph's name and the wire version go in the
+file's ``cortex`` metadata record. Messages are written in chunks of ``chunk_bytes``: what a crash
+loses is the chunk being filled.
+
+A :class:`Recording` reads one back without replaying it live: :meth:`Recording.graph_at`
+rebuilds the graph as the recorder's replica had it at an instant (the last keyframe at or
+before it, then the messages received after that keyframe up to the instant: replication
+messages are CRDT updates, so one the keyframe already holds changes nothing), and
+:meth:`Recording.changes` iterates the change events between two instants. A recording cut
+short (a crash, a full disk) or damaged is read up to the damage, with a warning naming where
+it stops; nothing raises past the damage.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+from dsr import wire
+from dsr.errors import DSRError
+from dsr.graph import Graph
+from dsr.model import ChangeEvent
+
+__all__ = [
+    "CHUNK_BYTES",
+    "ENCODING",
+    "KEYFRAME_S",
+    "MESSAGES",
+    "PROFILE",
+    "SNAPSHOTS",
+    "Recorder",
+    "Recording",
+    "RecordingError",
+]
+
+MESSAGES = "/cortex/messages"
+SNAPSHOTS = "/cortex/snapshots"
+ENCODING = "cortex-dsr-wire"
+PROFILE = "cortex"
+KEYFRAME_S = 5.0
+# a chunk is the unit written, compressed and lost to a crash or damage: 256 KiB is under a
+# second of a busy graph's messages
+CHUNK_BYTES = 1 << 18
+
+log = logging.getLogger("dsr.recording")
+
+
+class RecordingError(DSRError):
+    """A recording cannot be written or read (not an MCAP file, not a graph's recording)."""
+
+
+def _mcap() -> Any:
+    try:
+        import mcap.reader
+        import mcap.writer
+    except ImportError:  # pragma: no cover - the extra is part of dev
+        raise RecordingError(
+            "recordings need the mcap package: pip install -e '.[record]'"
+        ) from None
+    return mcap
+
+
+class Recorder:
+    """Writes a graph's recording to ``path`` (see the module doc). Thread-safe: the
+    transport's thread logs messages while another takes keyframes; :meth:`close` ends the
+    file (its summary and index) and is idempotent."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        graph: str,
+        clock: Callable[[], int] = time.time_ns,
+        chunk_bytes: int = CHUNK_BYTES,
+    ):
+        m = _mcap()
+        self.path = Path(path)
+        self.graph = graph
+        self._clock = clock
+        self._lock = threading.Lock()
+        try:
+            self._file: IO[bytes] | None = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise RecordingError(f"cannot write {self.path}: {exc}") from None
+        self._w = m.writer.Writer(self._file, chunk_size=chunk_bytes)
+        self._w.start(profile=PROFILE, library="cortex-dsr")
+        self._w.add_metadata(
+            "cortex", {"graph": graph, "wire_version": str(wire.VERSION), "encoding": ENCODING}
+        )
+        self._messages = self._w.register_channel(MESSAGES, ENCODING, 0, {"graph": graph})
+        self._snapshots = self._w.register_channel(SNAPSHOTS, ENCODING, 0, {"graph": graph})
+        self.messages = 0
+        self.keyframes = 0
+        self.bytes = 0
+        self.first_ns: int | None = None
+        self.last_ns: int | None = None
+
+    def message(self, payload: bytes, at: int | None = None) -> None:
+        """Log one received replication message (at its receive time: now, by default)."""
+        self._add(self._messages, payload, at)
+
+    def keyframe(self, snapshot: bytes, at: int | None = None) -> None:
+        """Log a full snapshot of the replica."""
+        self._add(self._snapshots, snapshot, at)
+        self.keyframes += 1
+
+    def _add(self, channel: int, data: bytes, at: int | None) -> None:
+        t = self._clock() if at is None else at
+        with self._lock:
+            if self._file is None:
+                return  # (closed: a message still in flight from the transport)
+            self._w.add_message(channel, log_time=t, data=bytes(data), publish_time=t)
+            if channel == self._messages:
+                self.messages += 1
+            self.bytes += len(data)
+            self.first_ns = t if self.first_ns is None else min(self.first_ns, t)
+            self.last_ns = t if self.last_ns is None else max(self.last_ns, t)
+
+    def tap(self, transport: Any) -> Any:
+        """``transport``, with every message it hands its replica logged first (with the same
+        capabilities: a batch delivery stays one)."""
+        return (_BatchTap if hasattr(transport, "set_batch_handler") else _Tap)(transport, self)
+
+    def now(self) -> int:
+        return self._clock()
+
+    def close(self) -> None:
+        with self._lock:
+            f, self._file = self._file, None
+            if f is None:
+                return
+            try:
+                self._w.finish()
+            finally:
+                f.close()
+
+
+class _Tap:
+    """A transport whose deliveries to the replica pass through a recorder."""
+
+    def __init__(self, inner: Any, rec: Recorder) -> None:
+        self._inner = inner
+        self._rec = rec
+
+    def open(self, agent_id: int, handler: Callable[[bytes], None]) -> None:
+        rec = self._rec
+
+        def logged(payload: bytes) -> None:
+            rec.message(payload)
+            handler(payload)
+
+        self._inner.open(agent_id, logged)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
+class _BatchTap(_Tap):
+    def set_batch_handler(self, fn: Callable[[Sequence[bytes]], None]) -> None:
+        rec = self._rec
+
+        def logged(payloads: Sequence[bytes]) -> None:
+            now = rec.now()
+            for p in payloads:
+                rec.message(p, now)
+            fn(payloads)
+
+        self._inner.set_batch_handler(logged)
+
+
+class Recording:
+    """A graph's recording, opened for reading (see the module doc). ``start_ns`` and
+    ``end_ns`` are its first and last log times. A whole file is read through its index
+    (seeking to an instant reads only the chunks around it); a damaged or unfinished one is
+    read once, in order, up to the damage, and ``damaged`` says where it stops (None:
+    whole)."""
+
+    def __init__(self, path: str | Path) -> None:
+        m = _mcap()
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise RecordingError(f"no recording at {self.path}")
+        self.damaged: str | None = None
+        self.graph = ""
+        self._file: IO[bytes] | None = open(self.path, "rb")  # noqa: SIM115 - closed in close()
+        self._reader: Any = None
+        self._records: list[tuple[int, str, bytes]] | None = None
+        self._keyframes: list[int] = []
+        try:
+            reader = m.reader.SeekingReader(self._file, validate_crcs=True)
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                raise ValueError("no summary (the file was not finished)")
+            self._reader = reader
+            stats = summary.statistics
+            self.start_ns, self.end_ns = stats.message_start_time, stats.message_end_time
+            for ch in summary.channels.values():
+                if ch.topic in (MESSAGES, SNAPSHOTS) and not self.graph:
+                    self.graph = ch.metadata.get("graph", "")
+            snapshots = [c for c in summary.channels.values() if c.topic == SNAPSHOTS]
+            counts = stats.channel_message_counts
+            if not any(counts.get(c.id, 0) for c in snapshots):
+                self.close()
+                raise RecordingError(f"{self.path} holds no snapshot to start from")
+        except RecordingError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - mcap raises many kinds on damage
+            self._reader = None
+            self._read_in_order(str(exc))
+            if not self._keyframes:
+                self.close()
+                raise RecordingError(
+                    f"{self.path} holds no snapshot to start from" + self._why()
+                ) from None
+
+    def _why(self) -> str:
+        return f" ({self.damaged})" if self.damaged else ""
+
+    def _read_in_order(self, why: str) -> None:
+        from mcap.reader import NonSeekingReader
+
+        assert self._file is not None
+        self._file.seek(0)
+        records: list[tuple[int, str, bytes]] = []
+        try:
+            reader = NonSeekingReader(self._file, validate_crcs=True)
+            for _s, channel, message in reader.iter_messages(log_time_order=False):
+                if channel.topic in (MESSAGES, SNAPSHOTS):
+                    records.append((message.log_time, channel.topic, message.data))
+                    self.graph = self.graph or channel.metadata.get("graph", "")
+            self.damaged = f"not finished ({why}): read in full, in order"
+        except Exception as exc:  # noqa: BLE001 - mcap raises many kinds on damage
+            if not records:
+                self.close()
+                raise RecordingError(
+                    f"{self.path} is not a readable MCAP recording: {exc}"
+                ) from None
+            self.damaged = (
+                f"damaged or cut short after {len(records)} messages, "
+                f"{(records[-1][0] - records[0][0]) / 1e9:.3f} s in: {exc}"
+            )
+        log.warning("%s: %s; read up to there", self.path, self.damaged)
+        records.sort(key=lambda r: r[0])
+        self._records = records
+        self._keyframes = [t for t, topic, _d in records if topic == SNAPSHOTS]
+        if records:
+            self.start_ns, self.end_ns = records[0][0], records[-1][0]
+
+    def close(self) -> None:
+        f, self._file = self._file, None
+        if f is not None:
+            f.close()
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def keyframes(self) -> list[int]:
+        """Log times of the snapshots (ns; of an indexed file, read from it on each call)."""
+        if self._records is not None:
+            return list(self._keyframes)
+        return [t for t, _data in self._iter(SNAPSHOTS, None, None)]
+
+    def _keyframe_before(self, at: int) -> tuple[int, bytes] | None:
+        """The last snapshot logged at or before ``at``: an indexed file reads backwards from
+        ``at`` through the chunks until it meets one (a seek is a few chunks' read)."""
+        if self._records is not None:
+            from bisect import bisect_right
+
+            i = bisect_right(self._keyframes, at)
+            if i == 0:
+                return None
+            kf = self._keyframes[i - 1]
+            return next((t, d) for t, d in self._iter(SNAPSHOTS, kf - 1, kf))
+        try:
+            for _s, _c, msg in self._reader.iter_messages(
+                topics=[SNAPSHOTS], ending_at=at, reverse=True
+            ):
+                return msg.log_time, msg.data
+        except Exception as exc:  # noqa: BLE001 - mcap raises many kinds on damage
+            if self.damaged is None:
+                self.damaged = f"a damaged chunk: {exc}"
+                log.warning("%s: %s; read up to it", self.path, self.damaged)
+        return None
+
+    def _iter(self, topic: str, t0: int | None, t1: int | None) -> Iterator[tuple[int, bytes]]:
+        """(log time, data) on ``topic`` in ``(t0, t1]``, in log-time order."""
+        if self._records is not None:
+            for t, top, data in self._records:
+                if top == topic and (t0 is None or t > t0) and (t1 is None or t <= t1):
+                    yield t, data
+            return
+        try:
+            for _s, _c, msg in self._reader.iter_messages(
+                topics=[topic], starting_after=t0, ending_at=t1
+            ):
+                yield msg.log_time, msg.data
+        except Exception as exc:  # noqa: BLE001 - mcap raises many kinds on damage
+            # a damaged chunk inside a whole file: what comes before it stands
+            if self.damaged is None:
+                self.damaged = f"a damaged chunk: {exc}"
+                log.warning("%s: %s; read up to it", self.path, self.damaged)
+
+    def messages(self, t0: int | None = None, t1: int | None = None) -> Iterator[tuple[int, bytes]]:
+        """The replication messages logged in ``(t0, t1]`` (ns; None: from the start / to
+        the end), with their log times, in log-time order."""
+        return self._iter(MESSAGES, t0, t1)
+
+    def graph_at(self, at: int | None = None) -> Graph:
+        """A local graph as the recorder's replica had it at ``at`` (ns; None: the end)."""
+        at = self.end_ns if at is None else at
+        found = self._keyframe_before(at)
+        if found is None:
+            raise RecordingError(
+                f"{at} is before the recording's first snapshot (it starts at {self.start_ns}, "
+                f"{(self.start_ns - at) / 1e9:.3f} s later)"
+            )
+        kf, snap = found
+        g = Graph(0, self.graph or "world")
+        g.receive(snap)
+        # (from the keyframe's own instant on: a message logged with it may be newer than it,
+        # and one it holds changes nothing)
+        batch = [data for _t, data in self.messages(kf - 1, at)]
+        if batch:
+            g.receive_many(batch)
+        return g
+
+    def changes(self, t0: int, t1: int) -> Iterator[tuple[int, ChangeEvent]]:
+        """The change events of the graph between ``t0`` and ``t1`` (ns), each with the log
+        time of the message that made it: the graph at ``t0``, then each message after it."""
+        g = self.graph_at(t0)
+        seen: list[ChangeEvent] = []
+        sub = g.subscribe(seen.append)
+        try:
+            for t, data in self.messages(t0, t1):
+                g.receive(data)
+                for ev in seen:
+                    yield t, ev
+                seen.clear()
+        finally:
+            sub.cancel()

@@ -1,0 +1,103 @@
+"""``cortex record`` on a live graph of agent processes, read back with ``dsr.recording`` and
+``cortex graph show --file``: real Zenoh sessions on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dsr.recording import Recording
+from dsr.zenoh.testing import free_port, wait_until
+
+from .procs import ROOT, AgentProc, Observer, reap
+
+pytest.importorskip("mcap")
+
+
+def _cortex(port: int, *args: str) -> subprocess.Popen[str]:
+    env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "agents.cli", *args],
+        cwd=ROOT,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def test_a_recording_of_live_agents_ends_with_the_live_graph(tmp_path: Path) -> None:
+    port = free_port()
+    path = tmp_path / "live.mcap"
+    beat = AgentProc(
+        "heartbeat", 1, "rec", port, "join_timeout=0.3", "seed_world=kinova_table", "rate_hz=20"
+    )
+    beat.wait_ready()
+    recorder = _cortex(port, "record", str(path), "--graph", "rec", "--keyframe-s", "0.5")
+    obs = Observer("rec", port)
+    try:
+        obs.graph.join(timeout=10)
+        assert recorder.stderr is not None
+        assert "recording graph 'rec'" in recorder.stderr.readline()
+
+        def beats() -> int:
+            n = (
+                obs.graph.get_attr("heartbeat_1", "heartbeat", None)
+                if obs.graph.has_node("heartbeat_1")
+                else None
+            )
+            return int(n or 0)
+
+        wait_until(lambda: beats() >= 20, 20, "the observer sees the heartbeat")
+        first = beats()
+        wait_until(lambda: beats() >= first + 30, 20, "1.5 s more of beats")
+        beat.stop()  # quiet from here: the heartbeat's last value, its node taken off
+        wait_until(lambda: not obs.graph.has_node("agent_1"), 20, "the agent gone from the graph")
+        live = obs.graph.state_digest()
+        recorder.send_signal(signal.SIGINT)
+        _out, err = recorder.communicate(timeout=30)
+        assert recorder.returncode == 0, err
+    finally:
+        reap(recorder)
+        obs.close()
+        beat.stop()
+    with Recording(path) as rec:
+        assert rec.damaged is None and rec.graph == "rec" and len(rec.keyframes) >= 3
+        assert rec.graph_at().state_digest() == live
+        mid = rec.graph_at((rec.start_ns + rec.end_ns) // 2)
+        value = mid.get_attr("heartbeat_1", "heartbeat")
+        assert 0 < value < rec.graph_at().get_attr("heartbeat_1", "heartbeat")
+    show = subprocess.run(
+        [sys.executable, "-m", "agents.cli", "graph", "dump", "--file", str(path), "--at", "0"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        stdin=subprocess.DEVNULL,
+    )
+    assert show.returncode == 0, show.stderr
+    symbols = json.loads(show.stdout)["DSRModel"]["symbols"].values()
+    assert any(n["name"] == "heartbeat_1" for n in symbols)
+
+
+def test_record_refuses_what_it_cannot_do(tmp_path: Path) -> None:
+    port = free_port()
+    p = _cortex(port, "record", str(tmp_path / "x.mcap"), "--graph", "nobody", "--timeout", "0.5")
+    _out, err = p.communicate(timeout=60)
+    assert p.returncode != 0 and "no live graph 'nobody'" in err
+    bad = subprocess.run(
+        [sys.executable, "-m", "agents.cli", "graph", "show", "--file", str(tmp_path / "no.mcap")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        stdin=subprocess.DEVNULL,
+    )
+    assert bad.returncode != 0 and "no recording" in bad.stderr
