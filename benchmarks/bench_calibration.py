@@ -1,7 +1,7 @@
 """Experiment E2 (self-calibration) at full size: 50 trials per cell (seeds 0-49, C0 first).
 
     python benchmarks/bench_calibration.py            # the cells below, rendered images
-    python benchmarks/bench_calibration.py --quick    # 1 trial per cell
+    python benchmarks/bench_calibration.py --quick    # 1 trial, 5 of the cells
 
 Cells: views (top / four) x cost (paper / translation) at 640x480 and maxfev 1000; the four
 views at 1280x720 and with maxfev 5000; the wide prior C2; 1, 2 and 3 cubes; the unsystematic
@@ -45,6 +45,16 @@ CELLS: list[tuple[str, CalibrationParams]] = [
 ]
 
 
+# --quick checks the script runs: a cell of each kind (views, cost, cubes, the two controls)
+QUICK_CELLS = {
+    "four/paper",
+    "top/translation",
+    "four/paper 2 cubes",
+    "control unsystematic",
+    "control coordinated",
+}
+
+
 def main() -> None:
     ap = bench_args(__doc__)
     args = ap.parse_args()
@@ -52,7 +62,8 @@ def main() -> None:
     out = RESULTS / "calibration"
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
-    for name, p in CELLS:
+    cells = [c for c in CELLS if c[0] in QUICK_CELLS] if args.quick else CELLS
+    for name, p in cells:
         t0 = time.perf_counter()
         trials = []
         for seed in range(n):

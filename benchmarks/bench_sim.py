@@ -64,7 +64,7 @@ def main() -> None:
         row(f"sync cycle with {n} objects at rest", r, "Hz", f">= {goal}", r >= goal)
         r = sync_rate(n, 0.5 if args.quick else 3.0)
         row(f"  ... all {n} just dropped (every body awake)", r, "Hz")
-    seeds = 3 if args.quick else 50
+    seeds = 1 if args.quick else 50
     out = RESULTS / "perception"
     out.mkdir(parents=True, exist_ok=True)
     e1 = args.only in (None, "e1")
@@ -120,7 +120,7 @@ def main() -> None:
     from agents.experiments.grasp import run_trial as grasp_trial
     from agents.experiments.grasp import summarize as grasp_summary
 
-    n = 5 if args.quick else 200
+    n = 2 if args.quick else 200
     cells = ((10.0, 10.0), (15.0, 10.0), (15.0, 5.0), (20.0, 10.0))
     for radius, pad in cells if args.only in (None, "grasp") else ():
         p = GraspParams(radius=radius, sigma=8.0, miss=25.0, pad=pad)

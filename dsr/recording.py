@@ -178,11 +178,12 @@ class _BatchTap(_Tap):
 
 
 class Recording:
-    """A graph's recording, opened for reading (see the module doc). ``start_ns`` and
-    ``end_ns`` are its first and last log times. A whole file is read through its index
-    (seeking to an instant reads only the chunks around it); a damaged or unfinished one is
-    read once, in order, up to the damage, and ``damaged`` says where it stops (None:
-    whole)."""
+    """A graph's recording, opened for reading (see the module doc). ``start_ns`` is the log
+    time of its first snapshot (from there on the graph is known; messages logged while the
+    recorder joined come before it), ``end_ns`` its last log time. A whole file is read
+    through its index (seeking to an instant reads only the chunks around it); a damaged or
+    unfinished one is read once, in order, up to the damage, and ``damaged`` says where it
+    stops (None: whole)."""
 
     def __init__(self, path: str | Path) -> None:
         m = _mcap()
@@ -211,6 +212,8 @@ class Recording:
             if not any(counts.get(c.id, 0) for c in snapshots):
                 self.close()
                 raise RecordingError(f"{self.path} holds no snapshot to start from")
+            first = next(reader.iter_messages(topics=[SNAPSHOTS]))[2].log_time
+            self.start_ns = max(self.start_ns, first)
         except RecordingError:
             raise
         except Exception as exc:  # noqa: BLE001 - mcap raises many kinds on damage
@@ -252,8 +255,8 @@ class Recording:
         records.sort(key=lambda r: r[0])
         self._records = records
         self._keyframes = [t for t, topic, _d in records if topic == SNAPSHOTS]
-        if records:
-            self.start_ns, self.end_ns = records[0][0], records[-1][0]
+        if records and self._keyframes:
+            self.start_ns, self.end_ns = self._keyframes[0], records[-1][0]
 
     def close(self) -> None:
         f, self._file = self._file, None

@@ -15,7 +15,7 @@ import pytest
 from dsr.recording import Recording
 from dsr.zenoh.testing import free_port, wait_until
 
-from .procs import ROOT, AgentProc, Observer, reap
+from .procs import ROOT, AgentProc, Observer, cortex, reap
 
 pytest.importorskip("mcap")
 
@@ -71,17 +71,17 @@ def test_a_recording_of_live_agents_ends_with_the_live_graph(tmp_path: Path) -> 
     with Recording(path) as rec:
         assert rec.damaged is None and rec.graph == "rec" and len(rec.keyframes) >= 3
         assert rec.graph_at().state_digest() == live
-        mid = rec.graph_at((rec.start_ns + rec.end_ns) // 2)
-        value = mid.get_attr("heartbeat_1", "heartbeat")
-        assert 0 < value < rec.graph_at().get_attr("heartbeat_1", "heartbeat")
-    show = subprocess.run(
-        [sys.executable, "-m", "agents.cli", "graph", "dump", "--file", str(path), "--at", "0"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        stdin=subprocess.DEVNULL,
-    )
+
+        def beat_at(t: int | None) -> int:
+            g = rec.graph_at(t)
+            if not g.has_node("heartbeat_1"):
+                return 0
+            return int(g.get_attr("heartbeat_1", "heartbeat", 0))
+
+        times = [t for t, _ in rec.messages(rec.start_ns, None)]
+        first, mid, last = beat_at(rec.start_ns), beat_at(times[len(times) // 2]), beat_at(None)
+        assert first <= mid <= last and first + 30 <= last  # (1.5 s of 20 Hz beats, at least)
+    show = cortex("graph", "dump", "--file", str(path), "--at", "0")
     assert show.returncode == 0, show.stderr
     symbols = json.loads(show.stdout)["DSRModel"]["symbols"].values()
     assert any(n["name"] == "heartbeat_1" for n in symbols)
@@ -92,12 +92,5 @@ def test_record_refuses_what_it_cannot_do(tmp_path: Path) -> None:
     p = _cortex(port, "record", str(tmp_path / "x.mcap"), "--graph", "nobody", "--timeout", "0.5")
     _out, err = p.communicate(timeout=60)
     assert p.returncode != 0 and "no live graph 'nobody'" in err
-    bad = subprocess.run(
-        [sys.executable, "-m", "agents.cli", "graph", "show", "--file", str(tmp_path / "no.mcap")],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        stdin=subprocess.DEVNULL,
-    )
+    bad = cortex("graph", "show", "--file", str(tmp_path / "no.mcap"))
     assert bad.returncode != 0 and "no recording" in bad.stderr

@@ -76,6 +76,7 @@ def test_the_graph_at_every_instant_is_the_recording_replicas(tmp_path: Path) ->
         for t, digest in digests.items():
             assert rec.graph_at(t).state_digest() == digest, t
         assert rec.graph_at().state_digest() == list(digests.values())[-1]
+        assert rec.start_ns == rec.keyframes[0]
         with pytest.raises(RecordingError, match="before the recording's first snapshot"):
             rec.graph_at(rec.start_ns - 1)
 
