@@ -12,7 +12,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -27,17 +27,23 @@ __all__ = ["agents_table", "agreed", "inspector", "print_agents", "settle"]
 
 @contextmanager
 def inspector(
-    cfg: dict[str, Any], timeout: float, join: bool = True, read_only: bool = False
+    cfg: dict[str, Any],
+    timeout: float,
+    join: bool = True,
+    read_only: bool = False,
+    wrap: Callable[[ZenohTransport], Any] | None = None,
 ) -> Iterator[Graph]:
     """A replica for one command (no liveliness token, no agent node). ``read_only``: it
-    will not write, so it joins without making itself reachable (no HELLO)."""
+    will not write, so it joins without making itself reachable (no HELLO). ``wrap``: what
+    the replica's transport goes through (a recorder's tap)."""
     settings = ZenohSettings.from_mapping(cfg.get("zenoh", {}))
     session = open_session(settings)
     aid = cfg["agent"].get("id") or random.randrange(2**31, 2**32)
+    transport = ZenohTransport(session, cfg["graph"], presence=False)
     g = Graph(
         aid,
         cfg["graph"],
-        transport=ZenohTransport(session, cfg["graph"], presence=False),
+        transport=wrap(transport) if wrap is not None else transport,
         max_attr_bytes=int(float(cfg["max_attr_mb"]) * (1 << 20)),
         max_clock_drift=float(cfg["max_clock_drift_s"]),
     )

@@ -1,16 +1,15 @@
 """``cortex record FILE.mcap``: a replica of its own that records a live graph.
 
-It joins the graph like an inspector (no liveliness token, no agent node, no HELLO: recording
-changes nobody's view of who is alive), takes a snapshot at the start and a keyframe every
-``keyframe_s``, logs every replication message its replica receives (:mod:`dsr.recording`),
-and runs anti-entropy, so that what Zenoh dropped on the way is repaired and recorded too. It
-stops on Ctrl-C, SIGTERM or after ``seconds``, takes a last keyframe and ends the file.
-Progress goes to stderr every few seconds.
+It joins the graph as an inspector does (:func:`agents.inspect.inspector`: no liveliness token,
+no agent node, no HELLO: recording changes nobody's view of who is alive), takes a snapshot at
+the start and a keyframe every ``keyframe_s``, logs every replication message its replica
+receives (:mod:`dsr.recording`), and runs anti-entropy, so that what Zenoh dropped on the way is
+repaired and recorded too. It stops on Ctrl-C, SIGTERM or after ``seconds``, takes a last
+keyframe and ends the file. Progress goes to stderr every few seconds.
 """
 
 from __future__ import annotations
 
-import random
 import signal
 import sys
 import threading
@@ -18,10 +17,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dsr import Graph, JoinTimeout
+from agents.inspect import inspector
+from dsr import JoinTimeout
 from dsr.recording import KEYFRAME_S, Recorder
-from dsr.zenoh.session import ZenohSettings, open_session
-from dsr.zenoh.transport import ZenohTransport
 
 __all__ = ["PROGRESS_S", "record"]
 
@@ -43,47 +41,29 @@ def record(
         raise ValueError(f"--keyframe-s must be > 0, got {keyframe_s}")
     name = cfg["graph"]
     done = stop or threading.Event()
-    session = open_session(ZenohSettings.from_mapping(cfg.get("zenoh", {})))
     rec = Recorder(path, name)
-    g = None
     t0 = time.monotonic()
     try:
-        aid = cfg["agent"].get("id") or random.randrange(2**31, 2**32)
-        g = Graph(
-            aid,
-            name,
-            transport=rec.tap(ZenohTransport(session, name, presence=False)),
-            max_attr_bytes=int(float(cfg["max_attr_mb"]) * (1 << 20)),
-            max_clock_drift=float(cfg["max_clock_drift_s"]),
-        )
-        try:
-            g.join(timeout=timeout, reach=False)
-        except JoinTimeout:
-            raise SystemExit(
-                f"cortex record: no live graph {name!r} answered within {timeout} s"
-            ) from None
-        graph = g
-        rec.keyframe(graph.snapshot())
-        caps = graph.caps
-        assert caps is not None and caps.scheduler is not None
-        caps.scheduler.add_tick(keyframe_s, lambda: rec.keyframe(graph.snapshot()))
-        graph.start_anti_entropy(1.0)
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(sig, lambda *_: done.set())
-        print(f"cortex record: recording graph {name!r} into {path}", file=sys.stderr, flush=True)
-        deadline = None if seconds is None else t0 + seconds
-        while not done.is_set():
-            left = PROGRESS_S if deadline is None else min(PROGRESS_S, deadline - time.monotonic())
-            if left <= 0 or done.wait(left):
-                break
-            print(f"  {_figures(rec, t0)}", file=sys.stderr, flush=True)
-        rec.keyframe(graph.snapshot())  # (the end is a keyframe: seeking there is one read)
+        with inspector(cfg, timeout, read_only=True, wrap=rec.tap) as graph:
+            rec.keyframe(graph.snapshot())
+            caps = graph.caps
+            assert caps is not None and caps.scheduler is not None
+            caps.scheduler.add_tick(keyframe_s, lambda: rec.keyframe(graph.snapshot()))
+            graph.start_anti_entropy(1.0)
+            if threading.current_thread() is threading.main_thread():
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    signal.signal(sig, lambda *_: done.set())
+            print(
+                f"cortex record: recording graph {name!r} into {path}", file=sys.stderr, flush=True
+            )
+            _run(done, None if seconds is None else t0 + seconds, rec, t0)
+            rec.keyframe(graph.snapshot())  # (the end is a keyframe: seeking there is one read)
+    except JoinTimeout:
+        raise SystemExit(
+            f"cortex record: no live graph {name!r} answered within {timeout} s"
+        ) from None
     finally:
-        if g is not None:
-            g.close()
         rec.close()
-        session.close()
     out = {
         "file": str(path),
         "graph": name,
@@ -96,6 +76,15 @@ def record(
     written = f"{out['file_bytes']:,} bytes written"
     print(f"cortex record: {_figures(rec, t0)}; {written}", file=sys.stderr)
     return out
+
+
+def _run(done: threading.Event, deadline: float | None, rec: Recorder, t0: float) -> None:
+    """Until ``done`` or the (monotonic) deadline, the figures on stderr every PROGRESS_S."""
+    while True:
+        left = PROGRESS_S if deadline is None else min(PROGRESS_S, deadline - time.monotonic())
+        if left <= 0 or done.wait(left):
+            return
+        print(f"  {_figures(rec, t0)}", file=sys.stderr, flush=True)
 
 
 def _figures(rec: Recorder, t0: float) -> str:

@@ -293,10 +293,14 @@ class Recording:
             ):
                 return msg.log_time, msg.data
         except Exception as exc:  # noqa: BLE001 - mcap raises many kinds on damage
-            if self.damaged is None:
-                self.damaged = f"a damaged chunk: {exc}"
-                log.warning("%s: %s; read up to it", self.path, self.damaged)
+            self._damaged_chunk(exc)
         return None
+
+    def _damaged_chunk(self, exc: Exception) -> None:
+        """A damaged chunk inside a whole file: what comes before it stands (warned once)."""
+        if self.damaged is None:
+            self.damaged = f"a damaged chunk: {exc}"
+            log.warning("%s: %s; read up to it", self.path, self.damaged)
 
     def _iter(self, topic: str, t0: int | None, t1: int | None) -> Iterator[tuple[int, bytes]]:
         """(log time, data) on ``topic`` in ``(t0, t1]``, in log-time order."""
@@ -311,10 +315,7 @@ class Recording:
             ):
                 yield msg.log_time, msg.data
         except Exception as exc:  # noqa: BLE001 - mcap raises many kinds on damage
-            # a damaged chunk inside a whole file: what comes before it stands
-            if self.damaged is None:
-                self.damaged = f"a damaged chunk: {exc}"
-                log.warning("%s: %s; read up to it", self.path, self.damaged)
+            self._damaged_chunk(exc)
 
     def messages(self, t0: int | None = None, t1: int | None = None) -> Iterator[tuple[int, bytes]]:
         """The replication messages logged in ``(t0, t1]`` (ns; None: from the start / to

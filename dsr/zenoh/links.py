@@ -14,24 +14,15 @@ from __future__ import annotations
 
 import contextlib
 import socket
-import threading
 import time
-from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["linked", "remember_dialled", "wait_linked"]
+from dsr.zenoh.session import dialled
+
+__all__ = ["linked", "wait_linked"]
 
 PROBE_TIMEOUT_S = 0.25  # a listener accepts within a round trip; a silent host is not there
 _POLL_S = 0.01
-
-_dialled: dict[str, tuple[str, ...]] = {}
-_lock = threading.Lock()
-
-
-def remember_dialled(session: Any, endpoints: Sequence[str]) -> None:
-    """Record the endpoints ``session`` was opened to connect to."""
-    with _lock:
-        _dialled[str(session.zid())] = tuple(endpoints)
 
 
 def linked(session: Any) -> bool:
@@ -48,8 +39,7 @@ def wait_linked(session: Any, timeout: float) -> bool:
     ``timeout`` s; whether it has one."""
     if linked(session):
         return True
-    with _lock:
-        endpoints = _dialled.get(str(session.zid()), ())
+    endpoints = dialled(session)
     deadline = time.monotonic() + timeout
     if not any(_someone_at(ep, min(PROBE_TIMEOUT_S, timeout)) for ep in endpoints):
         return linked(session)

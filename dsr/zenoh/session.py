@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 from dsr.errors import DSRError
-from dsr.zenoh.links import remember_dialled
 
 __all__ = [
     "DEFAULT_RENDEZVOUS",
@@ -35,6 +34,7 @@ __all__ = [
     "ZenohSettings",
     "ZenohSetupError",
     "close_before_exit",
+    "dialled",
     "env_layer",
     "log_zenoh",
     "open_session",
@@ -304,6 +304,8 @@ def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> 
 # still open is closed just before the interpreter joins its threads (transports first).
 _open_sessions: list[Any] = []
 _open_closers: weakref.WeakSet[Any] = weakref.WeakSet()
+# the endpoints each open session dials, by id (the list above keeps those sessions alive)
+_dialled: dict[int, tuple[str, ...]] = {}
 _exit_hook = threading.Lock()
 _hooked = False
 
@@ -336,11 +338,22 @@ def _close_leftovers() -> None:
                 session.close()
 
 
-def _remember(session: Any) -> Any:
+def _remember(session: Any, endpoints: Sequence[str]) -> Any:
     _hook()
     with _exit_hook:
         _open_sessions[:] = [x for x in _open_sessions if not _closed(x)] + [session]
+        live = {id(x) for x in _open_sessions}
+        for gone in [k for k in _dialled if k not in live]:
+            del _dialled[gone]
+        _dialled[id(session)] = tuple(endpoints)
     return session
+
+
+def dialled(session: Any) -> tuple[str, ...]:
+    """The endpoints ``session`` was opened to connect to (none for a session closed since,
+    or opened elsewhere): what :func:`dsr.zenoh.links.wait_linked` probes."""
+    with _exit_hook:
+        return _dialled.get(id(session), ())
 
 
 def _closed(session: Any) -> bool:
@@ -373,8 +386,7 @@ def open_session(settings: ZenohSettings | None = None) -> Any:
         try:
             session = zenoh.open(_config(s, listen, conn))
             log.debug("zenoh %s session: listen %s, connect %s", s.mode, listen, conn)
-            remember_dialled(session, conn)
-            return _remember(session)
+            return _remember(session, conn)
         except ZenohSetupError:
             raise
         except Exception as exc:  # noqa: BLE001 - zenoh.ZError: the rendezvous port is taken, and so on

@@ -48,39 +48,34 @@ def reap(p: subprocess.Popen[Any], *, kill: bool = True) -> int:
     return int(p.returncode)
 
 
+def spawn(port: int, *args: str) -> subprocess.Popen[str]:
+    """``cortex ARGS`` started from the repository, meeting on rendezvous ``port``; its output
+    piped (text, unbuffered), no stdin."""
+    env = {
+        **os.environ,
+        "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
+        "PYTHONUNBUFFERED": "1",
+    }
+    return subprocess.Popen(
+        [sys.executable, "-m", "agents.cli", *args],
+        cwd=ROOT,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
 class AgentProc:
     """``cortex agent run`` in a child process; its stdout lines are read on a thread."""
 
     def __init__(self, kind: str, agent_id: int, graph: str, port: int, *sets: str) -> None:
-        env = {
-            **os.environ,
-            "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
-            "PYTHONUNBUFFERED": "1",
-        }
-        cmd = [
-            sys.executable,
-            "-m",
-            "agents.cli",
-            "agent",
-            "run",
-            kind,
-            "--id",
-            str(agent_id),
-            "--graph",
-            graph,
-        ]
+        cmd = ["agent", "run", kind, "--id", str(agent_id), "--graph", graph]
         for s in sets:
             cmd += ["--set", s]
         self.agent_id = agent_id
-        self.proc = subprocess.Popen(
-            cmd,
-            cwd=ROOT,
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        self.proc = spawn(port, *cmd)
         self.lines: queue.Queue[str] = queue.Queue()
         self.stderr: list[str] = []
         self._readers = [

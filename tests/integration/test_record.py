@@ -4,10 +4,7 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -15,22 +12,9 @@ import pytest
 from dsr.recording import Recording
 from dsr.zenoh.testing import free_port, wait_until
 
-from .procs import ROOT, AgentProc, Observer, cortex, reap
+from .procs import AgentProc, Observer, cortex, reap, spawn
 
 pytest.importorskip("mcap")
-
-
-def _cortex(port: int, *args: str) -> subprocess.Popen[str]:
-    env = {**os.environ, "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"}
-    return subprocess.Popen(
-        [sys.executable, "-m", "agents.cli", *args],
-        cwd=ROOT,
-        env=env,
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
 
 
 def test_a_recording_of_live_agents_ends_with_the_live_graph(tmp_path: Path) -> None:
@@ -40,7 +24,7 @@ def test_a_recording_of_live_agents_ends_with_the_live_graph(tmp_path: Path) -> 
         "heartbeat", 1, "rec", port, "join_timeout=0.3", "seed_world=kinova_table", "rate_hz=20"
     )
     beat.wait_ready()
-    recorder = _cortex(port, "record", str(path), "--graph", "rec", "--keyframe-s", "0.5")
+    recorder = spawn(port, "record", str(path), "--graph", "rec", "--keyframe-s", "0.5")
     obs = Observer("rec", port)
     try:
         obs.graph.join(timeout=10)
@@ -89,7 +73,7 @@ def test_a_recording_of_live_agents_ends_with_the_live_graph(tmp_path: Path) -> 
 
 def test_record_refuses_what_it_cannot_do(tmp_path: Path) -> None:
     port = free_port()
-    p = _cortex(port, "record", str(tmp_path / "x.mcap"), "--graph", "nobody", "--timeout", "0.5")
+    p = spawn(port, "record", str(tmp_path / "x.mcap"), "--graph", "nobody", "--timeout", "0.5")
     _out, err = p.communicate(timeout=60)
     assert p.returncode != 0 and "no live graph 'nobody'" in err
     bad = cortex("graph", "show", "--file", str(tmp_path / "no.mcap"))

@@ -405,7 +405,7 @@ EXPORTS: dict[str, list[str]] = {
     "dsr.zenoh.audit": ["ACL_TARGET", "AclLogParser", "Refusal", "RefusalLog", "audit_zenoh_log"],
     "dsr.zenoh.framing": ["BATCH", "FrameRejected", "SINGLE", "frame", "message_sender", "unframe"],
     "dsr.zenoh.keys": ["DEFAULT_PREFIX", "GraphKeys", "check_graph_name", "last_agent"],
-    "dsr.zenoh.links": ["linked", "remember_dialled", "wait_linked"],
+    "dsr.zenoh.links": ["linked", "wait_linked"],
     "dsr.zenoh.sender": [
         "DEFAULT_RATE_HZ",
         "INLINE_BURST",
@@ -420,6 +420,7 @@ EXPORTS: dict[str, list[str]] = {
         "ZenohSettings",
         "ZenohSetupError",
         "close_before_exit",
+        "dialled",
         "env_layer",
         "log_zenoh",
         "open_session",
