@@ -35,7 +35,7 @@ from dsr.owner import OwnerLoop
 from dsr.transport import BatchHandler, Handler
 from dsr.zenoh.framing import SINGLE, FrameRejected, message_sender, unframe
 from dsr.zenoh.keys import DEFAULT_PREFIX, GraphKeys, last_agent
-from dsr.zenoh.links import wait_linked
+from dsr.zenoh.links import PROBE_TIMEOUT_S, wait_linked
 from dsr.zenoh.sender import DEFAULT_RATE_HZ, Producer, Sender
 from dsr.zenoh.session import close_before_exit
 
@@ -265,10 +265,21 @@ class ZenohTransport:
         which ends as soon as every linked Zenoh node answered). A session not linked yet
         first waits while a link may be forming (:func:`dsr.zenoh.links.wait_linked`), so a
         fresh one does not take itself for alone; a session with nobody to dial returns at
-        once."""
-        found: set[int] = set()
+        once. A link just up carries the peers' tokens a round trip later (a query before
+        finds no route to them): an empty answer then is asked again, for a round trip's
+        bound (:data:`dsr.zenoh.links.PROBE_TIMEOUT_S`)."""
         deadline = time.monotonic() + timeout
-        wait_linked(self.session, timeout)
+        linked = wait_linked(self.session, timeout)
+        settled = min(deadline, time.monotonic() + PROBE_TIMEOUT_S)
+        found = self._ask_alive(deadline)
+        while linked and not found and time.monotonic() < settled:
+            time.sleep(0.02)
+            found = self._ask_alive(deadline)
+        return found
+
+    def _ask_alive(self, deadline: float) -> frozenset[int]:
+        """One liveliness query (until ``deadline``), with the tokens heard so far."""
+        found: set[int] = set()
         try:
             left = max(deadline - time.monotonic(), 0.05)
             for reply in self.session.liveliness().get(self.keys.alive_any, timeout=left):
