@@ -22,11 +22,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 from dsr import wire
+from dsr.clock import DEFAULT_MAX_CLOCK_DRIFT_S
 from dsr.errors import DSRError
 from dsr.graph import Graph
 from dsr.model import ChangeEvent
@@ -38,9 +39,11 @@ __all__ = [
     "MESSAGES",
     "PROFILE",
     "SNAPSHOTS",
+    "RecordedClock",
     "Recorder",
     "Recording",
     "RecordingError",
+    "feed",
 ]
 
 MESSAGES = "/cortex/messages"
@@ -51,6 +54,9 @@ KEYFRAME_S = 5.0
 # a chunk is the unit written, compressed and lost to a crash or damage: 256 KiB is under a
 # second of a busy graph's messages
 CHUNK_BYTES = 1 << 18
+# messages handed to a rebuilt graph at once span at most this much recorded time (far under
+# any clock drift bound: each is checked against the clock of one instant in its batch)
+BATCH_SPAN_NS = 1_000_000_000
 
 log = logging.getLogger("dsr.recording")
 
@@ -81,6 +87,7 @@ class Recorder:
         graph: str,
         clock: Callable[[], int] = time.time_ns,
         chunk_bytes: int = CHUNK_BYTES,
+        max_clock_drift: float = DEFAULT_MAX_CLOCK_DRIFT_S,
     ):
         m = _mcap()
         self.path = Path(path)
@@ -94,7 +101,13 @@ class Recorder:
         self._w = m.writer.Writer(self._file, chunk_size=chunk_bytes)
         self._w.start(profile=PROFILE, library="cortex-dsr")
         self._w.add_metadata(
-            "cortex", {"graph": graph, "wire_version": str(wire.VERSION), "encoding": ENCODING}
+            "cortex",
+            {
+                "graph": graph,
+                "wire_version": str(wire.VERSION),
+                "encoding": ENCODING,
+                "max_clock_drift_s": repr(float(max_clock_drift)),
+            },
         )
         self._messages = self._w.register_channel(MESSAGES, ENCODING, 0, {"graph": graph})
         self._snapshots = self._w.register_channel(SNAPSHOTS, ENCODING, 0, {"graph": graph})
@@ -177,6 +190,40 @@ class _BatchTap(_Tap):
         self._inner.set_batch_handler(logged)
 
 
+class RecordedClock:
+    """The wall clock of a graph rebuilt from a recording: the recorded instant it has reached
+    (ns; :func:`feed` sets it). A delta is checked against the clock of the replica that
+    received it (one stamped further back than the clock drift bound is stale), so a recording
+    read an hour later must be checked at its own instants, not at the reader's."""
+
+    def __init__(self, t: int = 0) -> None:
+        self.t = t
+
+    def __call__(self) -> int:
+        return self.t
+
+
+def feed(graph: Graph, clock: RecordedClock, items: Iterable[tuple[int, bytes]]) -> int:
+    """Hand ``graph`` (on ``clock``) the recorded (log time, message) ``items``, in batches
+    of at most :data:`BATCH_SPAN_NS` of recorded time, the clock at each batch's last log time:
+    what the recording's replica accepted then, it accepts. Returns how many it handed."""
+    batch: list[bytes] = []
+    first = 0
+    n = 0
+    for t, data in items:
+        if batch and t - first > BATCH_SPAN_NS:
+            graph.receive_many(batch)
+            batch = []
+        if not batch:
+            first = t
+        clock.t = max(clock.t, t)
+        batch.append(data)
+        n += 1
+    if batch:
+        graph.receive_many(batch)
+    return n
+
+
 class Recording:
     """A graph's recording, opened for reading (see the module doc). ``start_ns`` is the log
     time of its first snapshot (from there on the graph is known; messages logged while the
@@ -192,6 +239,7 @@ class Recording:
             raise RecordingError(f"no recording at {self.path}")
         self.damaged: str | None = None
         self.graph = ""
+        self.max_clock_drift_s = DEFAULT_MAX_CLOCK_DRIFT_S
         self._file: IO[bytes] | None = open(self.path, "rb")  # noqa: SIM115 - closed in close()
         self._reader: Any = None
         self._records: list[tuple[int, str, bytes]] | None = None
@@ -214,6 +262,7 @@ class Recording:
                 raise RecordingError(f"{self.path} holds no snapshot to start from")
             first = next(reader.iter_messages(topics=[SNAPSHOTS]))[2].log_time
             self.start_ns = max(self.start_ns, first)
+            self._read_metadata(reader)
         except RecordingError:
             raise
         except Exception as exc:  # noqa: BLE001 - mcap raises many kinds on damage
@@ -224,6 +273,18 @@ class Recording:
                 raise RecordingError(
                     f"{self.path} holds no snapshot to start from" + self._why()
                 ) from None
+
+    def _read_metadata(self, reader: Any) -> None:
+        """The recorder's settings from the ``cortex`` metadata record (defaults without)."""
+        for rec in reader.iter_metadata():
+            if rec.name == "cortex":
+                self.graph = self.graph or rec.metadata.get("graph", "")
+                try:
+                    drift = float(rec.metadata.get("max_clock_drift_s", "nan"))
+                except ValueError:
+                    drift = float("nan")
+                if drift > 0:
+                    self.max_clock_drift_s = drift
 
     def _why(self) -> str:
         return f" ({self.damaged})" if self.damaged else ""
@@ -252,6 +313,11 @@ class Recording:
                 f"{(records[-1][0] - records[0][0]) / 1e9:.3f} s in: {exc}"
             )
         log.warning("%s: %s; read up to there", self.path, self.damaged)
+        try:
+            self._file.seek(0)
+            self._read_metadata(NonSeekingReader(self._file, validate_crcs=True))
+        except Exception:  # noqa: BLE001, S110 - damaged past the metadata: the defaults stand
+            pass
         records.sort(key=lambda r: r[0])
         self._records = records
         self._keyframes = [t for t, topic, _d in records if topic == SNAPSHOTS]
@@ -276,9 +342,10 @@ class Recording:
             return list(self._keyframes)
         return [t for t, _data in self._iter(SNAPSHOTS, None, None)]
 
-    def _keyframe_before(self, at: int) -> tuple[int, bytes] | None:
-        """The last snapshot logged at or before ``at``: an indexed file reads backwards from
-        ``at`` through the chunks until it meets one (a seek is a few chunks' read)."""
+    def keyframe_at(self, at: int) -> tuple[int, bytes] | None:
+        """The last snapshot logged at or before ``at`` (ns), with its log time (None: none
+        is): an indexed file reads backwards from ``at`` through the chunks until it meets one
+        (a seek is a few chunks' read)."""
         if self._records is not None:
             from bisect import bisect_right
 
@@ -324,31 +391,42 @@ class Recording:
 
     def graph_at(self, at: int | None = None) -> Graph:
         """A local graph as the recorder's replica had it at ``at`` (ns; None: the end)."""
-        at = self.end_ns if at is None else at
-        found = self._keyframe_before(at)
+        g, _clock = self._rebuilt(self.end_ns if at is None else at)
+        return g
+
+    def replica(self, at: int, graph: Graph, clock: RecordedClock) -> int:
+        """Bring ``graph`` (an empty replica on ``clock``) to the state the recording's replica
+        had at ``at``: the keyframe before it, then the messages after that keyframe up to
+        ``at`` (from the keyframe's own instant on: a message logged with it may be newer than
+        it, and one it holds changes nothing). Returns the keyframe's log time."""
+        found = self.keyframe_at(at)
         if found is None:
             raise RecordingError(
                 f"{at} is before the recording's first snapshot (it starts at {self.start_ns}, "
                 f"{(self.start_ns - at) / 1e9:.3f} s later)"
             )
         kf, snap = found
-        g = Graph(0, self.graph or "world")
-        g.receive(snap)
-        # (from the keyframe's own instant on: a message logged with it may be newer than it,
-        # and one it holds changes nothing)
-        batch = [data for _t, data in self.messages(kf - 1, at)]
-        if batch:
-            g.receive_many(batch)
-        return g
+        clock.t = kf
+        graph.receive(snap)
+        feed(graph, clock, self.messages(kf - 1, at))
+        clock.t = max(clock.t, at)
+        return kf
+
+    def _rebuilt(self, at: int) -> tuple[Graph, RecordedClock]:
+        clock = RecordedClock()
+        g = Graph(0, self.graph or "world", clock=clock, max_clock_drift=self.max_clock_drift_s)
+        self.replica(at, g, clock)
+        return g, clock
 
     def changes(self, t0: int, t1: int) -> Iterator[tuple[int, ChangeEvent]]:
         """The change events of the graph between ``t0`` and ``t1`` (ns), each with the log
         time of the message that made it: the graph at ``t0``, then each message after it."""
-        g = self.graph_at(t0)
+        g, clock = self._rebuilt(t0)
         seen: list[ChangeEvent] = []
         sub = g.subscribe(seen.append)
         try:
             for t, data in self.messages(t0, t1):
+                clock.t = max(clock.t, t)
                 g.receive(data)
                 for ev in seen:
                     yield t, ev

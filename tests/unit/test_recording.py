@@ -35,9 +35,10 @@ def _record(
     by the recorder's clock time."""
     hub = Hub(seed=5)
     clock = Clock()
-    w = Graph(1, transport=hub.transport())
+    # (every replica on the fake clock, years back: a recording is read long after it was made)
+    w = Graph(1, transport=hub.transport(), clock=clock)
     rec = Recorder(path, "rec", clock=clock, chunk_bytes=chunk_bytes)
-    r = Graph(2, transport=rec.tap(hub.transport()))
+    r = Graph(2, transport=rec.tap(hub.transport()), clock=clock)
     rng = random.Random(7)
     digests: dict[int, str] = {}
     try:
