@@ -211,7 +211,7 @@ def cmd_graph(args: argparse.Namespace) -> int:
             except DSRError:
                 pass  # nobody there yet: this replica seeds the graph
             ins.load(g, args.args[0], args.register_types)
-            _linger(g)
+            ins.linger(g)
         return 0
     with ins.inspector(cfg, args.timeout, read_only=args.action != "set") as g:
         if args.action == "show":
@@ -224,7 +224,7 @@ def cmd_graph(args: argparse.Namespace) -> int:
             if len(args.args) != 3:
                 raise SystemExit("cortex graph set NODE ATTR VALUE")
             ins.set_attr(g, *args.args)
-            _linger(g)
+            ins.linger(g)
     return 0
 
 
@@ -268,6 +268,23 @@ def cmd_record(args: argparse.Namespace) -> int:
         )  # fmt: skip
     except (RecordingError, ValueError) as exc:
         raise SystemExit(f"cortex record: {exc}") from None
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from agents.replay import replay
+    from dsr.recording import RecordingError
+
+    cfg = _net_config(args)
+    try:
+        out = replay(
+            cfg, Path(args.file), timeout=args.timeout, into=args.graph, speed=args.speed,
+            t_from=args.t_from, t_to=args.t_to, hold=args.hold,
+        )  # fmt: skip
+    except (RecordingError, ValueError) as exc:
+        raise SystemExit(f"cortex replay: {exc}") from None
     if args.json:
         print(json.dumps(out))
     return 0
@@ -372,31 +389,10 @@ def _mission_every(args: argparse.Namespace) -> int:
             )
         if words:
             g.set_attr("mind", "mission_schedule", json.dumps(entries))
-            _linger(g)
+            ins.linger(g)
         for e in entries:
             print(f"every {e['every_s']:g} s: {e['text']}")
     return 0
-
-
-def _linger(g: Graph, timeout: float = 2.0) -> None:
-    """Wait until a live peer holds what this short-lived replica wrote (bounded)."""
-    import time
-
-    caps = g.caps
-    deadline = time.monotonic() + timeout
-    seen: set[int] = set()
-    while time.monotonic() < deadline and caps is not None:
-        peers = caps.transport.peers()
-        if peers and seen >= peers:
-            return
-        for p in peers - seen:
-            blob = caps.snapshots.fetch_snapshot(p, 1.0) if caps.snapshots else None
-            if blob is not None:
-                other = Graph(0)
-                other.receive(blob)
-                if other.state_digest() == g.state_digest():
-                    seen.add(p)
-        time.sleep(0.02)
 
 
 def cmd_certs(args: argparse.Namespace) -> int:
@@ -462,8 +458,10 @@ def cmd_router(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_net(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--graph", help="graph name (default: the config's, else 'world')")
+def _add_net(
+    p: argparse.ArgumentParser, graph_help: str = "graph name (default: the config's, else 'world')"
+) -> None:
+    p.add_argument("--graph", help=graph_help)
     p.add_argument("--config", help="a TOML config file")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a setting")
     p.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for a peer")
@@ -542,6 +540,28 @@ def build_parser() -> argparse.ArgumentParser:
     record.add_argument("--json", action="store_true", help="print the figures as JSON")
     _add_net(record)
     record.set_defaults(func=cmd_record)
+
+    play = sub.add_parser(
+        "replay", help="play a recording into a live graph (a new one: <recorded>_replay)"
+    )
+    play.add_argument("file", help="the recording to play (FILE.mcap, from cortex record)")
+    play.add_argument(
+        "--speed", type=float, default=1.0, metavar="X", help="times the recorded pace"
+    )
+    play.add_argument(
+        "--from",
+        dest="t_from",
+        type=float,
+        metavar="S",
+        help="start at S seconds into the recording",
+    )
+    play.add_argument("--to", dest="t_to", type=float, metavar="S", help="end at S seconds into it")
+    play.add_argument(
+        "--hold", action="store_true", help="keep serving the graph once played, until Ctrl-C"
+    )
+    play.add_argument("--json", action="store_true", help="print the figures as JSON")
+    _add_net(play, "the graph to play into, one nobody runs (default: <recorded>_replay)")
+    play.set_defaults(func=cmd_replay)
 
     agents = sub.add_parser("agents", help="list the live agents of a graph")
     agents.add_argument("--json", action="store_true")

@@ -22,7 +22,7 @@ from dsr.world import dump_world, load_world
 from dsr.zenoh.session import ZenohSettings, open_session
 from dsr.zenoh.transport import ZenohTransport
 
-__all__ = ["agents_table", "agreed", "inspector", "print_agents", "settle"]
+__all__ = ["agents_table", "agreed", "inspector", "linger", "print_agents", "settle"]
 
 
 @contextmanager
@@ -67,6 +67,30 @@ def settle(g: Graph, timeout: float) -> None:
         listed = {n.get("agent_id") for n in g.nodes("agent")}
         if listed <= set(g.transport.peers()):
             return
+        time.sleep(0.02)
+
+
+def linger(g: Graph, timeout: float = 2.0) -> None:
+    """Wait until every live peer holds what this short-lived replica holds (bounded by
+    ``timeout``), offering its digest again while one does not (what a peer lacks of the
+    entries it did not write comes by anti-entropy)."""
+    caps = g.caps
+    deadline = time.monotonic() + timeout
+    seen: set[int] = set()
+    digest = g.state_digest()
+    while caps is not None and caps.snapshots is not None and time.monotonic() < deadline:
+        peers = caps.transport.peers()
+        if peers and seen >= peers:
+            return
+        for p in peers - seen:
+            blob = caps.snapshots.fetch_snapshot(p, 1.0)
+            if blob is not None:
+                other = Graph(0)
+                other.receive(blob)
+                if other.state_digest() == digest:
+                    seen.add(p)
+        if seen < peers:
+            g.anti_entropy()
         time.sleep(0.02)
 
 

@@ -38,11 +38,11 @@ __all__ = [
     "KEYFRAME_S",
     "MESSAGES",
     "PROFILE",
-    "SNAPSHOTS",
     "RecordedClock",
     "Recorder",
     "Recording",
     "RecordingError",
+    "SNAPSHOTS",
     "feed",
 ]
 
@@ -316,7 +316,7 @@ class Recording:
         try:
             self._file.seek(0)
             self._read_metadata(NonSeekingReader(self._file, validate_crcs=True))
-        except Exception:  # noqa: BLE001, S110 - damaged past the metadata: the defaults stand
+        except Exception:  # noqa: BLE001 - damaged past the metadata: the defaults stand
             pass
         records.sort(key=lambda r: r[0])
         self._records = records

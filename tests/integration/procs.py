@@ -20,8 +20,11 @@ from dsr.zenoh.transport import ZenohTransport
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def cortex(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    """``cortex ARGS`` run to its end from the repository, output captured, no stdin."""
+def cortex(
+    *args: str, timeout: float = 120, port: int | None = None
+) -> subprocess.CompletedProcess[str]:
+    """``cortex ARGS`` run to its end from the repository, output captured, no stdin; with
+    ``port``, meeting on that rendezvous port (as :func:`spawn`)."""
     return subprocess.run(
         [sys.executable, "-m", "agents.cli", *args],
         cwd=ROOT,
@@ -29,6 +32,7 @@ def cortex(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]
         text=True,
         timeout=timeout,
         stdin=subprocess.DEVNULL,
+        env=None if port is None else _env(port),
     )
 
 
@@ -48,18 +52,21 @@ def reap(p: subprocess.Popen[Any], *, kill: bool = True) -> int:
     return int(p.returncode)
 
 
-def spawn(port: int, *args: str) -> subprocess.Popen[str]:
-    """``cortex ARGS`` started from the repository, meeting on rendezvous ``port``; its output
-    piped (text, unbuffered), no stdin."""
-    env = {
+def _env(port: int) -> dict[str, str]:
+    return {
         **os.environ,
         "CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}",
         "PYTHONUNBUFFERED": "1",
     }
+
+
+def spawn(port: int, *args: str) -> subprocess.Popen[str]:
+    """``cortex ARGS`` started from the repository, meeting on rendezvous ``port``; its output
+    piped (text, unbuffered), no stdin."""
     return subprocess.Popen(
         [sys.executable, "-m", "agents.cli", *args],
         cwd=ROOT,
-        env=env,
+        env=_env(port),
         stdin=subprocess.DEVNULL,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

@@ -1,14 +1,20 @@
 """``cortex record`` on a live graph of agent processes, read back with ``dsr.recording`` and
-``cortex graph show --file``: real Zenoh sessions on loopback."""
+``cortex graph show --file``, and played into another graph with ``cortex replay``: real
+Zenoh sessions on loopback."""
 
 from __future__ import annotations
 
 import json
+import queue
+import shutil
 import signal
+import subprocess
+import threading
 from pathlib import Path
 
 import pytest
 
+from dsr import Graph
 from dsr.recording import Recording
 from dsr.zenoh.testing import free_port, wait_until
 
@@ -17,9 +23,12 @@ from .procs import AgentProc, Observer, cortex, reap, spawn
 pytest.importorskip("mcap")
 
 
-def test_a_recording_of_live_agents_ends_with_the_live_graph(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """A recording of a heartbeat agent (20 Hz) on a seeded world, ended once the graph is
+    quiet, and the digest a live replica held at its end."""
     port = free_port()
-    path = tmp_path / "live.mcap"
+    path = tmp_path_factory.mktemp("record") / "live.mcap"
     beat = AgentProc(
         "heartbeat", 1, "rec", port, "join_timeout=0.3", "seed_world=kinova_table", "rate_hz=20"
     )
@@ -30,18 +39,9 @@ def test_a_recording_of_live_agents_ends_with_the_live_graph(tmp_path: Path) -> 
         obs.graph.join(timeout=10)
         assert recorder.stderr is not None
         assert "recording graph 'rec'" in recorder.stderr.readline()
-
-        def beats() -> int:
-            n = (
-                obs.graph.get_attr("heartbeat_1", "heartbeat", None)
-                if obs.graph.has_node("heartbeat_1")
-                else None
-            )
-            return int(n or 0)
-
-        wait_until(lambda: beats() >= 20, 20, "the observer sees the heartbeat")
-        first = beats()
-        wait_until(lambda: beats() >= first + 30, 20, "1.5 s more of beats")
+        wait_until(lambda: _beats(obs.graph) >= 20, 20, "the observer sees the heartbeat")
+        first = _beats(obs.graph)
+        wait_until(lambda: _beats(obs.graph) >= first + 30, 20, "1.5 s more of beats")
         beat.stop()  # quiet from here: the heartbeat's last value, its node taken off
         wait_until(lambda: not obs.graph.has_node("agent_1"), 20, "the agent gone from the graph")
         live = obs.graph.state_digest()
@@ -52,15 +52,22 @@ def test_a_recording_of_live_agents_ends_with_the_live_graph(tmp_path: Path) -> 
         reap(recorder)
         obs.close()
         beat.stop()
+    return path, live
+
+
+def _beats(g: Graph) -> int:
+    n = g.get_attr("heartbeat_1", "heartbeat", None) if g.has_node("heartbeat_1") else None
+    return int(n or 0)
+
+
+def test_a_recording_of_live_agents_ends_with_the_live_graph(recorded: tuple[Path, str]) -> None:
+    path, live = recorded
     with Recording(path) as rec:
         assert rec.damaged is None and rec.graph == "rec" and len(rec.keyframes) >= 3
         assert rec.graph_at().state_digest() == live
 
         def beat_at(t: int | None) -> int:
-            g = rec.graph_at(t)
-            if not g.has_node("heartbeat_1"):
-                return 0
-            return int(g.get_attr("heartbeat_1", "heartbeat", 0))
+            return _beats(rec.graph_at(t))
 
         times = [t for t, _ in rec.messages(rec.start_ns, None)]
         first, mid, last = beat_at(rec.start_ns), beat_at(times[len(times) // 2]), beat_at(None)
@@ -78,3 +85,118 @@ def test_record_refuses_what_it_cannot_do(tmp_path: Path) -> None:
     assert p.returncode != 0 and "no live graph 'nobody'" in err
     bad = cortex("graph", "show", "--file", str(tmp_path / "no.mcap"))
     assert bad.returncode != 0 and "no recording" in bad.stderr
+
+
+class _Lines:
+    """A child's stderr lines, read on a thread (a wait for one is bounded)."""
+
+    def __init__(self, p: subprocess.Popen[str]) -> None:
+        self.q: queue.Queue[str] = queue.Queue()
+        self.all: list[str] = []
+        assert p.stderr is not None
+        stream = p.stderr
+
+        def read() -> None:
+            for line in stream:
+                self.all.append(line)
+                self.q.put(line)
+
+        self.thread = threading.Thread(target=read, daemon=True)
+        self.thread.start()
+
+    def wait_for(self, text: str, timeout: float = 30) -> str:
+        try:
+            while text not in (line := self.q.get(timeout=timeout)):
+                pass
+        except queue.Empty:
+            raise AssertionError(f"no line with {text!r}; stderr: {''.join(self.all)}") from None
+        return line
+
+
+def test_a_replay_ends_with_the_recorded_graph_in_a_replica_that_joined(
+    recorded: tuple[Path, str],
+) -> None:
+    path, live = recorded
+    with Recording(path) as rec:
+        n_messages = sum(1 for _ in rec.messages(rec.start_ns, None))
+    port = free_port()
+    player = spawn(port, "replay", str(path), "--speed", "2", "--hold", "--json")
+    lines = _Lines(player)
+    obs: Observer | None = None
+    try:
+        assert "into graph 'rec_replay' at x2" in lines.wait_for("playing")
+        obs = Observer("rec_replay", port, presence=True)
+        # (it answers no HELLO for the recorded agents: a replica that reaches them waits)
+        obs.graph.join(timeout=10, reach=False)
+        seen: list[int] = []
+
+        def caught_up() -> bool:
+            assert obs is not None
+            seen.append(_beats(obs.graph))
+            return obs.graph.state_digest() == live
+
+        wait_until(caught_up, 30, "the joined replica holds the recorded graph's end")
+        # played at its pace, not handed over at once: the beats came one after the other
+        assert seen == sorted(seen) and len(set(seen)) >= 5, seen
+        lines.wait_for("holding graph 'rec_replay'")
+        player.send_signal(signal.SIGINT)
+        out, _err = player.communicate(timeout=30)
+        assert player.returncode == 0, "".join(lines.all)
+    finally:
+        reap(player)
+        if obs is not None:
+            obs.close()
+    figures = json.loads(out)
+    assert figures["digest"] == live and figures["into"] == "rec_replay"
+    assert figures["messages"] == n_messages and figures["damaged"] is None
+
+
+def test_a_replayed_window_ends_with_the_graph_at_its_end(recorded: tuple[Path, str]) -> None:
+    path, _live = recorded
+    port = free_port()
+    res = cortex(
+        "replay", str(path), "--from", "0.5", "--to", "2", "--speed", "4", "--json", port=port
+    )
+    assert res.returncode == 0, res.stderr
+    figures = json.loads(res.stdout)
+    with Recording(path) as rec:
+        at_end = rec.graph_at(rec.start_ns + 2_000_000_000)
+    assert figures["digest"] == at_end.state_digest() and figures["reached_s"] == 2.0
+    assert "no other replica holds graph 'rec_replay'" in res.stderr
+
+
+def test_a_damaged_recording_replays_up_to_the_damage(
+    recorded: tuple[Path, str], tmp_path: Path
+) -> None:
+    path, _live = recorded
+    cut = tmp_path / "cut.mcap"
+    shutil.copy(path, cut)
+    with open(cut, "r+b") as f:
+        f.truncate(int(path.stat().st_size * 0.6))
+    res = cortex("replay", str(cut), "--speed", "8", "--json", port=free_port())
+    assert res.returncode == 0, res.stderr
+    assert "stopped there" in res.stderr
+    figures = json.loads(res.stdout)
+    with Recording(cut) as rec:
+        readable = rec.graph_at(rec.end_ns).state_digest()
+    assert figures["damaged"] and figures["digest"] == readable
+
+
+def test_replay_refuses_what_it_cannot_do(recorded: tuple[Path, str]) -> None:
+    path, _live = recorded
+    port = free_port()
+    busy = Observer("busy", port, presence=True)
+    try:
+        res = cortex("replay", str(path), "--graph", "busy", "--json", port=port)
+        assert res.returncode != 0 and "graph 'busy' is live" in res.stderr
+    finally:
+        busy.close()
+    for args, why in (
+        (["--from", "99"], "--from 99.0 is outside the recording"),
+        (["--from", "2", "--to", "1"], "--to 1.0 is before --from 2.0"),
+        (["--speed", "0"], "--speed must be a finite number > 0"),
+    ):
+        res = cortex("replay", str(path), *args, "--json", port=port)
+        assert res.returncode != 0 and why in res.stderr, res.stderr
+    res = cortex("replay", str(path.with_name("none.mcap")), "--json", port=port)
+    assert res.returncode != 0 and "no recording" in res.stderr

@@ -130,7 +130,8 @@ EXPORTS: dict[str, list[str]] = {
     "agents.experiments.sweep": ["Axis", "SweepError", "parse_axis", "run_sweep"],
     "agents.hand_detector": ["HandDetectorAgent"],
     "agents.record": ["PROGRESS_S", "record"],
-    "agents.inspect": ["agents_table", "agreed", "inspector", "print_agents", "settle"],
+    "agents.replay": ["BATCH_MAX", "OFFER_S", "PROGRESS_S", "replay", "replay_name"],
+    "agents.inspect": ["agents_table", "agreed", "inspector", "linger", "print_agents", "settle"],
     "agents.launch": [
         "AgentSpec",
         "HostSpec",
@@ -389,10 +390,12 @@ EXPORTS: dict[str, list[str]] = {
         "KEYFRAME_S",
         "MESSAGES",
         "PROFILE",
+        "RecordedClock",
         "Recorder",
         "Recording",
         "RecordingError",
         "SNAPSHOTS",
+        "feed",
     ],
     "dsr.zenoh": [
         "GraphKeys",
