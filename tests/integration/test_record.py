@@ -10,10 +10,12 @@ import shutil
 import signal
 import subprocess
 import threading
+import time
 from pathlib import Path
 
 import pytest
 
+from agents._demo_procs import DemoRun
 from dsr import Graph
 from dsr.recording import Recording
 from dsr.zenoh.testing import free_port, wait_until
@@ -200,3 +202,81 @@ def test_replay_refuses_what_it_cannot_do(recorded: tuple[Path, str]) -> None:
         assert res.returncode != 0 and why in res.stderr, res.stderr
     res = cortex("replay", str(path.with_name("none.mcap")), "--json", port=port)
     assert res.returncode != 0 and "no recording" in res.stderr
+
+
+def _stable_spans(trace: list[tuple[int, str]], end: int, at_least_ns: int) -> list[int]:
+    """The middles of the spans of at least ``at_least_ns`` over which a replica's digest
+    (sampled as ``(time ns, digest)`` on each change) did not change."""
+    spans = [*zip(trace, [*trace[1:], (end, "")], strict=True)]
+    return [(a[0] + b[0]) // 2 for a, b in spans if b[0] - a[0] >= at_least_ns]
+
+
+def test_the_demo_agents_recorded_and_replayed_end_with_the_live_graph(tmp_path: Path) -> None:
+    """The demo's agents (the arm at 5 Hz with 3 cubes, the scene estimator, the simulation
+    handler) recorded while they work: at instants when a test replica's graph stood still
+    for 0.1 s, the recording's graph then is that replica's; once the agents have stopped,
+    the recording ends with the live graph, and so does its replay in another graph."""
+    run = DemoRun()
+    path = tmp_path / "demo.mcap"
+    recorder: subprocess.Popen[str] | None = None
+    trace: list[tuple[int, str]] = []
+    try:
+        assert run.keeper("demo", "kinova_table") is not None
+        recorder = spawn(run.port, "record", str(path), "--graph", "demo", "--keyframe-s", "1")
+        workers = [
+            run.start(*a)
+            for a in (
+                ("arm-controller", "--id", "4", "--graph", "demo", "--set", "rate_hz=5",
+                 "--set", "params.cubes=3", "--set", "params.seed=11"),
+                ("scene-estimator", "--id", "5", "--graph", "demo"),
+                ("simulation-handler", "--id", "2", "--graph", "demo"),
+            )
+        ]  # fmt: skip
+        assert all(w is not None for w in workers), [p.log_tail() for p in run.procs]
+        g = run.observe(3)
+
+        def sampled() -> bool:
+            d = g.state_digest()
+            if not trace or trace[-1][1] != d:
+                trace.append((time.time_ns(), d))
+            return g.has_node("cube_2") and len(trace) > 60
+
+        wait_until(sampled, 60, "the agents at work (3 cubes, 60 changes seen)")
+        middles = _stable_spans(trace, time.time_ns(), 100_000_000)
+        for w in workers:
+            assert w is not None
+            w.stop()
+        wait_until(
+            lambda: not any(g.has_node(f"agent_{i}") for i in (2, 4, 5)), 20, "the agents gone"
+        )
+        wait_until(lambda: (sampled() or True) and trace[-1][0] < time.time_ns() - 500_000_000,
+                   20, "the graph still for 0.5 s")  # fmt: skip
+        live = g.state_digest()
+        recorder.send_signal(signal.SIGINT)
+        _out, err = recorder.communicate(timeout=30)
+        assert recorder.returncode == 0, err
+    finally:
+        if recorder is not None:
+            reap(recorder)
+        run.close()
+    assert len(middles) >= 3, trace
+    with Recording(path) as rec:
+        assert rec.damaged is None and rec.graph_at().state_digest() == live
+        held = dict(trace)
+        at = {t: next(d for s, d in reversed(trace) if s <= t) for t in middles}
+        for t, digest in at.items():
+            assert rec.graph_at(t).state_digest() == digest, (t, held.get(t))
+    port = free_port()
+    player = spawn(port, "replay", str(path), "--speed", "4", "--hold")
+    lines = _Lines(player)
+    obs: Observer | None = None
+    try:
+        lines.wait_for("into graph 'demo_replay'")
+        obs = Observer("demo_replay", port, presence=True)
+        obs.graph.join(timeout=10, reach=False)
+        lines.wait_for("holding graph 'demo_replay'", 60)
+        wait_until(lambda: obs is not None and obs.graph.state_digest() == live, 30, "replayed")
+    finally:
+        reap(player)
+        if obs is not None:
+            obs.close()
