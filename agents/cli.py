@@ -264,7 +264,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     try:
         out = record(
             cfg, Path(args.file), timeout=args.timeout, seconds=args.seconds,
-            keyframe_s=args.keyframe_s,
+            keyframe_s=args.keyframe_s, streams=args.streams,
         )  # fmt: skip
     except (RecordingError, ValueError) as exc:
         raise SystemExit(f"cortex record: {exc}") from None
@@ -536,6 +536,9 @@ def build_parser() -> argparse.ArgumentParser:
     record.add_argument("--seconds", type=float, help="stop after S seconds (default: Ctrl-C)")
     record.add_argument(
         "--keyframe-s", type=float, default=5.0, help="a full snapshot every N s (default 5)"
+    )
+    record.add_argument(
+        "--streams", action="store_true", help="also the camera streams, as Foxglove images"
     )
     record.add_argument("--json", action="store_true", help="print the figures as JSON")
     _add_net(record)

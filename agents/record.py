@@ -24,6 +24,7 @@ from dsr.recording import KEYFRAME_S, Recorder
 __all__ = ["PROGRESS_S", "record"]
 
 PROGRESS_S = 5.0
+VIEWS_S = 0.02  # the Foxglove transforms and scene are written at most this often (50 Hz)
 
 
 def record(
@@ -33,6 +34,7 @@ def record(
     timeout: float,
     seconds: float | None = None,
     keyframe_s: float = KEYFRAME_S,
+    streams: bool = False,
     stop: threading.Event | None = None,
 ) -> dict[str, Any]:
     """Record graph ``cfg["graph"]`` into ``path`` until ``stop`` is set (or Ctrl-C /
@@ -45,19 +47,31 @@ def record(
     t0 = time.monotonic()
     try:
         with inspector(cfg, timeout, read_only=True, wrap=rec.tap) as graph:
-            rec.keyframe(graph.snapshot())
+
+            def keyframe() -> None:
+                rec.keyframe(graph.snapshot())
+                rec.views(graph, whole=True)
+
+            rec.follow(graph)
+            keyframe()
             caps = graph.caps
             assert caps is not None and caps.scheduler is not None
-            caps.scheduler.add_tick(keyframe_s, lambda: rec.keyframe(graph.snapshot()))
+            caps.scheduler.add_tick(keyframe_s, keyframe)
+            caps.scheduler.add_tick(VIEWS_S, lambda: rec.views(graph))
             graph.start_anti_entropy(1.0)
+            tap = _streams(graph, rec) if streams else None
             if threading.current_thread() is threading.main_thread():
                 for sig in (signal.SIGINT, signal.SIGTERM):
                     signal.signal(sig, lambda *_: done.set())
             print(
                 f"cortex record: recording graph {name!r} into {path}", file=sys.stderr, flush=True
             )
-            _run(done, None if seconds is None else t0 + seconds, rec, t0)
-            rec.keyframe(graph.snapshot())  # (the end is a keyframe: seeking there is one read)
+            try:
+                _run(done, None if seconds is None else t0 + seconds, rec, t0)
+            finally:
+                if tap is not None:
+                    tap.close()
+            keyframe()  # (the end is a keyframe: seeking there is one read)
     except JoinTimeout:
         raise SystemExit(
             f"cortex record: no live graph {name!r} answered within {timeout} s"
@@ -69,6 +83,7 @@ def record(
         "graph": name,
         "messages": rec.messages,
         "keyframes": rec.keyframes,
+        "images": rec.images,
         "bytes_in": rec.bytes,
         "file_bytes": path.stat().st_size if path.exists() else 0,
         "seconds": time.monotonic() - t0,
@@ -76,6 +91,17 @@ def record(
     written = f"{out['file_bytes']:,} bytes written"
     print(f"cortex record: {_figures(rec, t0)}; {written}", file=sys.stderr)
     return out
+
+
+def _streams(graph: Any, rec: Recorder) -> Any:
+    """Every camera stream of the graph into the recording, as Foxglove images."""
+    from dsr.zenoh.streams import StreamsTap
+
+    return StreamsTap(
+        graph.transport.session,
+        graph.name,
+        lambda node, _stream, frame: rec.frame(node, frame.arrays, frame.timestamp_ns),
+    )
 
 
 def _run(done: threading.Event, deadline: float | None, rec: Recorder, t0: float) -> None:
@@ -90,5 +116,5 @@ def _run(done: threading.Event, deadline: float | None, rec: Recorder, t0: float
 def _figures(rec: Recorder, t0: float) -> str:
     return (
         f"{time.monotonic() - t0:.0f} s: {rec.messages:,} messages, {rec.keyframes} keyframes, "
-        f"{rec.bytes / 1e6:.1f} MB received"
+        f"{rec.images} images, {rec.bytes / 1e6:.1f} MB received"
     )

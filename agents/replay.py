@@ -127,8 +127,8 @@ def _play(
     on_ready: Any,
     target: str,
 ) -> dict[str, Any]:
-    t0 = rec.start_ns + int(a * 1e9)
-    t1 = rec.start_ns + int(b * 1e9)
+    t0 = rec.start_ns + round(a * 1e9)
+    t1 = rec.start_ns + round(b * 1e9)
     rec.replica(t0, g, clock)
     g.start_anti_entropy(1.0)
     if threading.current_thread() is threading.main_thread():

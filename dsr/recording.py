@@ -22,15 +22,15 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from dsr import wire
+from dsr import foxglove, wire
 from dsr.clock import DEFAULT_MAX_CLOCK_DRIFT_S
 from dsr.errors import DSRError
-from dsr.graph import Graph
-from dsr.model import ChangeEvent
+from dsr.graph import Graph, Subscription
+from dsr.model import ChangeEvent, EdgeKey, EventKind
 
 __all__ = [
     "CHUNK_BYTES",
@@ -38,16 +38,20 @@ __all__ = [
     "KEYFRAME_S",
     "MESSAGES",
     "PROFILE",
+    "SCENE",
+    "SNAPSHOTS",
+    "TF",
     "RecordedClock",
     "Recorder",
     "Recording",
     "RecordingError",
-    "SNAPSHOTS",
     "feed",
 ]
 
 MESSAGES = "/cortex/messages"
 SNAPSHOTS = "/cortex/snapshots"
+TF = "/tf"  # foxglove.FrameTransforms: the RT tree
+SCENE = "/scene"  # foxglove.SceneUpdate: a marker at each node of the tree
 ENCODING = "cortex-dsr-wire"
 PROFILE = "cortex"
 KEYFRAME_S = 5.0
@@ -111,6 +115,11 @@ class Recorder:
         )
         self._messages = self._w.register_channel(MESSAGES, ENCODING, 0, {"graph": graph})
         self._snapshots = self._w.register_channel(SNAPSHOTS, ENCODING, 0, {"graph": graph})
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._dirty_rt: set[EdgeKey] = set()
+        self._dirty_scene = True
+        self.images = 0
         self.messages = 0
         self.keyframes = 0
         self.bytes = 0
@@ -125,6 +134,66 @@ class Recorder:
         """Log a full snapshot of the replica."""
         self._add(self._snapshots, snapshot, at)
         self.keyframes += 1
+
+    def follow(self, graph: Graph) -> Subscription:
+        """Note what changes in ``graph`` (the recorder's replica) for the Foxglove channels:
+        the RT edges whose pose changed, and whether the tree did. :meth:`views` writes them."""
+        rt_attrs = {"rt_translation", "rt_rotation_euler_xyz"}
+
+        def on(ev: ChangeEvent) -> None:
+            key = ev.edge
+            if key is None:
+                if ev.kind is EventKind.DELETE_NODE:
+                    self._dirty_scene = True
+                return
+            if key[2] != foxglove.RT:
+                return
+            if ev.kind is EventKind.UPDATE_EDGE_ATTR:
+                if rt_attrs.intersection(ev.attrs):
+                    self._dirty_rt.add(key)
+            else:  # (an RT edge made or deleted: the tree changed)
+                self._dirty_rt.add(key)
+                self._dirty_scene = True
+
+        return graph.subscribe(on)
+
+    def views(self, graph: Graph, *, whole: bool = False, at: int | None = None) -> None:
+        """Write the Foxglove channels of ``graph``: a ``/tf`` FrameTransforms of the RT
+        edges changed since the last call (``whole``: of every RT edge), and a ``/scene``
+        SceneUpdate if the tree changed (``whole``: always)."""
+        t = self._clock() if at is None else at
+        dirty, self._dirty_rt = self._dirty_rt, set()
+        frames = foxglove.rt_frames(graph) if whole or dirty else {}
+        picked = frames.values() if whole else [frames[k] for k in dirty if k in frames]
+        tf = foxglove.transforms(picked, t)
+        if tf is not None:
+            self._add(self._channel(TF, foxglove.TRANSFORMS), tf, t)
+        if whole or self._dirty_scene:
+            self._dirty_scene = False
+            self._add(self._channel(SCENE, foxglove.SCENE), foxglove.scene(graph, t), t)
+
+    def frame(self, node: str, arrays: Mapping[str, Any], stamp_ns: int) -> None:
+        """Write a camera stream's frame (node ``node``'s arrays, taken at ``stamp_ns``) as
+        Foxglove RawImages, logged at their receive time."""
+        t = self._clock()
+        for topic, data in foxglove.images(node, arrays, stamp_ns):
+            self._add(self._channel(topic, foxglove.IMAGE), data, t)
+            self.images += 1
+
+    def _channel(self, topic: str, schema_name: str) -> int:
+        """The channel of ``topic`` (its schema and itself registered on first use)."""
+        ch = self._channels.get(topic)
+        if ch is None:
+            with self._lock:
+                sid = self._schemas.get(schema_name)
+                if sid is None:
+                    sid = self._schemas[schema_name] = self._w.register_schema(
+                        schema_name, foxglove.SCHEMA_ENCODING, foxglove.schema(schema_name)
+                    )
+                ch = self._channels[topic] = self._w.register_channel(
+                    topic, foxglove.SCHEMA_ENCODING, sid
+                )
+        return ch
 
     def _add(self, channel: int, data: bytes, at: int | None) -> None:
         t = self._clock() if at is None else at

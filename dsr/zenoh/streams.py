@@ -16,7 +16,7 @@ from __future__ import annotations
 import struct
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,7 +30,7 @@ from dsr.model import NodeRef
 from dsr.rtmath import Array
 from dsr.zenoh.keys import GraphKeys
 
-__all__ = ["Frame", "StreamReader", "StreamWriter", "stream_key"]
+__all__ = ["Frame", "StreamReader", "StreamWriter", "StreamsTap", "stream_key"]
 
 _HDR = struct.Struct("<I")  # header length
 MAX_HEADER = 64 * 1024
@@ -216,6 +216,33 @@ class StreamReader:
             if f is not None and f.seq != self._seq_seen:
                 self._seq_seen = f.seq
                 return f
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+class StreamsTap:
+    """Every stream of graph ``graph``, frame by frame: ``on_frame(node, stream, frame)`` on
+    Zenoh's thread for each frame that arrives (a malformed one is counted and skipped; the
+    publisher drops frames a slow tap cannot take, as for any reader)."""
+
+    def __init__(
+        self, session: Any, graph: str, on_frame: Callable[[str, str, Frame], None]
+    ) -> None:
+        self.received = 0
+        self.malformed = 0
+        self._on_frame = on_frame
+        self._sub = session.declare_subscriber(GraphKeys(graph).streams, self._on_sample)
+
+    def _on_sample(self, sample: Any) -> None:
+        parts = str(sample.key_expr).split("/")
+        try:
+            frame = decode_frame(sample.payload.to_bytes())
+        except DSRError:
+            self.malformed += 1
+            return
+        self.received += 1
+        self._on_frame(parts[-2], parts[-1], frame)
 
     def close(self) -> None:
         self._sub.undeclare()

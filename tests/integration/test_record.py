@@ -155,15 +155,17 @@ def test_a_replay_ends_with_the_recorded_graph_in_a_replica_that_joined(
 
 def test_a_replayed_window_ends_with_the_graph_at_its_end(recorded: tuple[Path, str]) -> None:
     path, _live = recorded
-    port = free_port()
+    with Recording(path) as rec:
+        span = (rec.end_ns - rec.start_ns) / 1e9
+        a, b = round(span / 4, 3), round(span * 3 / 4, 3)
+        at_end = rec.graph_at(rec.start_ns + round(b * 1e9))
     res = cortex(
-        "replay", str(path), "--from", "0.5", "--to", "2", "--speed", "4", "--json", port=port
-    )
+        "replay", str(path), "--from", str(a), "--to", str(b), "--speed", "4", "--json",
+        port=free_port(),
+    )  # fmt: skip
     assert res.returncode == 0, res.stderr
     figures = json.loads(res.stdout)
-    with Recording(path) as rec:
-        at_end = rec.graph_at(rec.start_ns + 2_000_000_000)
-    assert figures["digest"] == at_end.state_digest() and figures["reached_s"] == 2.0
+    assert figures["digest"] == at_end.state_digest() and figures["reached_s"] == pytest.approx(b)
     assert "no other replica holds graph 'rec_replay'" in res.stderr
 
 
@@ -222,7 +224,9 @@ def test_the_demo_agents_recorded_and_replayed_end_with_the_live_graph(tmp_path:
     trace: list[tuple[int, str]] = []
     try:
         assert run.keeper("demo", "kinova_table") is not None
-        recorder = spawn(run.port, "record", str(path), "--graph", "demo", "--keyframe-s", "1")
+        recorder = spawn(
+            run.port, "record", str(path), "--graph", "demo", "--keyframe-s", "1", "--streams"
+        )
         workers = [
             run.start(*a)
             for a in (
@@ -259,6 +263,7 @@ def test_the_demo_agents_recorded_and_replayed_end_with_the_live_graph(tmp_path:
         if recorder is not None:
             reap(recorder)
         run.close()
+    _opens_in_foxglove(path)
     assert len(middles) >= 3, trace
     with Recording(path) as rec:
         assert rec.damaged is None and rec.graph_at().state_digest() == live
@@ -280,3 +285,30 @@ def test_the_demo_agents_recorded_and_replayed_end_with_the_live_graph(tmp_path:
         reap(player)
         if obs is not None:
             obs.close()
+
+
+def _opens_in_foxglove(path: Path) -> None:
+    """What a tool outside the project reads of a recording of the demo: the RT tree on /tf
+    (the camera's frame among its children), a scene, the wrist camera's colour and depth."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()
+                   if c.schema_id}  # fmt: skip
+        children: set[str] = set()
+        encodings: dict[str, str] = {}
+        for _s, channel, _m, msg in reader.iter_decoded_messages(topics=list(schemas)):
+            if channel.topic == "/tf":
+                children |= {t.child_frame_id for t in msg.transforms}
+            elif schemas[channel.topic] == "foxglove.RawImage":
+                assert len(msg.data) == msg.step * msg.height > 0
+                encodings[channel.topic] = msg.encoding
+    assert schemas["/tf"] == "foxglove.FrameTransforms"
+    assert schemas["/scene"] == "foxglove.SceneUpdate"
+    cameras = [n for n in children if "camera" in n]
+    assert cameras, children
+    assert {"rgb8", "16UC1"} <= set(encodings.values()), encodings

@@ -29,6 +29,9 @@ OWNERS = {
     "pybullet": "sim/bullet.py",
     "cv2": "hw/markers.py",
     "mcap": "dsr/recording.py",  # the recording container: one module writes and reads it
+    # the Foxglove messages and their schemas: one module builds them
+    "foxglove_schemas_protobuf": "dsr/foxglove.py",
+    "mcap_protobuf": "dsr/foxglove.py",
     "nicegui": "agents/viewer/",  # the web library: the viewer's page and the agent serving it
 }
 

@@ -11,11 +11,16 @@ from __future__ import annotations
 
 import random
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from dsr import Graph, Hub
-from dsr.recording import MESSAGES, SNAPSHOTS, Recorder, Recording, RecordingError
+from dsr.foxglove import rt_frames
+from dsr.recording import MESSAGES, SCENE, SNAPSHOTS, TF, Recorder, Recording, RecordingError
+from dsr.rtmath import rotation_from_euler
 
 pytest.importorskip("mcap")
 
@@ -41,10 +46,16 @@ def _record(
     r = Graph(2, transport=rec.tap(hub.transport()), clock=clock)
     rng = random.Random(7)
     digests: dict[int, str] = {}
+    rec.follow(r)
+
+    def keyframe() -> None:
+        rec.keyframe(r.snapshot())
+        rec.views(r, whole=True)
+
     try:
         w.insert_node("root", "world")
         hub.run_until_quiet()
-        rec.keyframe(r.snapshot())
+        keyframe()
         digests[clock.t] = r.state_digest()
         for i in range(steps):
             clock.t += 10_000_000  # 10 ms a round
@@ -58,8 +69,9 @@ def _record(
                 w.set_attr(name, "pos_x", float(i))
                 w.rt.insert_or_assign("world", name, [i, 2 * i, 0], [0, 0, 0.01 * i])
             hub.run_until_quiet()
+            rec.views(r)
             if i % keyframe_every == keyframe_every - 1:
-                rec.keyframe(r.snapshot())
+                keyframe()
             digests[clock.t] = r.state_digest()
     finally:
         rec.close()
@@ -105,10 +117,79 @@ def test_a_recording_opens_with_the_mcap_reader_of_any_tool(tmp_path: Path) -> N
     with open(path, "rb") as f:
         reader = make_reader(f)
         topics = {c.topic for c in reader.get_summary().channels.values()}
-        assert topics == {MESSAGES, SNAPSHOTS}
+        assert topics == {MESSAGES, SNAPSHOTS, TF, SCENE}
         assert reader.get_header().profile == "cortex"
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         assert meta["cortex"]["graph"] == "rec"
+
+
+def _decoded(path: Path) -> list[tuple[str, str, int, Any]]:
+    """(topic, schema name, log time, message) of every Foxglove message, read as a tool
+    outside the project reads them (the mcap reader with the protobuf decoder)."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None
+        topics = [c.topic for c in summary.channels.values() if c.message_encoding == "protobuf"]
+        return [
+            (channel.topic, schema.name, message.log_time, decoded)
+            for schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics)
+            if schema is not None
+        ]
+
+
+def test_the_foxglove_transforms_are_the_rt_tree_as_the_graph_had_it(tmp_path: Path) -> None:
+    """Each ``/tf`` message holds, at its log time, the poses the recorded graph then had
+    (metres and a unit quaternion for the graph's millimetres and XYZ Euler angles); each
+    ``/scene`` names the frames of the tree."""
+    path = tmp_path / "g.mcap"
+    _record(path, steps=40, keyframe_every=10)
+    msgs = _decoded(path)
+    schemas = {(topic, name) for topic, name, _t, _m in msgs}
+    assert schemas == {(TF, "foxglove.FrameTransforms"), (SCENE, "foxglove.SceneUpdate")}
+    with Recording(path) as rec:
+        checked = 0
+        for topic, _name, t, m in msgs:
+            g = rec.graph_at(t)
+            frames = {(p, c): (tr, r) for p, c, tr, r in rt_frames(g).values()}
+            if topic == SCENE:
+                names = {e.id for e in m.entities}
+                assert not m.entities or names == {n for pc in frames for n in pc}
+                continue
+            assert m.transforms
+            for f in m.transforms:
+                assert f.timestamp.seconds * 10**9 + f.timestamp.nanos == t
+                tr, r = frames[(f.parent_frame_id, f.child_frame_id)]
+                got = [f.translation.x, f.translation.y, f.translation.z]
+                assert np.allclose(got, np.asarray(tr) / 1000.0, atol=1e-9)
+                q = f.rotation
+                rot = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+                assert np.allclose(rot, rotation_from_euler(r), atol=1e-6)
+                checked += 1
+        assert checked > 40
+
+
+def test_camera_frames_are_foxglove_images(tmp_path: Path) -> None:
+    path = tmp_path / "img.mcap"
+    rec = Recorder(path, "img")
+    g = Graph(1)
+    g.insert_node("root", "world")
+    rec.keyframe(g.snapshot())
+    rgb = np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3)
+    depth = np.arange(24, dtype=np.uint16).reshape(4, 6) * 100
+    rec.frame("camera", {"rgb": rgb, "depth": depth, "k": np.eye(3)}, 123_000_000_007)
+    rec.close()
+    got = {topic: m for topic, _name, _t, m in _decoded(path)}
+    assert set(got) == {"/camera/rgb", "/camera/depth"}  # (the 3x3 float matrix is no image)
+    im = got["/camera/rgb"]
+    assert (im.encoding, im.width, im.height, im.step, im.frame_id) == ("rgb8", 6, 4, 18, "camera")
+    assert im.data == rgb.tobytes() and im.timestamp.nanos == 7 and im.timestamp.seconds == 123
+    d = got["/camera/depth"]
+    assert (d.encoding, d.step) == ("16UC1", 12)
+    assert np.array_equal(np.frombuffer(d.data, "<u2").reshape(4, 6), depth)
 
 
 def test_a_recording_cut_short_is_read_up_to_the_cut(tmp_path: Path) -> None:
@@ -130,7 +211,7 @@ def test_random_bytes_in_the_middle_are_a_warning_not_a_crash(tmp_path: Path) ->
     path = tmp_path / "g.mcap"
     digests = _record(path, steps=200, keyframe_every=50, chunk_bytes=4096)
     data = bytearray(path.read_bytes())
-    mid = len(data) // 2
+    mid = _middle_of_a_chunk_of(path, MESSAGES)
     data[mid : mid + 64] = random.Random(1).randbytes(64)
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
@@ -141,6 +222,19 @@ def test_random_bytes_in_the_middle_are_a_warning_not_a_crash(tmp_path: Path) ->
         assert rec.damaged is not None and len(got) < n
         assert got == [m for m in got if m[0] <= got[-1][0]]
         assert rec.graph_at(rec.end_ns).state_digest() in digests.values()
+
+
+def _middle_of_a_chunk_of(path: Path, topic: str) -> int:
+    """The file offset of the middle of the middle chunk holding messages of ``topic``."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    ids = {c.id for c in summary.channels.values() if c.topic == topic}
+    chunks = [c for c in summary.chunk_indexes if ids & set(c.message_index_offsets)]
+    c = chunks[len(chunks) // 2]
+    return int(c.chunk_start_offset + c.chunk_length // 2)
 
 
 def test_what_is_not_a_recording_is_refused_clearly(tmp_path: Path) -> None:
