@@ -32,14 +32,16 @@ def inspector(
     join: bool = True,
     read_only: bool = False,
     wrap: Callable[[ZenohTransport], Any] | None = None,
+    token: bool = False,
 ) -> Iterator[Graph]:
-    """A replica for one command (no liveliness token, no agent node). ``read_only``: it
-    will not write, so it joins without making itself reachable (no HELLO). ``wrap``: what
-    the replica's transport goes through (a recorder's tap)."""
+    """A replica for one command (no agent node; no liveliness token unless ``token``: a
+    replica with one is a live peer, which anti-entropy answers, as a recorder must be).
+    ``read_only``: it will not write, so it joins without making itself reachable (no
+    HELLO). ``wrap``: what the replica's transport goes through (a recorder's tap)."""
     settings = ZenohSettings.from_mapping(cfg.get("zenoh", {}))
     session = open_session(settings)
     aid = cfg["agent"].get("id") or random.randrange(2**31, 2**32)
-    transport = ZenohTransport(session, cfg["graph"], presence=False)
+    transport = ZenohTransport(session, cfg["graph"], presence=token)
     g = Graph(
         aid,
         cfg["graph"],

@@ -1,11 +1,13 @@
 """``cortex record FILE.mcap``: a replica of its own that records a live graph.
 
-It joins the graph as an inspector does (:func:`agents.inspect.inspector`: no liveliness token,
-no agent node, no HELLO: recording changes nobody's view of who is alive), takes a snapshot at
-the start and a keyframe every ``keyframe_s``, logs every replication message its replica
-receives (:mod:`dsr.recording`), and runs anti-entropy, so that what Zenoh dropped on the way is
-repaired and recorded too. It stops on Ctrl-C, SIGTERM or after ``seconds``, takes a last
-keyframe and ends the file. Progress goes to stderr every few seconds.
+It joins the graph as an inspector does (:func:`agents.inspect.inspector`: no agent node, no
+HELLO: recording changes nobody's view of which agents there are), but with a liveliness
+token: anti-entropy answers live peers only, and it runs anti-entropy, so that what Zenoh
+dropped on the way (or what its peers hold and never sent as a delta) is repaired and recorded
+too. It takes a snapshot at the start and a keyframe every ``keyframe_s`` and logs every
+replication message its replica receives (:mod:`dsr.recording`). It stops on Ctrl-C, SIGTERM
+or after ``seconds``, takes a last keyframe and ends the file. Progress goes to stderr every
+few seconds.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ def record(
     rec = Recorder(path, name, max_clock_drift=float(cfg["max_clock_drift_s"]))
     t0 = time.monotonic()
     try:
-        with inspector(cfg, timeout, read_only=True, wrap=rec.tap) as graph:
+        with inspector(cfg, timeout, read_only=True, wrap=rec.tap, token=True) as graph:
 
             def keyframe() -> None:
                 rec.keyframe(graph.snapshot())

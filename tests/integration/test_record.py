@@ -312,3 +312,40 @@ def _opens_in_foxglove(path: Path) -> None:
     cameras = [n for n in children if "camera" in n]
     assert cameras, children
     assert {"rgb8", "16UC1"} <= set(encodings.values()), encodings
+
+
+def test_what_no_delta_brought_is_repaired_into_the_recording(tmp_path: Path) -> None:
+    """An entry a live replica holds but never sent as a delta (it came to that replica by
+    hand) reaches the recording by anti-entropy: the recorder is a live peer, answered."""
+    port = free_port()
+    path = tmp_path / "repaired.mcap"
+    obs = Observer("fix", port, presence=True)
+    recorder: subprocess.Popen[str] | None = None
+    try:
+        obs.graph.insert_node("root", "world")
+        recorder = spawn(port, "record", str(path), "--graph", "fix")
+        lines = _Lines(recorder)
+        lines.wait_for("recording graph 'fix'")
+        elsewhere = Graph(77)
+        elsewhere.receive(obs.graph.snapshot())
+        elsewhere.insert_node("cube", "ghost")
+        obs.graph.receive(elsewhere.snapshot())  # (merged here alone: no delta leaves)
+        assert obs.graph.has_node("ghost")
+        wait_until(lambda: bool(obs.transport.peers()), 10, "the recorder a live peer")
+        (recorder_id,) = obs.transport.peers()
+
+        def repaired() -> bool:
+            held = obs.replica_of(recorder_id)
+            return held is not None and held.has_node("ghost")
+
+        wait_until(repaired, 30, "the recorder's replica repaired")
+        recorder.send_signal(signal.SIGINT)
+        _out, err = recorder.communicate(timeout=30)
+        assert recorder.returncode == 0, err
+    finally:
+        if recorder is not None:
+            reap(recorder)
+        obs.close()
+    with Recording(path) as rec:
+        assert not rec.graph_at(rec.start_ns).has_node("ghost")
+        assert rec.graph_at().has_node("ghost")
