@@ -148,6 +148,14 @@ def cmd_viewer(args: argparse.Namespace) -> int:
     if importlib.util.find_spec("nicegui") is None:
         print("cortex viewer: needs the viewer extra: pip install -e '.[viewer]'", file=sys.stderr)
         return 1
+    if args.file is not None:
+        from agents.viewer.recorded import serve_recording
+        from dsr.recording import RecordingError
+
+        try:
+            return serve_recording(Path(args.file), args.port, args.listen)
+        except (RecordingError, DSRError) as exc:
+            raise SystemExit(f"cortex viewer: {exc}") from None
     from agents.viewer.agent import ViewerAgent
 
     cfg = _net_config(args)
@@ -528,6 +536,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     viewer.add_argument("--read-only", action="store_true", help="refuse every edit")
     viewer.add_argument("--id", type=int, help="agent id (default: a random one)")
+    viewer.add_argument(
+        "--file", help="show a recording (cortex record) with a time slider, not the network"
+    )
     _add_net(viewer)
     viewer.set_defaults(func=cmd_viewer)
 

@@ -18,7 +18,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agents.runtime import Agent
 from agents.viewer.changes import ChangeLog
@@ -26,7 +26,10 @@ from agents.viewer.edits import Editor
 from agents.viewer.frames import FrameSource
 from dsr.errors import DSRError
 
-__all__ = ["ViewerAgent", "ViewerParams"]
+if TYPE_CHECKING:  # (the page module imports NiceGUI: only once the viewer serves)
+    from agents.viewer.page import ViewerContext
+
+__all__ = ["ViewerAgent", "ViewerParams", "serve"]
 
 log = logging.getLogger("agents.viewer")
 
@@ -47,6 +50,73 @@ class ViewerParams:
             raise ValueError("params.listen must name an address (127.0.0.1, 0.0.0.0, ...)")
 
 
+def _need_web() -> None:
+    try:
+        import fastapi  # noqa: F401
+        import uvicorn  # noqa: F401
+    except ImportError:
+        raise DSRError("the viewer needs the viewer extra: pip install -e '.[viewer]'") from None
+
+
+def serve(
+    ctx: ViewerContext, params: ViewerParams, title: str
+) -> tuple[Any, threading.Thread, str]:
+    """Serve the viewer's page on ``ctx`` (and its routes) on ``params``' address, from a
+    thread of its own; the server, its thread and the page's URL once it serves."""
+    import uvicorn
+    from fastapi import FastAPI
+
+    from agents.viewer.routes import add_routes
+
+    app = FastAPI()
+    add_routes(app, lambda: ctx.graph, ctx.frames)
+    _mount(app, ctx, title)
+    config = uvicorn.Config(
+        app, host=params.listen, port=params.port, log_level="warning", lifespan="on"
+    )
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, name="viewer-http", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 20.0
+    while not server.started and thread.is_alive():
+        if time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    if not server.started:
+        raise DSRError(
+            f"the viewer could not serve on {params.listen}:{params.port} "
+            "(is the port taken? choose another with --port)"
+        )
+    if not ctx.editor.read_only and not _loopback(params.listen):
+        log.warning(
+            "the viewer on %s takes edits from anyone who can reach port %d: it has no "
+            "login; give --read-only to a viewer the lab network sees",
+            params.listen,
+            params.port,
+        )
+    return server, thread, f"http://{params.listen}:{params.port}/"
+
+
+def _mount(app: Any, ctx: ViewerContext, title: str) -> None:
+    from nicegui import ui
+
+    from agents.viewer.page import PageView
+
+    def root() -> None:
+        ui.page_title(f"CORTEX viewer · {title}")
+        PageView(ctx)
+
+    ui.run_with(
+        app,
+        root=root,
+        title=f"CORTEX viewer · {title}",
+        show_welcome_message=False,
+        # a page keeps its state through a stall or a network hiccup this long (it also
+        # sets the socket's ping timeout: 0.4 of it)
+        reconnect_timeout=20.0,
+    )
+
+
 def _loopback(address: str) -> bool:
     try:
         return ipaddress.ip_address(address).is_loopback
@@ -63,76 +133,19 @@ class ViewerAgent(Agent):
     params: ViewerParams
 
     def on_start(self) -> None:
-        try:
-            import uvicorn
-            from fastapi import FastAPI
-        except ImportError:
-            raise DSRError(
-                "the viewer needs the viewer extra: pip install -e '.[viewer]'"
-            ) from None
+        _need_web()
+        from agents.viewer.page import ViewerContext
 
         self.changes = ChangeLog(self.g)
         self.editor = Editor(self.g, read_only=self.params.read_only)
         self.frames = FrameSource(self._session, self.g)
-        app = FastAPI()
-        from agents.viewer.routes import add_routes
-
-        add_routes(app, self.g, self.frames)
-        self._mount(app)
-        config = uvicorn.Config(
-            app,
-            host=self.params.listen,
-            port=self.params.port,
-            log_level="warning",
-            lifespan="on",
-        )
-        self.server = uvicorn.Server(config)
-        self._thread = threading.Thread(target=self.server.run, name="viewer-http", daemon=True)
-        self._thread.start()
-        deadline = time.monotonic() + 20.0
-        while not self.server.started and self._thread.is_alive():
-            if time.monotonic() > deadline:
-                break
-            time.sleep(0.02)
-        if not self.server.started:
-            raise DSRError(
-                f"the viewer could not serve on {self.params.listen}:{self.params.port} "
-                "(is the port taken? choose another with --port)"
-            )
-        self.url = f"http://{self.params.listen}:{self.params.port}/"
-        if not self.params.read_only and not _loopback(self.params.listen):
-            log.warning(
-                "the viewer on %s takes edits from anyone who can reach port %d: it has no "
-                "login; give --read-only to a viewer the lab network sees",
-                self.params.listen,
-                self.params.port,
-            )
-        log.info("viewer of graph %r at %s", self.graph_name, self.url)
-        print(json.dumps({"event": "viewer", "url": self.url}), flush=True)
-
-    def _mount(self, app: Any) -> None:
-        from nicegui import ui
-
-        from agents.viewer.page import PageView, ViewerContext
-
         ctx = ViewerContext(
             self.g, self.changes, self.editor, self.frames, frame_hz=self.params.frame_hz
         )
         self.context = ctx
-
-        def root() -> None:
-            ui.page_title(f"CORTEX viewer · {self.graph_name}")
-            PageView(ctx)
-
-        ui.run_with(
-            app,
-            root=root,
-            title=f"CORTEX viewer · {self.graph_name}",
-            show_welcome_message=False,
-            # a page keeps its state through a stall or a network hiccup this long (it also
-            # sets the socket's ping timeout: 0.4 of it)
-            reconnect_timeout=20.0,
-        )
+        self.server, self._thread, self.url = serve(ctx, self.params, self.graph_name)
+        log.info("viewer of graph %r at %s", self.graph_name, self.url)
+        print(json.dumps({"event": "viewer", "url": self.url}), flush=True)
 
     def on_stop(self) -> None:
         server = getattr(self, "server", None)

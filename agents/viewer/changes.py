@@ -83,6 +83,17 @@ class ChangeLog:
     def close(self) -> None:
         self._sub.cancel()
 
+    def rebind(self, graph: Graph) -> None:
+        """Follow ``graph`` from now on (it took the old one's place): every page redraws in
+        full at its next look (the log forgets everything before)."""
+        self._sub.cancel()
+        with self._lock:
+            self.version += 1
+            self._horizon = self.version
+            self._structure_version = self.version
+            self._nodes, self._edges, self._gone_nodes, self._gone_edges = {}, {}, {}, {}
+        self._sub = graph.subscribe(self._on_event)
+
     def _on_event(self, ev: ChangeEvent) -> None:
         now = self._clock()
         with self._lock:

@@ -20,6 +20,7 @@ from nicegui import ui
 from agents.viewer.changes import ChangeLog
 from agents.viewer.edits import Editor, EditRefused
 from agents.viewer.frames import FrameSource
+from agents.viewer.playback import Playback
 from agents.viewer.scene3d import subtree
 from agents.viewer.scene_pane import ScenePane
 from agents.viewer.views import (
@@ -57,6 +58,8 @@ class ViewerContext:
     frames: FrameSource | None
     frame_hz: float = 30.0
     seen_agents: dict[int, tuple[str, str]] = field(default_factory=dict)
+    playback: Playback | None = None
+    """A recording's playback (``cortex viewer --file``): the page shows its time slider."""
 
 
 def _notify(message: str, ok: bool = True) -> None:
@@ -68,7 +71,6 @@ class PageView:
 
     def __init__(self, ctx: ViewerContext) -> None:
         self.ctx = ctx
-        self.g = ctx.graph
         # what the page draws at construction is the graph as of this version (taken first:
         # a change made while it builds is drawn again by the first tick)
         self.version = ctx.changes.version
@@ -91,16 +93,28 @@ class PageView:
         self.camera: int | None = None
         self._build()
 
+    @property
+    def g(self) -> Graph:
+        """The graph shown (a recording's playback puts a new one in place on a seek back)."""
+        return self.ctx.graph
+
     # --- construction ------------------------------------------------------------------------
 
     def _build(self) -> None:
         g, ctx = self.g, self.ctx
         with ui.header().classes("items-center gap-4 py-1"):
             ui.label(f"CORTEX viewer · graph {g.name}").classes("text-lg")
-            ui.label(f"agent {g.agent_id}").classes("text-xs opacity-70")
+            if ctx.playback is None:
+                ui.label(f"agent {g.agent_id}").classes("text-xs opacity-70")
+            else:
+                ui.label(f"recording {ctx.playback.recording.path.name}").classes(
+                    "text-xs opacity-70"
+                )
             if ctx.editor.read_only:
                 ui.badge("read-only", color="orange").props("id=read-only")
             ui.space()
+            if ctx.playback is not None:
+                self._build_time(ctx.playback)
             self.lights = ui.row().classes("gap-2 items-center").props("id=agents")
             ui.button("Save world", on_click=self._save, icon="save").props("flat color=white")
         with ui.splitter(value=62).classes("w-full h-[calc(100vh-64px)]") as split:
@@ -199,7 +213,41 @@ class PageView:
         ui.timer(1.0, self._lights)
         ui.timer(1.0, self._camera_info)
 
+    def _build_time(self, pb: Playback) -> None:
+        """A recording's time: a slider over its span, play / pause, the instant shown."""
+        self.play_btn = ui.button(icon="play_arrow", on_click=self._on_play).props(
+            "flat color=white id=play"
+        )
+        self.slider = ui.slider(
+            min=0.0, max=max(pb.span_s, 0.001), step=0.01, value=pb.at_s,
+            on_change=lambda e: pb.seek(float(e.value)),
+        ).props("id=time-slider color=white").style("width: 24rem")  # fmt: skip
+        self.time_label = ui.label("").classes("text-xs").props("id=time")
+        ui.timer(0.1, self._show_time)
+
+    def _on_play(self) -> None:
+        pb = self.ctx.playback
+        if pb is None:
+            return
+        if pb.playing:
+            pb.pause()
+        else:
+            pb.play()
+        self._show_time()
+
+    def _show_time(self) -> None:
+        pb = self.ctx.playback
+        if pb is None:
+            return
+        at = pb.at_s
+        if abs(float(self.slider.value) - at) > 0.005:
+            self.slider.set_value(round(at, 2))  # (the seek it fires is to where it is)
+        self.play_btn.props(f"icon={'pause' if pb.playing else 'play_arrow'}")
+        self.time_label.set_text(f"{at:.2f} / {pb.span_s:.2f} s")
+
     def _on_tab(self, _e: Any) -> None:
+        if not hasattr(self, "pane3d"):  # (the tab panels set their first tab while building)
+            return
         self._redraw_tree()
         shown = self._showing(self.t_3d)
         self.scene.props["fps"] = SCENE_FPS if shown else 1

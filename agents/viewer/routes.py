@@ -13,7 +13,7 @@ a mesh node with a readable STL file) before anything is read.
 from __future__ import annotations
 
 import asyncio
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 
 from fastapi import FastAPI, HTTPException, Request
 from fastapi.responses import FileResponse, Response, StreamingResponse
@@ -53,12 +53,18 @@ async def _mjpeg(
         yield head.encode() + got[1] + b"\r\n"
 
 
-def add_routes(app: FastAPI, graph: Graph, frames: FrameSource) -> None:
-    """Add the viewer's routes to ``app``."""
+def add_routes(app: FastAPI, graph: Callable[[], Graph], frames: FrameSource | None) -> None:
+    """Add the viewer's routes to ``app``: ``graph()`` is the graph shown now; ``frames``
+    the camera streams (None: a recording, which shows no camera)."""
+
+    def source() -> FrameSource:
+        if frames is None:
+            raise HTTPException(404, "this viewer shows no camera stream (a recording)")
+        return frames
 
     def frame(node: int, channel: str) -> Response:
         try:
-            got = frames.jpeg(node, channel)
+            got = source().jpeg(node, channel)
         except DSRError as exc:
             raise HTTPException(404, str(exc)) from None
         if got is None:
@@ -66,18 +72,19 @@ def add_routes(app: FastAPI, graph: Graph, frames: FrameSource) -> None:
         return Response(got[1], media_type="image/jpeg", headers={"Cache-Control": "no-store"})
 
     async def stream(node: int, channel: str, request: Request) -> StreamingResponse:
+        src = source()
         try:
-            await asyncio.to_thread(frames.jpeg, node, channel)
+            await asyncio.to_thread(src.jpeg, node, channel)
         except DSRError as exc:
             raise HTTPException(404, str(exc)) from None
         return StreamingResponse(
-            _mjpeg(frames, node, channel, request),
+            _mjpeg(src, node, channel, request),
             media_type=f"multipart/x-mixed-replace; boundary={BOUNDARY}",
             headers={"Cache-Control": "no-store"},
         )
 
     def mesh(node: int) -> FileResponse:
-        n = graph.find_node(node)
+        n = graph().find_node(node)
         path = mesh_file(n) if n is not None and n.type == "mesh" else None
         if path is None:
             raise HTTPException(404, f"node {node} names no mesh file this viewer can read")

@@ -464,3 +464,99 @@ def test_an_agent_that_goes_turns_its_light_off(page: Page, cell: Cell) -> None:
     )
     hb.stop()
     page.locator("#agent-31", has_text="gone").wait_for()
+
+
+def _a_recording(path: Path) -> None:
+    """A recording on a fake clock: the Kinova table world, a cube that moves for 2 s, and
+    ``cube_late``, which only comes at 1.5 s."""
+    from dsr import Hub
+    from dsr.recording import Recorder
+    from dsr.world import load_world, packaged_worlds
+
+    class Clock:
+        t = 1_700_000_000_000_000_000
+
+        def __call__(self) -> int:
+            return self.t
+
+    clock = Clock()
+    hub = Hub(seed=1)
+    w = Graph(1, transport=hub.transport(), clock=clock)
+    rec = Recorder(path, "lab", clock=clock)
+    r = Graph(2, transport=rec.tap(hub.transport()), clock=clock)
+    load_world(w, packaged_worlds()["kinova_table"])
+    w.insert_node("cube", "cube_0")
+    w.rt.insert_or_assign("table", "cube_0", [0.0, 0.0, 25.0], [0.0, 0.0, 0.0])
+    hub.run_until_quiet()
+    rec.keyframe(r.snapshot())
+    for i in range(1, 41):
+        clock.t += 50_000_000
+        w.rt.insert_or_assign("table", "cube_0", [10.0 * i, 0.0, 25.0], [0.0, 0.0, 0.0])
+        if i == 30:
+            w.insert_node("cube", "cube_late")
+        hub.run_until_quiet()
+    rec.keyframe(r.snapshot())
+    rec.close()
+    r.close()
+    w.close()
+
+
+def test_a_recording_is_scrubbed_with_the_time_slider(browser: Any, tmp_path: Path) -> None:
+    path = tmp_path / "lab.mcap"
+    _a_recording(path)
+    port = free_port()
+    p = DemoProc(port, "--file", str(path), "--port", str(port), command=("viewer",))
+    ctx = browser.new_context(viewport={"width": 1400, "height": 900})
+    try:
+        url = f"http://127.0.0.1:{port}/"
+        assert wait_for(lambda: _url_ok(url), 30), p.log_tail()
+        pg = ctx.new_page()
+        pg.set_default_timeout(WAIT_MS)
+        pg.goto(url)
+        pg.wait_for_selector(".graph-view canvas")
+        pg.locator("#read-only").wait_for()
+
+        def names_have(name: str, present: bool) -> None:
+            pg.get_by_role("tab", name="Graph").click()
+            pg.wait_for_function(
+                """([name, present]) => {
+                    const el = document.querySelector('.graph-view');
+                    const view = el && getElement(el);  // (being drawn again: the tab came back)
+                    if (!view || !view.chart) return false;
+                    const d = view.chart.getOption().series[0].data;
+                    return d.some(x => x.name === name) === present;
+                }""",
+                arg=[name, present],
+            )
+
+        names_have("cube_0", True)
+        names_have("cube_late", False)
+        pg.wait_for_function("() => document.querySelector('#time').innerText.startsWith('0.00')")
+        slider = pg.locator("#time-slider")
+        slider.focus()
+        slider.press("End")  # to the recording's end: played on from the start
+        pg.wait_for_function("() => document.querySelector('#time').innerText.startsWith('2.00')")
+        names_have("cube_late", True)
+        _select(pg, "cube_0")
+        pg.locator(".edge-button", has_text="table -[RT]-> cube_0").click()
+        pose = pg.locator("#pose-translation")
+        pose.filter(has_text="400.0, 0.0, 25.0").wait_for()
+        slider.focus()
+        slider.press("Home")  # back to the start: the graph rebuilt from its first keyframe
+        names_have("cube_late", False)
+        pose.filter(has_text="0.0, 0.0, 25.0").wait_for()  # (the edge still selected)
+        pg.locator("#play").click()  # played at its pace, to the end
+        pg.wait_for_function(  # (on its way: a pose between the first and the last)
+            """() => {
+                const x = parseFloat(document.querySelector('#pose-translation').innerText
+                    .split(': ')[1]);
+                return x > 0 && x < 400;
+            }"""
+        )
+        names_have("cube_late", True)
+        pg.wait_for_function("() => document.querySelector('#time').innerText.startsWith('2.00')")
+        pose.filter(has_text="400.0, 0.0, 25.0").wait_for()
+        _shot(pg, "recording")
+    finally:
+        ctx.close()
+        p.stop()
