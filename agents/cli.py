@@ -283,7 +283,6 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from agents.replay import replay
-    from dsr.recording import RecordingError
 
     cfg = _net_config(args)
     try:
@@ -291,7 +290,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
             cfg, Path(args.file), timeout=args.timeout, into=args.graph, speed=args.speed,
             t_from=args.t_from, t_to=args.t_to, hold=args.hold,
         )  # fmt: skip
-    except (RecordingError, ValueError) as exc:
+    except (DSRError, ValueError) as exc:  # (a RecordingError is one)
         raise SystemExit(f"cortex replay: {exc}") from None
     if args.json:
         print(json.dumps(out))

@@ -27,7 +27,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -64,7 +64,7 @@ def replay(
     t_to: float | None = None,
     hold: bool = False,
     stop: threading.Event | None = None,
-    on_ready: Any = None,
+    on_ready: Callable[[Graph], None] | None = None,
 ) -> dict[str, Any]:
     """Play the recording at ``path`` into graph ``into`` (default :func:`replay_name`) from
     ``t_from`` to ``t_to`` (seconds from the recording's start; default: all of it) at
@@ -124,7 +124,7 @@ def _play(
     speed: float,
     done: threading.Event,
     hold: bool,
-    on_ready: Any,
+    on_ready: Callable[[Graph], None] | None,
     target: str,
 ) -> dict[str, Any]:
     t0 = rec.start_ns + round(a * 1e9)

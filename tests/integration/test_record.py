@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 import queue
-import shutil
+import random
 import signal
 import subprocess
 import threading
@@ -17,8 +17,9 @@ import pytest
 
 from agents._demo_procs import DemoRun
 from dsr import Graph
-from dsr.recording import Recording
+from dsr.recording import MESSAGES, Recording
 from dsr.zenoh.testing import free_port, wait_until
+from tests.recordings import middle_of_a_chunk_of
 
 from .procs import AgentProc, Observer, cortex, reap, spawn
 
@@ -169,21 +170,29 @@ def test_a_replayed_window_ends_with_the_graph_at_its_end(recorded: tuple[Path, 
     assert "no other replica holds graph 'rec_replay'" in res.stderr
 
 
+@pytest.mark.parametrize("damage", ["cut", "garbled"])
 def test_a_damaged_recording_replays_up_to_the_damage(
-    recorded: tuple[Path, str], tmp_path: Path
+    recorded: tuple[Path, str], tmp_path: Path, damage: str
 ) -> None:
+    """Cut short (a crash) or with random bytes in the middle of a chunk: played up to the
+    damage, which is named, and ended cleanly there."""
     path, _live = recorded
-    cut = tmp_path / "cut.mcap"
-    shutil.copy(path, cut)
-    with open(cut, "r+b") as f:
-        f.truncate(int(path.stat().st_size * 0.6))
-    res = cortex("replay", str(cut), "--speed", "8", "--json", port=free_port())
+    bad = tmp_path / f"{damage}.mcap"
+    data = bytearray(path.read_bytes())
+    if damage == "cut":
+        data = data[: int(len(data) * 0.6)]
+    else:
+        mid = middle_of_a_chunk_of(path, MESSAGES)
+        data[mid : mid + 64] = random.Random(3).randbytes(64)
+    bad.write_bytes(bytes(data))
+    res = cortex("replay", str(bad), "--speed", "8", "--json", port=free_port())
     assert res.returncode == 0, res.stderr
     assert "stopped there" in res.stderr
     figures = json.loads(res.stdout)
-    with Recording(cut) as rec:
+    with Recording(bad) as rec:
         readable = rec.graph_at(rec.end_ns).state_digest()
     assert figures["damaged"] and figures["digest"] == readable
+    assert figures["messages"] < sum(1 for _ in Recording(path).messages())
 
 
 def test_replay_refuses_what_it_cannot_do(recorded: tuple[Path, str]) -> None:
@@ -199,6 +208,7 @@ def test_replay_refuses_what_it_cannot_do(recorded: tuple[Path, str]) -> None:
         (["--from", "99"], "--from 99.0 is outside the recording"),
         (["--from", "2", "--to", "1"], "--to 1.0 is before --from 2.0"),
         (["--speed", "0"], "--speed must be a finite number > 0"),
+        (["--graph", "a/b"], "graph name 'a/b': use 1-64 letters"),
     ):
         res = cortex("replay", str(path), *args, "--json", port=port)
         assert res.returncode != 0 and why in res.stderr, res.stderr

@@ -21,6 +21,7 @@ from dsr import Graph, Hub
 from dsr.foxglove import rt_frames
 from dsr.recording import MESSAGES, SCENE, SNAPSHOTS, TF, Recorder, Recording, RecordingError
 from dsr.rtmath import rotation_from_euler
+from tests.recordings import middle_of_a_chunk_of
 
 pytest.importorskip("mcap")
 
@@ -211,7 +212,7 @@ def test_random_bytes_in_the_middle_are_a_warning_not_a_crash(tmp_path: Path) ->
     path = tmp_path / "g.mcap"
     digests = _record(path, steps=200, keyframe_every=50, chunk_bytes=4096)
     data = bytearray(path.read_bytes())
-    mid = _middle_of_a_chunk_of(path, MESSAGES)
+    mid = middle_of_a_chunk_of(path, MESSAGES)
     data[mid : mid + 64] = random.Random(1).randbytes(64)
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
@@ -222,19 +223,6 @@ def test_random_bytes_in_the_middle_are_a_warning_not_a_crash(tmp_path: Path) ->
         assert rec.damaged is not None and len(got) < n
         assert got == [m for m in got if m[0] <= got[-1][0]]
         assert rec.graph_at(rec.end_ns).state_digest() in digests.values()
-
-
-def _middle_of_a_chunk_of(path: Path, topic: str) -> int:
-    """The file offset of the middle of the middle chunk holding messages of ``topic``."""
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    assert summary is not None
-    ids = {c.id for c in summary.channels.values() if c.topic == topic}
-    chunks = [c for c in summary.chunk_indexes if ids & set(c.message_index_offsets)]
-    c = chunks[len(chunks) // 2]
-    return int(c.chunk_start_offset + c.chunk_length // 2)
 
 
 def test_what_is_not_a_recording_is_refused_clearly(tmp_path: Path) -> None:
