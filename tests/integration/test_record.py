@@ -19,7 +19,7 @@ from agents._demo_procs import DemoRun
 from dsr import Graph
 from dsr.recording import MESSAGES, Recording
 from dsr.zenoh.testing import free_port, wait_until
-from tests.recordings import middle_of_a_chunk_of
+from tests.recordings import middle_of_a_chunk_of, scripted
 
 from .procs import AgentProc, Observer, cortex, reap, spawn
 
@@ -171,28 +171,28 @@ def test_a_replayed_window_ends_with_the_graph_at_its_end(recorded: tuple[Path, 
 
 
 @pytest.mark.parametrize("damage", ["cut", "garbled"])
-def test_a_damaged_recording_replays_up_to_the_damage(
-    recorded: tuple[Path, str], tmp_path: Path, damage: str
-) -> None:
+def test_a_damaged_recording_replays_up_to_the_damage(tmp_path: Path, damage: str) -> None:
     """Cut short (a crash) or with random bytes in the middle of a chunk: played up to the
     damage, which is named, and ended cleanly there."""
-    path, _live = recorded
+    path = tmp_path / "whole.mcap"
+    scripted(path, steps=200, keyframe_every=50, chunk_bytes=4096)  # (many chunks)
     bad = tmp_path / f"{damage}.mcap"
     data = bytearray(path.read_bytes())
     if damage == "cut":
-        data = data[: int(len(data) * 0.6)]
+        data = data[: len(data) * 2 // 3]
     else:
         mid = middle_of_a_chunk_of(path, MESSAGES)
         data[mid : mid + 64] = random.Random(3).randbytes(64)
     bad.write_bytes(bytes(data))
-    res = cortex("replay", str(bad), "--speed", "8", "--json", port=free_port())
+    res = cortex("replay", str(bad), "--speed", "50", "--json", port=free_port())
     assert res.returncode == 0, res.stderr
     assert "stopped there" in res.stderr
     figures = json.loads(res.stdout)
-    with Recording(bad) as rec:
-        readable = rec.graph_at(rec.end_ns).state_digest()
-    assert figures["damaged"] and figures["digest"] == readable
-    assert figures["messages"] < sum(1 for _ in Recording(path).messages())
+    with Recording(bad) as rec:  # (the graph at the last message before the damage)
+        readable = rec.graph_at(rec.start_ns + round(figures["reached_s"] * 1e9)).state_digest()
+    with Recording(path) as whole:
+        n = sum(1 for _ in whole.messages())
+    assert figures["damaged"] and figures["digest"] == readable and figures["messages"] < n
 
 
 def test_replay_refuses_what_it_cannot_do(recorded: tuple[Path, str]) -> None:

@@ -17,68 +17,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from dsr import Graph, Hub
+from dsr import Graph
 from dsr.foxglove import rt_frames
 from dsr.recording import MESSAGES, SCENE, SNAPSHOTS, TF, Recorder, Recording, RecordingError
 from dsr.rtmath import rotation_from_euler
 from tests.recordings import middle_of_a_chunk_of
+from tests.recordings import scripted as _record
 
 pytest.importorskip("mcap")
-
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 1_700_000_000_000_000_000
-
-    def __call__(self) -> int:
-        return self.t
-
-
-def _record(
-    path: Path, steps: int = 60, keyframe_every: int = 15, chunk_bytes: int = 1 << 18
-) -> dict[int, str]:
-    """Record ``steps`` rounds of writes; the recording replica's digest after each round,
-    by the recorder's clock time."""
-    hub = Hub(seed=5)
-    clock = Clock()
-    # (every replica on the fake clock, years back: a recording is read long after it was made)
-    w = Graph(1, transport=hub.transport(), clock=clock)
-    rec = Recorder(path, "rec", clock=clock, chunk_bytes=chunk_bytes)
-    r = Graph(2, transport=rec.tap(hub.transport()), clock=clock)
-    rng = random.Random(7)
-    digests: dict[int, str] = {}
-    rec.follow(r)
-
-    def keyframe() -> None:
-        rec.keyframe(r.snapshot())
-        rec.views(r, whole=True)
-
-    try:
-        w.insert_node("root", "world")
-        hub.run_until_quiet()
-        keyframe()
-        digests[clock.t] = r.state_digest()
-        for i in range(steps):
-            clock.t += 10_000_000  # 10 ms a round
-            name = f"cube_{rng.randrange(8)}"
-            if not w.has_node(name):
-                w.insert_node("cube", name)
-                w.rt.insert_or_assign("world", name, [i, 0, 0], [0, 0, 0])
-            elif rng.random() < 0.2:
-                w.delete_node(name)
-            else:
-                w.set_attr(name, "pos_x", float(i))
-                w.rt.insert_or_assign("world", name, [i, 2 * i, 0], [0, 0, 0.01 * i])
-            hub.run_until_quiet()
-            rec.views(r)
-            if i % keyframe_every == keyframe_every - 1:
-                keyframe()
-            digests[clock.t] = r.state_digest()
-    finally:
-        rec.close()
-        r.close()
-        w.close()
-    return digests
 
 
 def test_the_graph_at_every_instant_is_the_recording_replicas(tmp_path: Path) -> None:
