@@ -18,6 +18,7 @@ import pytest
 from agents._demo_procs import DemoRun
 from dsr import Graph
 from dsr.recording import MESSAGES, Recording
+from dsr.world import dump_world
 from dsr.zenoh.testing import free_port, wait_until
 from tests.recordings import middle_of_a_chunk_of, scripted
 
@@ -206,7 +207,7 @@ def test_replay_refuses_what_it_cannot_do(recorded: tuple[Path, str]) -> None:
         busy.close()
     for args, why in (
         (["--from", "99"], "--from 99.0 is outside the recording"),
-        (["--from", "2", "--to", "1"], "--to 1.0 is before --from 2.0"),
+        (["--from", "1", "--to", "0.5"], "--to 0.5 is before --from 1.0"),
         (["--speed", "0"], "--speed must be a finite number > 0"),
         (["--graph", "a/b"], "graph name 'a/b': use 1-64 letters"),
     ):
@@ -281,6 +282,12 @@ def test_the_demo_agents_recorded_and_replayed_end_with_the_live_graph(tmp_path:
         at = {t: next(d for s, d in reversed(trace) if s <= t) for t in middles}
         for t, digest in at.items():
             assert rec.graph_at(t).state_digest() == digest, (t, held.get(t))
+        first = next(iter(at))
+        shown = dump_world(rec.graph_at(first))
+        at_s = f"{(first - rec.start_ns) / 1e9:.6f}"
+    dumped = cortex("graph", "dump", "--file", str(path), "--at", at_s)  # (the same, from the CLI)
+    assert dumped.returncode == 0, dumped.stderr
+    assert json.loads(dumped.stdout) == shown
     port = free_port()
     player = spawn(port, "replay", str(path), "--speed", "4", "--hold")
     lines = _Lines(player)

@@ -25,6 +25,7 @@ from tests.recordings import middle_of_a_chunk_of
 from tests.recordings import scripted as _record
 
 pytest.importorskip("mcap")
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
 
 def test_the_graph_at_every_instant_is_the_recording_replicas(tmp_path: Path) -> None:
@@ -107,6 +108,11 @@ def test_the_foxglove_transforms_are_the_rt_tree_as_the_graph_had_it(tmp_path: P
                 assert not m.entities or names == {n for pc in frames for n in pc}
                 continue
             assert m.transforms
+            # (the package's own class reads it alike: the schema in the file is its own)
+            own = FrameTransforms.FromString(m.SerializeToString())
+            assert [(f.parent_frame_id, f.child_frame_id) for f in own.transforms] == [
+                (f.parent_frame_id, f.child_frame_id) for f in m.transforms
+            ]
             for f in m.transforms:
                 assert f.timestamp.seconds * 10**9 + f.timestamp.nanos == t
                 tr, r = frames[(f.parent_frame_id, f.child_frame_id)]
