@@ -15,6 +15,11 @@ their recorded stamps and authors. So the replayed graph ends with the recorded 
 and every entry is checked by every receiver as any relayed entry is. The player declares a
 liveliness token (joiners find it) but no agent node: it is no agent of the recorded graph.
 
+The player takes no writes: its clock is the recorded instant, so a write made now into the
+replayed graph is stamped past its horizon and refused there (the writer keeps it). On the
+recorded clock it stays faithful: what the recording's replica refused as stale, it refuses,
+and its graves ripen as they did then.
+
 It exits once played (after a linger for the live peers to catch up), or with ``hold`` keeps
 serving the graph until Ctrl-C / SIGTERM. A recording damaged or cut short is played up to
 the damage, with a warning, and ends there cleanly.
