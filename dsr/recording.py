@@ -4,17 +4,21 @@ A :class:`Recorder` writes, on the robotics ecosystem's own container (MCAP: chu
 zstd-compressed, indexed; the ``mcap`` package), every replication message its replica
 receives, as it came off the wire, logged at its receive time (wall clock, ns), on channel
 :data:`MESSAGES`; and a full snapshot of the replica on :data:`SNAPSHOTS`, once at the start
-and then every ``keyframe_s`` (a keyframe). The graph's name and the wire version go in the
-file's ``cortex`` metadata record. Messages are written in chunks of ``chunk_bytes``: what a crash
-loses is the chunk being filled.
+and then every ``keyframe_s`` (a keyframe). The graph's name, the wire version and the
+recorder's clock drift bound go in the file's ``cortex`` metadata record. Beside them, what the
+tools people already use open (:mod:`dsr.foxglove`): the RT tree on :data:`TF` as the replica
+moves (:meth:`Recorder.follow`, :meth:`Recorder.views`), the tree's frames on :data:`SCENE`,
+camera frames as images (:meth:`Recorder.frame`). Messages are written in chunks of
+``chunk_bytes``: what a crash loses is the chunk being filled.
 
 A :class:`Recording` reads one back without replaying it live: :meth:`Recording.graph_at`
 rebuilds the graph as the recorder's replica had it at an instant (the last keyframe at or
 before it, then the messages received after that keyframe up to the instant: replication
-messages are CRDT updates, so one the keyframe already holds changes nothing), and
-:meth:`Recording.changes` iterates the change events between two instants. A recording cut
-short (a crash, a full disk) or damaged is read up to the damage, with a warning naming where
-it stops; nothing raises past the damage.
+messages are CRDT updates, so one the keyframe already holds changes nothing), each message
+checked as the recorder's replica checked it, at its recorded instant (:class:`RecordedClock`,
+:func:`feed`), and :meth:`Recording.changes` iterates the change events between two instants.
+A recording cut short (a crash, a full disk) or damaged is read up to the damage, with a
+warning naming where it stops; nothing raises past the damage.
 """
 
 from __future__ import annotations
@@ -181,10 +185,14 @@ class Recorder:
             self.images += 1
 
     def _channel(self, topic: str, schema_name: str) -> int:
-        """The channel of ``topic`` (its schema and itself registered on first use)."""
+        """The channel of ``topic`` (its schema and itself registered on first use; -1 once
+        the file is closed, which :meth:`_add` drops)."""
         ch = self._channels.get(topic)
-        if ch is None:
-            with self._lock:
+        if ch is not None:
+            return ch
+        with self._lock:
+            ch = self._channels.get(topic)
+            if ch is None and self._file is not None:
                 sid = self._schemas.get(schema_name)
                 if sid is None:
                     sid = self._schemas[schema_name] = self._w.register_schema(
@@ -193,12 +201,12 @@ class Recorder:
                 ch = self._channels[topic] = self._w.register_channel(
                     topic, foxglove.SCHEMA_ENCODING, sid
                 )
-        return ch
+        return -1 if ch is None else ch
 
     def _add(self, channel: int, data: bytes, at: int | None) -> None:
         t = self._clock() if at is None else at
         with self._lock:
-            if self._file is None:
+            if self._file is None or channel < 0:
                 return  # (closed: a message still in flight from the transport)
             self._w.add_message(channel, log_time=t, data=bytes(data), publish_time=t)
             if channel == self._messages:

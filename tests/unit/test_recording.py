@@ -135,6 +135,7 @@ def test_camera_frames_are_foxglove_images(tmp_path: Path) -> None:
     depth = np.arange(24, dtype=np.uint16).reshape(4, 6) * 100
     rec.frame("camera", {"rgb": rgb, "depth": depth, "k": np.eye(3)}, 123_000_000_007)
     rec.close()
+    rec.frame("camera2", {"rgb": rgb}, 1)  # (a frame still in flight once closed: dropped)
     got = {topic: m for topic, _name, _t, m in _decoded(path)}
     assert set(got) == {"/camera/rgb", "/camera/depth"}  # (the 3x3 float matrix is no image)
     im = got["/camera/rgb"]
