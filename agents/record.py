@@ -45,7 +45,9 @@ def record(
         raise ValueError(f"--keyframe-s must be > 0, got {keyframe_s}")
     name = cfg["graph"]
     done = stop or threading.Event()
-    rec = Recorder(path, name, max_clock_drift=float(cfg["max_clock_drift_s"]))
+    rec = Recorder(
+        path, name, max_clock_drift=float(cfg["max_clock_drift_s"]), on_fail=done.set
+    )
     t0 = time.monotonic()
     try:
         with inspector(cfg, timeout, read_only=True, wrap=rec.tap, token=True) as graph:
@@ -80,6 +82,8 @@ def record(
         ) from None
     finally:
         rec.close()
+    if rec.failed is not None:
+        raise SystemExit(f"cortex record: {rec.failed} (the file is read up to there)")
     out = {
         "file": str(path),
         "graph": name,

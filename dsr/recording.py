@@ -23,6 +23,7 @@ warning naming where it stops; nothing raises past the damage.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -87,7 +88,8 @@ def _mcap() -> Any:
 class Recorder:
     """Writes a graph's recording to ``path`` (see the module doc). Thread-safe: the
     transport's thread logs messages while another takes keyframes; :meth:`close` ends the
-    file (its summary and index) and is idempotent."""
+    file (its summary and index) and is idempotent. If writing fails (a full disk), nothing
+    raises: the recorder stops writing, :attr:`failed` says why and ``on_fail()`` is called."""
 
     def __init__(
         self,
@@ -96,8 +98,10 @@ class Recorder:
         clock: Callable[[], int] = time.time_ns,
         chunk_bytes: int = CHUNK_BYTES,
         max_clock_drift: float = DEFAULT_MAX_CLOCK_DRIFT_S,
+        on_fail: Callable[[], None] | None = None,
     ):
         m = _mcap()
+        self._on_fail = on_fail
         self.path = Path(path)
         self.graph = graph
         self._clock = clock
@@ -124,6 +128,7 @@ class Recorder:
         self._dirty_rt: set[EdgeKey] = set()
         self._dirty_scene = True
         self.images = 0
+        self.failed: str | None = None
         self.messages = 0
         self.keyframes = 0
         self.bytes = 0
@@ -208,7 +213,11 @@ class Recorder:
         with self._lock:
             if self._file is None or channel < 0:
                 return  # (closed: a message still in flight from the transport)
-            self._w.add_message(channel, log_time=t, data=bytes(data), publish_time=t)
+            try:
+                self._w.add_message(channel, log_time=t, data=bytes(data), publish_time=t)
+            except OSError as exc:  # (a full disk, a lost mount: the file ends here)
+                self._fail(exc)
+                return
             if channel == self._messages:
                 self.messages += 1
             self.bytes += len(data)
@@ -223,15 +232,31 @@ class Recorder:
     def now(self) -> int:
         return self._clock()
 
+    def _fail(self, exc: OSError) -> None:
+        """Writing failed (under the lock): the file is left as it is, read up to there like
+        a crash's, and nothing more is written; :attr:`failed` says why."""
+        self.failed = f"writing {self.path} failed: {exc}"
+        log.error("%s; the recording ends there", self.failed)
+        f, self._file = self._file, None
+        if f is not None:
+            with contextlib.suppress(OSError):
+                f.close()
+        if self._on_fail is not None:
+            self._on_fail()
+
     def close(self) -> None:
+        """End the file (its summary and index); idempotent. If writing failed, now or
+        before, :attr:`failed` says why (the file is read up to there)."""
         with self._lock:
             f, self._file = self._file, None
             if f is None:
                 return
             try:
                 self._w.finish()
-            finally:
                 f.close()
+            except OSError as exc:
+                self._file = f
+                self._fail(exc)
 
 
 class _Tap:

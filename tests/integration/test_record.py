@@ -84,6 +84,14 @@ def test_a_recording_of_live_agents_ends_with_the_live_graph(recorded: tuple[Pat
 
 def test_record_refuses_what_it_cannot_do(tmp_path: Path) -> None:
     port = free_port()
+    live = Observer("full", port, presence=True)
+    try:
+        live.graph.insert_node("root", "world")
+        res = cortex("record", "/dev/full", "--graph", "full", "--seconds", "0.5", port=port)
+        assert res.returncode != 0 and "writing /dev/full failed" in res.stderr, res.stderr
+        assert "No space left on device" in res.stderr
+    finally:
+        live.close()
     p = spawn(port, "record", str(tmp_path / "x.mcap"), "--graph", "nobody", "--timeout", "0.5")
     _out, err = p.communicate(timeout=60)
     assert p.returncode != 0 and "no live graph 'nobody'" in err

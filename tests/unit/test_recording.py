@@ -185,3 +185,16 @@ def test_what_is_not_a_recording_is_refused_clearly(tmp_path: Path) -> None:
     junk.write_bytes(b"not an mcap file at all")
     with pytest.raises(RecordingError, match="not a readable MCAP recording"):
         Recording(junk)
+
+
+def test_a_full_disk_ends_the_recording_with_a_reason_not_a_crash() -> None:
+    """Writing fails (``/dev/full``: every write is ENOSPC): the recorder stops writing, says
+    why and calls its ``on_fail``; nothing raises into the transport that hands it messages."""
+    failed: list[bool] = []
+    rec = Recorder(Path("/dev/full"), "full", chunk_bytes=4096, on_fail=lambda: failed.append(True))
+    for i in range(2000):
+        rec.message(random.Random(i).randbytes(64))
+    rec.close()
+    rec.close()
+    assert failed == [True] and rec.failed is not None and "No space left" in rec.failed
+    assert rec.messages < 2000
