@@ -45,9 +45,7 @@ def record(
         raise ValueError(f"--keyframe-s must be > 0, got {keyframe_s}")
     name = cfg["graph"]
     done = stop or threading.Event()
-    rec = Recorder(
-        path, name, max_clock_drift=float(cfg["max_clock_drift_s"]), on_fail=done.set
-    )
+    rec = Recorder(path, name, max_clock_drift=float(cfg["max_clock_drift_s"]), on_fail=done.set)
     t0 = time.monotonic()
     try:
         with inspector(cfg, timeout, read_only=True, wrap=rec.tap, token=True) as graph:

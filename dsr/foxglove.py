@@ -17,6 +17,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+import numpy as np
+
 from dsr._posehist import quat_of_euler
 from dsr.errors import DSRError
 from dsr.graph import Graph
@@ -30,6 +32,7 @@ __all__ = [
     "TRANSFORMS",
     "FoxgloveMissing",
     "image",
+    "image_array",
     "image_topic",
     "images",
     "rt_frames",
@@ -166,6 +169,24 @@ def image(frame_id: str, array: Array, at_ns: int) -> bytes | None:
     msg.step = int(array.shape[1]) * channels * array.dtype.itemsize
     msg.data = array.astype(array.dtype.newbyteorder("<"), copy=False).tobytes()
     return bytes(msg.SerializeToString())
+
+
+def image_array(data: bytes) -> tuple[int, str, Array]:
+    """A serialized ``foxglove.RawImage`` read back: (stamp ns, frame id, the array: (h, w, 3)
+    uint8 for rgb8, (h, w) uint8 or uint16 for mono8 and 16UC1). DSRError for another
+    encoding, or a size that does not match."""
+    im_pb = _pb()[2]
+    msg = im_pb.RawImage.FromString(data)
+    kinds = {enc: (dtype, ch) for (dtype, ch), enc in _IMAGE_ENCODINGS.items()}
+    if msg.encoding not in kinds:
+        raise DSRError(f"a RawImage in {msg.encoding!r}: this reads {sorted(kinds)}")
+    dtype, ch = kinds[msg.encoding]
+    dt = np.dtype(dtype).newbyteorder("<")
+    h, w = int(msg.height), int(msg.width)
+    if msg.step != w * ch * dt.itemsize or len(msg.data) != h * msg.step:
+        raise DSRError(f"a {w}x{h} {msg.encoding} RawImage of {len(msg.data)} bytes")
+    a = np.frombuffer(msg.data, dtype=dt).reshape((h, w, ch) if ch > 1 else (h, w))
+    return msg.timestamp.seconds * 1_000_000_000 + msg.timestamp.nanos, msg.frame_id, a
 
 
 def images(node: str, arrays: Mapping[str, Array], at_ns: int) -> list[tuple[str, bytes]]:

@@ -456,9 +456,25 @@ class Recording:
                 return None
             kf = self._keyframes[i - 1]
             return next((t, d) for t, d in self._iter(SNAPSHOTS, kf - 1, kf))
+        return self.last(SNAPSHOTS, at)
+
+    def last(self, topic: str, at: int) -> tuple[int, bytes] | None:
+        """The last message on ``topic`` logged at or before ``at`` (ns), with its log time
+        (None: none is). A damaged file, read in order, keeps the graph's channels only: its
+        other topics (images) give None."""
+        if self._records is not None:
+            if topic not in (MESSAGES, SNAPSHOTS):
+                return None
+            found = None
+            for t, top, data in self._records:
+                if t > at:
+                    break
+                if top == topic:
+                    found = (t, data)
+            return found
         try:
             for _s, _c, msg in self._reader.iter_messages(
-                topics=[SNAPSHOTS], ending_at=at, reverse=True
+                topics=[topic], ending_at=at, reverse=True
             ):
                 return msg.log_time, msg.data
         except Exception as exc:  # noqa: BLE001 - mcap raises many kinds on damage

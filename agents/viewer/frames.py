@@ -12,7 +12,7 @@ import io
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -20,7 +20,7 @@ from dsr import Graph
 from dsr.errors import DSRError
 from dsr.zenoh.streams import Frame, StreamReader
 
-__all__ = ["FrameSource", "depth_image", "encode_jpeg"]
+__all__ = ["FrameSource", "Frames", "depth_image", "encode_jpeg"]
 
 CHANNELS = ("rgb", "depth")
 
@@ -57,6 +57,22 @@ def encode_jpeg(image: Any, quality: int = 80) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(np.ascontiguousarray(image)).save(buf, format="JPEG", quality=quality)
     return buf.getvalue()
+
+
+class Frames(Protocol):
+    """What the page and its routes ask of a camera source: the live streams
+    (:class:`FrameSource`) or a recording's images
+    (:class:`~agents.viewer.playback.RecordedFrames`)."""
+
+    def latest(self, node: int) -> Frame | None: ...
+
+    def jpeg(self, node: int, channel: str) -> tuple[int, bytes] | None: ...
+
+    def received(self, node: int) -> int: ...
+
+    def prune(self) -> None: ...
+
+    def close(self) -> None: ...
 
 
 class FrameSource:

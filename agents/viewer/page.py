@@ -19,7 +19,7 @@ from nicegui import ui
 
 from agents.viewer.changes import ChangeLog
 from agents.viewer.edits import Editor, EditRefused
-from agents.viewer.frames import FrameSource
+from agents.viewer.frames import Frames
 from agents.viewer.playback import Playback
 from agents.viewer.scene3d import subtree
 from agents.viewer.scene_pane import ScenePane
@@ -55,7 +55,7 @@ class ViewerContext:
     graph: Graph
     changes: ChangeLog
     editor: Editor
-    frames: FrameSource | None
+    frames: Frames | None
     frame_hz: float = 30.0
     seen_agents: dict[int, tuple[str, str]] = field(default_factory=dict)
     playback: Playback | None = None

@@ -15,11 +15,16 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
+from agents.viewer.frames import CHANNELS, depth_image, encode_jpeg
 from dsr import Graph
+from dsr.errors import DSRError
+from dsr.foxglove import image_array, image_topic
 from dsr.recording import RecordedClock, Recording, feed
+from dsr.zenoh.streams import Frame
 
-__all__ = ["FORWARD_S", "PLAY_HZ", "Playback"]
+__all__ = ["FORWARD_S", "PLAY_HZ", "Playback", "RecordedFrames"]
 
 FORWARD_S = 10.0
 """A move forward by at most this much is played on; a longer one rebuilds from a keyframe."""
@@ -47,6 +52,11 @@ class Playback:
     @property
     def at_s(self) -> float:
         return float(self._t - self.recording.start_ns) / 1e9
+
+    @property
+    def now_ns(self) -> int:
+        """The instant shown (ns, the recording's log time)."""
+        return int(self._t)
 
     @property
     def playing(self) -> bool:
@@ -103,3 +113,76 @@ class Playback:
         self._closed.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+
+
+class RecordedFrames:
+    """The camera images of a recording (``cortex record --streams``) at the playback's
+    instant, for the viewer's camera tab: the same calls as the live
+    :class:`~agents.viewer.frames.FrameSource`. Each image is the last one the recording
+    logged at or before the instant; it is read on its own file handle (the playback reads on
+    another thread) and encoded once per image shown. ``received`` changes when the image
+    shown does (what the page's MJPEG stream polls)."""
+
+    def __init__(self, path: Path, playback: Playback) -> None:
+        self.recording = Recording(path)
+        self.playback = playback
+        self._lock = threading.Lock()
+        self._at: dict[int, tuple[int, int]] = {}  # node -> (instant looked at, its log time)
+        self._jpeg: dict[tuple[int, str], tuple[int, bytes]] = {}
+
+    def _name(self, node: int) -> str:
+        n = self.playback.graph.find_node(node)
+        if n is None or n.get("stream_key") is None:
+            raise DSRError(f"node {node} publishes no stream in this recording")
+        return n.name
+
+    def _frame_at(self, node: int, channel: str) -> tuple[int, bytes] | None:
+        return self.recording.last(image_topic(self._name(node), channel), self.playback.now_ns)
+
+    def received(self, node: int) -> int:
+        """The log time of the colour image shown (0: none yet), looked up once per instant."""
+        now = self.playback.now_ns
+        with self._lock:
+            seen = self._at.get(node)
+            if seen is not None and seen[0] == now:
+                return seen[1]
+            found = self._frame_at(node, "rgb") or self._frame_at(node, "depth")
+            t = 0 if found is None else found[0]
+            self._at[node] = (now, t)
+            return t
+
+    def latest(self, node: int) -> Frame | None:
+        """The frame shown: the images of ``node``'s stream at the instant (None: none yet)."""
+        arrays = {}
+        t = 0
+        with self._lock:
+            for ch in CHANNELS:
+                got = self._frame_at(node, ch)
+                if got is not None:
+                    t = max(t, got[0])
+                    arrays[ch] = image_array(got[1])[2]
+        return Frame(t, t, arrays) if arrays else None
+
+    def jpeg(self, node: int, channel: str) -> tuple[int, bytes] | None:
+        """(the image's log time, JPEG) of ``channel`` at the instant, or None."""
+        if channel not in CHANNELS:
+            raise DSRError(f"no channel {channel!r}: a camera stream shows {CHANNELS}")
+        with self._lock:
+            got = self._frame_at(node, channel)
+            if got is None:
+                return None
+            cached = self._jpeg.get((node, channel))
+            if cached is not None and cached[0] == got[0]:
+                return cached
+            a = image_array(got[1])[2]
+        image = depth_image(a) if channel == "depth" else a
+        out = (got[0], encode_jpeg(image))
+        with self._lock:
+            self._jpeg[(node, channel)] = out
+        return out
+
+    def prune(self) -> None:
+        """(Nothing to unsubscribe: the images are in the file.)"""
+
+    def close(self) -> None:
+        self.recording.close()

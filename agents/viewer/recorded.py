@@ -2,8 +2,9 @@
 
 The page is the live viewer's (:mod:`agents.viewer.page`), drawn from the graph a
 :class:`~agents.viewer.playback.Playback` keeps at the slider's instant. It is read-only (a
-recording is not edited) and needs no network; the camera tab stays empty (the recorded
-images are for Foxglove: :mod:`dsr.foxglove`).
+recording is not edited) and needs no network. The camera tab shows the recorded images
+(``cortex record --streams``) at the slider's instant
+(:class:`~agents.viewer.playback.RecordedFrames`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from agents.viewer.agent import ViewerParams, serve
 from agents.viewer.changes import ChangeLog
 from agents.viewer.edits import Editor
 from agents.viewer.page import ViewerContext
-from agents.viewer.playback import Playback
+from agents.viewer.playback import Playback, RecordedFrames
 from dsr import Graph
 from dsr.recording import Recording
 
@@ -33,8 +34,9 @@ def serve_recording(path: Path, port: int, listen: str, stop: threading.Event | 
     with Recording(path) as rec:
         pb = Playback(rec)
         changes = ChangeLog(pb.graph)
+        frames = RecordedFrames(path, pb)
         ctx = ViewerContext(
-            pb.graph, changes, Editor(pb.graph, read_only=True), None,
+            pb.graph, changes, Editor(pb.graph, read_only=True), frames,
             frame_hz=params.frame_hz, playback=pb,
         )  # fmt: skip
 
@@ -57,4 +59,5 @@ def serve_recording(path: Path, port: int, listen: str, stop: threading.Event | 
             thread.join(timeout=10.0)
             pb.close()
             changes.close()
+            frames.close()
     return 0

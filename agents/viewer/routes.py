@@ -18,7 +18,7 @@ from collections.abc import AsyncIterator, Callable
 from fastapi import FastAPI, HTTPException, Request
 from fastapi.responses import FileResponse, Response, StreamingResponse
 
-from agents.viewer.frames import FrameSource
+from agents.viewer.frames import Frames
 from agents.viewer.scene3d import mesh_file
 from dsr import Graph
 from dsr.errors import DSRError
@@ -30,9 +30,7 @@ STREAM_POLL_S = 0.005
 """How often a stream looks for a new frame (a 30 Hz camera has one every 33 ms)."""
 
 
-async def _mjpeg(
-    frames: FrameSource, node: int, channel: str, request: Request
-) -> AsyncIterator[bytes]:
+async def _mjpeg(frames: Frames, node: int, channel: str, request: Request) -> AsyncIterator[bytes]:
     """Each new frame as one part, until the page goes; encoding runs off the event loop."""
     last, seen = -1, -1
     while not await request.is_disconnected():
@@ -53,13 +51,13 @@ async def _mjpeg(
         yield head.encode() + got[1] + b"\r\n"
 
 
-def add_routes(app: FastAPI, graph: Callable[[], Graph], frames: FrameSource | None) -> None:
+def add_routes(app: FastAPI, graph: Callable[[], Graph], frames: Frames | None) -> None:
     """Add the viewer's routes to ``app``: ``graph()`` is the graph shown now; ``frames``
-    the camera streams (None: a recording, which shows no camera)."""
+    its camera images (the live streams, or a recording's; None: no camera)."""
 
-    def source() -> FrameSource:
+    def source() -> Frames:
         if frames is None:
-            raise HTTPException(404, "this viewer shows no camera stream (a recording)")
+            raise HTTPException(404, "this viewer shows no camera")
         return frames
 
     def frame(node: int, channel: str) -> Response:

@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,6 +27,7 @@ import pytest
 
 from agents._demo_procs import DemoProc, DemoRun, free_port, wait_for
 from dsr import Graph
+from dsr.recording import Recording
 
 ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = shutil.which("chromium")
@@ -466,6 +468,17 @@ def test_an_agent_that_goes_turns_its_light_off(page: Page, cell: Cell) -> None:
     page.locator("#agent-31", has_text="gone").wait_for()
 
 
+def _dominant(url: str) -> int:
+    """The colour channel (0 red, 1 green, 2 blue) that dominates the JPEG at ``url``."""
+    import io
+
+    from PIL import Image
+
+    with urllib.request.urlopen(url, timeout=5) as r:
+        img = np.asarray(Image.open(io.BytesIO(r.read())).convert("RGB"), dtype=float)
+    return int(np.argmax(img.reshape(-1, 3).mean(axis=0)))
+
+
 def _a_recording(path: Path) -> None:
     """A recording on a fake clock: the Kinova table world, a cube that moves for 2 s, and
     ``cube_late``, which only comes at 1.5 s."""
@@ -487,14 +500,20 @@ def _a_recording(path: Path) -> None:
     load_world(w, packaged_worlds()["kinova_table"])
     w.insert_node("cube", "cube_0")
     w.rt.insert_or_assign("table", "cube_0", [0.0, 0.0, 25.0], [0.0, 0.0, 0.0])
+    w.update_node("camera", {"stream_key": "cortex/lab/stream/camera/rgbd"})
     hub.run_until_quiet()
     rec.keyframe(r.snapshot())
+    depth = np.full((48, 64), 600, dtype=np.uint16)
     for i in range(1, 41):
         clock.t += 50_000_000
         w.rt.insert_or_assign("table", "cube_0", [10.0 * i, 0.0, 25.0], [0.0, 0.0, 0.0])
         if i == 30:
             w.insert_node("cube", "cube_late")
         hub.run_until_quiet()
+        if i % 5 == 0:  # (the camera at 4 Hz: red for the first second, then green)
+            rgb = np.zeros((48, 64, 3), dtype=np.uint8)
+            rgb[..., 0 if i <= 20 else 1] = 255
+            rec.frame("camera", {"rgb": rgb, "depth": depth}, clock.t)
     rec.keyframe(r.snapshot())
     rec.close()
     r.close()
@@ -533,10 +552,16 @@ def test_a_recording_is_scrubbed_with_the_time_slider(browser: Any, tmp_path: Pa
         names_have("cube_late", False)
         pg.wait_for_function("() => document.querySelector('#time').innerText.startsWith('0.00')")
         slider = pg.locator("#time-slider")
+        with Recording(path) as rec:
+            camera = rec.graph_at(rec.start_ns).get_node("camera").id
+        frame_url = f"{url}viewer/frame/{camera}/rgb"
+        with pytest.raises(urllib.error.HTTPError):  # (no image yet at the start)
+            urllib.request.urlopen(frame_url, timeout=5)
         slider.focus()
         slider.press("End")  # to the recording's end: played on from the start
         pg.wait_for_function("() => document.querySelector('#time').innerText.startsWith('2.00')")
         names_have("cube_late", True)
+        assert _dominant(frame_url) == 1  # (the camera's last image: green)
         _select(pg, "cube_0")
         pg.locator(".edge-button", has_text="table -[RT]-> cube_0").click()
         pose = pg.locator("#pose-translation")
@@ -545,6 +570,11 @@ def test_a_recording_is_scrubbed_with_the_time_slider(browser: Any, tmp_path: Pa
         slider.press("Home")  # back to the start: the graph rebuilt from its first keyframe
         names_have("cube_late", False)
         pose.filter(has_text="0.0, 0.0, 25.0").wait_for()  # (the edge still selected)
+        slider.focus()
+        for _ in range(5):  # (0.1 s a page: to 0.5 s, past the first image, red)
+            slider.press("PageUp")
+        pg.wait_for_function("() => document.querySelector('#time').innerText.startsWith('0.50')")
+        assert _dominant(frame_url) == 0
         pg.locator("#play").click()  # played at its pace, to the end
         pg.wait_for_function(  # (on its way: a pose between the first and the last)
             """() => {

@@ -227,12 +227,18 @@ EXPORTS: dict[str, list[str]] = {
     ],
     "agents.viewer.changes": ["ChangeLog", "Changes"],
     "agents.viewer.edits": ["EditRefused", "Editor", "parse_text"],
-    "agents.viewer.frames": ["FrameSource", "depth_image", "encode_jpeg"],
+    "agents.viewer.frames": [
+        "FrameSource",
+        "Frames",
+        "depth_image",
+        "encode_jpeg",
+    ],
     "agents.viewer.page": ["PageView", "ViewerContext"],
     "agents.viewer.playback": [
         "FORWARD_S",
         "PLAY_HZ",
         "Playback",
+        "RecordedFrames",
     ],
     "agents.viewer.recorded": [
         "serve_recording",
@@ -309,6 +315,7 @@ EXPORTS: dict[str, list[str]] = {
         "SCHEMA_ENCODING",
         "TRANSFORMS",
         "image",
+        "image_array",
         "image_topic",
         "images",
         "rt_frames",
