@@ -6,8 +6,8 @@ checked at its recorded instant, as :mod:`dsr.recording` does; their change even
 they touch, as a live graph's do); moving back, or far ahead, rebuilds the graph from the
 keyframe before the instant and puts the new one in the old one's place (every page then
 redraws in full). Play runs the recording on at its pace from where the slider is. Every
-browser looking shares one position. Nothing is written. :mod:`agents.viewer.recorded` serves
-it.
+browser looking shares one position. Nothing is written. :class:`RecordedFrames` gives the
+camera tab the recorded images at the instant; :mod:`agents.viewer.recorded` serves it all.
 """
 
 from __future__ import annotations
