@@ -116,6 +116,13 @@ class _Lines:
         self.thread = threading.Thread(target=read, daemon=True)
         self.thread.start()
 
+    def end(self, p: subprocess.Popen[str], timeout: float = 30) -> str:
+        """Wait for ``p`` to exit (its stderr read to the end here); its stdout."""
+        out = p.stdout.read() if p.stdout is not None else ""
+        p.wait(timeout=timeout)
+        self.thread.join(timeout=timeout)
+        return out
+
     def wait_for(self, text: str, timeout: float = 30) -> str:
         try:
             while text not in (line := self.q.get(timeout=timeout)):
@@ -152,7 +159,7 @@ def test_a_replay_ends_with_the_recorded_graph_in_a_replica_that_joined(
         assert seen == sorted(seen) and len(set(seen)) >= 5, seen
         lines.wait_for("holding graph 'rec_replay'")
         player.send_signal(signal.SIGINT)
-        out, _err = player.communicate(timeout=30)
+        out = lines.end(player)
         assert player.returncode == 0, "".join(lines.all)
     finally:
         reap(player)
@@ -365,8 +372,8 @@ def test_what_no_delta_brought_is_repaired_into_the_recording(tmp_path: Path) ->
 
         wait_until(repaired, 30, "the recorder's replica repaired")
         recorder.send_signal(signal.SIGINT)
-        _out, err = recorder.communicate(timeout=30)
-        assert recorder.returncode == 0, err
+        lines.end(recorder)
+        assert recorder.returncode == 0, "".join(lines.all)
     finally:
         if recorder is not None:
             reap(recorder)

@@ -571,9 +571,11 @@ def test_a_recording_is_scrubbed_with_the_time_slider(browser: Any, tmp_path: Pa
         names_have("cube_late", False)
         pose.filter(has_text="0.0, 0.0, 25.0").wait_for()  # (the edge still selected)
         slider.focus()
-        for _ in range(5):  # (0.1 s a page: to 0.5 s, past the first image, red)
+        for k in range(1, 6):  # (0.1 s a page: to 0.5 s, past the first image, red)
             slider.press("PageUp")
-        pg.wait_for_function("() => document.querySelector('#time').innerText.startsWith('0.50')")
+            pg.wait_for_function(
+                "t => document.querySelector('#time').innerText.startsWith(t)", arg=f"{k / 10:.2f}"
+            )
         assert _dominant(frame_url) == 0
         pg.locator("#play").click()  # played at its pace, to the end
         pg.wait_for_function(  # (on its way: a pose between the first and the last)
