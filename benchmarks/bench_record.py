@@ -42,6 +42,7 @@ from agents._demo_procs import DemoRun
 from benchmarks._common import bench_args, report
 from dsr import EventKind, Graph, Hub
 from dsr.recording import Recorder, Recording
+from dsr.testing import FakeClock
 from dsr.world import load_world, packaged_worlds
 from dsr.zenoh.session import open_session
 from dsr.zenoh.testing import free_port
@@ -52,38 +53,42 @@ ROOT = Path(__file__).resolve().parents[1]
 TICK_S = 1 / os.sysconf("SC_CLK_TCK")
 
 
-class _Clock:
-    def __init__(self, t: int) -> None:
-        self.t = t
-
-    def __call__(self) -> int:
-        return self.t
-
-
 class _Keeping(Recorder):
-    """A recorder that also keeps the payloads it logs (to log them again alone)."""
+    """A recorder that also keeps the payloads it logs (to log them again alone), while
+    ``keep``."""
 
-    def __init__(self, path: Path, graph: str) -> None:
-        super().__init__(path, graph)
+    def __init__(self, path: Path, graph: str, clock: Any = time.time_ns) -> None:
+        super().__init__(path, graph, clock=clock)
         self.payloads: list[bytes] = []
+        self.keep = True
 
     def message(self, payload: bytes, at: int | None = None) -> None:
-        self.payloads.append(bytes(payload))
+        if self.keep:
+            self.payloads.append(bytes(payload))
         super().message(payload, at)
 
 
-def pose_updates(n: int, path: Path) -> dict[str, float]:
-    """``n`` pose updates through the hub into a recording replica (see the module)."""
+def _recording(
+    path: Path, graph: str, node: tuple[str, str], clock: Any = time.time_ns
+) -> tuple[Hub, Graph, _Keeping, Graph]:
+    """A writer on the Kinova table world with ``node`` (type, name) added, and a recording
+    replica on the hub (its first keyframe and Foxglove views taken, as cortex record does)."""
     hub = Hub(seed=0)
-    w = Graph(1, transport=hub.transport())
-    rec = _Keeping(path, "bench")
-    r = Graph(2, transport=rec.tap(hub.transport()))
+    w = Graph(1, transport=hub.transport(), clock=clock)
+    rec = _Keeping(path, graph, clock=clock)
+    r = Graph(2, transport=rec.tap(hub.transport()), clock=clock)
     load_world(w, packaged_worlds()["kinova_table"])
-    w.insert_node("cube", "cube_0")
+    w.insert_node(*node)
     hub.run_until_quiet()
     rec.follow(r)
     rec.keyframe(r.snapshot())
     rec.views(r, whole=True)
+    return hub, w, rec, r
+
+
+def pose_updates(n: int, path: Path) -> dict[str, float]:
+    """``n`` pose updates through the hub into a recording replica (see the module)."""
+    hub, w, rec, r = _recording(path, "bench", ("cube", "cube_0"))
     rec.payloads.clear()
     payloads = rec.payloads
     t = time.perf_counter()
@@ -114,17 +119,9 @@ def pose_updates(n: int, path: Path) -> dict[str, float]:
 
 def long_recording(minutes: float, path: Path, seeks: int = 20) -> dict[str, float]:
     """A recording of the demo's rates over ``minutes`` of a fake clock, and seeks in it."""
-    hub = Hub(seed=0)
-    clock = _Clock(1_700_000_000_000_000_000)
-    w = Graph(1, transport=hub.transport(), clock=clock)
-    rec = Recorder(path, "demo", clock=clock)
-    r = Graph(2, transport=rec.tap(hub.transport()), clock=clock)
-    load_world(w, packaged_worlds()["kinova_table"])
-    w.insert_node("object", "heartbeat_1")
-    hub.run_until_quiet()
-    rec.follow(r)
-    rec.keyframe(r.snapshot())
-    rec.views(r, whole=True)
+    clock = FakeClock(start=1_700_000_000_000_000_000, step=0)  # (stepped by hand)
+    hub, w, rec, r = _recording(path, "demo", ("object", "heartbeat_1"), clock)
+    rec.keep = False  # (a long recording: its payloads are not kept)
     step = 1_000_000_000 // 30
     ticks = int(minutes * 60 * 30)
     t0 = time.perf_counter()

@@ -125,7 +125,8 @@ def scene(g: Graph, at_ns: int, gone: Iterable[str] = (), *, whole: bool = True)
     """A ``foxglove.SceneUpdate``: with ``whole``, a marker for every node of the RT tree
     (the frames the transforms name), after deleting every entity; and the entities of the
     nodes ``gone`` deleted."""
-    sc_pb, deletion = _pb()[1], _pb()[4]
+    pb = _pb()
+    sc_pb, deletion = pb[1], pb[4]
     msg = sc_pb.SceneUpdate()
     if whole:
         d = msg.deletions.add()

@@ -448,14 +448,6 @@ class Recording:
         """The last snapshot logged at or before ``at`` (ns), with its log time (None: none
         is): an indexed file reads backwards from ``at`` through the chunks until it meets one
         (a seek is a few chunks' read)."""
-        if self._records is not None:
-            from bisect import bisect_right
-
-            i = bisect_right(self._keyframes, at)
-            if i == 0:
-                return None
-            kf = self._keyframes[i - 1]
-            return next((t, d) for t, d in self._iter(SNAPSHOTS, kf - 1, kf))
         return self.last(SNAPSHOTS, at)
 
     def last(self, topic: str, at: int) -> tuple[int, bytes] | None:

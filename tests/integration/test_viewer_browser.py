@@ -484,15 +484,10 @@ def _a_recording(path: Path) -> None:
     ``cube_late``, which only comes at 1.5 s."""
     from dsr import Hub
     from dsr.recording import Recorder
+    from dsr.testing import FakeClock
     from dsr.world import load_world, packaged_worlds
 
-    class Clock:
-        t = 1_700_000_000_000_000_000
-
-        def __call__(self) -> int:
-            return self.t
-
-    clock = Clock()
+    clock = FakeClock(start=1_700_000_000_000_000_000, step=0)  # (stepped by hand)
     hub = Hub(seed=1)
     w = Graph(1, transport=hub.transport(), clock=clock)
     rec = Recorder(path, "lab", clock=clock)
