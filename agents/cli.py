@@ -305,7 +305,8 @@ def cmd_mission(args: argparse.Namespace) -> int:
 
     if args.action == "every":
         return _mission_every(args)
-    with ins.inspector(_net_config(args), args.timeout) as g:
+    writes = args.action in ("set", "clear")
+    with ins.inspector(_net_config(args), args.timeout, read_only=not writes) as g:
         if args.action == "history":
             from agents.mission_manager import read_history
 
@@ -377,7 +378,7 @@ def _mission_every(args: argparse.Namespace) -> int:
     from agents.mission_manager import parse_schedule
 
     words = list(args.text)
-    with ins.inspector(_net_config(args), args.timeout) as g:
+    with ins.inspector(_net_config(args), args.timeout, read_only=not words) as g:
         entries = [
             {"every_s": e, "text": t}
             for e, t in parse_schedule(g.get_attr("mind", "mission_schedule", "") or "")

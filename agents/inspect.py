@@ -1,7 +1,9 @@
 """Terminal inspection of a live graph (``cortex graph ...``, ``cortex agents``).
 
-Each command opens a short-lived replica that joins the live graph from any peer. It declares
-no liveliness token and no agent node, so inspecting never changes who is alive.
+Each command opens a short-lived replica that joins the live graph from any peer, with no agent
+node. A command that only reads declares no liveliness token, so inspecting never changes who is
+alive; one that writes holds a token while it lives, so that the anti-entropy it offers before
+it exits is answered.
 """
 
 from __future__ import annotations
@@ -32,16 +34,20 @@ def inspector(
     join: bool = True,
     read_only: bool = False,
     wrap: Callable[[ZenohTransport], Any] | None = None,
-    token: bool = False,
+    token: bool | None = None,
 ) -> Iterator[Graph]:
-    """A replica for one command (no agent node; no liveliness token unless ``token``: a
-    replica with one is a live peer, which anti-entropy answers, as a recorder must be).
-    ``read_only``: it will not write, so it joins without making itself reachable (no
-    HELLO). ``wrap``: what the replica's transport goes through (a recorder's tap)."""
+    """A replica for one command (no agent node). ``read_only``: it will not write, so it
+    joins without making itself reachable (no HELLO) and, unless ``token``, holds no
+    liveliness token, so inspecting never changes who is alive. A replica that writes (or
+    records) holds one: anti-entropy answers live peers only, and what its deltas did not
+    bring to a peer comes by anti-entropy (:func:`linger`). ``wrap``: what the replica's
+    transport goes through (a recorder's tap)."""
     settings = ZenohSettings.from_mapping(cfg.get("zenoh", {}))
     session = open_session(settings)
     aid = cfg["agent"].get("id") or random.randrange(2**31, 2**32)
-    transport = ZenohTransport(session, cfg["graph"], presence=token)
+    transport = ZenohTransport(
+        session, cfg["graph"], presence=not read_only if token is None else token
+    )
     g = Graph(
         aid,
         cfg["graph"],

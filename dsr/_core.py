@@ -363,8 +363,8 @@ class Core:
         ahead = (hlc - self.horizon) / 1e9
         return f"clock: a stamp {ahead:.3g} s past the allowed clock drift"
 
-    def refuse(self, problem: str) -> None:
-        self.refusals.refuse(self.graph_name, self.sender, problem)
+    def refuse(self, problem: str, what: str = "an entry") -> None:
+        self.refusals.refuse(self.graph_name, self.sender, problem, what)
 
     # --- merge --------------------------------------------------------------------------------
 

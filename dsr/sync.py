@@ -532,7 +532,7 @@ class Sync:
         self._deferred.pop(sender, None)  # (it offered first: this is the pair's exchange)
         if sender not in self.peers():
             self.replies_refused += 1
-            self._core.refuse(f"reply: agent {sender} is not a live peer; no reply")
+            self._core.refuse(f"reply: agent {sender} is not a live peer; no reply", "a digest")
             return
         self.agreements.record(sender, core.touched.mark(), diff)
         if not diff:  # (an empty summary: the peer learns that we agree)
@@ -598,7 +598,7 @@ class Sync:
         the entries its bitmap says the peer lacks. Entries changed meanwhile travel as deltas
         anyway."""
         if network and not self.was_asked(sender):
-            self._core.refuse("unsolicited: a summary answering no digest of ours")
+            self._core.refuse("unsolicited: a summary answering no digest of ours", "a summary")
             return
         log.debug("graph %r: a summary of agent %d: ask %s, answer %s", self.name, sender,
                   None if ask is None else (len(ask.buckets), len(ask.hashes)),
@@ -610,7 +610,7 @@ class Sync:
             pending = self._pending.pop((sender, answer[0]), None)
             got = None if pending is None else wire.unpack_bits(answer[1], len(pending[0].hashes))
             if pending is None or got is None:
-                core.refuse("summary: an answer to no summary of ours; ignored")
+                core.refuse("summary: an answer to no summary of ours; ignored", "a summary")
                 return
             sent, spans = pending
             missing = {i for i, g in enumerate(got) if not g}
@@ -720,12 +720,12 @@ class Sync:
         replicas into an amplifier). False: refused."""
         if self.caps is None or peer not in self.peers():
             self.replies_refused += 1
-            self._core.refuse(f"reply: agent {peer} is not a live peer; no reply")
+            self._core.refuse(f"reply: agent {peer} is not a live peer; no reply", "a request")
             return False
         budget = self._budget(peer)
         if not budget.ready():
             self.replies_refused += 1
-            self._core.refuse(f"reply: agent {peer} used its reply budget; no reply")
+            self._core.refuse(f"reply: agent {peer} used its reply budget; no reply", "a request")
             return False
         payload = make()
         budget.spend(len(payload))

@@ -251,3 +251,27 @@ def test_missions_from_the_command_line_reach_the_mission_manager() -> None:
         assert bad.returncode != 0 and "not a period" in bad.stderr
     finally:
         keeper.stop()
+
+
+def test_what_a_command_wrote_reaches_a_peer_that_missed_its_delta() -> None:
+    """A writing command's replica is a live peer while it lingers, so the anti-entropy it
+    offers is answered: an entry whose delta never left it still reaches the agents."""
+    from agents import inspect as ins
+    from agents.config import load_config
+    from dsr import Graph
+
+    port = free_port()
+    live = Observer("cmd", port, presence=True)
+    try:
+        live.graph.insert_node("root", "world")
+        cfg = load_config(env={"CORTEX_ZENOH_RENDEZVOUS": f"tcp/127.0.0.1:{port}"})
+        cfg["graph"] = "cmd"
+        with ins.inspector(cfg, 10) as g:
+            elsewhere = Graph(77)
+            elsewhere.receive(g.snapshot())
+            elsewhere.insert_node("cube", "ghost")
+            g.receive(elsewhere.snapshot())  # (merged here alone: no delta leaves)
+            ins.linger(g, timeout=20)
+        assert live.graph.has_node("ghost")
+    finally:
+        live.close()

@@ -27,6 +27,39 @@ from .procs import AgentProc, Observer, cortex, reap, spawn
 pytest.importorskip("mcap")
 
 
+class _Lines:
+    """A child's stderr lines, read on a thread (a wait for one is bounded)."""
+
+    def __init__(self, p: subprocess.Popen[str]) -> None:
+        self.q: queue.Queue[str] = queue.Queue()
+        self.all: list[str] = []
+        assert p.stderr is not None
+        stream = p.stderr
+
+        def read() -> None:
+            for line in stream:
+                self.all.append(line)
+                self.q.put(line)
+
+        self.thread = threading.Thread(target=read, daemon=True)
+        self.thread.start()
+
+    def end(self, p: subprocess.Popen[str], timeout: float = 30) -> str:
+        """Wait for ``p`` to exit (its stderr read to the end here); its stdout."""
+        out = p.stdout.read() if p.stdout is not None else ""
+        p.wait(timeout=timeout)
+        self.thread.join(timeout=timeout)
+        return out
+
+    def wait_for(self, text: str, timeout: float = 30) -> str:
+        try:
+            while text not in (line := self.q.get(timeout=timeout)):
+                pass
+        except queue.Empty:
+            raise AssertionError(f"no line with {text!r}; stderr: {''.join(self.all)}") from None
+        return line
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     """A recording of a heartbeat agent (20 Hz) on a seeded world, ended once the graph is
@@ -38,11 +71,12 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     )
     beat.wait_ready()
     recorder = spawn(port, "record", str(path), "--graph", "rec", "--keyframe-s", "0.5")
+    lines = _Lines(recorder)
     obs = Observer("rec", port)
     try:
         obs.graph.join(timeout=10)
-        assert recorder.stderr is not None
-        assert "recording graph 'rec'" in recorder.stderr.readline()
+        # (the recorder may first warn that it answers no digest of this token-less observer)
+        lines.wait_for("recording graph 'rec'")
         wait_until(lambda: _beats(obs.graph) >= 20, 20, "the observer sees the heartbeat")
         first = _beats(obs.graph)
         wait_until(lambda: _beats(obs.graph) >= first + 30, 20, "1.5 s more of beats")
@@ -50,8 +84,8 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
         wait_until(lambda: not obs.graph.has_node("agent_1"), 20, "the agent gone from the graph")
         live = obs.graph.state_digest()
         recorder.send_signal(signal.SIGINT)
-        _out, err = recorder.communicate(timeout=30)
-        assert recorder.returncode == 0, err
+        lines.end(recorder)
+        assert recorder.returncode == 0, "".join(lines.all)
     finally:
         reap(recorder)
         obs.close()
@@ -97,39 +131,6 @@ def test_record_refuses_what_it_cannot_do(tmp_path: Path) -> None:
     assert p.returncode != 0 and "no live graph 'nobody'" in err
     bad = cortex("graph", "show", "--file", str(tmp_path / "no.mcap"))
     assert bad.returncode != 0 and "no recording" in bad.stderr
-
-
-class _Lines:
-    """A child's stderr lines, read on a thread (a wait for one is bounded)."""
-
-    def __init__(self, p: subprocess.Popen[str]) -> None:
-        self.q: queue.Queue[str] = queue.Queue()
-        self.all: list[str] = []
-        assert p.stderr is not None
-        stream = p.stderr
-
-        def read() -> None:
-            for line in stream:
-                self.all.append(line)
-                self.q.put(line)
-
-        self.thread = threading.Thread(target=read, daemon=True)
-        self.thread.start()
-
-    def end(self, p: subprocess.Popen[str], timeout: float = 30) -> str:
-        """Wait for ``p`` to exit (its stderr read to the end here); its stdout."""
-        out = p.stdout.read() if p.stdout is not None else ""
-        p.wait(timeout=timeout)
-        self.thread.join(timeout=timeout)
-        return out
-
-    def wait_for(self, text: str, timeout: float = 30) -> str:
-        try:
-            while text not in (line := self.q.get(timeout=timeout)):
-                pass
-        except queue.Empty:
-            raise AssertionError(f"no line with {text!r}; stderr: {''.join(self.all)}") from None
-        return line
 
 
 def test_a_replay_ends_with_the_recorded_graph_in_a_replica_that_joined(
