@@ -233,6 +233,8 @@ class Graph:
             self.caps.transport.open(agent_id, self._from_network)
             if self.caps.batch is not None:
                 self.caps.batch.set_batch_handler(self._many_from_network)
+            if self.caps.losses is not None:
+                self.caps.losses.set_loss_handler(self._sync.lost)
             if self.caps.snapshots is not None:
                 self.caps.snapshots.serve_snapshots(self._sync.serve_snapshot)
 
@@ -989,6 +991,7 @@ class Graph:
             "rejected": core.refusals.total,
             "replies_refused": self.replies_refused,
             "malformed": self.malformed,
+            "lost_in": self._sync.losses,  # peers' broadcasts found lost on the way here
             # buckets summed up since start: by the groups touched since the last agreement
             # with the peer (dsr._reconcile), or whole; and the groups still tracked
             "sync_scoped_buckets": self._sync.scoped["groups"],

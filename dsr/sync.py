@@ -100,6 +100,11 @@ and the others' writes need come from one of them (:data:`HOLD_S`). One that hea
 peer again waits for its digest: this long if its id is the smaller of the two, twice this
 long if not, and then offers its own (one exchange per pair; none lost if one side alone
 heard the other)."""
+LOSS_EVERY_S = 0.2
+"""A replica that finds broadcasts of a peer lost on the way (:class:`dsr.transport.LossReport`)
+offers that peer its digest at once, unless it did so for a loss within this long: then once
+this long after that one. A link that keeps losing some is repaired by one exchange per this
+long, not one per loss."""
 HOLD_S = 0.25
 """How long a replica in several exchanges at once holds back the bitmap of its answer to one
 peer while another exchange may still bring it what that bitmap would ask for (the bitmap is
@@ -251,6 +256,8 @@ class Sync:
         self._deferred: dict[int, float] = {}  # ... unless they offer first, until then
         self._again: dict[int, float] = {}  # peer -> when heard again (within RESUME_WAIT_S)
         self.resumed = 0
+        self.losses = 0  # broadcasts of peers found lost on the way (the transport's count)
+        self._loss_offered: dict[int, float] = {}  # peer -> when its losses were last offered for
         self.replay = ReplayLog(replay_s, MAX_REPLAY_OPS)  # our writes, to send again
         self._replayed: dict[int, float] = {}  # peer -> the silence (its start) replayed for
         self._replay_due: dict[int, float] = {}  # peer appeared again -> when last heard
@@ -418,6 +425,25 @@ class Sync:
             return
         wait = RESUME_WAIT_S if self.agent_id < peer else 2 * RESUME_WAIT_S
         self._deferred[peer] = now + wait
+
+    def lost(self, peer: int, n: int) -> None:
+        """``n`` broadcasts of ``peer`` never arrived (the transport found the gap): offer it
+        our digest once this message is merged (:meth:`take_resumed`; or
+        :data:`LOSS_EVERY_S` after the last such offer), so that what they carried is
+        exchanged now and not when the random pick falls on it."""
+        with self._lock:
+            self.losses += n
+            if peer in self._deferred or peer in self._resumed:
+                return  # (an offer to it is due already)
+            if len(self._loss_offered) > 4096:
+                self._loss_offered.clear()  # (forged senders: forget, do not grow)
+            now, last = self.now(), self._loss_offered.get(peer)
+            if last is None or now - last >= LOSS_EVERY_S:
+                self._resumed.append(peer)
+                self._loss_offered[peer] = now
+            else:
+                self._deferred[peer] = self._loss_offered[peer] = last + LOSS_EVERY_S
+        log.debug("graph %r: %d broadcasts of agent %d lost on the way", self.name, n, peer)
 
     def take_resumed(self) -> list[int]:
         """The peers heard again after a silence to offer our digest to now (see

@@ -6,11 +6,11 @@ A transport moves opaque payloads between the replicas of one graph: ``publish``
 whatever is lost. Handlers may be called from any thread; the replica serialises them.
 
 A transport may offer more (:class:`LazyPublish`, :class:`BatchDelivery`,
-:class:`SnapshotExchange`, :class:`Scheduler`); :meth:`Capabilities.of` finds out once, when a
-replica is built on it, and the replica and its helpers use what was found - nothing probes a
-transport later. The in-memory hub of :mod:`dsr.testing` has the first, Zenoh
-(:mod:`dsr.zenoh`) all four; :mod:`dsr.testing.conformance` is the suite every transport
-passes.
+:class:`LossReport`, :class:`SnapshotExchange`, :class:`Scheduler`); :meth:`Capabilities.of`
+finds out once, when a replica is built on it, and the replica and its helpers use what was
+found - nothing probes a transport later. The in-memory hub of :mod:`dsr.testing` has the
+first, Zenoh (:mod:`dsr.zenoh`) all five; :mod:`dsr.testing.conformance` is the suite every
+transport passes.
 """
 
 from __future__ import annotations
@@ -27,6 +27,8 @@ __all__ = [
     "Capabilities",
     "Handler",
     "LazyPublish",
+    "LossHandler",
+    "LossReport",
     "Producer",
     "Scheduler",
     "SnapshotExchange",
@@ -35,6 +37,8 @@ __all__ = [
 
 Handler = Callable[[bytes], None]
 BatchHandler = Callable[[Sequence[bytes]], None]
+LossHandler = Callable[[int, int], None]
+"""Told ``(peer, n)``: ``n`` payloads ``peer`` published were lost on the way."""
 Producer = Callable[[], bytes | None]
 """Makes a payload when the transport gets to it (None: nothing to send any more)."""
 
@@ -81,6 +85,15 @@ class BatchDelivery(Protocol):
 
 
 @runtime_checkable
+class LossReport(Protocol):
+    """Finding the peers' published payloads that never arrived (numbered broadcasts)."""
+
+    def set_loss_handler(self, fn: LossHandler) -> None:
+        """Call ``fn(peer, n)`` when ``n`` payloads ``peer`` published were found missing,
+        before the payload after them is delivered."""
+
+
+@runtime_checkable
 class SnapshotExchange(Protocol):
     """Joiners' snapshots: served by ready replicas, fetched from one peer."""
 
@@ -122,6 +135,7 @@ class Capabilities:
     transport: Transport
     lazy: LazyPublish | None = None
     batch: BatchDelivery | None = None
+    losses: LossReport | None = None
     snapshots: SnapshotExchange | None = None
     scheduler: Scheduler | None = None
 
@@ -137,6 +151,7 @@ class Capabilities:
             transport,
             lazy=transport if isinstance(transport, LazyPublish) else None,
             batch=transport if isinstance(transport, BatchDelivery) else None,
+            losses=transport if isinstance(transport, LossReport) else None,
             snapshots=transport if isinstance(transport, SnapshotExchange) else None,
             scheduler=transport if isinstance(transport, Scheduler) else None,
         )

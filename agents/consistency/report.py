@@ -157,6 +157,9 @@ def summary_rows(result: dict[str, Any]) -> list[tuple[str, str, str]]:
                 f"<= {2 * r['delta_bytes_per_write']:,.0f}",
             )
         )
+    if "broadcasts_lost" in f:
+        lost = f"{f['broadcasts_lost']:,}"
+        rows.append(("broadcasts lost on the way (found, repaired)", lost, ""))
     skipped = [x["fault"] for x in result["faults"] if x["skipped"]]
     if skipped:
         rows.append(("faults skipped (no namespaces)", "; ".join(skipped), ""))

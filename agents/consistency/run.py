@@ -499,6 +499,9 @@ class _Controller:
             "heal_convergence_ms": [h["converged_ms"] for h in verdict.heals],
             "rss_mb": measure.rss_growth(self.timeline),
             "max_clock_drift_s": self.drift_s,
+            # broadcasts the replicas found lost on the way (gaps in their numbers; each loss
+            # starts an exchange with its publisher, so none waits for the random pick)
+            "broadcasts_lost": sum(int(d["stats"].get("lost_in", 0)) for d in dumps.values()),
         }
         agents = list(self.procs)
         figures["resync"] = measure.resync(

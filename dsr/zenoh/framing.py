@@ -4,6 +4,14 @@ A sample holds one graph message (tag ``0x00`` then the message) or a batch the 
 coalesced (tag ``0x01`` then a msgpack list of messages). The receiver checks every message's
 sender field against the agent its key names before the replica decodes it, so an agent can
 only speak for itself.
+
+A replica's broadcasts are numbered: tag ``0x02``, the publisher's epoch (4 bytes, a random
+number drawn when its transport opens) and the sample's sequence number (4 bytes, from 1),
+both big-endian, then one of the samples above. Zenoh delivers one publisher's samples in
+order but drops some under congestion (its default), and the replica's broadcast channel
+drops its oldest when full: a receiver finds each such loss as a gap in the numbers
+(:class:`Gaps`) instead of waiting for anti-entropy to stumble on it. A new epoch is a new
+incarnation of the publisher (a restart), not a loss.
 """
 
 from __future__ import annotations
@@ -12,9 +20,23 @@ from collections.abc import Sequence
 
 import msgpack
 
-__all__ = ["BATCH", "SINGLE", "FrameRejected", "frame", "message_sender", "unframe"]
+__all__ = [
+    "BATCH",
+    "SEQ",
+    "SEQ_HEADER",
+    "SINGLE",
+    "FrameRejected",
+    "Gaps",
+    "frame",
+    "message_sender",
+    "numbered",
+    "unframe",
+]
 
-SINGLE, BATCH = b"\x00", b"\x01"
+SINGLE, BATCH, SEQ = b"\x00", b"\x01", b"\x02"
+SEQ_HEADER = 9
+"""The bytes a numbered sample adds before its frame: the tag, the epoch, the number."""
+_SEQ_MOD = 1 << 32
 
 
 class FrameRejected(Exception):
@@ -33,6 +55,45 @@ def frame(parts: Sequence[bytes]) -> bytes:
         return SINGLE + parts[0]
     packed: bytes = msgpack.packb(list(parts), use_bin_type=True)
     return BATCH + packed
+
+
+def numbered(epoch: int, seq: int, framed: bytes) -> bytes:
+    """``framed`` (a :func:`frame`) as sample ``seq`` of a publisher's ``epoch``."""
+    head = (epoch % _SEQ_MOD).to_bytes(4, "big") + (seq % _SEQ_MOD).to_bytes(4, "big")
+    return SEQ + head + framed
+
+
+class Gaps:
+    """The numbered samples of each publisher found missing: the losses between it and here.
+
+    :meth:`see` takes each numbered sample's header as it arrives and says how many samples
+    of its publisher were skipped just before it (0 for the first one heard of an epoch, for
+    a repeat, and for one that arrives late: only a number past the next one is a loss). It
+    remembers a bounded number of publishers (past it, it forgets them all: forged keys
+    cannot make it grow)."""
+
+    MAX_PUBLISHERS = 4096
+
+    def __init__(self) -> None:
+        self._last: dict[int, tuple[int, int]] = {}  # publisher -> (epoch, highest number)
+        self.lost = 0
+
+    def see(self, publisher: int, raw: bytes) -> int:
+        """The samples of ``publisher`` lost before the numbered sample ``raw``."""
+        epoch = int.from_bytes(raw[1:5], "big")
+        seq = int.from_bytes(raw[5:9], "big")
+        last = self._last.get(publisher)
+        if last is None and len(self._last) >= self.MAX_PUBLISHERS:
+            self._last.clear()
+        if last is None or last[0] != epoch:
+            self._last[publisher] = (epoch, seq)
+            return 0
+        ahead = (seq - last[1]) % _SEQ_MOD
+        if ahead == 0 or ahead >= _SEQ_MOD // 2:  # a repeat, or one overtaken: no loss
+            return 0
+        self._last[publisher] = (epoch, seq)
+        self.lost += ahead - 1
+        return ahead - 1
 
 
 def message_sender(b: bytes, at: int = 0) -> int | None:

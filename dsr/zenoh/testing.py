@@ -42,9 +42,9 @@ def wait_until(pred: Callable[[], bool], timeout: float = 10.0, what: str = "con
 
 class ZenohNetwork(Network):
     """Replicas on sessions of their own meeting on a private loopback port, each with
-    anti-entropy every ``anti_entropy_s``."""
+    anti-entropy every ``anti_entropy_s`` (None: none runs)."""
 
-    def __init__(self, anti_entropy_s: float = 0.2) -> None:
+    def __init__(self, anti_entropy_s: float | None = 0.2) -> None:
         super().__init__()
         self.port = free_port()
         self.anti_entropy_s = anti_entropy_s
@@ -55,7 +55,8 @@ class ZenohNetwork(Network):
         s = open_session(loopback_settings(self.port))
         self.sessions.append(s)
         g = Graph(agent_id, graph, transport=ZenohTransport(s, graph))
-        g.start_anti_entropy(self.anti_entropy_s)
+        if self.anti_entropy_s is not None:
+            g.start_anti_entropy(self.anti_entropy_s)
         self.graphs.append(g)
         return g
 

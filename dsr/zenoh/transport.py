@@ -8,7 +8,11 @@ Zenoh only enqueues. The broadcast deltas, the hot path, arrive in a bounded Zen
 that the transport's one dispatcher thread blocks on (no Python thread of Zenoh's in between:
 zenoh-python's callbacks run on a thread of their own, one more hop). A replica that falls that
 far behind loses the oldest messages rather than block Zenoh's network thread, which serves the
-session's streams and presence too; anti-entropy repairs the loss. Everything else (directed
+session's streams and presence too; anti-entropy repairs the loss. The broadcasts are numbered
+(:func:`~dsr.zenoh.framing.numbered`), so a receiver finds each one lost on the way (there,
+or dropped by Zenoh under congestion) by the gap before the next, counts it
+(:attr:`ZenohTransport.lost_in`) and tells the replica (:class:`~dsr.transport.LossReport`),
+which starts the repair with that publisher at once. Everything else (directed
 messages, presence, snapshot queries, calls, the periodic tick) is put in a bounded inbox (the
 replica's :class:`~dsr.owner.OwnerLoop`) by a callback, which wakes the dispatcher with an
 empty session-local sample. So the replica is only ever fed from that thread. A replica's
@@ -24,6 +28,7 @@ and leave as one message, encoded once.
 from __future__ import annotations
 
 import logging
+import random
 import threading
 import time
 from collections.abc import Callable
@@ -32,8 +37,17 @@ from typing import Any
 from dsr._admit import Refusals
 from dsr.errors import DSRError
 from dsr.owner import OwnerLoop
-from dsr.transport import BatchHandler, Handler
-from dsr.zenoh.framing import SINGLE, FrameRejected, message_sender, unframe
+from dsr.transport import BatchHandler, Handler, LossHandler
+from dsr.zenoh.framing import (
+    SEQ,
+    SEQ_HEADER,
+    SINGLE,
+    FrameRejected,
+    Gaps,
+    message_sender,
+    numbered,
+    unframe,
+)
 from dsr.zenoh.keys import DEFAULT_PREFIX, GraphKeys, last_agent
 from dsr.zenoh.links import PROBE_TIMEOUT_S, wait_linked
 from dsr.zenoh.sender import DEFAULT_RATE_HZ, Producer, Sender
@@ -45,6 +59,8 @@ log = logging.getLogger("dsr.zenoh")
 
 MAX_PAYLOAD_BYTES = 64 << 20
 TICK_S = 0.05  # how often the dispatcher looks at its periodic ticks
+LOSS_LOG_S = 10.0
+"""A replica says at most once in this long that peers' samples were lost on the way."""
 
 
 class _SessionGraph:
@@ -129,6 +145,13 @@ class ZenohTransport:
         self._closed = threading.Event()
         self.malformed = 0
         self._rejections = Refusals()
+        # our broadcasts, numbered (framing): the epoch of this transport and the last number
+        self._epoch = random.getrandbits(32)
+        self._seq = 0
+        self.gaps = Gaps()  # the peers' broadcasts found missing on the way here
+        self._loss_handler: LossHandler | None = None
+        self._reported_at = -LOSS_LOG_S  # (when a loss was last logged)
+        self._unreported = 0
         # payload bytes put and received (Zenoh's and TCP's own headers not counted)
         self.bytes_out = 0
         self.bytes_in = 0
@@ -142,6 +165,12 @@ class ZenohTransport:
     def dropped_out(self) -> int:
         """Messages the full outbound queue dropped."""
         return self._sender.dropped
+
+    @property
+    def lost_in(self) -> int:
+        """The peers' broadcast samples found missing (gaps in their numbers): dropped by
+        Zenoh under congestion, by the full broadcast channel, or by a cut link."""
+        return self.gaps.lost
 
     @property
     def sending(self) -> bool:
@@ -230,6 +259,11 @@ class ZenohTransport:
     def set_batch_handler(self, fn: BatchHandler) -> None:
         """Deliver a coalesced batch in one call (the replica merges it under one lock)."""
         self._batch_handler = fn
+
+    def set_loss_handler(self, fn: LossHandler) -> None:
+        """Call ``fn(peer, n)`` on the dispatcher thread when ``n`` broadcast samples of
+        ``peer`` were found missing, before the sample after them is delivered."""
+        self._loss_handler = fn
 
     def serve_snapshots(self, provider: Callable[[], bytes | None]) -> None:
         """Answer joiners' queries with ``provider()`` (called on the dispatcher thread);
@@ -400,11 +434,20 @@ class ZenohTransport:
         except ValueError:
             self._reject("key", f"a message on key {key[:80]!r}, which names no agent")
             return
-        if raw[:1] == SINGLE and message_sender(raw, 1) == publisher:
-            handler(raw[1:])  # the hot path: one message of its publisher (framing, inline)
+        at = 0
+        if raw[:1] == SEQ:  # a numbered broadcast: a gap before it is a loss
+            if len(raw) <= SEQ_HEADER:
+                self._reject("frame", "a numbered sample with no frame")
+                return
+            lost = self.gaps.see(publisher, raw)
+            if lost:
+                self._lost(publisher, lost)
+            at = SEQ_HEADER
+        if raw[at : at + 1] == SINGLE and message_sender(raw, at + 1) == publisher:
+            handler(raw[at + 1 :])  # the hot path: one message of its publisher (inline)
             return
         try:
-            batch, parts = unframe(raw, publisher)
+            batch, parts = unframe(raw[at:] if at else raw, publisher)
         except FrameRejected as exc:
             self._reject(exc.reason, exc.what)
             return
@@ -415,6 +458,26 @@ class ZenohTransport:
         else:
             for p in parts:
                 handler(p)
+
+    def _lost(self, publisher: int, n: int) -> None:
+        """``n`` samples of ``publisher`` went missing: said at most once per
+        :data:`LOSS_LOG_S` (with the count since), and handed to the replica."""
+        now = time.monotonic()
+        self._unreported += n
+        if now - self._reported_at >= LOSS_LOG_S:
+            log.warning(
+                "graph %r: %d broadcast samples of agent %d (%d of all peers since the last "
+                "report) were lost on the way here (Zenoh drops under congestion; a full "
+                "channel; a cut link); anti-entropy repairs what they carried",
+                self.graph,
+                n,
+                publisher,
+                self._unreported,
+            )
+            self._reported_at, self._unreported = now, 0
+        fn = self._loss_handler
+        if fn is not None:
+            fn(publisher, n)
 
     def _reject(self, reason: str, what: str) -> None:
         """Count a rejected frame; logged once per reason per interval (the network must not
@@ -436,7 +499,9 @@ class ZenohTransport:
     def _put(self, key: str, frame: bytes) -> None:
         self.bytes_out += len(frame)
         try:
-            if key == self._own_key:
+            if key == self._own_key:  # (numbered in the order put: under the sender's lock)
+                self._seq += 1
+                frame = numbered(self._epoch, self._seq, frame)
                 self._pub_all.put(frame)
                 group = self._group  # Zenoh skips this session: hand it to the others on it
                 if group is not None and len(group.members) > 1:

@@ -4,9 +4,22 @@ from __future__ import annotations
 
 import msgpack
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from dsr import DSRError, default_registry, wire
-from dsr.zenoh.framing import BATCH, SINGLE, FrameRejected, frame, message_sender, unframe
+from dsr.zenoh.framing import (
+    BATCH,
+    SEQ,
+    SEQ_HEADER,
+    SINGLE,
+    FrameRejected,
+    Gaps,
+    frame,
+    message_sender,
+    numbered,
+    unframe,
+)
 from dsr.zenoh.keys import GraphKeys, check_graph_name, last_agent
 
 REG = default_registry()
@@ -63,3 +76,50 @@ def test_the_key_layout_is_written_once() -> None:
     for bad in ("", "a/b", "x" * 65, "a*"):
         with pytest.raises(DSRError, match="it is a Zenoh key"):
             check_graph_name(bad)
+
+
+def test_a_numbered_sample_carries_its_frame_after_the_header() -> None:
+    one = frame([_msg(5)])
+    raw = numbered(0xDEADBEEF, 7, one)
+    assert raw[:1] == SEQ and raw[SEQ_HEADER:] == one
+    assert int.from_bytes(raw[1:5], "big") == 0xDEADBEEF and int.from_bytes(raw[5:9], "big") == 7
+
+
+@given(
+    st.lists(st.booleans(), min_size=1, max_size=300),
+    st.integers(0, 2**32 - 1),
+    st.integers(0, 2**32 - 1),
+)
+def test_gaps_count_every_sample_lost_between_two_that_arrived(
+    arrived: list[bool], epoch: int, start: int
+) -> None:
+    """Samples numbered from any start (wrapping at 2**32), some lost on the way: the count is
+    the lost ones after the first that arrived and before the last; each is reported with
+    the sample after it."""
+    gaps = Gaps()
+    reported = 0
+    for i, ok in enumerate(arrived):
+        if ok:
+            reported += gaps.see(3, numbered(epoch, start + i, b""))
+    got = [i for i, ok in enumerate(arrived) if ok]
+    expected = 0 if not got else sum(1 for i in range(got[0], got[-1]) if not arrived[i])
+    assert reported == gaps.lost == expected
+
+
+def test_gaps_take_repeats_late_samples_and_a_new_epoch_as_no_loss() -> None:
+    gaps = Gaps()
+    assert gaps.see(1, numbered(9, 1, b"")) == 0  # the first heard of the publisher
+    assert gaps.see(1, numbered(9, 4, b"")) == 2  # 2 and 3 lost
+    assert gaps.see(1, numbered(9, 4, b"")) == 0  # a repeat
+    assert gaps.see(1, numbered(9, 3, b"")) == 0  # one that arrives late
+    assert gaps.see(1, numbered(10, 50, b"")) == 0  # restarted: a new epoch
+    assert gaps.see(1, numbered(10, 52, b"")) == 1
+    assert gaps.see(2, numbered(9, 100, b"")) == 0  # another publisher, its own numbers
+    assert gaps.lost == 3
+
+
+def test_gaps_forget_publishers_rather_than_grow() -> None:
+    gaps = Gaps()
+    for p in range(Gaps.MAX_PUBLISHERS + 10):
+        gaps.see(p, numbered(1, 1, b""))
+    assert len(gaps._last) <= Gaps.MAX_PUBLISHERS
