@@ -20,12 +20,14 @@ pytestmark = pytest.mark.slow
 
 
 def _start(procs: list[AgentProc], port: int, specs: list[tuple[Any, ...]]) -> Observer:
-    """Start the agents (kind, id, --set items...) one after the other, then an observer."""
+    """Start the agents (kind, id, --set items...) one after the other, then an observer: a
+    live peer, so that a delta it misses under load (a grasp's edge is there for a few
+    seconds only) is repaired by anti-entropy, which answers live peers only."""
     for kind, aid, *sets in specs:
         p = AgentProc(kind, aid, "lab", port, "join_timeout=1", *sets)
         procs.append(p)
         p.wait_ready(60)
-    return Observer("lab", port)
+    return Observer("lab", port, presence=True)
 
 
 def test_rendered_tags_become_cubes_in_the_graph_and_in_the_simulation(
