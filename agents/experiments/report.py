@@ -8,9 +8,43 @@ import sys
 from collections.abc import Iterable
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
-__all__ = ["versions", "write_jsonl", "write_summary"]
+__all__ = ["Progress", "versions", "write_jsonl", "write_summary"]
+
+
+class Progress:
+    """A long run's progress on ``stream`` (stderr): rewritten in place on a terminal;
+    elsewhere (a log file, a pipe, CI) a line for the first step and at each tenth of the
+    work, so the log stays readable."""
+
+    def __init__(self, total: int, stream: TextIO | None = None) -> None:
+        self.total = max(1, total)
+        self.stream = stream if stream is not None else sys.stderr
+        isatty = getattr(self.stream, "isatty", None)
+        self.tty = bool(isatty()) if callable(isatty) else False
+        self._tenths = 0
+        self._width = 0
+
+    def step(self, done: int, what: str) -> None:
+        """``done`` of the total are done; ``what``: the last one."""
+        text = f"[{done}/{self.total}] {what}"
+        if self.tty:
+            self._show("\r" + text, end="")
+            return
+        tenths = done * 10 // self.total
+        if done == 1 or tenths > self._tenths:
+            self._tenths = tenths
+            self._show(text)
+
+    def end(self, text: str) -> None:
+        """The run is over: ``text`` ends the progress."""
+        self._show("\r" + text if self.tty else text)
+
+    def _show(self, text: str, end: str = "\n") -> None:
+        pad = " " * max(0, self._width - len(text)) if self.tty else ""
+        self._width = len(text) if end == "" else 0
+        print(text + pad, end=end, file=self.stream, flush=True)
 
 
 def versions() -> dict[str, Any]:

@@ -10,14 +10,19 @@ and the plots' paths, and returns 0 only if every threshold passed.
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from agents.experiments.report import print_table, versions, write_jsonl, write_summary
+from agents.experiments.report import (
+    Progress,
+    print_table,
+    versions,
+    write_jsonl,
+    write_summary,
+)
 
 __all__ = ["Experiment", "Trial", "run_experiment"]
 
@@ -61,6 +66,7 @@ def run_experiment(ex: Experiment, out: Path, *, plots: bool = True) -> int:
     env = versions()
     trials: Trials = {}
     total = len(ex.cells) * len(ex.seeds)
+    progress = Progress(total)
     done = 0
     t0 = time.perf_counter()
     for cell, run in ex.cells.items():
@@ -68,9 +74,9 @@ def run_experiment(ex: Experiment, out: Path, *, plots: bool = True) -> int:
         for seed in ex.seeds:
             batch.append(run(seed))
             done += 1
-            print(f"\r[{done}/{total}] {cell} seed {seed}", end="", file=sys.stderr, flush=True)
+            progress.step(done, f"{cell} seed {seed}")
         trials[cell] = batch
-    print(f"\r{total} trials in {time.perf_counter() - t0:.1f} s" + " " * 20, file=sys.stderr)
+    progress.end(f"{total} trials in {time.perf_counter() - t0:.1f} s")
     by_file: dict[str, list[dict[str, Any]]] = {}
     for cell, batch in trials.items():
         by_file.setdefault(ex.files(cell), []).extend(

@@ -16,14 +16,13 @@ import argparse
 import itertools
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.experiments.report import versions
+from agents.experiments.report import Progress, versions
 
 __all__ = ["Axis", "SweepError", "parse_axis", "run_sweep"]
 
@@ -134,18 +133,17 @@ def run_sweep(
     t0 = time.perf_counter()
     key, label, worst = headline
     pick = min if worst == "min" else max
+    progress = Progress(sum(len(ex.cells) * len(ex.seeds) for ex in experiments))
+    done = 0
     for k, (point, ex) in enumerate(zip(grid, experiments, strict=True)):
         trials: dict[str, list[Any]] = {}
         for cell, run in ex.cells.items():
             trials[cell] = []
             for seed in ex.seeds:
                 trials[cell].append(run(seed))
-                print(
-                    f"\r[{k + 1}/{len(grid)}] {_label(axes, point)} {cell} seed {seed}" + " " * 8,
-                    end="",
-                    file=sys.stderr,
-                    flush=True,
-                )
+                done += 1
+                where = f"point {k + 1}/{len(grid)} {_label(axes, point)}"
+                progress.step(done, f"{where} {cell} seed {seed}")
         rows = ex.summarize(trials)
         holds = all(all(s["pass"].values()) for s in rows.values())
         values = [s.get(key) for s in rows.values() if isinstance(s.get(key), (int, float))]
@@ -161,7 +159,7 @@ def run_sweep(
             }
         )
     elapsed = time.perf_counter() - t0
-    print(f"\r{len(grid)} points in {elapsed:.1f} s" + " " * 40, file=sys.stderr)
+    progress.end(f"{len(grid)} points in {elapsed:.1f} s")
     holds_by = {tuple(p["params"].values()): bool(p["holds"]) for p in points}
     envelope = _envelope(axes, holds_by)
     doc = {

@@ -125,7 +125,7 @@ EXPORTS: dict[str, list[str]] = {
         "occlusion_plots",
         "perception_plots",
     ],
-    "agents.experiments.report": ["versions", "write_jsonl", "write_summary"],
+    "agents.experiments.report": ["Progress", "versions", "write_jsonl", "write_summary"],
     "agents.experiments.runner": ["Experiment", "Trial", "run_experiment"],
     "agents.experiments.sweep": ["Axis", "SweepError", "parse_axis", "run_sweep"],
     "agents.hand_detector": ["HandDetectorAgent"],
