@@ -40,6 +40,11 @@ __all__ = ["Body", "SimulationHandler"]
 
 log = logging.getLogger("sim.handler")
 
+SQUEEZE_READINGS = 2
+"""Ticks in a row on which two fingertips must squeeze an object for a grasp to begin by the
+pair's evidence (:meth:`SimulationHandler._squeezed`). One alone gave 3.5 % false grasps at
+a 25 mm near miss; two, no more than the per-tip rule (benchmarks/README.md)."""
+
 _MOVED_MM = 0.5
 _MOVED_RAD = 0.002
 _GATE_RAD = np.radians(5.0)
@@ -121,6 +126,7 @@ class SimulationHandler:
         self.release_ticks = release_ticks
         self.recentre = recentre
         self.onset_window = onset_window
+        self._squeeze: dict[tuple[int, int], int] = {}
         self.perception_sigma_mm = perception_sigma_mm
         self.fingertip_sigma_mm = fingertip_sigma_mm
         self.fingertip_ema = fingertip_ema
@@ -200,7 +206,7 @@ class SimulationHandler:
             if nid in self.grasps:
                 self._release(nid)
             self.world.remove(self.bodies.pop(nid).body)
-            for table in (self._last_touch, self._contacts):
+            for table in (self._last_touch, self._contacts, self._squeeze):
                 for key in [k for k in table if nid in k]:
                     del table[key]
 
@@ -327,7 +333,11 @@ class SimulationHandler:
         The onset is a pinch: one fingertip touches now and every other one has touched within
         the last ``onset_window`` ticks. Noisy fingertips flicker in and out of contact; asking
         for all of them on the very same tick misses pinches (2 % of them at 8 mm of noise),
-        while 3 ticks (0.15 s) catch every one and still reject 25 mm near misses."""
+        while 3 ticks (0.15 s) catch most and still reject 25 mm near misses. Or two
+        fingertips squeeze the object between them on two readings in a row
+        (:meth:`_squeezed`): that catches the pinch whose one tip reads a few mm off the face
+        for the whole window (its readings off the same way, smoothed and dropped frames
+        repeated)."""
         hands = self._hands()
         pinched, touched = self._read_contacts(hands)
         for obj, hand in pinched.items():
@@ -376,13 +386,35 @@ class SimulationHandler:
                     for t in tips
                 ]
                 held = self.grasps.get(b.node)
+                squeezed = self._squeezed(hand, b, tips, tests)
                 if held is not None and held.hand == hand and any(c.touching for c in tests):
                     touched.add(b.node)
-                elif held is None and all(recent) and any(c.now for c in tests):
+                elif held is None and (squeezed or (all(recent) and any(c.now for c in tests))):
                     pinched[b.node] = hand
                     for c in tests:
                         c.engage()
         return pinched, touched
+
+    def _squeezed(self, hand: int, obj: Body, tips: list[Body], tests: list[ContactTest]) -> bool:
+        """Whether two fingertips on either side of ``obj`` squeeze it: the sum of their
+        signed distances to it is <= 0 (the span between their surfaces is less than the
+        object) on :data:`SQUEEZE_READINGS` ticks in a row. A pinch's evidence is the pair's:
+        a tip that reads a few mm off the face while the other reads as far inside is a
+        pinch whatever the noise put where, and the sum has twice the overlap for sqrt(2)
+        times one reading's noise."""
+        key = (hand, obj.node)
+        n = 0
+        if len(tips) == 2:
+            d0, d1 = tests[0].distance, tests[1].distance
+            if d0 is not None and d1 is not None and d0 + d1 <= 0.0:
+                w = self.world
+                a, b = (w.pose(t.body)[:3, 3] for t in tips)
+                span = b - a
+                along = float(np.dot(w.pose(obj.body)[:3, 3] - a, span))
+                if 0.0 < along < float(np.dot(span, span)):  # (the object between them)
+                    n = self._squeeze.get(key, 0) + 1
+        self._squeeze[key] = n
+        return n >= SQUEEZE_READINGS
 
     def _grasp(self, obj: int, hand: int, tips: list[Body]) -> None:
         w = self.world

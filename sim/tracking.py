@@ -167,6 +167,7 @@ class ContactTest:
         self.against = 0.0
         self.now = False
         self.touching = False
+        self.distance: float | None = None  # the last reading (None: farther than looked)
 
     def engage(self) -> None:
         """Hold the contact from now on (a grasp began)."""
@@ -174,6 +175,7 @@ class ContactTest:
 
     def read(self, distance_mm: float | None) -> bool:
         """One reading (None: farther than the caller looked); ``now`` after it."""
+        self.distance = distance_mm
         self.now = distance_mm is not None and distance_mm <= 0.0
         if self.now:
             self.touching, self.against = True, 0.0

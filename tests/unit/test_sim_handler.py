@@ -415,3 +415,38 @@ def test_a_tower_seen_interpenetrating_is_stacked_not_thrown_apart() -> None:
         assert abs(upper[0] - lower[0]) < 5 and abs(upper[1] - lower[1]) < 5
     finally:
         h.close()
+
+
+@pytest.mark.parametrize(
+    ("thumb_x", "index_x", "grasped"),
+    [
+        (-25.0, 37.0, True),  # the index reads 2 mm off the face, the thumb 10 mm inside
+        (-25.0, 50.0, False),  # the index 15 mm off: the pair spans more than the cube
+        (-25.0, -40.0, False),  # both on one side: pressing, not squeezing
+    ],
+)
+def test_two_fingertips_squeezing_a_cube_between_them_grasp_it(
+    thumb_x: float, index_x: float, grasped: bool
+) -> None:
+    """A pinch's evidence is the pair's: with noisy fingertips (5 mm), a tip that reads a
+    little off the face while the other reads as far inside squeezes the cube (the sum of
+    their signed distances <= 0, on two readings in a row), though that tip never reads in
+    contact."""
+    g = Graph(1)
+    load_world(g, packaged_worlds()["kinova_table"])
+    h = SimulationHandler(g, fingertip_sigma_mm=5.0)
+    cube = g.insert_node("cube", "cube_0")
+    g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
+    hand = g.insert_node("hand", "right_hand")
+    g.rt.insert_or_assign("root", hand, [100, 0, 20], [0, 0, 0])
+    thumb, index = g.insert_node("fingertip", "thumb_tip"), g.insert_node("fingertip", "index_tip")
+    g.rt.insert_or_assign(hand, thumb, [thumb_x, 0, 0], [0, 0, 0])
+    g.rt.insert_or_assign(hand, index, [index_x, 0, 0], [0, 0, 0])
+    try:
+        h.tick()
+        assert g.find_edge(hand, cube, "grasping") is None  # (one reading is not enough)
+        for _ in range(3):
+            h.tick()
+        assert (g.find_edge(hand, cube, "grasping") is not None) == grasped
+    finally:
+        h.close()
