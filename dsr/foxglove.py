@@ -48,6 +48,7 @@ SCHEMA_ENCODING = "protobuf"
 RT = "RT"
 MARKER_M = 0.02  # the marker of a node in the scene: a 2 cm sphere, its name above it
 _IMAGE_ENCODINGS = {("uint8", 3): "rgb8", ("uint8", 1): "mono8", ("uint16", 1): "16UC1"}
+_IMAGE_KINDS = {enc: kind for kind, enc in _IMAGE_ENCODINGS.items()}  # (read back)
 
 
 class FoxgloveMissing(DSRError):
@@ -178,10 +179,9 @@ def image_array(data: bytes) -> tuple[int, str, Array]:
     encoding, or a size that does not match."""
     im_pb = _pb()[2]
     msg = im_pb.RawImage.FromString(data)
-    kinds = {enc: (dtype, ch) for (dtype, ch), enc in _IMAGE_ENCODINGS.items()}
-    if msg.encoding not in kinds:
-        raise DSRError(f"a RawImage in {msg.encoding!r}: this reads {sorted(kinds)}")
-    dtype, ch = kinds[msg.encoding]
+    if msg.encoding not in _IMAGE_KINDS:
+        raise DSRError(f"a RawImage in {msg.encoding!r}: this reads {sorted(_IMAGE_KINDS)}")
+    dtype, ch = _IMAGE_KINDS[msg.encoding]
     dt = np.dtype(dtype).newbyteorder("<")
     h, w = int(msg.height), int(msg.width)
     if msg.step != w * ch * dt.itemsize or len(msg.data) != h * msg.step:

@@ -497,12 +497,13 @@ class ZenohTransport:
             query.drop()
 
     def _put(self, key: str, frame: bytes) -> None:
-        if key == self._own_key:  # (numbered in the order put: under the sender's lock)
+        own = key == self._own_key
+        if own:  # (numbered in the order put: under the sender's lock)
             self._seq += 1
             frame = numbered(self._epoch, self._seq, frame)
         self.bytes_out += len(frame)
         try:
-            if key == self._own_key:
+            if own:
                 self._pub_all.put(frame)
                 group = self._group  # Zenoh skips this session: hand it to the others on it
                 if group is not None and len(group.members) > 1:
