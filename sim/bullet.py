@@ -39,9 +39,10 @@ def matrix_to_bullet(m_mm: Array) -> tuple[list[float], list[float]]:
 
 
 def matrix_from_bullet(pos: Any, quat: Any) -> Array:
-    """(position m, quaternion xyzw) -> 4x4 (mm)."""
+    """(position m, quaternion xyzw) -> 4x4 (mm). (Bullet's own conversion: a twentieth of
+    scipy's per call, and a 500-body sync reads every pose each tick.)"""
     m = np.eye(4)
-    m[:3, :3] = Rotation.from_quat(quat).as_matrix()
+    m[:3, :3] = np.reshape(pybullet_module().getMatrixFromQuaternion(quat), (3, 3))
     m[:3, 3] = np.asarray(pos, dtype=float) * 1000.0
     return m
 

@@ -79,10 +79,13 @@ class Grasp:
 
 
 def _changed(a: Array, b: Array, mm: float, rad: float) -> bool:
-    if float(np.linalg.norm(a[:3, 3] - b[:3, 3])) > mm:
+    """Whether poses ``a`` and ``b`` are more than ``mm`` apart or turned by more than ``rad``
+    (the angle of ``a^T b``, whose cosine is ``(trace - 1) / 2``; compared as cosines)."""
+    d = a[:3, 3] - b[:3, 3]
+    if float(d @ d) > mm * mm:
         return True
-    c = (np.trace(a[:3, :3].T @ b[:3, :3]) - 1) / 2
-    return float(np.arccos(np.clip(c, -1.0, 1.0))) > rad
+    trace = float((a[:3, :3] * b[:3, :3]).sum())  # (the trace of a^T b)
+    return (trace - 1.0) / 2.0 < math.cos(rad) if rad < math.pi else False
 
 
 class SimulationHandler:

@@ -6,11 +6,13 @@ import logging
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from dsr import VIRTUAL_RT, DSRError, Graph
 from dsr.rtmath import make_rt
 from dsr.world import load_world, packaged_worlds
-from sim.handler import SimulationHandler
+from sim.bullet import matrix_from_bullet
+from sim.handler import SimulationHandler, _changed
 from sim.models import ModelError, load_models
 from sim.tracking import Fusion
 
@@ -450,3 +452,24 @@ def test_two_fingertips_squeezing_a_cube_between_them_grasp_it(
         assert (g.find_edge(hand, cube, "grasping") is not None) == grasped
     finally:
         h.close()
+
+
+def test_the_moved_test_and_bullets_pose_reading_agree_with_scipy_rotations() -> None:
+    """``_changed`` (compared as cosines) and ``matrix_from_bullet`` (Bullet's conversion)
+    give what the rotation angle and scipy's quaternion conversion give."""
+    rng = np.random.default_rng(11)
+    for _ in range(2000):
+        a, b = np.eye(4), np.eye(4)
+        q = Rotation.random(random_state=int(rng.integers(1 << 31)))
+        a[:3, :3] = q.as_matrix()
+        turn = Rotation.from_rotvec(rng.normal(size=3) * rng.choice([1e-4, 1e-3, 3e-3, 0.1]))
+        b[:3, :3] = (turn * q).as_matrix()
+        b[:3, 3] = rng.normal(size=3) * rng.choice([0.1, 0.5, 1.0])
+        angle = turn.magnitude()
+        for mm, rad in ((0.5, 0.002), (float("inf"), np.radians(5.0)), (0.05, 0.0005)):
+            moved = float(np.linalg.norm(b[:3, 3])) > mm or angle > rad
+            if abs(angle - rad) > 1e-9:  # (at the boundary either answer is right)
+                assert _changed(a, b, mm, rad) == moved
+        m = matrix_from_bullet([0.1, -0.2, 0.3], q.as_quat().tolist())
+        assert np.allclose(m[:3, :3], q.as_matrix(), atol=1e-9)
+        assert np.allclose(m[:3, 3], [100.0, -200.0, 300.0])
