@@ -635,6 +635,12 @@ class Sync:
         if answer is not None:
             pending = self._pending.pop((sender, answer[0]), None)
             got = None if pending is None else wire.unpack_bits(answer[1], len(pending[0].hashes))
+            if pending is None and 0 < answer[0] <= self._nonce:
+                # (a summary of ours answered already: the network repeated the answer, or
+                # it came after the ask was given up; nothing to refuse, nothing to do)
+                log.debug("graph %r: agent %d answered summary %d again; ignored", self.name,
+                          sender, answer[0])  # fmt: skip
+                return
             if pending is None or got is None:
                 core.refuse("summary: an answer to no summary of ours; ignored", "a summary")
                 return

@@ -254,6 +254,28 @@ def test_a_summary_answer_that_answers_no_summary_is_refused(
     assert "an answer to no summary of ours" in caplog.text
 
 
+def test_a_repeated_summary_answer_is_ignored_quietly_not_refused(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """A network that repeats messages repeats answers: the second copy of an answer to one
+    of our summaries finds it answered. That is no forgery: it is dropped without a warning
+    or a refusal (and the replicas converge as before)."""
+    hub = Hub(seed=3)
+    a, b = _pair(hub)
+    hub.faults = Faults(drop=1.0)
+    a.insert_node("object", "only_a")
+    b.insert_node("object", "only_b")
+    hub.run_until_quiet()
+    hub.faults = Faults(duplicate=1.0)  # every message of the exchange arrives twice
+    rejected = (a.stats()["rejected"], b.stats()["rejected"])
+    with caplog.at_level(logging.WARNING):
+        a.anti_entropy(peer=2)
+        hub.run_until_quiet()
+    assert a.state_digest() == b.state_digest() and b.has_node("only_a")
+    assert (a.stats()["rejected"], b.stats()["rejected"]) == rejected
+    assert "an answer to no summary of ours" not in caplog.text
+
+
 def test_late_joiner_bootstraps_from_a_non_initial_replica() -> None:
     hub = Hub(seed=2)
     a, b = _pair(hub)
