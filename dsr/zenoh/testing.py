@@ -60,6 +60,18 @@ class ZenohNetwork(Network):
         self.graphs.append(g)
         return g
 
+    def meet(self, *graphs: Graph, timeout: float = 10.0) -> None:
+        """Wait until each of ``graphs`` lists every other as a live peer. A replica declares
+        its subscriptions before its liveliness token, so a peer that sees the token also
+        gets what is published from then on (a first write made earlier may reach no one,
+        and without anti-entropy nothing repairs it)."""
+        ids = {g.agent_id for g in graphs}
+        wait_until(
+            lambda: all(ids - {g.agent_id} <= g.transport.peers() for g in graphs if g.transport),
+            timeout,
+            "the replicas to see each other",
+        )
+
     def raw_publish(self, publisher: int, payload: bytes, graph: str = "conformance") -> None:
         if self._raw is None:  # from a session of its own, like a foreign process
             self._raw = open_session(loopback_settings(self.port))

@@ -12,7 +12,10 @@ session's streams and presence too; anti-entropy repairs the loss. The broadcast
 (:func:`~dsr.zenoh.framing.numbered`), so a receiver finds each one lost on the way (there,
 or dropped by Zenoh under congestion) by the gap before the next, counts it
 (:attr:`ZenohTransport.lost_in`) and tells the replica (:class:`~dsr.transport.LossReport`),
-which starts the repair with that publisher at once. Everything else (directed
+which starts the repair with that publisher at once. Broadcasts that wait in the channel
+behind the one the dispatcher took (a replica that falls behind) are merged with it as one
+batch, up to :data:`DRAIN_BYTES`: one lock and one flush of events for them all, each
+sample checked as it is alone. Everything else (directed
 messages, presence, snapshot queries, calls, the periodic tick) is put in a bounded inbox (the
 replica's :class:`~dsr.owner.OwnerLoop`) by a callback, which wakes the dispatcher with an
 empty session-local sample. So the replica is only ever fed from that thread. A replica's
@@ -59,6 +62,10 @@ log = logging.getLogger("dsr.zenoh")
 
 MAX_PAYLOAD_BYTES = 64 << 20
 TICK_S = 0.05  # how often the dispatcher looks at its periodic ticks
+DRAIN_BYTES = 64 << 10
+"""The broadcasts the dispatcher merges as one batch (one lock, one flush of events) when
+several wait in its inbox: up to this many bytes of them (a batch holds the graph's lock
+for a few ms at most, so a local writer waits no longer)."""
 LOSS_LOG_S = 10.0
 """A replica says at most once in this long that peers' samples were lost on the way."""
 
@@ -397,16 +404,11 @@ class ZenohTransport:
             if self._closed.is_set():
                 return
             try:
-                self._deliver_sample(sample)
+                self._deliver_samples(self._waiting(data, sample))
                 owner.drain(handle)
                 owner.run_ticks()
             except Exception:
                 log.exception("graph %r: dispatcher step failed", self.graph)
-
-    def _deliver_sample(self, sample: Any) -> None:
-        raw = sample.payload.to_bytes()
-        if raw:  # (empty: a wake-up)
-            self._deliver(raw, str(sample.key_expr))
 
     def _drain_ring(self, data: Any) -> None:
         """Deliver every broadcast already in the channel."""
@@ -414,7 +416,39 @@ class ZenohTransport:
             sample = data.try_recv()
             if sample is None:
                 return
-            self._deliver_sample(sample)
+            self._deliver_samples(self._waiting(data, sample))
+
+    @staticmethod
+    def _waiting(data: Any, first: Any) -> list[tuple[bytes, str]]:
+        """``first`` and the broadcasts waiting behind it, up to :data:`DRAIN_BYTES`: (payload,
+        key) each, in the order they arrived."""
+        out: list[tuple[bytes, str]] = []
+        size, sample = 0, first
+        while True:
+            raw = sample.payload.to_bytes()
+            if raw:  # (empty: a wake-up)
+                out.append((raw, str(sample.key_expr)))
+                size += len(raw)
+            if size >= DRAIN_BYTES:
+                return out
+            sample = data.try_recv()
+            if sample is None:
+                return out
+
+    def _deliver_samples(self, samples: list[tuple[bytes, str]]) -> None:
+        """Deliver broadcasts in their order: one alone as before, several as one batch (each
+        checked as one alone is: its size, its publisher, its number)."""
+        if len(samples) == 1:
+            self._deliver(*samples[0])
+            return
+        parts: list[bytes] = []
+        for raw, key in samples:
+            parts += self._parts(raw, key)
+        if len(parts) == 1:
+            if self._handler is not None:
+                self._handler(parts[0])
+        elif parts:
+            self._deliver_parts(parts)
 
     def _tick_loop(self) -> None:
         while not self._closed.wait(TICK_S):
@@ -425,39 +459,65 @@ class ZenohTransport:
         handler = self._handler
         if handler is None or not raw:
             return
+        checked = self._checked(raw, key)
+        if checked is None:
+            return
+        at, publisher = checked
+        if raw[at : at + 1] == SINGLE and message_sender(raw, at + 1) == publisher:
+            handler(raw[at + 1 :])  # the hot path: one message of its publisher (inline)
+            return
+        parts = self._unframed(raw, at, publisher)
+        if len(parts) == 1:
+            handler(parts[0])
+        elif parts:
+            self._deliver_parts(parts)
+
+    def _deliver_parts(self, parts: list[bytes]) -> None:
+        """Several messages: one lock and one flush for them all, where the replica can."""
+        if self._batch_handler is not None:
+            self._batch_handler(parts)
+        elif self._handler is not None:
+            for p in parts:
+                self._handler(p)
+
+    def _parts(self, raw: bytes, key: str) -> list[bytes]:
+        """The messages of one broadcast sample, checked ([] if it was refused)."""
+        if self._handler is None:
+            return []
+        checked = self._checked(raw, key)
+        return [] if checked is None else self._unframed(raw, *checked)
+
+    def _unframed(self, raw: bytes, at: int, publisher: int) -> list[bytes]:
+        """The messages of a checked sample whose frame starts at ``at`` ([]: refused)."""
+        try:
+            return unframe(raw[at:] if at else raw, publisher)[1]
+        except FrameRejected as exc:
+            self._reject(exc.reason, exc.what)
+            return []
+
+    def _checked(self, raw: bytes, key: str) -> tuple[int, int] | None:
+        """Where a sample's frame starts (after its number) and who published it, once its
+        size, its publisher and its number are checked (a gap before it reported as lost);
+        None: refused."""
         self.bytes_in += len(raw)
         if len(raw) > self.max_message_bytes:
             self._reject("size", f"a message of {len(raw)} bytes (limit {self.max_message_bytes})")
-            return
+            return None
         try:  # the key says who published: .../all/A or .../to/ME/A (keys.last_agent, inline)
             publisher = int(key[key.rindex("/") + 1 :])
         except ValueError:
             self._reject("key", f"a message on key {key[:80]!r}, which names no agent")
-            return
+            return None
         at = 0
         if raw[:1] == SEQ:  # a numbered broadcast: a gap before it is a loss
             if len(raw) <= SEQ_HEADER:
                 self._reject("frame", "a numbered sample with no frame")
-                return
+                return None
             lost = self.gaps.see(publisher, raw)
             if lost:
                 self._lost(publisher, lost)
             at = SEQ_HEADER
-        if raw[at : at + 1] == SINGLE and message_sender(raw, at + 1) == publisher:
-            handler(raw[at + 1 :])  # the hot path: one message of its publisher (inline)
-            return
-        try:
-            batch, parts = unframe(raw[at:] if at else raw, publisher)
-        except FrameRejected as exc:
-            self._reject(exc.reason, exc.what)
-            return
-        if not batch:
-            handler(parts[0])
-        elif self._batch_handler is not None:
-            self._batch_handler(parts)  # one lock and one flush for the whole batch
-        else:
-            for p in parts:
-                handler(p)
+        return at, publisher
 
     def _lost(self, publisher: int, n: int) -> None:
         """``n`` samples of ``publisher`` went missing: said at most once per

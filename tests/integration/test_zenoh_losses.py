@@ -45,6 +45,7 @@ def _transport(g: Graph) -> ZenohTransport:
 
 def test_a_lost_broadcast_is_found_by_the_next_one_and_repaired(net: ZenohNetwork) -> None:
     a, b = net.replica(1), net.replica(2)
+    net.meet(a, b)  # (no anti-entropy: the first write must find b subscribed)
     a.insert_node("object", "o")
     net.until(lambda: b.has_node("o"), "o at b")
     ta = _transport(a)
