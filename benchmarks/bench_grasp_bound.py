@@ -30,7 +30,7 @@ from statistics import NormalDist
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agents.experiments.grasp import _timeline
+from agents.experiments.grasp import trajectory
 from agents.experiments.params import GraspParams
 from benchmarks._common import bench_args, report
 
@@ -49,7 +49,7 @@ def needed() -> float:
 def d_prime(sigma: float, dropout: float, pad: float, miss: float = 25.0) -> float:
     """The ideal observer's d' for pinch against near miss (module docstring)."""
     p = GraspParams(sigma=sigma, dropout=dropout, pad=pad, miss=miss)
-    grasp, near = _timeline("grasp", p), _timeline("near_miss", p)
+    grasp, near = trajectory("grasp", p), trajectory("near_miss", p)
     onset = next(i for i, s in enumerate(grasp) if s["hold"] > 0)
     last = onset + round(ON_TIME_S / p.tick_s)
     energy = sum((g["gap"] - n["gap"]) ** 2 for g, n in zip(grasp[: last + 1], near, strict=False))

@@ -28,7 +28,7 @@ from dsr.world import load_world, packaged_worlds
 from sim.handler import SimulationHandler
 from sim.models import load_models
 
-__all__ = ["KINDS", "GraspParams", "run_trial", "summarize"]
+__all__ = ["KINDS", "GraspParams", "run_trial", "summarize", "trajectory"]
 
 HALF = 20.0  # half the cube, mm
 
@@ -59,8 +59,9 @@ def _script(kind: str, p: GraspParams) -> list[tuple[float, float, float, float,
     ]
 
 
-def _timeline(kind: str, p: GraspParams) -> list[dict[str, float]]:
-    """Per tick: gap, lift, carry and whether the truth holds the cube."""
+def trajectory(kind: str, p: GraspParams) -> list[dict[str, float]]:
+    """Per tick of trajectory ``kind``: the gap from the cube's centre to each pad, lift, carry
+    (mm) and whether the truth holds the cube."""
     out = []
     gap, lift, carry = HALF + 40.0, 150.0, 0.0
     for dur, g1, l1, c1, hold in _script(kind, p):
@@ -125,7 +126,7 @@ def run_trial(kind: str, seed: int, p: GraspParams | None = None) -> GraspTrial:
         fingertip_ema=p.ema,
     )
     est: list[np.ndarray | None] = [None, None]
-    timeline = _timeline(kind, p)
+    timeline = trajectory(kind, p)
     holding: list[bool] = []
     truth_pos = home.copy()
     truth_cube: list[np.ndarray] = []

@@ -436,19 +436,12 @@ class ZenohTransport:
                 return out
 
     def _deliver_samples(self, samples: list[tuple[bytes, str]]) -> None:
-        """Deliver broadcasts in their order: one alone as before, several as one batch (each
-        checked as one alone is: its size, its publisher, its number)."""
-        if len(samples) == 1:
-            self._deliver(*samples[0])
-            return
+        """Deliver broadcasts in their order, several as one batch (each checked as one alone
+        is: its size, its publisher, its number)."""
         parts: list[bytes] = []
         for raw, key in samples:
             parts += self._parts(raw, key)
-        if len(parts) == 1:
-            if self._handler is not None:
-                self._handler(parts[0])
-        elif parts:
-            self._deliver_parts(parts)
+        self._deliver_parts(parts)
 
     def _tick_loop(self) -> None:
         while not self._closed.wait(TICK_S):
@@ -456,39 +449,27 @@ class ZenohTransport:
                 self._wake()
 
     def _deliver(self, raw: bytes, key: str) -> None:
-        handler = self._handler
-        if handler is None or not raw:
-            return
-        checked = self._checked(raw, key)
-        if checked is None:
-            return
-        at, publisher = checked
-        if raw[at : at + 1] == SINGLE and message_sender(raw, at + 1) == publisher:
-            handler(raw[at + 1 :])  # the hot path: one message of its publisher (inline)
-            return
-        parts = self._unframed(raw, at, publisher)
-        if len(parts) == 1:
-            handler(parts[0])
-        elif parts:
-            self._deliver_parts(parts)
+        self._deliver_parts(self._parts(raw, key))
 
     def _deliver_parts(self, parts: list[bytes]) -> None:
-        """Several messages: one lock and one flush for them all, where the replica can."""
-        if self._batch_handler is not None:
+        """The messages of one or more samples: several under one lock and one flush, where
+        the replica can."""
+        if len(parts) > 1 and self._batch_handler is not None:
             self._batch_handler(parts)
         elif self._handler is not None:
             for p in parts:
                 self._handler(p)
 
     def _parts(self, raw: bytes, key: str) -> list[bytes]:
-        """The messages of one broadcast sample, checked ([] if it was refused)."""
-        if self._handler is None:
+        """The messages of one sample, checked ([] if it was refused or nobody listens)."""
+        if self._handler is None or not raw:
             return []
         checked = self._checked(raw, key)
-        return [] if checked is None else self._unframed(raw, *checked)
-
-    def _unframed(self, raw: bytes, at: int, publisher: int) -> list[bytes]:
-        """The messages of a checked sample whose frame starts at ``at`` ([]: refused)."""
+        if checked is None:
+            return []
+        at, publisher = checked
+        if raw[at : at + 1] == SINGLE and message_sender(raw, at + 1) == publisher:
+            return [raw[at + 1 :]]  # the hot path: one message of its publisher (no unframe)
         try:
             return unframe(raw[at:] if at else raw, publisher)[1]
         except FrameRejected as exc:

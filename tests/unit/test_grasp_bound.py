@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.experiments.grasp import _timeline
+from agents.experiments.grasp import trajectory
 from agents.experiments.params import GraspParams
 from benchmarks.bench_grasp_bound import d_prime, needed
 
@@ -25,7 +25,7 @@ def _readings(gaps: np.ndarray, p: GraspParams, rng: np.random.Generator) -> np.
 
 def test_the_bound_is_the_likelihood_ratio_test_on_the_pipelines_readings() -> None:
     p = GraspParams(sigma=12.0, dropout=0.0)
-    grasp, near = _timeline("grasp", p), _timeline("near_miss", p)
+    grasp, near = trajectory("grasp", p), trajectory("near_miss", p)
     last = next(i for i, s in enumerate(grasp) if s["hold"] > 0) + 4
     mu_g = np.array([s["gap"] for s in grasp[: last + 1]])
     mu_m = np.array([s["gap"] for s in near[: last + 1]])
