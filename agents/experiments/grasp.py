@@ -28,7 +28,7 @@ from dsr.world import load_world, packaged_worlds
 from sim.handler import SimulationHandler
 from sim.models import load_models
 
-__all__ = ["KINDS", "GraspParams", "run_trial", "summarize", "trajectory"]
+__all__ = ["KINDS", "GraspParams", "Scene", "run_trial", "scene", "summarize", "trajectory"]
 
 HALF = 20.0  # half the cube, mm
 
@@ -99,7 +99,21 @@ class GraspTrial:
         return asdict(self)
 
 
-def run_trial(kind: str, seed: int, p: GraspParams | None = None) -> GraspTrial:
+@dataclass
+class Scene:
+    """One trial's scripted hand, as drawn from its seed: the cube's start, the pinch axis,
+    and per tick the truth and what the hand detector reports."""
+
+    home: np.ndarray  # the cube's centre at the start (mm)
+    yaw: float  # the cube's yaw (rad); the pinch axis is along it
+    axis: np.ndarray  # the pinch axis (unit, horizontal)
+    ticks: list[dict[str, Any]]  # per tick: "step" (trajectory()), "centre" (the true pinch
+    # centre, mm), "tips" (each tip's reported position, EMA-smoothed, mm) and "raw" (each
+    # tip's fresh noisy reading, or None for a dropped frame)
+
+
+def scene(kind: str, seed: int, p: GraspParams | None = None) -> Scene:
+    """Trial ``kind`` of ``seed``: the draws :func:`run_trial` makes, in its order."""
     if kind not in KINDS:
         raise ValueError(f"unknown trajectory {kind!r}; kinds: {', '.join(KINDS)}")
     p = p or GraspParams()
@@ -107,6 +121,30 @@ def run_trial(kind: str, seed: int, p: GraspParams | None = None) -> GraspTrial:
     yaw = float(rng.uniform(-math.pi, math.pi))
     axis = np.array([math.cos(yaw), math.sin(yaw), 0.0])
     home = np.array([rng.uniform(-80, 80), rng.uniform(-60, 60), HALF])
+    est: list[np.ndarray | None] = [None, None]
+    ticks = []
+    for step in trajectory(kind, p):
+        centre = home + axis * step["carry"] + np.array([0, 0, step["lift"]])
+        raw: list[np.ndarray | None] = []
+        for i, sign in enumerate((-1.0, 1.0)):
+            true_tip = centre + sign * axis * step["gap"]
+            prev = est[i]
+            if prev is None or rng.random() >= p.dropout:
+                obs = true_tip + rng.normal(0, p.sigma, 3)
+                prev = obs if prev is None else p.ema * obs + (1 - p.ema) * prev
+                est[i] = prev
+                raw.append(obs)
+            else:  # a dropped frame: the last value is kept
+                raw.append(None)
+        tips = [t.copy() for t in est if t is not None]
+        ticks.append({"step": step, "centre": centre, "tips": tips, "raw": raw})
+    return Scene(home, yaw, axis, ticks)
+
+
+def run_trial(kind: str, seed: int, p: GraspParams | None = None) -> GraspTrial:
+    p = p or GraspParams()
+    sc = scene(kind, seed, p)
+    home, yaw = sc.home, sc.yaw
     g = Graph(1, "grasp")
     load_world(g, packaged_worlds()["kinova_table"])
     cube = g.insert_node("cube", "cube_0")
@@ -125,23 +163,16 @@ def run_trial(kind: str, seed: int, p: GraspParams | None = None) -> GraspTrial:
         fingertip_sigma_mm=p.stated_sigma,
         fingertip_ema=p.ema,
     )
-    est: list[np.ndarray | None] = [None, None]
-    timeline = trajectory(kind, p)
+    timeline = [t["step"] for t in sc.ticks]
     holding: list[bool] = []
     truth_pos = home.copy()
     truth_cube: list[np.ndarray] = []
     belief_cube: list[np.ndarray] = []
     try:
-        for step in timeline:
-            centre = home + axis * step["carry"] + np.array([0, 0, step["lift"]])
-            for i, sign in enumerate((-1.0, 1.0)):
-                true_tip = centre + sign * axis * step["gap"]
-                prev = est[i]
-                if prev is None or rng.random() >= p.dropout:  # else: a dropped frame
-                    obs = true_tip + rng.normal(0, p.sigma, 3)
-                    prev = obs if prev is None else p.ema * obs + (1 - p.ema) * prev
-                    est[i] = prev
-                g.rt.insert_or_assign(hand, tips[i], prev.tolist(), [0, 0, 0])
+        for tick in sc.ticks:
+            step, centre = tick["step"], tick["centre"]
+            for node, reported in zip(tips, tick["tips"], strict=True):
+                g.rt.insert_or_assign(hand, node, reported.tolist(), [0, 0, 0])
             h.tick()
             holding.append(g.find_edge(hand, cube, "grasping") is not None)
             if step["hold"] > 0:  # the real cube is between the real fingers

@@ -101,7 +101,15 @@ EXPORTS: dict[str, list[str]] = {
         "summarize",
     ],
     "agents.experiments.cli": ["add_parser"],
-    "agents.experiments.grasp": ["GraspParams", "KINDS", "run_trial", "summarize", "trajectory"],
+    "agents.experiments.grasp": [
+        "GraspParams",
+        "KINDS",
+        "Scene",
+        "run_trial",
+        "scene",
+        "summarize",
+        "trajectory",
+    ],
     "agents.experiments.imaging": [
         "RESOLUTIONS",
         "hand_eye",
