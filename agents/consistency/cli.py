@@ -115,6 +115,12 @@ def _config(args: argparse.Namespace) -> Any:
     if any(bug not in BUGS for bug in plant.values()):
         raise SystemExit(f"cortex bench consistency: --plant REPLICA=BUG ({', '.join(BUGS)})")
     zenoh = {key: _json(value, key) for key, value in _pairs(args.zenoh, "--zenoh", "KEY=JSON")}
+    from dsr.zenoh.session import ZenohSettings, ZenohSetupError, check_settings
+
+    try:
+        check_settings(ZenohSettings(extra=zenoh))
+    except ZenohSetupError as exc:
+        raise SystemExit(f"cortex bench consistency: --zenoh: {exc}") from None
     sysctl = dict(_pairs(args.sysctl, "--sysctl", "KEY=VALUE"))
     return BenchConfig(seed=args.seed, api=args.api, hosts=args.hosts, plant=plant,
                        sysctl=sysctl,

@@ -69,6 +69,7 @@ class ReplicaProcess:
         self.replies: queue.Queue[dict[str, Any]] = queue.Queue()
         self.stopped = False  # SIGSTOPped
         argv = wrap([sys.executable, "-m", "agents.consistency.replica", json.dumps(cfg)])
+        self.log = log
         self._err = open(log, "ab")  # noqa: SIM115 - closed in reap()
         self.p = subprocess.Popen(
             argv,
@@ -98,6 +99,21 @@ class ReplicaProcess:
                 self.replies.put(msg)
         self.replies.put({"type": "eof"})
 
+    def _exit(self) -> str:
+        """How the process ended (it closed its output: it is exiting), with the last line
+        of its log, where its error is."""
+        try:
+            code: int | None = self.p.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            code = None
+        self._err.flush()
+        try:
+            lines = self.log.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            lines = []
+        last = f": {lines[-1].strip()}" if lines else ""
+        return ("closed its output" if code is None else f"exited (code {code})") + last
+
     @property
     def alive(self) -> bool:
         return self.p.poll() is None
@@ -126,7 +142,7 @@ class ReplicaProcess:
             if msg.get("type") == kind:
                 return msg
             if msg.get("type") == "eof":
-                raise RuntimeError(f"replica {self.agent} exited (code {self.p.poll()})")
+                raise RuntimeError(f"replica {self.agent} {self._exit()}")
 
     def ask(self, cmd: dict[str, Any], kind: str, timeout: float = 30.0) -> dict[str, Any]:
         if not self.send(cmd):

@@ -33,6 +33,7 @@ __all__ = [
     "TlsFiles",
     "ZenohSettings",
     "ZenohSetupError",
+    "check_settings",
     "close_before_exit",
     "dialled",
     "env_layer",
@@ -292,11 +293,34 @@ def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> 
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
         if s.tls is not None:
             conf.insert_json5("transport/link/tls", json.dumps(s.tls.zenoh_json()))
-        for key, value in s.extra.items():
-            conf.insert_json5(key, json.dumps(value))
     except Exception as exc:  # noqa: BLE001 - zenoh's ZError
-        raise ZenohSetupError(f"bad zenoh setting: {exc}") from None
+        raise ZenohSetupError(f"bad zenoh setting: {_reason(exc)}") from None
+    for key, value in s.extra.items():
+        try:
+            conf.insert_json5(key, json.dumps(value))
+        except Exception as exc:  # noqa: BLE001 - zenoh's ZError
+            why = _reason(exc)
+            if why == "unknown key" and "/" in key:  # (Zenoh takes some sections whole)
+                why += (
+                    f"; if {key.rsplit('/', 1)[0]} is a section Zenoh takes whole, set it as "
+                    f'one object: {key.rsplit("/", 1)[0]}={{"{key.rsplit("/", 1)[1]}": ...}}'
+                )
+            raise ZenohSetupError(f"bad zenoh setting {key}={json.dumps(value)}: {why}") from None
     return conf
+
+
+def _reason(exc: Exception) -> str:
+    """Zenoh's error without the source location it appends (`... at /path/config.rs:86.`)."""
+    text = str(exc)
+    cut = text.find(" at /")
+    return (text[:cut] if cut > 0 else text).removeprefix("Str(").removesuffix(")").strip('"')
+
+
+def check_settings(settings: ZenohSettings) -> None:
+    """Raise :class:`ZenohSetupError` if Zenoh would refuse ``settings`` (a key it does not
+    know, a value of the wrong type, a missing file), without opening a session: what a
+    launcher checks before it starts processes that would each fail alone."""
+    _config(settings, settings.listen, settings.connect)
 
 
 # zenoh-python runs callbacks on Python threads that live as long as their session, and the

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from agents.config import ConfigError, load_config, parse_set
-from dsr.zenoh.session import ZenohSettings, ZenohSetupError, open_session
+from dsr.zenoh.session import ZenohSettings, ZenohSetupError, check_settings, open_session
 
 
 def test_layers_defaults_file_env_flags(tmp_path: Path) -> None:
@@ -96,6 +96,20 @@ def test_zenoh_settings_are_validated() -> None:
         }
     )
     assert s.rendezvous is None and s.mode == "client" and s.multicast is False
+
+
+def test_a_zenoh_setting_that_zenoh_refuses_is_named_before_any_session_opens() -> None:
+    """Extra Zenoh keys (a config file's ``zenoh.extra``, the benchmark's ``--zenoh``) are
+    checked against Zenoh's own config: the bad key and why, without Zenoh's source path, and
+    the way out for a section Zenoh takes whole."""
+    check_settings(ZenohSettings(extra={"transport/link/tx/lease": 3000}))
+    with pytest.raises(ZenohSetupError, match=r"connect/retry/period_init_ms=50: unknown key") as e:
+        check_settings(ZenohSettings(extra={"connect/retry/period_init_ms": 50}))
+    assert 'connect/retry={"period_init_ms": ...}' in str(e.value)
+    assert ".rs:" not in str(e.value)
+    check_settings(ZenohSettings(extra={"connect/retry": {"period_init_ms": 50}}))
+    with pytest.raises(ZenohSetupError, match=r"transport/link/tx/lease=\"soon\""):
+        check_settings(ZenohSettings(extra={"transport/link/tx/lease": "soon"}))
 
 
 def test_zenoh_tls_settings_are_checked_and_reach_zenohs_config(tmp_path: Path) -> None:

@@ -146,3 +146,25 @@ def test_the_hosts_speak_the_link_they_are_given() -> None:
         LoopbackHosts(2, link="quic")
     with pytest.raises(ValueError, match="--link is tcp or udp"):
         BenchConfig(link="quic").validate()
+
+
+def test_a_replica_that_dies_at_start_says_why(tmp_path: Path) -> None:
+    """The benchmark's error for a replica that exits at once names its exit code and the
+    last line of its log (where its traceback ends), not a bare "exited"."""
+    import sys
+
+    from agents.consistency.procs import ReplicaProcess
+
+    code = "import sys; sys.stderr.write('Traceback...\\nValueError: no such key\\n'); sys.exit(3)"
+    p = ReplicaProcess(
+        1,
+        {"incarnation": 0},
+        lambda argv: [sys.executable, "-c", code],
+        lambda status: None,
+        tmp_path / "r1.log",
+    )
+    try:
+        with pytest.raises(RuntimeError, match=r"replica 1 exited \(code 3\): ValueError: no such"):
+            p.expect("ready", 30)
+    finally:
+        p.reap()

@@ -478,6 +478,7 @@ EXPORTS: dict[str, list[str]] = {
         "TlsFiles",
         "ZenohSettings",
         "ZenohSetupError",
+        "check_settings",
         "close_before_exit",
         "dialled",
         "env_layer",
