@@ -27,7 +27,8 @@ Keys (dotted in ``--set``)::
                                  passes skip the graph (0: Python's own collector; see
                                  agents.heap_freeze)
     zenoh.mode / .listen / .connect / .rendezvous / .rendezvous_ports /
-        .handshake_timeout_ms / .scouting_delay_ms / .multicast / .config_file / .tls
+        .handshake_timeout_ms / .scouting_delay_ms / .multicast / .config_file / .tls /
+        .extra (Zenoh config keys: [zenoh.extra] "transport/link/tx/lease" = 30000)
     params.*                     the agent kind's own settings
 
 Environment: ``CORTEX_GRAPH``, ``CORTEX_AGENT_ID``, ``CORTEX_AGENT_NAME``,

@@ -40,7 +40,7 @@ from agents.launch.model import (
     Supervision,
 )
 from dsr.errors import DSRError
-from dsr.zenoh.session import ZenohSettings, ZenohSetupError
+from dsr.zenoh.session import ZenohSettings, ZenohSetupError, check_settings
 
 __all__ = ["load_launch"]
 
@@ -493,7 +493,12 @@ class _Checker:
             return  # (named by files())
         try:
             cfg = launch.agent_config(agent)
-            ZenohSettings.from_mapping({k: v for k, v in cfg["zenoh"].items() if k != "tls"})
+            # (Zenoh's own check of the keys; files named are on the agent's host, not here)
+            check_settings(
+                ZenohSettings.from_mapping(
+                    {k: v for k, v in cfg["zenoh"].items() if k not in ("tls", "config_file")}
+                )
+            )
             cls = AGENTS[agent.kind]
             parse_params(cls.Params, cfg.get("params") or {}, cls.kind)
         except (ConfigError, ZenohSetupError, DSRError) as exc:

@@ -147,7 +147,9 @@ class ZenohSettings:
     @classmethod
     def from_mapping(cls, m: Mapping[str, Any]) -> ZenohSettings:
         """From a config section: mode, listen, connect, rendezvous, multicast, config_file,
-        tls (a section: ca, cert, key)."""
+        tls (a section: ca, cert, key), extra (a section of Zenoh config keys, such as
+        ``"transport/link/tx/lease" = 30000``, set over the rest; checked against Zenoh's
+        own config when a session opens, or by :func:`check_settings`)."""
         known = {
             "mode",
             "listen",
@@ -159,8 +161,9 @@ class ZenohSettings:
             "multicast",
             "config_file",
             "tls",
+            "extra",
         }
-        unknown = set(m) - known - {"extra"}
+        unknown = set(m) - known
         if unknown:
             raise ZenohSetupError(
                 f"unknown zenoh settings {sorted(unknown)}; known: {sorted(known)}"
@@ -178,6 +181,14 @@ class ZenohSettings:
             kw["multicast"] = _as_bool(m["multicast"])
         if m.get("tls"):
             kw["tls"] = TlsFiles.from_mapping(m["tls"])
+        if "extra" in m:
+            extra = m["extra"]
+            if not isinstance(extra, Mapping) or not all(isinstance(k, str) for k in extra):
+                raise ZenohSetupError(
+                    "zenoh.extra is a table of Zenoh config keys, e.g. "
+                    f'"transport/link/tx/lease" = 30000; got {extra!r}'
+                )
+            kw["extra"] = dict(extra)
         for k in ("rendezvous_ports", "handshake_timeout_ms", "scouting_delay_ms"):
             if k in m:
                 try:
@@ -300,10 +311,11 @@ def _config(s: ZenohSettings, listen: Sequence[str], connect: Sequence[str]) -> 
             conf.insert_json5(key, json.dumps(value))
         except Exception as exc:  # noqa: BLE001 - zenoh's ZError
             why = _reason(exc)
-            if why == "unknown key" and "/" in key:  # (Zenoh takes some sections whole)
+            section, _, leaf = key.rpartition("/")
+            if why == "unknown key" and section:  # (Zenoh takes some sections whole)
                 why += (
-                    f"; if {key.rsplit('/', 1)[0]} is a section Zenoh takes whole, set it as "
-                    f'one object: {key.rsplit("/", 1)[0]}={{"{key.rsplit("/", 1)[1]}": ...}}'
+                    f"; if {section} is a section Zenoh takes whole, set it as one object: "
+                    f'{section}={{"{leaf}": ...}}'
                 )
             raise ZenohSetupError(f"bad zenoh setting {key}={json.dumps(value)}: {why}") from None
     return conf

@@ -99,7 +99,7 @@ def test_zenoh_settings_are_validated() -> None:
 
 
 def test_a_zenoh_setting_that_zenoh_refuses_is_named_before_any_session_opens() -> None:
-    """Extra Zenoh keys (a config file's ``zenoh.extra``, the benchmark's ``--zenoh``) are
+    """Extra Zenoh keys (a config file's ``[zenoh.extra]``, the benchmark's ``--zenoh``) are
     checked against Zenoh's own config: the bad key and why, without Zenoh's source path, and
     the way out for a section Zenoh takes whole."""
     check_settings(ZenohSettings(extra={"transport/link/tx/lease": 3000}))
@@ -110,6 +110,23 @@ def test_a_zenoh_setting_that_zenoh_refuses_is_named_before_any_session_opens() 
     check_settings(ZenohSettings(extra={"connect/retry": {"period_init_ms": 50}}))
     with pytest.raises(ZenohSetupError, match=r"transport/link/tx/lease=\"soon\""):
         check_settings(ZenohSettings(extra={"transport/link/tx/lease": "soon"}))
+
+
+def test_zenoh_keys_set_one_by_one_in_a_config_file_reach_zenohs_config(tmp_path: Path) -> None:
+    """``[zenoh.extra]``: Zenoh config keys in the agent's TOML file, checked and set."""
+    from dsr.zenoh.session import _config
+
+    f = tmp_path / "agent.toml"
+    f.write_text('[zenoh.extra]\n"transport/link/tx/lease" = 30000\n')
+    s = ZenohSettings.from_mapping(load_config(f, env={})["zenoh"])
+    assert s.extra == {"transport/link/tx/lease": 30000}
+    check_settings(s)
+    assert _config(s, (), ()).get_json("transport/link/tx/lease") == "30000"
+    f.write_text('[zenoh.extra]\n"transport/link/tx/leas" = 30000\n')
+    with pytest.raises(ZenohSetupError, match=r"transport/link/tx/leas=30000: unknown key"):
+        check_settings(ZenohSettings.from_mapping(load_config(f, env={})["zenoh"]))
+    with pytest.raises(ZenohSetupError, match="table of Zenoh config keys"):
+        ZenohSettings.from_mapping({"extra": 3})
 
 
 def test_zenoh_tls_settings_are_checked_and_reach_zenohs_config(tmp_path: Path) -> None:
