@@ -34,7 +34,7 @@ from dsr import DSRError, Graph
 from dsr.rtmath import Array, euler_from_matrix
 from sim.bullet import BulletWorld
 from sim.models import Model, load_models
-from sim.tracking import ContactTest, Fusion, Track, ema_noise
+from sim.tracking import ContactTest, Fusion, Rest, Track, ema_noise
 
 __all__ = ["Body", "SimulationHandler"]
 
@@ -72,10 +72,12 @@ class Grasp:
     obj: int
     offset: Array  # object pose relative to the fingertip midpoint at onset (translation)
     track: Track  # the fingertips' midpoint, filtered
+    rest: Rest  # where the midpoint rests along the table (it is put down there)
     missed: int = 0  # ticks in a row without a pinch
     ema: float = 1.0  # the weight the detector's EMA gives a new fingertip reading
     last: dict[int, Array] = field(default_factory=dict)  # each fingertip's last reading
     held_at: Array | None = None  # its pose the last tick a fingertip held it
+    held_reading: int = 0  # the rest's reading count then
 
 
 def _changed(a: Array, b: Array, mm: float, rad: float) -> bool:
@@ -360,7 +362,8 @@ class SimulationHandler:
             pose = self._carry(gr, hands[gr.hand])
             if obj in touched:  # (where it is put down if the fingers now leave it)
                 gr.held_at = pose.copy()
-                gr.held_at[:2, 3] = gr.offset[:2, 3] + gr.track.rest_position[:2]
+                gr.held_at[:2, 3] = gr.offset[:2, 3] + gr.rest.position
+                gr.held_reading = gr.rest.count
 
     def _read_contacts(self, hands: dict[int, list[Body]]) -> tuple[dict[int, int], set[int]]:
         """This tick's contacts: the objects pinched now (object -> hand), and the held
@@ -428,8 +431,8 @@ class SimulationHandler:
         raw = sigma / ema_noise(1.0, a)  # (the readings' noise before the EMA)
         noise = raw / np.sqrt(len(tips))  # (a mean of the fingertips)
         last = {t.node: w.pose(t.body)[:3, 3] for t in tips}
-        track = Track(mid, noise, self.hand_accel_mm_s2)
-        self.grasps[obj] = Grasp(hand, obj, offset, track, ema=a, last=last)
+        track, rest = Track(mid, noise, self.hand_accel_mm_s2), Rest(mid[:2], noise)
+        self.grasps[obj] = Grasp(hand, obj, offset, track, rest, ema=a, last=last)
         w.set_gravity_free(self.bodies[obj].body, True)
         self.graph.insert_or_assign_edge(hand, obj, "grasping")
 
@@ -455,7 +458,9 @@ class SimulationHandler:
                 raws.append((y - (1.0 - a) * last) / a)
                 gr.last[t.node] = y
         if len(raws) == len(tips):
-            gr.track.update(np.mean(raws, axis=0))
+            mid = np.mean(raws, axis=0)
+            gr.track.update(mid)
+            gr.rest.update(mid[:2])
         pose = gr.offset.copy()
         pose[:3, 3] += gr.track.position
         w.teleport(self.bodies[gr.obj].body, pose)
@@ -496,14 +501,18 @@ class SimulationHandler:
         return test
 
     def _release(self, obj: int) -> None:
-        """Let go of ``obj``: it is left where a fingertip last held it (the fingertips that
-        no longer touch it, opening and leaving, are no evidence of where it is), along the
-        table where the track's resting model had it then (a released object was put down),
-        and feels gravity again."""
+        """Let go of ``obj``: it is left where a fingertip last held it, along the table where
+        the fingertips' midpoint rested then (a :class:`~sim.tracking.Rest`: a released object
+        was put down). If the midpoint has rested there since (fingers opening around the
+        object), the readings since count as well; if it moved, they are no evidence of
+        where the object is (fingers leaving it). It feels gravity again."""
         gr = self.grasps.pop(obj)
         b = self.bodies.get(obj)
         if b is not None:
             if gr.held_at is not None:
+                since = gr.rest.since(gr.held_reading)
+                if since is not None:  # (the midpoint stayed: fingers opening around it)
+                    gr.held_at[:2, 3] = gr.offset[:2, 3] + since
                 self.world.teleport(b.body, gr.held_at)
             self.world.set_gravity_free(b.body, False)
         if self.graph.has_node(gr.hand) and self.graph.has_node(obj):

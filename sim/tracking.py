@@ -7,6 +7,9 @@ fingertips without retuning:
 * :class:`Track` - a position that a hand moves (a box, the midpoint of a pinch), resting or
   in motion: per axis, two Kalman filters (at rest; constant velocity, the hand's
   acceleration as the process noise) mixed as an interacting multiple model.
+* :class:`Rest` - where a mover rests now (a held object put down): the mean of the readings
+  since it last moved, found by Bayesian online changepoint detection over its position as a
+  whole, so that a run of stray readings along one axis is not taken for a move.
 * :class:`Fusion` - the belief of a free object seen again: a Kalman update of the
   simulator's pose towards the reading, whose variance grows while physics alone moves it;
   a reading too far to be noise (a Mahalanobis gate) is a real move, and is taken as it is.
@@ -23,7 +26,7 @@ import numpy as np
 
 from dsr.rtmath import Array
 
-__all__ = ["ContactTest", "Fusion", "Track", "ema_noise"]
+__all__ = ["ContactTest", "Fusion", "Rest", "Track", "ema_noise"]
 
 
 def ema_noise(sigma: float, ema: float) -> float:
@@ -65,12 +68,6 @@ class Track:
     @property
     def position(self) -> Array:
         return np.asarray((self.mu * self.x[:, :, 0]).sum(axis=0))
-
-    @property
-    def rest_position(self) -> Array:
-        """Where the resting model has it: the position given that the mover rests (an
-        object put down), which one stray reading does not pull as it pulls the mixture."""
-        return np.array(self.x[0, :, 0], dtype=float)
 
     @property
     def resting(self) -> Array:
@@ -117,6 +114,84 @@ class Track:
         total = mu.sum(axis=0)
         ok = (total > 0) & np.isfinite(total)
         self.mu = np.where(ok, mu / np.where(ok, total, 1.0), c)
+
+
+class Rest:
+    """Where a mover rests now, from readings of its position (any number of axes, taken
+    together) with noise ``sigma_mm`` per axis: Bayesian online changepoint detection (Adams
+    and MacKay, 2007).
+
+    The readings fall into segments in which the mover stays put. A segment ends with the
+    chance ``hazard`` at each reading (the :class:`Track`'s ``1 - STAY``), and the next one
+    starts about ``move_mm`` away, in any direction (a hand's move between two rests). The
+    posterior over the current segment's length (its run) weighs each run by how well the
+    mean of its readings predicted each new one; :attr:`position` is the mean of the most
+    probable run. A move must explain the readings better on every axis together than the
+    rest does, less what placing a new rest anywhere within ``move_mm`` costs on each: a few
+    readings in a row that stray along one axis are kept as noise, while a real move (a carry,
+    tens of mm) is taken within a reading or two. Runs longer than ``max_run`` readings are
+    merged with it (their mean is that of the last ``max_run``).
+
+    :meth:`since` looks back: where the mover rested at an earlier reading, judged with the
+    readings that came after it."""
+
+    def __init__(
+        self,
+        position: Array,
+        sigma_mm: float,
+        move_mm: float = 100.0,
+        hazard: float = 1.0 - Track.STAY,
+        max_run: int = 400,
+    ) -> None:
+        if sigma_mm < 0 or move_mm <= 0 or not 0.0 < hazard < 1.0 or max_run < 1:
+            raise ValueError("need sigma_mm >= 0, move_mm > 0, 0 < hazard < 1 and max_run >= 1")
+        self.r = sigma_mm**2
+        self.move2 = move_mm**2
+        self.log_stay, self.log_move = math.log1p(-hazard), math.log(hazard)
+        self.max_run = max_run
+        start = np.asarray(position, float).ravel()
+        self._start = start.copy()
+        self._z = np.zeros((0, len(start)))  # readings, newest first
+        self._log_p = np.zeros(0)  # log P(run = k + 1 readings)
+        self.count = 0  # readings taken
+
+    def _run(self) -> int:
+        return int(np.argmax(self._log_p)) + 1 if len(self._z) else 0
+
+    @property
+    def position(self) -> Array:
+        n = self._run()
+        return self._start.copy() if n == 0 else np.asarray(self._z[:n].mean(axis=0))
+
+    def since(self, count: int) -> Array | None:
+        """Where the mover rests now if it has rested since reading number ``count`` (the
+        most probable run holds that reading and every one after it), else None: it moved
+        since then, and the rest it had then is not this one."""
+        return self.position if self._run() >= self.count - count + 1 else None
+
+    def update(self, z: Array) -> None:
+        z = np.asarray(z, float).reshape(1, -1)
+        if len(self._z) and self.r > 0.0:
+            n = np.arange(1, len(self._z) + 1)[:, None]
+            means = np.cumsum(self._z, axis=0) / n
+            grow = self._log_p + self.log_stay + _log_normal(z, means, self.r * (1 + 1 / n))
+            new = self.log_move + _log_normal(z, self.position[None, :], self.move2 + self.r)
+            log_p = np.concatenate([new, grow])
+            log_p -= np.logaddexp.reduce(log_p)
+        else:  # the first reading, or exact ones: a run of this reading alone
+            log_p = np.zeros(1)
+            self._z = self._z[:0]
+        self._z = np.concatenate([z, self._z])
+        self.count += 1
+        if len(self._z) > self.max_run:
+            log_p[-2] = np.logaddexp(log_p[-2], log_p[-1])
+            log_p, self._z = log_p[:-1], self._z[:-1]
+        self._log_p = log_p
+
+
+def _log_normal(x: Array, mean: Array, var: Array | float) -> Array:
+    """The log density of ``x`` (1, d) under independent normals, summed over the d axes."""
+    return np.asarray((-0.5 * ((x - mean) ** 2 / var + np.log(2.0 * math.pi * var))).sum(axis=1))
 
 
 class Fusion:

@@ -531,7 +531,7 @@ EXPORTS: dict[str, list[str]] = {
     "sim.predict": ["Prediction", "predict_place"],
     "sim.sensor_noise": ["D415Noise"],
     "sim.tags": ["cache_dir", "tag_face_image", "tagged_box_obj", "tagged_cube_obj"],
-    "sim.tracking": ["ContactTest", "Fusion", "Track", "ema_noise"],
+    "sim.tracking": ["ContactTest", "Fusion", "Rest", "Track", "ema_noise"],
     "sim.truth": ["TruthWorld"],
     "sim.wrist_camera": ["SimulatedWristCamera"],
 }

@@ -14,7 +14,7 @@ from dsr.world import load_world, packaged_worlds
 from sim.bullet import matrix_from_bullet
 from sim.handler import SimulationHandler, _changed
 from sim.models import ModelError, load_models
-from sim.tracking import Fusion
+from sim.tracking import Fusion, ema_noise
 
 
 @pytest.fixture
@@ -150,8 +150,8 @@ def test_fingertips_pinching_a_cube_grasp_it_carry_it_and_release_it(
 
 def test_a_released_cube_is_left_where_the_fingers_last_held_it() -> None:
     """The fingers open and leave sideways: what they read once they no longer touch the
-    cube is no evidence of where it is, so it is put down where they last held it (the
-    track's resting model: one stray reading does not move it)."""
+    cube is no evidence of where it is, so it is put down where they last held it (where
+    their midpoint rested: one stray reading does not move it)."""
     g = Graph(1, "w")
     load_world(g, packaged_worlds()["kinova_table"])
     h = SimulationHandler(g, fingertip_sigma_mm=4.0, fingertip_ema=0.6)
@@ -189,6 +189,60 @@ def test_a_released_cube_is_left_where_the_fingers_last_held_it() -> None:
         h.close()
     with pytest.raises(DSRError, match="fingertip_ema"):
         SimulationHandler(g, fingertip_ema=0.0)
+
+
+def _put_down_after_strays(seed: int) -> float | None:
+    """A pinch of a cube at rest (8 mm of noise per fingertip, the detector's EMA), four
+    readings of one fingertip 16 mm off along the pinch, the fingers opening around it and
+    rising: how far from where it rested the cube is put down (None: no grasp)."""
+    g = Graph(1, "w")
+    load_world(g, packaged_worlds()["kinova_table"])
+    h = SimulationHandler(g, fingertip_sigma_mm=ema_noise(8.0, 0.6), fingertip_ema=0.6)
+    try:
+        cube = g.insert_node("cube", "cube_0")
+        g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
+        hand = g.insert_node("hand", "right_hand")
+        g.rt.insert_or_assign("root", hand, [100, 0, 20], [0, 0, 0])
+        tips = [g.insert_node("fingertip", n) for n in ("thumb_tip", "index_tip")]
+        rng = np.random.default_rng(seed)
+        ema = [np.array([-60.0, 0, 0]), np.array([60.0, 0, 0])]
+
+        def read(gap: float, stray: float = 0.0, up: float = 0.0) -> None:
+            for i, sign in enumerate((-1.0, 1.0)):
+                off = stray if i == 0 else 0.0
+                raw = np.array([sign * gap + off, 0.0, up]) + rng.normal(0, 8.0, 3)
+                ema[i] = 0.6 * raw + 0.4 * ema[i]
+                g.rt.insert_or_assign(hand, tips[i], ema[i].tolist(), [0, 0, 0])
+            h.tick()
+
+        for gap in (60, 45, 30, 30, 30, 30, 30):
+            read(gap)
+        if g.find_edge(hand, cube, "grasping") is None:
+            return None
+        for _ in range(20):
+            read(30)
+        for _ in range(4):
+            read(30, stray=-16.0)
+        for gap in (30, 32, 37, 45, 52, 58, 60):
+            read(gap)
+        for k in range(1, 11):
+            read(60, up=10.0 * k)
+        assert g.find_edge(hand, cube, "grasping") is None
+        for _ in range(10):
+            h.tick()
+        return float(np.linalg.norm(h.body_pose(cube)[:2, 3] - [100.0, 0.0]))
+    finally:
+        h.close()
+
+
+def test_a_cube_is_put_down_where_it_rested_not_where_a_run_of_strays_pulled_it() -> None:
+    """Four stray readings in a row along one axis are noise, not a move: the cube is put
+    down where its readings rested, within 3.5 mm in every one of 30 trials (about 1 mm of
+    the mean's own noise per axis; 100 trials: max 3.0 mm, where the track's resting model
+    put 7 of 100 over 3.5 mm, up to 4.5)."""
+    errors = [e for e in map(_put_down_after_strays, range(30)) if e is not None]
+    assert len(errors) >= 28
+    assert max(errors) < 3.5, sorted(errors)[-3:]
 
 
 def test_the_hand_nodes_stated_noise_is_used_and_a_bad_one_ignored() -> None:
