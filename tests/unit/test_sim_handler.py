@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from dsr import VIRTUAL_RT, DSRError, Graph
-from dsr.rtmath import make_rt
+from dsr.rtmath import Array, make_rt
 from dsr.world import load_world, packaged_worlds
 from sim.bullet import matrix_from_bullet
 from sim.handler import SimulationHandler, _changed
@@ -148,91 +148,89 @@ def test_fingertips_pinching_a_cube_grasp_it_carry_it_and_release_it(
     assert _virtual_z(g, "cube_0") == pytest.approx(20, abs=1)  # dynamic again: on the table
 
 
+class _Pinch:
+    """A cube at (100, 0) on the table and a hand of two fingertips whose readings come as
+    the hand detector makes them: noisy (``sigma`` mm per axis), smoothed by its EMA."""
+
+    def __init__(self, sigma: float, seed: int, stated_sigma: float | None = None) -> None:
+        self.g = g = Graph(1, "w")
+        load_world(g, packaged_worlds()["kinova_table"])
+        stated = sigma if stated_sigma is None else stated_sigma
+        self.h = SimulationHandler(g, fingertip_sigma_mm=stated, fingertip_ema=0.6)
+        self.cube = g.insert_node("cube", "cube_0")
+        g.rt.insert_or_assign("root", self.cube, [100, 0, 20], [0, 0, 0])
+        self.hand = g.insert_node("hand", "right_hand")
+        g.rt.insert_or_assign("root", self.hand, [100, 0, 20], [0, 0, 0])
+        self.tips = [g.insert_node("fingertip", n) for n in ("thumb_tip", "index_tip")]
+        self.sigma, self.rng = sigma, np.random.default_rng(seed)
+        self.ema = [np.array([-60.0, 0, 0]), np.array([60.0, 0, 0])]
+
+    def read(self, gap: float, side: float = 0.0, up: float = 0.0, stray: float = 0.0) -> None:
+        """One tick: the tips ``gap`` mm either side of the cube's centre along x, ``side``
+        along y, ``up`` above; the first tip's reading ``stray`` mm further along x."""
+        for i, sign in enumerate((-1.0, 1.0)):
+            raw = np.array([sign * gap + (stray if i == 0 else 0.0), side, up])
+            raw += self.rng.normal(0, self.sigma, 3)
+            self.ema[i] = 0.6 * raw + 0.4 * self.ema[i]
+            self.g.rt.insert_or_assign(self.hand, self.tips[i], self.ema[i].tolist(), [0, 0, 0])
+        self.h.tick()
+
+    def held(self) -> bool:
+        return self.g.find_edge(self.hand, self.cube, "grasping") is not None
+
+    def placed(self) -> Array:
+        """Where the cube is on the table, once let go and settled (mm)."""
+        for _ in range(10):
+            self.h.tick()
+        return np.asarray(self.h.body_pose(self.cube)[:2, 3])
+
+
 def test_a_released_cube_is_left_where_the_fingers_last_held_it() -> None:
     """The fingers open and leave sideways: what they read once they no longer touch the
     cube is no evidence of where it is, so it is put down where they last held it (where
     their midpoint rested: one stray reading does not move it)."""
-    g = Graph(1, "w")
-    load_world(g, packaged_worlds()["kinova_table"])
-    h = SimulationHandler(g, fingertip_sigma_mm=4.0, fingertip_ema=0.6)
+    p = _Pinch(4.0, seed=5)
     try:
-        cube = g.insert_node("cube", "cube_0")
-        g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
-        hand = g.insert_node("hand", "right_hand")
-        g.rt.insert_or_assign("root", hand, [100, 0, 20], [0, 0, 0])
-        tips = [g.insert_node("fingertip", n) for n in ("thumb_tip", "index_tip")]
-        rng = np.random.default_rng(5)
-        ema = [np.array([-60.0, 0, 0]), np.array([60.0, 0, 0])]
-
-        def read(gap: float, side: float = 0.0) -> None:  # (the detector's EMA of noisy tips)
-            for i, sign in enumerate((-1.0, 1.0)):
-                raw = np.array([sign * gap, side, 0.0]) + rng.normal(0, 4.0, 3)
-                ema[i] = 0.6 * raw + 0.4 * ema[i]
-                g.rt.insert_or_assign(hand, tips[i], ema[i].tolist(), [0, 0, 0])
-            h.tick()
-
         for gap in (60, 45, 30, 30, 30, 30, 30):
-            read(gap)
-        assert g.find_edge(hand, cube, "grasping") is not None
+            p.read(gap)
+        assert p.held()
         for _ in range(20):
-            read(30)
-        held = h.body_pose(cube)[:2, 3].copy()
+            p.read(30)
+        held = p.h.body_pose(p.cube)[:2, 3].copy()
         for _ in range(8):  # open, and away to one side
-            read(90, side=40.0)
-        assert g.find_edge(hand, cube, "grasping") is None
-        for _ in range(10):
-            h.tick()
-        placed = h.body_pose(cube)[:2, 3]
+            p.read(90, side=40.0)
+        assert not p.held()
+        placed = p.placed()
         assert float(np.linalg.norm(placed - held)) < 2.0, (placed, held)
         assert float(np.linalg.norm(placed - [100.0, 0.0])) < 4.0
     finally:
-        h.close()
+        p.h.close()
     with pytest.raises(DSRError, match="fingertip_ema"):
-        SimulationHandler(g, fingertip_ema=0.0)
+        SimulationHandler(p.g, fingertip_ema=0.0)
 
 
 def _put_down_after_strays(seed: int) -> float | None:
     """A pinch of a cube at rest (8 mm of noise per fingertip, the detector's EMA), four
     readings of one fingertip 16 mm off along the pinch, the fingers opening around it and
     rising: how far from where it rested the cube is put down (None: no grasp)."""
-    g = Graph(1, "w")
-    load_world(g, packaged_worlds()["kinova_table"])
-    h = SimulationHandler(g, fingertip_sigma_mm=ema_noise(8.0, 0.6), fingertip_ema=0.6)
+    p = _Pinch(8.0, seed, stated_sigma=ema_noise(8.0, 0.6))
     try:
-        cube = g.insert_node("cube", "cube_0")
-        g.rt.insert_or_assign("root", cube, [100, 0, 20], [0, 0, 0])
-        hand = g.insert_node("hand", "right_hand")
-        g.rt.insert_or_assign("root", hand, [100, 0, 20], [0, 0, 0])
-        tips = [g.insert_node("fingertip", n) for n in ("thumb_tip", "index_tip")]
-        rng = np.random.default_rng(seed)
-        ema = [np.array([-60.0, 0, 0]), np.array([60.0, 0, 0])]
-
-        def read(gap: float, stray: float = 0.0, up: float = 0.0) -> None:
-            for i, sign in enumerate((-1.0, 1.0)):
-                off = stray if i == 0 else 0.0
-                raw = np.array([sign * gap + off, 0.0, up]) + rng.normal(0, 8.0, 3)
-                ema[i] = 0.6 * raw + 0.4 * ema[i]
-                g.rt.insert_or_assign(hand, tips[i], ema[i].tolist(), [0, 0, 0])
-            h.tick()
-
         for gap in (60, 45, 30, 30, 30, 30, 30):
-            read(gap)
-        if g.find_edge(hand, cube, "grasping") is None:
+            p.read(gap)
+        if not p.held():
             return None
         for _ in range(20):
-            read(30)
+            p.read(30)
         for _ in range(4):
-            read(30, stray=-16.0)
+            p.read(30, stray=-16.0)
         for gap in (30, 32, 37, 45, 52, 58, 60):
-            read(gap)
+            p.read(gap)
         for k in range(1, 11):
-            read(60, up=10.0 * k)
-        assert g.find_edge(hand, cube, "grasping") is None
-        for _ in range(10):
-            h.tick()
-        return float(np.linalg.norm(h.body_pose(cube)[:2, 3] - [100.0, 0.0]))
+            p.read(60, up=10.0 * k)
+        assert not p.held()
+        return float(np.linalg.norm(p.placed() - [100.0, 0.0]))
     finally:
-        h.close()
+        p.h.close()
 
 
 def test_a_cube_is_put_down_where_it_rested_not_where_a_run_of_strays_pulled_it() -> None:
