@@ -46,14 +46,15 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import replace
+from functools import lru_cache
 from pathlib import Path
 from statistics import NormalDist
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dataclasses import replace
-
-import numpy as np
 
 from agents.experiments.grasp import scene, trajectory
 from agents.experiments.params import GraspParams
@@ -74,12 +75,26 @@ def needed() -> float:
 
 def d_prime(sigma: float, dropout: float, pad: float, miss: float = 25.0) -> float:
     """The ideal observer's d' for pinch against near miss (module docstring)."""
-    p = GraspParams(sigma=sigma, dropout=dropout, pad=pad, miss=miss)
-    grasp, near = trajectory("grasp", p), trajectory("near_miss", p)
-    onset = next(i for i, s in enumerate(grasp) if s["hold"] > 0)
-    last = onset + round(ON_TIME_S / p.tick_s)
-    energy = sum((g["gap"] - n["gap"]) ** 2 for g, n in zip(grasp[: last + 1], near, strict=False))
+    pairs = _on_time(GraspParams(sigma=sigma, dropout=dropout, pad=pad, miss=miss))
+    energy = sum((g["gap"] - n["gap"]) ** 2 for g, n in pairs)
     return math.sqrt(2 * (1 - dropout) * energy) / sigma
+
+
+@lru_cache(maxsize=64)
+def _on_time(p: GraspParams) -> tuple[tuple[dict[str, float], dict[str, float]], ...]:
+    """The pinch's and the near miss's ticks, side by side, up to the last tick an onset is
+    still on time."""
+    grasp, near = trajectory("grasp", p), trajectory("near_miss", p)
+    last = next(i for i, s in enumerate(grasp) if s["hold"] > 0) + round(ON_TIME_S / p.tick_s)
+    return tuple(zip(grasp[: last + 1], near, strict=False))
+
+
+def _at_rest(steps: list[dict[str, float]]) -> list[int]:
+    """The ticks the hand holds the cube at rest: within 0.5 mm of where it puts it down,
+    up to the last tick it holds it."""
+    last = max(i for i, s in enumerate(steps) if s["hold"] > 0)
+    end = steps[last]["carry"]
+    return [i for i in range(last + 1) if abs(steps[i]["carry"] - end) <= 0.5]
 
 
 def contact_d_prime(
@@ -93,11 +108,7 @@ def contact_d_prime(
 def placement_sigma(sigma: float, dropout: float, pad: float = 10.0) -> tuple[int, float]:
     """The ideal placement: the ticks the hand holds the cube at rest (within 0.5 mm of where
     it puts it down) and the error per axis of the mean of their readings."""
-    p = GraspParams(sigma=sigma, dropout=dropout, pad=pad)
-    grasp = trajectory("grasp", p)
-    last = max(i for i, s in enumerate(grasp) if s["hold"] > 0)
-    end = grasp[last]["carry"]
-    n = sum(1 for s in grasp[: last + 1] if abs(s["carry"] - end) <= 0.5)
+    n = len(_at_rest(trajectory("grasp", GraspParams(sigma=sigma, dropout=dropout, pad=pad))))
     return n, sigma / math.sqrt(2 * (1 - dropout) * n)
 
 
@@ -112,27 +123,22 @@ def ideal_placement(seed: int, p: GraspParams) -> float:
     every fresh fingertip reading while the hand holds the cube at rest, each less its known
     offset from the pinch centre, against where the cube is put down."""
     sc = scene("grasp", seed, p)
-    steps = [t["step"] for t in sc.ticks]
-    last = max(i for i, s in enumerate(steps) if s["hold"] > 0)
-    end = steps[last]["carry"]
+    rest = _at_rest([t["step"] for t in sc.ticks])
     found = [
-        raw - sign * sc.axis * t["step"]["gap"]
-        for t in sc.ticks[: last + 1]
-        if abs(t["step"]["carry"] - end) <= 0.5
-        for raw, sign in zip(t["raw"], (-1.0, 1.0), strict=True)
+        raw - sign * sc.axis * sc.ticks[i]["step"]["gap"]
+        for i in rest
+        for raw, sign in zip(sc.ticks[i]["raw"], (-1.0, 1.0), strict=True)
         if raw is not None
     ]
-    return float(np.linalg.norm(np.mean(found, axis=0)[:2] - sc.ticks[last]["centre"][:2]))
+    return float(np.linalg.norm(np.mean(found, axis=0)[:2] - sc.ticks[rest[-1]]["centre"][:2]))
 
 
 def onset_llr(kind: str, seed: int, p: GraspParams) -> float:
     """The ideal onset test's log-likelihood ratio in trial ``kind`` of ``seed``: the fresh
     readings along the pinch axis up to the last on-time tick, pinch against near miss."""
     sc = scene(kind, seed, p)
-    grasp, near = trajectory("grasp", p), trajectory("near_miss", p)
-    last = next(i for i, s in enumerate(grasp) if s["hold"] > 0) + round(ON_TIME_S / p.tick_s)
     out = 0.0
-    for t, g, n in zip(sc.ticks[: last + 1], grasp, near, strict=False):
+    for t, (g, n) in zip(sc.ticks, _on_time(p), strict=False):
         for raw, sign in zip(t["raw"], (-1.0, 1.0), strict=True):
             if raw is not None:
                 gap = sign * float(np.dot(raw - t["centre"], sc.axis))
