@@ -7,18 +7,19 @@ asked, not from their author. So a replica that hears a peer again after a silen
 (:mod:`dsr.sync`) first sends it its own writes of the silence again: the last one of each
 register it wrote since shortly before it last heard that peer
 (:data:`dsr.sync.REPLAY_MARGIN_S`), those the replica still holds (one another agent wrote
-over comes from that agent). Every peer does the same, so after a partition of one replica
-that replica gets each peer's writes from their author in its first messages, and the peers
-get its writes from it; the anti-entropy exchange that follows finds little left to send.
+over comes from that agent), as REPLAY messages whose last is marked. Every peer does the
+same, so after a partition of one replica that replica gets each peer's writes from their
+author in its first messages, and the peers get its writes from it; the anti-entropy
+exchange, which waits for the replays (:data:`dsr.sync.REPLAY_WAIT_S`), finds little left.
 
 The log keeps, per register, the last write this replica made of it, in the order written,
 for ``max_age_s`` and at most ``max_ops`` of them: a pose written at 100 Hz takes one place,
 and a replay carries what a peer lacks, not the history of overwrites.
 
-A replay is only a head start. It travels as the replica's own deltas and is checked as any
-delta is (its sender's own writes, stamped within the clock drift: hence the log keeps less
-than the drift allows); it is capped by the per-peer reply budget; and anti-entropy runs as
-before. Nothing depends on it.
+A replay is only a head start. It is checked as any delta is (its sender's own writes,
+stamped within the clock drift: hence the log keeps less than the drift allows); it is
+capped by the per-peer reply budget; and anti-entropy runs as before, held back for it at
+most :data:`dsr.sync.REPLAY_WAIT_S`. Nothing depends on it.
 """
 
 from __future__ import annotations

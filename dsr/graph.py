@@ -76,6 +76,7 @@ _ECHOED = (
     wire.MsgKind.DIGEST,
     wire.MsgKind.HELLO,
     wire.MsgKind.HELLO_ACK,
+    wire.MsgKind.REPLAY,
 )
 # Updates waiting for a busy transport (coalesced into one message when it gets to them): past
 # this many ops, a writer waits for the transport (backpressure) for at most send_timeout.
@@ -890,7 +891,8 @@ class Graph:
     def _apply_remote(self, msg: wire.Message, network: bool) -> None:
         core = self._core
         kind = msg.kind
-        if kind == wire.MsgKind.DELTA or kind == wire.MsgKind.DELTAS:
+        if kind == wire.MsgKind.DELTA or kind == wire.MsgKind.DELTAS or kind == wire.MsgKind.REPLAY:
+            # (a replay: the sender's own writes again, each checked as a delta's are)
             for group in msg.groups if msg.groups is not None else [msg.ops]:
                 self._merge_delta(group, msg.sender)  # coalesced: one update after the other
         elif msg.ops or msg.columns is not None:

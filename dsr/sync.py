@@ -25,11 +25,14 @@ a document from the provider that syncs it). It speaks through the transport's
   Replies go only to live peers and within a per-peer byte budget (forged digests cannot make
   a replica an amplifier), and relayed entries are taken only from a peer this replica asked
   within :data:`ASK_WINDOW_S`.
-- Replay after a silence: a replica that hears a peer again first sends it, as its own
-  deltas, the last write of each register it made since shortly before it last heard that
-  peer (:data:`REPLAY_MARGIN_S`, :mod:`dsr._replay`), those it still holds: each replica
-  gets what it missed from the writers themselves, before any digest, and anti-entropy
-  finds little left. A joiner (it says HELLO) gets none: it takes a snapshot.
+- Replay after a silence: a replica that hears a peer again first sends it, as REPLAY
+  messages checked as its deltas are, the last write of each register it made since shortly
+  before it last heard that peer (:data:`REPLAY_MARGIN_S`, :mod:`dsr._replay`), those it
+  still holds, the last message marked (an empty one if none): each replica gets what it
+  missed from the writers themselves. Until the replays it awaits are in (or
+  :data:`REPLAY_WAIT_S` passed), a replica offers no digest and answers none (it answers
+  them then): digests compared after the replays agree, and anti-entropy finds little or
+  nothing left. A joiner (it says HELLO) gets none: it takes a snapshot.
 - Joining: fetch a snapshot from a ready peer (each peer a short while at first, twice as
   long each round), then say HELLO the way deltas go until every live peer and every agent
   the graph lists answered (*ready means reachable*). Writes made meanwhile are held and leave
@@ -118,10 +121,16 @@ MAX_REPLAY_OPS = 50_000
 """Registers the replay log keeps (one replay sends at most half the per-peer reply burst)."""
 REPLAY_CHUNK_OPS = 2_000
 """Ops per replayed delta message."""
+REPLAY_WAIT_S = 0.5
+"""How long a replica that replays to a peer heard again waits for that peer's replay to end
+before its anti-entropy with anyone goes on anyway (a replay lost on the way, a peer that
+keeps none): digests compared before the replays are in differ wherever the silence wrote,
+and their summaries would list every entry of it."""
 MAX_HELD_OPS = 20_000
 """Ops written while joining that are kept to send afterwards (older ones go by anti-entropy)."""
 
 Reply = Callable[[int | None, bytes], None]
+_HeldDigest = tuple[list[int], int, dict[int, list[int] | None] | None]
 
 _MAX_RECORDS = 1024
 """Per-peer records a replica keeps of each kind (more, and they are forgotten: forged)."""
@@ -261,6 +270,10 @@ class Sync:
         self.replay = ReplayLog(replay_s, MAX_REPLAY_OPS)  # our writes, to send again
         self._replayed: dict[int, float] = {}  # peer -> the silence (its start) replayed for
         self._replay_due: dict[int, float] = {}  # peer appeared again -> when last heard
+        self._replay_wait: dict[int, float] = {}  # peer whose replay we await -> until when
+        self._after_replays: list[int] = []  # our digest offers that wait for those replays
+        # peer -> its digest, answered once those replays are in (its mark, its scopes)
+        self._digests_held: dict[int, _HeldDigest] = {}
         self.replays = 0  # replays sent (each: a peer heard again, our writes since)
         self._hlc_now = hlc_now if hlc_now is not None else (lambda: core.max_hlc)
         self.graves = GraveCollector(
@@ -322,23 +335,15 @@ class Sync:
 
         def tick() -> None:
             peers = sorted(self.peers())
-            if peers:
+            with self._lock:
+                replaying = self._replays_awaited()
+            if peers and not replaying:  # (not while the replays of a heal come)
                 peer = self.rng.choice(peers)
                 if self.now() - self.asked.get(peer, -1e18) >= every:
                     self.anti_entropy(peer)  # (not while an exchange with it runs)
             self.collect_graves()
             with self._lock:  # touches no live peer's agreement needs any more
                 self._core.touched.prune(self.agreements.floors(self.peers()))
-
-        def offer_deferred() -> None:  # (when nothing arrives to run take_resumed)
-            if self._deferred:
-                for peer in self.take_resumed():
-                    if peer in self.peers():
-                        self.anti_entropy(peer, offer=True)
-            if self._held_answers:
-                with self._lock:
-                    self.release_answers()
-                self._flush()
 
         def appeared() -> None:  # (as a peer heard again: one exchange per pair)
             now = set(self.peers())
@@ -356,8 +361,25 @@ class Sync:
 
         self.every = every
         scheduler.add_tick(every, tick)
-        scheduler.add_tick(RESUME_WAIT_S, offer_deferred)
+        scheduler.add_tick(RESUME_WAIT_S, self._offer_due)
         scheduler.watch_peers(appeared)
+
+    def _offer_due(self) -> None:
+        """What waits for time alone, when nothing arrives to run :meth:`take_resumed`: the
+        offers and answers held for a replay awaited too long, the offers deferred, the
+        answers held back."""
+        if self._after_replays or self._digests_held:
+            with self._lock:
+                self._release_after_replays()
+            self._flush()
+        if self._deferred or self._resumed:
+            for peer in self.take_resumed():
+                if peer in self.peers():
+                    self.anti_entropy(peer, offer=True)
+        if self._held_answers:
+            with self._lock:
+                self.release_answers()
+            self._flush()
 
     def heard(self, sender: int, kind: wire.MsgKind | None = None) -> None:
         """A message of ``sender`` (of ``kind``) arrived (under the lock): after SILENT_TICKS
@@ -372,6 +394,8 @@ class Sync:
             self._heard.clear()  # (forged senders: forget, do not grow)
         self._heard[sender] = now
         due = self._replay_due.pop(sender, None) if self._replay_due else None
+        if kind == wire.MsgKind.HELLO and sender in self._replay_wait:
+            self._replay_ended(sender)  # (a joiner, restarted: it replays nothing)
         if last is not None and now - last > SILENT_TICKS * self.every:
             log.debug("graph %r: agent %d heard again after %.1f s", self.name, sender, now - last)
             self.resumed += 1
@@ -383,33 +407,72 @@ class Sync:
     def _replay_to(self, peer: int, last: float | None) -> None:
         """Queue our writes since shortly before ``peer`` was ``last`` heard, once per silence
         (under the lock; :mod:`dsr._replay`): the last of each register, those still held,
-        as our deltas; at most half its reply burst, and none once its reply budget is
-        spent."""
+        as REPLAY messages, the last one marked (none: one empty marked REPLAY); at most half
+        its reply burst, and none once its reply budget is spent. The peer replays its own to
+        us as it hears us: our anti-entropy waits for it (:data:`REPLAY_WAIT_S`)."""
         if last is None or self.replay.max_age_s <= 0 or self._replayed.get(peer) == last:
             return
         _put(self._replayed, peer, last)
+        _put(self._replay_wait, peer, self.now() + REPLAY_WAIT_S)
         # (the stamp time then: now's, less the time since; a jump of the clock meanwhile
         # leaves a few writes to anti-entropy)
         back = self.now() - last + REPLAY_MARGIN_S
         ops = current(self._core, self.replay.since(self._hlc_now() - int(back * 1e9)))
-        if not ops:
-            return
-        self.replays += 1
-        room, i = self.reply_burst_bytes // 2, 0
-        while i < len(ops):
+        log.debug("graph %r: replaying %d of our writes of the last %.1f s to agent %d",
+                  self.name, len(ops), back, peer)  # fmt: skip
+        if ops:
+            self.replays += 1
+        room, i, ended = self.reply_burst_bytes // 2, 0, False
+        reg, me = self._registry, self.agent_id
+        while i < len(ops) and not ended:
             chunk = ops[i : i + REPLAY_CHUNK_OPS]
-            payload = wire.encode_deltas([chunk], self.agent_id, self._registry)
-            if len(payload) > room:  # the part of it that fits, the oldest first
+            ended = i + len(chunk) >= len(ops)
+            payload = wire.encode_replay(chunk, ended, me, reg)
+            if len(payload) > room:  # the part of it that fits, the oldest first, ends it
                 chunk = chunk[: len(chunk) * room // len(payload) - 1]
                 if not chunk:
                     break
-                payload = wire.encode_deltas([chunk], self.agent_id, self._registry)
+                ended = True
+                payload = wire.encode_replay(chunk, True, me, reg)
                 if len(payload) > room:
                     break
             room -= len(payload)
             i += len(chunk)
             if not self._reply(peer, _const(payload), "replay"):
-                break
+                return  # (its budget is spent: it waits for our replay no more than we)
+        if not ended:  # (nothing to replay, or no room left: the mark alone)
+            self._reply(peer, _const(wire.encode_replay([], True, me, reg)), "replay")
+
+    def _replay_ended(self, peer: int) -> None:
+        """``peer``'s replay to us ended (under the lock): once no other is awaited, the
+        digest offers and answers held for them go (:meth:`take_resumed`)."""
+        if self._replay_wait.pop(peer, None) is not None:
+            log.debug("graph %r: the replay of agent %d is in", self.name, peer)
+            self._release_after_replays()
+
+    def _replays_awaited(self) -> bool:
+        """Whether a peer's replay to us is still awaited (within :data:`REPLAY_WAIT_S`)."""
+        waits = self._replay_wait
+        if waits:
+            now = self.now()
+            for peer, due in list(waits.items()):
+                if due <= now:
+                    del waits[peer]
+        return bool(waits)
+
+    def _release_after_replays(self) -> None:
+        """Once no replay is awaited (under the lock): the digests held are answered, and our
+        offers held go with the next :meth:`take_resumed`."""
+        if self._replays_awaited():
+            return
+        held, self._digests_held = self._digests_held, {}
+        for peer, (digest, mark, offered) in held.items():
+            if peer in self.peers():
+                self.on_digest(peer, digest, mark, offered)
+        self._resumed.extend(  # (not to a peer whose digest was answered: one exchange)
+            p for p in self._after_replays if p not in held and p not in self._resumed
+        )
+        self._after_replays.clear()
 
     def _heard_again(self, peer: int) -> None:
         """``peer`` was heard again after a silence, or appeared (under the lock): when to
@@ -457,6 +520,9 @@ class Sync:
                     if due <= now:
                         del self._deferred[peer]
                         out.append(peer)
+            if out and self._replays_awaited():  # (they go once the replays are in)
+                self._after_replays.extend(p for p in out if p not in self._after_replays)
+                return []
         return out
 
     def dispatch(self, msg: wire.Message, network: bool) -> None:
@@ -484,6 +550,8 @@ class Sync:
             self.on_summary(msg.sender, msg.ask, msg.answer, network)
         elif kind == wire.MsgKind.SYNC:
             self._arrived(msg.sender)
+        elif kind == wire.MsgKind.REPLAY and msg.last:
+            self._replay_ended(msg.sender)
 
     def _arrived(self, sender: int) -> None:
         """Entries (or an answer) of an exchange came from ``sender``: answers held for it go."""
@@ -544,6 +612,9 @@ class Sync:
         if not any(digest) and any(mine):
             # an empty replica is joining: one columnar snapshot instead of 256 buckets
             self._reply(sender, self._snapshot, "snapshot")
+            return
+        if self._replays_awaited():  # answered once they are in (:data:`REPLAY_WAIT_S`)
+            _put(self._digests_held, sender, (digest, their_mark, offered))
             return
         offered_at = self._offered.get(sender)
         if (

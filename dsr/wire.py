@@ -52,6 +52,7 @@ __all__ = [
     "encode_deltas",
     "encode_digest",
     "encode_ops",
+    "encode_replay",
     "pack_bits",
     "pack_hashes",
     "unpack_bits",
@@ -74,6 +75,7 @@ class MsgKind(IntEnum):
     SUMMARY = 7  # anti-entropy: the hashes of one's entries in the buckets that differ
     GRAVES = 8  # the grave epochs one holds alike (dsr._graves), broadcast each tick
     LEAVE = 9  # "I close, and hold nothing any more" (no body): no longer a member
+    REPLAY = 10  # one's own writes of a silence, again, to a peer heard again: [ops, last]
 
 
 MAX_REPORT_EPOCHS = 100_000
@@ -100,11 +102,11 @@ class Ask(NamedTuple):
 
 
 class Message:
-    """A decoded message: ``ops`` for DELTA, SYNC and SUMMARY, ``digest`` for DIGEST,
+    """A decoded message: ``ops`` for DELTA, REPLAY, SYNC and SUMMARY, ``digest`` for DIGEST,
     ``nonce`` for HELLO and HELLO_ACK (and the sender's mark for DIGEST, and ``offered``,
-    the scopes it offers, if any); for SUMMARY,
-    ``ask`` (an :class:`Ask`, or None) and ``answer`` (None, or the nonce of the ask it
-    answers and a bitmap over its hashes: which of them the sender holds)."""
+    the scopes it offers, if any); for SUMMARY, ``ask`` (an :class:`Ask`, or None) and
+    ``answer`` (None, or the nonce of the ask it answers and a bitmap over its hashes: which
+    of them the sender holds); for REPLAY, ``last`` (the replay ends with it)."""
 
     __slots__ = (
         "answer",
@@ -113,6 +115,7 @@ class Message:
         "digest",
         "groups",
         "kind",
+        "last",
         "nonce",
         "offered",
         "ops",
@@ -140,6 +143,7 @@ class Message:
         # the receiver (None: it sums up the whole bucket); buckets absent: not offered
         self.offered: dict[int, list[int] | None] | None = None
         self.nonce = 0
+        self.last = False  # REPLAY: the replay ends with this message
 
 
 # --- encoding --------------------------------------------------------------------------------
@@ -207,6 +211,12 @@ def encode_deltas(groups: list[list[Op]], sender: int, reg: Registry) -> bytes:
     if len(groups) == 1:
         return encode(MsgKind.DELTA, sender, reg, encode_ops(groups[0], reg))
     return encode(MsgKind.DELTAS, sender, reg, [encode_ops(g, reg) for g in groups])
+
+
+def encode_replay(ops: list[Op], last: bool, sender: int, reg: Registry) -> bytes:
+    """A REPLAY: ``ops``, the sender's own writes of a silence, sent again to one peer (one
+    update; checked as a delta is); ``last``: the replay ends here (it may carry no ops)."""
+    return encode(MsgKind.REPLAY, sender, reg, [encode_ops(ops, reg), last])
 
 
 # --- decoding --------------------------------------------------------------------------------
@@ -336,6 +346,14 @@ def decode(payload: bytes, reg: Registry) -> Message:
 
 def _delta(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
     return Message(mk, sender, ops=_ops(body, reg))
+
+
+def _replay(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
+    if type(body) is not list or len(body) != 2 or type(body[1]) is not bool:
+        raise MalformedMessage("a replay body is [ops, last]")
+    msg = Message(mk, sender, ops=_ops(body[0], reg))
+    msg.last = body[1]
+    return msg
 
 
 def _deltas(mk: MsgKind, sender: int, body: Any, reg: Registry) -> Message:
@@ -501,6 +519,7 @@ _BODIES: dict[MsgKind, Callable[[MsgKind, int, Any, Registry], Message]] = {
     MsgKind.SUMMARY: _summary,
     MsgKind.GRAVES: _graves,
     MsgKind.LEAVE: _leave,
+    MsgKind.REPLAY: _replay,
 }
 
 

@@ -420,6 +420,7 @@ EXPORTS: dict[str, list[str]] = {
         "encode_deltas",
         "encode_digest",
         "encode_ops",
+        "encode_replay",
         "pack_bits",
         "pack_hashes",
         "unpack_bits",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import time
 from typing import Any
 
 import msgpack
@@ -486,6 +487,31 @@ def test_malformed_coalesced_deltas_are_rejected_whole() -> None:
         g.receive(msgpack.packb([VERSION, int(wire.MsgKind.DELTAS), 2, reg.codebook_id, body]))
     assert g.malformed == 4
     assert g.state_digest() == before
+
+
+def test_a_replay_is_checked_as_a_delta_is_and_a_malformed_one_is_rejected_whole() -> None:
+    """A REPLAY ([ops, last]) carries its sender's own writes again: a malformed body, or one
+    bad op, rejects all of it; a write of another agent in it is refused, as in a delta."""
+    g = Graph(1)
+    oid = g.insert_node("object", "o")
+    before = g.state_digest()
+    reg = g.registry
+    now = time.time_ns()
+    mine = [3, oid, now, 2, [6, 2, b"\x00\x00\x80?", None]]  # agent 2's own write
+    bad = [3, oid, 5, 2, [6, 2, b"", None]]
+
+    def replay(body: Any) -> None:  # from agent 2
+        g.receive(msgpack.packb([VERSION, int(wire.MsgKind.REPLAY), 2, reg.codebook_id, body]))
+
+    for body in ([], "x", [[mine]], [[mine], 1], [[mine], True, 0], [[mine, bad], True]):
+        replay(body)
+    assert g.malformed == 6 and g.state_digest() == before
+    theirs = [3, oid, now, 3, [6, 2, b"\x00\x00\x80?", None]]  # agent 3's, from 2
+    replay([[theirs], True])
+    assert g.state_digest() == before and g.stats()["rejected"] == 1
+    g.receive(wire.encode_replay([], True, 2, reg))  # the mark alone: nothing to merge
+    replay([[mine], False])
+    assert g.get_attr("o", "pos_x") == 1.0
 
 
 def test_a_writer_waits_for_a_busy_transport_then_drops_what_it_never_took(

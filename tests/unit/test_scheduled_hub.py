@@ -4,13 +4,14 @@ anti-entropy run deterministically, without threads or sleeps."""
 from __future__ import annotations
 
 import random
+from typing import Any
 
 import pytest
 
 from dsr import Faults, Graph, Hub, sync, wire
 from dsr.presence import Presence
 from dsr.registry import Registry
-from dsr.sync import RESUME_WAIT_S
+from dsr.sync import REPLAY_WAIT_S, RESUME_WAIT_S
 from dsr.testing import FakeMonotonic, ScheduledHubTransport
 
 
@@ -18,15 +19,21 @@ def _replicas(hub: Hub, n: int) -> list[Graph]:
     return [Graph(i + 1, transport=hub.transport(scheduled=True)) for i in range(n)]
 
 
-def _answers_to_digests(hub: Hub, registry: Registry) -> list[tuple[int, int]]:
-    """(from, to) of each summary answering a digest the hub carries from now on."""
+def _answers_to_digests(
+    hub: Hub, registry: Registry, hashes: list[int] | None = None
+) -> list[tuple[int, int]]:
+    """(from, to) of each summary answering a digest the hub carries from now on (and, into
+    ``hashes``, how many entry hashes each summary lists)."""
     out: list[tuple[int, int]] = []
     enqueue = hub.enqueue
 
     def spy(src: int, dst: int, data: bytes) -> None:
         msg = wire.decode(data, registry)
-        if msg.kind == wire.MsgKind.SUMMARY and msg.ask is not None and msg.ask.mark is not None:
-            out.append((src, dst))
+        if msg.kind == wire.MsgKind.SUMMARY and msg.ask is not None:
+            if msg.ask.mark is not None:
+                out.append((src, dst))
+            if hashes is not None:
+                hashes.append(len(msg.ask.hashes))
         enqueue(src, dst, data)
 
     hub.enqueue = spy  # type: ignore[method-assign]
@@ -332,13 +339,104 @@ def test_a_peer_heard_again_is_sent_our_deltas_of_the_silence_before_any_digest(
     b.set_attr("cup", "color", "red")  # the first message a hears from b again
     hub.pump(2)
     assert b.get_attr("cup", "pos_x") == 4.0
-    assert kinds == [wire.MsgKind.DELTA] and a.sync.replays == 1
+    assert kinds == [wire.MsgKind.REPLAY] and a.sync.replays == 1
     b.set_attr("cup", "color", "blue")  # heard again once per silence: no second replay
     hub.pump(2)
     assert a.sync.replays == 1
     for _ in range(4):  # anti-entropy still runs and agrees (bounded: a few waits)
         clock.advance(RESUME_WAIT_S)
         hub.pump(8)
+    assert a.state_digest() == b.state_digest()
+
+
+def _kinds(hub: Hub, registry: Registry, drop: tuple[int, int] | None = None) -> list[Any]:
+    """(clock time, from, to, message) of each message the hub carries from now on; those of
+    the REPLAY kind from ``drop[0]`` to ``drop[1]`` are lost on the way."""
+    out: list[Any] = []
+    enqueue = hub.enqueue
+
+    def spy(src: int, dst: int, data: bytes) -> None:
+        msg = wire.decode(data, registry)
+        if (src, dst) == drop and msg.kind == wire.MsgKind.REPLAY:
+            return
+        out.append((hub.clock(), src, dst, msg))
+        enqueue(src, dst, data)
+
+    hub.enqueue = spy  # type: ignore[method-assign]
+    return out
+
+
+@pytest.mark.parametrize("cut", [1, 4])
+def test_after_a_cut_anti_entropy_waits_for_the_replays_and_finds_nothing_left(cut: int) -> None:
+    """Healed (the peers stayed listed), each replica replays its writes of the cut to each
+    peer it hears again and offers or answers no digest before the replays it awaits are in:
+    digests compared then agree, and no summary lists a single entry (compared before, they
+    differ wherever the cut wrote, and the summaries list every entry of it)."""
+    clock = FakeMonotonic()
+    hub = Hub(seed=6, clock=clock)
+    graphs = _replicas_on(hub, clock, 4, replay=30.0)
+    for g in graphs:
+        g.start_anti_entropy(1.0)
+    root = graphs[0].insert_node("root", "root")
+    hub.run_until_quiet()
+    for g in graphs:
+        g.set_attr(root, f"before_{g.agent_id}", 0)
+    hub.run_until_quiet()
+    others = [p for p in (1, 2, 3, 4) if p != cut]
+    hub.partition([cut], others, live=True)
+    for i in range(60):
+        for g in graphs:
+            g.insert_node("object", f"o{g.agent_id}_{i}", {"pos_x": float(i)})
+        graphs[i % 4].set_attr(root, "level", i)
+        if i % 10 == 0:  # (5 s of ticks: a silence of more than 3 ticks)
+            clock.advance(1.0)
+            hub.pump(2)
+    hub.run_until_quiet()
+    seen = _kinds(hub, graphs[0].registry)
+    hub.heal()
+    for g in graphs:  # (each is heard again by its next message)
+        g.set_attr(root, f"after_{g.agent_id}", 1)
+    for _ in range(8):  # bounded: the replays, then the digests of the waits and ticks
+        hub.pump(8)
+        clock.advance(RESUME_WAIT_S)
+    hub.run_until_quiet()
+    assert len({g.state_digest() for g in graphs}) == 1
+    replays = {(s, d) for _, s, d, m in seen if m.kind == wire.MsgKind.REPLAY and m.last}
+    assert replays >= {(cut, p) for p in others} | {(p, cut) for p in others}
+    digests = [(i, s, d) for i, (_, s, d, m) in enumerate(seen) if m.kind == wire.MsgKind.DIGEST]
+    assert digests, "anti-entropy still runs"
+    for i, s, d in digests:  # none before the replay of the peer it goes to was sent
+        if (d, s) in replays:
+            assert any(
+                m.kind == wire.MsgKind.REPLAY and m.last and (a, b) == (d, s)
+                for _, a, b, m in seen[:i]
+            ), (s, d)
+    listed = [len(m.ask.hashes) for _, _, _, m in seen if m.ask is not None]
+    assert sum(listed) == 0, listed
+
+
+def test_a_replay_lost_on_the_way_holds_anti_entropy_back_no_longer_than_the_wait() -> None:
+    """The peer's replay never comes (lost, or it keeps none): the replica's anti-entropy with
+    it goes on once REPLAY_WAIT_S passed, and brings what the replay carried."""
+    hub, clock, a, b = _silenced(replay=30.0)
+    hub.faults = Faults(drop=1.0)
+    b.set_attr("cup", "pos_z", 7.0)  # lost: b's replay would carry it
+    hub.pump(2)
+    hub.faults = Faults()
+    seen = _kinds(hub, a.registry, drop=(2, 1))
+    b.set_attr("cup", "color", "red")  # the first message a hears from b again
+    t0 = clock.t
+    while clock.t - t0 < REPLAY_WAIT_S - RESUME_WAIT_S / 2:
+        hub.pump(8)
+        clock.advance(RESUME_WAIT_S)
+    assert b.get_attr("cup", "pos_x") == 4.0  # a's replay came
+    assert a.get_attr("cup", "pos_z", None) is None
+    from_a = [m.kind for _, s, _, m in seen if s == 1]
+    assert wire.MsgKind.DIGEST not in from_a and wire.MsgKind.SUMMARY not in from_a
+    for _ in range(8):  # bounded: the wait ends, then one exchange
+        clock.advance(RESUME_WAIT_S)
+        hub.pump(8)
+    assert a.get_attr("cup", "pos_z") == 7.0
     assert a.state_digest() == b.state_digest()
 
 
