@@ -271,6 +271,9 @@ class Sync:
         self._replayed: dict[int, float] = {}  # peer -> the silence (its start) replayed for
         self._replay_due: dict[int, float] = {}  # peer appeared again -> when last heard
         self._replay_wait: dict[int, float] = {}  # peer whose replay we await -> until when
+        # our replay made last (from stamp, to stamp, when, its messages): several peers
+        # heard again together get it made once (:meth:`_replay_made`)
+        self._made: tuple[int, int, float, list[bytes]] | None = None
         self._after_replays: list[int] = []  # our digest offers that wait for those replays
         # peer -> its digest, answered once those replays are in (its mark, its scopes)
         self._digests_held: dict[int, _HeldDigest] = {}
@@ -417,31 +420,65 @@ class Sync:
         # (the stamp time then: now's, less the time since; a jump of the clock meanwhile
         # leaves a few writes to anti-entropy)
         back = self.now() - last + REPLAY_MARGIN_S
-        ops = current(self._core, self.replay.since(self._hlc_now() - int(back * 1e9)))
-        log.debug("graph %r: replaying %d of our writes of the last %.1f s to agent %d",
-                  self.name, len(ops), back, peer)  # fmt: skip
-        if ops:
-            self.replays += 1
-        room, i, ended = self.reply_burst_bytes // 2, 0, False
-        reg, me = self._registry, self.agent_id
-        while i < len(ops) and not ended:
-            chunk = ops[i : i + REPLAY_CHUNK_OPS]
-            ended = i + len(chunk) >= len(ops)
-            payload = wire.encode_replay(chunk, ended, me, reg)
-            if len(payload) > room:  # the part of it that fits, the oldest first, ends it
-                chunk = chunk[: len(chunk) * room // len(payload) - 1]
-                if not chunk:
-                    break
-                ended = True
-                payload = wire.encode_replay(chunk, True, me, reg)
-                if len(payload) > room:
-                    break
+        made, since = self._replay_made(self._hlc_now() - int(back * 1e9))
+        room = self.reply_burst_bytes // 2
+        for payload in made:  # (made within the room)
             room -= len(payload)
-            i += len(chunk)
             if not self._reply(peer, _const(payload), "replay"):
                 return  # (its budget is spent: it waits for our replay no more than we)
-        if not ended:  # (nothing to replay, or no room left: the mark alone)
-            self._reply(peer, _const(wire.encode_replay([], True, me, reg)), "replay")
+        fresh = current(self._core, self.replay.since(since)) if room > 0 else []
+        ends = self._replay_chunks(fresh, room, True)  # (written since made; the mark)
+        if made or len(ends) > 1 or fresh:
+            self.replays += 1
+        log.debug("graph %r: replaying our writes of the last %.1f s to agent %d: %d bytes",
+                  self.name, back, peer, sum(map(len, made + ends)))  # fmt: skip
+        for payload in ends:
+            if not self._reply(peer, _const(payload), "replay"):
+                return
+
+    def _replay_made(self, since: int) -> tuple[list[bytes], int]:
+        """The REPLAY messages (not marked) of our writes stamped from ``since``, and the
+        stamp from which later writes are not in them: made once for the peers heard again
+        together (within :data:`REPLAY_MARGIN_S`, from as far back within half of it: their
+        last messages before the silence came a few ms apart), as after a partition of this
+        replica from several."""
+        now, at = self._hlc_now(), self.now()
+        made = self._made
+        slack = int(REPLAY_MARGIN_S / 2 * 1e9)
+        if made is not None and made[0] <= since + slack and at - made[2] <= REPLAY_MARGIN_S:
+            return made[3], made[1]
+        ops = current(self._core, self.replay.since(since))
+        mark = wire.encode_replay([], True, self.agent_id, self._registry)  # (room kept for it)
+        payloads = self._replay_chunks(ops, self.reply_burst_bytes // 2 - len(mark), False)
+        self._made = (since, now, at, payloads)
+        return payloads, now
+
+    def _replay_chunks(self, ops: list[Op], room: int, last: bool) -> list[bytes]:
+        """``ops`` as REPLAY messages of at most :data:`REPLAY_CHUNK_OPS` each, the oldest
+        first, as many as fit in ``room`` bytes; ``last``: the final one is marked (if none
+        fits or ``ops`` is empty, an empty marked one)."""
+        out: list[bytes] = []
+        reg, me = self._registry, self.agent_id
+        i = 0
+        while i < len(ops):
+            chunk = ops[i : i + REPLAY_CHUNK_OPS]
+            end = last and i + len(chunk) >= len(ops)
+            payload = wire.encode_replay(chunk, end, me, reg)
+            if len(payload) > room:  # the part of it that fits ends it
+                chunk = chunk[: max(0, len(chunk) * room // len(payload) - 1)]
+                payload = wire.encode_replay(chunk, last, me, reg) if chunk else b""
+                if chunk and len(payload) <= room:
+                    out.append(payload)
+                    return out
+                break
+            out.append(payload)
+            room -= len(payload)
+            i += len(chunk)
+            if end:
+                return out
+        if last:
+            out.append(wire.encode_replay([], True, me, reg))
+        return out
 
     def _replay_ended(self, peer: int) -> None:
         """``peer``'s replay to us ended (under the lock): once no other is awaited, the

@@ -327,19 +327,20 @@ def test_a_peer_heard_again_is_sent_our_deltas_of_the_silence_before_any_digest(
     """The replay goes at once, before the digest wait (RESUME_WAIT_S) ends: the peer has
     the writes it missed in the next round, the clock standing still; once per silence."""
     hub, clock, a, b = _silenced(replay=30.0)
-    kinds: list[wire.MsgKind] = []  # what a sent b from now on
+    sent: list[wire.Message] = []  # what a sent b from now on
     enqueue = hub.enqueue
 
     def spy(src: int, dst: int, data: bytes) -> None:
         if (src, dst) == (1, 2):
-            kinds.append(wire.decode(data, a.registry).kind)
+            sent.append(wire.decode(data, a.registry))
         enqueue(src, dst, data)
 
     hub.enqueue = spy  # type: ignore[method-assign]
     b.set_attr("cup", "color", "red")  # the first message a hears from b again
     hub.pump(2)
     assert b.get_attr("cup", "pos_x") == 4.0
-    assert kinds == [wire.MsgKind.REPLAY] and a.sync.replays == 1
+    assert {m.kind for m in sent} == {wire.MsgKind.REPLAY} and a.sync.replays == 1
+    assert [m.last for m in sent] == [False] * (len(sent) - 1) + [True]  # (its end marked)
     b.set_attr("cup", "color", "blue")  # heard again once per silence: no second replay
     hub.pump(2)
     assert a.sync.replays == 1
@@ -366,12 +367,9 @@ def _kinds(hub: Hub, registry: Registry, drop: tuple[int, int] | None = None) ->
     return out
 
 
-@pytest.mark.parametrize("cut", [1, 4])
-def test_after_a_cut_anti_entropy_waits_for_the_replays_and_finds_nothing_left(cut: int) -> None:
-    """Healed (the peers stayed listed), each replica replays its writes of the cut to each
-    peer it hears again and offers or answers no digest before the replays it awaits are in:
-    digests compared then agree, and no summary lists a single entry (compared before, they
-    differ wherever the cut wrote, and the summaries list every entry of it)."""
+def _live_cut(cut: int) -> tuple[Hub, FakeMonotonic, list[Graph]]:
+    """Four replicas with replay on, replica ``cut`` cut off (its peers stay listed) for 5 s
+    of ticks while every replica writes."""
     clock = FakeMonotonic()
     hub = Hub(seed=6, clock=clock)
     graphs = _replicas_on(hub, clock, 4, replay=30.0)
@@ -382,25 +380,68 @@ def test_after_a_cut_anti_entropy_waits_for_the_replays_and_finds_nothing_left(c
     for g in graphs:
         g.set_attr(root, f"before_{g.agent_id}", 0)
     hub.run_until_quiet()
-    others = [p for p in (1, 2, 3, 4) if p != cut]
-    hub.partition([cut], others, live=True)
+    hub.partition([cut], [p for p in (1, 2, 3, 4) if p != cut], live=True)
     for i in range(60):
         for g in graphs:
             g.insert_node("object", f"o{g.agent_id}_{i}", {"pos_x": float(i)})
         graphs[i % 4].set_attr(root, "level", i)
-        if i % 10 == 0:  # (5 s of ticks: a silence of more than 3 ticks)
+        if i % 10 == 0:  # (a silence of more than 3 ticks)
             clock.advance(1.0)
             hub.pump(2)
     hub.run_until_quiet()
-    seen = _kinds(hub, graphs[0].registry)
+    return hub, clock, graphs
+
+
+def _heal_live(hub: Hub, clock: FakeMonotonic, graphs: list[Graph]) -> None:
+    """Heal :func:`_live_cut`'s cut; each replica is heard again by its next write; then the
+    replays and the exchanges, until every digest agrees."""
     hub.heal()
-    for g in graphs:  # (each is heard again by its next message)
+    root = graphs[0].id_of("root")
+    for g in graphs:
         g.set_attr(root, f"after_{g.agent_id}", 1)
     for _ in range(8):  # bounded: the replays, then the digests of the waits and ticks
         hub.pump(8)
         clock.advance(RESUME_WAIT_S)
     hub.run_until_quiet()
     assert len({g.state_digest() for g in graphs}) == 1
+
+
+def test_a_replica_heard_again_by_several_peers_makes_its_replay_once(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The replica cut off hears its three peers again together: it encodes its writes of
+    the cut once and sends those messages to each (what it wrote after, with the mark, to
+    each alone), rather than encoding the same writes three times under its lock."""
+    hub, clock, graphs = _live_cut(2)
+    encoded: list[tuple[int, int]] = []  # (sender, ops) of each REPLAY made
+    encode = wire.encode_replay
+
+    def counting(ops: list[Any], last: bool, sender: int, reg: Registry) -> bytes:
+        encoded.append((sender, len(ops)))
+        return encode(ops, last, sender, reg)
+
+    monkeypatch.setattr(wire, "encode_replay", counting)
+    replayed = [g.stats()["sync_bytes_replay"] for g in graphs]
+    _heal_live(hub, clock, graphs)
+    mine = [n for s, n in encoded if s == 2]
+    peers = [n for s, n in encoded if s != 2]
+    assert max(mine) > 60  # (its 60 nodes of the cut, and their attributes)
+    assert sum(mine) < 1.2 * max(mine), mine  # made once, not once per peer
+    assert sum(peers) < 1.2 * 3 * max(peers)  # (each peer replays to it alone)
+    sent = [g.stats()["sync_bytes_replay"] - r for g, r in zip(graphs, replayed, strict=True)]
+    assert sent[1] > 2.5 * max(sent[0], sent[2], sent[3])  # sent to each of three
+
+
+@pytest.mark.parametrize("cut", [1, 4])
+def test_after_a_cut_anti_entropy_waits_for_the_replays_and_finds_nothing_left(cut: int) -> None:
+    """Healed (the peers stayed listed), each replica replays its writes of the cut to each
+    peer it hears again and offers or answers no digest before the replays it awaits are in:
+    digests compared then agree, and no summary lists a single entry (compared before, they
+    differ wherever the cut wrote, and the summaries list every entry of it)."""
+    hub, clock, graphs = _live_cut(cut)
+    others = [p for p in (1, 2, 3, 4) if p != cut]
+    seen = _kinds(hub, graphs[0].registry)
+    _heal_live(hub, clock, graphs)
     replays = {(s, d) for _, s, d, m in seen if m.kind == wire.MsgKind.REPLAY and m.last}
     assert replays >= {(cut, p) for p in others} | {(p, cut) for p in others}
     digests = [(i, s, d) for i, (_, s, d, m) in enumerate(seen) if m.kind == wire.MsgKind.DIGEST]
