@@ -410,9 +410,11 @@ class Sync:
     def _replay_to(self, peer: int, last: float | None) -> None:
         """Queue our writes since shortly before ``peer`` was ``last`` heard, once per silence
         (under the lock; :mod:`dsr._replay`): the last of each register, those still held,
-        as REPLAY messages, the last one marked (none: one empty marked REPLAY); at most half
-        its reply burst, and none once its reply budget is spent. The peer replays its own to
-        us as it hears us: our anti-entropy waits for it (:data:`REPLAY_WAIT_S`)."""
+        as REPLAY messages (made once for peers heard again together: :meth:`_replay_made`),
+        then those we wrote since they were made, the last message marked (an empty one if
+        need be); at most half its reply burst, and none once its reply budget is spent. The
+        peer replays its own to us as it hears us: our anti-entropy waits for it
+        (:data:`REPLAY_WAIT_S`)."""
         if last is None or self.replay.max_age_s <= 0 or self._replayed.get(peer) == last:
             return
         _put(self._replayed, peer, last)
@@ -465,9 +467,9 @@ class Sync:
             end = last and i + len(chunk) >= len(ops)
             payload = wire.encode_replay(chunk, end, me, reg)
             if len(payload) > room:  # the part of it that fits ends it
-                chunk = chunk[: max(0, len(chunk) * room // len(payload) - 1)]
-                payload = wire.encode_replay(chunk, last, me, reg) if chunk else b""
-                if chunk and len(payload) <= room:
+                n = len(chunk) * room // len(payload) - 1
+                payload = wire.encode_replay(chunk[:n], last, me, reg) if n > 0 else b""
+                if payload and len(payload) <= room:
                     out.append(payload)
                     return out
                 break
