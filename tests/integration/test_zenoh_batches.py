@@ -58,7 +58,9 @@ def test_broadcasts_waiting_behind_a_busy_dispatcher_arrive_as_one_batch_in_orde
         a.set_attr("o", "n", i)
         net.until(lambda: not ta.sending, "a's sender idle")  # (each write its own sample)
     hold.set()
-    net.until(lambda: b.get_attr("o", "n", None) == 199, "the last write at b")
-    assert seen == sorted(seen) and seen[-1] == 199  # in order, none after a later one
+    # (its event: a batch's events fire after all of it is merged, so the value is there first)
+    net.until(lambda: bool(seen) and seen[-1] == 199, "the last write's event at b")
+    assert b.get_attr("o", "n") == 199
+    assert seen == sorted(seen)  # in order, none after a later one
     assert max(batches, default=0) > 1  # (the samples that waited went as one batch)
     assert b.stats()["lost_in"] == 0 and b.stats()["rejected"] == 0
