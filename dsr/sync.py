@@ -47,7 +47,7 @@ import random
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 from dsr import _reconcile, wire
 from dsr._core import Core
@@ -131,6 +131,16 @@ MAX_HELD_OPS = 20_000
 
 Reply = Callable[[int | None, bytes], None]
 _HeldDigest = tuple[list[int], int, dict[int, list[int] | None] | None]
+
+
+class _Made(NamedTuple):
+    """A replay made (:meth:`Sync._replay_made`)."""
+
+    since: int  # the stamp its writes start from
+    until: int  # the stamp from which later writes are not in it
+    at: float  # when it was made (the injected clock)
+    messages: list[bytes]  # its REPLAY messages, none marked
+
 
 _MAX_RECORDS = 1024
 """Per-peer records a replica keeps of each kind (more, and they are forgotten: forged)."""
@@ -271,9 +281,7 @@ class Sync:
         self._replayed: dict[int, float] = {}  # peer -> the silence (its start) replayed for
         self._replay_due: dict[int, float] = {}  # peer appeared again -> when last heard
         self._replay_wait: dict[int, float] = {}  # peer whose replay we await -> until when
-        # our replay made last (from stamp, to stamp, when, its messages): several peers
-        # heard again together get it made once (:meth:`_replay_made`)
-        self._made: tuple[int, int, float, list[bytes]] | None = None
+        self._made: _Made | None = None  # our replay made last (for peers heard together)
         self._after_replays: list[int] = []  # our digest offers that wait for those replays
         # peer -> its digest, answered once those replays are in (its mark, its scopes)
         self._digests_held: dict[int, _HeldDigest] = {}
@@ -430,7 +438,7 @@ class Sync:
                 return  # (its budget is spent: it waits for our replay no more than we)
         fresh = current(self._core, self.replay.since(since)) if room > 0 else []
         ends = self._replay_chunks(fresh, room, True)  # (written since made; the mark)
-        if made or len(ends) > 1 or fresh:
+        if made or fresh:
             self.replays += 1
         log.debug("graph %r: replaying our writes of the last %.1f s to agent %d: %d bytes",
                   self.name, back, peer, sum(map(len, made + ends)))  # fmt: skip
@@ -447,12 +455,12 @@ class Sync:
         now, at = self._hlc_now(), self.now()
         made = self._made
         slack = int(REPLAY_MARGIN_S / 2 * 1e9)
-        if made is not None and made[0] <= since + slack and at - made[2] <= REPLAY_MARGIN_S:
-            return made[3], made[1]
+        if made is not None and made.since <= since + slack and at - made.at <= REPLAY_MARGIN_S:
+            return made.messages, made.until
         ops = current(self._core, self.replay.since(since))
         mark = wire.encode_replay([], True, self.agent_id, self._registry)  # (room kept for it)
         payloads = self._replay_chunks(ops, self.reply_burst_bytes // 2 - len(mark), False)
-        self._made = (since, now, at, payloads)
+        self._made = _Made(since, now, at, payloads)
         return payloads, now
 
     def _replay_chunks(self, ops: list[Op], room: int, last: bool) -> list[bytes]:

@@ -19,21 +19,15 @@ def _replicas(hub: Hub, n: int) -> list[Graph]:
     return [Graph(i + 1, transport=hub.transport(scheduled=True)) for i in range(n)]
 
 
-def _answers_to_digests(
-    hub: Hub, registry: Registry, hashes: list[int] | None = None
-) -> list[tuple[int, int]]:
-    """(from, to) of each summary answering a digest the hub carries from now on (and, into
-    ``hashes``, how many entry hashes each summary lists)."""
+def _answers_to_digests(hub: Hub, registry: Registry) -> list[tuple[int, int]]:
+    """(from, to) of each summary answering a digest the hub carries from now on."""
     out: list[tuple[int, int]] = []
     enqueue = hub.enqueue
 
     def spy(src: int, dst: int, data: bytes) -> None:
         msg = wire.decode(data, registry)
-        if msg.kind == wire.MsgKind.SUMMARY and msg.ask is not None:
-            if msg.ask.mark is not None:
-                out.append((src, dst))
-            if hashes is not None:
-                hashes.append(len(msg.ask.hashes))
+        if msg.kind == wire.MsgKind.SUMMARY and msg.ask is not None and msg.ask.mark is not None:
+            out.append((src, dst))
         enqueue(src, dst, data)
 
     hub.enqueue = spy  # type: ignore[method-assign]
@@ -233,6 +227,29 @@ def _cut_off(
     heard again after it.
     ``replay``: the replicas' replay of deltas (off: anti-entropy alone)."""
     monkeypatch.setattr(sync, "HOLD_S", 0.25 if hold else 0.0)
+    hub, _, graphs = _cut_scene(cut, live, replay)
+    root = graphs[0].id_of("root")
+    before = [g.stats()["sync_bytes_entries"] for g in graphs]
+    replayed = [g.stats()["sync_bytes_replay"] for g in graphs]
+    answers = _answers_to_digests(hub, graphs[0].registry)
+    hub.heal()
+    if live:  # (each is heard again by its next message)
+        for g in graphs:
+            g.set_attr(root, f"after_{g.agent_id}", 1)
+    rounds = 0
+    while len({g.state_digest() for g in graphs}) > 1:
+        assert rounds < 30, "no convergence"
+        hub.pump()
+        rounds += 1
+    after = [g.stats()["sync_bytes_entries"] for g in graphs]
+    replays = [g.stats()["sync_bytes_replay"] - r for g, r in zip(graphs, replayed, strict=True)]
+    return rounds, [x - b for x, b in zip(after, before, strict=True)], answers, replays
+
+
+def _cut_scene(cut: int, live: bool, replay: float = 0.0) -> tuple[Hub, FakeMonotonic, list[Graph]]:
+    """Four replicas with anti-entropy on a hub of its own clock, replica ``cut`` cut off
+    while every replica writes (``live``: its peers stay listed, for 5 s of ticks);
+    ``replay``: the replicas' replay of deltas (off: anti-entropy alone)."""
     clock = FakeMonotonic()
     hub = Hub(seed=6, clock=clock)
     graphs = _replicas_on(hub, clock, 4, replay)
@@ -253,21 +270,7 @@ def _cut_off(
             clock.advance(1.0)
             hub.pump(2)
     hub.run_until_quiet()
-    before = [g.stats()["sync_bytes_entries"] for g in graphs]
-    replayed = [g.stats()["sync_bytes_replay"] for g in graphs]
-    answers = _answers_to_digests(hub, graphs[0].registry)
-    hub.heal()
-    if live:  # (each is heard again by its next message)
-        for g in graphs:
-            g.set_attr(root, f"after_{g.agent_id}", 1)
-    rounds = 0
-    while len({g.state_digest() for g in graphs}) > 1:
-        assert rounds < 30, "no convergence"
-        hub.pump()
-        rounds += 1
-    after = [g.stats()["sync_bytes_entries"] for g in graphs]
-    replays = [g.stats()["sync_bytes_replay"] - r for g, r in zip(graphs, replayed, strict=True)]
-    return rounds, [x - b for x, b in zip(after, before, strict=True)], answers, replays
+    return hub, clock, graphs
 
 
 def _replicas_on(hub: Hub, clock: FakeMonotonic, n: int, replay: float = 0.0) -> list[Graph]:
@@ -367,33 +370,8 @@ def _kinds(hub: Hub, registry: Registry, drop: tuple[int, int] | None = None) ->
     return out
 
 
-def _live_cut(cut: int) -> tuple[Hub, FakeMonotonic, list[Graph]]:
-    """Four replicas with replay on, replica ``cut`` cut off (its peers stay listed) for 5 s
-    of ticks while every replica writes."""
-    clock = FakeMonotonic()
-    hub = Hub(seed=6, clock=clock)
-    graphs = _replicas_on(hub, clock, 4, replay=30.0)
-    for g in graphs:
-        g.start_anti_entropy(1.0)
-    root = graphs[0].insert_node("root", "root")
-    hub.run_until_quiet()
-    for g in graphs:
-        g.set_attr(root, f"before_{g.agent_id}", 0)
-    hub.run_until_quiet()
-    hub.partition([cut], [p for p in (1, 2, 3, 4) if p != cut], live=True)
-    for i in range(60):
-        for g in graphs:
-            g.insert_node("object", f"o{g.agent_id}_{i}", {"pos_x": float(i)})
-        graphs[i % 4].set_attr(root, "level", i)
-        if i % 10 == 0:  # (a silence of more than 3 ticks)
-            clock.advance(1.0)
-            hub.pump(2)
-    hub.run_until_quiet()
-    return hub, clock, graphs
-
-
 def _heal_live(hub: Hub, clock: FakeMonotonic, graphs: list[Graph]) -> None:
-    """Heal :func:`_live_cut`'s cut; each replica is heard again by its next write; then the
+    """Heal a live :func:`_cut_scene`'s cut; each replica is heard again by its next write; then the
     replays and the exchanges, until every digest agrees."""
     hub.heal()
     root = graphs[0].id_of("root")
@@ -412,7 +390,7 @@ def test_a_replica_heard_again_by_several_peers_makes_its_replay_once(
     """The replica cut off hears its three peers again together: it encodes its writes of
     the cut once and sends those messages to each (what it wrote after, with the mark, to
     each alone), rather than encoding the same writes three times under its lock."""
-    hub, clock, graphs = _live_cut(2)
+    hub, clock, graphs = _cut_scene(2, live=True, replay=30.0)
     encoded: list[tuple[int, int]] = []  # (sender, ops) of each REPLAY made
     encode = wire.encode_replay
 
@@ -438,7 +416,7 @@ def test_after_a_cut_anti_entropy_waits_for_the_replays_and_finds_nothing_left(c
     peer it hears again and offers or answers no digest before the replays it awaits are in:
     digests compared then agree, and no summary lists a single entry (compared before, they
     differ wherever the cut wrote, and the summaries list every entry of it)."""
-    hub, clock, graphs = _live_cut(cut)
+    hub, clock, graphs = _cut_scene(cut, live=True, replay=30.0)
     others = [p for p in (1, 2, 3, 4) if p != cut]
     seen = _kinds(hub, graphs[0].registry)
     _heal_live(hub, clock, graphs)
