@@ -68,13 +68,13 @@ def role_graph_reader(
     t = ZenohTransport(s, graph, inbox_size=channel)
     arrived = [0]
     if stages:
-        deliver = t._deliver
+        deliver = t._deliver_samples  # (the broadcasts taken from the channel)
 
-        def timed(raw: bytes, key: str) -> None:
+        def timed(samples: list[tuple[bytes, str]]) -> None:
             arrived[0] = time.perf_counter_ns()
-            deliver(raw, key)
+            deliver(samples)
 
-        t._deliver = timed  # type: ignore[method-assign]
+        t._deliver_samples = timed  # type: ignore[method-assign]
     g = Graph(agent, graph, transport=t)
     g.join(timeout=10)
     lat: list[float] = []
@@ -274,14 +274,14 @@ def bench_stages(n: int) -> dict[str, Any]:
     s = open_session(loopback(port))
     t = ZenohTransport(s, "stages")
     put_at = [0, 0]
-    put = t._put
+    put = t._put  # (as the sender calls it)
 
     def timed(key: str, frame: bytes) -> None:
         put_at[0] = time.perf_counter_ns()
         put(key, frame)
         put_at[1] = time.perf_counter_ns()
 
-    t._put = timed  # type: ignore[method-assign]
+    t._sender._put = timed
     g = Graph(1, "stages", transport=t)
     node = g.insert_node("rgbd", "probe")
     reader = _child("graph_reader", str(port), "stages", "2", str(n), "60", "10000", "stages")

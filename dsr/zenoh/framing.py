@@ -28,6 +28,7 @@ __all__ = [
     "FrameRejected",
     "Gaps",
     "frame",
+    "message_kind",
     "message_sender",
     "numbered",
     "unframe",
@@ -94,6 +95,14 @@ class Gaps:
         self._last[publisher] = (epoch, seq)
         self.lost += ahead - 1
         return ahead - 1
+
+
+def message_kind(b: bytes) -> int | None:
+    """The kind field of a graph message (msgpack ``[VERSION, kind, sender, ...]``), read
+    without decoding the message; None if it is not there."""
+    if len(b) < 3 or b[0] != 0x95 or b[1] > 0x7F or b[2] > 0x7F:
+        return None
+    return b[2]
 
 
 def message_sender(b: bytes, at: int = 0) -> int | None:

@@ -15,12 +15,14 @@ or dropped by Zenoh under congestion) by the gap before the next, counts it
 which starts the repair with that publisher at once. Broadcasts that wait in the channel
 behind the one the dispatcher took (a replica that falls behind) are merged with it as one
 batch, up to :data:`DRAIN_BYTES`: one lock and one flush of events for them all, each
-sample checked as it is alone. Everything else (directed
-messages, presence, snapshot queries, calls, the periodic tick) is put in a bounded inbox (the
-replica's :class:`~dsr.owner.OwnerLoop`) by a callback, which wakes the dispatcher with an
-empty session-local sample. So the replica is only ever fed from that thread. A replica's
-broadcasts skip its own session in Zenoh (no echo to wake for, decode and drop); another
-replica of the graph on the same session gets them handed into its inbox. The
+sample checked as it is alone. A directed message is merged after the broadcasts waiting
+when it is taken, except a replay, merged ahead of them (:func:`_replays_first`).
+Everything else (directed messages, presence, snapshot queries, calls, the periodic tick)
+is put in a bounded inbox (the replica's :class:`~dsr.owner.OwnerLoop`) by a callback, which
+wakes the dispatcher with an empty session-local sample. So the replica is only ever fed
+from that thread. A replica's broadcasts skip its own session in Zenoh (no echo to wake
+for, decode and drop); another replica of the graph on the same session gets them handed
+into its inbox. The
 :class:`~dsr.zenoh.sender.Sender` coalesces what waits into one Zenoh message (backpressure: a
 full queue blocks the writer for at most ``send_timeout`` and then drops, counted;
 anti-entropy repairs any loss). A replica hands its deltas over lazily
@@ -41,12 +43,14 @@ from dsr._admit import Refusals
 from dsr.errors import DSRError
 from dsr.owner import OwnerLoop
 from dsr.transport import BatchHandler, Handler, LossHandler
+from dsr.wire import MsgKind
 from dsr.zenoh.framing import (
     SEQ,
     SEQ_HEADER,
     SINGLE,
     FrameRejected,
     Gaps,
+    message_kind,
     message_sender,
     numbered,
     unframe,
@@ -68,6 +72,27 @@ several wait in its inbox: up to this many bytes of them (a batch holds the grap
 for a few ms at most, so a local writer waits no longer)."""
 LOSS_LOG_S = 10.0
 """A replica says at most once in this long that peers' samples were lost on the way."""
+
+
+_REPLAY = int(MsgKind.REPLAY)
+
+
+def _replays_first(parts: list[bytes]) -> int:
+    """How many of a directed sample's messages, from the first, are REPLAYs: those go ahead
+    of the broadcasts waiting in the channel. A replay holds, of each register its sender
+    wrote, the last write made before it was sent: that sender's broadcasts sent before it
+    and still waiting hold nothing newer, and those sent after it come after it, as they
+    would anyway. Merged first, the writes of a silence are in at once rather than behind the
+    live backlog (a replica heard again by several peers takes their replays one after the
+    other, each behind what the merge of the one before let gather). The cost: the change
+    events of the few values in flight that the replay supersedes, which then fire for
+    none (as for the values a silence overwrote)."""
+    n = 0
+    for p in parts:
+        if message_kind(p) != _REPLAY:
+            break
+        n += 1
+    return n
 
 
 class _SessionGraph:
@@ -385,12 +410,17 @@ class ZenohTransport:
 
         def handle(kind: str, item: Any) -> None:
             if kind == "msg":
-                # each directed message after the broadcasts already waiting: Zenoh hands
-                # samples over in the order they arrived, and an anti-entropy reply that
-                # overtook the deltas sent before it would make the replica skip their values
-                # (its newer entry supersedes them)
-                self._drain_ring(data)
-                self._deliver(item[1], item[0])
+                # each directed message after the broadcasts already waiting (Zenoh hands
+                # samples over in the order they arrived: an anti-entropy reply that overtook
+                # the deltas sent before it would make the replica skip their values, its
+                # newer entry superseding them), but a replay ahead of them (see _replays_first)
+                parts = self._parts(item[1], item[0])
+                first = _replays_first(parts)
+                if first:
+                    self._deliver_parts(parts[:first])
+                if first < len(parts):
+                    self._drain_ring(data)
+                    self._deliver_parts(parts[first:])
             elif kind == "query":
                 self._answer(item)
 
@@ -447,9 +477,6 @@ class ZenohTransport:
         while not self._closed.wait(TICK_S):
             if self._owner.has_ticks:
                 self._wake()
-
-    def _deliver(self, raw: bytes, key: str) -> None:
-        self._deliver_parts(self._parts(raw, key))
 
     def _deliver_parts(self, parts: list[bytes]) -> None:
         """The messages of one or more samples: several under one lock and one flush, where

@@ -1,14 +1,18 @@
 """Broadcasts that queue up behind a busy dispatcher are merged as one batch, in order, each
-still checked: real Zenoh sessions on loopback."""
+still checked; a directed message waits for them, a replay goes ahead of them: real Zenoh
+sessions on loopback."""
 
 from __future__ import annotations
 
+import struct
 import threading
+import time
 from collections.abc import Iterator, Sequence
 
+import msgpack
 import pytest
 
-from dsr import ChangeEvent
+from dsr import ChangeEvent, Graph, wire
 from dsr.zenoh import ZenohTransport
 from dsr.zenoh.testing import ZenohNetwork
 
@@ -20,13 +24,33 @@ def net() -> Iterator[ZenohNetwork]:
     n.close()
 
 
+def _held_at_first_write(net: ZenohNetwork, a: Graph, b: Graph, seen: list[str]) -> threading.Event:
+    """b's dispatcher held by the event of a's write ``n = 0`` until the event returned is
+    set; every attribute b sees changing then goes into ``seen`` as ``name=value``."""
+    a.insert_node("object", "o")
+    net.until(lambda: b.has_node("o"), "o at b")
+    hold, held = threading.Event(), threading.Event()
+
+    def on_change(ev: ChangeEvent) -> None:
+        for name, attr in zip(ev.attrs, ev.values, strict=True):
+            seen.append(f"{name}={attr.value:g}")
+            if name == "n" and attr.value == 0:
+                held.set()
+                assert hold.wait(10)
+
+    b.subscribe(on_change)
+    a.set_attr("o", "n", 0)
+    assert held.wait(10), "b's dispatcher never got the first write"
+    return hold
+
+
 def test_broadcasts_waiting_behind_a_busy_dispatcher_arrive_as_one_batch_in_order(
     net: ZenohNetwork,
 ) -> None:
     a, b = net.replica(1), net.replica(2)
     net.meet(a, b)  # (no anti-entropy: the first write must find b subscribed)
-    a.insert_node("object", "o")
-    net.until(lambda: b.has_node("o"), "o at b")
+    seen: list[str] = []
+    hold = _held_at_first_write(net, a, b, seen)
     tb = b.transport
     assert isinstance(tb, ZenohTransport)
     batches: list[int] = []
@@ -38,29 +62,54 @@ def test_broadcasts_waiting_behind_a_busy_dispatcher_arrive_as_one_batch_in_orde
         merge(parts)
 
     tb._batch_handler = counted
-    hold, held = threading.Event(), threading.Event()
-    seen: list[int] = []
-
-    def on_change(ev: ChangeEvent) -> None:
-        for name, attr in zip(ev.attrs, ev.values, strict=True):
-            if name == "n":
-                seen.append(int(attr.value))
-                if attr.value == 0:  # the first holds the dispatcher until the rest queued
-                    held.set()
-                    assert hold.wait(10)
-
-    b.subscribe(on_change)
     ta = a.transport
     assert isinstance(ta, ZenohTransport)
-    a.set_attr("o", "n", 0)
-    assert held.wait(10), "b's dispatcher never got the first write"
     for i in range(1, 200):
         a.set_attr("o", "n", i)
         net.until(lambda: not ta.sending, "a's sender idle")  # (each write its own sample)
     hold.set()
     # (its event: a batch's events fire after all of it is merged, so the value is there first)
-    net.until(lambda: bool(seen) and seen[-1] == 199, "the last write's event at b")
+    net.until(lambda: seen[-1] == "n=199", "the last write's event at b")
     assert b.get_attr("o", "n") == 199
-    assert seen == sorted(seen)  # in order, none after a later one
+    ns = [int(x.removeprefix("n=")) for x in seen]
+    assert ns == sorted(ns)  # in order, none after a later one
     assert max(batches, default=0) > 1  # (the samples that waited went as one batch)
     assert b.stats()["lost_in"] == 0 and b.stats()["rejected"] == 0
+
+
+def test_a_replay_goes_ahead_of_the_broadcasts_waiting_and_other_directed_messages_after_them(
+    net: ZenohNetwork,
+) -> None:
+    """A REPLAY holds its sender's last write of each register it wrote: it is merged before the
+    broadcasts that wait in the channel (a silence's writes are in without waiting for the live
+    backlog), while any other directed message is merged after them, in the order sent."""
+    a, b = net.replica(1), net.replica(2)
+    net.meet(a, b)
+    seen: list[str] = []
+    hold = _held_at_first_write(net, a, b, seen)
+    ta, tb = a.transport, b.transport
+    assert isinstance(ta, ZenohTransport) and isinstance(tb, ZenohTransport)
+    for i in range(1, 21):  # waiting in b's channel
+        a.set_attr("o", "n", i)
+        net.until(lambda: not ta.sending, "a's sender idle")
+    reg, oid = a.registry, a.id_of("o")
+
+    def op(attr: str, value: float) -> list[object]:  # a's own write, stamped now
+        code, tag = reg.attribute_codes[attr], int(reg.attribute_types[attr])
+        return [3, oid, time.time_ns(), 1, [code, tag, struct.pack("<f", value), None]]
+
+    def directed(kind: wire.MsgKind, body: object) -> None:
+        ta.send(2, msgpack.packb([wire.VERSION, int(kind), 1, reg.codebook_id, body]))
+        net.until(lambda: not ta.sending, "a's sender idle")
+
+    directed(wire.MsgKind.REPLAY, [[op("pos_x", 1.0)], True])
+    directed(wire.MsgKind.DELTA, [op("pos_y", 2.0)])
+    net.until(
+        lambda: sum(k == "msg" for k, _ in list(tb._owner._inbox.queue)) == 2,
+        "both directed messages in b's inbox",
+    )
+    hold.set()
+    net.until(lambda: "pos_y=2" in seen, "the directed delta's event at b")
+    assert seen == ["n=0", "pos_x=1", *(f"n={i}" for i in range(1, 21)), "pos_y=2"]
+    assert b.get_attr("o", "pos_x") == 1.0 and b.get_attr("o", "n") == 20
+    assert b.stats()["rejected"] == 0 and b.malformed == 0

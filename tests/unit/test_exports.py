@@ -460,6 +460,7 @@ EXPORTS: dict[str, list[str]] = {
         "SEQ_HEADER",
         "SINGLE",
         "frame",
+        "message_kind",
         "message_sender",
         "numbered",
         "unframe",

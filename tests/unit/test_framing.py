@@ -16,6 +16,7 @@ from dsr.zenoh.framing import (
     FrameRejected,
     Gaps,
     frame,
+    message_kind,
     message_sender,
     numbered,
     unframe,
@@ -35,6 +36,14 @@ def test_the_sender_is_read_without_decoding(sender: int) -> None:
     assert message_sender(m) == sender
     assert message_sender(b"\x00" + m, 1) == sender
     assert wire.decode(m, REG).sender == sender
+
+
+@pytest.mark.parametrize("kind", list(wire.MsgKind))
+def test_the_kind_is_read_without_decoding(kind: wire.MsgKind) -> None:
+    m = wire.encode(kind, 300, REG, 7)
+    assert message_kind(m) == kind
+    for not_one in (b"", b"\x95\x01", b"\x93\x01\x02", b"\x95\x01\xcc\x80"):
+        assert message_kind(not_one) is None
 
 
 def test_one_message_and_a_batch_round_trip() -> None:
