@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -71,13 +72,24 @@ def report(name: str, rows: list[dict[str, Any]], out: Path | None = None) -> Pa
 class Child:
     """A benchmark script run as a child process in one of its roles, speaking JSON lines."""
 
-    def __init__(self, script: str, *args: str) -> None:
+    def __init__(
+        self, script: str, *args: str, prefix: Sequence[str] = (), told: bool = False
+    ) -> None:
+        """``prefix``: what runs it (``ip netns exec HOST``); ``told``: it reads lines that
+        :meth:`tell` writes (else its stdin is empty)."""
         self.p = subprocess.Popen(
-            [sys.executable, script, "--role", *args],
+            [*prefix, sys.executable, script, "--role", *args],
             stdout=subprocess.PIPE,
             text=True,
-            stdin=subprocess.DEVNULL,
+            stdin=subprocess.PIPE if told else subprocess.DEVNULL,
         )
+
+    def tell(self, line: str) -> None:
+        """One line to the child's stdin (a child made with ``told``)."""
+        stdin = self.p.stdin
+        assert stdin is not None, "a child made without told=True reads nothing"
+        stdin.write(line + "\n")
+        stdin.flush()
 
     def read(self, timeout: float = 60) -> dict[str, Any]:
         """The child's next JSON line (RuntimeError if it says nothing within ``timeout``)."""

@@ -241,11 +241,13 @@ class NetnsHosts(Hosts):
     def loss(self, i: int, percent: float) -> None:
         script = "flush table inet cxloss\n"
         if percent > 0:
-            p = max(1, min(100, round(percent)))
+            # (in hundredths of a percent; all of them: no draw, nft takes no "< 10000" there)
+            n = max(1, min(10_000, round(percent * 100)))
+            drop = "drop" if n == 10_000 else f"numgen random mod 10000 < {n} drop"
             for chain in ("input", "output"):
                 script += (
                     f"add rule inet cxloss {chain} ip saddr {SUBNET}.0/24 ip daddr {SUBNET}.0/24 "
-                    f"numgen random mod 100 < {p} drop\n"
+                    f"{drop}\n"
                 )
         self._nft(i, script)
 

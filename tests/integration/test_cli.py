@@ -136,6 +136,7 @@ def test_benchmark_script_runs(tmp_path: Path) -> None:
             "bench_zenoh.py --only stages",
             "1 kHz write at the reader: arrival -> change event (p50)",
         ),
+        ("bench_zenoh.py --only stages", "1 kHz write: the call's start -> its put (p50)"),
         (
             "bench_zenoh.py --only latency",
             "run 1: floor (msgpack delta, ring channel) p50 / p99 / p99.9",
@@ -173,4 +174,7 @@ def test_vision_calibration_and_throughput_benchmark_scripts_run(
     )
     assert res.returncode == 0, res.stderr
     figures = {f["figure"]: f for f in json.loads(out.read_text())["figures"]}
-    assert figures[figure]["value"]
+    value = figures[figure]["value"]
+    assert value
+    if figures[figure]["unit"] == "us":  # a span inside the run: the hooks timed something
+        assert 0 < value < 60e6

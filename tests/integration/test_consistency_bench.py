@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.consistency.hosts import leftovers, netns_available
+from agents.consistency.hosts import NetnsHosts, leftovers, netns_available
 from agents.consistency.procs import MARK, reap_orphans
 from agents.consistency.run import BenchConfig, run
 from dsr.zenoh.testing import wait_until
@@ -246,3 +246,46 @@ def test_over_udp_links_nothing_is_lost(tmp_path: Path) -> None:
                       run_dir=tmp_path)  # fmt: skip
     result = run(cfg).to_json()
     _assert_consistent_without_faults(result)
+
+
+@needs_netns
+def test_the_link_loss_script_measures_both_links_on_namespace_hosts(tmp_path: Path) -> None:
+    """benchmarks/bench_link_loss.py --quick: a Zenoh link of each kind through 5 % loss, the
+    hosts it made gone after it."""
+    out = tmp_path / "r.json"
+    res = subprocess.run(
+        [sys.executable, "benchmarks/bench_link_loss.py", "--quick", "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    figures = {f["figure"]: f["value"] for f in json.loads(out.read_text())["figures"]}
+    for link in ("tcp", "udp"):
+        assert figures[f"{link}, 5 % loss: delivered before it"] > 0.9  # (the link carried)
+        assert 0 <= figures[f"{link}, 5 % loss: delivered during it"] <= 1
+        assert figures[f"{link}, 5 % loss: longest outage"] > 0
+    assert leftovers() == []
+
+
+@needs_netns
+def test_a_loss_is_a_rule_nftables_takes_from_a_hundredth_of_a_percent_to_all() -> None:
+    """`loss R P%` takes P in (0, 100]: every packet (nft's draw has no "< all") and shares
+    finer than a percent are rules the host's nftables accepts, and 0 removes them."""
+    hosts = NetnsHosts(1)
+    try:
+
+        def rules() -> list[str]:
+            out = subprocess.run(
+                ["ip", "netns", "exec", hosts.ns(1), "nft", "list", "table", "inet", "cxloss"],
+                capture_output=True, text=True, check=True, timeout=20,
+            )  # fmt: skip
+            return [ln.strip() for ln in out.stdout.splitlines() if ln.strip().endswith("drop")]
+
+        hosts.loss(1, 0.5)
+        assert len(rules()) == 2 and all("mod 10000 < 50 drop" in r for r in rules())
+        hosts.loss(1, 100)
+        assert len(rules()) == 2 and not any("numgen" in r for r in rules())
+        hosts.loss(1, 0)
+        assert rules() == []
+    finally:
+        hosts.close()
+    assert leftovers() == []
