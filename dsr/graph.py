@@ -824,6 +824,14 @@ class Graph:
             if not msgs:
                 return
             core = self._core
+            if network:  # (the senders heard first: a replay of ours to one heard again after
+                # a silence leaves before we merge what came, its own replay among it)
+                with self._lock:
+                    for msg in msgs:
+                        self._sync.heard(msg.sender, msg.kind)
+                    replying = bool(self._replies)
+                if replying:
+                    self._flush()
             with self._lock:
                 self._floor, core.horizon = self.clock.bounds()
                 if not self._per_update:
@@ -831,8 +839,6 @@ class Graph:
                     try:
                         for msg in msgs:
                             core.sender = msg.sender
-                            if network:
-                                self._sync.heard(msg.sender, msg.kind)
                             self._apply_remote(msg, network)
                     finally:
                         self._depth -= 1
@@ -849,9 +855,6 @@ class Graph:
         """Merge ``msg`` one update at a time, firing each update's events before the next."""
         core = self._core
         groups = msg.groups if msg.kind == wire.MsgKind.DELTAS else None
-        if network:
-            with self._lock:
-                self._sync.heard(msg.sender, msg.kind)
         for group in groups if groups is not None else [None]:
             with self._lock:
                 self._depth += 1

@@ -75,6 +75,20 @@ class OwnerLoop:
             self.dropped += 1
             return False
 
+    def take(self, pred: Callable[[str, Any], bool]) -> list[Any]:
+        """Take out of the inbox, in their order, the items ``(kind, item)`` for which
+        ``pred`` holds; the others stay as they were (for the owner thread)."""
+        inbox = self._inbox
+        with inbox.mutex:
+            marks = [pred(*x) for x in inbox.queue]
+            if not any(marks):
+                return []
+            items = list(inbox.queue)
+            inbox.queue.clear()
+            inbox.queue.extend(x for x, m in zip(items, marks, strict=True) if not m)
+            inbox.not_full.notify_all()
+        return [x[1] for x, m in zip(items, marks, strict=True) if m]
+
     def peers_changed(self) -> None:
         """Make the watchers run on the owner thread (at most one wake-up is lost)."""
         try:

@@ -97,12 +97,12 @@ class Gaps:
         return ahead - 1
 
 
-def message_kind(b: bytes) -> int | None:
-    """The kind field of a graph message (msgpack ``[VERSION, kind, sender, ...]``), read
-    without decoding the message; None if it is not there."""
-    if len(b) < 3 or b[0] != 0x95 or b[1] > 0x7F or b[2] > 0x7F:
+def message_kind(b: bytes, at: int = 0) -> int | None:
+    """The kind field of a graph message starting at ``b[at]`` (msgpack ``[VERSION, kind,
+    sender, ...]``), read without decoding the message; None if it is not there."""
+    if len(b) < at + 3 or b[at] != 0x95 or b[at + 1] > 0x7F or b[at + 2] > 0x7F:
         return None
-    return b[2]
+    return b[at + 2]
 
 
 def message_sender(b: bytes, at: int = 0) -> int | None:

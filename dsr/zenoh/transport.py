@@ -95,6 +95,17 @@ def _replays_first(parts: list[bytes]) -> int:
     return n
 
 
+def _a_replay(kind: str, item: Any) -> bool:
+    """Whether an inbox item is a directed sample of one REPLAY message: those waiting are
+    merged with the replay the dispatcher took, as one batch, so that the replica hears
+    every peer that replays to it (and replays its own writes to each) before it merges any
+    (a replica cut off from several gets their replays together)."""
+    if kind != "msg":
+        return False
+    raw = item[1]
+    return raw[:1] == SINGLE and message_kind(raw, 1) == _REPLAY
+
+
 class _SessionGraph:
     """The open transports of one graph on one Zenoh session."""
 
@@ -416,6 +427,11 @@ class ZenohTransport:
                 # newer entry superseding them), but a replay ahead of them (see _replays_first)
                 parts = self._parts(item[1], item[0])
                 first = _replays_first(parts)
+                if first and first == len(parts):  # with the replays waiting: one batch
+                    for key, raw in owner.take(_a_replay):
+                        parts += self._parts(raw, key)
+                    self._deliver_parts(parts)
+                    return
                 if first:
                     self._deliver_parts(parts[:first])
                 if first < len(parts):

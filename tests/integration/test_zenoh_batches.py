@@ -102,7 +102,7 @@ def test_a_replay_goes_ahead_of_the_broadcasts_waiting_and_other_directed_messag
         ta.send(2, msgpack.packb([wire.VERSION, int(kind), 1, reg.codebook_id, body]))
         net.until(lambda: not ta.sending, "a's sender idle")
 
-    directed(wire.MsgKind.REPLAY, [[op("pos_x", 1.0)], True])
+    directed(wire.MsgKind.REPLAY, [[op("pos_x", 1.0)], True])  # (one: it merges alone)
     directed(wire.MsgKind.DELTA, [op("pos_y", 2.0)])
     net.until(
         lambda: sum(k == "msg" for k, _ in list(tb._owner._inbox.queue)) == 2,
@@ -112,4 +112,41 @@ def test_a_replay_goes_ahead_of_the_broadcasts_waiting_and_other_directed_messag
     net.until(lambda: "pos_y=2" in seen, "the directed delta's event at b")
     assert seen == ["n=0", "pos_x=1", *(f"n={i}" for i in range(1, 21)), "pos_y=2"]
     assert b.get_attr("o", "pos_x") == 1.0 and b.get_attr("o", "n") == 20
+    assert b.stats()["rejected"] == 0 and b.malformed == 0
+
+
+def test_replays_waiting_together_are_merged_as_one_batch(net: ZenohNetwork) -> None:
+    """Replays of several peers waiting in a replica's inbox go as one batch: it hears each
+    sender (and would send each its own replay) before it merges any of them."""
+    a, b, c = net.replica(1), net.replica(2), net.replica(3)
+    net.meet(a, b, c)
+    seen: list[str] = []
+    hold = _held_at_first_write(net, a, b, seen)
+    tb = b.transport
+    assert isinstance(tb, ZenohTransport)
+    batches: list[list[int]] = []  # the kinds of each batch b merges
+    merge = tb._batch_handler
+    assert merge is not None
+
+    def counted(parts: Sequence[bytes]) -> None:
+        batches.append([p[2] for p in parts])
+        merge(parts)
+
+    tb._batch_handler = counted
+    reg, oid = a.registry, a.id_of("o")
+    for g, attr in ((a, "pos_x"), (c, "pos_y")):
+        t = g.transport
+        assert isinstance(t, ZenohTransport)
+        code, tag = reg.attribute_codes[attr], int(reg.attribute_types[attr])
+        op = [3, oid, time.time_ns(), g.agent_id, [code, tag, struct.pack("<f", 1.0), None]]
+        body = [[op], True]
+        t.send(2, msgpack.packb([wire.VERSION, int(wire.MsgKind.REPLAY), g.agent_id,
+                                 reg.codebook_id, body]))  # fmt: skip
+    net.until(
+        lambda: sum(k == "msg" for k, _ in list(tb._owner._inbox.queue)) == 2,
+        "both replays in b's inbox",
+    )
+    hold.set()
+    net.until(lambda: "pos_y=1" in seen and "pos_x=1" in seen, "both replays' events at b")
+    assert [int(wire.MsgKind.REPLAY)] * 2 in batches
     assert b.stats()["rejected"] == 0 and b.malformed == 0

@@ -410,6 +410,37 @@ def test_a_replica_heard_again_by_several_peers_makes_its_replay_once(
     assert sent[1] > 2.5 * max(sent[0], sent[2], sent[3])  # sent to each of three
 
 
+def test_a_replica_heard_again_sends_its_replay_before_it_merges_the_one_that_came() -> None:
+    """Healed, only the replica that was cut off writes: its peers hear it again and replay to
+    it, and their replays are the first it hears of them. It sends each its own replay before
+    it merges theirs (not after: a merge of a silence's writes takes a while, and its peers
+    would wait that long for its writes)."""
+    hub, clock, graphs = _cut_scene(2, live=True, replay=30.0)
+    x = graphs[1]
+    seen = _kinds(hub, x.registry)
+    apply = x._apply_remote
+
+    def marked(msg: wire.Message, network: bool) -> None:
+        if msg.kind == wire.MsgKind.REPLAY:
+            seen.append((hub.clock(), msg.sender, 2, "merged"))
+        apply(msg, network)
+
+    x._apply_remote = marked  # type: ignore[method-assign]
+    hub.heal()
+    x.set_attr(x.id_of("root"), "after_2", 1)  # (only it speaks: heard again by its peers)
+    for _ in range(8):
+        hub.pump(8)
+        clock.advance(RESUME_WAIT_S)
+    hub.run_until_quiet()
+    assert len({g.state_digest() for g in graphs}) == 1
+    for p in (1, 3, 4):
+        sent = [i for i, (_, s, d, m) in enumerate(seen) if (s, d) == (2, p) and m != "merged"
+                and m.kind == wire.MsgKind.REPLAY]  # fmt: skip
+        merged = [i for i, (_, s, d, m) in enumerate(seen) if (s, d) == (p, 2) and m == "merged"]
+        assert sent and merged, (p, sent, merged)
+        assert sent[0] < merged[0], f"agent {p}'s replay merged before ours left"
+
+
 @pytest.mark.parametrize("cut", [1, 4])
 def test_after_a_cut_anti_entropy_waits_for_the_replays_and_finds_nothing_left(cut: int) -> None:
     """Healed (the peers stayed listed), each replica replays its writes of the cut to each
