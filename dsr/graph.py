@@ -800,7 +800,9 @@ class Graph:
         """Merge several messages under one lock, then fire their events (a transport's batch).
 
         ``network``: they came from the transport, so relayed entries (anti-entropy, snapshots)
-        are taken only from a peer this replica asked."""
+        are taken only from a peer this replica asked, and their senders are heard before any
+        is merged (:meth:`dsr.sync.Sync.heard`: a replay of ours due to one of them leaves
+        first)."""
         big = (len(payloads[0]) if len(payloads) == 1 else sum(len(p) for p in payloads)) > 1 << 20
         if big:  # a snapshot allocates ~10^5 objects, none cyclic: spare the collector's passes
             gc_was_enabled = gc.isenabled()
@@ -824,8 +826,7 @@ class Graph:
             if not msgs:
                 return
             core = self._core
-            if network:  # (the senders heard first: a replay of ours to one heard again after
-                # a silence leaves before we merge what came, its own replay among it)
+            if network:
                 with self._lock:
                     for msg in msgs:
                         self._sync.heard(msg.sender, msg.kind)

@@ -29,7 +29,9 @@ a document from the provider that syncs it). It speaks through the transport's
   messages checked as its deltas are, the last write of each register it made since shortly
   before it last heard that peer (:data:`REPLAY_MARGIN_S`, :mod:`dsr._replay`), those it
   still holds, the last message marked (an empty one if none): each replica gets what it
-  missed from the writers themselves. Until the replays it awaits are in (or
+  missed from the writers themselves. The senders of what arrives are heard before it is
+  merged (:meth:`dsr.graph.Graph.receive_many`), so a replica's replay to a peer leaves
+  before it merges that peer's. Until the replays it awaits are in (or
   :data:`REPLAY_WAIT_S` passed), a replica offers no digest and answers none (it answers
   them then): digests compared after the replays agree, and anti-entropy finds little or
   nothing left. A joiner (it says HELLO) gets none: it takes a snapshot.

@@ -16,7 +16,8 @@ which starts the repair with that publisher at once. Broadcasts that wait in the
 behind the one the dispatcher took (a replica that falls behind) are merged with it as one
 batch, up to :data:`DRAIN_BYTES`: one lock and one flush of events for them all, each
 sample checked as it is alone. A directed message is merged after the broadcasts waiting
-when it is taken, except a replay, merged ahead of them (:func:`_replays_first`).
+when it is taken, except a replay, merged ahead of them (:func:`_replays_first`) and with
+the other replays waiting (:func:`_a_replay`).
 Everything else (directed messages, presence, snapshot queries, calls, the periodic tick)
 is put in a bounded inbox (the replica's :class:`~dsr.owner.OwnerLoop`) by a callback, which
 wakes the dispatcher with an empty session-local sample. So the replica is only ever fed
