@@ -17,13 +17,12 @@ behind the one the dispatcher took (a replica that falls behind) are merged with
 batch, up to :data:`DRAIN_BYTES`: one lock and one flush of events for them all, each
 sample checked as it is alone. A directed message is merged after the broadcasts waiting
 when it is taken, except a replay, merged ahead of them (:func:`_replays_first`) and with
-the other replays waiting (:func:`_a_replay`).
-Everything else (directed messages, presence, snapshot queries, calls, the periodic tick)
-is put in a bounded inbox (the replica's :class:`~dsr.owner.OwnerLoop`) by a callback, which
-wakes the dispatcher with an empty session-local sample. So the replica is only ever fed
-from that thread. A replica's broadcasts skip its own session in Zenoh (no echo to wake
-for, decode and drop); another replica of the graph on the same session gets them handed
-into its inbox. The
+the other replays waiting (:func:`_a_replay`). Everything else (directed messages,
+presence, snapshot queries, calls, the periodic tick) is put in a bounded inbox (the
+replica's :class:`~dsr.owner.OwnerLoop`) by a callback, which wakes the dispatcher with an
+empty session-local sample. So the replica is only ever fed from that thread. A replica's
+broadcasts skip its own session in Zenoh (no echo to wake for, decode and drop); another
+replica of the graph on the same session gets them handed into its inbox. The
 :class:`~dsr.zenoh.sender.Sender` coalesces what waits into one Zenoh message (backpressure: a
 full queue blocks the writer for at most ``send_timeout`` and then drops, counted;
 anti-entropy repairs any loss). A replica hands its deltas over lazily
@@ -428,16 +427,15 @@ class ZenohTransport:
                 # newer entry superseding them), but a replay ahead of them (see _replays_first)
                 parts = self._parts(item[1], item[0])
                 first = _replays_first(parts)
-                if first and first == len(parts):  # with the replays waiting: one batch
+                replays, rest = parts[:first], parts[first:]
+                if replays and not rest:  # (with the replays waiting: one batch)
                     for key, raw in owner.take(_a_replay):
-                        parts += self._parts(raw, key)
-                    self._deliver_parts(parts)
-                    return
-                if first:
-                    self._deliver_parts(parts[:first])
-                if first < len(parts):
+                        replays += self._parts(raw, key)
+                if replays:
+                    self._deliver_parts(replays)
+                if rest:
                     self._drain_ring(data)
-                    self._deliver_parts(parts[first:])
+                    self._deliver_parts(rest)
             elif kind == "query":
                 self._answer(item)
 

@@ -14,6 +14,7 @@ import pytest
 
 from dsr import ChangeEvent, Graph, wire
 from dsr.zenoh import ZenohTransport
+from dsr.zenoh.framing import message_kind
 from dsr.zenoh.testing import ZenohNetwork
 
 
@@ -44,6 +45,39 @@ def _held_at_first_write(net: ZenohNetwork, a: Graph, b: Graph, seen: list[str])
     return hold
 
 
+def _batches(t: ZenohTransport) -> list[list[bytes]]:
+    """The batches ``t``'s replica merges from now on, each as its messages."""
+    out: list[list[bytes]] = []
+    merge = t._batch_handler  # (the replica's receive_many)
+    assert merge is not None
+
+    def counted(parts: Sequence[bytes]) -> None:
+        out.append(list(parts))
+        merge(parts)
+
+    t._batch_handler = counted
+    return out
+
+
+def _own_write(g: Graph, node: int, attr: str, value: float) -> list[object]:
+    """``g``'s own write of a float attribute, stamped now, as an op on the wire."""
+    reg = g.registry
+    code, tag = reg.attribute_codes[attr], int(reg.attribute_types[attr])
+    return [3, node, time.time_ns(), g.agent_id, [code, tag, struct.pack("<f", value), None]]
+
+
+def _send(net: ZenohNetwork, g: Graph, to: int, kind: wire.MsgKind, body: object) -> None:
+    """A message of ``g``'s to agent ``to`` alone, once out of ``g``'s sender."""
+    t = g.transport
+    assert isinstance(t, ZenohTransport)
+    t.send(to, msgpack.packb([wire.VERSION, int(kind), g.agent_id, g.registry.codebook_id, body]))
+    net.until(lambda: not t.sending, f"agent {g.agent_id}'s sender idle")
+
+
+def _directed_waiting(t: ZenohTransport) -> int:
+    return sum(k == "msg" for k, _ in list(t._owner._inbox.queue))
+
+
 def test_broadcasts_waiting_behind_a_busy_dispatcher_arrive_as_one_batch_in_order(
     net: ZenohNetwork,
 ) -> None:
@@ -53,15 +87,7 @@ def test_broadcasts_waiting_behind_a_busy_dispatcher_arrive_as_one_batch_in_orde
     hold = _held_at_first_write(net, a, b, seen)
     tb = b.transport
     assert isinstance(tb, ZenohTransport)
-    batches: list[int] = []
-    merge = tb._batch_handler  # (the replica's receive_many, counted)
-    assert merge is not None
-
-    def counted(parts: Sequence[bytes]) -> None:
-        batches.append(len(parts))
-        merge(parts)
-
-    tb._batch_handler = counted
+    batches = _batches(tb)
     ta = a.transport
     assert isinstance(ta, ZenohTransport)
     for i in range(1, 200):
@@ -73,7 +99,7 @@ def test_broadcasts_waiting_behind_a_busy_dispatcher_arrive_as_one_batch_in_orde
     assert b.get_attr("o", "n") == 199
     ns = [int(x.removeprefix("n=")) for x in seen]
     assert ns == sorted(ns)  # in order, none after a later one
-    assert max(batches, default=0) > 1  # (the samples that waited went as one batch)
+    assert max(map(len, batches), default=0) > 1  # (the samples that waited: one batch)
     assert b.stats()["lost_in"] == 0 and b.stats()["rejected"] == 0
 
 
@@ -92,22 +118,11 @@ def test_a_replay_goes_ahead_of_the_broadcasts_waiting_and_other_directed_messag
     for i in range(1, 21):  # waiting in b's channel
         a.set_attr("o", "n", i)
         net.until(lambda: not ta.sending, "a's sender idle")
-    reg, oid = a.registry, a.id_of("o")
-
-    def op(attr: str, value: float) -> list[object]:  # a's own write, stamped now
-        code, tag = reg.attribute_codes[attr], int(reg.attribute_types[attr])
-        return [3, oid, time.time_ns(), 1, [code, tag, struct.pack("<f", value), None]]
-
-    def directed(kind: wire.MsgKind, body: object) -> None:
-        ta.send(2, msgpack.packb([wire.VERSION, int(kind), 1, reg.codebook_id, body]))
-        net.until(lambda: not ta.sending, "a's sender idle")
-
-    directed(wire.MsgKind.REPLAY, [[op("pos_x", 1.0)], True])  # (one: it merges alone)
-    directed(wire.MsgKind.DELTA, [op("pos_y", 2.0)])
-    net.until(
-        lambda: sum(k == "msg" for k, _ in list(tb._owner._inbox.queue)) == 2,
-        "both directed messages in b's inbox",
-    )
+    oid = a.id_of("o")
+    assert oid is not None
+    _send(net, a, 2, wire.MsgKind.REPLAY, [[_own_write(a, oid, "pos_x", 1.0)], True])
+    _send(net, a, 2, wire.MsgKind.DELTA, [_own_write(a, oid, "pos_y", 2.0)])
+    net.until(lambda: _directed_waiting(tb) == 2, "both directed messages in b's inbox")
     hold.set()
     net.until(lambda: "pos_y=2" in seen, "the directed delta's event at b")
     assert seen == ["n=0", "pos_x=1", *(f"n={i}" for i in range(1, 21)), "pos_y=2"]
@@ -124,29 +139,14 @@ def test_replays_waiting_together_are_merged_as_one_batch(net: ZenohNetwork) -> 
     hold = _held_at_first_write(net, a, b, seen)
     tb = b.transport
     assert isinstance(tb, ZenohTransport)
-    batches: list[list[int]] = []  # the kinds of each batch b merges
-    merge = tb._batch_handler
-    assert merge is not None
-
-    def counted(parts: Sequence[bytes]) -> None:
-        batches.append([p[2] for p in parts])
-        merge(parts)
-
-    tb._batch_handler = counted
-    reg, oid = a.registry, a.id_of("o")
+    batches = _batches(tb)
+    oid = a.id_of("o")
+    assert oid is not None
     for g, attr in ((a, "pos_x"), (c, "pos_y")):
-        t = g.transport
-        assert isinstance(t, ZenohTransport)
-        code, tag = reg.attribute_codes[attr], int(reg.attribute_types[attr])
-        op = [3, oid, time.time_ns(), g.agent_id, [code, tag, struct.pack("<f", 1.0), None]]
-        body = [[op], True]
-        t.send(2, msgpack.packb([wire.VERSION, int(wire.MsgKind.REPLAY), g.agent_id,
-                                 reg.codebook_id, body]))  # fmt: skip
-    net.until(
-        lambda: sum(k == "msg" for k, _ in list(tb._owner._inbox.queue)) == 2,
-        "both replays in b's inbox",
-    )
+        _send(net, g, 2, wire.MsgKind.REPLAY, [[_own_write(g, oid, attr, 1.0)], True])
+    net.until(lambda: _directed_waiting(tb) == 2, "both replays in b's inbox")
     hold.set()
     net.until(lambda: "pos_y=1" in seen and "pos_x=1" in seen, "both replays' events at b")
-    assert [int(wire.MsgKind.REPLAY)] * 2 in batches
+    kinds = [[message_kind(p) for p in batch] for batch in batches]
+    assert [int(wire.MsgKind.REPLAY)] * 2 in kinds
     assert b.stats()["rejected"] == 0 and b.malformed == 0
