@@ -131,7 +131,10 @@ def _fault(at: float, kind: str, who: str, rest: list[str], duration: float | No
     if kind == "loss":
         if not rest:
             raise ValueError("loss needs a percentage: loss R 30%")
-        value = float(rest[0].rstrip("%"))
+        try:
+            value = float(rest[0].rstrip("%"))
+        except ValueError:
+            raise ValueError(f"a loss is a percentage like 30%, got {rest[0]!r}") from None
         if not 0 < value <= 100:
             raise ValueError(f"a loss is in (0, 100] %, got {rest[0]!r}")
     elif kind == "bandwidth":

@@ -44,6 +44,7 @@ def test_a_schedule_reads_every_kind() -> None:
         ("at 1 partition 1", "needs 'for DURATION'"),
         ("at x partition 1 for 2", "not a duration"),
         ("at 1 loss 1 300% for 2", "(0, 100]"),
+        ("at 1 loss 1 lots for 2", "a percentage like 30%, got 'lots'"),
         ("at 1 bandwidth 1 fast for 2", "a rate"),
         ("at 1 late 1", "seeds the graph"),
         ("partition 1", "at T KIND"),
