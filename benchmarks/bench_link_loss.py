@@ -127,14 +127,17 @@ def judge(
 ) -> dict[str, Any]:
     """The figures of one run from when each sample was put (``sent[seq]``) and arrived."""
     stop = sent[-1]  # (the last put: arrivals after it are not looked at)
-    before = [q for q, t in enumerate(sent) if t0 <= t < start]
-    during = [q for q, t in enumerate(sent) if start <= t < end]
+
+    def delivered(a: int, b: int) -> float:  # the share of the samples put in [a, b) that came
+        put = [q for q, t in enumerate(sent) if a <= t < b]
+        return sum(1 for q in put if q in arrived) / max(1, len(put))
+
     times = sorted(t for t in arrived.values() if start <= t <= stop)
     edges = [start, *times, stop]
     after = [arrived[q] for q, t in enumerate(sent) if t >= end and q in arrived]
     return {
-        "delivered_before": sum(1 for q in before if q in arrived) / max(1, len(before)),
-        "delivered_during": sum(1 for q in during if q in arrived) / max(1, len(during)),
+        "delivered_before": delivered(t0, start),
+        "delivered_during": delivered(start, end),
         "longest_outage_ms": max(b - a for a, b in pairwise(edges)) / 1e6,
         "resumed_after_ms": (min(after) - end) / 1e6 if after else None,
     }
