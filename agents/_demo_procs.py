@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -16,18 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from dsr import Graph
+from dsr.zenoh.ports import free_port
 from dsr.zenoh.session import ZenohSettings, open_session
 from dsr.zenoh.transport import ZenohTransport
 
 __all__ = ["DemoProc", "DemoRun", "free_port", "wait_for"]
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def wait_for(pred: Callable[[], bool], timeout: float) -> bool:

@@ -22,7 +22,7 @@ import shutil
 import subprocess
 from collections.abc import Mapping, Sequence
 
-from dsr.zenoh.testing import free_port
+from dsr.zenoh.ports import free_port
 
 __all__ = [
     "LINKS",

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import socket
 import time
 from collections.abc import Callable
 from typing import Any
@@ -11,17 +10,11 @@ from typing import Any
 from dsr.graph import Graph
 from dsr.testing.conformance import Network
 from dsr.zenoh.keys import GraphKeys
+from dsr.zenoh.ports import free_port
 from dsr.zenoh.session import ZenohSettings, open_session
 from dsr.zenoh.transport import ZenohTransport
 
 __all__ = ["ZenohNetwork", "free_port", "loopback_settings", "wait_until"]
-
-
-def free_port() -> int:
-    """A TCP port of 127.0.0.1 free now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def loopback_settings(port: int) -> ZenohSettings:

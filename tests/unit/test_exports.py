@@ -495,6 +495,7 @@ EXPORTS: dict[str, list[str]] = {
         "stream_key",
     ],
     "dsr.zenoh.testing": ["ZenohNetwork", "free_port", "loopback_settings", "wait_until"],
+    "dsr.zenoh.ports": ["LOWEST_PORT", "ephemeral_ports", "free_port"],
     "dsr.zenoh.transport": ["MAX_PAYLOAD_BYTES", "ZenohTransport"],
     "hw": ["HardwareUnavailable"],
     "hw.camera": ["D415_1280", "D415_640", "Intrinsics", "deproject"],
