@@ -808,49 +808,74 @@ class Graph:
             gc_was_enabled = gc.isenabled()
             gc.disable()
         try:
-            msgs = []
-            for payload in payloads:
-                try:
-                    msg = wire.decode(payload, self.registry)
-                except MalformedMessage as exc:
-                    self.malformed += 1
-                    self._malformed_log.refuse(
-                        self.name, None, f"malformed ({_shape(exc)}): {exc}", "a message"
-                    )
-                    continue
-                if msg.sender == self.agent_id and msg.kind in _ECHOED:
-                    # no transport echoes ours: another process runs with our id (a
-                    # misconfiguration); ignored, so that we never answer ourselves
-                    continue
-                msgs.append(msg)
+            msgs = self._decoded(payloads)
             if not msgs:
                 return
-            core = self._core
-            if network:
-                with self._lock:
-                    for msg in msgs:
-                        self._sync.heard(msg.sender, msg.kind)
-                    replying = bool(self._replies)
-                if replying:
-                    self._flush()
-            with self._lock:
-                self._floor, core.horizon = self.clock.bounds()
-                if not self._per_update:
-                    self._depth += 1
-                    try:
-                        for msg in msgs:
-                            core.sender = msg.sender
-                            self._apply_remote(msg, network)
-                    finally:
-                        self._depth -= 1
-            if self._per_update:
-                for msg in msgs:
-                    self._apply_stepwise(msg, network)
-            else:
-                self._flush()
+            # (how long a replay's merge took, against this thread's CPU: CORTEX_DEBUG_SYNC)
+            timed = log.isEnabledFor(logging.DEBUG) and any(
+                m.kind == wire.MsgKind.REPLAY for m in msgs
+            )
+            t0, c0 = (time.monotonic(), time.thread_time()) if timed else (0.0, 0.0)
+            self._merge_received(msgs, network)
+            if timed:
+                log.debug(
+                    "graph %r: merged %d messages with replays (%d bytes) in %.1f ms, %.1f ms "
+                    "of this thread's CPU",
+                    self.name,
+                    len(msgs),
+                    sum(map(len, payloads)),
+                    (time.monotonic() - t0) * 1e3,
+                    (time.thread_time() - c0) * 1e3,
+                )
         finally:
             if big and gc_was_enabled:
                 gc.enable()
+
+    def _decoded(self, payloads: Sequence[bytes]) -> list[wire.Message]:
+        """The messages of ``payloads``; a malformed one is counted and logged, one of ours
+        dropped."""
+        msgs = []
+        for payload in payloads:
+            try:
+                msg = wire.decode(payload, self.registry)
+            except MalformedMessage as exc:
+                self.malformed += 1
+                self._malformed_log.refuse(
+                    self.name, None, f"malformed ({_shape(exc)}): {exc}", "a message"
+                )
+                continue
+            if msg.sender == self.agent_id and msg.kind in _ECHOED:
+                # no transport echoes ours: another process runs with our id (a
+                # misconfiguration); ignored, so that we never answer ourselves
+                continue
+            msgs.append(msg)
+        return msgs
+
+    def _merge_received(self, msgs: list[wire.Message], network: bool) -> None:
+        """Merge ``msgs`` (see :meth:`receive_many`) and fire their events."""
+        core = self._core
+        if network:
+            with self._lock:
+                for msg in msgs:
+                    self._sync.heard(msg.sender, msg.kind)
+                replying = bool(self._replies)
+            if replying:
+                self._flush()
+        with self._lock:
+            self._floor, core.horizon = self.clock.bounds()
+            if not self._per_update:
+                self._depth += 1
+                try:
+                    for msg in msgs:
+                        core.sender = msg.sender
+                        self._apply_remote(msg, network)
+                finally:
+                    self._depth -= 1
+        if self._per_update:
+            for msg in msgs:
+                self._apply_stepwise(msg, network)
+        else:
+            self._flush()
 
     def _apply_stepwise(self, msg: wire.Message, network: bool) -> None:
         """Merge ``msg`` one update at a time, firing each update's events before the next."""

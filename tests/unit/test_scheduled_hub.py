@@ -4,6 +4,7 @@ anti-entropy run deterministically, without threads or sleeps."""
 from __future__ import annotations
 
 import random
+import re
 from typing import Any
 
 import pytest
@@ -569,3 +570,19 @@ def test_a_digest_lost_in_a_silence_does_not_make_the_peers_digest_cross_it() ->
         hub.pump()
     assert summaries == [(1, 2)] and a.sync.crossed == 0
     assert b.get_attr("cup", "pos_x") == 4.0
+
+
+def test_the_merge_of_a_replay_says_how_long_it_took_in_the_debug_log(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """With the sync log at DEBUG (``CORTEX_DEBUG_SYNC``), each batch holding a replay says
+    how long its merge took and how much of that was the merging thread's CPU: what tells a
+    slow heal on busy cores from a slow merge."""
+    hub, clock, graphs = _cut_scene(2, live=True, replay=30.0)
+    with caplog.at_level("DEBUG", logger="dsr.graph"):
+        _heal_live(hub, clock, graphs)
+    lines = [r.getMessage() for r in caplog.records if "messages with replays" in r.getMessage()]
+    assert len(lines) >= 4, lines  # (each replica merges at least one peer's replay)
+    for line in lines:
+        wall, cpu = (float(x) for x in re.findall(r"([\d.]+) ms", line))
+        assert 0 < wall < 60_000 and 0 <= cpu < 60_000, line
