@@ -9,7 +9,8 @@ Four replicas with periodic anti-entropy on the hub's clock write the consistenc
 `mixed` workload; then one is cut off (a live partition: its peers stay listed, as Zenoh's do
 when the lease outlasts the cut) for 10 s of ticks while each writes 250 operations a second,
 and the cut heals. The heal runs under cProfile until every digest agrees, and the figures
-are its CPU by what it was spent on (the scans of the groups either side changed, merging,
+are its CPU (and the share of the replica cut off, receiving: the merges on a heal's critical
+path) by what it was spent on (the scans of the groups either side changed, merging,
 decoding, encoding, the replays of each replica's own writes), the messages and bytes of the
 exchange, the size of the summaries, and the bytes replayed.
 Network, Zenoh and the other processes of a real run are left out: this is the replicas' own
@@ -116,6 +117,15 @@ def heal(
 
     replayed = sum(g.stats()["sync_bytes_replay"] for g in graphs)
     hub.enqueue = count  # type: ignore[method-assign]
+    merging = [0.0]  # the CPU of the replica cut off in what it receives (its merges)
+    receive = graphs[cut - 1].receive_many
+
+    def timed(payloads: Any, *, network: bool = False) -> None:
+        t = time.process_time()
+        receive(payloads, network=network)
+        merging[0] += time.process_time() - t
+
+    graphs[cut - 1].receive_many = timed  # type: ignore[method-assign]
     t0 = time.process_time()
     on()
     hub.heal()
@@ -136,7 +146,7 @@ def heal(
     profile.disable()
     cpu = time.process_time() - t0 - aside[0]
     if not profiled:
-        return {"agreed": agreed, "rounds": rounds, "cpu_s": cpu}
+        return {"agreed": agreed, "rounds": rounds, "cpu_s": cpu, "cut_cpu_s": merging[0]}
     stats = pstats.Stats(profile).stats  # type: ignore[attr-defined]
     total = sum(tt for (_, _, tt, _, _) in stats.values())
     phases = {}
@@ -177,6 +187,11 @@ def main() -> None:
         {"figure": "graph: nodes / edges", "value": f"{r['nodes']} / {r['edges']}", "unit": ""},
         {"figure": "heal: hub rounds until agreed", "value": r["rounds"], "unit": ""},
         {"figure": "heal: CPU of the four replicas", "value": plain["cpu_s"], "unit": "s"},
+        {
+            "figure": "  of which the replica cut off, receiving",
+            "value": plain["cut_cpu_s"],
+            "unit": "s",
+        },
         {"figure": "heal: the same under the profiler", "value": prof, "unit": "s"},
     ]
     for phase, s in r["phases"].items():

@@ -7,8 +7,10 @@
 Two processes on hosts of their own (network namespaces joined by a bridge, as `cortex bench
 consistency` makes them; root), one Zenoh session each, as the benchmark's replicas open
 them: one puts a 64-byte sample 250 times a second, the other counts what arrives. After
-WARMUP_S the publisher's host drops that share of its packets both ways (an nftables
-``numgen random`` rule; 100 %: a partition) for LOSS_S, then none for AFTER_S. Per link and
+WARMUP_S the publisher's port on the switch drops that share of its packets both ways (an
+nftables ``numgen random`` rule; 100 %: a partition) for LOSS_S, then none for AFTER_S. The
+drop is the network's, never in the publisher's own stack: a drop on a host's output returns
+EPERM to its sender, which no lossy network does, and Zenoh closes a UDP link on it. Per link and
 loss: the share of the samples put during the loss that arrived, the longest time nothing
 arrived, and how long after the loss ended the first sample put after it arrived. This is
 Zenoh's link alone, without a replica: what anti-entropy has to make up for. Writes

@@ -77,8 +77,8 @@ def add_parser(sub: Any) -> None:
                    "net.ipv4.tcp_rto_max_ms=1000 (repeatable)")  # fmt: skip
     p.add_argument("--link", choices=("tcp", "udp"), default=None,
                    help="the Zenoh link protocol between the replicas (default tcp; udp is "
-                   "best effort: anti-entropy repairs what it drops, and a udp link that "
-                   "loses packets carries next to nothing until the loss ends: "
+                   "best effort: what the network drops is lost, and anti-entropy repairs "
+                   "it; tcp retransmits, and stalls for its backoff after a cut: "
                    "benchmarks/bench_link_loss.py)")  # fmt: skip
     p.add_argument("--sample-rate", type=float, default=None, metavar="HZ",
                    help="Zenoh samples a replica puts per second before its writes "

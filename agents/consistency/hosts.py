@@ -4,10 +4,11 @@
 each joined by a veth pair to a bridge in a switch namespace of the run's own, so that every
 fault is a real network fault: a partition is an nftables rule set on the switch (it drops what
 crosses between the sides, and starts and heals at one instant for every host), packet loss an
-nftables rule in the host's namespace (``numgen random`` drops: this kernel has no netem), a
-bandwidth limit a tbf qdisc on both ends of the host's link. Everything the run creates is
-named after its process id (``cxb<pid>...``) and removed by :meth:`NetnsHosts.close`; what
-a run killed with SIGKILL left behind is swept by the next run (its pid is dead).
+nftables rule on the host's port of the switch (``numgen random`` drops: this kernel has no
+netem; never in the host itself, whose sender would be told), a bandwidth limit a tbf qdisc
+on both ends of the host's link. Everything the run creates is named after its process id
+(``cxb<pid>...``) and removed by :meth:`NetnsHosts.close`; what a run killed with SIGKILL
+left behind is swept by the next run (its pid is dead).
 
 :class:`LoopbackHosts`: every replica on 127.0.0.1 with a port of its own; the faults that
 need namespaces are refused with :class:`Unsupported` (the schedule reports them skipped).
@@ -173,7 +174,9 @@ class NetnsHosts(Hosts):
             ["ip", "netns", "exec", sw, "nft", "-f", "-"],
             "add table bridge cxpart\n"
             "add chain bridge cxpart forward { type filter hook forward priority 0; "
-            "policy accept; }\n",
+            "policy accept; }\n"
+            # so is packet loss: a host's port drops a share of what crosses it, either way
+            "add table bridge cxloss\n",
         )
         for i in self.hosts:
             h = self.ns(i)
@@ -200,7 +203,10 @@ class NetnsHosts(Hosts):
             _run(["ip", "-n", h, "addr", "add", f"{_addr(i)}/24", "dev", "eth0"])
             _run(["ip", "-n", h, "link", "set", "eth0", "up"])
             _run(["ip", "-n", h, "link", "set", "lo", "up"])
-            _run(["ip", "netns", "exec", h, "nft", "-f", "-"], _chains("cxloss"))
+            self._switch_nft(
+                f"add chain bridge cxloss p{i} {{ type filter hook forward priority 1; "
+                "policy accept; }\n"
+            )
             for key, value in self.sysctl.items():  # (the host's own kernel settings)
                 _run(["ip", "netns", "exec", h, "sysctl", "-q", "-w", f"{key}={value}"])
 
@@ -209,9 +215,6 @@ class NetnsHosts(Hosts):
 
     def wrap(self, i: int, argv: list[str]) -> list[str]:
         return ["ip", "netns", "exec", self.ns(i), *argv]
-
-    def _nft(self, i: int, script: str) -> None:
-        _run(["ip", "netns", "exec", self.ns(i), "nft", "-f", "-"], script)
 
     def partition(self, groups: Sequence[set[int]]) -> None:
         group_of = {r: k for k, g in enumerate(groups) for r in g}
@@ -239,17 +242,18 @@ class NetnsHosts(Hosts):
         _run(["ip", "netns", "exec", self.switch, "nft", "-f", "-"], script)
 
     def loss(self, i: int, percent: float) -> None:
-        script = "flush table inet cxloss\n"
+        """Host ``i``'s port on the switch drops ``percent`` % of what it carries, each way
+        (0: none). On the switch, not in the host: a drop in the host's own output chain
+        returns EPERM to the sender, which no lossy network does, and Zenoh closes a UDP link
+        on it (the link then carries nothing until the loss ends)."""
+        script = f"flush chain bridge cxloss p{i}\n"
         if percent > 0:
             # (in hundredths of a percent; all of them: no draw, nft takes no "< 10000" there)
             n = max(1, min(10_000, round(percent * 100)))
             drop = "drop" if n == 10_000 else f"numgen random mod 10000 < {n} drop"
-            for chain in ("input", "output"):
-                script += (
-                    f"add rule inet cxloss {chain} ip saddr {SUBNET}.0/24 ip daddr {SUBNET}.0/24 "
-                    f"{drop}\n"
-                )
-        self._nft(i, script)
+            for way in ("iifname", "oifname"):
+                script += f'add rule bridge cxloss p{i} {way} "p{i}" {drop}\n'
+        self._switch_nft(script)
 
     def bandwidth(self, i: int, rate: str | None) -> None:
         for ns, dev in ((self.ns(i), "eth0"), (self.switch, f"p{i}")):
@@ -305,14 +309,6 @@ class NetnsHosts(Hosts):
 def _addr(i: int) -> str:
     """Host ``i``'s address (the router's, host 0, is .100)."""
     return f"{SUBNET}.{i or 100}"
-
-
-def _chains(table: str) -> str:
-    return (
-        f"add table inet {table}\n"
-        f"add chain inet {table} input {{ type filter hook input priority 0; policy accept; }}\n"
-        f"add chain inet {table} output {{ type filter hook output priority 0; policy accept; }}\n"
-    )
 
 
 def own_prefix() -> str:

@@ -261,7 +261,9 @@ def test_the_link_loss_script_measures_both_links_on_namespace_hosts(tmp_path: P
     figures = {f["figure"]: f["value"] for f in json.loads(out.read_text())["figures"]}
     for link in ("tcp", "udp"):
         assert figures[f"{link}, 5 % loss: delivered before it"] > 0.9  # (the link carried)
-        assert 0 <= figures[f"{link}, 5 % loss: delivered during it"] <= 1
+        # a lossy network loses some: both links carry the rest (a drop in the sender's own
+        # stack, which tells it, made Zenoh close its UDP link and carry nothing)
+        assert 0.5 < figures[f"{link}, 5 % loss: delivered during it"] <= 1
         assert figures[f"{link}, 5 % loss: longest outage"] > 0
     assert leftovers() == []
 
@@ -269,19 +271,27 @@ def test_the_link_loss_script_measures_both_links_on_namespace_hosts(tmp_path: P
 @needs_netns
 def test_a_loss_is_a_rule_nftables_takes_from_a_hundredth_of_a_percent_to_all() -> None:
     """`loss R P%` takes P in (0, 100]: every packet (nft's draw has no "< all") and shares
-    finer than a percent are rules the host's nftables accepts, and 0 removes them."""
+    finer than a percent are rules the switch's nftables accepts, on the host's port both
+    ways (not in the host, whose sender would be told), and 0 removes them."""
     hosts = NetnsHosts(1)
     try:
 
         def rules() -> list[str]:
             out = subprocess.run(
-                ["ip", "netns", "exec", hosts.ns(1), "nft", "list", "table", "inet", "cxloss"],
+                ["ip", "netns", "exec", hosts.switch, "nft", "list", "chain", "bridge", "cxloss",
+                 "p1"],
                 capture_output=True, text=True, check=True, timeout=20,
             )  # fmt: skip
             return [ln.strip() for ln in out.stdout.splitlines() if ln.strip().endswith("drop")]
 
         hosts.loss(1, 0.5)
         assert len(rules()) == 2 and all("mod 10000 < 50 drop" in r for r in rules())
+        assert {r.split()[0] for r in rules()} == {"iifname", "oifname"}
+        host_tables = subprocess.run(
+            ["ip", "netns", "exec", hosts.ns(1), "nft", "list", "tables"],
+            capture_output=True, text=True, check=True, timeout=20,
+        ).stdout  # fmt: skip
+        assert "cxloss" not in host_tables
         hosts.loss(1, 100)
         assert len(rules()) == 2 and not any("numgen" in r for r in rules())
         hosts.loss(1, 0)
