@@ -583,10 +583,8 @@ def test_the_merge_of_a_replay_says_how_long_it_took_in_the_debug_log(
         _heal_live(hub, clock, graphs)
     lines = [r.getMessage() for r in caplog.records if "messages with replays" in r.getMessage()]
     assert len(lines) >= 4, lines  # (each replica merges at least one peer's replay)
-    spans = {}
     for line in lines:
-        size = int(re.findall(r"\((\d+) bytes\)", line)[0])
         wall, cpu = (float(x) for x in re.findall(r"([\d.]+) ms", line))
         assert 0 <= wall < 60_000 and 0 <= cpu < 60_000, line  # (a mark alone: 0.0 ms)
-        spans[size] = wall
-    assert max(spans) > 1000, lines  # (replays of the cut's writes, not only their marks)
+    sizes = [int(re.findall(r"\((\d+) bytes\)", line)[0]) for line in lines]
+    assert max(sizes) > 1000, lines  # (replays of the cut's writes, not only their marks)
