@@ -93,7 +93,8 @@ def role_sub(endpoint: str, seconds: str) -> None:
 
 
 def cell(link: str, loss: float, loss_s: float, after_s: float) -> dict[str, Any]:
-    """One run: ``loss`` % of the publisher host's packets dropped for ``loss_s``."""
+    """One run: ``loss`` % of the packets of the publisher's switch port dropped for
+    ``loss_s``."""
     total = WARMUP_S + loss_s + after_s
     hosts = NetnsHosts(2, link=link)
     kids: list[Child] = []
@@ -174,28 +175,19 @@ def main() -> None:
             print(f"{link}, {loss:g} % loss for {loss_s:g} s ...", flush=True)
             r = cell(link, loss, loss_s, after_s)
             name, resumed = f"{link}, {loss:g} % loss", r["resumed_after_ms"]
-            rows += [
-                {
-                    "figure": f"{name}: delivered before it",
-                    "value": r["delivered_before"],
-                    "unit": "",
-                },
-                {
-                    "figure": f"{name}: delivered during it",
-                    "value": r["delivered_during"],
-                    "unit": "",
-                },
-                {
-                    "figure": f"{name}: longest outage",
-                    "value": r["longest_outage_ms"],
-                    "unit": "ms",
-                },
+            for label, key, unit in (
+                ("delivered before it", "delivered_before", ""),
+                ("delivered during it", "delivered_during", ""),
+                ("longest outage", "longest_outage_ms", "ms"),
+            ):
+                rows.append({"figure": f"{name}: {label}", "value": r[key], "unit": unit})
+            rows.append(
                 {
                     "figure": f"{name}: first sample put after it, arrived after",
                     "value": "never" if resumed is None else resumed,
                     "unit": "" if resumed is None else "ms",
-                },
-            ]
+                }
+            )
     report("link_loss", rows, args.out)
 
 
